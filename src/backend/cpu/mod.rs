@@ -1,0 +1,203 @@
+//! The CPU backend: element kernels on all cores (rayon), scattered colour by colour so every
+//! sum is deterministic, and the tangent assembled into a compressed-sparse-column matrix for
+//! the faer factorisations in `solve::direct`.
+
+pub mod kernels;
+
+use super::{Backend, MechanicsProblem, SparseMatrix, StateError};
+use crate::fem::dofs::DIM;
+use crate::fem::hex::{NODES, QPS};
+use crate::physics::growth::TangentialGrowth;
+use glam::DVec3;
+use kernels::{Constitutive, ElementData};
+use rayon::prelude::*;
+
+pub struct CpuBackend {
+    problem: MechanicsProblem,
+    growth: Vec<TangentialGrowth>,
+    /// Full-length displacement (all dofs), the free values expanded.
+    u_full: Vec<f64>,
+    /// Full-length scratch vectors.
+    work: Vec<f64>,
+    v_full: Vec<f64>,
+    tangent: SparseMatrix,
+}
+
+/// A write-only view of a slice that elements of one colour update in parallel: they touch
+/// disjoint nodes, so no entry is written by two threads at once.
+#[derive(Clone, Copy)]
+struct DisjointWrites {
+    ptr: *mut f64,
+    len: usize,
+}
+
+unsafe impl Send for DisjointWrites {}
+unsafe impl Sync for DisjointWrites {}
+
+impl DisjointWrites {
+    fn new(v: &mut [f64]) -> Self {
+        DisjointWrites { ptr: v.as_mut_ptr(), len: v.len() }
+    }
+
+    /// Safety: no other thread touches entry i while this runs (guaranteed by the colouring).
+    unsafe fn add(self, i: usize, value: f64) {
+        assert!(i < self.len);
+        unsafe { *self.ptr.add(i) += value };
+    }
+}
+
+impl CpuBackend {
+    pub fn new(problem: MechanicsProblem) -> Self {
+        let growth = (0..problem.n_qps()).map(|q| problem.growth_at(q, 1.0)).collect();
+        let n = problem.dofs.n_dofs();
+        let tangent = SparseMatrix::zeros(problem.pattern.clone());
+        CpuBackend { problem, growth, u_full: vec![0.0; n], work: vec![0.0; n], v_full: vec![0.0; n], tangent }
+    }
+
+    fn constitutive(&self) -> Constitutive<'_> {
+        Constitutive { form: self.problem.form, material: &self.problem.material }
+    }
+
+    fn element<'a>(problem: &'a MechanicsProblem, growth: &'a [TangentialGrowth], u_full: &[f64], e: usize) -> ElementData<'a> {
+        ElementData {
+            index: e,
+            points: problem.geometry.element(e),
+            growth: &growth[QPS * e..QPS * (e + 1)],
+            u: nodal_vectors(u_full, &problem.mesh.elements[e]),
+        }
+    }
+
+    /// Runs `kernel` on every element, colour by colour, and adds its nodal vectors to `out`.
+    fn scatter_nodal<F>(&self, out: &mut [f64], kernel: F) -> Result<(), StateError>
+    where
+        F: Fn(usize) -> Result<[DVec3; NODES], StateError> + Sync,
+    {
+        out.fill(0.0);
+        let target = DisjointWrites::new(out);
+        let elements = &self.problem.mesh.elements;
+        for colour in &self.problem.colours {
+            colour.par_iter().try_for_each(|&e| {
+                let y = kernel(e as usize)?;
+                for (a, &node) in elements[e as usize].iter().enumerate() {
+                    for i in 0..DIM {
+                        // Safety: elements of one colour share no node.
+                        unsafe { target.add(DIM * node as usize + i, y[a][i]) };
+                    }
+                }
+                Ok(())
+            })?;
+        }
+        Ok(())
+    }
+}
+
+fn nodal_vectors(full: &[f64], nodes: &[u32; NODES]) -> [DVec3; NODES] {
+    nodes.map(|n| {
+        let i = DIM * n as usize;
+        DVec3::new(full[i], full[i + 1], full[i + 2])
+    })
+}
+
+impl Backend for CpuBackend {
+    fn name(&self) -> &'static str {
+        "cpu"
+    }
+
+    fn adapter(&self) -> String {
+        format!("CPU, {} threads (rayon), faer sparse factorisations", rayon::current_num_threads())
+    }
+
+    fn problem(&self) -> &MechanicsProblem {
+        &self.problem
+    }
+
+    fn set_growth_stretch(&mut self, g: &[f64]) {
+        assert_eq!(g.len(), self.growth.len());
+        for (q, (gq, &value)) in self.growth.iter_mut().zip(g).enumerate() {
+            *gq = self.problem.growth_at(q, value);
+        }
+    }
+
+    fn residual(&mut self, u: &[f64], r: &mut [f64]) -> Result<(), StateError> {
+        self.problem.dofs.expand(u, &mut self.u_full);
+        let mut out = std::mem::take(&mut self.work);
+        let c = self.constitutive();
+        let result = self.scatter_nodal(&mut out, |e| {
+            kernels::element_residual(c, &Self::element(&self.problem, &self.growth, &self.u_full, e))
+        });
+        self.problem.dofs.restrict(&out, r);
+        self.work = out;
+        result
+    }
+
+    fn energy(&mut self, u: &[f64]) -> Result<f64, StateError> {
+        self.problem.dofs.expand(u, &mut self.u_full);
+        let c = self.constitutive();
+        let per_element: Result<Vec<f64>, StateError> = (0..self.problem.mesh.n_elements())
+            .into_par_iter()
+            .map(|e| kernels::element_energy(c, &Self::element(&self.problem, &self.growth, &self.u_full, e)))
+            .collect();
+        // Summed in element order, so the result does not depend on the thread count.
+        Ok(per_element?.iter().sum())
+    }
+
+    fn apply_tangent(&mut self, u: &[f64], v: &[f64], y: &mut [f64]) -> Result<(), StateError> {
+        self.problem.dofs.expand(u, &mut self.u_full);
+        // Directions vanish at prescribed dofs.
+        self.v_full.fill(0.0);
+        for (f, &dof) in self.problem.dofs.dof_of_free().iter().enumerate() {
+            self.v_full[dof as usize] = v[f];
+        }
+        let mut out = std::mem::take(&mut self.work);
+        let c = self.constitutive();
+        let result = self.scatter_nodal(&mut out, |e| {
+            let el = Self::element(&self.problem, &self.growth, &self.u_full, e);
+            let ve = nodal_vectors(&self.v_full, &self.problem.mesh.elements[e]);
+            kernels::element_tangent_product(c, &el, &ve)
+        });
+        self.problem.dofs.restrict(&out, y);
+        self.work = out;
+        result
+    }
+
+    fn diagonal(&mut self, u: &[f64], d: &mut [f64]) -> Result<(), StateError> {
+        self.problem.dofs.expand(u, &mut self.u_full);
+        let mut out = std::mem::take(&mut self.work);
+        let c = self.constitutive();
+        let result = self.scatter_nodal(&mut out, |e| {
+            let k = kernels::element_tangent(c, &Self::element(&self.problem, &self.growth, &self.u_full, e))?;
+            Ok(std::array::from_fn(|a| DVec3::new(k[3 * a][3 * a], k[3 * a + 1][3 * a + 1], k[3 * a + 2][3 * a + 2])))
+        });
+        self.problem.dofs.restrict(&out, d);
+        self.work = out;
+        result
+    }
+
+    fn assemble_tangent(&mut self, u: &[f64]) -> Option<Result<&SparseMatrix, StateError>> {
+        self.problem.dofs.expand(u, &mut self.u_full);
+        self.tangent.values.fill(0.0);
+        let problem = &self.problem;
+        let c = Constitutive { form: problem.form, material: &problem.material };
+        let (growth, u_full) = (&self.growth, &self.u_full);
+        let target = DisjointWrites::new(&mut self.tangent.values);
+        let result = problem.colours.iter().try_for_each(|colour| {
+            colour.par_iter().try_for_each(|&e| {
+                let e = e as usize;
+                let k = kernels::element_tangent(c, &Self::element(problem, growth, u_full, e))?;
+                let nodes = &problem.mesh.elements[e];
+                let free: [Option<usize>; 24] =
+                    std::array::from_fn(|l| problem.dofs.free(DIM * nodes[l / DIM] as usize + l % DIM));
+                for (lb, col) in free.iter().enumerate() {
+                    let Some(col) = *col else { continue };
+                    for (la, row) in free.iter().enumerate() {
+                        let Some(row) = *row else { continue };
+                        // Safety: entry (row, col) couples two nodes of this element only.
+                        unsafe { target.add(problem.pattern.position(row, col), k[la][lb]) };
+                    }
+                }
+                Ok(())
+            })
+        });
+        Some(result.map(|()| &self.tangent))
+    }
+}

@@ -1,0 +1,73 @@
+//! The backend trait: the seam between the solvers and the hardware that evaluates element
+//! kernels. The Newton–Krylov loop and the time stepper see only this trait.
+
+pub mod cpu;
+pub mod problem;
+
+pub use problem::MechanicsProblem;
+
+use crate::fem::sparsity::Pattern;
+use std::fmt;
+use std::sync::Arc;
+
+/// A state at which an element kernel cannot be evaluated.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum StateError {
+    /// det Fe ≤ 0 at a quadrature point of this element.
+    Inverted { element: usize, je: f64 },
+}
+
+impl fmt::Display for StateError {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        match self {
+            StateError::Inverted { element, je } => write!(f, "det Fe = {je:.3e} ≤ 0 in element {element}"),
+        }
+    }
+}
+
+/// An assembled sparse matrix over free dofs (compressed sparse columns, full pattern).
+#[derive(Clone, Debug)]
+pub struct SparseMatrix {
+    pub pattern: Arc<Pattern>,
+    pub values: Vec<f64>,
+}
+
+impl SparseMatrix {
+    pub fn zeros(pattern: Arc<Pattern>) -> Self {
+        let values = vec![0.0; pattern.nnz()];
+        SparseMatrix { pattern, values }
+    }
+
+    /// y = A x.
+    pub fn mul_vec(&self, x: &[f64], y: &mut [f64]) {
+        y.fill(0.0);
+        let p = &self.pattern;
+        for (col, &xc) in x.iter().enumerate() {
+            let range = p.col_ptr[col] as usize..p.col_ptr[col + 1] as usize;
+            for (&row, &v) in p.row_idx[range.clone()].iter().zip(&self.values[range]) {
+                y[row as usize] += v * xc;
+            }
+        }
+    }
+}
+
+/// What a backend evaluates for the growth mechanics. Vectors are over free dofs.
+pub trait Backend {
+    /// "cpu" or "gpu".
+    fn name(&self) -> &'static str;
+    /// The device that runs the kernels, in words.
+    fn adapter(&self) -> String;
+    fn problem(&self) -> &MechanicsProblem;
+    /// Sets the in-plane growth stretch g at every quadrature point (element-major).
+    fn set_growth_stretch(&mut self, g: &[f64]);
+    /// r(u) = ∫ P : Grad w dV, the internal force (= ∂E/∂u for `consistent`).
+    fn residual(&mut self, u: &[f64], r: &mut [f64]) -> Result<(), StateError>;
+    /// E(u) = ∫ Jg W(Fe) dV (`consistent`) or ∫ W(Fe) dV (`paper`).
+    fn energy(&mut self, u: &[f64]) -> Result<f64, StateError>;
+    /// y = K(u) v, the tangent applied without assembling it.
+    fn apply_tangent(&mut self, u: &[f64], v: &[f64], y: &mut [f64]) -> Result<(), StateError>;
+    /// The diagonal of K(u).
+    fn diagonal(&mut self, u: &[f64], d: &mut [f64]) -> Result<(), StateError>;
+    /// The assembled tangent K(u), where the backend can assemble one.
+    fn assemble_tangent(&mut self, u: &[f64]) -> Option<Result<&SparseMatrix, StateError>>;
+}

@@ -1,0 +1,63 @@
+//! The discrete growth-mechanics problem every backend evaluates: mesh, reference geometry, dof
+//! map, material, stress form and the per-quadrature-point growth normals.
+
+use crate::fem::colouring::colour_elements;
+use crate::fem::dofs::DofMap;
+use crate::fem::geometry::{DegenerateElement, ReferenceGeometry};
+use crate::fem::hex::QPS;
+use crate::fem::sparsity::Pattern;
+use crate::mesh::{Mesh, Region};
+use crate::physics::growth::TangentialGrowth;
+use crate::physics::material::NeoHookean;
+use crate::physics::mechanics::StressForm;
+use glam::DVec3;
+use std::sync::Arc;
+
+pub struct MechanicsProblem {
+    pub mesh: Mesh,
+    pub geometry: ReferenceGeometry,
+    pub dofs: DofMap,
+    pub material: NeoHookean,
+    pub form: StressForm,
+    /// Growth normal N at each quadrature point, element-major.
+    pub normals: Vec<DVec3>,
+    /// Element colours: no two elements of one colour share a node.
+    pub colours: Vec<Vec<u32>>,
+    pub pattern: Arc<Pattern>,
+}
+
+impl MechanicsProblem {
+    pub fn new(mesh: Mesh, dofs: DofMap, material: NeoHookean, form: StressForm) -> Result<Self, DegenerateElement> {
+        let geometry = ReferenceGeometry::new(&mesh)?;
+        let normals = geometry.points.iter().map(|q| mesh.normals.at(q.x)).collect();
+        let colours = colour_elements(&mesh);
+        let pattern = Arc::new(Pattern::new(&mesh, &dofs));
+        Ok(MechanicsProblem { mesh, geometry, dofs, material, form, normals, colours, pattern })
+    }
+
+    /// The standard boundary conditions of the shells and the slab (`DofMap::mechanics`).
+    pub fn with_standard_constraints(mesh: Mesh, material: NeoHookean, form: StressForm) -> Result<Self, DegenerateElement> {
+        let dofs = DofMap::mechanics(&mesh);
+        Self::new(mesh, dofs, material, form)
+    }
+
+    pub fn n_qps(&self) -> usize {
+        QPS * self.mesh.n_elements()
+    }
+
+    /// The growth tensor at quadrature point `q` (global index) for in-plane stretch g.
+    pub fn growth_at(&self, q: usize, g: f64) -> TangentialGrowth {
+        TangentialGrowth { g, normal: self.normals[q] }
+    }
+
+    /// g at each quadrature point for a uniform f in the cortex and f = 1 elsewhere.
+    pub fn uniform_cortex_stretch(&self, g_cortex: f64) -> Vec<f64> {
+        let mut g = vec![1.0; self.n_qps()];
+        for (e, region) in self.mesh.regions.iter().enumerate() {
+            if *region == Region::Cortex {
+                g[QPS * e..QPS * (e + 1)].fill(g_cortex);
+            }
+        }
+        g
+    }
+}

@@ -1,0 +1,555 @@
+//! Case files (design.md section 3): the TOML schema, its documented defaults, `--set`
+//! overrides by dotted key, and validation. Every problem is an [`InputError`] naming the file
+//! and the key; the command line turns it into exit status 2 before any output is written.
+
+use crate::physics::growth::GrowthLaw;
+use crate::physics::material::NeoHookean;
+use crate::physics::mechanics::StressForm;
+use serde::{Deserialize, Serialize};
+use std::fmt;
+use std::path::Path;
+
+/// Bad input: a message for the user, exit status 2.
+#[derive(Debug, Clone, PartialEq)]
+pub struct InputError(pub String);
+
+impl fmt::Display for InputError {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.write_str(&self.0)
+    }
+}
+
+impl std::error::Error for InputError {}
+
+#[derive(Clone, Debug, Serialize, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields, default)]
+pub struct Case {
+    /// Defaults to the file name without extension.
+    pub name: String,
+    pub geometry: Geometry,
+    pub mesh: MeshSection,
+    pub material: Material,
+    pub mechanics: Mechanics,
+    pub growth: Growth,
+    pub transport: Transport,
+    pub time: Time,
+    pub solver: Solver,
+    pub output: Output,
+}
+
+#[derive(Clone, Copy, Debug, Serialize, Deserialize, PartialEq, Eq, Default)]
+#[serde(rename_all = "snake_case")]
+pub enum GeometryKind {
+    #[default]
+    Hemisphere,
+    HemiEllipsoid,
+    Slab,
+}
+
+#[derive(Clone, Debug, Serialize, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields, default)]
+pub struct Geometry {
+    pub kind: GeometryKind,
+    /// Ro in mm (shells).
+    pub outer_radius: f64,
+    /// ri in mm (shells).
+    pub inner_radius: f64,
+    /// (α, β, γ); default (1, 1, 1) for the hemisphere, (1, 0.75, 1) for the hemi-ellipsoid.
+    pub axes: Option<[f64; 3]>,
+    /// t_c: the cortex is ρ ≥ (1 − t_c) Ro (the film is the top t_c of a slab).
+    pub cortex_fraction: f64,
+    /// [Lx, Ly, H] of a slab, mm.
+    pub size: [f64; 3],
+}
+
+impl Default for Geometry {
+    fn default() -> Self {
+        Geometry {
+            kind: GeometryKind::Hemisphere,
+            outer_radius: 20.0,
+            inner_radius: 10.0,
+            axes: None,
+            cortex_fraction: 0.07,
+            size: [20.0, 20.0, 10.0],
+        }
+    }
+}
+
+#[derive(Clone, Debug, Serialize, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields, default)]
+pub struct MeshSection {
+    /// Elements along a cube-face edge (shells; even) or along Lx (slab).
+    pub n: u32,
+    /// Radial element layers in the cortex; default: elements about as thick as they are wide.
+    pub cortex_layers: Option<u32>,
+    /// Radial element layers below the cortex; default as for `cortex_layers`.
+    pub subcortex_layers: Option<u32>,
+    /// Innermost over outermost subcortical layer thickness (1 = uniform).
+    pub grading: f64,
+}
+
+impl Default for MeshSection {
+    fn default() -> Self {
+        MeshSection { n: 32, cortex_layers: None, subcortex_layers: None, grading: 1.0 }
+    }
+}
+
+/// Lamé parameters, or Young's modulus and Poisson's ratio; default the paper's Table 1.
+#[derive(Clone, Debug, Serialize, Deserialize, PartialEq, Default)]
+#[serde(deny_unknown_fields, default)]
+pub struct Material {
+    pub lambda: Option<f64>,
+    pub mu: Option<f64>,
+    #[serde(rename = "E")]
+    pub young: Option<f64>,
+    pub nu: Option<f64>,
+}
+
+#[derive(Clone, Debug, Serialize, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields, default)]
+pub struct Mechanics {
+    pub enabled: bool,
+    pub formulation: StressForm,
+}
+
+impl Default for Mechanics {
+    fn default() -> Self {
+        Mechanics { enabled: true, formulation: StressForm::Consistent }
+    }
+}
+
+#[derive(Clone, Debug, Serialize, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct Imperfection {
+    pub amplitude: f64,
+    pub seed: u64,
+}
+
+#[derive(Clone, Debug, Serialize, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields, default)]
+pub struct Growth {
+    pub law: GrowthLaw,
+    /// A step whose f would pass this is cut; below 2, where the paper law is singular.
+    pub f_max: f64,
+    /// Uniform f in the cortex, reached linearly at t_end: f = 1 + (f_p − 1) t / t_end.
+    pub prescribed_f: Option<f64>,
+    /// Uniform f in the cortex growing at this rate: f = 1 + rate · t.
+    pub prescribed_rate: Option<f64>,
+    pub imperfection: Option<Imperfection>,
+}
+
+impl Default for Growth {
+    fn default() -> Self {
+        Growth {
+            law: GrowthLaw::Paper,
+            f_max: 1.9,
+            prescribed_f: None,
+            prescribed_rate: None,
+            imperfection: None,
+        }
+    }
+}
+
+#[derive(Clone, Copy, Debug, Serialize, Deserialize, PartialEq, Eq, Default)]
+#[serde(rename_all = "snake_case")]
+pub enum VelocityKind {
+    #[default]
+    None,
+    Radial,
+    Normal,
+}
+
+#[derive(Clone, Copy, Debug, Serialize, Deserialize, PartialEq, Eq, Default)]
+#[serde(rename_all = "snake_case")]
+pub enum AdvectionForm {
+    #[default]
+    Paper,
+    Conservative,
+}
+
+#[derive(Clone, Debug, Serialize, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields, default)]
+pub struct Transport {
+    pub enabled: bool,
+    #[serde(rename = "D")]
+    pub diffusivity: f64,
+    pub velocity: VelocityKind,
+    pub v_c: f64,
+    #[serde(rename = "R")]
+    pub reaction: f64,
+    pub c_inner: f64,
+    pub c_initial: f64,
+    pub supg: bool,
+    pub advection_form: AdvectionForm,
+}
+
+impl Default for Transport {
+    fn default() -> Self {
+        Transport {
+            enabled: false,
+            diffusivity: 0.1,
+            velocity: VelocityKind::None,
+            v_c: 0.1,
+            reaction: 0.1,
+            c_inner: 1.0,
+            c_initial: 0.5,
+            supg: true,
+            advection_form: AdvectionForm::Paper,
+        }
+    }
+}
+
+#[derive(Clone, Debug, Serialize, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields, default)]
+pub struct Time {
+    pub t_end: f64,
+    /// First step; default t_end / 10.
+    pub dt: Option<f64>,
+    /// A run whose step would be cut below this stops as failed; default dt / 1024.
+    pub dt_min: Option<f64>,
+    /// Default t_end.
+    pub dt_max: Option<f64>,
+    pub adaptive: bool,
+}
+
+impl Default for Time {
+    fn default() -> Self {
+        Time { t_end: 1.0, dt: None, dt_min: None, dt_max: None, adaptive: true }
+    }
+}
+
+#[derive(Clone, Copy, Debug, Serialize, Deserialize, PartialEq, Eq, Default)]
+#[serde(rename_all = "snake_case")]
+pub enum LinearMode {
+    /// The backend's best: direct on the CPU backend.
+    #[default]
+    Auto,
+    /// Assembled tangent, sparse factorisation reused as the preconditioner of GMRES.
+    Direct,
+    /// Matrix-free Krylov.
+    Krylov,
+}
+
+#[derive(Clone, Copy, Debug, Serialize, Deserialize, PartialEq, Eq, Default)]
+#[serde(rename_all = "snake_case")]
+pub enum Precision {
+    #[default]
+    F64,
+    F32,
+    Mixed,
+}
+
+#[derive(Clone, Debug, Serialize, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields, default)]
+pub struct Solver {
+    /// Newton stops when ‖r‖ ≤ newton_rtol ‖r₀‖ or ‖r‖ ≤ newton_atol (‖·‖ the 2-norm over free
+    /// dofs, in the residual's units N·10⁻⁶ = Pa·mm²).
+    pub newton_rtol: f64,
+    pub newton_atol: f64,
+    pub max_newton: u32,
+    pub linear: LinearMode,
+    /// `auto`, `gmres`, `cg` or `minres`.
+    pub krylov: String,
+    /// `auto`, `factorization`, `jacobi`, `block_jacobi`, `chebyshev`.
+    pub preconditioner: String,
+    pub precision: Precision,
+}
+
+impl Default for Solver {
+    fn default() -> Self {
+        Solver {
+            newton_rtol: 1e-10,
+            newton_atol: 1e-7,
+            max_newton: 25,
+            linear: LinearMode::Auto,
+            krylov: "auto".into(),
+            preconditioner: "auto".into(),
+            precision: Precision::F64,
+        }
+    }
+}
+
+/// Fields `fields.pvd` can hold.
+pub const FIELD_NAMES: [&str; 5] = ["u", "f", "Jg", "det_Fe", "region"];
+
+#[derive(Clone, Debug, Serialize, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields, default)]
+pub struct Output {
+    /// Write fields every this many steps (the last step is always written).
+    pub every: u32,
+    pub fields: Vec<String>,
+}
+
+impl Default for Output {
+    fn default() -> Self {
+        Output { every: 1, fields: FIELD_NAMES.iter().map(|s| s.to_string()).collect() }
+    }
+}
+
+impl Default for Case {
+    fn default() -> Self {
+        Case {
+            name: String::new(),
+            geometry: Geometry::default(),
+            mesh: MeshSection::default(),
+            material: Material::default(),
+            mechanics: Mechanics::default(),
+            growth: Growth::default(),
+            transport: Transport::default(),
+            time: Time::default(),
+            solver: Solver::default(),
+            output: Output::default(),
+        }
+    }
+}
+
+impl Case {
+    /// Reads, overrides, deserialises and validates a case file; fills every derived default.
+    pub fn load(path: &Path, overrides: &[String]) -> Result<Case, InputError> {
+        let file = path.display().to_string();
+        let text = std::fs::read_to_string(path)
+            .map_err(|e| InputError(format!("{file}: cannot read the case file: {e}")))?;
+        let stem = path.file_stem().map(|s| s.to_string_lossy().into_owned()).unwrap_or_default();
+        Self::from_toml(&text, &file, &stem, overrides)
+    }
+
+    /// As [`Case::load`] from text; `file` names the source in messages.
+    pub fn from_toml(text: &str, file: &str, default_name: &str, overrides: &[String]) -> Result<Case, InputError> {
+        let mut table: toml::Table =
+            text.parse().map_err(|e| InputError(format!("{file}: invalid TOML: {e}")))?;
+        for o in overrides {
+            apply_override(&mut table, o).map_err(|m| InputError(format!("--set {o}: {m}")))?;
+        }
+        let mut case: Case = serde_path_to_error::deserialize(toml::Value::Table(table)).map_err(|e| {
+            let path = e.path().to_string();
+            let key = if path == "." { String::new() } else { format!("key `{path}`: ") };
+            InputError(format!("{file}: {key}{}", e.inner()))
+        })?;
+        if case.name.is_empty() {
+            case.name = default_name.to_string();
+        }
+        case.validate().map_err(|m| InputError(format!("{file}: {m}")))?;
+        Ok(case)
+    }
+
+    /// The material's Lamé parameters (validated).
+    pub fn neo_hookean(&self) -> NeoHookean {
+        let m = &self.material;
+        match (m.young, m.nu) {
+            (Some(e), Some(nu)) => NeoHookean::from_young_poisson(e, nu),
+            _ => NeoHookean { lambda: m.lambda.unwrap_or(8.2e4), mu: m.mu.unwrap_or(1.67e3) },
+        }
+    }
+
+    pub fn axes(&self) -> [f64; 3] {
+        self.geometry.axes.unwrap_or(match self.geometry.kind {
+            GeometryKind::HemiEllipsoid => [1.0, 0.75, 1.0],
+            _ => [1.0, 1.0, 1.0],
+        })
+    }
+
+    /// Checks every bound and fills the derived defaults (layers, dt, dt_min, dt_max).
+    fn validate(&mut self) -> Result<(), String> {
+        let g = &self.geometry;
+        let pos = |key: &str, v: f64| -> Result<(), String> {
+            if v > 0.0 && v.is_finite() { Ok(()) } else { Err(format!("key `{key}` = {v} must be a positive number")) }
+        };
+        match g.kind {
+            GeometryKind::Hemisphere | GeometryKind::HemiEllipsoid => {
+                pos("geometry.outer_radius", g.outer_radius)?;
+                pos("geometry.inner_radius", g.inner_radius)?;
+                if g.inner_radius >= g.outer_radius {
+                    return Err(format!(
+                        "key `geometry.inner_radius` = {} must be less than `geometry.outer_radius` = {}",
+                        g.inner_radius, g.outer_radius
+                    ));
+                }
+            }
+            GeometryKind::Slab => {
+                for (i, &s) in g.size.iter().enumerate() {
+                    pos(&format!("geometry.size[{i}]"), s)?;
+                }
+            }
+        }
+        if !(g.cortex_fraction > 0.0 && g.cortex_fraction < 1.0) {
+            return Err(format!("key `geometry.cortex_fraction` = {} must lie in (0, 1)", g.cortex_fraction));
+        }
+        if let Some(axes) = g.axes {
+            for (i, &a) in axes.iter().enumerate() {
+                pos(&format!("geometry.axes[{i}]"), a)?;
+            }
+            if g.kind == GeometryKind::Hemisphere && axes != [1.0, 1.0, 1.0] {
+                return Err("key `geometry.axes` must be [1, 1, 1] for kind = \"hemisphere\"; use kind = \"hemi_ellipsoid\"".into());
+            }
+        }
+        if g.kind != GeometryKind::Slab && g.inner_radius >= (1.0 - g.cortex_fraction) * g.outer_radius {
+            return Err(format!(
+                "key `geometry.cortex_fraction` = {}: the cortex would reach the inner surface (inner_radius = {}, outer_radius = {})",
+                g.cortex_fraction, g.inner_radius, g.outer_radius
+            ));
+        }
+
+        let m = &mut self.mesh;
+        if m.n == 0 {
+            return Err("key `mesh.n` = 0 must be at least 2".into());
+        }
+        if g.kind != GeometryKind::Slab && m.n % 2 != 0 {
+            return Err(format!("key `mesh.n` = {} must be even for a shell (the pole is a node)", m.n));
+        }
+        for (key, v) in [("mesh.cortex_layers", m.cortex_layers), ("mesh.subcortex_layers", m.subcortex_layers)] {
+            if v == Some(0) {
+                return Err(format!("key `{key}` = 0 must be at least 1"));
+            }
+        }
+        pos("mesh.grading", m.grading)?;
+        // Default layers: elements about as thick as the outer surface's element width h.
+        let (h, film, below) = match g.kind {
+            GeometryKind::Slab => {
+                let height = g.size[2];
+                (g.size[0] / m.n as f64, g.cortex_fraction * height, (1.0 - g.cortex_fraction) * height)
+            }
+            _ => (
+                g.outer_radius * std::f64::consts::FRAC_PI_2 / m.n as f64,
+                g.cortex_fraction * g.outer_radius,
+                (1.0 - g.cortex_fraction) * g.outer_radius - g.inner_radius,
+            ),
+        };
+        let layers = |len: f64| ((len / h).round() as u32).max(1);
+        m.cortex_layers.get_or_insert(layers(film));
+        m.subcortex_layers.get_or_insert(layers(below));
+
+        let mat = &self.material;
+        if mat.young.is_some() != mat.nu.is_some() {
+            return Err("keys `material.E` and `material.nu` go together: give both, or neither".into());
+        }
+        if mat.young.is_some() && (mat.lambda.is_some() || mat.mu.is_some()) {
+            return Err("give the material as `material.lambda` and `material.mu`, or as `material.E` and `material.nu`, not both".into());
+        }
+        if let Some(nu) = mat.nu {
+            if !(nu > -1.0 && nu < 0.5) {
+                return Err(format!("key `material.nu` = {nu} must lie in (−1, 0.5)"));
+            }
+            pos("material.E", mat.young.unwrap())?;
+        }
+        let nh = self.neo_hookean();
+        if !(nh.mu > 0.0 && nh.mu.is_finite()) {
+            return Err(format!("key `material.mu` = {} must be positive", nh.mu));
+        }
+        if !nh.lambda.is_finite() || !(3.0 * nh.lambda + 2.0 * nh.mu > 0.0) {
+            return Err(format!(
+                "key `material.lambda` = {}: the bulk modulus λ + 2μ/3 must be positive (ν > −1)",
+                nh.lambda
+            ));
+        }
+
+        let gr = &self.growth;
+        if !(gr.f_max > 1.0 && gr.f_max < 2.0) {
+            return Err(format!(
+                "key `growth.f_max` = {} must lie in (1, 2): the paper law g = 1/(2 − f) is singular at f = 2",
+                gr.f_max
+            ));
+        }
+        if gr.prescribed_f.is_some() && gr.prescribed_rate.is_some() {
+            return Err("keys `growth.prescribed_f` and `growth.prescribed_rate` exclude each other: give one".into());
+        }
+        if let Some(f) = gr.prescribed_f {
+            if !(f >= 1.0 && f < gr.f_max) {
+                return Err(format!("key `growth.prescribed_f` = {f} must lie in [1, growth.f_max = {})", gr.f_max));
+            }
+        }
+        if let Some(r) = gr.prescribed_rate {
+            if !(r >= 0.0 && r.is_finite()) {
+                return Err(format!("key `growth.prescribed_rate` = {r} must be non-negative"));
+            }
+        }
+        if gr.imperfection.is_some() {
+            return Err("key `growth.imperfection` is not supported yet (it comes with cell transport)".into());
+        }
+        if self.transport.enabled {
+            return Err("key `transport.enabled` = true is not supported yet: this version solves prescribed growth only".into());
+        }
+        if !self.mechanics.enabled {
+            return Err("key `mechanics.enabled` = false needs transport, which this version does not have yet".into());
+        }
+
+        let t = &mut self.time;
+        pos("time.t_end", t.t_end)?;
+        let dt = *t.dt.get_or_insert(t.t_end / 10.0);
+        pos("time.dt", dt)?;
+        let dt_max = *t.dt_max.get_or_insert(t.t_end);
+        pos("time.dt_max", dt_max)?;
+        let dt_min = *t.dt_min.get_or_insert(dt / 1024.0);
+        pos("time.dt_min", dt_min)?;
+        if dt_min > dt || dt > dt_max {
+            return Err(format!(
+                "keys `time.dt_min` = {dt_min}, `time.dt` = {dt}, `time.dt_max` = {dt_max} must satisfy dt_min ≤ dt ≤ dt_max"
+            ));
+        }
+
+        let s = &self.solver;
+        pos("solver.newton_rtol", s.newton_rtol)?;
+        if !(s.newton_atol >= 0.0) {
+            return Err(format!("key `solver.newton_atol` = {} must be non-negative", s.newton_atol));
+        }
+        if s.max_newton == 0 {
+            return Err("key `solver.max_newton` = 0 must be at least 1".into());
+        }
+        if s.linear == LinearMode::Krylov {
+            return Err("key `solver.linear` = \"krylov\" is not supported yet: use \"direct\" or \"auto\"".into());
+        }
+        if s.precision != Precision::F64 {
+            return Err("key `solver.precision`: only \"f64\" is supported by the CPU backend".into());
+        }
+        for (key, v, allowed) in [
+            ("solver.krylov", &s.krylov, &["auto", "gmres", "cg", "minres"][..]),
+            ("solver.preconditioner", &s.preconditioner, &["auto", "factorization", "jacobi", "block_jacobi", "chebyshev"][..]),
+        ] {
+            if !allowed.contains(&v.as_str()) {
+                return Err(format!("key `{key}` = \"{v}\" must be one of {}", allowed.join(", ")));
+            }
+        }
+
+        let o = &self.output;
+        if o.every == 0 {
+            return Err("key `output.every` = 0 must be at least 1".into());
+        }
+        for f in &o.fields {
+            if !FIELD_NAMES.contains(&f.as_str()) {
+                return Err(format!("key `output.fields`: unknown field \"{f}\", expected one of {}", FIELD_NAMES.join(", ")));
+            }
+        }
+        if self.name.is_empty() || self.name.contains(['/', '\\']) {
+            return Err(format!("key `name` = \"{}\" must be a non-empty name without path separators", self.name));
+        }
+        Ok(())
+    }
+}
+
+/// Applies `KEY=VALUE` to the table, KEY a dotted path; VALUE is read as TOML, or else as a string.
+fn apply_override(table: &mut toml::Table, assignment: &str) -> Result<(), String> {
+    let (key, raw) = assignment
+        .split_once('=')
+        .ok_or_else(|| "expected KEY=VALUE with a dotted key, e.g. mesh.n=8".to_string())?;
+    let key = key.trim();
+    let raw = raw.trim();
+    let value = format!("v = {raw}")
+        .parse::<toml::Table>()
+        .ok()
+        .and_then(|mut t| t.remove("v"))
+        .unwrap_or_else(|| toml::Value::String(raw.to_string()));
+    let parts: Vec<&str> = key.split('.').collect();
+    if parts.iter().any(|p| p.is_empty()) {
+        return Err(format!("`{key}` is not a dotted key"));
+    }
+    let mut current = table;
+    for (i, part) in parts[..parts.len() - 1].iter().enumerate() {
+        let entry = current
+            .entry(part.to_string())
+            .or_insert_with(|| toml::Value::Table(toml::Table::new()));
+        current = entry
+            .as_table_mut()
+            .ok_or_else(|| format!("`{}` is not a table", parts[..=i].join(".")))?;
+    }
+    current.insert(parts[parts.len() - 1].to_string(), value);
+    Ok(())
+}

@@ -1,0 +1,11 @@
+//! sulcus: growth-driven folding of shells (Verner & Garikipati), solved by finite elements with
+//! interchangeable CPU and GPU backends. See `design.md` for the model and the contracts.
+
+pub mod backend;
+pub mod case;
+pub mod fem;
+pub mod mesh;
+pub mod output;
+pub mod physics;
+pub mod run;
+pub mod solve;

@@ -1,0 +1,128 @@
+//! The `sulcus` command line (design.md section 3).
+
+use clap::{Parser, Subcommand};
+use std::io::IsTerminal;
+use std::path::PathBuf;
+use std::process::ExitCode;
+use sulcus::case::Case;
+use sulcus::mesh::quality::scaled_jacobian_range;
+use sulcus::mesh::{Region, tags};
+use sulcus::output::vtu::{self, DataArray};
+use sulcus::output::write_atomic;
+use sulcus::run::{self, BackendChoice, RunError, RunOptions};
+
+#[derive(Parser)]
+#[command(name = "sulcus", version, about = "Growth-driven folding of shells: the developing brain's cortex")]
+struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Subcommand)]
+enum Command {
+    /// Run a case: summary.json, energy.csv, fields.pvd + fields/*.vtu, energy.png.
+    Run {
+        case: PathBuf,
+        #[arg(long, value_enum, default_value = "auto")]
+        backend: BackendChoice,
+        /// Output folder (default runs/<case name>).
+        #[arg(long)]
+        out: Option<PathBuf>,
+        /// Override a case key by its dotted path, e.g. --set mesh.n=8 (repeatable).
+        #[arg(long = "set", value_name = "KEY=VALUE")]
+        set: Vec<String>,
+    },
+    /// Mesh a case and write the mesh with its region ids and boundary tags.
+    Mesh {
+        case: PathBuf,
+        #[arg(long, default_value = "mesh.vtu")]
+        out: PathBuf,
+        #[arg(long = "set", value_name = "KEY=VALUE")]
+        set: Vec<String>,
+    },
+    /// List the compute devices sulcus can use.
+    Info,
+}
+
+fn main() -> ExitCode {
+    let cli = Cli::parse();
+    match cli.command {
+        Command::Run { case, backend, out, set } => {
+            let case = match Case::load(&case, &set) {
+                Ok(c) => c,
+                Err(e) => return input_error(e),
+            };
+            let out = out.unwrap_or_else(|| PathBuf::from("runs").join(&case.name));
+            let options = RunOptions { backend, out: out.clone(), progress: std::io::stderr().is_terminal() };
+            match run::run(&case, &options) {
+                Ok(summary) => {
+                    println!(
+                        "{}: {} in {:.1} s, {} steps, {} Newton iterations; u_pole = [{:.6e}, {:.6e}, {:.6e}]; outputs in {}",
+                        summary.case,
+                        summary.status,
+                        summary.wall_seconds,
+                        summary.steps,
+                        summary.newton_iterations,
+                        summary.u_pole[0],
+                        summary.u_pole[1],
+                        summary.u_pole[2],
+                        out.display()
+                    );
+                    if summary.status == "completed" { ExitCode::SUCCESS } else { ExitCode::from(1) }
+                }
+                Err(RunError::Input(e)) => input_error(e),
+                Err(RunError::Io(m)) => {
+                    eprintln!("error: {m}");
+                    ExitCode::from(1)
+                }
+            }
+        }
+        Command::Mesh { case, out, set } => {
+            let case = match Case::load(&case, &set) {
+                Ok(c) => c,
+                Err(e) => return input_error(e),
+            };
+            let mesh = run::build_mesh(&case);
+            let (q_min, q_max) = scaled_jacobian_range(&mesh);
+            let region: Vec<u8> = mesh.regions.iter().map(|r| *r as u8).collect();
+            let node_tags = mesh.node_tags.clone();
+            let bytes = vtu::unstructured_grid(
+                &mesh.nodes,
+                &mesh.elements,
+                &[DataArray::U8 { name: "tags", values: &node_tags }],
+                &[DataArray::U8 { name: "region", values: &region }],
+            );
+            if let Err(e) = write_atomic(&out, &bytes) {
+                eprintln!("error: {}: {e}", out.display());
+                return ExitCode::from(2);
+            }
+            let cortex = mesh.regions.iter().filter(|r| **r == Region::Cortex).count();
+            println!("nodes: {}", mesh.n_nodes());
+            println!("elements: {} ({} cortex, {} subcortex)", mesh.n_elements(), cortex, mesh.n_elements() - cortex);
+            println!(
+                "layers: {} cortex, {} subcortex",
+                case.mesh.cortex_layers.unwrap_or_default(),
+                case.mesh.subcortex_layers.unwrap_or_default()
+            );
+            println!(
+                "boundary nodes: {} inner, {} outer, {} on the basal plane",
+                mesh.count_tagged(tags::INNER),
+                mesh.count_tagged(tags::OUTER),
+                mesh.count_tagged(tags::SYMMETRY_X1)
+            );
+            println!("scaled Jacobian: min {q_min:.4}, max {q_max:.4}");
+            println!("wrote {}", out.display());
+            ExitCode::SUCCESS
+        }
+        Command::Info => {
+            println!("cpu: {} threads, f64; sparse direct solvers from faer", rayon::current_num_threads());
+            println!("gpu: not built yet (see the GPU backend issue)");
+            ExitCode::SUCCESS
+        }
+    }
+}
+
+fn input_error(e: sulcus::case::InputError) -> ExitCode {
+    eprintln!("error: {e}");
+    ExitCode::from(2)
+}

@@ -1,0 +1,32 @@
+//! summary.json (design.md section 3): the keys users' scripts read.
+
+use serde::Serialize;
+
+#[derive(Clone, Debug, Serialize, PartialEq)]
+pub struct Summary {
+    pub case: String,
+    /// "completed" or "failed: <reason>".
+    pub status: String,
+    pub backend: String,
+    pub adapter: String,
+    pub precision: String,
+    pub n_nodes: usize,
+    pub n_elements: usize,
+    pub n_dofs: usize,
+    /// Free (unconstrained) dofs: the size of the systems solved.
+    pub n_free_dofs: usize,
+    pub steps: usize,
+    pub t_final: f64,
+    pub wall_seconds: f64,
+    pub newton_iterations: usize,
+    pub krylov_iterations: usize,
+    pub factorizations: usize,
+    pub energy: f64,
+    /// Displacement of the outer pole node (α Ro, 0, 0).
+    pub u_pole: [f64; 3],
+    /// Cell concentration at the pole; null where transport does not run.
+    pub c_pole: Option<f64>,
+    pub max_displacement: f64,
+    pub max_f: f64,
+    pub step_cuts: usize,
+}

@@ -1,0 +1,89 @@
+//! Growth mechanics at a quadrature point: F = Fe Fg and the two stress forms of design.md.
+
+use super::growth::TangentialGrowth;
+use super::material::{ElasticState, NeoHookean};
+use super::tensor::det_one_plus_minus_one;
+use glam::DMat3;
+use serde::{Deserialize, Serialize};
+
+/// Which first Piola–Kirchhoff stress balances Div P = 0 (`mechanics.formulation`).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[serde(rename_all = "snake_case")]
+pub enum StressForm {
+    /// P = Jg Pe(Fe) Fg⁻ᵀ, E = ∫ Jg W(Fe) dV: variational, symmetric tangent.
+    #[default]
+    Consistent,
+    /// P = Pe(Fe), E = ∫ W(Fe) dV, as the paper writes it (eq. 3a); nonsymmetric tangent.
+    Paper,
+}
+
+/// Elastic state where det Fe ≤ 0: the deformation has inverted an element.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Inverted {
+    pub je: f64,
+}
+
+/// Fe = F Fg⁻¹ with F = I + H (eq. 2a), and Je − 1 = ((J − 1) − (Jg − 1)) / Jg.
+pub fn elastic_state(h: &DMat3, growth: &TangentialGrowth) -> Result<ElasticState, Inverted> {
+    let fg_inv = growth.inverse();
+    let j_minus_1 = det_one_plus_minus_one(h);
+    let je_minus_1 = (j_minus_1 - growth.jacobian_minus_1()) / growth.jacobian();
+    if !(je_minus_1 > -1.0) {
+        return Err(Inverted {
+            je: 1.0 + je_minus_1,
+        });
+    }
+    // He = Fe − I = (Fg⁻¹ − I) + H Fg⁻¹.
+    let he = growth.inverse_minus_identity() + *h * fg_inv;
+    let fe = DMat3::IDENTITY + he;
+    Ok(ElasticState {
+        fe,
+        he,
+        fe_inv_t: fe.inverse().transpose(),
+        je_minus_1,
+    })
+}
+
+/// The total first Piola–Kirchhoff stress P at a point, for either stress form.
+pub fn first_piola(
+    form: StressForm,
+    material: &NeoHookean,
+    state: &ElasticState,
+    growth: &TangentialGrowth,
+) -> DMat3 {
+    let pe = material.stress(state);
+    match form {
+        StressForm::Consistent => pe * growth.inverse() * growth.jacobian(),
+        StressForm::Paper => pe,
+    }
+}
+
+/// dP in the direction dF = Grad δu: dFe = dF Fg⁻¹, then dP = Jg dPe Fg⁻ᵀ or dPe.
+pub fn first_piola_increment(
+    form: StressForm,
+    material: &NeoHookean,
+    state: &ElasticState,
+    growth: &TangentialGrowth,
+    df: &DMat3,
+) -> DMat3 {
+    let fg_inv = growth.inverse();
+    let dpe = material.stress_increment(state, &(*df * fg_inv));
+    match form {
+        StressForm::Consistent => dpe * fg_inv * growth.jacobian(),
+        StressForm::Paper => dpe,
+    }
+}
+
+/// The energy density per reference volume: Jg W(Fe) (`consistent`) or W(Fe) (`paper`, eq. 14).
+pub fn energy_density(
+    form: StressForm,
+    material: &NeoHookean,
+    state: &ElasticState,
+    growth: &TangentialGrowth,
+) -> f64 {
+    let w = material.strain_energy(state);
+    match form {
+        StressForm::Consistent => growth.jacobian() * w,
+        StressForm::Paper => w,
+    }
+}

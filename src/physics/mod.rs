@@ -1,0 +1,9 @@
+//! The model's constitutive and kinematic formulas: the Rust reference.
+//!
+//! Every function here is evaluated at one quadrature point and has (or will have) a WGSL twin
+//! under the same name in `shaders/`. Doc comments carry the equation and the paper's number.
+
+pub mod growth;
+pub mod material;
+pub mod mechanics;
+pub mod tensor;

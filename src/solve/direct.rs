@@ -1,0 +1,137 @@
+//! Sparse direct factorisations (faer 0.24) with the symbolic analysis kept across
+//! refactorisations: intranode Bunch–Kaufman LBLᵀ for symmetric (possibly indefinite) tangents,
+//! LU with partial pivoting for nonsymmetric ones.
+
+use crate::backend::SparseMatrix;
+use crate::fem::sparsity::Pattern;
+use faer::dyn_stack::{MemBuffer, MemStack};
+use faer::linalg::solvers::SolveCore;
+use faer::perm::PermRef;
+use faer::sparse::linalg::cholesky::{self, SymbolicCholesky, SymmetricOrdering};
+use faer::sparse::linalg::solvers::{Lu, SymbolicLu};
+use faer::sparse::{SparseColMatRef, SymbolicSparseColMatRef};
+use faer::{Conj, MatMut, Par, Side};
+
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Symmetry {
+    Symmetric,
+    General,
+}
+
+#[derive(Debug, Clone, PartialEq)]
+pub struct FactorError(pub String);
+
+impl std::fmt::Display for FactorError {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(f, "sparse factorisation failed: {}", self.0)
+    }
+}
+
+enum Numeric {
+    None,
+    Lblt {
+        l_values: Vec<f64>,
+        subdiag: Vec<f64>,
+        perm_fwd: Vec<u32>,
+        perm_inv: Vec<u32>,
+    },
+    Lu(Box<Lu<u32, f64>>),
+}
+
+/// A factorisation of matrices that share one sparsity pattern.
+pub struct DirectSolver {
+    symmetry: Symmetry,
+    par: Par,
+    symbolic_cholesky: Option<SymbolicCholesky<u32>>,
+    symbolic_lu: Option<SymbolicLu<u32>>,
+    numeric: Numeric,
+    /// Number of numeric factorisations so far.
+    pub factorizations: usize,
+}
+
+fn symbolic_ref(p: &Pattern) -> SymbolicSparseColMatRef<'_, u32> {
+    SymbolicSparseColMatRef::new_checked(p.n, p.n, &p.col_ptr, None, &p.row_idx)
+}
+
+impl DirectSolver {
+    pub fn new(symmetry: Symmetry) -> Self {
+        DirectSolver {
+            symmetry,
+            par: Par::rayon(rayon::current_num_threads()),
+            symbolic_cholesky: None,
+            symbolic_lu: None,
+            numeric: Numeric::None,
+            factorizations: 0,
+        }
+    }
+
+    pub fn is_factored(&self) -> bool {
+        !matches!(self.numeric, Numeric::None)
+    }
+
+    /// Factors `a` (numeric phase only, after the first call).
+    pub fn factor(&mut self, a: &SparseMatrix) -> Result<(), FactorError> {
+        let sym = symbolic_ref(&a.pattern);
+        let mat = SparseColMatRef::new(sym, &a.values);
+        let n = a.pattern.n;
+        self.numeric = Numeric::None;
+        match self.symmetry {
+            Symmetry::Symmetric => {
+                if self.symbolic_cholesky.is_none() {
+                    let s = cholesky::factorize_symbolic_cholesky(sym, Side::Lower, SymmetricOrdering::Amd, Default::default())
+                        .map_err(|e| FactorError(format!("{e:?}")))?;
+                    self.symbolic_cholesky = Some(s);
+                }
+                let symbolic = self.symbolic_cholesky.as_ref().unwrap();
+                let mut l_values = vec![0.0; symbolic.len_val()];
+                let mut subdiag = vec![0.0; n];
+                let mut perm_fwd = vec![0u32; n];
+                let mut perm_inv = vec![0u32; n];
+                let mut mem = MemBuffer::try_new(
+                    symbolic.factorize_numeric_intranode_lblt_scratch::<f64>(self.par, Default::default()),
+                )
+                .map_err(|e| FactorError(format!("out of memory: {e:?}")))?;
+                symbolic.factorize_numeric_intranode_lblt(
+                    &mut l_values,
+                    &mut subdiag,
+                    &mut perm_fwd,
+                    &mut perm_inv,
+                    mat,
+                    Side::Lower,
+                    self.par,
+                    MemStack::new(&mut mem),
+                    Default::default(),
+                );
+                self.numeric = Numeric::Lblt { l_values, subdiag, perm_fwd, perm_inv };
+            }
+            Symmetry::General => {
+                if self.symbolic_lu.is_none() {
+                    self.symbolic_lu = Some(SymbolicLu::try_new(sym).map_err(|e| FactorError(format!("{e:?}")))?);
+                }
+                let lu = Lu::try_new_with_symbolic(self.symbolic_lu.clone().unwrap(), mat)
+                    .map_err(|e| FactorError(format!("{e:?}")))?;
+                self.numeric = Numeric::Lu(Box::new(lu));
+            }
+        }
+        self.factorizations += 1;
+        Ok(())
+    }
+
+    /// rhs ← A⁻¹ rhs with the last factorisation.
+    pub fn solve_in_place(&self, rhs: &mut [f64]) {
+        let n = rhs.len();
+        let rhs_mat = MatMut::from_column_major_slice_mut(rhs, n, 1);
+        match &self.numeric {
+            Numeric::None => panic!("solve before factor"),
+            Numeric::Lblt { l_values, subdiag, perm_fwd, perm_inv } => {
+                let symbolic = self.symbolic_cholesky.as_ref().unwrap();
+                // Safety: perm_fwd and perm_inv were written by the factorisation as inverses.
+                let perm = unsafe { PermRef::new_unchecked(perm_fwd, perm_inv, n) };
+                let lblt = cholesky::IntranodeLbltRef::new(symbolic, l_values, subdiag, perm);
+                let mut mem = MemBuffer::new(symbolic.solve_in_place_scratch::<f64>(1, self.par));
+                lblt.solve_in_place_with_conj(Conj::No, rhs_mat, self.par, MemStack::new(&mut mem));
+            }
+            Numeric::Lu(lu) => lu.solve_in_place_with_conj(Conj::No, rhs_mat),
+        }
+    }
+}

@@ -1,0 +1,105 @@
+//! Krylov methods on plain vectors: restarted GMRES with right preconditioning (Saad, Iterative
+//! Methods for Sparse Linear Systems, alg. 9.5), modified Gram–Schmidt and Givens rotations.
+
+/// How a Krylov solve ended.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct KrylovOutcome {
+    pub iterations: usize,
+    pub converged: bool,
+    /// ‖b − A x‖ / ‖b‖ as the recurrence estimates it.
+    pub relative_residual: f64,
+}
+
+pub fn dot(a: &[f64], b: &[f64]) -> f64 {
+    a.iter().zip(b).map(|(x, y)| x * y).sum()
+}
+
+pub fn norm(a: &[f64]) -> f64 {
+    dot(a, a).sqrt()
+}
+
+/// Solves A x = b from the initial x with GMRES(restart), preconditioner M⁻¹ applied in place,
+/// until ‖b − A x‖ ≤ rtol ‖b‖ or `max_iter` iterations.
+pub fn gmres(
+    mut apply: impl FnMut(&[f64], &mut [f64]),
+    mut precondition: impl FnMut(&mut [f64]),
+    b: &[f64],
+    x: &mut [f64],
+    rtol: f64,
+    max_iter: usize,
+    restart: usize,
+) -> KrylovOutcome {
+    let n = b.len();
+    let b_norm = norm(b);
+    if b_norm == 0.0 {
+        x.fill(0.0);
+        return KrylovOutcome { iterations: 0, converged: true, relative_residual: 0.0 };
+    }
+    let mut iterations = 0;
+    let mut w = vec![0.0; n];
+    let mut z = vec![0.0; n];
+    loop {
+        // r = b − A x
+        apply(x, &mut w);
+        let r: Vec<f64> = b.iter().zip(&w).map(|(bi, wi)| bi - wi).collect();
+        let beta = norm(&r);
+        let mut rel = beta / b_norm;
+        if rel <= rtol || iterations >= max_iter {
+            return KrylovOutcome { iterations, converged: rel <= rtol, relative_residual: rel };
+        }
+        let m = restart.min(max_iter - iterations);
+        let mut v: Vec<Vec<f64>> = vec![r.iter().map(|ri| ri / beta).collect()];
+        let mut zs: Vec<Vec<f64>> = Vec::with_capacity(m);
+        let mut h = vec![vec![0.0; m]; m + 1];
+        let (mut cs, mut sn) = (vec![0.0; m], vec![0.0; m]);
+        let mut g = vec![0.0; m + 1];
+        g[0] = beta;
+        let mut k = 0;
+        while k < m {
+            z.copy_from_slice(&v[k]);
+            precondition(&mut z);
+            apply(&z, &mut w);
+            zs.push(z.clone());
+            for (i, vi) in v.iter().enumerate() {
+                h[i][k] = dot(&w, vi);
+                for (wj, vij) in w.iter_mut().zip(vi) {
+                    *wj -= h[i][k] * vij;
+                }
+            }
+            let hk1 = norm(&w);
+            h[k + 1][k] = hk1;
+            for i in 0..k {
+                let t = cs[i] * h[i][k] + sn[i] * h[i + 1][k];
+                h[i + 1][k] = -sn[i] * h[i][k] + cs[i] * h[i + 1][k];
+                h[i][k] = t;
+            }
+            let denom = h[k][k].hypot(h[k + 1][k]);
+            (cs[k], sn[k]) = if denom == 0.0 { (1.0, 0.0) } else { (h[k][k] / denom, h[k + 1][k] / denom) };
+            h[k][k] = denom;
+            h[k + 1][k] = 0.0;
+            g[k + 1] = -sn[k] * g[k];
+            g[k] *= cs[k];
+            let next = hk1;
+            if next > 0.0 {
+                v.push(w.iter().map(|wi| wi / next).collect());
+            }
+            k += 1;
+            iterations += 1;
+            rel = g[k].abs() / b_norm;
+            if rel <= rtol || next == 0.0 {
+                break;
+            }
+        }
+        // x += Z y with H y = g (upper triangular, k × k).
+        let mut y = vec![0.0; k];
+        for i in (0..k).rev() {
+            let s: f64 = (i + 1..k).map(|j| h[i][j] * y[j]).sum();
+            y[i] = (g[i] - s) / h[i][i];
+        }
+        for (yi, zi) in y.iter().zip(&zs) {
+            for (xj, zij) in x.iter_mut().zip(zi) {
+                *xj += yi * zij;
+            }
+        }
+    }
+}

@@ -1,0 +1,66 @@
+//! The linear solve inside Newton on an assembled tangent: a sparse factorisation, kept and
+//! reused as the preconditioner of GMRES on later tangents (later Newton iterations, later time
+//! steps) until GMRES needs too many iterations with it; then it is refreshed. One
+//! factorisation thus serves many solves, which is where the time goes on the CPU.
+
+use super::direct::{DirectSolver, FactorError, Symmetry};
+use super::krylov::gmres;
+use crate::backend::SparseMatrix;
+
+/// GMRES iterations beyond which the next solve refactors first.
+const REFRESH_ABOVE: usize = 25;
+/// GMRES iterations allowed with a stale factorisation before refactoring on the spot.
+const MAX_STALE: usize = 60;
+
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct LinearOutcome {
+    pub iterations: usize,
+    pub refactored: bool,
+}
+
+pub struct ReusedFactorization {
+    direct: DirectSolver,
+    refresh: bool,
+}
+
+impl ReusedFactorization {
+    pub fn new(symmetry: Symmetry) -> Self {
+        ReusedFactorization { direct: DirectSolver::new(symmetry), refresh: true }
+    }
+
+    pub fn factorizations(&self) -> usize {
+        self.direct.factorizations
+    }
+
+    /// Forces a fresh factorisation at the next solve (after a rejected step, say).
+    pub fn invalidate(&mut self) {
+        self.refresh = true;
+    }
+
+    /// x = A⁻¹ b to relative residual `rtol`.
+    pub fn solve(&mut self, a: &SparseMatrix, b: &[f64], x: &mut [f64], rtol: f64) -> Result<LinearOutcome, FactorError> {
+        let mut refactored = false;
+        if self.refresh || !self.direct.is_factored() {
+            self.direct.factor(a)?;
+            refactored = true;
+        }
+        loop {
+            x.fill(0.0);
+            let direct = &self.direct;
+            let max_iter = if refactored { 4 * MAX_STALE } else { MAX_STALE };
+            let outcome = gmres(|v, y| a.mul_vec(v, y), |z| direct.solve_in_place(z), b, x, rtol, max_iter, MAX_STALE);
+            if outcome.converged && x.iter().all(|v| v.is_finite()) {
+                self.refresh = outcome.iterations > REFRESH_ABOVE;
+                return Ok(LinearOutcome { iterations: outcome.iterations, refactored });
+            }
+            if refactored {
+                return Err(FactorError(format!(
+                    "GMRES preconditioned by a fresh factorisation stopped at relative residual {:.2e} after {} iterations (singular tangent?)",
+                    outcome.relative_residual, outcome.iterations
+                )));
+            }
+            self.direct.factor(a)?;
+            refactored = true;
+        }
+    }
+}

@@ -1,0 +1,8 @@
+//! Solvers over the backend trait: sparse direct factorisations, Krylov methods, Newton with a
+//! line search, and adaptive time stepping.
+
+pub mod direct;
+pub mod krylov;
+pub mod linear;
+pub mod newton;
+pub mod stepping;

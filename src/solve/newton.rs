@@ -1,0 +1,153 @@
+//! Newton's method on the backend's residual with a backtracking line search: on the energy for
+//! the variational `consistent` form (Armijo), on the residual norm for the `paper` form.
+
+use super::direct::Symmetry;
+use super::krylov::{dot, norm};
+use super::linear::ReusedFactorization;
+use crate::backend::{Backend, StateError};
+use crate::physics::mechanics::StressForm;
+use std::fmt;
+
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct NewtonSettings {
+    pub rtol: f64,
+    pub atol: f64,
+    pub max_iterations: usize,
+}
+
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct NewtonStats {
+    pub iterations: usize,
+    pub krylov_iterations: usize,
+    pub factorizations: usize,
+    pub residual_norm: f64,
+    pub initial_residual_norm: f64,
+}
+
+#[derive(Clone, Debug, PartialEq)]
+pub enum NewtonFailure {
+    NotConverged { iterations: usize, residual_norm: f64 },
+    LineSearch { iteration: usize },
+    Inverted(StateError),
+    Linear(String),
+}
+
+impl fmt::Display for NewtonFailure {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        match self {
+            NewtonFailure::NotConverged { iterations, residual_norm } => {
+                write!(f, "Newton did not converge in {iterations} iterations (|r| = {residual_norm:.3e})")
+            }
+            NewtonFailure::LineSearch { iteration } => write!(f, "line search failed at Newton iteration {iteration}"),
+            NewtonFailure::Inverted(e) => write!(f, "{e}"),
+            NewtonFailure::Linear(m) => write!(f, "{m}"),
+        }
+    }
+}
+
+/// Halvings the line search tries before it gives up.
+const MAX_BACKTRACKS: usize = 12;
+/// Armijo's sufficient-decrease constant.
+const ARMIJO: f64 = 1e-4;
+
+pub fn symmetry_of(form: StressForm) -> Symmetry {
+    match form {
+        StressForm::Consistent => Symmetry::Symmetric,
+        StressForm::Paper => Symmetry::General,
+    }
+}
+
+/// Solves r(u) = 0 from the given u (updated in place).
+pub fn solve(
+    backend: &mut dyn Backend,
+    linear: &mut ReusedFactorization,
+    u: &mut [f64],
+    settings: &NewtonSettings,
+) -> Result<NewtonStats, NewtonFailure> {
+    let n = u.len();
+    let variational = backend.problem().form == StressForm::Consistent;
+    let factorizations_before = linear.factorizations();
+    let mut r = vec![0.0; n];
+    backend.residual(u, &mut r).map_err(NewtonFailure::Inverted)?;
+    let mut energy = if variational { backend.energy(u).map_err(NewtonFailure::Inverted)? } else { 0.0 };
+    let mut r_norm = norm(&r);
+    let mut stats = NewtonStats { initial_residual_norm: r_norm, residual_norm: r_norm, ..Default::default() };
+    let target = settings.atol.max(settings.rtol * r_norm);
+    let mut delta = vec![0.0; n];
+    let mut trial = vec![0.0; n];
+    let mut r_trial = vec![0.0; n];
+    let mut previous_norm = r_norm;
+    let mut eta: f64 = 1e-2;
+    while r_norm > target {
+        if stats.iterations == settings.max_iterations {
+            return Err(NewtonFailure::NotConverged { iterations: stats.iterations, residual_norm: r_norm });
+        }
+        // Eisenstat–Walker forcing (choice 2, γ = 0.9, α = 2), safeguarded so that the last
+        // step still reaches the tolerance.
+        if stats.iterations > 0 {
+            eta = (0.9 * (r_norm / previous_norm).powi(2)).min(1e-2);
+        }
+        let rtol = eta.max(0.25 * target / r_norm).min(1e-2);
+        let k = match backend.assemble_tangent(u) {
+            Some(k) => k.map_err(NewtonFailure::Inverted)?,
+            None => return Err(NewtonFailure::Linear("this backend assembles no tangent; solver.linear = \"krylov\" is needed".into())),
+        };
+        let minus_r: Vec<f64> = r.iter().map(|v| -v).collect();
+        let outcome = linear.solve(k, &minus_r, &mut delta, rtol).map_err(|e| NewtonFailure::Linear(e.to_string()))?;
+        stats.krylov_iterations += outcome.iterations;
+
+        // Backtracking: α = 1, ½, ¼, …
+        let slope = dot(&r, &delta);
+        let mut alpha = 1.0;
+        let mut accepted = false;
+        for _ in 0..MAX_BACKTRACKS {
+            for i in 0..n {
+                trial[i] = u[i] + alpha * delta[i];
+            }
+            if backend.residual(&trial, &mut r_trial).is_ok() {
+                let trial_norm = norm(&r_trial);
+                let ok = if variational {
+                    match backend.energy(&trial) {
+                        Ok(e) => {
+                            // Where an indefinite tangent gives no descent direction, the
+                            // residual norm judges the step instead.
+                            let armijo = if slope < 0.0 {
+                                e <= energy + ARMIJO * alpha * slope
+                            } else {
+                                trial_norm <= (1.0 - ARMIJO * alpha) * r_norm
+                            };
+                            // Near convergence energy differences drown in round-off; then the
+                            // residual decides.
+                            let flat = (e - energy).abs() <= 1e-12 * energy.abs().max(1e-300);
+                            let ok = armijo || (flat && trial_norm < r_norm);
+                            if ok {
+                                energy = e;
+                            }
+                            ok
+                        }
+                        Err(_) => false,
+                    }
+                } else {
+                    trial_norm <= (1.0 - ARMIJO * alpha) * r_norm
+                };
+                if ok {
+                    accepted = true;
+                    u.copy_from_slice(&trial);
+                    std::mem::swap(&mut r, &mut r_trial);
+                    previous_norm = r_norm;
+                    r_norm = trial_norm;
+                    break;
+                }
+            }
+            alpha *= 0.5;
+        }
+        stats.iterations += 1;
+        if !accepted {
+            linear.invalidate();
+            return Err(NewtonFailure::LineSearch { iteration: stats.iterations });
+        }
+    }
+    stats.residual_norm = r_norm;
+    stats.factorizations = linear.factorizations() - factorizations_before;
+    Ok(stats)
+}

@@ -1,0 +1,43 @@
+//! Helpers shared by the integration tests.
+#![allow(dead_code)]
+
+pub mod radial;
+
+use sulcus::backend::MechanicsProblem;
+use sulcus::mesh::shell::{ShellSpec, hemi_ellipsoid_shell};
+use sulcus::physics::material::NeoHookean;
+use sulcus::physics::mechanics::StressForm;
+
+/// The paper's material (Table 1).
+pub const PAPER_MATERIAL: NeoHookean = NeoHookean { lambda: 8.2e4, mu: 1.67e3 };
+
+pub fn small_shell(n: usize, cortex_layers: usize, subcortex_layers: usize, axes: [f64; 3]) -> ShellSpec {
+    ShellSpec {
+        outer_radius: 20.0,
+        inner_radius: 10.0,
+        axes,
+        cortex_fraction: 0.1,
+        n,
+        cortex_layers,
+        subcortex_layers,
+        grading: 1.0,
+    }
+}
+
+pub fn shell_problem(spec: &ShellSpec, form: StressForm) -> MechanicsProblem {
+    MechanicsProblem::with_standard_constraints(hemi_ellipsoid_shell(spec), PAPER_MATERIAL, form).unwrap()
+}
+
+/// A deterministic pseudo-random sequence in [−1, 1) (SplitMix64).
+pub struct Lcg(pub u64);
+
+impl Lcg {
+    pub fn next(&mut self) -> f64 {
+        self.0 = self.0.wrapping_add(0x9E3779B97F4A7C15);
+        let mut z = self.0;
+        z = (z ^ (z >> 30)).wrapping_mul(0xBF58476D1CE4E5B9);
+        z = (z ^ (z >> 27)).wrapping_mul(0x94D049BB133111EB);
+        z ^= z >> 31;
+        (z >> 11) as f64 / (1u64 << 52) as f64 - 1.0
+    }
+}
