@@ -21,7 +21,7 @@ impl fmt::Display for InputError {
 
 impl std::error::Error for InputError {}
 
-#[derive(Clone, Debug, Serialize, Deserialize, PartialEq)]
+#[derive(Clone, Debug, Serialize, Deserialize, PartialEq, Default)]
 #[serde(deny_unknown_fields, default)]
 pub struct Case {
     /// Defaults to the file name without extension.
@@ -90,7 +90,12 @@ pub struct MeshSection {
 
 impl Default for MeshSection {
     fn default() -> Self {
-        MeshSection { n: 32, cortex_layers: None, subcortex_layers: None, grading: 1.0 }
+        MeshSection {
+            n: 32,
+            cortex_layers: None,
+            subcortex_layers: None,
+            grading: 1.0,
+        }
     }
 }
 
@@ -114,7 +119,10 @@ pub struct Mechanics {
 
 impl Default for Mechanics {
     fn default() -> Self {
-        Mechanics { enabled: true, formulation: StressForm::Consistent }
+        Mechanics {
+            enabled: true,
+            formulation: StressForm::Consistent,
+        }
     }
 }
 
@@ -214,7 +222,13 @@ pub struct Time {
 
 impl Default for Time {
     fn default() -> Self {
-        Time { t_end: 1.0, dt: None, dt_min: None, dt_max: None, adaptive: true }
+        Time {
+            t_end: 1.0,
+            dt: None,
+            dt_min: None,
+            dt_max: None,
+            adaptive: true,
+        }
     }
 }
 
@@ -282,23 +296,9 @@ pub struct Output {
 
 impl Default for Output {
     fn default() -> Self {
-        Output { every: 1, fields: FIELD_NAMES.iter().map(|s| s.to_string()).collect() }
-    }
-}
-
-impl Default for Case {
-    fn default() -> Self {
-        Case {
-            name: String::new(),
-            geometry: Geometry::default(),
-            mesh: MeshSection::default(),
-            material: Material::default(),
-            mechanics: Mechanics::default(),
-            growth: Growth::default(),
-            transport: Transport::default(),
-            time: Time::default(),
-            solver: Solver::default(),
-            output: Output::default(),
+        Output {
+            every: 1,
+            fields: FIELD_NAMES.iter().map(|s| s.to_string()).collect(),
         }
     }
 }
@@ -309,26 +309,41 @@ impl Case {
         let file = path.display().to_string();
         let text = std::fs::read_to_string(path)
             .map_err(|e| InputError(format!("{file}: cannot read the case file: {e}")))?;
-        let stem = path.file_stem().map(|s| s.to_string_lossy().into_owned()).unwrap_or_default();
+        let stem = path
+            .file_stem()
+            .map(|s| s.to_string_lossy().into_owned())
+            .unwrap_or_default();
         Self::from_toml(&text, &file, &stem, overrides)
     }
 
     /// As [`Case::load`] from text; `file` names the source in messages.
-    pub fn from_toml(text: &str, file: &str, default_name: &str, overrides: &[String]) -> Result<Case, InputError> {
-        let mut table: toml::Table =
-            text.parse().map_err(|e| InputError(format!("{file}: invalid TOML: {e}")))?;
+    pub fn from_toml(
+        text: &str,
+        file: &str,
+        default_name: &str,
+        overrides: &[String],
+    ) -> Result<Case, InputError> {
+        let mut table: toml::Table = text
+            .parse()
+            .map_err(|e| InputError(format!("{file}: invalid TOML: {e}")))?;
         for o in overrides {
             apply_override(&mut table, o).map_err(|m| InputError(format!("--set {o}: {m}")))?;
         }
-        let mut case: Case = serde_path_to_error::deserialize(toml::Value::Table(table)).map_err(|e| {
-            let path = e.path().to_string();
-            let key = if path == "." { String::new() } else { format!("key `{path}`: ") };
-            InputError(format!("{file}: {key}{}", e.inner()))
-        })?;
+        let mut case: Case =
+            serde_path_to_error::deserialize(toml::Value::Table(table)).map_err(|e| {
+                let path = e.path().to_string();
+                let key = if path == "." {
+                    String::new()
+                } else {
+                    format!("key `{path}`: ")
+                };
+                InputError(format!("{file}: {key}{}", e.inner()))
+            })?;
         if case.name.is_empty() {
             case.name = default_name.to_string();
         }
-        case.validate().map_err(|m| InputError(format!("{file}: {m}")))?;
+        case.validate()
+            .map_err(|m| InputError(format!("{file}: {m}")))?;
         Ok(case)
     }
 
@@ -337,7 +352,10 @@ impl Case {
         let m = &self.material;
         match (m.young, m.nu) {
             (Some(e), Some(nu)) => NeoHookean::from_young_poisson(e, nu),
-            _ => NeoHookean { lambda: m.lambda.unwrap_or(8.2e4), mu: m.mu.unwrap_or(1.67e3) },
+            _ => NeoHookean {
+                lambda: m.lambda.unwrap_or(8.2e4),
+                mu: m.mu.unwrap_or(1.67e3),
+            },
         }
     }
 
@@ -352,7 +370,11 @@ impl Case {
     fn validate(&mut self) -> Result<(), String> {
         let g = &self.geometry;
         let pos = |key: &str, v: f64| -> Result<(), String> {
-            if v > 0.0 && v.is_finite() { Ok(()) } else { Err(format!("key `{key}` = {v} must be a positive number")) }
+            if v > 0.0 && v.is_finite() {
+                Ok(())
+            } else {
+                Err(format!("key `{key}` = {v} must be a positive number"))
+            }
         };
         match g.kind {
             GeometryKind::Hemisphere | GeometryKind::HemiEllipsoid => {
@@ -372,7 +394,10 @@ impl Case {
             }
         }
         if !(g.cortex_fraction > 0.0 && g.cortex_fraction < 1.0) {
-            return Err(format!("key `geometry.cortex_fraction` = {} must lie in (0, 1)", g.cortex_fraction));
+            return Err(format!(
+                "key `geometry.cortex_fraction` = {} must lie in (0, 1)",
+                g.cortex_fraction
+            ));
         }
         if let Some(axes) = g.axes {
             for (i, &a) in axes.iter().enumerate() {
@@ -382,7 +407,9 @@ impl Case {
                 return Err("key `geometry.axes` must be [1, 1, 1] for kind = \"hemisphere\"; use kind = \"hemi_ellipsoid\"".into());
             }
         }
-        if g.kind != GeometryKind::Slab && g.inner_radius >= (1.0 - g.cortex_fraction) * g.outer_radius {
+        if g.kind != GeometryKind::Slab
+            && g.inner_radius >= (1.0 - g.cortex_fraction) * g.outer_radius
+        {
             return Err(format!(
                 "key `geometry.cortex_fraction` = {}: the cortex would reach the inner surface (inner_radius = {}, outer_radius = {})",
                 g.cortex_fraction, g.inner_radius, g.outer_radius
@@ -393,10 +420,16 @@ impl Case {
         if m.n == 0 {
             return Err("key `mesh.n` = 0 must be at least 2".into());
         }
-        if g.kind != GeometryKind::Slab && m.n % 2 != 0 {
-            return Err(format!("key `mesh.n` = {} must be even for a shell (the pole is a node)", m.n));
+        if g.kind != GeometryKind::Slab && !m.n.is_multiple_of(2) {
+            return Err(format!(
+                "key `mesh.n` = {} must be even for a shell (the pole is a node)",
+                m.n
+            ));
         }
-        for (key, v) in [("mesh.cortex_layers", m.cortex_layers), ("mesh.subcortex_layers", m.subcortex_layers)] {
+        for (key, v) in [
+            ("mesh.cortex_layers", m.cortex_layers),
+            ("mesh.subcortex_layers", m.subcortex_layers),
+        ] {
             if v == Some(0) {
                 return Err(format!("key `{key}` = 0 must be at least 1"));
             }
@@ -406,7 +439,11 @@ impl Case {
         let (h, film, below) = match g.kind {
             GeometryKind::Slab => {
                 let height = g.size[2];
-                (g.size[0] / m.n as f64, g.cortex_fraction * height, (1.0 - g.cortex_fraction) * height)
+                (
+                    g.size[0] / m.n as f64,
+                    g.cortex_fraction * height,
+                    (1.0 - g.cortex_fraction) * height,
+                )
             }
             _ => (
                 g.outer_radius * std::f64::consts::FRAC_PI_2 / m.n as f64,
@@ -420,7 +457,9 @@ impl Case {
 
         let mat = &self.material;
         if mat.young.is_some() != mat.nu.is_some() {
-            return Err("keys `material.E` and `material.nu` go together: give both, or neither".into());
+            return Err(
+                "keys `material.E` and `material.nu` go together: give both, or neither".into(),
+            );
         }
         if mat.young.is_some() && (mat.lambda.is_some() || mat.mu.is_some()) {
             return Err("give the material as `material.lambda` and `material.mu`, or as `material.E` and `material.nu`, not both".into());
@@ -435,7 +474,7 @@ impl Case {
         if !(nh.mu > 0.0 && nh.mu.is_finite()) {
             return Err(format!("key `material.mu` = {} must be positive", nh.mu));
         }
-        if !nh.lambda.is_finite() || !(3.0 * nh.lambda + 2.0 * nh.mu > 0.0) {
+        if !nh.lambda.is_finite() || 3.0 * nh.lambda + 2.0 * nh.mu <= 0.0 {
             return Err(format!(
                 "key `material.lambda` = {}: the bulk modulus λ + 2μ/3 must be positive (ν > −1)",
                 nh.lambda
@@ -452,18 +491,26 @@ impl Case {
         if gr.prescribed_f.is_some() && gr.prescribed_rate.is_some() {
             return Err("keys `growth.prescribed_f` and `growth.prescribed_rate` exclude each other: give one".into());
         }
-        if let Some(f) = gr.prescribed_f {
-            if !(f >= 1.0 && f < gr.f_max) {
-                return Err(format!("key `growth.prescribed_f` = {f} must lie in [1, growth.f_max = {})", gr.f_max));
-            }
+        if let Some(f) = gr.prescribed_f
+            && !(1.0..gr.f_max).contains(&f)
+        {
+            return Err(format!(
+                "key `growth.prescribed_f` = {f} must lie in [1, growth.f_max = {})",
+                gr.f_max
+            ));
         }
-        if let Some(r) = gr.prescribed_rate {
-            if !(r >= 0.0 && r.is_finite()) {
-                return Err(format!("key `growth.prescribed_rate` = {r} must be non-negative"));
-            }
+        if let Some(r) = gr.prescribed_rate
+            && !(r.is_finite() && r >= 0.0)
+        {
+            return Err(format!(
+                "key `growth.prescribed_rate` = {r} must be non-negative"
+            ));
         }
         if gr.imperfection.is_some() {
-            return Err("key `growth.imperfection` is not supported yet (it comes with cell transport)".into());
+            return Err(
+                "key `growth.imperfection` is not supported yet (it comes with cell transport)"
+                    .into(),
+            );
         }
         if self.transport.enabled {
             return Err("key `transport.enabled` = true is not supported yet: this version solves prescribed growth only".into());
@@ -488,24 +535,49 @@ impl Case {
 
         let s = &self.solver;
         pos("solver.newton_rtol", s.newton_rtol)?;
-        if !(s.newton_atol >= 0.0) {
-            return Err(format!("key `solver.newton_atol` = {} must be non-negative", s.newton_atol));
+        if s.newton_atol.is_nan() || s.newton_atol < 0.0 {
+            return Err(format!(
+                "key `solver.newton_atol` = {} must be non-negative",
+                s.newton_atol
+            ));
         }
         if s.max_newton == 0 {
             return Err("key `solver.max_newton` = 0 must be at least 1".into());
         }
         if s.linear == LinearMode::Krylov {
-            return Err("key `solver.linear` = \"krylov\" is not supported yet: use \"direct\" or \"auto\"".into());
+            return Err(
+                "key `solver.linear` = \"krylov\" is not supported yet: use \"direct\" or \"auto\""
+                    .into(),
+            );
         }
         if s.precision != Precision::F64 {
-            return Err("key `solver.precision`: only \"f64\" is supported by the CPU backend".into());
+            return Err(
+                "key `solver.precision`: only \"f64\" is supported by the CPU backend".into(),
+            );
         }
         for (key, v, allowed) in [
-            ("solver.krylov", &s.krylov, &["auto", "gmres", "cg", "minres"][..]),
-            ("solver.preconditioner", &s.preconditioner, &["auto", "factorization", "jacobi", "block_jacobi", "chebyshev"][..]),
+            (
+                "solver.krylov",
+                &s.krylov,
+                &["auto", "gmres", "cg", "minres"][..],
+            ),
+            (
+                "solver.preconditioner",
+                &s.preconditioner,
+                &[
+                    "auto",
+                    "factorization",
+                    "jacobi",
+                    "block_jacobi",
+                    "chebyshev",
+                ][..],
+            ),
         ] {
             if !allowed.contains(&v.as_str()) {
-                return Err(format!("key `{key}` = \"{v}\" must be one of {}", allowed.join(", ")));
+                return Err(format!(
+                    "key `{key}` = \"{v}\" must be one of {}",
+                    allowed.join(", ")
+                ));
             }
         }
 
@@ -515,11 +587,17 @@ impl Case {
         }
         for f in &o.fields {
             if !FIELD_NAMES.contains(&f.as_str()) {
-                return Err(format!("key `output.fields`: unknown field \"{f}\", expected one of {}", FIELD_NAMES.join(", ")));
+                return Err(format!(
+                    "key `output.fields`: unknown field \"{f}\", expected one of {}",
+                    FIELD_NAMES.join(", ")
+                ));
             }
         }
         if self.name.is_empty() || self.name.contains(['/', '\\']) {
-            return Err(format!("key `name` = \"{}\" must be a non-empty name without path separators", self.name));
+            return Err(format!(
+                "key `name` = \"{}\" must be a non-empty name without path separators",
+                self.name
+            ));
         }
         Ok(())
     }

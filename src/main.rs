@@ -12,7 +12,11 @@ use sulcus::output::write_atomic;
 use sulcus::run::{self, BackendChoice, RunError, RunOptions};
 
 #[derive(Parser)]
-#[command(name = "sulcus", version, about = "Growth-driven folding of shells: the developing brain's cortex")]
+#[command(
+    name = "sulcus",
+    version,
+    about = "Growth-driven folding of shells: the developing brain's cortex"
+)]
 struct Cli {
     #[command(subcommand)]
     command: Command,
@@ -47,13 +51,22 @@ enum Command {
 fn main() -> ExitCode {
     let cli = Cli::parse();
     match cli.command {
-        Command::Run { case, backend, out, set } => {
+        Command::Run {
+            case,
+            backend,
+            out,
+            set,
+        } => {
             let case = match Case::load(&case, &set) {
                 Ok(c) => c,
                 Err(e) => return input_error(e),
             };
             let out = out.unwrap_or_else(|| PathBuf::from("runs").join(&case.name));
-            let options = RunOptions { backend, out: out.clone(), progress: std::io::stderr().is_terminal() };
+            let options = RunOptions {
+                backend,
+                out: out.clone(),
+                progress: std::io::stderr().is_terminal(),
+            };
             match run::run(&case, &options) {
                 Ok(summary) => {
                     println!(
@@ -68,7 +81,11 @@ fn main() -> ExitCode {
                         summary.u_pole[2],
                         out.display()
                     );
-                    if summary.status == "completed" { ExitCode::SUCCESS } else { ExitCode::from(1) }
+                    if summary.status == "completed" {
+                        ExitCode::SUCCESS
+                    } else {
+                        ExitCode::from(1)
+                    }
                 }
                 Err(RunError::Input(e)) => input_error(e),
                 Err(RunError::Io(m)) => {
@@ -89,16 +106,31 @@ fn main() -> ExitCode {
             let bytes = vtu::unstructured_grid(
                 &mesh.nodes,
                 &mesh.elements,
-                &[DataArray::U8 { name: "tags", values: &node_tags }],
-                &[DataArray::U8 { name: "region", values: &region }],
+                &[DataArray::U8 {
+                    name: "tags",
+                    values: &node_tags,
+                }],
+                &[DataArray::U8 {
+                    name: "region",
+                    values: &region,
+                }],
             );
             if let Err(e) = write_atomic(&out, &bytes) {
                 eprintln!("error: {}: {e}", out.display());
                 return ExitCode::from(2);
             }
-            let cortex = mesh.regions.iter().filter(|r| **r == Region::Cortex).count();
+            let cortex = mesh
+                .regions
+                .iter()
+                .filter(|r| **r == Region::Cortex)
+                .count();
             println!("nodes: {}", mesh.n_nodes());
-            println!("elements: {} ({} cortex, {} subcortex)", mesh.n_elements(), cortex, mesh.n_elements() - cortex);
+            println!(
+                "elements: {} ({} cortex, {} subcortex)",
+                mesh.n_elements(),
+                cortex,
+                mesh.n_elements() - cortex
+            );
             println!(
                 "layers: {} cortex, {} subcortex",
                 case.mesh.cortex_layers.unwrap_or_default(),
@@ -115,7 +147,10 @@ fn main() -> ExitCode {
             ExitCode::SUCCESS
         }
         Command::Info => {
-            println!("cpu: {} threads, f64; sparse direct solvers from faer", rayon::current_num_threads());
+            println!(
+                "cpu: {} threads, f64; sparse direct solvers from faer",
+                rayon::current_num_threads()
+            );
             println!("gpu: not built yet (see the GPU backend issue)");
             ExitCode::SUCCESS
         }

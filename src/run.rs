@@ -14,7 +14,7 @@ use crate::output::summary::Summary;
 use crate::output::{plot, vtu, write_atomic};
 use crate::physics::growth::growth_stretch;
 use crate::solve::linear::ReusedFactorization;
-use crate::solve::newton::{self, NewtonSettings, symmetry_of};
+use crate::solve::newton::{self, NewtonSettings};
 use crate::solve::stepping::StepControl;
 use indicatif::{ProgressBar, ProgressStyle};
 use std::path::{Path, PathBuf};
@@ -50,16 +50,18 @@ pub fn build_mesh(case: &Case) -> Mesh {
     let g = &case.geometry;
     let m = &case.mesh;
     match g.kind {
-        GeometryKind::Hemisphere | GeometryKind::HemiEllipsoid => hemi_ellipsoid_shell(&ShellSpec {
-            outer_radius: g.outer_radius,
-            inner_radius: g.inner_radius,
-            axes: case.axes(),
-            cortex_fraction: g.cortex_fraction,
-            n: m.n as usize,
-            cortex_layers: m.cortex_layers.expect("validated") as usize,
-            subcortex_layers: m.subcortex_layers.expect("validated") as usize,
-            grading: m.grading,
-        }),
+        GeometryKind::Hemisphere | GeometryKind::HemiEllipsoid => {
+            hemi_ellipsoid_shell(&ShellSpec {
+                outer_radius: g.outer_radius,
+                inner_radius: g.inner_radius,
+                axes: case.axes(),
+                cortex_fraction: g.cortex_fraction,
+                n: m.n as usize,
+                cortex_layers: m.cortex_layers.expect("validated") as usize,
+                subcortex_layers: m.subcortex_layers.expect("validated") as usize,
+                grading: m.grading,
+            })
+        }
         GeometryKind::Slab => slab(&SlabSpec {
             size: g.size,
             film_fraction: g.cortex_fraction,
@@ -73,12 +75,24 @@ pub fn build_mesh(case: &Case) -> Mesh {
 
 /// The problem of a case: its mesh with the standard constraints.
 pub fn build_problem(case: &Case) -> Result<MechanicsProblem, InputError> {
-    MechanicsProblem::with_standard_constraints(build_mesh(case), case.neo_hookean(), case.mechanics.formulation)
-        .map_err(|d| InputError(format!("the mesh has a degenerate element {} (det J = {:.3e})", d.element, d.det_j)))
+    MechanicsProblem::with_standard_constraints(
+        build_mesh(case),
+        case.neo_hookean(),
+        case.mechanics.formulation,
+    )
+    .map_err(|d| {
+        InputError(format!(
+            "the mesh has a degenerate element {} (det J = {:.3e})",
+            d.element, d.det_j
+        ))
+    })
 }
 
 /// The backend for a choice, with a line saying what was picked.
-pub fn select_backend(choice: BackendChoice, problem: MechanicsProblem) -> Result<(Box<dyn Backend>, String), InputError> {
+pub fn select_backend(
+    choice: BackendChoice,
+    problem: MechanicsProblem,
+) -> Result<(Box<dyn Backend>, String), InputError> {
     match choice {
         BackendChoice::Cpu => Ok((Box::new(CpuBackend::new(problem)), "backend: cpu".into())),
         BackendChoice::Auto => Ok((
@@ -86,7 +100,8 @@ pub fn select_backend(choice: BackendChoice, problem: MechanicsProblem) -> Resul
             "backend: auto chose cpu (this build has no GPU backend yet)".into(),
         )),
         BackendChoice::Gpu => Err(InputError(
-            "--backend gpu: this build of sulcus has no GPU backend yet; use --backend cpu or auto".into(),
+            "--backend gpu: this build of sulcus has no GPU backend yet; use --backend cpu or auto"
+                .into(),
         )),
     }
 }
@@ -116,15 +131,28 @@ pub fn run(case: &Case, options: &RunOptions) -> Result<Summary, RunError> {
     let fields_dir = out.join("fields");
     std::fs::create_dir_all(&fields_dir).map_err(io_err(&fields_dir))?;
     // Snapshots of an earlier run in the same folder would mix with this one's.
-    for entry in std::fs::read_dir(&fields_dir).map_err(io_err(&fields_dir))?.flatten() {
+    for entry in std::fs::read_dir(&fields_dir)
+        .map_err(io_err(&fields_dir))?
+        .flatten()
+    {
         if entry.path().extension().is_some_and(|e| e == "vtu") {
             std::fs::remove_file(entry.path()).map_err(io_err(&entry.path()))?;
         }
     }
     let p = backend.problem();
-    let (n_nodes, n_elements, n_dofs, n_free) = (p.mesh.n_nodes(), p.mesh.n_elements(), p.dofs.n_dofs(), p.dofs.n_free());
+    let (n_nodes, n_elements, n_dofs, n_free) = (
+        p.mesh.n_nodes(),
+        p.mesh.n_elements(),
+        p.dofs.n_dofs(),
+        p.dofs.n_free(),
+    );
     let pole = p.mesh.pole;
-    let cortex: Vec<bool> = p.mesh.regions.iter().map(|r| *r == Region::Cortex).collect();
+    let cortex: Vec<bool> = p
+        .mesh
+        .regions
+        .iter()
+        .map(|r| *r == Region::Cortex)
+        .collect();
     eprintln!("{picked}; {n_nodes} nodes, {n_elements} elements, {n_free} free dofs");
 
     let settings = NewtonSettings {
@@ -132,7 +160,7 @@ pub fn run(case: &Case, options: &RunOptions) -> Result<Summary, RunError> {
         atol: case.solver.newton_atol,
         max_iterations: case.solver.max_newton as usize,
     };
-    let mut linear = ReusedFactorization::new(symmetry_of(case.mechanics.formulation));
+    let mut linear = ReusedFactorization::new(backend.problem());
     let t_end = case.time.t_end;
     let mut control = StepControl {
         dt: case.time.dt.expect("validated"),
@@ -142,12 +170,19 @@ pub fn run(case: &Case, options: &RunOptions) -> Result<Summary, RunError> {
     };
     let law = case.growth.law;
     let field_at = |f_cortex: f64| -> (Vec<f64>, Vec<f64>) {
-        let f: Vec<f64> = cortex.iter().flat_map(|&c| [if c { f_cortex } else { 1.0 }; QPS]).collect();
+        let f: Vec<f64> = cortex
+            .iter()
+            .flat_map(|&c| [if c { f_cortex } else { 1.0 }; QPS])
+            .collect();
         let g = f.iter().map(|&f| growth_stretch(law, f)).collect();
         (f, g)
     };
 
-    let bar = if options.progress { ProgressBar::new(1000) } else { ProgressBar::hidden() };
+    let bar = if options.progress {
+        ProgressBar::new(1000)
+    } else {
+        ProgressBar::hidden()
+    };
     bar.set_style(
         ProgressStyle::with_template("{elapsed_precise} [{bar:30}] {msg}")
             .expect("valid template")
@@ -165,11 +200,23 @@ pub fn run(case: &Case, options: &RunOptions) -> Result<Summary, RunError> {
     let mut status = String::from("completed");
     let mut energy = 0.0;
 
-    let write_snapshot = |step: usize, t: f64, u: &[f64], f: &[f64], g: &[f64], series: &mut Vec<(f64, String)>, backend: &dyn Backend| -> Result<(), RunError> {
+    let write_snapshot = |step: usize,
+                          t: f64,
+                          u: &[f64],
+                          f: &[f64],
+                          g: &[f64],
+                          series: &mut Vec<(f64, String)>,
+                          backend: &dyn Backend|
+     -> Result<(), RunError> {
         let p = backend.problem();
         let mut full = vec![0.0; p.dofs.n_dofs()];
         p.dofs.expand(u, &mut full);
-        let snap = Snapshot { problem: p, u_full: &full, f, g };
+        let snap = Snapshot {
+            problem: p,
+            u_full: &full,
+            f,
+            g,
+        };
         let name = format!("fields/step_{step:05}.vtu");
         let path = out.join(&name);
         write_atomic(&path, &snap.vtu(&case.output.fields)).map_err(io_err(&path))?;
@@ -186,7 +233,10 @@ pub fn run(case: &Case, options: &RunOptions) -> Result<Summary, RunError> {
         let f_new = prescribed_f(case, t_new);
         let step_start = Instant::now();
         let outcome = if f_new > case.growth.f_max {
-            Err(format!("growth law singular (f = {f_new:.6} > growth.f_max = {}, t = {t_new:.6e})", case.growth.f_max))
+            Err(format!(
+                "growth law singular (f = {f_new:.6} > growth.f_max = {}, t = {t_new:.6e})",
+                case.growth.f_max
+            ))
         } else {
             let (f_trial, g_trial) = field_at(f_new);
             backend.set_growth_stretch(&g_trial);
@@ -202,7 +252,9 @@ pub fn run(case: &Case, options: &RunOptions) -> Result<Summary, RunError> {
                 u = u_new;
                 (f_qp, g_qp) = (f_trial, g_trial);
                 t = t_new;
-                energy = backend.energy(&u).map_err(|e| RunError::Io(format!("energy at an accepted state: {e}")))?;
+                energy = backend
+                    .energy(&u)
+                    .map_err(|e| RunError::Io(format!("energy at an accepted state: {e}")))?;
                 newton_total += stats.iterations;
                 krylov_total += stats.krylov_iterations;
                 records.push(StepRecord {
@@ -237,12 +289,24 @@ pub fn run(case: &Case, options: &RunOptions) -> Result<Summary, RunError> {
                 linear.invalidate();
                 backend.set_growth_stretch(&g_qp);
                 match control.cut() {
-                    Some(new_dt) => log(format!("step at t = {t_new:.6e} cut: {reason}; Δt → {new_dt:.3e}")),
+                    Some(new_dt) => log(format!(
+                        "step at t = {t_new:.6e} cut: {reason}; Δt → {new_dt:.3e}"
+                    )),
                     None => {
-                        log(format!("step at t = {t_new:.6e} failed with Δt = {dt:.3e} at Δt_min: {reason}"));
+                        log(format!(
+                            "step at t = {t_new:.6e} failed with Δt = {dt:.3e} at Δt_min: {reason}"
+                        ));
                         status = format!("failed: {reason}");
                         if series.last().map(|s| s.0) != Some(t) {
-                            write_snapshot(step, t, &u, &f_qp, &g_qp, &mut series, backend.as_ref())?;
+                            write_snapshot(
+                                step,
+                                t,
+                                &u,
+                                &f_qp,
+                                &g_qp,
+                                &mut series,
+                                backend.as_ref(),
+                            )?;
                         }
                         break;
                     }
@@ -254,7 +318,12 @@ pub fn run(case: &Case, options: &RunOptions) -> Result<Summary, RunError> {
 
     let p = backend.problem();
     p.dofs.expand(&u, &mut u_full);
-    let snap = Snapshot { problem: p, u_full: &u_full, f: &f_qp, g: &g_qp };
+    let snap = Snapshot {
+        problem: p,
+        u_full: &u_full,
+        f: &f_qp,
+        g: &g_qp,
+    };
     let summary = Summary {
         case: case.name.clone(),
         status,
@@ -281,7 +350,8 @@ pub fn run(case: &Case, options: &RunOptions) -> Result<Summary, RunError> {
     let csv_path = out.join("energy.csv");
     write_atomic(&csv_path, energy::csv(&records).as_bytes()).map_err(io_err(&csv_path))?;
     let png = out.join("energy.png");
-    plot::energy_png(&png, &case.name, &records).map_err(|e| RunError::Io(format!("{}: {e}", png.display())))?;
+    plot::energy_png(&png, &case.name, &records)
+        .map_err(|e| RunError::Io(format!("{}: {e}", png.display())))?;
     let json = out.join("summary.json");
     let text = serde_json::to_string_pretty(&summary).expect("summary serialises");
     write_atomic(&json, format!("{text}\n").as_bytes()).map_err(io_err(&json))?;

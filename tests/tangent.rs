@@ -7,10 +7,12 @@ use common::{Lcg, PAPER_MATERIAL, shell_problem, small_shell};
 use glam::DVec3;
 use sulcus::backend::Backend;
 use sulcus::backend::cpu::CpuBackend;
-use sulcus::backend::cpu::kernels::{Constitutive, ElementData, element_residual, element_tangent, element_tangent_product};
+use sulcus::backend::cpu::kernels::{
+    Constitutive, ElementData, element_residual, element_tangent, element_tangent_product,
+};
 use sulcus::fem::hex::QPS;
 use sulcus::mesh::Region;
-use sulcus::physics::growth::{TangentialGrowth, GrowthLaw, growth_stretch};
+use sulcus::physics::growth::{GrowthLaw, TangentialGrowth, growth_stretch};
 use sulcus::physics::mechanics::StressForm;
 
 const FORMS: [StressForm; 2] = [StressForm::Consistent, StressForm::Paper];
@@ -24,17 +26,36 @@ fn element_tangent_matches_central_differences() {
     let spec = small_shell(4, 2, 2, [1.0, 0.75, 1.0]);
     for form in FORMS {
         let problem = shell_problem(&spec, form);
-        let c = Constitutive { form, material: &PAPER_MATERIAL };
+        let c = Constitutive {
+            form,
+            material: &PAPER_MATERIAL,
+        };
         let mut rng = Lcg(7);
         let mut worst: f64 = 0.0;
         // Elements in the cortex and below it.
-        for e in [0, problem.mesh.n_elements() / 2, problem.mesh.n_elements() - 1] {
+        for e in [
+            0,
+            problem.mesh.n_elements() / 2,
+            problem.mesh.n_elements() - 1,
+        ] {
             assert!(e < problem.mesh.n_elements());
-            let g = if problem.mesh.regions[e] == Region::Cortex { growth_stretch(GrowthLaw::Paper, 1.2) } else { 1.0 };
-            let growth: Vec<TangentialGrowth> = (0..QPS).map(|q| problem.growth_at(QPS * e + q, g)).collect();
+            let g = if problem.mesh.regions[e] == Region::Cortex {
+                growth_stretch(GrowthLaw::Paper, 1.2)
+            } else {
+                1.0
+            };
+            let growth: Vec<TangentialGrowth> = (0..QPS)
+                .map(|q| problem.growth_at(QPS * e + q, g))
+                .collect();
             // A strained state: displacements of 5 % of the element size, random.
-            let u: [DVec3; 8] = std::array::from_fn(|_| DVec3::new(rng.next(), rng.next(), rng.next()) * 0.2);
-            let el = |u: [DVec3; 8]| ElementData { index: e, points: problem.geometry.element(e), growth: &growth, u };
+            let u: [DVec3; 8] =
+                std::array::from_fn(|_| DVec3::new(rng.next(), rng.next(), rng.next()) * 0.2);
+            let el = |u: [DVec3; 8]| ElementData {
+                index: e,
+                points: problem.geometry.element(e),
+                growth: &growth,
+                u,
+            };
             let k = element_tangent(c, &el(u)).unwrap();
             let h = 1e-6;
             let mut scale: f64 = 0.0;
@@ -53,17 +74,24 @@ fn element_tangent_matches_central_differences() {
                 }
             }
             // The matrix-free product agrees with the matrix.
-            let v: [DVec3; 8] = std::array::from_fn(|_| DVec3::new(rng.next(), rng.next(), rng.next()));
+            let v: [DVec3; 8] =
+                std::array::from_fn(|_| DVec3::new(rng.next(), rng.next(), rng.next()));
             let kv = flatten(&element_tangent_product(c, &el(u), &v).unwrap());
             let vf = flatten(&v);
             for row in 0..24 {
                 let dense: f64 = (0..24).map(|col| k[row][col] * vf[col]).sum();
-                assert!((dense - kv[row]).abs() <= 1e-12 * scale * 24.0, "K v differs from the assembled K at row {row}");
+                assert!(
+                    (dense - kv[row]).abs() <= 1e-12 * scale * 24.0,
+                    "K v differs from the assembled K at row {row}"
+                );
             }
             worst = worst.max(err / scale);
         }
         println!("{form:?}: max |K − K_fd| / max |K_fd| = {worst:.2e}");
-        assert!(worst <= 1e-6, "{form:?}: tangent differs from finite differences by {worst:.2e}");
+        assert!(
+            worst <= 1e-6,
+            "{form:?}: tangent differs from finite differences by {worst:.2e}"
+        );
     }
 }
 
@@ -85,16 +113,35 @@ fn assembled_tangent_matches_central_differences_of_the_global_residual() {
         let (mut rp, mut rm) = (vec![0.0; n], vec![0.0; n]);
         backend.residual(&up, &mut rp).unwrap();
         backend.residual(&um, &mut rm).unwrap();
-        let fd: Vec<f64> = rp.iter().zip(&rm).map(|(a, b)| (a - b) / (2.0 * h)).collect();
+        let fd: Vec<f64> = rp
+            .iter()
+            .zip(&rm)
+            .map(|(a, b)| (a - b) / (2.0 * h))
+            .collect();
         let mut kv = vec![0.0; n];
         backend.apply_tangent(&u, &v, &mut kv).unwrap();
         let mut kv_assembled = vec![0.0; n];
-        backend.assemble_tangent(&u).unwrap().unwrap().mul_vec(&v, &mut kv_assembled);
+        backend
+            .assemble_tangent(&u)
+            .unwrap()
+            .unwrap()
+            .mul_vec(&v, &mut kv_assembled);
         let scale = fd.iter().fold(0.0f64, |m, x| m.max(x.abs()));
-        let err_mf = kv.iter().zip(&fd).fold(0.0f64, |m, (a, b)| m.max((a - b).abs())) / scale;
-        let err_as = kv_assembled.iter().zip(&fd).fold(0.0f64, |m, (a, b)| m.max((a - b).abs())) / scale;
+        let err_mf = kv
+            .iter()
+            .zip(&fd)
+            .fold(0.0f64, |m, (a, b)| m.max((a - b).abs()))
+            / scale;
+        let err_as = kv_assembled
+            .iter()
+            .zip(&fd)
+            .fold(0.0f64, |m, (a, b)| m.max((a - b).abs()))
+            / scale;
         println!("{form:?}: matrix-free {err_mf:.2e}, assembled {err_as:.2e}");
-        assert!(err_mf <= 1e-6 && err_as <= 1e-6, "{form:?}: {err_mf:.2e} {err_as:.2e}");
+        assert!(
+            err_mf <= 1e-6 && err_as <= 1e-6,
+            "{form:?}: {err_mf:.2e} {err_as:.2e}"
+        );
 
         // The diagonal is the assembled matrix's diagonal.
         let mut d = vec![0.0; n];
@@ -120,7 +167,8 @@ fn consistent_residual_is_the_energy_gradient() {
     let v: Vec<f64> = (0..n).map(|_| rng.next()).collect();
     let h = 1e-5;
     let shifted = |s: f64| -> Vec<f64> { u.iter().zip(&v).map(|(a, b)| a + s * b).collect() };
-    let de = (backend.energy(&shifted(h)).unwrap() - backend.energy(&shifted(-h)).unwrap()) / (2.0 * h);
+    let de =
+        (backend.energy(&shifted(h)).unwrap() - backend.energy(&shifted(-h)).unwrap()) / (2.0 * h);
     let mut r = vec![0.0; n];
     backend.residual(&u, &mut r).unwrap();
     let rv: f64 = r.iter().zip(&v).map(|(a, b)| a * b).sum();

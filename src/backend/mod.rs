@@ -20,7 +20,9 @@ pub enum StateError {
 impl fmt::Display for StateError {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
         match self {
-            StateError::Inverted { element, je } => write!(f, "det Fe = {je:.3e} ≤ 0 in element {element}"),
+            StateError::Inverted { element, je } => {
+                write!(f, "det Fe = {je:.3e} ≤ 0 in element {element}")
+            }
         }
     }
 }

@@ -27,16 +27,38 @@ pub struct MechanicsProblem {
 }
 
 impl MechanicsProblem {
-    pub fn new(mesh: Mesh, dofs: DofMap, material: NeoHookean, form: StressForm) -> Result<Self, DegenerateElement> {
+    pub fn new(
+        mesh: Mesh,
+        dofs: DofMap,
+        material: NeoHookean,
+        form: StressForm,
+    ) -> Result<Self, DegenerateElement> {
         let geometry = ReferenceGeometry::new(&mesh)?;
-        let normals = geometry.points.iter().map(|q| mesh.normals.at(q.x)).collect();
+        let normals = geometry
+            .points
+            .iter()
+            .map(|q| mesh.normals.at(q.x))
+            .collect();
         let colours = colour_elements(&mesh);
         let pattern = Arc::new(Pattern::new(&mesh, &dofs));
-        Ok(MechanicsProblem { mesh, geometry, dofs, material, form, normals, colours, pattern })
+        Ok(MechanicsProblem {
+            mesh,
+            geometry,
+            dofs,
+            material,
+            form,
+            normals,
+            colours,
+            pattern,
+        })
     }
 
     /// The standard boundary conditions of the shells and the slab (`DofMap::mechanics`).
-    pub fn with_standard_constraints(mesh: Mesh, material: NeoHookean, form: StressForm) -> Result<Self, DegenerateElement> {
+    pub fn with_standard_constraints(
+        mesh: Mesh,
+        material: NeoHookean,
+        form: StressForm,
+    ) -> Result<Self, DegenerateElement> {
         let dofs = DofMap::mechanics(&mesh);
         Self::new(mesh, dofs, material, form)
     }
@@ -47,7 +69,10 @@ impl MechanicsProblem {
 
     /// The growth tensor at quadrature point `q` (global index) for in-plane stretch g.
     pub fn growth_at(&self, q: usize, g: f64) -> TangentialGrowth {
-        TangentialGrowth { g, normal: self.normals[q] }
+        TangentialGrowth {
+            g,
+            normal: self.normals[q],
+        }
     }
 
     /// g at each quadrature point for a uniform f in the cortex and f = 1 elsewhere.

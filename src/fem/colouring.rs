@@ -13,7 +13,9 @@ pub fn colour_elements(mesh: &Mesh) -> Vec<Vec<u32>> {
     let mut used_at_node = vec![0u64; n_nodes];
     let mut colours: Vec<Vec<u32>> = Vec::new();
     for (e, nodes) in mesh.elements.iter().enumerate() {
-        let used = nodes.iter().fold(0u64, |acc, &n| acc | used_at_node[n as usize]);
+        let used = nodes
+            .iter()
+            .fold(0u64, |acc, &n| acc | used_at_node[n as usize]);
         let c = (!used).trailing_zeros() as usize;
         assert!(c < 64, "element colouring needs more than 64 colours");
         if c == colours.len() {

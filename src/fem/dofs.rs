@@ -18,7 +18,10 @@ pub struct DofMap {
 
 impl DofMap {
     /// Dirichlet conditions from (dof, value) pairs; every other dof is free.
-    pub fn with_constraints(n_nodes: usize, constraints: impl IntoIterator<Item = (usize, f64)>) -> Self {
+    pub fn with_constraints(
+        n_nodes: usize,
+        constraints: impl IntoIterator<Item = (usize, f64)>,
+    ) -> Self {
         let n = DIM * n_nodes;
         let mut prescribed = vec![false; n];
         let mut prescribed_values = vec![0.0; n];
@@ -34,7 +37,11 @@ impl DofMap {
                 dof_of_free.push(dof as u32);
             }
         }
-        DofMap { free_of_dof, dof_of_free, prescribed_values }
+        DofMap {
+            free_of_dof,
+            dof_of_free,
+            prescribed_values,
+        }
     }
 
     /// The mechanics problem (paper eqs. 10a, 10b): u = 0 on the inner surface, u₁ = 0 on the

@@ -46,7 +46,7 @@ impl ReferenceGeometry {
                             xq += x[a] * n_of_xi[q][a];
                         }
                         let det_j = jac.determinant();
-                        if !(det_j > 0.0) {
+                        if det_j.is_nan() || det_j <= 0.0 {
                             return Err(DegenerateElement { element: e, det_j });
                         }
                         let jit = jac.inverse().transpose();

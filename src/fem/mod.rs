@@ -5,4 +5,5 @@ pub mod colouring;
 pub mod dofs;
 pub mod geometry;
 pub mod hex;
+pub mod ordering;
 pub mod sparsity;

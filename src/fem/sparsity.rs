@@ -40,7 +40,11 @@ impl Pattern {
             }
             col_ptr.push(row_idx.len() as u32);
         }
-        Pattern { n, col_ptr, row_idx }
+        Pattern {
+            n,
+            col_ptr,
+            row_idx,
+        }
     }
 
     pub fn nnz(&self) -> usize {
@@ -52,6 +56,9 @@ impl Pattern {
         let start = self.col_ptr[col] as usize;
         let end = self.col_ptr[col + 1] as usize;
         let rows = &self.row_idx[start..end];
-        start + rows.binary_search(&(row as u32)).expect("entry outside the sparsity pattern")
+        start
+            + rows
+                .binary_search(&(row as u32))
+                .expect("entry outside the sparsity pattern")
     }
 }

@@ -32,7 +32,9 @@ pub enum Region {
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub enum NormalField {
     /// N = ∇ρ / |∇ρ| with ρ(X) = √((X₁/α)² + (X₂/β)² + (X₃/γ)²).
-    Ellipsoidal { axes: DVec3 },
+    Ellipsoidal {
+        axes: DVec3,
+    },
     Constant(DVec3),
 }
 

@@ -33,5 +33,7 @@ pub fn scaled_jacobian(x: &[glam::DVec3; 8]) -> f64 {
 pub fn scaled_jacobian_range(mesh: &Mesh) -> (f64, f64) {
     (0..mesh.n_elements())
         .map(|e| scaled_jacobian(&mesh.element_coordinates(e)))
-        .fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), q| (lo.min(q), hi.max(q)))
+        .fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), q| {
+            (lo.min(q), hi.max(q))
+        })
 }

@@ -34,7 +34,11 @@ impl ShellSpec {
         let rc = (1.0 - self.cortex_fraction) * ro;
         let m = self.subcortex_layers;
         // Subcortical thicknesses from the interface inward: t₀ qᵏ, q^(m−1) = grading.
-        let q = if m > 1 { self.grading.powf(1.0 / (m - 1) as f64) } else { 1.0 };
+        let q = if m > 1 {
+            self.grading.powf(1.0 / (m - 1) as f64)
+        } else {
+            1.0
+        };
         let weights: Vec<f64> = (0..m).map(|k| q.powi(k as i32)).collect();
         let total: f64 = weights.iter().sum();
         let mut radii = vec![rc];
@@ -71,7 +75,10 @@ fn surface_grid(n: usize) -> SurfaceGrid {
         })
         .collect();
     let half = n / 2;
-    type Face = (std::ops::RangeInclusive<usize>, Box<dyn Fn(f64, f64) -> DVec3>);
+    type Face = (
+        std::ops::RangeInclusive<usize>,
+        Box<dyn Fn(f64, f64) -> DVec3>,
+    );
     let faces: [Face; 5] = [
         (0..=n, Box::new(|a, b| DVec3::new(1.0, a, b))),
         (half..=n, Box::new(|a, b| DVec3::new(a, 1.0, b))),
@@ -88,7 +95,9 @@ fn surface_grid(n: usize) -> SurfaceGrid {
         for (ii, &i) in is.iter().enumerate() {
             for j in 0..=n {
                 let d = dir(t[i], t[j]).normalize();
-                let key = d.to_array().map(|v| (v * (1u64 << 40) as f64).round() as i64);
+                let key = d
+                    .to_array()
+                    .map(|v| (v * (1u64 << 40) as f64).round() as i64);
                 ids[ii][j] = *index.entry(key).or_insert_with(|| {
                     directions.push(d);
                     (directions.len() - 1) as u32
@@ -97,7 +106,12 @@ fn surface_grid(n: usize) -> SurfaceGrid {
         }
         for ii in 0..is.len() - 1 {
             for j in 0..n {
-                let q = [ids[ii][j], ids[ii + 1][j], ids[ii + 1][j + 1], ids[ii][j + 1]];
+                let q = [
+                    ids[ii][j],
+                    ids[ii + 1][j],
+                    ids[ii + 1][j + 1],
+                    ids[ii][j + 1],
+                ];
                 // Counter-clockwise seen from outside, so the extruded hexahedra are right-handed.
                 let p = q.map(|k| directions[k as usize]);
                 let outward = (p[1] - p[0]).cross(p[3] - p[0]).dot(p[0] + p[2]) > 0.0;
@@ -138,7 +152,11 @@ pub fn hemi_ellipsoid_shell(spec: &ShellSpec) -> Mesh {
     for k in 0..n_layers {
         let below = (k * n_surf) as u32;
         let above = ((k + 1) * n_surf) as u32;
-        let region = if k >= spec.subcortex_layers { Region::Cortex } else { Region::Subcortex };
+        let region = if k >= spec.subcortex_layers {
+            Region::Cortex
+        } else {
+            Region::Subcortex
+        };
         for q in &grid.quads {
             elements.push([
                 below + q[0],

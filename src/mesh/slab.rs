@@ -35,7 +35,11 @@ pub fn slab(spec: &SlabSpec) -> Mesh {
     for (k, &zk) in z.iter().enumerate() {
         for j in 0..=ny {
             for i in 0..=nx {
-                nodes.push(DVec3::new(lx * i as f64 / nx as f64, ly * j as f64 / ny as f64, zk));
+                nodes.push(DVec3::new(
+                    lx * i as f64 / nx as f64,
+                    ly * j as f64 / ny as f64,
+                    zk,
+                ));
                 let mut t = 0;
                 if k == 0 {
                     t |= tags::INNER;
@@ -68,7 +72,11 @@ pub fn slab(spec: &SlabSpec) -> Mesh {
                     id(i + 1, j + 1, k + 1),
                     id(i, j + 1, k + 1),
                 ]);
-                regions.push(if k >= spec.substrate_layers { Region::Cortex } else { Region::Subcortex });
+                regions.push(if k >= spec.substrate_layers {
+                    Region::Cortex
+                } else {
+                    Region::Subcortex
+                });
             }
         }
     }

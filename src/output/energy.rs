@@ -22,7 +22,14 @@ pub fn csv(records: &[StepRecord]) -> String {
         let _ = writeln!(
             s,
             "{},{:.12e},{:.12e},{:.15e},{},{},{:.12e},{:.4}",
-            r.step, r.t, r.dt, r.energy, r.newton_iterations, r.krylov_iterations, r.max_f, r.wall_seconds
+            r.step,
+            r.t,
+            r.dt,
+            r.energy,
+            r.newton_iterations,
+            r.krylov_iterations,
+            r.max_f,
+            r.wall_seconds
         );
     }
     s

@@ -26,7 +26,9 @@ impl Snapshot<'_> {
     }
 
     pub fn max_displacement(&self) -> f64 {
-        (0..self.problem.mesh.n_nodes()).map(|n| self.nodal_displacement(n).length()).fold(0.0, f64::max)
+        (0..self.problem.mesh.n_nodes())
+            .map(|n| self.nodal_displacement(n).length())
+            .fold(0.0, f64::max)
     }
 
     /// det Fe averaged over each element's quadrature points (NaN-free: an inverted point
@@ -59,29 +61,55 @@ impl Snapshot<'_> {
     pub fn vtu(&self, fields: &[String]) -> Vec<u8> {
         let p = self.problem;
         let mean = |per_qp: &[f64], map: fn(f64) -> f64| -> Vec<f64> {
-            per_qp.chunks(QPS).map(|c| c.iter().map(|&v| map(v)).sum::<f64>() / QPS as f64).collect()
+            per_qp
+                .chunks(QPS)
+                .map(|c| c.iter().map(|&v| map(v)).sum::<f64>() / QPS as f64)
+                .collect()
         };
         let f = mean(self.f, |v| v);
         let jg = mean(self.g, |g| g * g);
-        let det_fe = if fields.iter().any(|s| s == "det_Fe") { self.element_det_fe() } else { Vec::new() };
+        let det_fe = if fields.iter().any(|s| s == "det_Fe") {
+            self.element_det_fe()
+        } else {
+            Vec::new()
+        };
         let region: Vec<u8> = p.mesh.regions.iter().map(|r| *r as u8).collect();
         let has = |name: &str| fields.iter().any(|s| s == name);
         let mut point_data = Vec::new();
         if has("u") {
-            point_data.push(DataArray::F64 { name: "u", components: 3, values: self.u_full });
+            point_data.push(DataArray::F64 {
+                name: "u",
+                components: 3,
+                values: self.u_full,
+            });
         }
         let mut cell_data = Vec::new();
         if has("f") {
-            cell_data.push(DataArray::F64 { name: "f", components: 1, values: &f });
+            cell_data.push(DataArray::F64 {
+                name: "f",
+                components: 1,
+                values: &f,
+            });
         }
         if has("Jg") {
-            cell_data.push(DataArray::F64 { name: "Jg", components: 1, values: &jg });
+            cell_data.push(DataArray::F64 {
+                name: "Jg",
+                components: 1,
+                values: &jg,
+            });
         }
         if has("det_Fe") {
-            cell_data.push(DataArray::F64 { name: "det_Fe", components: 1, values: &det_fe });
+            cell_data.push(DataArray::F64 {
+                name: "det_Fe",
+                components: 1,
+                values: &det_fe,
+            });
         }
         if has("region") {
-            cell_data.push(DataArray::U8 { name: "region", values: &region });
+            cell_data.push(DataArray::U8 {
+                name: "region",
+                values: &region,
+            });
         }
         vtu::unstructured_grid(&p.mesh.nodes, &p.mesh.elements, &point_data, &cell_data)
     }

@@ -26,8 +26,14 @@ pub fn energy_png(path: &Path, case: &str, records: &[StepRecord]) -> Result<(),
         let t_max = records.iter().map(|r| r.t).fold(0.0, f64::max).max(1e-300);
         let (e_min, e_max) = records
             .iter()
-            .fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), r| (lo.min(r.energy), hi.max(r.energy)));
-        let (e_min, e_max) = if records.is_empty() { (0.0, 1.0) } else { (e_min.min(0.0), e_max.max(e_min + 1e-300)) };
+            .fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), r| {
+                (lo.min(r.energy), hi.max(r.energy))
+            });
+        let (e_min, e_max) = if records.is_empty() {
+            (0.0, 1.0)
+        } else {
+            (e_min.min(0.0), e_max.max(e_min + 1e-300))
+        };
         let mut chart = ChartBuilder::on(&root)
             .caption(format!("{case}: elastic energy"), ("sans-serif", 24))
             .margin(15)
@@ -42,9 +48,15 @@ pub fn energy_png(path: &Path, case: &str, records: &[StepRecord]) -> Result<(),
             .y_label_formatter(&|v| format!("{v:.3e}"))
             .draw()
             .map_err(|e| e.to_string())?;
-        let points: Vec<(f64, f64)> = std::iter::once((0.0, 0.0)).chain(records.iter().map(|r| (r.t, r.energy))).collect();
-        chart.draw_series(LineSeries::new(points.clone(), BLUE.stroke_width(2))).map_err(|e| e.to_string())?;
-        chart.draw_series(points.iter().map(|&p| Circle::new(p, 3, BLUE.filled()))).map_err(|e| e.to_string())?;
+        let points: Vec<(f64, f64)> = std::iter::once((0.0, 0.0))
+            .chain(records.iter().map(|r| (r.t, r.energy)))
+            .collect();
+        chart
+            .draw_series(LineSeries::new(points.clone(), BLUE.stroke_width(2)))
+            .map_err(|e| e.to_string())?;
+        chart
+            .draw_series(points.iter().map(|&p| Circle::new(p, 3, BLUE.filled())))
+            .map_err(|e| e.to_string())?;
         root.present().map_err(|e| e.to_string())?;
     }
     std::fs::rename(&tmp, path).map_err(|e| e.to_string())

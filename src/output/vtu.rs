@@ -6,17 +6,28 @@ use std::fmt::Write as _;
 
 /// One named array of point or cell data.
 pub enum DataArray<'a> {
-    F64 { name: &'a str, components: usize, values: &'a [f64] },
-    U8 { name: &'a str, values: &'a [u8] },
+    F64 {
+        name: &'a str,
+        components: usize,
+        values: &'a [f64],
+    },
+    U8 {
+        name: &'a str,
+        values: &'a [u8],
+    },
 }
 
 impl DataArray<'_> {
     fn header(&self, offset: usize) -> String {
         let (ty, name, comps) = match self {
-            DataArray::F64 { name, components, .. } => ("Float64", *name, *components),
+            DataArray::F64 {
+                name, components, ..
+            } => ("Float64", *name, *components),
             DataArray::U8 { name, .. } => ("UInt8", *name, 1),
         };
-        format!(r#"<DataArray type="{ty}" Name="{name}" NumberOfComponents="{comps}" format="appended" offset="{offset}"/>"#)
+        format!(
+            r#"<DataArray type="{ty}" Name="{name}" NumberOfComponents="{comps}" format="appended" offset="{offset}"/>"#
+        )
     }
 
     fn bytes(&self) -> Vec<u8> {
@@ -37,8 +48,14 @@ pub fn unstructured_grid(
     cell_data: &[DataArray],
 ) -> Vec<u8> {
     let coords: Vec<f64> = points.iter().flat_map(|p| p.to_array()).collect();
-    let connectivity: Vec<u8> = cells.iter().flatten().flat_map(|&n| (n as i64).to_le_bytes()).collect();
-    let offsets: Vec<u8> = (1..=cells.len()).flat_map(|c| (8 * c as i64).to_le_bytes()).collect();
+    let connectivity: Vec<u8> = cells
+        .iter()
+        .flatten()
+        .flat_map(|&n| (n as i64).to_le_bytes())
+        .collect();
+    let offsets: Vec<u8> = (1..=cells.len())
+        .flat_map(|c| (8 * c as i64).to_le_bytes())
+        .collect();
     let types = vec![VTK_HEXAHEDRON; cells.len()];
 
     let mut blocks: Vec<Vec<u8>> = Vec::new();
@@ -68,18 +85,30 @@ pub fn unstructured_grid(
         let _ = writeln!(xml, "{}", a.header(at));
     }
     xml.push_str("</CellData>\n<Points>\n");
-    let at = push(coords.iter().flat_map(|v| v.to_le_bytes()).collect(), &mut blocks);
+    let at = push(
+        coords.iter().flat_map(|v| v.to_le_bytes()).collect(),
+        &mut blocks,
+    );
     let _ = writeln!(
         xml,
         r#"<DataArray type="Float64" Name="Points" NumberOfComponents="3" format="appended" offset="{at}"/>"#
     );
     xml.push_str("</Points>\n<Cells>\n");
     let at = push(connectivity, &mut blocks);
-    let _ = writeln!(xml, r#"<DataArray type="Int64" Name="connectivity" format="appended" offset="{at}"/>"#);
+    let _ = writeln!(
+        xml,
+        r#"<DataArray type="Int64" Name="connectivity" format="appended" offset="{at}"/>"#
+    );
     let at = push(offsets, &mut blocks);
-    let _ = writeln!(xml, r#"<DataArray type="Int64" Name="offsets" format="appended" offset="{at}"/>"#);
+    let _ = writeln!(
+        xml,
+        r#"<DataArray type="Int64" Name="offsets" format="appended" offset="{at}"/>"#
+    );
     let at = push(types, &mut blocks);
-    let _ = writeln!(xml, r#"<DataArray type="UInt8" Name="types" format="appended" offset="{at}"/>"#);
+    let _ = writeln!(
+        xml,
+        r#"<DataArray type="UInt8" Name="types" format="appended" offset="{at}"/>"#
+    );
     xml.push_str("</Cells>\n</Piece>\n</UnstructuredGrid>\n<AppendedData encoding=\"raw\">\n_");
     let mut out = xml.into_bytes();
     for b in blocks {

@@ -28,7 +28,7 @@ pub fn elastic_state(h: &DMat3, growth: &TangentialGrowth) -> Result<ElasticStat
     let fg_inv = growth.inverse();
     let j_minus_1 = det_one_plus_minus_one(h);
     let je_minus_1 = (j_minus_1 - growth.jacobian_minus_1()) / growth.jacobian();
-    if !(je_minus_1 > -1.0) {
+    if je_minus_1.is_nan() || je_minus_1 <= -1.0 {
         return Err(Inverted {
             je: 1.0 + je_minus_1,
         });

@@ -44,6 +44,8 @@ pub struct DirectSolver {
     par: Par,
     symbolic_cholesky: Option<SymbolicCholesky<u32>>,
     symbolic_lu: Option<SymbolicLu<u32>>,
+    /// Fill-reducing order for the symmetric factorisation: entry k is the k-th pivot.
+    ordering: Option<(Vec<u32>, Vec<u32>)>,
     numeric: Numeric,
     /// Number of numeric factorisations so far.
     pub factorizations: usize,
@@ -54,12 +56,22 @@ fn symbolic_ref(p: &Pattern) -> SymbolicSparseColMatRef<'_, u32> {
 }
 
 impl DirectSolver {
-    pub fn new(symmetry: Symmetry) -> Self {
+    /// `ordering` (the k-th pivot's index, for each k) replaces minimum degree in the symmetric
+    /// factorisation; LU orders its columns itself (COLAMD).
+    pub fn new(symmetry: Symmetry, ordering: Option<Vec<u32>>) -> Self {
+        let ordering = ordering.map(|fwd| {
+            let mut inv = vec![0u32; fwd.len()];
+            for (k, &i) in fwd.iter().enumerate() {
+                inv[i as usize] = k as u32;
+            }
+            (fwd, inv)
+        });
         DirectSolver {
             symmetry,
             par: Par::rayon(rayon::current_num_threads()),
             symbolic_cholesky: None,
             symbolic_lu: None,
+            ordering,
             numeric: Numeric::None,
             factorizations: 0,
         }
@@ -78,8 +90,20 @@ impl DirectSolver {
         match self.symmetry {
             Symmetry::Symmetric => {
                 if self.symbolic_cholesky.is_none() {
-                    let s = cholesky::factorize_symbolic_cholesky(sym, Side::Lower, SymmetricOrdering::Amd, Default::default())
-                        .map_err(|e| FactorError(format!("{e:?}")))?;
+                    let ordering = match &self.ordering {
+                        // Safety: `new` built inv as the inverse of fwd.
+                        Some((fwd, inv)) => SymmetricOrdering::Custom(unsafe {
+                            PermRef::new_unchecked(fwd, inv, n)
+                        }),
+                        None => SymmetricOrdering::Amd,
+                    };
+                    let s = cholesky::factorize_symbolic_cholesky(
+                        sym,
+                        Side::Lower,
+                        ordering,
+                        Default::default(),
+                    )
+                    .map_err(|e| FactorError(format!("{e:?}")))?;
                     self.symbolic_cholesky = Some(s);
                 }
                 let symbolic = self.symbolic_cholesky.as_ref().unwrap();
@@ -87,10 +111,12 @@ impl DirectSolver {
                 let mut subdiag = vec![0.0; n];
                 let mut perm_fwd = vec![0u32; n];
                 let mut perm_inv = vec![0u32; n];
-                let mut mem = MemBuffer::try_new(
-                    symbolic.factorize_numeric_intranode_lblt_scratch::<f64>(self.par, Default::default()),
-                )
-                .map_err(|e| FactorError(format!("out of memory: {e:?}")))?;
+                let mut mem =
+                    MemBuffer::try_new(symbolic.factorize_numeric_intranode_lblt_scratch::<f64>(
+                        self.par,
+                        Default::default(),
+                    ))
+                    .map_err(|e| FactorError(format!("out of memory: {e:?}")))?;
                 symbolic.factorize_numeric_intranode_lblt(
                     &mut l_values,
                     &mut subdiag,
@@ -102,11 +128,17 @@ impl DirectSolver {
                     MemStack::new(&mut mem),
                     Default::default(),
                 );
-                self.numeric = Numeric::Lblt { l_values, subdiag, perm_fwd, perm_inv };
+                self.numeric = Numeric::Lblt {
+                    l_values,
+                    subdiag,
+                    perm_fwd,
+                    perm_inv,
+                };
             }
             Symmetry::General => {
                 if self.symbolic_lu.is_none() {
-                    self.symbolic_lu = Some(SymbolicLu::try_new(sym).map_err(|e| FactorError(format!("{e:?}")))?);
+                    self.symbolic_lu =
+                        Some(SymbolicLu::try_new(sym).map_err(|e| FactorError(format!("{e:?}")))?);
                 }
                 let lu = Lu::try_new_with_symbolic(self.symbolic_lu.clone().unwrap(), mat)
                     .map_err(|e| FactorError(format!("{e:?}")))?;
@@ -123,7 +155,12 @@ impl DirectSolver {
         let rhs_mat = MatMut::from_column_major_slice_mut(rhs, n, 1);
         match &self.numeric {
             Numeric::None => panic!("solve before factor"),
-            Numeric::Lblt { l_values, subdiag, perm_fwd, perm_inv } => {
+            Numeric::Lblt {
+                l_values,
+                subdiag,
+                perm_fwd,
+                perm_inv,
+            } => {
                 let symbolic = self.symbolic_cholesky.as_ref().unwrap();
                 // Safety: perm_fwd and perm_inv were written by the factorisation as inverses.
                 let perm = unsafe { PermRef::new_unchecked(perm_fwd, perm_inv, n) };

@@ -33,7 +33,11 @@ pub fn gmres(
     let b_norm = norm(b);
     if b_norm == 0.0 {
         x.fill(0.0);
-        return KrylovOutcome { iterations: 0, converged: true, relative_residual: 0.0 };
+        return KrylovOutcome {
+            iterations: 0,
+            converged: true,
+            relative_residual: 0.0,
+        };
     }
     let mut iterations = 0;
     let mut w = vec![0.0; n];
@@ -45,7 +49,11 @@ pub fn gmres(
         let beta = norm(&r);
         let mut rel = beta / b_norm;
         if rel <= rtol || iterations >= max_iter {
-            return KrylovOutcome { iterations, converged: rel <= rtol, relative_residual: rel };
+            return KrylovOutcome {
+                iterations,
+                converged: rel <= rtol,
+                relative_residual: rel,
+            };
         }
         let m = restart.min(max_iter - iterations);
         let mut v: Vec<Vec<f64>> = vec![r.iter().map(|ri| ri / beta).collect()];
@@ -74,7 +82,11 @@ pub fn gmres(
                 h[i][k] = t;
             }
             let denom = h[k][k].hypot(h[k + 1][k]);
-            (cs[k], sn[k]) = if denom == 0.0 { (1.0, 0.0) } else { (h[k][k] / denom, h[k + 1][k] / denom) };
+            (cs[k], sn[k]) = if denom == 0.0 {
+                (1.0, 0.0)
+            } else {
+                (h[k][k] / denom, h[k + 1][k] / denom)
+            };
             h[k][k] = denom;
             h[k + 1][k] = 0.0;
             g[k + 1] = -sn[k] * g[k];

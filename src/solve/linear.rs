@@ -5,7 +5,9 @@
 
 use super::direct::{DirectSolver, FactorError, Symmetry};
 use super::krylov::gmres;
-use crate::backend::SparseMatrix;
+use super::newton::symmetry_of;
+use crate::backend::{MechanicsProblem, SparseMatrix};
+use crate::fem::ordering::nested_dissection;
 
 /// GMRES iterations beyond which the next solve refactors first.
 const REFRESH_ABOVE: usize = 25;
@@ -24,8 +26,16 @@ pub struct ReusedFactorization {
 }
 
 impl ReusedFactorization {
-    pub fn new(symmetry: Symmetry) -> Self {
-        ReusedFactorization { direct: DirectSolver::new(symmetry), refresh: true }
+    /// For the tangents of a problem: LBLᵀ in nested-dissection order for the symmetric
+    /// `consistent` form, LU for `paper`.
+    pub fn new(problem: &MechanicsProblem) -> Self {
+        let symmetry = symmetry_of(problem.form);
+        let ordering = (symmetry == Symmetry::Symmetric)
+            .then(|| nested_dissection(&problem.mesh, &problem.dofs));
+        ReusedFactorization {
+            direct: DirectSolver::new(symmetry, ordering),
+            refresh: true,
+        }
     }
 
     pub fn factorizations(&self) -> usize {
@@ -38,7 +48,13 @@ impl ReusedFactorization {
     }
 
     /// x = A⁻¹ b to relative residual `rtol`.
-    pub fn solve(&mut self, a: &SparseMatrix, b: &[f64], x: &mut [f64], rtol: f64) -> Result<LinearOutcome, FactorError> {
+    pub fn solve(
+        &mut self,
+        a: &SparseMatrix,
+        b: &[f64],
+        x: &mut [f64],
+        rtol: f64,
+    ) -> Result<LinearOutcome, FactorError> {
         let mut refactored = false;
         if self.refresh || !self.direct.is_factored() {
             self.direct.factor(a)?;
@@ -48,10 +64,21 @@ impl ReusedFactorization {
             x.fill(0.0);
             let direct = &self.direct;
             let max_iter = if refactored { 4 * MAX_STALE } else { MAX_STALE };
-            let outcome = gmres(|v, y| a.mul_vec(v, y), |z| direct.solve_in_place(z), b, x, rtol, max_iter, MAX_STALE);
+            let outcome = gmres(
+                |v, y| a.mul_vec(v, y),
+                |z| direct.solve_in_place(z),
+                b,
+                x,
+                rtol,
+                max_iter,
+                MAX_STALE,
+            );
             if outcome.converged && x.iter().all(|v| v.is_finite()) {
                 self.refresh = outcome.iterations > REFRESH_ABOVE;
-                return Ok(LinearOutcome { iterations: outcome.iterations, refactored });
+                return Ok(LinearOutcome {
+                    iterations: outcome.iterations,
+                    refactored,
+                });
             }
             if refactored {
                 return Err(FactorError(format!(

@@ -26,8 +26,13 @@ pub struct NewtonStats {
 
 #[derive(Clone, Debug, PartialEq)]
 pub enum NewtonFailure {
-    NotConverged { iterations: usize, residual_norm: f64 },
-    LineSearch { iteration: usize },
+    NotConverged {
+        iterations: usize,
+        residual_norm: f64,
+    },
+    LineSearch {
+        iteration: usize,
+    },
     Inverted(StateError),
     Linear(String),
 }
@@ -35,10 +40,18 @@ pub enum NewtonFailure {
 impl fmt::Display for NewtonFailure {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
         match self {
-            NewtonFailure::NotConverged { iterations, residual_norm } => {
-                write!(f, "Newton did not converge in {iterations} iterations (|r| = {residual_norm:.3e})")
+            NewtonFailure::NotConverged {
+                iterations,
+                residual_norm,
+            } => {
+                write!(
+                    f,
+                    "Newton did not converge in {iterations} iterations (|r| = {residual_norm:.3e})"
+                )
             }
-            NewtonFailure::LineSearch { iteration } => write!(f, "line search failed at Newton iteration {iteration}"),
+            NewtonFailure::LineSearch { iteration } => {
+                write!(f, "line search failed at Newton iteration {iteration}")
+            }
             NewtonFailure::Inverted(e) => write!(f, "{e}"),
             NewtonFailure::Linear(m) => write!(f, "{m}"),
         }
@@ -68,10 +81,20 @@ pub fn solve(
     let variational = backend.problem().form == StressForm::Consistent;
     let factorizations_before = linear.factorizations();
     let mut r = vec![0.0; n];
-    backend.residual(u, &mut r).map_err(NewtonFailure::Inverted)?;
-    let mut energy = if variational { backend.energy(u).map_err(NewtonFailure::Inverted)? } else { 0.0 };
+    backend
+        .residual(u, &mut r)
+        .map_err(NewtonFailure::Inverted)?;
+    let mut energy = if variational {
+        backend.energy(u).map_err(NewtonFailure::Inverted)?
+    } else {
+        0.0
+    };
     let mut r_norm = norm(&r);
-    let mut stats = NewtonStats { initial_residual_norm: r_norm, residual_norm: r_norm, ..Default::default() };
+    let mut stats = NewtonStats {
+        initial_residual_norm: r_norm,
+        residual_norm: r_norm,
+        ..Default::default()
+    };
     let target = settings.atol.max(settings.rtol * r_norm);
     let mut delta = vec![0.0; n];
     let mut trial = vec![0.0; n];
@@ -80,7 +103,10 @@ pub fn solve(
     let mut eta: f64 = 1e-2;
     while r_norm > target {
         if stats.iterations == settings.max_iterations {
-            return Err(NewtonFailure::NotConverged { iterations: stats.iterations, residual_norm: r_norm });
+            return Err(NewtonFailure::NotConverged {
+                iterations: stats.iterations,
+                residual_norm: r_norm,
+            });
         }
         // Eisenstat–Walker forcing (choice 2, γ = 0.9, α = 2), safeguarded so that the last
         // step still reaches the tolerance.
@@ -90,10 +116,17 @@ pub fn solve(
         let rtol = eta.max(0.25 * target / r_norm).min(1e-2);
         let k = match backend.assemble_tangent(u) {
             Some(k) => k.map_err(NewtonFailure::Inverted)?,
-            None => return Err(NewtonFailure::Linear("this backend assembles no tangent; solver.linear = \"krylov\" is needed".into())),
+            None => {
+                return Err(NewtonFailure::Linear(
+                    "this backend assembles no tangent; solver.linear = \"krylov\" is needed"
+                        .into(),
+                ));
+            }
         };
         let minus_r: Vec<f64> = r.iter().map(|v| -v).collect();
-        let outcome = linear.solve(k, &minus_r, &mut delta, rtol).map_err(|e| NewtonFailure::Linear(e.to_string()))?;
+        let outcome = linear
+            .solve(k, &minus_r, &mut delta, rtol)
+            .map_err(|e| NewtonFailure::Linear(e.to_string()))?;
         stats.krylov_iterations += outcome.iterations;
 
         // Backtracking: α = 1, ½, ¼, …
@@ -144,7 +177,9 @@ pub fn solve(
         stats.iterations += 1;
         if !accepted {
             linear.invalidate();
-            return Err(NewtonFailure::LineSearch { iteration: stats.iterations });
+            return Err(NewtonFailure::LineSearch {
+                iteration: stats.iterations,
+            });
         }
     }
     stats.residual_norm = r_norm;

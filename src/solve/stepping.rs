@@ -19,7 +19,11 @@ impl StepControl {
     pub fn next_dt(&self, t: f64, t_end: f64) -> f64 {
         let remaining = t_end - t;
         // A sliver below 1e-9 Δt left at the end joins this step.
-        if remaining <= self.dt * (1.0 + 1e-9) { remaining } else { self.dt }
+        if remaining <= self.dt * (1.0 + 1e-9) {
+            remaining
+        } else {
+            self.dt
+        }
     }
 
     /// After an accepted step that took `newton_iterations`.

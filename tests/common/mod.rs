@@ -9,9 +9,17 @@ use sulcus::physics::material::NeoHookean;
 use sulcus::physics::mechanics::StressForm;
 
 /// The paper's material (Table 1).
-pub const PAPER_MATERIAL: NeoHookean = NeoHookean { lambda: 8.2e4, mu: 1.67e3 };
+pub const PAPER_MATERIAL: NeoHookean = NeoHookean {
+    lambda: 8.2e4,
+    mu: 1.67e3,
+};
 
-pub fn small_shell(n: usize, cortex_layers: usize, subcortex_layers: usize, axes: [f64; 3]) -> ShellSpec {
+pub fn small_shell(
+    n: usize,
+    cortex_layers: usize,
+    subcortex_layers: usize,
+    axes: [f64; 3],
+) -> ShellSpec {
     ShellSpec {
         outer_radius: 20.0,
         inner_radius: 10.0,
@@ -25,7 +33,8 @@ pub fn small_shell(n: usize, cortex_layers: usize, subcortex_layers: usize, axes
 }
 
 pub fn shell_problem(spec: &ShellSpec, form: StressForm) -> MechanicsProblem {
-    MechanicsProblem::with_standard_constraints(hemi_ellipsoid_shell(spec), PAPER_MATERIAL, form).unwrap()
+    MechanicsProblem::with_standard_constraints(hemi_ellipsoid_shell(spec), PAPER_MATERIAL, form)
+        .unwrap()
 }
 
 /// A deterministic pseudo-random sequence in [−1, 1) (SplitMix64).

@@ -7,7 +7,9 @@ use crate::fem::geometry::QuadraturePoint;
 use crate::fem::hex::NODES;
 use crate::physics::growth::TangentialGrowth;
 use crate::physics::material::{ElasticState, NeoHookean};
-use crate::physics::mechanics::{StressForm, elastic_state, energy_density, first_piola, first_piola_increment};
+use crate::physics::mechanics::{
+    StressForm, elastic_state, energy_density, first_piola, first_piola_increment,
+};
 use crate::physics::tensor::outer;
 use glam::{DMat3, DVec3};
 
@@ -31,12 +33,18 @@ pub fn displacement_gradient(u: &[DVec3; NODES], grad_n: &[DVec3; NODES]) -> DMa
     (0..NODES).fold(DMat3::ZERO, |h, a| h + outer(u[a], grad_n[a]))
 }
 
-fn state<'a>(el: &'a ElementData, q: usize) -> Result<(ElasticState, &'a TangentialGrowth), StateError> {
+fn state<'a>(
+    el: &'a ElementData,
+    q: usize,
+) -> Result<(ElasticState, &'a TangentialGrowth), StateError> {
     let h = displacement_gradient(&el.u, &el.points[q].grad_n);
     let growth = &el.growth[q];
     elastic_state(&h, growth)
         .map(|s| (s, growth))
-        .map_err(|inv| StateError::Inverted { element: el.index, je: inv.je })
+        .map_err(|inv| StateError::Inverted {
+            element: el.index,
+            je: inv.je,
+        })
 }
 
 pub fn element_residual(c: Constitutive, el: &ElementData) -> Result<[DVec3; NODES], StateError> {
@@ -44,8 +52,8 @@ pub fn element_residual(c: Constitutive, el: &ElementData) -> Result<[DVec3; NOD
     for (q, qp) in el.points.iter().enumerate() {
         let (s, growth) = state(el, q)?;
         let p = first_piola(c.form, c.material, &s, growth) * qp.dv;
-        for a in 0..NODES {
-            r[a] += p * qp.grad_n[a];
+        for (ra, ga) in r.iter_mut().zip(&qp.grad_n) {
+            *ra += p * *ga;
         }
     }
     Ok(r)
@@ -71,15 +79,18 @@ pub fn element_tangent_product(
         let (s, growth) = state(el, q)?;
         let df = displacement_gradient(v, &qp.grad_n);
         let dp = first_piola_increment(c.form, c.material, &s, growth, &df) * qp.dv;
-        for a in 0..NODES {
-            y[a] += dp * qp.grad_n[a];
+        for (ya, ga) in y.iter_mut().zip(&qp.grad_n) {
+            *ya += dp * *ga;
         }
     }
     Ok(y)
 }
 
 /// The 24 × 24 element tangent, row-major in (3a + i, 3b + j): ∂rₐᵢ/∂uᵦⱼ.
-pub fn element_tangent(c: Constitutive, el: &ElementData) -> Result<Box<[[f64; 24]; 24]>, StateError> {
+pub fn element_tangent(
+    c: Constitutive,
+    el: &ElementData,
+) -> Result<Box<[[f64; 24]; 24]>, StateError> {
     let mut k = Box::new([[0.0; 24]; 24]);
     for (q, qp) in el.points.iter().enumerate() {
         let (s, growth) = state(el, q)?;

@@ -36,7 +36,10 @@ unsafe impl Sync for DisjointWrites {}
 
 impl DisjointWrites {
     fn new(v: &mut [f64]) -> Self {
-        DisjointWrites { ptr: v.as_mut_ptr(), len: v.len() }
+        DisjointWrites {
+            ptr: v.as_mut_ptr(),
+            len: v.len(),
+        }
     }
 
     /// Safety: no other thread touches entry i while this runs (guaranteed by the colouring).
@@ -48,17 +51,34 @@ impl DisjointWrites {
 
 impl CpuBackend {
     pub fn new(problem: MechanicsProblem) -> Self {
-        let growth = (0..problem.n_qps()).map(|q| problem.growth_at(q, 1.0)).collect();
+        let growth = (0..problem.n_qps())
+            .map(|q| problem.growth_at(q, 1.0))
+            .collect();
         let n = problem.dofs.n_dofs();
         let tangent = SparseMatrix::zeros(problem.pattern.clone());
-        CpuBackend { problem, growth, u_full: vec![0.0; n], work: vec![0.0; n], v_full: vec![0.0; n], tangent }
+        CpuBackend {
+            problem,
+            growth,
+            u_full: vec![0.0; n],
+            work: vec![0.0; n],
+            v_full: vec![0.0; n],
+            tangent,
+        }
     }
 
     fn constitutive(&self) -> Constitutive<'_> {
-        Constitutive { form: self.problem.form, material: &self.problem.material }
+        Constitutive {
+            form: self.problem.form,
+            material: &self.problem.material,
+        }
     }
 
-    fn element<'a>(problem: &'a MechanicsProblem, growth: &'a [TangentialGrowth], u_full: &[f64], e: usize) -> ElementData<'a> {
+    fn element<'a>(
+        problem: &'a MechanicsProblem,
+        growth: &'a [TangentialGrowth],
+        u_full: &[f64],
+        e: usize,
+    ) -> ElementData<'a> {
         ElementData {
             index: e,
             points: problem.geometry.element(e),
@@ -79,9 +99,9 @@ impl CpuBackend {
             colour.par_iter().try_for_each(|&e| {
                 let y = kernel(e as usize)?;
                 for (a, &node) in elements[e as usize].iter().enumerate() {
-                    for i in 0..DIM {
+                    for (i, &yi) in y[a].to_array().iter().enumerate() {
                         // Safety: elements of one colour share no node.
-                        unsafe { target.add(DIM * node as usize + i, y[a][i]) };
+                        unsafe { target.add(DIM * node as usize + i, yi) };
                     }
                 }
                 Ok(())
@@ -104,7 +124,10 @@ impl Backend for CpuBackend {
     }
 
     fn adapter(&self) -> String {
-        format!("CPU, {} threads (rayon), faer sparse factorisations", rayon::current_num_threads())
+        format!(
+            "CPU, {} threads (rayon), faer sparse factorisations",
+            rayon::current_num_threads()
+        )
     }
 
     fn problem(&self) -> &MechanicsProblem {
@@ -123,7 +146,10 @@ impl Backend for CpuBackend {
         let mut out = std::mem::take(&mut self.work);
         let c = self.constitutive();
         let result = self.scatter_nodal(&mut out, |e| {
-            kernels::element_residual(c, &Self::element(&self.problem, &self.growth, &self.u_full, e))
+            kernels::element_residual(
+                c,
+                &Self::element(&self.problem, &self.growth, &self.u_full, e),
+            )
         });
         self.problem.dofs.restrict(&out, r);
         self.work = out;
@@ -135,7 +161,12 @@ impl Backend for CpuBackend {
         let c = self.constitutive();
         let per_element: Result<Vec<f64>, StateError> = (0..self.problem.mesh.n_elements())
             .into_par_iter()
-            .map(|e| kernels::element_energy(c, &Self::element(&self.problem, &self.growth, &self.u_full, e)))
+            .map(|e| {
+                kernels::element_energy(
+                    c,
+                    &Self::element(&self.problem, &self.growth, &self.u_full, e),
+                )
+            })
             .collect();
         // Summed in element order, so the result does not depend on the thread count.
         Ok(per_element?.iter().sum())
@@ -165,8 +196,17 @@ impl Backend for CpuBackend {
         let mut out = std::mem::take(&mut self.work);
         let c = self.constitutive();
         let result = self.scatter_nodal(&mut out, |e| {
-            let k = kernels::element_tangent(c, &Self::element(&self.problem, &self.growth, &self.u_full, e))?;
-            Ok(std::array::from_fn(|a| DVec3::new(k[3 * a][3 * a], k[3 * a + 1][3 * a + 1], k[3 * a + 2][3 * a + 2])))
+            let k = kernels::element_tangent(
+                c,
+                &Self::element(&self.problem, &self.growth, &self.u_full, e),
+            )?;
+            Ok(std::array::from_fn(|a| {
+                DVec3::new(
+                    k[3 * a][3 * a],
+                    k[3 * a + 1][3 * a + 1],
+                    k[3 * a + 2][3 * a + 2],
+                )
+            }))
         });
         self.problem.dofs.restrict(&out, d);
         self.work = out;
@@ -177,7 +217,10 @@ impl Backend for CpuBackend {
         self.problem.dofs.expand(u, &mut self.u_full);
         self.tangent.values.fill(0.0);
         let problem = &self.problem;
-        let c = Constitutive { form: problem.form, material: &problem.material };
+        let c = Constitutive {
+            form: problem.form,
+            material: &problem.material,
+        };
         let (growth, u_full) = (&self.growth, &self.u_full);
         let target = DisjointWrites::new(&mut self.tangent.values);
         let result = problem.colours.iter().try_for_each(|colour| {
@@ -185,8 +228,9 @@ impl Backend for CpuBackend {
                 let e = e as usize;
                 let k = kernels::element_tangent(c, &Self::element(problem, growth, u_full, e))?;
                 let nodes = &problem.mesh.elements[e];
-                let free: [Option<usize>; 24] =
-                    std::array::from_fn(|l| problem.dofs.free(DIM * nodes[l / DIM] as usize + l % DIM));
+                let free: [Option<usize>; 24] = std::array::from_fn(|l| {
+                    problem.dofs.free(DIM * nodes[l / DIM] as usize + l % DIM)
+                });
                 for (lb, col) in free.iter().enumerate() {
                     let Some(col) = *col else { continue };
                     for (la, row) in free.iter().enumerate() {

@@ -1,0 +1,102 @@
+//! CPU throughput of the growth mechanics on hemisphere-growth at its default mesh (n = 32, about
+//! 100k dofs): residual and tangent assembly (elements per second), and one Newton step
+//! (assembly + factorisation + solve). `cargo bench --bench cpu_mechanics`.
+
+use std::sync::{LazyLock, Mutex};
+use sulcus::backend::Backend;
+use sulcus::backend::cpu::CpuBackend;
+use sulcus::case::Case;
+use sulcus::fem::ordering::nested_dissection;
+use sulcus::physics::growth::growth_stretch;
+use sulcus::solve::direct::DirectSolver;
+use sulcus::solve::newton::symmetry_of;
+
+struct Setup {
+    backend: CpuBackend,
+    u: Vec<f64>,
+    n_elements: usize,
+}
+
+static SETUP: LazyLock<Mutex<Setup>> = LazyLock::new(|| {
+    let path = concat!(env!("CARGO_MANIFEST_DIR"), "/cases/hemisphere-growth.toml");
+    let case = Case::load(path.as_ref(), &[]).unwrap();
+    let problem = sulcus::run::build_problem(&case).unwrap();
+    let g = problem.uniform_cortex_stretch(growth_stretch(
+        case.growth.law,
+        case.growth.prescribed_f.unwrap(),
+    ));
+    let n_elements = problem.mesh.n_elements();
+    eprintln!(
+        "hemisphere-growth: {} elements, {} free dofs",
+        n_elements,
+        problem.dofs.n_free()
+    );
+    let mut backend = CpuBackend::new(problem);
+    backend.set_growth_stretch(&g);
+    // A strained state: 1 % of the radial solution's size, smooth.
+    let u = (0..backend.problem().dofs.n_free())
+        .map(|i| 1e-3 * ((i as f64) * 0.37).sin())
+        .collect();
+    Mutex::new(Setup {
+        backend,
+        u,
+        n_elements,
+    })
+});
+
+fn main() {
+    divan::main();
+}
+
+#[divan::bench(sample_count = 10)]
+fn residual(bencher: divan::Bencher) {
+    let mut s = SETUP.lock().unwrap();
+    let n = s.u.len();
+    let elements = s.n_elements as u64;
+    let mut r = vec![0.0; n];
+    bencher
+        .counter(divan::counter::ItemsCount::new(elements))
+        .bench_local(|| {
+            let Setup { backend, u, .. } = &mut *s;
+            backend.residual(u, &mut r).unwrap();
+        });
+}
+
+#[divan::bench(sample_count = 5)]
+fn tangent_assembly(bencher: divan::Bencher) {
+    let mut s = SETUP.lock().unwrap();
+    let elements = s.n_elements as u64;
+    bencher
+        .counter(divan::counter::ItemsCount::new(elements))
+        .bench_local(|| {
+            let Setup { backend, u, .. } = &mut *s;
+            backend.assemble_tangent(u).unwrap().unwrap().values[0]
+        });
+}
+
+/// Assembly + numeric factorisation (the symbolic analysis is reused, as in a run) + one solve.
+#[divan::bench(sample_count = 2, sample_size = 1)]
+fn newton_step(bencher: divan::Bencher) {
+    let mut s = SETUP.lock().unwrap();
+    let p = s.backend.problem();
+    let mut direct = DirectSolver::new(
+        symmetry_of(p.form),
+        Some(nested_dissection(&p.mesh, &p.dofs)),
+    );
+    {
+        let Setup { backend, u, .. } = &mut *s;
+        direct
+            .factor(backend.assemble_tangent(u).unwrap().unwrap())
+            .unwrap();
+    }
+    bencher.bench_local(|| {
+        let Setup { backend, u, .. } = &mut *s;
+        let mut r = vec![0.0; u.len()];
+        backend.residual(u, &mut r).unwrap();
+        direct
+            .factor(backend.assemble_tangent(u).unwrap().unwrap())
+            .unwrap();
+        direct.solve_in_place(&mut r);
+        r[0]
+    });
+}

@@ -1,0 +1,93 @@
+//! Malformed case files and command lines: each exits with status 2, prints one message that
+//! names the file and the offending key, and leaves no output folder behind.
+//! Each file in tests/bad_cases/ starts with `# expect: <text the message must contain>`.
+
+use std::path::Path;
+use std::process::Command;
+
+fn sulcus() -> Command {
+    Command::new(env!("CARGO_BIN_EXE_sulcus"))
+}
+
+fn check_rejected(args: &[&str], out: &Path, expect: &[&str]) {
+    let output = sulcus().args(args).arg("--out").arg(out).output().unwrap();
+    let stderr = String::from_utf8_lossy(&output.stderr);
+    assert_eq!(
+        output.status.code(),
+        Some(2),
+        "{args:?}: status {:?}, stderr: {stderr}",
+        output.status
+    );
+    for e in expect {
+        assert!(
+            stderr.contains(e),
+            "{args:?}: message does not name `{e}`: {stderr}"
+        );
+    }
+    assert!(!stderr.contains("panicked"), "{args:?} panicked: {stderr}");
+    assert_eq!(
+        stderr
+            .trim()
+            .lines()
+            .filter(|l| l.starts_with("error"))
+            .count(),
+        1,
+        "{args:?}: one message, got {stderr}"
+    );
+    assert!(!out.exists(), "{args:?}: left an output folder behind");
+}
+
+#[test]
+fn every_bad_case_file_is_rejected_with_a_message_naming_the_file_and_key() {
+    let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/bad_cases");
+    let tmp = tempfile::tempdir().unwrap();
+    let mut files: Vec<_> = std::fs::read_dir(&dir)
+        .unwrap()
+        .map(|e| e.unwrap().path())
+        .collect();
+    files.sort();
+    assert!(
+        files.len() >= 15,
+        "at least 15 kinds of malformed case files"
+    );
+    for file in files {
+        let text = std::fs::read_to_string(&file).unwrap();
+        let expect = text
+            .lines()
+            .next()
+            .and_then(|l| l.strip_prefix("# expect: "))
+            .unwrap_or_else(|| panic!("{} lacks its `# expect:` line", file.display()))
+            .to_string();
+        let out = tmp.path().join(file.file_stem().unwrap());
+        let name = file.file_name().unwrap().to_string_lossy().into_owned();
+        check_rejected(&["run", file.to_str().unwrap()], &out, &[&name, &expect]);
+    }
+}
+
+#[test]
+fn missing_file_bad_override_and_missing_gpu_are_input_errors() {
+    let tmp = tempfile::tempdir().unwrap();
+    let out = tmp.path().join("out");
+    let quick = concat!(env!("CARGO_MANIFEST_DIR"), "/cases/quickstart.toml");
+    check_rejected(
+        &["run", "no/such/case.toml"],
+        &out,
+        &["no/such/case.toml", "cannot read"],
+    );
+    check_rejected(
+        &["run", quick, "--set", "mesh.n"],
+        &out,
+        &["mesh.n", "KEY=VALUE"],
+    );
+    check_rejected(
+        &["run", quick, "--set", "mesh.n=odd"],
+        &out,
+        &["quickstart.toml", "mesh.n"],
+    );
+    check_rejected(&["run", quick, "--set", "mesh.bogus=1"], &out, &["bogus"]);
+    check_rejected(
+        &["run", quick, "--set", "geometry.kind.x=1"],
+        &out,
+        &["geometry.kind"],
+    );
+}
