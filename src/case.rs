@@ -631,3 +631,46 @@ fn apply_override(table: &mut toml::Table, assignment: &str) -> Result<(), Strin
     current.insert(parts[parts.len() - 1].to_string(), value);
     Ok(())
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn defaults_are_filled_and_overrides_reach_nested_keys() {
+        let c = Case::from_toml(
+            "",
+            "x.toml",
+            "x",
+            &["mesh.n=8".into(), "growth.law=linear".into()],
+        )
+        .unwrap();
+        assert_eq!(c.name, "x");
+        assert_eq!(c.mesh.n, 8);
+        assert_eq!(c.growth.law, GrowthLaw::Linear);
+        assert_eq!(c.time.dt, Some(0.1));
+        assert_eq!(c.time.dt_min, Some(0.1 / 1024.0));
+        assert_eq!(c.mesh.cortex_layers, Some(1));
+        let nh = c.neo_hookean();
+        assert_eq!((nh.lambda, nh.mu), (8.2e4, 1.67e3));
+    }
+
+    #[test]
+    fn young_and_poisson_give_lame_parameters() {
+        let c = Case::from_toml("[material]\nE = 1000.0\nnu = 0.25\n", "m.toml", "m", &[]).unwrap();
+        let nh = c.neo_hookean();
+        assert!((nh.poisson_ratio() - 0.25).abs() < 1e-14);
+        assert!((nh.mu - 400.0).abs() < 1e-12);
+    }
+
+    #[test]
+    fn messages_name_the_file_and_the_dotted_key() {
+        let e = Case::from_toml("[time]\nt_end = \"long\"\n", "case.toml", "c", &[]).unwrap_err();
+        assert!(
+            e.0.contains("case.toml") && e.0.contains("time.t_end"),
+            "{e}"
+        );
+        let e = Case::from_toml("", "case.toml", "c", &["solver.max_newton=0".into()]).unwrap_err();
+        assert!(e.0.contains("solver.max_newton"), "{e}");
+    }
+}

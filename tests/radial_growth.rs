@@ -4,20 +4,28 @@
 mod common;
 
 use common::radial::{Form, RadialProblem};
-use common::{PAPER_MATERIAL, shell_problem, small_shell};
-use sulcus::backend::Backend;
+use common::{PAPER_MATERIAL, small_shell};
 use sulcus::backend::cpu::CpuBackend;
+use sulcus::backend::{Backend, MechanicsProblem};
+use sulcus::mesh::shell::hemi_ellipsoid_shell;
 use sulcus::physics::growth::{GrowthLaw, growth_stretch};
+use sulcus::physics::material::NeoHookean;
 use sulcus::physics::mechanics::StressForm;
 use sulcus::solve::linear::ReusedFactorization;
 use sulcus::solve::newton::{self, NewtonSettings};
 
 const F: f64 = 1.1;
 
-fn reference(form: Form) -> f64 {
+/// ν = 1/3: λ = 2μ.
+const COMPRESSIBLE: NeoHookean = NeoHookean {
+    lambda: 2.0 * 1.67e3,
+    mu: 1.67e3,
+};
+
+fn reference(material: NeoHookean, form: Form) -> f64 {
     RadialProblem {
-        lambda: PAPER_MATERIAL.lambda,
-        mu: PAPER_MATERIAL.mu,
+        lambda: material.lambda,
+        mu: material.mu,
         ri: 10.0,
         ro: 20.0,
         rc: 18.0,
@@ -29,8 +37,13 @@ fn reference(form: Form) -> f64 {
 
 /// u₁ at the pole of the 3D solve on the mesh with n cells per face edge, `c` cortical and `s`
 /// subcortical layers.
-fn pole_displacement(form: StressForm, n: usize, c: usize, s: usize) -> f64 {
-    let problem = shell_problem(&small_shell(n, c, s, [1.0, 1.0, 1.0]), form);
+fn pole_displacement(
+    material: NeoHookean,
+    form: StressForm,
+    (n, c, s): (usize, usize, usize),
+) -> f64 {
+    let mesh = hemi_ellipsoid_shell(&small_shell(n, c, s, [1.0, 1.0, 1.0]));
+    let problem = MechanicsProblem::with_standard_constraints(mesh, material, form).unwrap();
     let pole = problem.mesh.pole;
     let g = problem.uniform_cortex_stretch(growth_stretch(GrowthLaw::Paper, F));
     let mut backend = CpuBackend::new(problem);
@@ -51,9 +64,39 @@ fn pole_displacement(form: StressForm, n: usize, c: usize, s: usize) -> f64 {
     u[dof]
 }
 
+const FORMS: [(StressForm, Form); 2] = [
+    (StressForm::Consistent, Form::Consistent),
+    (StressForm::Paper, Form::Paper),
+];
+
+/// Relative errors on the meshes and the observed orders between successive ones.
+fn study(
+    material: NeoHookean,
+    form: StressForm,
+    rform: Form,
+    levels: &[(usize, usize, usize)],
+) -> (Vec<f64>, Vec<f64>) {
+    let exact = reference(material, rform);
+    let errors: Vec<f64> = levels
+        .iter()
+        .map(|&level| {
+            let u = pole_displacement(material, form, level);
+            let e = (u - exact).abs() / exact;
+            println!("ν = {:.3} {form:?} (n, cortex, subcortex) = {level:?}: u_pole = {u:.10e}, reference {exact:.10e}, relative error {e:.3e}", material.poisson_ratio());
+            e
+        })
+        .collect();
+    let orders: Vec<f64> = errors.windows(2).map(|w| (w[0] / w[1]).log2()).collect();
+    println!(
+        "ν = {:.3} {form:?}: observed orders {orders:?}",
+        material.poisson_ratio()
+    );
+    (errors, orders)
+}
+
 #[test]
 fn reference_is_converged_in_its_own_resolution() {
-    for form in [Form::Consistent, Form::Paper] {
+    for (_, form) in FORMS {
         let p = RadialProblem {
             lambda: PAPER_MATERIAL.lambda,
             mu: PAPER_MATERIAL.mu,
@@ -71,30 +114,50 @@ fn reference_is_converged_in_its_own_resolution() {
     }
 }
 
+/// Second order in the pole displacement for a compressible material (ν = 1/3), where Q1 is in
+/// its asymptotic range on these meshes.
 #[test]
 fn pole_displacement_converges_at_second_order() {
-    for (form, rform) in [
-        (StressForm::Consistent, Form::Consistent),
-        (StressForm::Paper, Form::Paper),
-    ] {
-        let exact = reference(rform);
-        let levels = [(4, 1, 2), (8, 2, 4), (16, 4, 8)];
-        let errors: Vec<f64> = levels
-            .iter()
-            .map(|&(n, c, s)| {
-                let u = pole_displacement(form, n, c, s);
-                let e = (u - exact).abs() / exact;
-                println!("{form:?} n = {n:2}, layers {c} + {s}: u_pole = {u:.10e}, reference {exact:.10e}, relative error {e:.3e}");
-                e
-            })
-            .collect();
-        let orders: Vec<f64> = errors.windows(2).map(|w| (w[0] / w[1]).log2()).collect();
-        println!("{form:?}: observed orders {orders:?}");
+    for (form, rform) in FORMS {
+        let (errors, orders) = study(
+            COMPRESSIBLE,
+            form,
+            rform,
+            &[(4, 1, 2), (8, 2, 4), (16, 4, 8)],
+        );
         assert!(
-            errors[2] < 5e-3,
+            errors[2] < 2e-3,
             "{form:?}: error {:.3e} on the finest mesh",
             errors[2]
         );
-        assert!(*orders.last().unwrap() >= 1.8, "{form:?}: order {orders:?}");
+        assert!(
+            orders.iter().all(|&p| p >= 1.8),
+            "{form:?}: orders {orders:?}"
+        );
+    }
+}
+
+/// With the paper's material (ν = 0.49) plain Q1 converges to the reference too, but on these
+/// meshes it is still pre-asymptotic (observed orders about 0.6 and 1.5, then 1.7 at n = 32):
+/// the error is asserted, and the order only to be rising.
+#[test]
+fn paper_material_converges_to_the_reference() {
+    for (form, rform) in FORMS {
+        let (errors, orders) = study(
+            PAPER_MATERIAL,
+            form,
+            rform,
+            &[(4, 1, 2), (8, 2, 4), (16, 4, 8)],
+        );
+        assert!(
+            errors[2] < 1e-3,
+            "{form:?}: error {:.3e} on the finest mesh",
+            errors[2]
+        );
+        assert!(
+            errors.windows(2).all(|w| w[1] < w[0]),
+            "{form:?}: errors {errors:?}"
+        );
+        assert!(orders[1] > orders[0], "{form:?}: orders {orders:?}");
     }
 }

@@ -115,3 +115,57 @@ pub fn gmres(
         }
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A nonsymmetric tridiagonal system with a known solution, no preconditioner, restarts.
+    #[test]
+    fn gmres_solves_a_nonsymmetric_system_through_restarts() {
+        let n = 200;
+        let apply = |x: &[f64], y: &mut [f64]| {
+            for i in 0..n {
+                y[i] = 4.0 * x[i]
+                    - if i > 0 { 1.5 * x[i - 1] } else { 0.0 }
+                    - if i + 1 < n { 0.5 * x[i + 1] } else { 0.0 };
+            }
+        };
+        let exact: Vec<f64> = (0..n).map(|i| (i as f64 * 0.1).sin()).collect();
+        let mut b = vec![0.0; n];
+        apply(&exact, &mut b);
+        let mut x = vec![0.0; n];
+        let out = gmres(apply, |_| {}, &b, &mut x, 1e-12, 500, 10);
+        assert!(out.converged, "{out:?}");
+        assert!(out.iterations > 10, "needs restarts: {out:?}");
+        let err = x
+            .iter()
+            .zip(&exact)
+            .map(|(a, b)| (a - b).abs())
+            .fold(0.0, f64::max);
+        assert!(err < 1e-10, "error {err}");
+    }
+
+    #[test]
+    fn an_exact_preconditioner_converges_in_one_iteration() {
+        let d: Vec<f64> = (1..=50).map(|i| i as f64).collect();
+        let b: Vec<f64> = (0..50).map(|i| (i as f64).cos()).collect();
+        let mut x = vec![0.0; 50];
+        let out = gmres(
+            |x, y| {
+                y.iter_mut()
+                    .zip(x)
+                    .zip(&d)
+                    .for_each(|((yi, xi), di)| *yi = di * xi)
+            },
+            |z| z.iter_mut().zip(&d).for_each(|(zi, di)| *zi /= di),
+            &b,
+            &mut x,
+            1e-13,
+            10,
+            10,
+        );
+        assert_eq!(out.iterations, 1);
+        assert!(out.converged);
+    }
+}

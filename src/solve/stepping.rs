@@ -43,3 +43,29 @@ impl StepControl {
         Some(dt)
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn steps_grow_after_easy_steps_and_stop_below_dt_min() {
+        let mut c = StepControl {
+            dt: 0.1,
+            dt_min: 0.02,
+            dt_max: 0.2,
+            adaptive: true,
+        };
+        c.accepted(3);
+        assert!((c.dt - 0.15).abs() < 1e-15);
+        c.accepted(3);
+        assert_eq!(c.dt, 0.2);
+        c.accepted(9);
+        assert_eq!(c.dt, 0.2);
+        assert!((c.next_dt(0.9, 1.0) - 0.1).abs() < 1e-15);
+        assert_eq!(c.cut(), Some(0.1));
+        assert_eq!(c.cut(), Some(0.05));
+        assert_eq!(c.cut(), Some(0.025));
+        assert_eq!(c.cut(), None);
+    }
+}
