@@ -1,6 +1,10 @@
 //! Sparse direct factorisations (faer 0.24) with the symbolic analysis kept across
 //! refactorisations: intranode Bunch–Kaufman LBLᵀ for symmetric (possibly indefinite) tangents,
 //! LU with partial pivoting for nonsymmetric ones.
+//!
+//! The LBLᵀ factor is computed and applied in f32: it serves as the preconditioner of an f64
+//! GMRES (`solve::linear`), which restores full accuracy in a few iterations, and it halves the
+//! factor's memory traffic and time.
 
 use crate::backend::SparseMatrix;
 use crate::fem::sparsity::Pattern;
@@ -30,8 +34,8 @@ impl std::fmt::Display for FactorError {
 enum Numeric {
     None,
     Lblt {
-        l_values: Vec<f64>,
-        subdiag: Vec<f64>,
+        l_values: Vec<f32>,
+        subdiag: Vec<f32>,
         perm_fwd: Vec<u32>,
         perm_inv: Vec<u32>,
     },
@@ -107,6 +111,8 @@ impl DirectSolver {
                     self.symbolic_cholesky = Some(s);
                 }
                 let symbolic = self.symbolic_cholesky.as_ref().unwrap();
+                let values32: Vec<f32> = a.values.iter().map(|&v| v as f32).collect();
+                let mat = SparseColMatRef::new(sym, &values32);
                 let mut l_values = vec![0.0; symbolic.len_val()];
                 let mut subdiag = vec![0.0; n];
                 let mut perm_fwd = vec![0u32; n];
@@ -152,7 +158,6 @@ impl DirectSolver {
     /// rhs ← A⁻¹ rhs with the last factorisation.
     pub fn solve_in_place(&self, rhs: &mut [f64]) {
         let n = rhs.len();
-        let rhs_mat = MatMut::from_column_major_slice_mut(rhs, n, 1);
         match &self.numeric {
             Numeric::None => panic!("solve before factor"),
             Numeric::Lblt {
@@ -165,10 +170,16 @@ impl DirectSolver {
                 // Safety: perm_fwd and perm_inv were written by the factorisation as inverses.
                 let perm = unsafe { PermRef::new_unchecked(perm_fwd, perm_inv, n) };
                 let lblt = cholesky::IntranodeLbltRef::new(symbolic, l_values, subdiag, perm);
-                let mut mem = MemBuffer::new(symbolic.solve_in_place_scratch::<f64>(1, self.par));
-                lblt.solve_in_place_with_conj(Conj::No, rhs_mat, self.par, MemStack::new(&mut mem));
+                let mut mem = MemBuffer::new(symbolic.solve_in_place_scratch::<f32>(1, self.par));
+                let mut x: Vec<f32> = rhs.iter().map(|&v| v as f32).collect();
+                let x_mat = MatMut::from_column_major_slice_mut(&mut x, n, 1);
+                lblt.solve_in_place_with_conj(Conj::No, x_mat, self.par, MemStack::new(&mut mem));
+                for (r, xi) in rhs.iter_mut().zip(&x) {
+                    *r = *xi as f64;
+                }
             }
-            Numeric::Lu(lu) => lu.solve_in_place_with_conj(Conj::No, rhs_mat),
+            Numeric::Lu(lu) => lu
+                .solve_in_place_with_conj(Conj::No, MatMut::from_column_major_slice_mut(rhs, n, 1)),
         }
     }
 }

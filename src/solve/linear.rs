@@ -10,9 +10,9 @@ use crate::backend::{MechanicsProblem, SparseMatrix};
 use crate::fem::ordering::nested_dissection;
 
 /// GMRES iterations beyond which the next solve refactors first.
-const REFRESH_ABOVE: usize = 25;
+const REFRESH_ABOVE: usize = 20;
 /// GMRES iterations allowed with a stale factorisation before refactoring on the spot.
-const MAX_STALE: usize = 60;
+const MAX_STALE: usize = 30;
 
 #[derive(Clone, Copy, Debug, Default, PartialEq)]
 pub struct LinearOutcome {

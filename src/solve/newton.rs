@@ -60,6 +60,8 @@ impl fmt::Display for NewtonFailure {
 
 /// Halvings the line search tries before it gives up.
 const MAX_BACKTRACKS: usize = 12;
+/// An update larger than this fraction of the new state refreshes the factorisation.
+const LARGE_UPDATE: f64 = 0.25;
 /// Armijo's sufficient-decrease constant.
 const ARMIJO: f64 = 1e-4;
 
@@ -165,6 +167,11 @@ pub fn solve(
                 };
                 if ok {
                     accepted = true;
+                    // After a large update (the first step from rest, say) the tangent has
+                    // changed too much for the old factorisation to precondition it well.
+                    if alpha * norm(&delta) > LARGE_UPDATE * norm(&trial) {
+                        linear.invalidate();
+                    }
                     u.copy_from_slice(&trial);
                     std::mem::swap(&mut r, &mut r_trial);
                     previous_norm = r_norm;
