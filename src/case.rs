@@ -337,7 +337,10 @@ impl Case {
                 } else {
                     format!("key `{path}`: ")
                 };
-                InputError(format!("{file}: {key}{}", e.inner()))
+                // toml repeats the path on a line of its own ("in `mesh.n`"); the key is named already.
+            let inner = e.inner().to_string();
+            let message = inner.split("\nin `").next().unwrap_or_default().trim_end();
+            InputError(format!("{file}: {key}{message}"))
             })?;
         if case.name.is_empty() {
             case.name = default_name.to_string();
