@@ -2,6 +2,7 @@
 //! overrides by dotted key, and validation. Every problem is an [`InputError`] naming the file
 //! and the key; the command line turns it into exit status 2 before any output is written.
 
+use crate::fem::ElementKind;
 use crate::physics::growth::GrowthLaw;
 use crate::physics::material::NeoHookean;
 use crate::physics::mechanics::StressForm;
@@ -115,6 +116,8 @@ pub struct Material {
 pub struct Mechanics {
     pub enabled: bool,
     pub formulation: StressForm,
+    /// "q1" (the paper's element) or "fbar" (free of volumetric locking as ν → 0.5).
+    pub element: ElementKind,
 }
 
 impl Default for Mechanics {
@@ -122,6 +125,7 @@ impl Default for Mechanics {
         Mechanics {
             enabled: true,
             formulation: StressForm::Consistent,
+            element: ElementKind::Q1,
         }
     }
 }
@@ -338,9 +342,9 @@ impl Case {
                     format!("key `{path}`: ")
                 };
                 // toml repeats the path on a line of its own ("in `mesh.n`"); the key is named already.
-            let inner = e.inner().to_string();
-            let message = inner.split("\nin `").next().unwrap_or_default().trim_end();
-            InputError(format!("{file}: {key}{message}"))
+                let inner = e.inner().to_string();
+                let message = inner.split("\nin `").next().unwrap_or_default().trim_end();
+                InputError(format!("{file}: {key}{message}"))
             })?;
         if case.name.is_empty() {
             case.name = default_name.to_string();

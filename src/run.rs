@@ -12,7 +12,7 @@ use crate::output::energy::{self, StepRecord};
 use crate::output::fields::Snapshot;
 use crate::output::summary::Summary;
 use crate::output::{plot, vtu, write_atomic};
-use crate::physics::growth::growth_stretch;
+use crate::physics::growth::{GrowthLaw, growth_stretch};
 use crate::solve::linear::ReusedFactorization;
 use crate::solve::newton::{self, NewtonSettings};
 use crate::solve::stepping::StepControl;
@@ -75,7 +75,7 @@ pub fn build_mesh(case: &Case) -> Mesh {
 
 /// The problem of a case: its mesh with the standard constraints.
 pub fn build_problem(case: &Case) -> Result<MechanicsProblem, InputError> {
-    MechanicsProblem::with_standard_constraints(
+    let mut problem = MechanicsProblem::with_standard_constraints(
         build_mesh(case),
         case.neo_hookean(),
         case.mechanics.formulation,
@@ -85,7 +85,9 @@ pub fn build_problem(case: &Case) -> Result<MechanicsProblem, InputError> {
             "the mesh has a degenerate element {} (det J = {:.3e})",
             d.element, d.det_j
         ))
-    })
+    })?;
+    problem.element = case.mechanics.element;
+    Ok(problem)
 }
 
 /// The backend for a choice, with a line saying what was picked.
@@ -233,8 +235,13 @@ pub fn run(case: &Case, options: &RunOptions) -> Result<Summary, RunError> {
         let f_new = prescribed_f(case, t_new);
         let step_start = Instant::now();
         let outcome = if f_new > case.growth.f_max {
+            let what = if law == GrowthLaw::Paper {
+                "growth law singular"
+            } else {
+                "growth reached growth.f_max"
+            };
             Err(format!(
-                "growth law singular (f = {f_new:.6} > growth.f_max = {}, t = {t_new:.6e})",
+                "{what} (f = {f_new:.6} > growth.f_max = {}, t = {t_new:.6e})",
                 case.growth.f_max
             ))
         } else {

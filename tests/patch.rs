@@ -7,6 +7,7 @@ use common::{Lcg, PAPER_MATERIAL};
 use glam::{DMat3, DVec3};
 use sulcus::backend::cpu::CpuBackend;
 use sulcus::backend::{Backend, MechanicsProblem};
+use sulcus::fem::ElementKind;
 use sulcus::fem::dofs::DofMap;
 use sulcus::mesh::slab::{SlabSpec, slab};
 use sulcus::physics::mechanics::StressForm;
@@ -29,7 +30,11 @@ fn homogeneous_deformation_is_reproduced_on_a_distorted_mesh() {
         DVec3::new(0.05, -0.04, 0.01),
         DVec3::new(-0.02, 0.06, 0.03),
     );
-    for form in [StressForm::Consistent, StressForm::Paper] {
+    for (form, element) in [
+        (StressForm::Consistent, ElementKind::Q1),
+        (StressForm::Paper, ElementKind::Q1),
+        (StressForm::Consistent, ElementKind::Fbar),
+    ] {
         let mut mesh = slab(&spec);
         let on_boundary = |x: DVec3| {
             let e = 1e-12;
@@ -56,7 +61,8 @@ fn homogeneous_deformation_is_reproduced_on_a_distorted_mesh() {
             .collect();
         let dofs = DofMap::with_constraints(mesh.n_nodes(), constraints);
         let nodes = mesh.nodes.clone();
-        let problem = MechanicsProblem::new(mesh, dofs, PAPER_MATERIAL, form).unwrap();
+        let mut problem = MechanicsProblem::new(mesh, dofs, PAPER_MATERIAL, form).unwrap();
+        problem.element = element;
         let mut backend = CpuBackend::new(problem);
         let mut u = vec![0.0; backend.problem().dofs.n_free()];
         let mut linear = ReusedFactorization::new(backend.problem());
@@ -73,7 +79,10 @@ fn homogeneous_deformation_is_reproduced_on_a_distorted_mesh() {
             .enumerate()
             .map(|(n, x)| (DVec3::from_slice(&full[3 * n..3 * n + 3]) - h0 * *x).length())
             .fold(0.0, f64::max);
-        println!("{form:?}: max |u − H₀X| = {err:.2e}");
-        assert!(err < 1e-12, "{form:?}: patch test error {err:.2e}");
+        println!("{form:?} {element:?}: max |u − H₀X| = {err:.2e}");
+        assert!(
+            err < 1e-12,
+            "{form:?} {element:?}: patch test error {err:.2e}"
+        );
     }
 }

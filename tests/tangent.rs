@@ -1,5 +1,6 @@
 //! The consistent tangent against central finite differences of the residual, element by
-//! element and assembled, at a strained and grown state, for both stress forms.
+//! element and assembled, at a strained and grown state, for both stress forms and both
+//! elements (Q1, F-bar).
 
 mod common;
 
@@ -10,12 +11,19 @@ use sulcus::backend::cpu::CpuBackend;
 use sulcus::backend::cpu::kernels::{
     Constitutive, ElementData, element_residual, element_tangent, element_tangent_product,
 };
+use sulcus::fem::ElementKind;
 use sulcus::fem::hex::QPS;
 use sulcus::mesh::Region;
 use sulcus::physics::growth::{GrowthLaw, TangentialGrowth, growth_stretch};
 use sulcus::physics::mechanics::StressForm;
 
 const FORMS: [StressForm; 2] = [StressForm::Consistent, StressForm::Paper];
+const ELEMENTS: [ElementKind; 2] = [ElementKind::Q1, ElementKind::Fbar];
+
+/// Every (stress form, element) pair.
+fn variants() -> impl Iterator<Item = (StressForm, ElementKind)> {
+    FORMS.into_iter().flat_map(|f| ELEMENTS.map(|e| (f, e)))
+}
 
 fn flatten(v: &[DVec3; 8]) -> [f64; 24] {
     std::array::from_fn(|l| v[l / 3][l % 3])
@@ -24,10 +32,11 @@ fn flatten(v: &[DVec3; 8]) -> [f64; 24] {
 #[test]
 fn element_tangent_matches_central_differences() {
     let spec = small_shell(4, 2, 2, [1.0, 0.75, 1.0]);
-    for form in FORMS {
+    for (form, element) in variants() {
         let problem = shell_problem(&spec, form);
         let c = Constitutive {
             form,
+            element,
             material: &PAPER_MATERIAL,
         };
         let mut rng = Lcg(7);
@@ -85,12 +94,23 @@ fn element_tangent_matches_central_differences() {
                     "K v differs from the assembled K at row {row}"
                 );
             }
+            if form == StressForm::Consistent {
+                for row in 0..24 {
+                    for col in 0..row {
+                        let asym = (k[row][col] - k[col][row]).abs();
+                        assert!(
+                            asym <= 1e-10 * scale,
+                            "{element:?}: consistent tangent not symmetric"
+                        );
+                    }
+                }
+            }
             worst = worst.max(err / scale);
         }
-        println!("{form:?}: max |K − K_fd| / max |K_fd| = {worst:.2e}");
+        println!("{form:?} {element:?}: max |K − K_fd| / max |K_fd| = {worst:.2e}");
         assert!(
             worst <= 1e-6,
-            "{form:?}: tangent differs from finite differences by {worst:.2e}"
+            "{form:?} {element:?}: tangent differs from finite differences by {worst:.2e}"
         );
     }
 }
@@ -98,8 +118,9 @@ fn element_tangent_matches_central_differences() {
 #[test]
 fn assembled_tangent_matches_central_differences_of_the_global_residual() {
     let spec = small_shell(4, 1, 2, [1.0, 0.75, 1.0]);
-    for form in FORMS {
-        let problem = shell_problem(&spec, form);
+    for (form, element) in variants() {
+        let mut problem = shell_problem(&spec, form);
+        problem.element = element;
         let g = problem.uniform_cortex_stretch(growth_stretch(GrowthLaw::Paper, 1.15));
         let mut backend = CpuBackend::new(problem);
         backend.set_growth_stretch(&g);
@@ -137,7 +158,7 @@ fn assembled_tangent_matches_central_differences_of_the_global_residual() {
             .zip(&fd)
             .fold(0.0f64, |m, (a, b)| m.max((a - b).abs()))
             / scale;
-        println!("{form:?}: matrix-free {err_mf:.2e}, assembled {err_as:.2e}");
+        println!("{form:?} {element:?}: matrix-free {err_mf:.2e}, assembled {err_as:.2e}");
         assert!(
             err_mf <= 1e-6 && err_as <= 1e-6,
             "{form:?}: {err_mf:.2e} {err_as:.2e}"
@@ -157,21 +178,24 @@ fn assembled_tangent_matches_central_differences_of_the_global_residual() {
 #[test]
 fn consistent_residual_is_the_energy_gradient() {
     let spec = small_shell(4, 1, 1, [1.0, 0.75, 1.0]);
-    let problem = shell_problem(&spec, StressForm::Consistent);
-    let g = problem.uniform_cortex_stretch(growth_stretch(GrowthLaw::Linear, 1.2));
-    let mut backend = CpuBackend::new(problem);
-    backend.set_growth_stretch(&g);
-    let n = backend.problem().dofs.n_free();
-    let mut rng = Lcg(3);
-    let u: Vec<f64> = (0..n).map(|_| 0.05 * rng.next()).collect();
-    let v: Vec<f64> = (0..n).map(|_| rng.next()).collect();
-    let h = 1e-5;
-    let shifted = |s: f64| -> Vec<f64> { u.iter().zip(&v).map(|(a, b)| a + s * b).collect() };
-    let de =
-        (backend.energy(&shifted(h)).unwrap() - backend.energy(&shifted(-h)).unwrap()) / (2.0 * h);
-    let mut r = vec![0.0; n];
-    backend.residual(&u, &mut r).unwrap();
-    let rv: f64 = r.iter().zip(&v).map(|(a, b)| a * b).sum();
-    println!("dE/ds = {de:.10e}, r·v = {rv:.10e}");
-    assert!((de - rv).abs() <= 1e-6 * rv.abs());
+    for element in ELEMENTS {
+        let mut problem = shell_problem(&spec, StressForm::Consistent);
+        problem.element = element;
+        let g = problem.uniform_cortex_stretch(growth_stretch(GrowthLaw::Linear, 1.2));
+        let mut backend = CpuBackend::new(problem);
+        backend.set_growth_stretch(&g);
+        let n = backend.problem().dofs.n_free();
+        let mut rng = Lcg(3);
+        let u: Vec<f64> = (0..n).map(|_| 0.05 * rng.next()).collect();
+        let v: Vec<f64> = (0..n).map(|_| rng.next()).collect();
+        let h = 1e-5;
+        let shifted = |s: f64| -> Vec<f64> { u.iter().zip(&v).map(|(a, b)| a + s * b).collect() };
+        let de = (backend.energy(&shifted(h)).unwrap() - backend.energy(&shifted(-h)).unwrap())
+            / (2.0 * h);
+        let mut r = vec![0.0; n];
+        backend.residual(&u, &mut r).unwrap();
+        let rv: f64 = r.iter().zip(&v).map(|(a, b)| a * b).sum();
+        println!("dE/ds = {de:.10e}, r·v = {rv:.10e}");
+        assert!((de - rv).abs() <= 1e-6 * rv.abs());
+    }
 }

@@ -1,6 +1,8 @@
 //! The discrete growth-mechanics problem every backend evaluates: mesh, reference geometry, dof
 //! map, material, stress form and the per-quadrature-point growth normals.
 
+use super::cpu::kernels::Constitutive;
+use crate::fem::ElementKind;
 use crate::fem::colouring::colour_elements;
 use crate::fem::dofs::DofMap;
 use crate::fem::geometry::{DegenerateElement, ReferenceGeometry};
@@ -19,6 +21,8 @@ pub struct MechanicsProblem {
     pub dofs: DofMap,
     pub material: NeoHookean,
     pub form: StressForm,
+    /// Q1 by default; set to `Fbar` after construction for the F-bar element.
+    pub element: ElementKind,
     /// Growth normal N at each quadrature point, element-major.
     pub normals: Vec<DVec3>,
     /// Element colours: no two elements of one colour share a node.
@@ -47,6 +51,7 @@ impl MechanicsProblem {
             dofs,
             material,
             form,
+            element: ElementKind::Q1,
             normals,
             colours,
             pattern,
@@ -61,6 +66,15 @@ impl MechanicsProblem {
     ) -> Result<Self, DegenerateElement> {
         let dofs = DofMap::mechanics(&mesh);
         Self::new(mesh, dofs, material, form)
+    }
+
+    /// What the element kernels read of the problem.
+    pub fn constitutive(&self) -> Constitutive<'_> {
+        Constitutive {
+            form: self.form,
+            element: self.element,
+            material: &self.material,
+        }
     }
 
     pub fn n_qps(&self) -> usize {

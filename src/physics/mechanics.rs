@@ -25,8 +25,16 @@ pub struct Inverted {
 
 /// Fe = F Fg⁻¹ with F = I + H (eq. 2a), and Je − 1 = ((J − 1) − (Jg − 1)) / Jg.
 pub fn elastic_state(h: &DMat3, growth: &TangentialGrowth) -> Result<ElasticState, Inverted> {
+    elastic_state_with_jacobian(h, det_one_plus_minus_one(h), growth)
+}
+
+/// As [`elastic_state`] for an F = I + H whose J − 1 is known already (F-bar sets det F̄ = J₀).
+pub fn elastic_state_with_jacobian(
+    h: &DMat3,
+    j_minus_1: f64,
+    growth: &TangentialGrowth,
+) -> Result<ElasticState, Inverted> {
     let fg_inv = growth.inverse();
-    let j_minus_1 = det_one_plus_minus_one(h);
     let je_minus_1 = (j_minus_1 - growth.jacobian_minus_1()) / growth.jacobian();
     if je_minus_1.is_nan() || je_minus_1 <= -1.0 {
         return Err(Inverted {
@@ -42,6 +50,15 @@ pub fn elastic_state(h: &DMat3, growth: &TangentialGrowth) -> Result<ElasticStat
         fe_inv_t: fe.inverse().transpose(),
         je_minus_1,
     })
+}
+
+/// The F-bar deformation gradient (de Souza Neto et al. 1996, in its mean-dilatation variant):
+/// F̄ = (J̄ / J)^{1/3} F with J̄ the element's mean dilatation, so that det F̄ = J̄ is constant in
+/// the element and the volumetric response is not over-constrained (no volumetric locking of
+/// Q1 as ν → 0.5). Returns H̄ = F̄ − I and α = (J̄ / J)^{1/3}, from H = F − I, J − 1 and J̄ − 1.
+pub fn volume_averaged_gradient(h: &DMat3, j_minus_1: f64, j_bar_minus_1: f64) -> (DMat3, f64) {
+    let alpha = ((1.0 + j_bar_minus_1) / (1.0 + j_minus_1)).cbrt();
+    (*h * alpha + DMat3::IDENTITY * (alpha - 1.0), alpha)
 }
 
 /// The total first Piola–Kirchhoff stress P at a point, for either stress form.

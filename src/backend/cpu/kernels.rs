@@ -1,8 +1,11 @@
-//! Element kernels of the growth mechanics on Q1 hexahedra (design.md section 1):
+//! Element kernels of the growth mechanics on hexahedra (design.md section 1). For Q1:
 //! residual rₐ = Σ_q P(F_q) Grad Nₐ dV_q, tangent Kₐᵦ = Σ_q Grad Nₐ · A_q · Grad Nᵦ dV_q with
-//! A = ∂P/∂F, its action on a vector, and the energy Σ_q ψ(F_q) dV_q.
+//! A = ∂P/∂F, its action on a vector, and the energy Σ_q ψ(F_q) dV_q. The F-bar element's
+//! kernels are in `fbar`; the public functions here dispatch on the element kind.
 
+use super::fbar;
 use crate::backend::StateError;
+use crate::fem::ElementKind;
 use crate::fem::geometry::QuadraturePoint;
 use crate::fem::hex::NODES;
 use crate::physics::growth::TangentialGrowth;
@@ -17,6 +20,7 @@ use glam::{DMat3, DVec3};
 #[derive(Clone, Copy)]
 pub struct Constitutive<'a> {
     pub form: StressForm,
+    pub element: ElementKind,
     pub material: &'a NeoHookean,
 }
 
@@ -33,7 +37,7 @@ pub fn displacement_gradient(u: &[DVec3; NODES], grad_n: &[DVec3; NODES]) -> DMa
     (0..NODES).fold(DMat3::ZERO, |h, a| h + outer(u[a], grad_n[a]))
 }
 
-fn state<'a>(
+pub(super) fn state<'a>(
     el: &'a ElementData,
     q: usize,
 ) -> Result<(ElasticState, &'a TangentialGrowth), StateError> {
@@ -48,6 +52,43 @@ fn state<'a>(
 }
 
 pub fn element_residual(c: Constitutive, el: &ElementData) -> Result<[DVec3; NODES], StateError> {
+    match c.element {
+        ElementKind::Q1 => q1_residual(c, el),
+        ElementKind::Fbar => fbar::residual(c, el),
+    }
+}
+
+pub fn element_energy(c: Constitutive, el: &ElementData) -> Result<f64, StateError> {
+    match c.element {
+        ElementKind::Q1 => q1_energy(c, el),
+        ElementKind::Fbar => fbar::energy(c, el),
+    }
+}
+
+/// y = Kₑ v without forming Kₑ.
+pub fn element_tangent_product(
+    c: Constitutive,
+    el: &ElementData,
+    v: &[DVec3; NODES],
+) -> Result<[DVec3; NODES], StateError> {
+    match c.element {
+        ElementKind::Q1 => q1_tangent_product(c, el, v),
+        ElementKind::Fbar => fbar::tangent_product(c, el, v),
+    }
+}
+
+/// The 24 × 24 element tangent, row-major in (3a + i, 3b + j): ∂rₐᵢ/∂uᵦⱼ.
+pub fn element_tangent(
+    c: Constitutive,
+    el: &ElementData,
+) -> Result<Box<[[f64; 24]; 24]>, StateError> {
+    match c.element {
+        ElementKind::Q1 => q1_tangent(c, el),
+        ElementKind::Fbar => fbar::tangent(c, el),
+    }
+}
+
+fn q1_residual(c: Constitutive, el: &ElementData) -> Result<[DVec3; NODES], StateError> {
     let mut r = [DVec3::ZERO; NODES];
     for (q, qp) in el.points.iter().enumerate() {
         let (s, growth) = state(el, q)?;
@@ -59,7 +100,7 @@ pub fn element_residual(c: Constitutive, el: &ElementData) -> Result<[DVec3; NOD
     Ok(r)
 }
 
-pub fn element_energy(c: Constitutive, el: &ElementData) -> Result<f64, StateError> {
+fn q1_energy(c: Constitutive, el: &ElementData) -> Result<f64, StateError> {
     let mut e = 0.0;
     for (q, qp) in el.points.iter().enumerate() {
         let (s, growth) = state(el, q)?;
@@ -68,8 +109,8 @@ pub fn element_energy(c: Constitutive, el: &ElementData) -> Result<f64, StateErr
     Ok(e)
 }
 
-/// y = Kₑ v without forming Kₑ: dF = Σᵦ vᵦ ⊗ Grad Nᵦ, yₐ = Σ_q dP Grad Nₐ dV_q.
-pub fn element_tangent_product(
+/// Q1: dF = Σᵦ vᵦ ⊗ Grad Nᵦ, yₐ = Σ_q dP Grad Nₐ dV_q.
+fn q1_tangent_product(
     c: Constitutive,
     el: &ElementData,
     v: &[DVec3; NODES],
@@ -86,11 +127,7 @@ pub fn element_tangent_product(
     Ok(y)
 }
 
-/// The 24 × 24 element tangent, row-major in (3a + i, 3b + j): ∂rₐᵢ/∂uᵦⱼ.
-pub fn element_tangent(
-    c: Constitutive,
-    el: &ElementData,
-) -> Result<Box<[[f64; 24]; 24]>, StateError> {
+fn q1_tangent(c: Constitutive, el: &ElementData) -> Result<Box<[[f64; 24]; 24]>, StateError> {
     let mut k = Box::new([[0.0; 24]; 24]);
     for (q, qp) in el.points.iter().enumerate() {
         let (s, growth) = state(el, q)?;

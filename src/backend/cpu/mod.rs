@@ -2,6 +2,7 @@
 //! sum is deterministic, and the tangent assembled into a compressed-sparse-column matrix for
 //! the faer factorisations in `solve::direct`.
 
+pub mod fbar;
 pub mod kernels;
 
 use super::{Backend, MechanicsProblem, SparseMatrix, StateError};
@@ -67,10 +68,7 @@ impl CpuBackend {
     }
 
     fn constitutive(&self) -> Constitutive<'_> {
-        Constitutive {
-            form: self.problem.form,
-            material: &self.problem.material,
-        }
+        self.problem.constitutive()
     }
 
     fn element<'a>(
@@ -217,10 +215,7 @@ impl Backend for CpuBackend {
         self.problem.dofs.expand(u, &mut self.u_full);
         self.tangent.values.fill(0.0);
         let problem = &self.problem;
-        let c = Constitutive {
-            form: problem.form,
-            material: &problem.material,
-        };
+        let c = problem.constitutive();
         let (growth, u_full) = (&self.growth, &self.u_full);
         let target = DisjointWrites::new(&mut self.tangent.values);
         let result = problem.colours.iter().try_for_each(|colour| {

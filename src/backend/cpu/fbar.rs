@@ -1,0 +1,180 @@
+//! Element kernels of the F-bar hexahedron in its variational, mean-dilatation form: the energy
+//! is E = Σ_q ψ(F̄_q) dV_q with F̄ = α F, α = (J̄ / J)^{1/3}, J̄ = Σ_q J_q dV_q / V the element's
+//! mean dilatation (`physics::mechanics::volume_averaged_gradient`); the residual and tangent
+//! are E's first and second derivatives, so the `consistent` tangent stays symmetric, and a
+//! homogeneous deformation stays exact on distorted elements (the patch test). With Ŝ = P̂(F̄)
+//! the stress of the chosen form and mₐ = ∂ ln J̄ / ∂uₐ = Σ_p J_p F_p⁻ᵀ Grad Nₐ(p) dV_p / (V J̄),
+//! δF̄ = α [δF + ⅓ (δ ln J̄ − F⁻ᵀ:δF) F], so
+//!
+//!   rₐ = Σ_q α [Ŝ Grad Nₐ + β wₐ] dV_q,   β = ⅓ Ŝ:F,   wₐ = mₐ − F⁻ᵀ Grad Nₐ.
+//!
+//! The tangent is the derivative of rₐ in a direction Δu (`tangent_product`); the element matrix
+//! is that product applied to the 24 unit vectors.
+
+use super::kernels::{Constitutive, ElementData, displacement_gradient};
+use crate::backend::StateError;
+use crate::fem::hex::{NODES, QPS};
+use crate::physics::material::ElasticState;
+use crate::physics::mechanics::{
+    elastic_state_with_jacobian, energy_density, first_piola, first_piola_increment,
+    volume_averaged_gradient,
+};
+use crate::physics::tensor::{ddot, det_one_plus_minus_one};
+use glam::{DMat3, DVec3};
+
+/// One quadrature point's deformation: F, F⁻ᵀ, J − 1.
+#[derive(Clone, Copy)]
+struct Kinematics {
+    f: DMat3,
+    f_inv_t: DMat3,
+    j_minus_1: f64,
+}
+
+/// The element's mean dilatation J̄ − 1 and mₐ = ∂ ln J̄ / ∂uₐ, with the points' kinematics.
+struct Dilatation {
+    j_bar_minus_1: f64,
+    m: [DVec3; NODES],
+    points: [Kinematics; QPS],
+}
+
+fn dilatation(el: &ElementData) -> Result<Dilatation, StateError> {
+    let mut points = [Kinematics {
+        f: DMat3::IDENTITY,
+        f_inv_t: DMat3::IDENTITY,
+        j_minus_1: 0.0,
+    }; QPS];
+    let (mut volume, mut excess) = (0.0, 0.0);
+    let mut m = [DVec3::ZERO; NODES];
+    for (q, qp) in el.points.iter().enumerate() {
+        let h = displacement_gradient(&el.u, &qp.grad_n);
+        let j_minus_1 = det_one_plus_minus_one(&h);
+        if j_minus_1.is_nan() || j_minus_1 <= -1.0 {
+            return Err(StateError::Inverted {
+                element: el.index,
+                je: 1.0 + j_minus_1,
+            });
+        }
+        let f = DMat3::IDENTITY + h;
+        let f_inv_t = f.inverse().transpose();
+        points[q] = Kinematics {
+            f,
+            f_inv_t,
+            j_minus_1,
+        };
+        volume += qp.dv;
+        excess += j_minus_1 * qp.dv;
+        for (ma, g) in m.iter_mut().zip(&qp.grad_n) {
+            *ma += f_inv_t * *g * ((1.0 + j_minus_1) * qp.dv);
+        }
+    }
+    let j_bar_minus_1 = excess / volume;
+    let scale = 1.0 / (volume * (1.0 + j_bar_minus_1));
+    Ok(Dilatation {
+        j_bar_minus_1,
+        m: m.map(|v| v * scale),
+        points,
+    })
+}
+
+/// α and the elastic state at F̄ for quadrature point q.
+fn modified(el: &ElementData, d: &Dilatation, q: usize) -> Result<(f64, ElasticState), StateError> {
+    let k = &d.points[q];
+    let (h_bar, alpha) =
+        volume_averaged_gradient(&(k.f - DMat3::IDENTITY), k.j_minus_1, d.j_bar_minus_1);
+    // det F̄ = J̄ exactly.
+    let state =
+        elastic_state_with_jacobian(&h_bar, d.j_bar_minus_1, &el.growth[q]).map_err(|inv| {
+            StateError::Inverted {
+                element: el.index,
+                je: inv.je,
+            }
+        })?;
+    Ok((alpha, state))
+}
+
+pub fn energy(c: Constitutive, el: &ElementData) -> Result<f64, StateError> {
+    let d = dilatation(el)?;
+    let mut e = 0.0;
+    for (q, qp) in el.points.iter().enumerate() {
+        let (_, state) = modified(el, &d, q)?;
+        e += energy_density(c.form, c.material, &state, &el.growth[q]) * qp.dv;
+    }
+    Ok(e)
+}
+
+pub fn residual(c: Constitutive, el: &ElementData) -> Result<[DVec3; NODES], StateError> {
+    let d = dilatation(el)?;
+    let mut r = [DVec3::ZERO; NODES];
+    for (q, qp) in el.points.iter().enumerate() {
+        let (alpha, state) = modified(el, &d, q)?;
+        let k = &d.points[q];
+        let s = first_piola(c.form, c.material, &state, &el.growth[q]);
+        let beta = ddot(&s, &k.f) / 3.0;
+        for a in 0..NODES {
+            let w = d.m[a] - k.f_inv_t * qp.grad_n[a];
+            r[a] += (s * qp.grad_n[a] + w * beta) * (alpha * qp.dv);
+        }
+    }
+    Ok(r)
+}
+
+/// Δr for the direction Δu = v. With ΔF = Σᵦ vᵦ ⊗ Grad Nᵦ at each point,
+/// Δ ln J̄ = Σᵦ mᵦ·vᵦ, γ = ⅓ (Δ ln J̄ − F⁻ᵀ:ΔF), ΔF̄ = α (ΔF + γ F), ΔŜ = dP̂[ΔF̄],
+/// Δβ = ⅓ (ΔŜ:F + Ŝ:ΔF), Δwₐ = Δmₐ + F⁻ᵀ ΔFᵀ F⁻ᵀ Grad Nₐ and
+/// Δmₐ = −Δ ln J̄ mₐ + Σ_p J_p [(F_p⁻ᵀ:ΔF_p) F_p⁻ᵀ − F_p⁻ᵀ ΔF_pᵀ F_p⁻ᵀ] Grad Nₐ(p) dV_p / (V J̄):
+/// Δrₐ = Σ_q [αγ (Ŝ Grad Nₐ + β wₐ) + α (ΔŜ Grad Nₐ + Δβ wₐ + β Δwₐ)] dV_q.
+pub fn tangent_product(
+    c: Constitutive,
+    el: &ElementData,
+    v: &[DVec3; NODES],
+) -> Result<[DVec3; NODES], StateError> {
+    let d = dilatation(el)?;
+    let d_ln_j_bar: f64 = d.m.iter().zip(v).map(|(m, v)| m.dot(*v)).sum();
+    let df: [DMat3; QPS] = std::array::from_fn(|q| displacement_gradient(v, &el.points[q].grad_n));
+    let volume: f64 = el.points.iter().map(|p| p.dv).sum();
+    let scale = 1.0 / (volume * (1.0 + d.j_bar_minus_1));
+    let mut dm = d.m.map(|m| -m * d_ln_j_bar);
+    for (q, qp) in el.points.iter().enumerate() {
+        let k = &d.points[q];
+        let t = (k.f_inv_t * ddot(&k.f_inv_t, &df[q]) - k.f_inv_t * df[q].transpose() * k.f_inv_t)
+            * ((1.0 + k.j_minus_1) * qp.dv * scale);
+        for (dma, g) in dm.iter_mut().zip(&qp.grad_n) {
+            *dma += t * *g;
+        }
+    }
+    let mut y = [DVec3::ZERO; NODES];
+    for (q, qp) in el.points.iter().enumerate() {
+        let (alpha, state) = modified(el, &d, q)?;
+        let k = &d.points[q];
+        let growth = &el.growth[q];
+        let s = first_piola(c.form, c.material, &state, growth);
+        let beta = ddot(&s, &k.f) / 3.0;
+        let gamma = (d_ln_j_bar - ddot(&k.f_inv_t, &df[q])) / 3.0;
+        let df_bar = (df[q] + k.f * gamma) * alpha;
+        let ds = first_piola_increment(c.form, c.material, &state, growth, &df_bar);
+        let dbeta = (ddot(&ds, &k.f) + ddot(&s, &df[q])) / 3.0;
+        let f_term = k.f_inv_t * df[q].transpose() * k.f_inv_t;
+        for a in 0..NODES {
+            let g = qp.grad_n[a];
+            let w = d.m[a] - k.f_inv_t * g;
+            let dw = dm[a] + f_term * g;
+            let value = (s * g + w * beta) * gamma + ds * g + w * dbeta + dw * beta;
+            y[a] += value * (alpha * qp.dv);
+        }
+    }
+    Ok(y)
+}
+
+/// The element matrix, column by column from `tangent_product` on unit vectors.
+pub fn tangent(c: Constitutive, el: &ElementData) -> Result<Box<[[f64; 24]; 24]>, StateError> {
+    let mut k = Box::new([[0.0; 24]; 24]);
+    for col in 0..24 {
+        let mut v = [DVec3::ZERO; NODES];
+        v[col / 3][col % 3] = 1.0;
+        let y = tangent_product(c, el, &v)?;
+        for (row, value) in y.iter().flat_map(|y| y.to_array()).enumerate() {
+            k[row][col] = value;
+        }
+    }
+    Ok(k)
+}
