@@ -1,11 +1,12 @@
 //! CPU throughput of the growth mechanics on hemisphere-growth at its default mesh (n = 32, about
-//! 100k dofs): residual and tangent assembly (elements per second), and one Newton step
-//! (assembly + factorisation + solve). `cargo bench --bench cpu_mechanics`.
+//! 100k dofs), for both elements: residual and tangent assembly (elements per second), and one
+//! Newton step (assembly + factorisation + solve). `cargo bench --bench cpu_mechanics`.
 
 use std::sync::{LazyLock, Mutex};
 use sulcus::backend::Backend;
 use sulcus::backend::cpu::CpuBackend;
 use sulcus::case::Case;
+use sulcus::fem::ElementKind;
 use sulcus::fem::ordering::nested_dissection;
 use sulcus::physics::growth::growth_stretch;
 use sulcus::solve::direct::DirectSolver;
@@ -17,18 +18,20 @@ struct Setup {
     n_elements: usize,
 }
 
-static SETUP: LazyLock<Mutex<Setup>> = LazyLock::new(|| {
+const ELEMENTS: [ElementKind; 2] = [ElementKind::Q1, ElementKind::Fbar];
+
+fn setup(element: ElementKind) -> Mutex<Setup> {
     let path = concat!(env!("CARGO_MANIFEST_DIR"), "/cases/hemisphere-growth.toml");
     let case = Case::load(path.as_ref(), &[]).unwrap();
-    let problem = sulcus::run::build_problem(&case).unwrap();
+    let mut problem = sulcus::run::build_problem(&case).unwrap();
+    problem.element = element;
     let g = problem.uniform_cortex_stretch(growth_stretch(
         case.growth.law,
         case.growth.prescribed_f.unwrap(),
     ));
     let n_elements = problem.mesh.n_elements();
     eprintln!(
-        "hemisphere-growth: {} elements, {} free dofs",
-        n_elements,
+        "hemisphere-growth, {element:?}: {n_elements} elements, {} free dofs",
         problem.dofs.n_free()
     );
     let mut backend = CpuBackend::new(problem);
@@ -42,18 +45,25 @@ static SETUP: LazyLock<Mutex<Setup>> = LazyLock::new(|| {
         u,
         n_elements,
     })
-});
+}
+
+static SETUPS: LazyLock<[Mutex<Setup>; 2]> = LazyLock::new(|| ELEMENTS.map(setup));
+
+fn setup_for(element: ElementKind) -> std::sync::MutexGuard<'static, Setup> {
+    SETUPS[ELEMENTS.iter().position(|e| *e == element).unwrap()]
+        .lock()
+        .unwrap()
+}
 
 fn main() {
     divan::main();
 }
 
-#[divan::bench(sample_count = 10)]
-fn residual(bencher: divan::Bencher) {
-    let mut s = SETUP.lock().unwrap();
-    let n = s.u.len();
+#[divan::bench(args = ELEMENTS, sample_count = 10)]
+fn residual(bencher: divan::Bencher, element: ElementKind) {
+    let mut s = setup_for(element);
+    let mut r = vec![0.0; s.u.len()];
     let elements = s.n_elements as u64;
-    let mut r = vec![0.0; n];
     bencher
         .counter(divan::counter::ItemsCount::new(elements))
         .bench_local(|| {
@@ -62,9 +72,9 @@ fn residual(bencher: divan::Bencher) {
         });
 }
 
-#[divan::bench(sample_count = 5)]
-fn tangent_assembly(bencher: divan::Bencher) {
-    let mut s = SETUP.lock().unwrap();
+#[divan::bench(args = ELEMENTS, sample_count = 5)]
+fn tangent_assembly(bencher: divan::Bencher, element: ElementKind) {
+    let mut s = setup_for(element);
     let elements = s.n_elements as u64;
     bencher
         .counter(divan::counter::ItemsCount::new(elements))
@@ -74,10 +84,11 @@ fn tangent_assembly(bencher: divan::Bencher) {
         });
 }
 
-/// Assembly + numeric factorisation (the symbolic analysis is reused, as in a run) + one solve.
-#[divan::bench(sample_count = 2, sample_size = 1)]
-fn newton_step(bencher: divan::Bencher) {
-    let mut s = SETUP.lock().unwrap();
+/// Residual + assembly + numeric factorisation (the symbolic analysis is reused, as in a run) +
+/// one solve.
+#[divan::bench(args = ELEMENTS, sample_count = 2, sample_size = 1)]
+fn newton_step(bencher: divan::Bencher, element: ElementKind) {
+    let mut s = setup_for(element);
     let p = s.backend.problem();
     let mut direct = DirectSolver::new(
         symmetry_of(p.form),

@@ -7,6 +7,7 @@ use common::radial::{Form, RadialProblem};
 use common::{PAPER_MATERIAL, small_shell};
 use sulcus::backend::cpu::CpuBackend;
 use sulcus::backend::{Backend, MechanicsProblem};
+use sulcus::fem::ElementKind;
 use sulcus::mesh::shell::hemi_ellipsoid_shell;
 use sulcus::physics::growth::{GrowthLaw, growth_stretch};
 use sulcus::physics::material::NeoHookean;
@@ -40,10 +41,12 @@ fn reference(material: NeoHookean, form: Form) -> f64 {
 fn pole_displacement(
     material: NeoHookean,
     form: StressForm,
+    element: ElementKind,
     (n, c, s): (usize, usize, usize),
 ) -> f64 {
     let mesh = hemi_ellipsoid_shell(&small_shell(n, c, s, [1.0, 1.0, 1.0]));
-    let problem = MechanicsProblem::with_standard_constraints(mesh, material, form).unwrap();
+    let mut problem = MechanicsProblem::with_standard_constraints(mesh, material, form).unwrap();
+    problem.element = element;
     let pole = problem.mesh.pole;
     let g = problem.uniform_cortex_stretch(growth_stretch(GrowthLaw::Paper, F));
     let mut backend = CpuBackend::new(problem);
@@ -72,6 +75,7 @@ const FORMS: [(StressForm, Form); 2] = [
 /// Relative errors on the meshes and the observed orders between successive ones.
 fn study(
     material: NeoHookean,
+    element: ElementKind,
     form: StressForm,
     rform: Form,
     levels: &[(usize, usize, usize)],
@@ -80,15 +84,15 @@ fn study(
     let errors: Vec<f64> = levels
         .iter()
         .map(|&level| {
-            let u = pole_displacement(material, form, level);
+            let u = pole_displacement(material, form, element, level);
             let e = (u - exact).abs() / exact;
-            println!("ν = {:.3} {form:?} (n, cortex, subcortex) = {level:?}: u_pole = {u:.10e}, reference {exact:.10e}, relative error {e:.3e}", material.poisson_ratio());
+            println!("ν = {:.3} {element:?} {form:?} (n, cortex, subcortex) = {level:?}: u_pole = {u:.10e}, reference {exact:.10e}, relative error {e:.3e}", material.poisson_ratio());
             e
         })
         .collect();
     let orders: Vec<f64> = errors.windows(2).map(|w| (w[0] / w[1]).log2()).collect();
     println!(
-        "ν = {:.3} {form:?}: observed orders {orders:?}",
+        "ν = {:.3} {element:?} {form:?}: observed orders {orders:?}",
         material.poisson_ratio()
     );
     (errors, orders)
@@ -114,17 +118,31 @@ fn reference_is_converged_in_its_own_resolution() {
     }
 }
 
-/// Second order in the pole displacement for a compressible material (ν = 1/3), where Q1 is in
-/// its asymptotic range on these meshes.
+const LEVELS: [(usize, usize, usize); 3] = [(4, 1, 2), (8, 2, 4), (16, 4, 8)];
+
+/// The paper's material (ν = 0.49) with the F-bar element, as cases/hemisphere-growth.toml
+/// runs it: second order from the coarsest mesh on.
 #[test]
 fn pole_displacement_converges_at_second_order() {
     for (form, rform) in FORMS {
-        let (errors, orders) = study(
-            COMPRESSIBLE,
-            form,
-            rform,
-            &[(4, 1, 2), (8, 2, 4), (16, 4, 8)],
+        let (errors, orders) = study(PAPER_MATERIAL, ElementKind::Fbar, form, rform, &LEVELS);
+        assert!(
+            errors[2] < 1e-3,
+            "{form:?}: error {:.3e} on the finest mesh",
+            errors[2]
         );
+        assert!(
+            orders.iter().all(|&p| p >= 1.8),
+            "{form:?}: orders {orders:?}"
+        );
+    }
+}
+
+/// Plain Q1 is second order too where it is in its asymptotic range: at ν = 1/3.
+#[test]
+fn q1_converges_at_second_order_for_a_compressible_material() {
+    for (form, rform) in FORMS {
+        let (errors, orders) = study(COMPRESSIBLE, ElementKind::Q1, form, rform, &LEVELS);
         assert!(
             errors[2] < 2e-3,
             "{form:?}: error {:.3e} on the finest mesh",
@@ -137,18 +155,13 @@ fn pole_displacement_converges_at_second_order() {
     }
 }
 
-/// With the paper's material (ν = 0.49) plain Q1 converges to the reference too, but on these
-/// meshes it is still pre-asymptotic (observed orders about 0.6 and 1.5, then 1.7 at n = 32):
-/// the error is asserted, and the order only to be rising.
+/// With ν = 0.49 plain Q1 converges to the reference, but on these meshes it is pre-asymptotic
+/// (observed orders 0.6 and 1.5, then 1.87 from n = 16 to 32): the error is asserted, and the
+/// order only to be rising.
 #[test]
-fn paper_material_converges_to_the_reference() {
+fn q1_converges_to_the_reference_for_the_paper_material() {
     for (form, rform) in FORMS {
-        let (errors, orders) = study(
-            PAPER_MATERIAL,
-            form,
-            rform,
-            &[(4, 1, 2), (8, 2, 4), (16, 4, 8)],
-        );
+        let (errors, orders) = study(PAPER_MATERIAL, ElementKind::Q1, form, rform, &LEVELS);
         assert!(
             errors[2] < 1e-3,
             "{form:?}: error {:.3e} on the finest mesh",

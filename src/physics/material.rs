@@ -23,6 +23,14 @@ pub struct ElasticState {
 }
 
 impl ElasticState {
+    /// Fe = I.
+    pub const IDENTITY: ElasticState = ElasticState {
+        fe: DMat3::IDENTITY,
+        he: DMat3::ZERO,
+        fe_inv_t: DMat3::IDENTITY,
+        je_minus_1: 0.0,
+    };
+
     pub fn je(&self) -> f64 {
         1.0 + self.je_minus_1
     }

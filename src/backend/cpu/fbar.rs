@@ -110,68 +110,106 @@ pub fn residual(c: Constitutive, el: &ElementData) -> Result<[DVec3; NODES], Sta
         let k = &d.points[q];
         let s = first_piola(c.form, c.material, &state, &el.growth[q]);
         let beta = ddot(&s, &k.f) / 3.0;
-        for a in 0..NODES {
-            let w = d.m[a] - k.f_inv_t * qp.grad_n[a];
-            r[a] += (s * qp.grad_n[a] + w * beta) * (alpha * qp.dv);
+        for ((ra, m), g) in r.iter_mut().zip(&d.m).zip(&qp.grad_n) {
+            let w = *m - k.f_inv_t * *g;
+            *ra += (s * *g + w * beta) * (alpha * qp.dv);
         }
     }
     Ok(r)
 }
 
-/// Δr for the direction Δu = v. With ΔF = Σᵦ vᵦ ⊗ Grad Nᵦ at each point,
-/// Δ ln J̄ = Σᵦ mᵦ·vᵦ, γ = ⅓ (Δ ln J̄ − F⁻ᵀ:ΔF), ΔF̄ = α (ΔF + γ F), ΔŜ = dP̂[ΔF̄],
-/// Δβ = ⅓ (ΔŜ:F + Ŝ:ΔF), Δwₐ = Δmₐ + F⁻ᵀ ΔFᵀ F⁻ᵀ Grad Nₐ and
-/// Δmₐ = −Δ ln J̄ mₐ + Σ_p J_p [(F_p⁻ᵀ:ΔF_p) F_p⁻ᵀ − F_p⁻ᵀ ΔF_pᵀ F_p⁻ᵀ] Grad Nₐ(p) dV_p / (V J̄):
-/// Δrₐ = Σ_q [αγ (Ŝ Grad Nₐ + β wₐ) + α (ΔŜ Grad Nₐ + Δβ wₐ + β Δwₐ)] dV_q.
+/// What every tangent product of one element shares: the dilatation and, at each point,
+/// α, the elastic state at F̄, Ŝ and β.
+struct Prepared<'a> {
+    c: Constitutive<'a>,
+    el: &'a ElementData<'a>,
+    d: Dilatation,
+    volume: f64,
+    points: [(f64, ElasticState, DMat3, f64); QPS],
+}
+
+fn prepare<'a>(c: Constitutive<'a>, el: &'a ElementData<'a>) -> Result<Prepared<'a>, StateError> {
+    let d = dilatation(el)?;
+    let mut points = [(0.0, ElasticState::IDENTITY, DMat3::ZERO, 0.0); QPS];
+    for (q, point) in points.iter_mut().enumerate() {
+        let (alpha, state) = modified(el, &d, q)?;
+        let s = first_piola(c.form, c.material, &state, &el.growth[q]);
+        *point = (alpha, state, s, ddot(&s, &d.points[q].f) / 3.0);
+    }
+    let volume = el.points.iter().map(|p| p.dv).sum();
+    Ok(Prepared {
+        c,
+        el,
+        d,
+        volume,
+        points,
+    })
+}
+
+impl Prepared<'_> {
+    /// Δr for the direction Δu = v. With ΔF = Σᵦ vᵦ ⊗ Grad Nᵦ at each point,
+    /// Δ ln J̄ = Σᵦ mᵦ·vᵦ, γ = ⅓ (Δ ln J̄ − F⁻ᵀ:ΔF), ΔF̄ = α (ΔF + γ F), ΔŜ = dP̂[ΔF̄],
+    /// Δβ = ⅓ (ΔŜ:F + Ŝ:ΔF), Δwₐ = Δmₐ + F⁻ᵀ ΔFᵀ F⁻ᵀ Grad Nₐ and
+    /// Δmₐ = −Δ ln J̄ mₐ + Σ_p J_p [(F_p⁻ᵀ:ΔF_p) F_p⁻ᵀ − F_p⁻ᵀ ΔF_pᵀ F_p⁻ᵀ] Grad Nₐ(p) dV_p / (V J̄):
+    /// Δrₐ = Σ_q [αγ (Ŝ Grad Nₐ + β wₐ) + α (ΔŜ Grad Nₐ + Δβ wₐ + β Δwₐ)] dV_q.
+    fn apply(&self, v: &[DVec3; NODES]) -> [DVec3; NODES] {
+        let (el, d) = (self.el, &self.d);
+        let d_ln_j_bar: f64 = d.m.iter().zip(v).map(|(m, v)| m.dot(*v)).sum();
+        let df: [DMat3; QPS] =
+            std::array::from_fn(|q| displacement_gradient(v, &el.points[q].grad_n));
+        let scale = 1.0 / (self.volume * (1.0 + d.j_bar_minus_1));
+        // F⁻ᵀ ΔFᵀ F⁻ᵀ at each point, used twice.
+        let f_terms: [DMat3; QPS] = std::array::from_fn(|q| {
+            let k = &d.points[q];
+            k.f_inv_t * df[q].transpose() * k.f_inv_t
+        });
+        let mut dm = d.m.map(|m| -m * d_ln_j_bar);
+        for (q, qp) in el.points.iter().enumerate() {
+            let k = &d.points[q];
+            let t = (k.f_inv_t * ddot(&k.f_inv_t, &df[q]) - f_terms[q])
+                * ((1.0 + k.j_minus_1) * qp.dv * scale);
+            for (dma, g) in dm.iter_mut().zip(&qp.grad_n) {
+                *dma += t * *g;
+            }
+        }
+        let mut y = [DVec3::ZERO; NODES];
+        for (q, qp) in el.points.iter().enumerate() {
+            let k = &d.points[q];
+            let (alpha, state, s, beta) = &self.points[q];
+            let gamma = (d_ln_j_bar - ddot(&k.f_inv_t, &df[q])) / 3.0;
+            let df_bar = (df[q] + k.f * gamma) * *alpha;
+            let ds =
+                first_piola_increment(self.c.form, self.c.material, state, &el.growth[q], &df_bar);
+            let dbeta = (ddot(&ds, &k.f) + ddot(s, &df[q])) / 3.0;
+            for a in 0..NODES {
+                let g = qp.grad_n[a];
+                let w = d.m[a] - k.f_inv_t * g;
+                let dw = dm[a] + f_terms[q] * g;
+                let value = (*s * g + w * *beta) * gamma + ds * g + w * dbeta + dw * *beta;
+                y[a] += value * (alpha * qp.dv);
+            }
+        }
+        y
+    }
+}
+
+/// y = Kₑ v.
 pub fn tangent_product(
     c: Constitutive,
     el: &ElementData,
     v: &[DVec3; NODES],
 ) -> Result<[DVec3; NODES], StateError> {
-    let d = dilatation(el)?;
-    let d_ln_j_bar: f64 = d.m.iter().zip(v).map(|(m, v)| m.dot(*v)).sum();
-    let df: [DMat3; QPS] = std::array::from_fn(|q| displacement_gradient(v, &el.points[q].grad_n));
-    let volume: f64 = el.points.iter().map(|p| p.dv).sum();
-    let scale = 1.0 / (volume * (1.0 + d.j_bar_minus_1));
-    let mut dm = d.m.map(|m| -m * d_ln_j_bar);
-    for (q, qp) in el.points.iter().enumerate() {
-        let k = &d.points[q];
-        let t = (k.f_inv_t * ddot(&k.f_inv_t, &df[q]) - k.f_inv_t * df[q].transpose() * k.f_inv_t)
-            * ((1.0 + k.j_minus_1) * qp.dv * scale);
-        for (dma, g) in dm.iter_mut().zip(&qp.grad_n) {
-            *dma += t * *g;
-        }
-    }
-    let mut y = [DVec3::ZERO; NODES];
-    for (q, qp) in el.points.iter().enumerate() {
-        let (alpha, state) = modified(el, &d, q)?;
-        let k = &d.points[q];
-        let growth = &el.growth[q];
-        let s = first_piola(c.form, c.material, &state, growth);
-        let beta = ddot(&s, &k.f) / 3.0;
-        let gamma = (d_ln_j_bar - ddot(&k.f_inv_t, &df[q])) / 3.0;
-        let df_bar = (df[q] + k.f * gamma) * alpha;
-        let ds = first_piola_increment(c.form, c.material, &state, growth, &df_bar);
-        let dbeta = (ddot(&ds, &k.f) + ddot(&s, &df[q])) / 3.0;
-        let f_term = k.f_inv_t * df[q].transpose() * k.f_inv_t;
-        for a in 0..NODES {
-            let g = qp.grad_n[a];
-            let w = d.m[a] - k.f_inv_t * g;
-            let dw = dm[a] + f_term * g;
-            let value = (s * g + w * beta) * gamma + ds * g + w * dbeta + dw * beta;
-            y[a] += value * (alpha * qp.dv);
-        }
-    }
-    Ok(y)
+    Ok(prepare(c, el)?.apply(v))
 }
 
-/// The element matrix, column by column from `tangent_product` on unit vectors.
+/// The element matrix, column by column from the tangent product on unit vectors.
 pub fn tangent(c: Constitutive, el: &ElementData) -> Result<Box<[[f64; 24]; 24]>, StateError> {
+    let prepared = prepare(c, el)?;
     let mut k = Box::new([[0.0; 24]; 24]);
     for col in 0..24 {
         let mut v = [DVec3::ZERO; NODES];
         v[col / 3][col % 3] = 1.0;
-        let y = tangent_product(c, el, &v)?;
+        let y = prepared.apply(&v);
         for (row, value) in y.iter().flat_map(|y| y.to_array()).enumerate() {
             k[row][col] = value;
         }
