@@ -8,8 +8,9 @@
 //!
 //!   rₐ = Σ_q α [Ŝ Grad Nₐ + β wₐ] dV_q,   β = ⅓ Ŝ:F,   wₐ = mₐ − F⁻ᵀ Grad Nₐ.
 //!
-//! The tangent is the derivative of rₐ in a direction Δu (`tangent_product`); the element matrix
-//! is that product applied to the 24 unit vectors.
+//! The tangent is the derivative of rₐ in a direction Δu (`tangent_product`, matrix-free); the
+//! element matrix (`tangent`) is the same derivative written out in closed form, and the tests
+//! hold the two, and finite differences, equal.
 
 use super::kernels::{Constitutive, ElementData, displacement_gradient};
 use crate::backend::StateError;
@@ -19,7 +20,7 @@ use crate::physics::mechanics::{
     elastic_state_with_jacobian, energy_density, first_piola, first_piola_increment,
     volume_averaged_gradient,
 };
-use crate::physics::tensor::{ddot, det_one_plus_minus_one};
+use crate::physics::tensor::{ddot, det_one_plus_minus_one, entry, outer};
 use glam::{DMat3, DVec3};
 
 /// One quadrature point's deformation: F, F⁻ᵀ, J − 1.
@@ -202,16 +203,93 @@ pub fn tangent_product(
     Ok(prepare(c, el)?.apply(v))
 }
 
-/// The element matrix, column by column from the tangent product on unit vectors.
+/// The element matrix in closed form. For the unit direction (b, j), γ = ⅓ wᵦⱼ and
+/// ΔF̄ = α (eⱼ ⊗ Grad Nᵦ + γ F), so with A = ∂P̂/∂F at F̄, hₐ = F⁻ᵀ Grad Nₐ and
+/// uₐ = ⅓ (Ŝ Grad Nₐ + β wₐ + α (A:F) Grad Nₐ), δβᵦ = ⅓ (α Z Grad Nᵦ + ⅓ α (A:F):F wᵦ + Ŝ Grad Nᵦ)
+/// (Z_jL = (A:(eⱼ ⊗ e_L)):F), the 3 × 3 block of nodes a, b is
+///
+///   Kₐᵦ = Σ_q α dV [uₐ ⊗ wᵦ + wₐ ⊗ δβᵦ + β hᵦ ⊗ hₐ + α Σ_L (Grad Nᵦ)_L (A:(· ⊗ e_L)) Grad Nₐ]
+///       + B [Σ_p c_p (hₐ ⊗ hᵦ − hᵦ ⊗ hₐ)(p) − mₐ ⊗ mᵦ],
+///
+/// B = Σ_q α β dV, c_p = J_p dV_p / (V J̄); the last line is Σ_q α β Δmₐ dV_q.
 pub fn tangent(c: Constitutive, el: &ElementData) -> Result<Box<[[f64; 24]; 24]>, StateError> {
     let prepared = prepare(c, el)?;
+    let d = &prepared.d;
+    let scale = 1.0 / (prepared.volume * (1.0 + d.j_bar_minus_1));
     let mut k = Box::new([[0.0; 24]; 24]);
-    for col in 0..24 {
-        let mut v = [DVec3::ZERO; NODES];
-        v[col / 3][col % 3] = 1.0;
-        let y = prepared.apply(&v);
-        for (row, value) in y.iter().flat_map(|y| y.to_array()).enumerate() {
-            k[row][col] = value;
+    let add_outer = |k: &mut [[f64; 24]; 24], a: usize, b: usize, x: DVec3, y: DVec3| {
+        for (i, xi) in x.to_array().iter().enumerate() {
+            for (j, yj) in y.to_array().iter().enumerate() {
+                k[3 * a + i][3 * b + j] += xi * yj;
+            }
+        }
+    };
+    let mut big_b = 0.0;
+    let mut rotation = Box::new([[0.0; 24]; 24]);
+    for (q, qp) in el.points.iter().enumerate() {
+        let kin = &d.points[q];
+        let (alpha, state, s, beta) = &prepared.points[q];
+        let (alpha, beta) = (*alpha, *beta);
+        let growth = &el.growth[q];
+        // M[j][L] = A:(eⱼ ⊗ e_L), weighted by α² dV for the Q1-like block.
+        let mut m_jl = [[DMat3::ZERO; 3]; 3];
+        for (j, row) in m_jl.iter_mut().enumerate() {
+            for (l, entry) in row.iter_mut().enumerate() {
+                let df = outer(DVec3::AXES[j], DVec3::AXES[l]);
+                *entry = first_piola_increment(c.form, c.material, state, growth, &df);
+            }
+        }
+        let mut af = DMat3::ZERO;
+        let mut z = DMat3::ZERO;
+        for j in 0..3 {
+            for l in 0..3 {
+                af += m_jl[j][l] * entry(&kin.f, j, l);
+                let zjl = ddot(&m_jl[j][l], &kin.f);
+                z.col_mut(l)[j] = zjl;
+            }
+        }
+        let af_f = ddot(&af, &kin.f);
+        let h: [DVec3; NODES] = qp.grad_n.map(|g| kin.f_inv_t * g);
+        let w: [DVec3; NODES] = std::array::from_fn(|a| d.m[a] - h[a]);
+        let u: [DVec3; NODES] = std::array::from_fn(|a| {
+            (*s * qp.grad_n[a] + w[a] * beta + af * qp.grad_n[a] * alpha) / 3.0
+        });
+        let dbeta: [DVec3; NODES] = std::array::from_fn(|b| {
+            let g = qp.grad_n[b];
+            (z * g * alpha + w[b] * (alpha * af_f / 3.0) + *s * g) / 3.0
+        });
+        let weight = alpha * qp.dv;
+        let cp = (1.0 + kin.j_minus_1) * qp.dv * scale;
+        for b in 0..NODES {
+            let gb = qp.grad_n[b];
+            for j in 0..3 {
+                let mj =
+                    (m_jl[j][0] * gb.x + m_jl[j][1] * gb.y + m_jl[j][2] * gb.z) * (alpha * weight);
+                for a in 0..NODES {
+                    let col = mj * qp.grad_n[a];
+                    k[3 * a][3 * b + j] += col.x;
+                    k[3 * a + 1][3 * b + j] += col.y;
+                    k[3 * a + 2][3 * b + j] += col.z;
+                }
+            }
+            for a in 0..NODES {
+                add_outer(&mut k, a, b, u[a] * weight, w[b]);
+                add_outer(&mut k, a, b, w[a] * weight, dbeta[b]);
+                add_outer(&mut k, a, b, h[b] * (weight * beta), h[a]);
+                add_outer(&mut rotation, a, b, h[a] * cp, h[b]);
+                add_outer(&mut rotation, a, b, -h[b] * cp, h[a]);
+            }
+        }
+        big_b += weight * beta;
+    }
+    for a in 0..NODES {
+        for b in 0..NODES {
+            add_outer(&mut rotation, a, b, -d.m[a], d.m[b]);
+        }
+    }
+    for (row, rrow) in k.iter_mut().zip(rotation.iter()) {
+        for (kij, rij) in row.iter_mut().zip(rrow) {
+            *kij += big_b * rij;
         }
     }
     Ok(k)
