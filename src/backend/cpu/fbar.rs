@@ -241,11 +241,10 @@ pub fn tangent(c: Constitutive, el: &ElementData) -> Result<Box<[[f64; 24]; 24]>
         }
         let mut af = DMat3::ZERO;
         let mut z = DMat3::ZERO;
-        for j in 0..3 {
-            for l in 0..3 {
-                af += m_jl[j][l] * entry(&kin.f, j, l);
-                let zjl = ddot(&m_jl[j][l], &kin.f);
-                z.col_mut(l)[j] = zjl;
+        for (j, row) in m_jl.iter().enumerate() {
+            for (l, m) in row.iter().enumerate() {
+                af += *m * entry(&kin.f, j, l);
+                z.col_mut(l)[j] = ddot(m, &kin.f);
             }
         }
         let af_f = ddot(&af, &kin.f);
