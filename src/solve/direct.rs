@@ -118,7 +118,7 @@ impl DirectSolver {
                 let mut perm_fwd = vec![0u32; n];
                 let mut perm_inv = vec![0u32; n];
                 let mut mem =
-                    MemBuffer::try_new(symbolic.factorize_numeric_intranode_lblt_scratch::<f64>(
+                    MemBuffer::try_new(symbolic.factorize_numeric_intranode_lblt_scratch::<f32>(
                         self.par,
                         Default::default(),
                     ))
