@@ -121,15 +121,17 @@ fn reference_is_converged_in_its_own_resolution() {
 const LEVELS: [(usize, usize, usize); 3] = [(4, 1, 2), (8, 2, 4), (16, 4, 8)];
 
 /// The paper's material (ν = 0.49) with the F-bar element, as cases/hemisphere-growth.toml
-/// runs it: second order from the coarsest mesh on.
+/// runs it: second order over three refinements of every direction, from n = 4 to n = 32
+/// (230k dofs on the finest mesh).
 #[test]
 fn pole_displacement_converges_at_second_order() {
+    let levels = [LEVELS[0], LEVELS[1], LEVELS[2], (32, 8, 16)];
     for (form, rform) in FORMS {
-        let (errors, orders) = study(PAPER_MATERIAL, ElementKind::Fbar, form, rform, &LEVELS);
+        let (errors, orders) = study(PAPER_MATERIAL, ElementKind::Fbar, form, rform, &levels);
         assert!(
-            errors[2] < 1e-3,
+            errors[3] < 5e-4,
             "{form:?}: error {:.3e} on the finest mesh",
-            errors[2]
+            errors[3]
         );
         assert!(
             orders.iter().all(|&p| p >= 1.8),

@@ -2,6 +2,11 @@
 //! reused as the preconditioner of GMRES on later tangents (later Newton iterations, later time
 //! steps) until GMRES needs too many iterations with it; then it is refreshed. One
 //! factorisation thus serves many solves, which is where the time goes on the CPU.
+//!
+//! The factor is always a symmetric LBLᵀ (f32, nested dissection). For the nonsymmetric `paper`
+//! tangent it is the factor of the symmetric part (K + Kᵀ)/2: the skew part comes from growth
+//! alone, is small, and GMRES on K itself absorbs it in a few iterations, at a fraction of the
+//! cost of a sparse LU.
 
 use super::direct::{DirectSolver, FactorError, Symmetry};
 use super::krylov::gmres;
@@ -23,18 +28,38 @@ pub struct LinearOutcome {
 pub struct ReusedFactorization {
     direct: DirectSolver,
     refresh: bool,
+    /// For a nonsymmetric tangent: the transpose map of its pattern and room for (K + Kᵀ)/2.
+    symmetric_part: Option<(Vec<u32>, SparseMatrix)>,
 }
 
 impl ReusedFactorization {
-    /// For the tangents of a problem: LBLᵀ in nested-dissection order for the symmetric
-    /// `consistent` form, LU for `paper`.
+    /// For the tangents of a problem: LBLᵀ in nested-dissection order, of K itself for the
+    /// symmetric `consistent` form, of (K + Kᵀ)/2 for `paper`.
     pub fn new(problem: &MechanicsProblem) -> Self {
-        let symmetry = symmetry_of(problem.form);
-        let ordering = (symmetry == Symmetry::Symmetric)
-            .then(|| nested_dissection(&problem.mesh, &problem.dofs));
+        let ordering = nested_dissection(&problem.mesh, &problem.dofs);
+        let symmetric_part = (symmetry_of(problem.form) == Symmetry::General).then(|| {
+            (
+                problem.pattern.transpose_positions(),
+                SparseMatrix::zeros(problem.pattern.clone()),
+            )
+        });
         ReusedFactorization {
-            direct: DirectSolver::new(symmetry, ordering),
+            direct: DirectSolver::new(Symmetry::Symmetric, Some(ordering)),
             refresh: true,
+            symmetric_part,
+        }
+    }
+
+    /// Factors K, or its symmetric part.
+    fn factor(&mut self, a: &SparseMatrix) -> Result<(), FactorError> {
+        match &mut self.symmetric_part {
+            None => self.direct.factor(a),
+            Some((transpose, sym)) => {
+                for (k, v) in sym.values.iter_mut().enumerate() {
+                    *v = 0.5 * (a.values[k] + a.values[transpose[k] as usize]);
+                }
+                self.direct.factor(sym)
+            }
         }
     }
 
@@ -57,7 +82,7 @@ impl ReusedFactorization {
     ) -> Result<LinearOutcome, FactorError> {
         let mut refactored = false;
         if self.refresh || !self.direct.is_factored() {
-            self.direct.factor(a)?;
+            self.factor(a)?;
             refactored = true;
         }
         loop {
@@ -86,7 +111,7 @@ impl ReusedFactorization {
                     outcome.relative_residual, outcome.iterations
                 )));
             }
-            self.direct.factor(a)?;
+            self.factor(a)?;
             refactored = true;
         }
     }

@@ -1,0 +1,66 @@
+//! The linear solvers on a real tangent: the f64 sparse LU and the f32 LBLᵀ alone, and the
+//! Newton linear solve (f32 factor + f64 GMRES), which must reach f64 accuracy for both forms.
+
+mod common;
+
+use common::{Lcg, shell_problem, small_shell};
+use sulcus::backend::Backend;
+use sulcus::backend::cpu::CpuBackend;
+use sulcus::fem::ordering::nested_dissection;
+use sulcus::physics::growth::{GrowthLaw, growth_stretch};
+use sulcus::physics::mechanics::StressForm;
+use sulcus::solve::direct::{DirectSolver, Symmetry};
+use sulcus::solve::krylov::norm;
+use sulcus::solve::linear::ReusedFactorization;
+
+fn relative_residual(k: &sulcus::backend::SparseMatrix, x: &[f64], b: &[f64]) -> f64 {
+    let mut kx = vec![0.0; x.len()];
+    k.mul_vec(x, &mut kx);
+    let r: Vec<f64> = kx.iter().zip(b).map(|(a, b)| a - b).collect();
+    norm(&r) / norm(b)
+}
+
+#[test]
+fn direct_and_preconditioned_solves_reach_their_accuracy() {
+    for form in [StressForm::Consistent, StressForm::Paper] {
+        let problem = shell_problem(&small_shell(8, 1, 3, [1.0, 0.75, 1.0]), form);
+        let g = problem.uniform_cortex_stretch(growth_stretch(GrowthLaw::Paper, 1.1));
+        let ordering = nested_dissection(&problem.mesh, &problem.dofs);
+        let mut backend = CpuBackend::new(problem);
+        backend.set_growth_stretch(&g);
+        let n = backend.problem().dofs.n_free();
+        let mut rng = Lcg(17);
+        let u: Vec<f64> = (0..n).map(|_| 0.01 * rng.next()).collect();
+        let b: Vec<f64> = (0..n).map(|_| rng.next()).collect();
+        let k = backend.assemble_tangent(&u).unwrap().unwrap().clone();
+
+        let symmetry = match form {
+            StressForm::Consistent => Symmetry::Symmetric,
+            StressForm::Paper => Symmetry::General,
+        };
+        let mut direct = DirectSolver::new(symmetry, Some(ordering));
+        direct.factor(&k).unwrap();
+        let mut x = b.clone();
+        direct.solve_in_place(&mut x);
+        let alone = relative_residual(&k, &x, &b);
+        // LU is f64; the symmetric factor is f32.
+        let bound = if symmetry == Symmetry::General {
+            1e-10
+        } else {
+            1e-3
+        };
+        println!("{form:?}: direct solve alone, relative residual {alone:.2e}");
+        assert!(alone < bound, "{form:?}: {alone:.2e}");
+
+        let mut linear = ReusedFactorization::new(backend.problem());
+        let mut x = vec![0.0; n];
+        let outcome = linear.solve(&k, &b, &mut x, 1e-12).unwrap();
+        let r = relative_residual(&k, &x, &b);
+        println!(
+            "{form:?}: f32 factor + GMRES, {} iterations, relative residual {r:.2e}",
+            outcome.iterations
+        );
+        assert!(r < 1e-11, "{form:?}: {r:.2e}");
+        assert!(outcome.iterations <= 40, "{form:?}: {outcome:?}");
+    }
+}
