@@ -53,13 +53,14 @@ impl Pattern {
 
     /// For each stored entry (i, j), the position of (j, i); the pattern is structurally symmetric.
     pub fn transpose_positions(&self) -> Vec<u32> {
-        let mut t = vec![0u32; self.nnz()];
-        for col in 0..self.n {
-            for k in self.col_ptr[col] as usize..self.col_ptr[col + 1] as usize {
-                t[k] = self.position(col, self.row_idx[k] as usize) as u32;
-            }
-        }
-        t
+        (0..self.n)
+            .flat_map(|col| {
+                let rows =
+                    &self.row_idx[self.col_ptr[col] as usize..self.col_ptr[col + 1] as usize];
+                rows.iter()
+                    .map(move |&row| self.position(col, row as usize) as u32)
+            })
+            .collect()
     }
 
     /// Position of entry (row, col) in the value array; the entry must be in the pattern.
