@@ -12,6 +12,15 @@ use sulcus::mesh::shell::hemi_ellipsoid_shell;
 use sulcus::mesh::slab::{SlabSpec, slab};
 use sulcus::mesh::{Region, tags};
 
+fn volume(mesh: &sulcus::mesh::Mesh) -> f64 {
+    ReferenceGeometry::new(mesh)
+        .unwrap()
+        .points
+        .iter()
+        .map(|q| q.dv)
+        .sum()
+}
+
 fn rho(x: glam::DVec3, axes: [f64; 3]) -> f64 {
     ((x.x / axes[0]).powi(2) + (x.y / axes[1]).powi(2) + (x.z / axes[2]).powi(2)).sqrt()
 }
@@ -73,12 +82,7 @@ fn shell_volume_converges_to_the_hemi_ellipsoidal_shell() {
         .iter()
         .map(|&n| {
             let mesh = hemi_ellipsoid_shell(&small_shell(n, 1, 2, axes));
-            let volume: f64 = ReferenceGeometry::new(&mesh)
-                .unwrap()
-                .points
-                .iter()
-                .map(|q| q.dv)
-                .sum();
+            let volume = volume(&mesh);
             ((volume - exact) / exact).abs()
         })
         .collect();
@@ -120,11 +124,6 @@ fn slab_has_film_on_top_and_clamped_bottom() {
             .count(),
         8
     );
-    let volume: f64 = ReferenceGeometry::new(&mesh)
-        .unwrap()
-        .points
-        .iter()
-        .map(|q| q.dv)
-        .sum();
+    let volume = volume(&mesh);
     assert!((volume - 8.0).abs() < 1e-12);
 }

@@ -25,11 +25,6 @@ pub fn growth_stretch(law: GrowthLaw, f: f64) -> f64 {
     }
 }
 
-/// f(c) = max(1, c / c_cr)   (paper eq. 1b).
-pub fn growth_factor(c: f64, c_cr: f64) -> f64 {
-    (c / c_cr).max(1.0)
-}
-
 /// Fg = g (I − N⊗N) + N⊗N at one point: in-plane stretch g about the unit normal N.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct TangentialGrowth {
@@ -38,11 +33,6 @@ pub struct TangentialGrowth {
 }
 
 impl TangentialGrowth {
-    pub const NONE: TangentialGrowth = TangentialGrowth {
-        g: 1.0,
-        normal: DVec3::X,
-    };
-
     /// Fg⁻¹ = (1/g)(I − N⊗N) + N⊗N, symmetric.
     pub fn inverse(&self) -> DMat3 {
         let nn = outer(self.normal, self.normal);

@@ -21,7 +21,6 @@ pub struct NewtonStats {
     pub krylov_iterations: usize,
     pub factorizations: usize,
     pub residual_norm: f64,
-    pub initial_residual_norm: f64,
 }
 
 #[derive(Clone, Debug, PartialEq)]
@@ -93,7 +92,6 @@ pub fn solve(
     };
     let mut r_norm = norm(&r);
     let mut stats = NewtonStats {
-        initial_residual_norm: r_norm,
         residual_norm: r_norm,
         ..Default::default()
     };
