@@ -227,6 +227,20 @@ pub fn run(case: &Case, options: &RunOptions) -> Result<Summary, RunError> {
         write_atomic(&pvd, vtu::collection(series).as_bytes()).map_err(io_err(&pvd))
     };
     write_snapshot(0, 0.0, &u, &f_qp, &g_qp, &mut series, backend.as_ref())?;
+    backend.set_growth_stretch(&g_qp);
+    let energy_at_rest = backend
+        .energy(&u)
+        .map_err(|e| RunError::Io(format!("energy of the initial state: {e}")))?;
+    records.push(StepRecord {
+        step: 0,
+        t: 0.0,
+        dt: 0.0,
+        energy: energy_at_rest,
+        newton_iterations: 0,
+        krylov_iterations: 0,
+        max_f: 1.0,
+        wall_seconds: 0.0,
+    });
 
     let mut step = 0;
     while t < t_end * (1.0 - 1e-12) {

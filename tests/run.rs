@@ -66,7 +66,17 @@ fn quickstart_writes_every_output_with_the_auto_backend() {
     );
     let steps = s["steps"].as_u64().unwrap() as usize;
     let csv = std::fs::read_to_string(out.join("energy.csv")).unwrap();
-    assert_eq!(csv.lines().count(), steps + 1);
+    // The header, the initial state and one row per step.
+    assert_eq!(csv.lines().count(), steps + 2);
+    let last: Vec<&str> = csv.lines().last().unwrap().split(',').collect();
+    assert_eq!(
+        last.len(),
+        sulcus::output::energy::HEADER.split(',').count()
+    );
+    assert!(
+        last[5].parse::<f64>().is_ok(),
+        "d²E/dt² is written once four points exist"
+    );
     let pvd = std::fs::read_to_string(out.join("fields.pvd")).unwrap();
     assert_eq!(pvd.matches("<DataSet").count(), steps + 1);
     for i in 0..=steps {

@@ -1,5 +1,8 @@
-//! energy.csv: one row per accepted time step.
+//! energy.csv: the initial state (step 0) and one row per accepted time step, with the energy
+//! rates of `physics::energy` (empty where fewer than four points exist) and a flag on steps
+//! where d²E/dt² < 0.
 
+use crate::physics::energy::energy_rates;
 use std::fmt::Write as _;
 
 #[derive(Clone, Debug, PartialEq)]
@@ -14,14 +17,29 @@ pub struct StepRecord {
     pub wall_seconds: f64,
 }
 
-pub const HEADER: &str = "step,t,dt,energy,newton_iterations,krylov_iterations,max_f,wall_seconds";
+pub const HEADER: &str = "step,t,dt,energy,dE_dt,d2E_dt2,d2E_dt2_negative,newton_iterations,krylov_iterations,max_f,wall_seconds";
+
+/// (dE/dt, d²E/dt²) of each record.
+pub fn rates(records: &[StepRecord]) -> Vec<Option<(f64, f64)>> {
+    let t: Vec<f64> = records.iter().map(|r| r.t).collect();
+    let e: Vec<f64> = records.iter().map(|r| r.energy).collect();
+    energy_rates(&t, &e)
+}
 
 pub fn csv(records: &[StepRecord]) -> String {
     let mut s = format!("{HEADER}\n");
-    for r in records {
+    for (r, rate) in records.iter().zip(rates(records)) {
+        let (d1, d2, negative) = match rate {
+            Some((d1, d2)) => (
+                format!("{d1:.9e}"),
+                format!("{d2:.9e}"),
+                u8::from(d2 < 0.0).to_string(),
+            ),
+            None => (String::new(), String::new(), String::new()),
+        };
         let _ = writeln!(
             s,
-            "{},{:.12e},{:.12e},{:.15e},{},{},{:.12e},{:.4}",
+            "{},{:.12e},{:.12e},{:.15e},{d1},{d2},{negative},{},{},{:.12e},{:.4}",
             r.step,
             r.t,
             r.dt,

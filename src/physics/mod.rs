@@ -3,6 +3,7 @@
 //! Every function here is evaluated at one quadrature point and has (or will have) a WGSL twin
 //! under the same name in `shaders/`. Doc comments carry the equation and the paper's number.
 
+pub mod energy;
 pub mod growth;
 pub mod material;
 pub mod mechanics;
