@@ -6,6 +6,7 @@ use crate::fem::ElementKind;
 use crate::physics::growth::GrowthLaw;
 use crate::physics::material::NeoHookean;
 use crate::physics::mechanics::StressForm;
+use crate::physics::velocity::VelocityKind;
 use serde::{Deserialize, Serialize};
 use std::fmt;
 use std::path::Path;
@@ -160,15 +161,6 @@ impl Default for Growth {
             imperfection: None,
         }
     }
-}
-
-#[derive(Clone, Copy, Debug, Serialize, Deserialize, PartialEq, Eq, Default)]
-#[serde(rename_all = "snake_case")]
-pub enum VelocityKind {
-    #[default]
-    None,
-    Radial,
-    Normal,
 }
 
 #[derive(Clone, Copy, Debug, Serialize, Deserialize, PartialEq, Eq, Default)]

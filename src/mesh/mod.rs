@@ -5,6 +5,7 @@ pub mod quality;
 pub mod shell;
 pub mod slab;
 
+use crate::physics::growth::ellipsoidal_normal;
 use glam::DVec3;
 
 /// Boundary tags on nodes, as bit flags.
@@ -41,7 +42,7 @@ pub enum NormalField {
 impl NormalField {
     pub fn at(&self, x: DVec3) -> DVec3 {
         match *self {
-            NormalField::Ellipsoidal { axes } => (x / (axes * axes)).normalize(),
+            NormalField::Ellipsoidal { axes } => ellipsoidal_normal(axes, x),
             NormalField::Constant(n) => n,
         }
     }

@@ -25,6 +25,12 @@ pub fn growth_stretch(law: GrowthLaw, f: f64) -> f64 {
     }
 }
 
+/// The unit normal N of the concentric ellipsoid through X, ∇ρ/|∇ρ| with
+/// ρ(X) = √((X₁/α)² + (X₂/β)² + (X₃/γ)²): N ∝ (X₁/α², X₂/β², X₃/γ²). Radial on the sphere.
+pub fn ellipsoidal_normal(axes: DVec3, x: DVec3) -> DVec3 {
+    (x / (axes * axes)).normalize()
+}
+
 /// Fg = g (I − N⊗N) + N⊗N at one point: in-plane stretch g about the unit normal N.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct TangentialGrowth {

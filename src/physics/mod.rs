@@ -8,3 +8,4 @@ pub mod growth;
 pub mod material;
 pub mod mechanics;
 pub mod tensor;
+pub mod velocity;
