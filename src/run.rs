@@ -132,6 +132,12 @@ pub fn run(case: &Case, options: &RunOptions) -> Result<Summary, RunError> {
     let out = &options.out;
     let fields_dir = out.join("fields");
     std::fs::create_dir_all(&fields_dir).map_err(io_err(&fields_dir))?;
+    // summary.json marks a finished run: an earlier one's must not sit beside this run's
+    // partial output.
+    let stale = out.join("summary.json");
+    if stale.exists() {
+        std::fs::remove_file(&stale).map_err(io_err(&stale))?;
+    }
     // Snapshots of an earlier run in the same folder would mix with this one's.
     for entry in std::fs::read_dir(&fields_dir)
         .map_err(io_err(&fields_dir))?

@@ -88,6 +88,15 @@ fn quickstart_writes_every_output_with_the_auto_backend() {
             .unwrap()
             .starts_with(b"\x89PNG")
     );
+    // A rerun into the same folder replaces the earlier run's output: stale snapshots go.
+    std::fs::write(out.join("fields/step_99999.vtu"), b"stale").unwrap();
+    let (code, _) = run(&["run", QUICKSTART, "--set", "time.t_end=0.5"], &out);
+    assert_eq!(code, Some(0));
+    assert!(
+        !out.join("fields/step_99999.vtu").exists(),
+        "stale snapshots are removed"
+    );
+    assert_eq!(summary(&out)["t_final"], 0.5);
     let leftovers: Vec<_> = walk(&out)
         .into_iter()
         .filter(|p| p.to_string_lossy().contains("partial"))
