@@ -7,6 +7,7 @@ use sulcus::backend::Backend;
 use sulcus::backend::cpu::CpuBackend;
 use sulcus::case::Case;
 use sulcus::fem::ElementKind;
+use sulcus::fem::ordering::nested_dissection;
 use sulcus::physics::growth::growth_stretch;
 use sulcus::solve::direct::DirectSolver;
 use sulcus::solve::newton::symmetry_of;
@@ -89,7 +90,10 @@ fn tangent_assembly(bencher: divan::Bencher, element: ElementKind) {
 fn newton_step(bencher: divan::Bencher, element: ElementKind) {
     let mut s = setup_for(element);
     let p = s.backend.problem();
-    let mut direct = DirectSolver::new(symmetry_of(p.form));
+    let mut direct = DirectSolver::new(
+        symmetry_of(p.form),
+        Some(nested_dissection(&p.mesh, &p.dofs)),
+    );
     {
         let Setup { backend, u, .. } = &mut *s;
         direct

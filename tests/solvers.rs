@@ -6,6 +6,7 @@ mod common;
 use common::{Lcg, shell_problem, small_shell};
 use sulcus::backend::Backend;
 use sulcus::backend::cpu::CpuBackend;
+use sulcus::fem::ordering::nested_dissection;
 use sulcus::physics::growth::{GrowthLaw, growth_stretch};
 use sulcus::physics::mechanics::StressForm;
 use sulcus::solve::direct::{DirectSolver, Symmetry};
@@ -24,6 +25,7 @@ fn direct_and_preconditioned_solves_reach_their_accuracy() {
     for form in [StressForm::Consistent, StressForm::Paper] {
         let problem = shell_problem(&small_shell(8, 1, 3, [1.0, 0.75, 1.0]), form);
         let g = problem.uniform_cortex_stretch(growth_stretch(GrowthLaw::Paper, 1.1));
+        let ordering = nested_dissection(&problem.mesh, &problem.dofs);
         let mut backend = CpuBackend::new(problem);
         backend.set_growth_stretch(&g);
         let n = backend.problem().dofs.n_free();
@@ -36,7 +38,7 @@ fn direct_and_preconditioned_solves_reach_their_accuracy() {
             StressForm::Consistent => Symmetry::Symmetric,
             StressForm::Paper => Symmetry::General,
         };
-        let mut direct = DirectSolver::new(symmetry);
+        let mut direct = DirectSolver::new(symmetry, Some(ordering));
         direct.factor(&k).unwrap();
         let mut x = b.clone();
         direct.solve_in_place(&mut x);

@@ -5,6 +5,7 @@ pub mod colouring;
 pub mod dofs;
 pub mod geometry;
 pub mod hex;
+pub mod ordering;
 pub mod sparsity;
 
 use serde::{Deserialize, Serialize};

@@ -48,6 +48,8 @@ pub struct DirectSolver {
     par: Par,
     symbolic_cholesky: Option<SymbolicCholesky<u32>>,
     symbolic_lu: Option<SymbolicLu<u32>>,
+    /// Fill-reducing order for the symmetric factorisation: entry k is the k-th pivot.
+    ordering: Option<(Vec<u32>, Vec<u32>)>,
     numeric: Numeric,
     /// Number of numeric factorisations so far.
     pub factorizations: usize,
@@ -58,15 +60,22 @@ fn symbolic_ref(p: &Pattern) -> SymbolicSparseColMatRef<'_, u32> {
 }
 
 impl DirectSolver {
-    /// Both factorisations order for fill themselves: approximate minimum degree (symmetric),
-    /// COLAMD (LU). On these shells AMD fills less than geometric nested dissection did (127M
-    /// against 145M entries of L at 93k dofs).
-    pub fn new(symmetry: Symmetry) -> Self {
+    /// `ordering` (the k-th pivot's index, for each k) replaces minimum degree in the symmetric
+    /// factorisation; LU orders its columns itself (COLAMD).
+    pub fn new(symmetry: Symmetry, ordering: Option<Vec<u32>>) -> Self {
+        let ordering = ordering.map(|fwd| {
+            let mut inv = vec![0u32; fwd.len()];
+            for (k, &i) in fwd.iter().enumerate() {
+                inv[i as usize] = k as u32;
+            }
+            (fwd, inv)
+        });
         DirectSolver {
             symmetry,
             par: Par::rayon(rayon::current_num_threads()),
             symbolic_cholesky: None,
             symbolic_lu: None,
+            ordering,
             numeric: Numeric::None,
             factorizations: 0,
         }
@@ -85,10 +94,17 @@ impl DirectSolver {
         match self.symmetry {
             Symmetry::Symmetric => {
                 if self.symbolic_cholesky.is_none() {
+                    let ordering = match &self.ordering {
+                        // Safety: `new` built inv as the inverse of fwd.
+                        Some((fwd, inv)) => SymmetricOrdering::Custom(unsafe {
+                            PermRef::new_unchecked(fwd, inv, n)
+                        }),
+                        None => SymmetricOrdering::Amd,
+                    };
                     let s = cholesky::factorize_symbolic_cholesky(
                         sym,
                         Side::Lower,
-                        SymmetricOrdering::Amd,
+                        ordering,
                         Default::default(),
                     )
                     .map_err(|e| FactorError(format!("{e:?}")))?;

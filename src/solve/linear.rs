@@ -3,7 +3,7 @@
 //! steps) until GMRES needs too many iterations with it; then it is refreshed. One
 //! factorisation thus serves many solves, which is where the time goes on the CPU.
 //!
-//! The factor is always a symmetric LBLᵀ (f32, AMD order). For the nonsymmetric `paper`
+//! The factor is always a symmetric LBLᵀ (f32, nested dissection). For the nonsymmetric `paper`
 //! tangent it is the factor of the symmetric part (K + Kᵀ)/2: the skew part comes from growth
 //! alone, is small, and GMRES on K itself absorbs it in a few iterations, at a fraction of the
 //! cost of a sparse LU.
@@ -12,6 +12,7 @@ use super::direct::{DirectSolver, FactorError, Symmetry};
 use super::krylov::gmres;
 use super::newton::symmetry_of;
 use crate::backend::{MechanicsProblem, SparseMatrix};
+use crate::fem::ordering::nested_dissection;
 
 /// GMRES iterations beyond which the next solve refactors first.
 const REFRESH_ABOVE: usize = 20;
@@ -32,9 +33,10 @@ pub struct ReusedFactorization {
 }
 
 impl ReusedFactorization {
-    /// For the tangents of a problem: LBLᵀ, of K itself for the
+    /// For the tangents of a problem: LBLᵀ in nested-dissection order, of K itself for the
     /// symmetric `consistent` form, of (K + Kᵀ)/2 for `paper`.
     pub fn new(problem: &MechanicsProblem) -> Self {
+        let ordering = nested_dissection(&problem.mesh, &problem.dofs);
         let symmetric_part = (symmetry_of(problem.form) == Symmetry::General).then(|| {
             (
                 problem.pattern.transpose_positions(),
@@ -42,7 +44,7 @@ impl ReusedFactorization {
             )
         });
         ReusedFactorization {
-            direct: DirectSolver::new(Symmetry::Symmetric),
+            direct: DirectSolver::new(Symmetry::Symmetric, Some(ordering)),
             refresh: true,
             symmetric_part,
         }
