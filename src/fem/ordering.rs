@@ -1,8 +1,9 @@
 //! A fill-reducing ordering of the free dofs by geometric nested dissection (George 1973): split
 //! the nodes at the median of their widest coordinate, take the nodes of one half that touch the
-//! other as the separator, order both halves recursively and the separator last. On 3D meshes
-//! this fills the factor far less than minimum degree, which is what makes the sparse
-//! factorisation of a 100k-dof shell take seconds rather than tens of seconds.
+//! other as the separator, order both halves recursively and the separator last. On the shells
+//! it fills about as much as minimum degree at 100k dofs and factors 1.6× faster at 230k
+//! (BENCHMARKS.md), the gap growing with the mesh as nested dissection's better asymptotics
+//! take over.
 
 use super::dofs::{DIM, DofMap};
 use crate::mesh::Mesh;
