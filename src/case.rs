@@ -6,6 +6,7 @@ use crate::fem::ElementKind;
 use crate::physics::growth::GrowthLaw;
 use crate::physics::material::NeoHookean;
 use crate::physics::mechanics::StressForm;
+pub use crate::physics::transport::AdvectionForm;
 use crate::physics::velocity::VelocityKind;
 use serde::{Deserialize, Serialize};
 use std::fmt;
@@ -163,14 +164,6 @@ impl Default for Growth {
     }
 }
 
-#[derive(Clone, Copy, Debug, Serialize, Deserialize, PartialEq, Eq, Default)]
-#[serde(rename_all = "snake_case")]
-pub enum AdvectionForm {
-    #[default]
-    Paper,
-    Conservative,
-}
-
 #[derive(Clone, Debug, Serialize, Deserialize, PartialEq)]
 #[serde(deny_unknown_fields, default)]
 pub struct Transport {
@@ -214,6 +207,8 @@ pub struct Time {
     /// Default t_end.
     pub dt_max: Option<f64>,
     pub adaptive: bool,
+    /// A step that raises f by more than this at any point is cut; default: no cap.
+    pub max_growth_increment: Option<f64>,
 }
 
 impl Default for Time {
@@ -224,6 +219,7 @@ impl Default for Time {
             dt_min: None,
             dt_max: None,
             adaptive: true,
+            max_growth_increment: None,
         }
     }
 }
@@ -280,7 +276,7 @@ impl Default for Solver {
 }
 
 /// Fields `fields.pvd` can hold.
-pub const FIELD_NAMES: [&str; 5] = ["u", "f", "Jg", "det_Fe", "region"];
+pub const FIELD_NAMES: [&str; 6] = ["u", "c", "f", "Jg", "det_Fe", "region"];
 
 #[derive(Clone, Debug, Serialize, Deserialize, PartialEq)]
 #[serde(deny_unknown_fields, default)]
@@ -288,6 +284,8 @@ pub struct Output {
     /// Write fields every this many steps (the last step is always written).
     pub every: u32,
     pub fields: Vec<String>,
+    /// Write `checkpoint.json` every this many steps, for `sulcus run --resume`; 0: never.
+    pub checkpoint_every: u32,
 }
 
 impl Default for Output {
@@ -295,6 +293,7 @@ impl Default for Output {
         Output {
             every: 1,
             fields: FIELD_NAMES.iter().map(|s| s.to_string()).collect(),
+            checkpoint_every: 0,
         }
     }
 }
@@ -481,9 +480,15 @@ impl Case {
         }
 
         let gr = &self.growth;
-        if !(gr.f_max > 1.0 && gr.f_max < 2.0) {
+        if gr.law == GrowthLaw::Paper && !(gr.f_max > 1.0 && gr.f_max < 2.0) {
             return Err(format!(
                 "key `growth.f_max` = {} must lie in (1, 2): the paper law g = 1/(2 − f) is singular at f = 2",
+                gr.f_max
+            ));
+        }
+        if !(gr.f_max > 1.0 && gr.f_max.is_finite()) {
+            return Err(format!(
+                "key `growth.f_max` = {} must be a number above 1",
                 gr.f_max
             ));
         }
@@ -505,17 +510,39 @@ impl Case {
                 "key `growth.prescribed_rate` = {r} must be non-negative"
             ));
         }
-        if gr.imperfection.is_some() {
-            return Err(
-                "key `growth.imperfection` is not supported yet (it comes with cell transport)"
-                    .into(),
-            );
+        if let Some(imp) = &gr.imperfection
+            && !(imp.amplitude >= 0.0 && imp.amplitude < 1.0)
+        {
+            return Err(format!(
+                "key `growth.imperfection.amplitude` = {} must lie in [0, 1)",
+                imp.amplitude
+            ));
         }
-        if self.transport.enabled {
-            return Err("key `transport.enabled` = true is not supported yet: this version solves prescribed growth only".into());
+        let prescribed = gr.prescribed_f.is_some() || gr.prescribed_rate.is_some();
+        let tr = &self.transport;
+        if tr.enabled {
+            if prescribed {
+                return Err("`transport.enabled` = true drives growth by the cells: remove `growth.prescribed_f` / `growth.prescribed_rate`, or turn transport off".into());
+            }
+            for (key, v) in [("transport.D", tr.diffusivity), ("transport.v_c", tr.v_c)] {
+                if !(v.is_finite() && v >= 0.0) {
+                    return Err(format!("key `{key}` = {v} must be non-negative"));
+                }
+            }
+            if !tr.reaction.is_finite() {
+                return Err(format!(
+                    "key `transport.R` = {} must be finite",
+                    tr.reaction
+                ));
+            }
+            pos("transport.c_initial", tr.c_initial)?;
+            pos("transport.c_inner", tr.c_inner)?;
+            if g.kind == GeometryKind::Slab && tr.velocity != VelocityKind::None {
+                return Err("key `transport.velocity`: the radial and normal fields need a shell geometry; use \"none\" on a slab".into());
+            }
         }
-        if !self.mechanics.enabled {
-            return Err("key `mechanics.enabled` = false needs transport, which this version does not have yet".into());
+        if !self.mechanics.enabled && !tr.enabled {
+            return Err("key `mechanics.enabled` = false with transport off leaves nothing to solve: enable `transport.enabled`".into());
         }
 
         let t = &mut self.time;
@@ -530,6 +557,9 @@ impl Case {
             return Err(format!(
                 "keys `time.dt_min` = {dt_min}, `time.dt` = {dt}, `time.dt_max` = {dt_max} must satisfy dt_min ≤ dt ≤ dt_max"
             ));
+        }
+        if let Some(cap) = t.max_growth_increment {
+            pos("time.max_growth_increment", cap)?;
         }
 
         let s = &self.solver;

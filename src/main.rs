@@ -35,6 +35,10 @@ enum Command {
         /// Override a case key by its dotted path, e.g. --set mesh.n=8 (repeatable).
         #[arg(long = "set", value_name = "KEY=VALUE")]
         set: Vec<String>,
+        /// Continue the run in DIR from its checkpoint.json (written every
+        /// `output.checkpoint_every` steps); the outputs go to DIR.
+        #[arg(long, value_name = "DIR", conflicts_with = "out")]
+        resume: Option<PathBuf>,
     },
     /// Mesh a case and write the mesh with its region ids and boundary tags.
     Mesh {
@@ -56,16 +60,21 @@ fn main() -> ExitCode {
             backend,
             out,
             set,
+            resume,
         } => {
             let case = match Case::load(&case, &set) {
                 Ok(c) => c,
                 Err(e) => return input_error(e),
             };
-            let out = out.unwrap_or_else(|| PathBuf::from("runs").join(&case.name));
+            let out = resume
+                .clone()
+                .or(out)
+                .unwrap_or_else(|| PathBuf::from("runs").join(&case.name));
             let options = RunOptions {
                 backend,
                 out: out.clone(),
                 progress: std::io::stderr().is_terminal(),
+                resume: resume.is_some(),
             };
             match run::run(&case, &options) {
                 Ok(summary) => {

@@ -1,23 +1,34 @@
-//! `sulcus run`: mesh the case, pick a backend, march prescribed growth through time with Newton
-//! at every step, and write the outputs of design.md section 3.
+//! `sulcus run`: mesh the case, pick a backend, march the coupled problem through time
+//! (`solve::coupled`: cells, then growth, then Newton), and write the outputs of design.md
+//! section 3, with checkpoints to resume from.
 
 use crate::backend::cpu::CpuBackend;
+use crate::backend::cpu::transport::CpuTransport;
+use crate::backend::transport::TransportProblem;
 use crate::backend::{Backend, MechanicsProblem};
 use crate::case::{Case, GeometryKind, InputError};
+use crate::fem::dofs::DofMap;
+use crate::fem::geometry::{ReferenceGeometry, interpolate_to_points};
 use crate::fem::hex::QPS;
 use crate::mesh::shell::{ShellSpec, hemi_ellipsoid_shell};
 use crate::mesh::slab::{SlabSpec, slab};
-use crate::mesh::{Mesh, Region};
+use crate::mesh::{Mesh, Region, tags};
+use crate::output::checkpoint::{self, Checkpoint};
 use crate::output::energy::{self, StepRecord};
 use crate::output::fields::Snapshot;
 use crate::output::summary::Summary;
-use crate::output::{plot, vtu, write_atomic};
-use crate::physics::growth::{GrowthLaw, growth_stretch};
+use crate::output::{plot, surface, vtu, write_atomic};
+use crate::physics::growth::growth_stretch;
+use crate::physics::transport::TransportCoefficients;
+use crate::physics::velocity::EllipsoidalShell;
+use crate::solve::coupled::{Coupled, GrowthModel, GrowthSource, Mechanics, State};
 use crate::solve::linear::ReusedFactorization;
-use crate::solve::newton::{self, NewtonSettings};
+use crate::solve::newton::NewtonSettings;
 use crate::solve::stepping::StepControl;
+use glam::DVec3;
 use indicatif::{ProgressBar, ProgressStyle};
 use std::path::{Path, PathBuf};
+use std::sync::Arc;
 use std::time::Instant;
 
 #[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
@@ -73,19 +84,25 @@ pub fn build_mesh(case: &Case) -> Mesh {
     }
 }
 
-/// The problem of a case: its mesh with the standard constraints.
+fn degenerate(d: crate::fem::geometry::DegenerateElement) -> InputError {
+    InputError(format!(
+        "the mesh has a degenerate element {} (det J = {:.3e})",
+        d.element, d.det_j
+    ))
+}
+
+/// The mechanics problem of a case: its mesh with the standard constraints.
 pub fn build_problem(case: &Case) -> Result<MechanicsProblem, InputError> {
+    build_problem_on(case, Arc::new(build_mesh(case)))
+}
+
+fn build_problem_on(case: &Case, mesh: Arc<Mesh>) -> Result<MechanicsProblem, InputError> {
     let mut problem = MechanicsProblem::with_standard_constraints(
-        build_mesh(case),
+        mesh,
         case.neo_hookean(),
         case.mechanics.formulation,
     )
-    .map_err(|d| {
-        InputError(format!(
-            "the mesh has a degenerate element {} (det J = {:.3e})",
-            d.element, d.det_j
-        ))
-    })?;
+    .map_err(degenerate)?;
     problem.element = case.mechanics.element;
     Ok(problem)
 }
@@ -108,6 +125,67 @@ pub fn select_backend(
     }
 }
 
+/// The transport problem of a case on a mesh: c = c_inner on the inner surface, the velocity
+/// field of `transport.velocity` and the proliferation R at every node.
+pub fn build_transport(
+    case: &Case,
+    mesh: Arc<Mesh>,
+    geometry: Arc<ReferenceGeometry>,
+) -> TransportProblem {
+    let tr = &case.transport;
+    let shell = EllipsoidalShell {
+        axes: DVec3::from_array(case.axes()),
+        inner_radius: case.geometry.inner_radius,
+        outer_radius: case.geometry.outer_radius,
+    };
+    let velocity = mesh
+        .nodes
+        .iter()
+        .map(|&x| shell.velocity(tr.velocity, tr.v_c, x))
+        .collect();
+    let reaction = vec![tr.reaction; mesh.n_nodes()];
+    let dofs = DofMap::concentration(&mesh, tr.c_inner);
+    let coefficients = TransportCoefficients {
+        diffusivity: tr.diffusivity,
+        form: tr.advection_form,
+        supg: tr.supg,
+    };
+    TransportProblem::new(mesh, geometry, dofs, coefficients, velocity, reaction)
+}
+
+/// The initial concentration (paper eq. 5): c_inner on the inner surface, c_initial elsewhere.
+pub fn initial_concentration(case: &Case, mesh: &Mesh) -> Vec<f64> {
+    mesh.node_tags
+        .iter()
+        .map(|&t| {
+            if t & tags::INNER != 0 {
+                case.transport.c_inner
+            } else {
+                case.transport.c_initial
+            }
+        })
+        .collect()
+}
+
+/// The imperfection ξ ∈ [0, amplitude) at every node: SplitMix64 from the seed, so one seed
+/// always gives one field.
+pub fn imperfection(case: &Case, n_nodes: usize) -> Vec<f64> {
+    let Some(imp) = &case.growth.imperfection else {
+        return vec![0.0; n_nodes];
+    };
+    let mut state = imp.seed;
+    (0..n_nodes)
+        .map(|_| {
+            state = state.wrapping_add(0x9E37_79B9_7F4A_7C15);
+            let mut z = state;
+            z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
+            z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
+            z ^= z >> 31;
+            imp.amplitude * ((z >> 11) as f64 / (1u64 << 53) as f64)
+        })
+        .collect()
+}
+
 /// f in the cortex at time t under prescribed growth.
 pub fn prescribed_f(case: &Case, t: f64) -> f64 {
     let g = &case.growth;
@@ -122,15 +200,189 @@ pub struct RunOptions {
     pub backend: BackendChoice,
     pub out: PathBuf,
     pub progress: bool,
+    /// Continue from `out/checkpoint.json` instead of starting at t = 0.
+    pub resume: bool,
+}
+
+/// The case as a checkpoint records it: everything but `time.t_end` and `[output]`, which a
+/// resumed run may change.
+fn fingerprint(case: &Case) -> String {
+    let mut c = case.clone();
+    c.time.t_end = 0.0;
+    c.output = Default::default();
+    toml::to_string(&c).expect("a case serialises")
+}
+
+/// The per-run bookkeeping a checkpoint carries.
+struct Progress {
+    step: usize,
+    records: Vec<StepRecord>,
+    series: Vec<(f64, String)>,
+    newton: usize,
+    krylov: usize,
+    factorizations: usize,
+    cuts: usize,
+    energy: f64,
 }
 
 /// Runs a validated case to its end (or to a numerical failure, which the summary records).
 pub fn run(case: &Case, options: &RunOptions) -> Result<Summary, RunError> {
     let start = Instant::now();
-    let problem = build_problem(case)?;
-    let (mut backend, picked) = select_backend(options.backend, problem)?;
+    let mesh = Arc::new(build_mesh(case));
     let out = &options.out;
     let fields_dir = out.join("fields");
+
+    let (mechanics, picked) = if case.mechanics.enabled {
+        let problem = build_problem_on(case, mesh.clone())?;
+        let (backend, picked) = select_backend(options.backend, problem)?;
+        let linear = ReusedFactorization::new(backend.problem());
+        let settings = NewtonSettings {
+            rtol: case.solver.newton_rtol,
+            atol: case.solver.newton_atol,
+            max_iterations: case.solver.max_newton as usize,
+        };
+        (
+            Some(Mechanics {
+                backend,
+                linear,
+                settings,
+            }),
+            picked,
+        )
+    } else {
+        (
+            None,
+            "backend: cpu (mechanics off: the cells move on the reference mesh)".into(),
+        )
+    };
+    let geometry = match &mechanics {
+        Some(m) => m.backend.problem().geometry.clone(),
+        None => Arc::new(ReferenceGeometry::new(&mesh).map_err(degenerate)?),
+    };
+    let normals: Vec<DVec3> = match &mechanics {
+        Some(m) => m.backend.problem().normals.clone(),
+        None => geometry
+            .points
+            .iter()
+            .map(|q| mesh.normals.at(q.x))
+            .collect(),
+    };
+    let transport = case
+        .transport
+        .enabled
+        .then(|| CpuTransport::new(build_transport(case, mesh.clone(), geometry.clone())));
+
+    let cortex: Vec<bool> = mesh
+        .regions
+        .iter()
+        .flat_map(|r| [*r == Region::Cortex; QPS])
+        .collect();
+    let xi = imperfection(case, mesh.n_nodes());
+    let c0 = initial_concentration(case, &mesh);
+    let source = if case.transport.enabled {
+        let c_cr: Vec<f64> = c0.iter().zip(&xi).map(|(c, x)| c * (1.0 + x)).collect();
+        GrowthSource::Cells {
+            c_cr: interpolate_to_points(&mesh, &c_cr),
+        }
+    } else {
+        let case_for_f = case.clone();
+        GrowthSource::Prescribed {
+            f_of_t: Box::new(move |t| prescribed_f(&case_for_f, t)),
+            perturbation: interpolate_to_points(&mesh, &xi),
+        }
+    };
+    let growth = GrowthModel {
+        law: case.growth.law,
+        f_max: case.growth.f_max,
+        max_increment: case.time.max_growth_increment,
+        cortex,
+        source,
+    };
+    let mut coupled = Coupled {
+        mesh: mesh.clone(),
+        mechanics,
+        transport,
+        growth,
+    };
+
+    let n_nodes = mesh.n_nodes();
+    let (mut n_dofs, mut n_free) = (0, 0);
+    if let Some(m) = &coupled.mechanics {
+        n_dofs += m.backend.problem().dofs.n_dofs();
+        n_free += m.backend.problem().dofs.n_free();
+    }
+    if let Some(tr) = &coupled.transport {
+        n_dofs += tr.problem.dofs.n_dofs();
+        n_free += tr.problem.dofs.n_free();
+    }
+    eprintln!(
+        "{picked}; {n_nodes} nodes, {} elements, {n_free} free dofs",
+        mesh.n_elements()
+    );
+
+    let mut control = StepControl {
+        dt: case.time.dt.expect("validated"),
+        dt_min: case.time.dt_min.expect("validated"),
+        dt_max: case.time.dt_max.expect("validated"),
+        adaptive: case.time.adaptive,
+    };
+
+    let zero_u = vec![0.0; 3 * n_nodes];
+    let full_u = |coupled: &Coupled, u: &[f64]| -> Vec<f64> {
+        match &coupled.mechanics {
+            Some(m) => m.full(u),
+            None => zero_u.clone(),
+        }
+    };
+    let cell_mass = |coupled: &Coupled, s: &State| -> Result<Option<f64>, RunError> {
+        match (&coupled.transport, &s.c) {
+            (Some(tr), Some(c)) => {
+                let u = coupled.mechanics.as_ref().map(|m| m.full(&s.u));
+                tr.problem
+                    .cell_mass(c, u.as_deref())
+                    .map(Some)
+                    .map_err(|e| {
+                        RunError::Io(format!("cell mass: det F ≤ 0 in element {}", e.element))
+                    })
+            }
+            _ => Ok(None),
+        }
+    };
+    let energy_of = |coupled: &mut Coupled, s: &State| -> Result<f64, RunError> {
+        match &mut coupled.mechanics {
+            Some(m) => {
+                m.backend.set_growth_stretch(&s.g);
+                m.backend
+                    .energy(&s.u)
+                    .map_err(|e| RunError::Io(format!("energy at an accepted state: {e}")))
+            }
+            None => Ok(0.0),
+        }
+    };
+    let write_snapshot = |coupled: &Coupled,
+                          step: usize,
+                          s: &State,
+                          series: &mut Vec<(f64, String)>|
+     -> Result<(), RunError> {
+        let u_full = full_u(coupled, &s.u);
+        let snap = Snapshot {
+            mesh: &mesh,
+            geometry: &geometry,
+            normals: &normals,
+            u_full: &u_full,
+            c: s.c.as_deref(),
+            f: &s.f,
+            g: &s.g,
+        };
+        let name = format!("fields/step_{step:05}.vtu");
+        let path = out.join(&name);
+        write_atomic(&path, &snap.vtu(&case.output.fields)).map_err(io_err(&path))?;
+        series.retain(|(_, n)| *n != name);
+        series.push((s.t, name));
+        let pvd = out.join("fields.pvd");
+        write_atomic(&pvd, vtu::collection(series).as_bytes()).map_err(io_err(&pvd))
+    };
+
     std::fs::create_dir_all(&fields_dir).map_err(io_err(&fields_dir))?;
     // summary.json marks a finished run: an earlier one's must not sit beside this run's
     // partial output.
@@ -138,53 +390,108 @@ pub fn run(case: &Case, options: &RunOptions) -> Result<Summary, RunError> {
     if stale.exists() {
         std::fs::remove_file(&stale).map_err(io_err(&stale))?;
     }
-    // Snapshots of an earlier run in the same folder would mix with this one's.
+
+    let checkpoint_path = out.join(checkpoint::FILE);
+    let (mut state, mut progress) = if options.resume {
+        let text = std::fs::read_to_string(&checkpoint_path).map_err(|e| {
+            RunError::Input(InputError(format!(
+                "--resume: {}: {e}",
+                checkpoint_path.display()
+            )))
+        })?;
+        let cp: Checkpoint = serde_json::from_str(&text).map_err(|e| {
+            RunError::Input(InputError(format!(
+                "--resume: {}: not a sulcus checkpoint: {e}",
+                checkpoint_path.display()
+            )))
+        })?;
+        if cp.case != fingerprint(case) {
+            return Err(RunError::Input(InputError(format!(
+                "--resume: {} was written for a different case (only `time.t_end` and `[output]` may change)",
+                checkpoint_path.display()
+            ))));
+        }
+        control.dt = cp.dt;
+        if let Some(m) = &mut coupled.mechanics {
+            m.backend.set_growth_stretch(&cp.state.g);
+        }
+        eprintln!("resuming at step {}, t = {:.6e}", cp.step, cp.state.t);
+        (
+            cp.state,
+            Progress {
+                step: cp.step,
+                records: cp.records,
+                series: cp.series,
+                newton: cp.newton_iterations,
+                krylov: cp.krylov_iterations,
+                factorizations: cp.factorizations,
+                cuts: cp.step_cuts,
+                energy: cp.energy,
+            },
+        )
+    } else {
+        let f = coupled.growth.f(0.0, Some(&c0), &mesh);
+        let g = f
+            .iter()
+            .map(|&f| growth_stretch(case.growth.law, f))
+            .collect();
+        let state = State {
+            t: 0.0,
+            u: vec![
+                0.0;
+                coupled
+                    .mechanics
+                    .as_ref()
+                    .map_or(0, |m| m.backend.problem().dofs.n_free())
+            ],
+            c: case.transport.enabled.then(|| c0.clone()),
+            f,
+            g,
+        };
+        let energy = energy_of(&mut coupled, &state)?;
+        let record = StepRecord {
+            step: 0,
+            t: 0.0,
+            dt: 0.0,
+            energy,
+            newton_iterations: 0,
+            krylov_iterations: 0,
+            max_f: state.f.iter().copied().fold(1.0, f64::max),
+            cell_mass: cell_mass(&coupled, &state)?,
+            wall_seconds: 0.0,
+        };
+        (
+            state,
+            Progress {
+                step: 0,
+                records: vec![record],
+                series: Vec::new(),
+                newton: 0,
+                krylov: 0,
+                factorizations: 0,
+                cuts: 0,
+                energy,
+            },
+        )
+    };
+    // Snapshots this run did not write (an earlier run's, or written after the checkpoint)
+    // would mix with this run's.
     for entry in std::fs::read_dir(&fields_dir)
         .map_err(io_err(&fields_dir))?
         .flatten()
     {
-        if entry.path().extension().is_some_and(|e| e == "vtu") {
+        let name = format!("fields/{}", entry.file_name().to_string_lossy());
+        let ours = progress.series.iter().any(|(_, n)| *n == name);
+        if entry.path().extension().is_some_and(|e| e == "vtu") && !ours {
             std::fs::remove_file(entry.path()).map_err(io_err(&entry.path()))?;
         }
     }
-    let p = backend.problem();
-    let (n_nodes, n_elements, n_dofs, n_free) = (
-        p.mesh.n_nodes(),
-        p.mesh.n_elements(),
-        p.dofs.n_dofs(),
-        p.dofs.n_free(),
-    );
-    let pole = p.mesh.pole;
-    let cortex: Vec<bool> = p
-        .mesh
-        .regions
-        .iter()
-        .map(|r| *r == Region::Cortex)
-        .collect();
-    eprintln!("{picked}; {n_nodes} nodes, {n_elements} elements, {n_free} free dofs");
-
-    let settings = NewtonSettings {
-        rtol: case.solver.newton_rtol,
-        atol: case.solver.newton_atol,
-        max_iterations: case.solver.max_newton as usize,
-    };
-    let mut linear = ReusedFactorization::new(backend.problem());
-    let t_end = case.time.t_end;
-    let mut control = StepControl {
-        dt: case.time.dt.expect("validated"),
-        dt_min: case.time.dt_min.expect("validated"),
-        dt_max: case.time.dt_max.expect("validated"),
-        adaptive: case.time.adaptive,
-    };
-    let law = case.growth.law;
-    let field_at = |f_cortex: f64| -> (Vec<f64>, Vec<f64>) {
-        let f: Vec<f64> = cortex
-            .iter()
-            .flat_map(|&c| [if c { f_cortex } else { 1.0 }; QPS])
-            .collect();
-        let g = f.iter().map(|&f| growth_stretch(law, f)).collect();
-        (f, g)
-    };
+    if !options.resume {
+        write_snapshot(&coupled, 0, &state, &mut progress.series)?;
+    } else {
+        let pvd = out.join("fields.pvd");
+        write_atomic(&pvd, vtu::collection(&progress.series).as_bytes()).map_err(io_err(&pvd))?;
+    }
 
     let bar = if options.progress {
         ProgressBar::new(1000)
@@ -198,123 +505,87 @@ pub fn run(case: &Case, options: &RunOptions) -> Result<Summary, RunError> {
     );
     let log = |line: String| bar.suspend(|| eprintln!("{line}"));
 
-    let mut u = vec![0.0; n_free];
-    let mut u_full = vec![0.0; n_dofs];
-    let (mut f_qp, mut g_qp) = field_at(1.0);
-    let mut t = 0.0;
-    let mut records: Vec<StepRecord> = Vec::new();
-    let mut series: Vec<(f64, String)> = Vec::new();
-    let (mut newton_total, mut krylov_total, mut cuts) = (0usize, 0usize, 0usize);
-    let mut status = String::from("completed");
-    let mut energy = 0.0;
-
-    let write_snapshot = |step: usize,
-                          t: f64,
-                          u: &[f64],
-                          f: &[f64],
-                          g: &[f64],
-                          series: &mut Vec<(f64, String)>,
-                          backend: &dyn Backend|
-     -> Result<(), RunError> {
-        let p = backend.problem();
-        let mut full = vec![0.0; p.dofs.n_dofs()];
-        p.dofs.expand(u, &mut full);
-        let snap = Snapshot {
-            problem: p,
-            u_full: &full,
-            f,
-            g,
-        };
-        let name = format!("fields/step_{step:05}.vtu");
-        let path = out.join(&name);
-        write_atomic(&path, &snap.vtu(&case.output.fields)).map_err(io_err(&path))?;
-        series.push((t, name));
-        let pvd = out.join("fields.pvd");
-        write_atomic(&pvd, vtu::collection(series).as_bytes()).map_err(io_err(&pvd))
+    let t_end = case.time.t_end;
+    let factorizations = |coupled: &Coupled| -> usize {
+        coupled
+            .mechanics
+            .as_ref()
+            .map_or(0, |m| m.linear.factorizations())
+            + coupled.transport.as_ref().map_or(0, |t| t.factorizations())
     };
-    write_snapshot(0, 0.0, &u, &f_qp, &g_qp, &mut series, backend.as_ref())?;
-    backend.set_growth_stretch(&g_qp);
-    let energy_at_rest = backend
-        .energy(&u)
-        .map_err(|e| RunError::Io(format!("energy of the initial state: {e}")))?;
-    records.push(StepRecord {
-        step: 0,
-        t: 0.0,
-        dt: 0.0,
-        energy: energy_at_rest,
-        newton_iterations: 0,
-        krylov_iterations: 0,
-        max_f: 1.0,
-        wall_seconds: 0.0,
-    });
-
-    let mut step = 0;
-    while t < t_end * (1.0 - 1e-12) {
-        let dt = control.next_dt(t, t_end);
-        let t_new = t + dt;
-        let f_new = prescribed_f(case, t_new);
+    let factorizations_at_start = factorizations(&coupled);
+    let mut status = String::from("completed");
+    while state.t < t_end * (1.0 - 1e-12) {
+        let dt = control.next_dt(state.t, t_end);
         let step_start = Instant::now();
-        let outcome = if f_new > case.growth.f_max {
-            let what = if law == GrowthLaw::Paper {
-                "growth law singular"
-            } else {
-                "growth reached growth.f_max"
-            };
-            Err(format!(
-                "{what} (f = {f_new:.6} > growth.f_max = {}, t = {t_new:.6e})",
-                case.growth.f_max
-            ))
-        } else {
-            let (f_trial, g_trial) = field_at(f_new);
-            backend.set_growth_stretch(&g_trial);
-            let mut u_trial = u.clone();
-            match newton::solve(backend.as_mut(), &mut linear, &mut u_trial, &settings) {
-                Ok(stats) => Ok((u_trial, f_trial, g_trial, stats)),
-                Err(e) => Err(e.to_string()),
-            }
-        };
-        match outcome {
-            Ok((u_new, f_trial, g_trial, stats)) => {
-                step += 1;
-                u = u_new;
-                (f_qp, g_qp) = (f_trial, g_trial);
-                t = t_new;
-                energy = backend
-                    .energy(&u)
-                    .map_err(|e| RunError::Io(format!("energy at an accepted state: {e}")))?;
-                newton_total += stats.iterations;
-                krylov_total += stats.krylov_iterations;
-                records.push(StepRecord {
+        match coupled.attempt(&state, dt) {
+            Ok((new, stats)) => {
+                progress.step += 1;
+                let step = progress.step;
+                state = new;
+                progress.energy = energy_of(&mut coupled, &state)?;
+                progress.newton += stats.newton_iterations;
+                progress.krylov += stats.krylov_iterations;
+                let max_f = state.f.iter().copied().fold(1.0, f64::max);
+                let mass = cell_mass(&coupled, &state)?;
+                progress.records.push(StepRecord {
                     step,
-                    t,
+                    t: state.t,
                     dt,
-                    energy,
-                    newton_iterations: stats.iterations,
+                    energy: progress.energy,
+                    newton_iterations: stats.newton_iterations,
                     krylov_iterations: stats.krylov_iterations,
-                    max_f: f_new,
+                    max_f,
+                    cell_mass: mass,
                     wall_seconds: step_start.elapsed().as_secs_f64(),
                 });
+                let t = state.t;
                 bar.set_position((1000.0 * t / t_end) as u64);
                 bar.set_message(format!(
-                    "t = {t:.4e}  Δt = {dt:.3e}  Newton {}  GMRES {}  |r| {:.2e}",
-                    stats.iterations, stats.krylov_iterations, stats.residual_norm
+                    "t = {t:.4e}  Δt = {dt:.3e}  Newton {}  GMRES {}  max f {max_f:.4}",
+                    stats.newton_iterations, stats.krylov_iterations
                 ));
                 if !options.progress {
+                    let mass = mass.map_or(String::new(), |m| format!(", ∫c dv = {m:.6e}"));
                     log(format!(
-                        "step {step}: t = {t:.6e}, Δt = {dt:.3e}, f = {f_new:.6}, Newton {}, GMRES {}, factorisations {}, E = {energy:.9e}",
-                        stats.iterations, stats.krylov_iterations, stats.factorizations
+                        "step {step}: t = {t:.6e}, Δt = {dt:.3e}, max f = {max_f:.6}, Newton {}, GMRES {}, E = {:.9e}{mass}",
+                        stats.newton_iterations, stats.krylov_iterations, progress.energy
                     ));
                 }
-                control.accepted(stats.iterations);
+                control.accepted(stats.newton_iterations);
                 let last = t >= t_end * (1.0 - 1e-12);
                 if last || step % case.output.every as usize == 0 {
-                    write_snapshot(step, t, &u, &f_qp, &g_qp, &mut series, backend.as_ref())?;
+                    write_snapshot(&coupled, step, &state, &mut progress.series)?;
+                }
+                let every = case.output.checkpoint_every as usize;
+                if every > 0 && step % every == 0 {
+                    // A resumed run starts with a fresh factorisation; so does this one here,
+                    // and the two continue identically.
+                    if let Some(m) = &mut coupled.mechanics {
+                        m.linear.invalidate();
+                    }
+                    let cp = Checkpoint {
+                        case: fingerprint(case),
+                        step,
+                        dt: control.dt,
+                        state: state.clone(),
+                        records: progress.records.clone(),
+                        series: progress.series.clone(),
+                        newton_iterations: progress.newton,
+                        krylov_iterations: progress.krylov,
+                        factorizations: progress.factorizations + factorizations(&coupled)
+                            - factorizations_at_start,
+                        step_cuts: progress.cuts,
+                        energy: progress.energy,
+                    };
+                    let text = serde_json::to_string(&cp).expect("a checkpoint serialises");
+                    write_atomic(&checkpoint_path, text.as_bytes())
+                        .map_err(io_err(&checkpoint_path))?;
                 }
             }
             Err(reason) => {
-                cuts += 1;
-                linear.invalidate();
-                backend.set_growth_stretch(&g_qp);
+                progress.cuts += 1;
+                let t_new = state.t + dt;
                 match control.cut() {
                     Some(new_dt) => log(format!(
                         "step at t = {t_new:.6e} cut: {reason}; Δt → {new_dt:.3e}"
@@ -324,16 +595,8 @@ pub fn run(case: &Case, options: &RunOptions) -> Result<Summary, RunError> {
                             "step at t = {t_new:.6e} failed with Δt = {dt:.3e} at Δt_min: {reason}"
                         ));
                         status = format!("failed: {reason}");
-                        if series.last().map(|s| s.0) != Some(t) {
-                            write_snapshot(
-                                step,
-                                t,
-                                &u,
-                                &f_qp,
-                                &g_qp,
-                                &mut series,
-                                backend.as_ref(),
-                            )?;
+                        if progress.series.last().map(|s| s.0) != Some(state.t) {
+                            write_snapshot(&coupled, progress.step, &state, &mut progress.series)?;
                         }
                         break;
                     }
@@ -343,41 +606,57 @@ pub fn run(case: &Case, options: &RunOptions) -> Result<Summary, RunError> {
     }
     bar.finish_and_clear();
 
-    let p = backend.problem();
-    p.dofs.expand(&u, &mut u_full);
+    let u_full = full_u(&coupled, &state.u);
     let snap = Snapshot {
-        problem: p,
+        mesh: &mesh,
+        geometry: &geometry,
+        normals: &normals,
         u_full: &u_full,
-        f: &f_qp,
-        g: &g_qp,
+        c: state.c.as_deref(),
+        f: &state.f,
+        g: &state.g,
+    };
+    let (rms, range) = surface::outer_normal_displacement_spread(&mesh, &u_full);
+    let (backend_name, adapter) = match &coupled.mechanics {
+        Some(m) => (m.backend.name().to_string(), m.backend.adapter()),
+        None => (
+            "cpu".to_string(),
+            format!("CPU, {} threads (rayon)", rayon::current_num_threads()),
+        ),
     };
     let summary = Summary {
         case: case.name.clone(),
         status,
-        backend: backend.name().into(),
-        adapter: backend.adapter(),
+        backend: backend_name,
+        adapter,
         precision: "f64".into(),
         n_nodes,
-        n_elements,
+        n_elements: mesh.n_elements(),
         n_dofs,
         n_free_dofs: n_free,
-        steps: step,
-        t_final: t,
+        steps: progress.step,
+        t_final: state.t,
         wall_seconds: start.elapsed().as_secs_f64(),
-        newton_iterations: newton_total,
-        krylov_iterations: krylov_total,
-        factorizations: linear.factorizations(),
-        energy,
-        u_pole: snap.nodal_displacement(pole).to_array(),
-        c_pole: None,
+        newton_iterations: progress.newton,
+        krylov_iterations: progress.krylov,
+        factorizations: progress.factorizations + factorizations(&coupled)
+            - factorizations_at_start,
+        energy: progress.energy,
+        u_pole: snap.nodal_displacement(mesh.pole).to_array(),
+        c_pole: state.c.as_ref().map(|c| c[mesh.pole]),
         max_displacement: snap.max_displacement(),
-        max_f: f_qp.iter().copied().fold(1.0, f64::max),
-        step_cuts: cuts,
+        max_f: state.f.iter().copied().fold(1.0, f64::max),
+        cell_mass: cell_mass(&coupled, &state)?,
+        outer_area_ratio: surface::outer_area_ratio(&mesh, &u_full),
+        outer_normal_displacement_rms: rms,
+        outer_normal_displacement_range: range,
+        step_cuts: progress.cuts,
     };
     let csv_path = out.join("energy.csv");
-    write_atomic(&csv_path, energy::csv(&records).as_bytes()).map_err(io_err(&csv_path))?;
+    write_atomic(&csv_path, energy::csv(&progress.records).as_bytes())
+        .map_err(io_err(&csv_path))?;
     let png = out.join("energy.png");
-    plot::energy_png(&png, &case.name, &records)
+    plot::energy_png(&png, &case.name, &progress.records)
         .map_err(|e| RunError::Io(format!("{}: {e}", png.display())))?;
     let json = out.join("summary.json");
     let text = serde_json::to_string_pretty(&summary).expect("summary serialises");

@@ -3,6 +3,7 @@
 
 pub mod cpu;
 pub mod problem;
+pub mod transport;
 
 pub use problem::MechanicsProblem;
 

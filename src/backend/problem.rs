@@ -16,8 +16,9 @@ use glam::DVec3;
 use std::sync::Arc;
 
 pub struct MechanicsProblem {
-    pub mesh: Mesh,
-    pub geometry: ReferenceGeometry,
+    /// Shared with the transport problem of a coupled run.
+    pub mesh: Arc<Mesh>,
+    pub geometry: Arc<ReferenceGeometry>,
     pub dofs: DofMap,
     pub material: NeoHookean,
     pub form: StressForm,
@@ -32,12 +33,13 @@ pub struct MechanicsProblem {
 
 impl MechanicsProblem {
     pub fn new(
-        mesh: Mesh,
+        mesh: impl Into<Arc<Mesh>>,
         dofs: DofMap,
         material: NeoHookean,
         form: StressForm,
     ) -> Result<Self, DegenerateElement> {
-        let geometry = ReferenceGeometry::new(&mesh)?;
+        let mesh = mesh.into();
+        let geometry = Arc::new(ReferenceGeometry::new(&mesh)?);
         let normals = geometry
             .points
             .iter()
@@ -60,10 +62,11 @@ impl MechanicsProblem {
 
     /// The standard boundary conditions of the shells and the slab (`DofMap::mechanics`).
     pub fn with_standard_constraints(
-        mesh: Mesh,
+        mesh: impl Into<Arc<Mesh>>,
         material: NeoHookean,
         form: StressForm,
     ) -> Result<Self, DegenerateElement> {
+        let mesh = mesh.into();
         let dofs = DofMap::mechanics(&mesh);
         Self::new(mesh, dofs, material, form)
     }

@@ -1,5 +1,6 @@
-//! The displacement dof map: three dofs per node (dof = 3·node + component), split into free
-//! dofs (the unknowns the solvers see) and prescribed dofs with their Dirichlet values.
+//! Dof maps: `components` dofs per node (dof = components·node + component; three for the
+//! displacement, one for the cell concentration), split into free dofs (the unknowns the solvers
+//! see) and prescribed dofs with their Dirichlet values.
 
 use crate::mesh::{Mesh, tags};
 
@@ -8,6 +9,7 @@ const PRESCRIBED: u32 = u32::MAX;
 
 #[derive(Clone, Debug)]
 pub struct DofMap {
+    components: usize,
     /// free index of each dof, or `PRESCRIBED`.
     free_of_dof: Vec<u32>,
     /// dof of each free index.
@@ -17,12 +19,22 @@ pub struct DofMap {
 }
 
 impl DofMap {
-    /// Dirichlet conditions from (dof, value) pairs; every other dof is free.
+    /// Displacement dofs with Dirichlet conditions from (dof, value) pairs; every other dof is
+    /// free.
     pub fn with_constraints(
         n_nodes: usize,
         constraints: impl IntoIterator<Item = (usize, f64)>,
     ) -> Self {
-        let n = DIM * n_nodes;
+        Self::with_components(DIM, n_nodes, constraints)
+    }
+
+    /// `components` dofs per node with Dirichlet conditions from (dof, value) pairs.
+    pub fn with_components(
+        components: usize,
+        n_nodes: usize,
+        constraints: impl IntoIterator<Item = (usize, f64)>,
+    ) -> Self {
+        let n = components * n_nodes;
         let mut prescribed = vec![false; n];
         let mut prescribed_values = vec![0.0; n];
         for (dof, value) in constraints {
@@ -38,6 +50,7 @@ impl DofMap {
             }
         }
         DofMap {
+            components,
             free_of_dof,
             dof_of_free,
             prescribed_values,
@@ -61,6 +74,19 @@ impl DofMap {
             }
         }
         Self::with_constraints(mesh.n_nodes(), constraints)
+    }
+
+    /// The cell concentration (paper eq. 6a): c = `c_inner` on the inner surface.
+    pub fn concentration(mesh: &Mesh, c_inner: f64) -> Self {
+        let constraints = (mesh.node_tags.iter().enumerate())
+            .filter(|(_, t)| *t & tags::INNER != 0)
+            .map(|(node, _)| (node, c_inner));
+        Self::with_components(1, mesh.n_nodes(), constraints)
+    }
+
+    /// Dofs per node.
+    pub fn components(&self) -> usize {
+        self.components
     }
 
     pub fn n_dofs(&self) -> usize {

@@ -68,3 +68,15 @@ impl ReferenceGeometry {
         &self.points[QPS * e..QPS * (e + 1)]
     }
 }
+
+/// A nodal field at every quadrature point, element-major: Σₐ Nₐ(ξ_q) φₐ.
+pub fn interpolate_to_points(mesh: &Mesh, nodal: &[f64]) -> Vec<f64> {
+    let shape = hex::gauss_points().map(hex::shape_values);
+    mesh.elements
+        .iter()
+        .flat_map(|nodes| {
+            let values = nodes.map(|n| nodal[n as usize]);
+            shape.map(|n| (0..NODES).map(|a| n[a] * values[a]).sum::<f64>())
+        })
+        .collect()
+}

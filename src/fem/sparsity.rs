@@ -1,7 +1,7 @@
-//! The sparsity pattern of the tangent over free dofs, in compressed sparse column form: dofs i
+//! The sparsity pattern of an operator over free dofs, in compressed sparse column form: dofs i
 //! and j couple when their nodes share an element.
 
-use super::dofs::{DIM, DofMap};
+use super::dofs::DofMap;
 use crate::mesh::Mesh;
 
 #[derive(Clone, Debug)]
@@ -26,14 +26,15 @@ impl Pattern {
             list.dedup();
         }
         let n = dofs.n_free();
+        let k = dofs.components();
         let mut col_ptr = Vec::with_capacity(n + 1);
         let mut row_idx = Vec::new();
         col_ptr.push(0u32);
         for &dof in dofs.dof_of_free() {
-            let node = dof as usize / DIM;
+            let node = dof as usize / k;
             for &m in &neighbours[node] {
-                for c in 0..DIM {
-                    if let Some(f) = dofs.free(DIM * m as usize + c) {
+                for c in 0..k {
+                    if let Some(f) = dofs.free(k * m as usize + c) {
                         row_idx.push(f as u32);
                     }
                 }

@@ -77,3 +77,29 @@ impl Mesh {
         self.node_tags.iter().filter(|&&t| t & tag != 0).count()
     }
 }
+
+/// The six faces of a VTK hexahedron as local node indices.
+const HEX_FACES: [[usize; 4]; 6] = [
+    [0, 3, 2, 1],
+    [4, 5, 6, 7],
+    [0, 1, 5, 4],
+    [1, 2, 6, 5],
+    [2, 3, 7, 6],
+    [3, 0, 4, 7],
+];
+
+impl Mesh {
+    /// The element faces whose four nodes all lie on the outer surface.
+    pub fn outer_faces(&self) -> Vec<[u32; 4]> {
+        let outer = |n: u32| self.node_tags[n as usize] & tags::OUTER != 0;
+        self.elements
+            .iter()
+            .flat_map(|nodes| {
+                HEX_FACES
+                    .iter()
+                    .map(move |f| f.map(|a| nodes[a]))
+                    .filter(|f| f.iter().all(|&n| outer(n)))
+            })
+            .collect()
+    }
+}

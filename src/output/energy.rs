@@ -3,9 +3,10 @@
 //! where d²E/dt² < 0.
 
 use crate::physics::energy::energy_rates;
+use serde::{Deserialize, Serialize};
 use std::fmt::Write as _;
 
-#[derive(Clone, Debug, PartialEq)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct StepRecord {
     pub step: usize,
     pub t: f64,
@@ -14,10 +15,12 @@ pub struct StepRecord {
     pub newton_iterations: usize,
     pub krylov_iterations: usize,
     pub max_f: f64,
+    /// ∫ c dv over the deformed shell; empty in the csv where transport does not run.
+    pub cell_mass: Option<f64>,
     pub wall_seconds: f64,
 }
 
-pub const HEADER: &str = "step,t,dt,energy,dE_dt,d2E_dt2,d2E_dt2_negative,newton_iterations,krylov_iterations,max_f,wall_seconds";
+pub const HEADER: &str = "step,t,dt,energy,dE_dt,d2E_dt2,d2E_dt2_negative,newton_iterations,krylov_iterations,max_f,cell_mass,wall_seconds";
 
 /// (dE/dt, d²E/dt²) of each record.
 pub fn rates(records: &[StepRecord]) -> Vec<Option<(f64, f64)>> {
@@ -39,7 +42,7 @@ pub fn csv(records: &[StepRecord]) -> String {
         };
         let _ = writeln!(
             s,
-            "{},{:.12e},{:.12e},{:.15e},{d1},{d2},{negative},{},{},{:.12e},{:.4}",
+            "{},{:.12e},{:.12e},{:.15e},{d1},{d2},{negative},{},{},{:.12e},{},{:.4}",
             r.step,
             r.t,
             r.dt,
@@ -47,6 +50,7 @@ pub fn csv(records: &[StepRecord]) -> String {
             r.newton_iterations,
             r.krylov_iterations,
             r.max_f,
+            r.cell_mass.map_or(String::new(), |m| format!("{m:.12e}")),
             r.wall_seconds
         );
     }

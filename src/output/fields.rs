@@ -1,19 +1,26 @@
-//! The fields a snapshot holds: displacement at nodes; growth factor f, Jg = det Fg and det Fe
-//! averaged over each element's quadrature points; the region id.
+//! The fields a snapshot holds: displacement and cell concentration at nodes; growth factor f,
+//! Jg = det Fg and det Fe averaged over each element's quadrature points; the region id.
 
 use super::vtu::{self, DataArray};
-use crate::backend::MechanicsProblem;
 use crate::backend::cpu::kernels::displacement_gradient;
 use crate::fem::dofs::DIM;
+use crate::fem::geometry::ReferenceGeometry;
 use crate::fem::hex::QPS;
+use crate::mesh::Mesh;
+use crate::physics::growth::TangentialGrowth;
 use crate::physics::mechanics::elastic_state;
 use glam::DVec3;
 
 /// The state of a run at one time.
 pub struct Snapshot<'a> {
-    pub problem: &'a MechanicsProblem,
-    /// Full displacement vector (all dofs).
+    pub mesh: &'a Mesh,
+    pub geometry: &'a ReferenceGeometry,
+    /// Growth normal at each quadrature point.
+    pub normals: &'a [DVec3],
+    /// Full displacement vector (all dofs; zeros without mechanics).
     pub u_full: &'a [f64],
+    /// c at every node, where transport runs.
+    pub c: Option<&'a [f64]>,
     /// f at each quadrature point.
     pub f: &'a [f64],
     /// g at each quadrature point.
@@ -26,7 +33,7 @@ impl Snapshot<'_> {
     }
 
     pub fn max_displacement(&self) -> f64 {
-        (0..self.problem.mesh.n_nodes())
+        (0..self.mesh.n_nodes())
             .map(|n| self.nodal_displacement(n).length())
             .fold(0.0, f64::max)
     }
@@ -34,18 +41,20 @@ impl Snapshot<'_> {
     /// det Fe averaged over each element's quadrature points (NaN-free: an inverted point
     /// contributes its negative Je).
     pub fn element_det_fe(&self) -> Vec<f64> {
-        let p = self.problem;
-        (0..p.mesh.n_elements())
+        (0..self.mesh.n_elements())
             .map(|e| {
-                let u = p.mesh.elements[e].map(|n| self.nodal_displacement(n as usize));
-                let sum: f64 = p
+                let u = self.mesh.elements[e].map(|n| self.nodal_displacement(n as usize));
+                let sum: f64 = self
                     .geometry
                     .element(e)
                     .iter()
                     .enumerate()
                     .map(|(q, qp)| {
                         let h = displacement_gradient(&u, &qp.grad_n);
-                        let growth = p.growth_at(QPS * e + q, self.g[QPS * e + q]);
+                        let growth = TangentialGrowth {
+                            g: self.g[QPS * e + q],
+                            normal: self.normals[QPS * e + q],
+                        };
                         match elastic_state(&h, &growth) {
                             Ok(s) => s.je(),
                             Err(inv) => inv.je,
@@ -59,7 +68,6 @@ impl Snapshot<'_> {
 
     /// The .vtu bytes with the chosen fields.
     pub fn vtu(&self, fields: &[String]) -> Vec<u8> {
-        let p = self.problem;
         let mean = |per_qp: &[f64], map: fn(f64) -> f64| -> Vec<f64> {
             per_qp
                 .chunks(QPS)
@@ -73,7 +81,7 @@ impl Snapshot<'_> {
         } else {
             Vec::new()
         };
-        let region: Vec<u8> = p.mesh.regions.iter().map(|r| *r as u8).collect();
+        let region: Vec<u8> = self.mesh.regions.iter().map(|r| *r as u8).collect();
         let has = |name: &str| fields.iter().any(|s| s == name);
         let mut point_data = Vec::new();
         if has("u") {
@@ -81,6 +89,13 @@ impl Snapshot<'_> {
                 name: "u",
                 components: 3,
                 values: self.u_full,
+            });
+        }
+        if let (true, Some(c)) = (has("c"), self.c) {
+            point_data.push(DataArray::F64 {
+                name: "c",
+                components: 1,
+                values: c,
             });
         }
         let mut cell_data = Vec::new();
@@ -111,6 +126,11 @@ impl Snapshot<'_> {
                 values: &region,
             });
         }
-        vtu::unstructured_grid(&p.mesh.nodes, &p.mesh.elements, &point_data, &cell_data)
+        vtu::unstructured_grid(
+            &self.mesh.nodes,
+            &self.mesh.elements,
+            &point_data,
+            &cell_data,
+        )
     }
 }

@@ -2,10 +2,12 @@
 //! summary.json and energy.png. Every file is written whole: to a temporary name, then renamed,
 //! so an interrupted run leaves only complete files.
 
+pub mod checkpoint;
 pub mod energy;
 pub mod fields;
 pub mod plot;
 pub mod summary;
+pub mod surface;
 pub mod vtu;
 
 use std::io;

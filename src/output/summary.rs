@@ -12,8 +12,9 @@ pub struct Summary {
     pub precision: String,
     pub n_nodes: usize,
     pub n_elements: usize,
+    /// Unknowns of every field the run solves: 3 per node for the mechanics, 1 for the cells.
     pub n_dofs: usize,
-    /// Free (unconstrained) dofs: the size of the systems solved.
+    /// Free (unconstrained) dofs: the size of the systems solved, summed over the fields.
     pub n_free_dofs: usize,
     pub steps: usize,
     pub t_final: f64,
@@ -28,5 +29,12 @@ pub struct Summary {
     pub c_pole: Option<f64>,
     pub max_displacement: f64,
     pub max_f: f64,
+    /// ∫ c dv over the deformed shell; null where transport does not run.
+    pub cell_mass: Option<f64>,
+    /// Deformed over reference area of the outer surface.
+    pub outer_area_ratio: f64,
+    /// RMS and range (max − min) of the outer nodes' normal displacement about its mean.
+    pub outer_normal_displacement_rms: f64,
+    pub outer_normal_displacement_range: f64,
     pub step_cuts: usize,
 }

@@ -16,6 +16,12 @@ pub enum GrowthLaw {
     Sqrt,
 }
 
+/// f(c) = max(1, c / c_cr) (paper eq. 1b): growth starts once the cells exceed their initial
+/// concentration c_cr.
+pub fn growth_factor(c: f64, c_cr: f64) -> f64 {
+    (c / c_cr).max(1.0)
+}
+
 /// g(f) for the chosen law. Callers keep f below `growth.f_max` < 2, so the paper law is finite.
 pub fn growth_stretch(law: GrowthLaw, f: f64) -> f64 {
     match law {

@@ -8,4 +8,5 @@ pub mod growth;
 pub mod material;
 pub mod mechanics;
 pub mod tensor;
+pub mod transport;
 pub mod velocity;

@@ -4,6 +4,7 @@
 
 pub mod fbar;
 pub mod kernels;
+pub mod transport;
 
 use super::{Backend, MechanicsProblem, SparseMatrix, StateError};
 use crate::fem::dofs::DIM;

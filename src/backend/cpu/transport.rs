@@ -1,0 +1,175 @@
+//! One backward-Euler step of the cell transport on the CPU: element matrices of
+//! `physics::transport` on all cores, assembled over the free nodes (inner-surface values moved
+//! to the right-hand side), and solved by sparse LU, since SUPG and advection make the operator
+//! nonsymmetric. With D = 0 and v = 0 the step is pointwise, c = cₙ + Δt R, and no system is
+//! built.
+
+use crate::backend::SparseMatrix;
+use crate::backend::transport::{InvertedElement, TransportProblem};
+use crate::fem::hex::NODES;
+use crate::physics::transport::transport_point;
+use crate::solve::direct::{DirectSolver, FactorError, Symmetry};
+use rayon::prelude::*;
+use std::fmt;
+
+type ElementSystem = ([[f64; NODES]; NODES], [f64; NODES]);
+
+#[derive(Debug, Clone, PartialEq)]
+pub enum TransportFailure {
+    Inverted(InvertedElement),
+    Factor(FactorError),
+    /// The solve returned a non-finite concentration.
+    NonFinite,
+}
+
+impl fmt::Display for TransportFailure {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        match self {
+            TransportFailure::Inverted(e) => write!(
+                f,
+                "transport: det F = {:.3e} ≤ 0 in element {}",
+                e.j, e.element
+            ),
+            TransportFailure::Factor(e) => write!(f, "transport: {e}"),
+            TransportFailure::NonFinite => write!(f, "transport: non-finite concentration"),
+        }
+    }
+}
+
+pub struct CpuTransport {
+    pub problem: TransportProblem,
+    /// Nothing is allocated for a pointwise problem.
+    system: Option<(SparseMatrix, DirectSolver)>,
+}
+
+impl CpuTransport {
+    pub fn new(problem: TransportProblem) -> Self {
+        let system = (!problem.is_pointwise()).then(|| {
+            (
+                SparseMatrix::zeros(problem.pattern.clone()),
+                DirectSolver::new(Symmetry::General, None),
+            )
+        });
+        CpuTransport { problem, system }
+    }
+
+    /// LU factorisations so far.
+    pub fn factorizations(&self) -> usize {
+        self.system.as_ref().map_or(0, |(_, s)| s.factorizations)
+    }
+
+    /// A and b of A c = b on element e.
+    fn element_system(
+        &self,
+        e: usize,
+        u: Option<&[f64]>,
+        c_old: &[f64],
+        dt: f64,
+    ) -> Result<ElementSystem, InvertedElement> {
+        let p = &self.problem;
+        let nodes = &p.mesh.elements[e];
+        let c_e = nodes.map(|n| c_old[n as usize]);
+        let r_e = nodes.map(|n| p.reaction[n as usize]);
+        let mut a = [[0.0; NODES]; NODES];
+        let mut b = [0.0; NODES];
+        for point in &p.points(e, u)? {
+            let at =
+                |values: &[f64; NODES]| -> f64 { (0..NODES).map(|k| values[k] * point.n[k]).sum() };
+            transport_point(
+                &p.coefficients,
+                point,
+                dt,
+                at(&c_e),
+                at(&r_e),
+                &mut a,
+                &mut b,
+            );
+        }
+        Ok((a, b))
+    }
+
+    fn element_systems(
+        &self,
+        u: Option<&[f64]>,
+        c_old: &[f64],
+        dt: f64,
+    ) -> Result<Vec<ElementSystem>, InvertedElement> {
+        (0..self.problem.mesh.n_elements())
+            .into_par_iter()
+            .map(|e| self.element_system(e, u, c_old, dt))
+            .collect()
+    }
+
+    /// c at every node after a step Δt from `c_old` (every node), on the configuration deformed
+    /// by the full displacement `u` (the reference one for None).
+    pub fn step(
+        &mut self,
+        u: Option<&[f64]>,
+        c_old: &[f64],
+        dt: f64,
+    ) -> Result<Vec<f64>, TransportFailure> {
+        let p = &self.problem;
+        let mut c = vec![0.0; p.mesh.n_nodes()];
+        p.dofs.expand(&vec![0.0; p.dofs.n_free()], &mut c);
+        if self.system.is_none() {
+            for &node in p.dofs.dof_of_free() {
+                let n = node as usize;
+                c[n] = c_old[n] + dt * p.reaction[n];
+            }
+            return Ok(c);
+        }
+        let systems = self
+            .element_systems(u, c_old, dt)
+            .map_err(TransportFailure::Inverted)?;
+        let (matrix, solver) = self.system.as_mut().expect("not pointwise");
+        let p = &self.problem;
+        matrix.values.fill(0.0);
+        let mut rhs = vec![0.0; p.dofs.n_free()];
+        for (e, (a, b)) in systems.iter().enumerate() {
+            let nodes = &p.mesh.elements[e];
+            for i in 0..NODES {
+                let Some(row) = p.dofs.free(nodes[i] as usize) else {
+                    continue;
+                };
+                rhs[row] += b[i];
+                for j in 0..NODES {
+                    let node = nodes[j] as usize;
+                    match p.dofs.free(node) {
+                        Some(col) => matrix.values[p.pattern.position(row, col)] += a[i][j],
+                        None => rhs[row] -= a[i][j] * c[node],
+                    }
+                }
+            }
+        }
+        solver.factor(matrix).map_err(TransportFailure::Factor)?;
+        solver.solve_in_place(&mut rhs);
+        if !rhs.iter().all(|v| v.is_finite()) {
+            return Err(TransportFailure::NonFinite);
+        }
+        for (f, &node) in p.dofs.dof_of_free().iter().enumerate() {
+            c[node as usize] = rhs[f];
+        }
+        Ok(c)
+    }
+
+    /// The residual A c − b of the step at every node, free or not. It vanishes at the free
+    /// nodes of a solved step; at the inner-surface nodes it is the consistent inflow of cells
+    /// per unit time.
+    pub fn residual(
+        &self,
+        u: Option<&[f64]>,
+        c_old: &[f64],
+        c: &[f64],
+        dt: f64,
+    ) -> Result<Vec<f64>, InvertedElement> {
+        let mut r = vec![0.0; self.problem.mesh.n_nodes()];
+        for (e, (a, b)) in self.element_systems(u, c_old, dt)?.iter().enumerate() {
+            let nodes = &self.problem.mesh.elements[e];
+            for i in 0..NODES {
+                let ac: f64 = (0..NODES).map(|j| a[i][j] * c[nodes[j] as usize]).sum();
+                r[nodes[i] as usize] += ac - b[i];
+            }
+        }
+        Ok(r)
+    }
+}

@@ -1,0 +1,101 @@
+//! Measures of the outer surface that summary.json reports: its deformed area over its
+//! reference area, and the spread of the outer nodes' normal displacement about its mean, which
+//! folds raise and smooth growth does not.
+
+use crate::fem::dofs::DIM;
+use crate::mesh::{Mesh, tags};
+use glam::DVec3;
+
+/// Area of the bilinear quadrilateral through four corners (2×2 Gauss on |∂x/∂ξ × ∂x/∂η|).
+fn quad_area(x: [DVec3; 4]) -> f64 {
+    let g = 1.0 / 3f64.sqrt();
+    [(-g, -g), (g, -g), (g, g), (-g, g)]
+        .iter()
+        .map(|&(s, t)| {
+            let dxi = ((x[1] - x[0]) * (1.0 - t) + (x[2] - x[3]) * (1.0 + t)) * 0.25;
+            let deta = ((x[3] - x[0]) * (1.0 - s) + (x[2] - x[1]) * (1.0 + s)) * 0.25;
+            dxi.cross(deta).length()
+        })
+        .sum()
+}
+
+fn displaced(mesh: &Mesh, u_full: &[f64], n: u32) -> DVec3 {
+    let n = n as usize;
+    mesh.nodes[n] + DVec3::from_slice(&u_full[DIM * n..DIM * n + 3])
+}
+
+/// Deformed outer area over reference outer area.
+pub fn outer_area_ratio(mesh: &Mesh, u_full: &[f64]) -> f64 {
+    let faces = mesh.outer_faces();
+    let reference: f64 = faces
+        .iter()
+        .map(|f| quad_area(f.map(|n| mesh.nodes[n as usize])))
+        .sum();
+    let deformed: f64 = faces
+        .iter()
+        .map(|f| quad_area(f.map(|n| displaced(mesh, u_full, n))))
+        .sum();
+    deformed / reference
+}
+
+/// (rms, max − min) of uₙ = u·N over the outer nodes, about their mean; N the surface normal of
+/// the reference shell.
+pub fn outer_normal_displacement_spread(mesh: &Mesh, u_full: &[f64]) -> (f64, f64) {
+    let un: Vec<f64> = (0..mesh.n_nodes())
+        .filter(|&n| mesh.node_tags[n] & tags::OUTER != 0)
+        .map(|n| {
+            let u = DVec3::from_slice(&u_full[DIM * n..DIM * n + 3]);
+            u.dot(mesh.normals.at(mesh.nodes[n]))
+        })
+        .collect();
+    if un.is_empty() {
+        return (0.0, 0.0);
+    }
+    let mean = un.iter().sum::<f64>() / un.len() as f64;
+    let rms = (un.iter().map(|v| (v - mean).powi(2)).sum::<f64>() / un.len() as f64).sqrt();
+    let (lo, hi) = un
+        .iter()
+        .fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), &v| {
+            (lo.min(v), hi.max(v))
+        });
+    (rms, hi - lo)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::mesh::shell::{ShellSpec, hemi_ellipsoid_shell};
+
+    #[test]
+    fn a_uniform_radial_stretch_scales_the_outer_area_by_its_square() {
+        let mesh = hemi_ellipsoid_shell(&ShellSpec {
+            outer_radius: 20.0,
+            inner_radius: 10.0,
+            axes: [1.0, 1.0, 1.0],
+            cortex_fraction: 0.1,
+            n: 8,
+            cortex_layers: 1,
+            subcortex_layers: 2,
+            grading: 1.0,
+        });
+        let u: Vec<f64> = mesh
+            .nodes
+            .iter()
+            .flat_map(|x| (*x * 0.1).to_array())
+            .collect();
+        assert!((outer_area_ratio(&mesh, &u) - 1.21).abs() < 1e-12);
+        // The outer area is close to the hemisphere's 2π Ro².
+        let zero = vec![0.0; u.len()];
+        assert!((outer_area_ratio(&mesh, &zero) - 1.0).abs() < 1e-15);
+        let faces = mesh.outer_faces();
+        let area: f64 = faces
+            .iter()
+            .map(|f| quad_area(f.map(|n| mesh.nodes[n as usize])))
+            .sum();
+        let exact = 2.0 * std::f64::consts::PI * 400.0;
+        assert!((area - exact).abs() < 0.02 * exact, "{area} vs {exact}");
+        // A uniform normal displacement has no spread.
+        let (rms, range) = outer_normal_displacement_spread(&mesh, &u);
+        assert!(rms < 1e-12 && range < 1e-12);
+    }
+}

@@ -1,0 +1,141 @@
+//! Cell transport (paper eq. 4, design.md "Cells"): advection–diffusion–reaction of the cell
+//! concentration c on the deformed configuration, pulled back to the reference mesh, backward
+//! Euler in time, SUPG-stabilised.
+//!
+//! Strong form on Ω, with (−D∇c + c v)·n = 0 on ∂Ω \ Γi:
+//!   paper:        ∂c/∂t = D ∇²c − v·∇c + R
+//!   conservative: ∂c/∂t = D ∇²c − ∇·(c v) + R
+//!
+//! Weak form per element, ∇ = ∇x = F⁻ᵀ Grad and dv = J dV (the pull-back), test function w:
+//!   ∫ [(c − cₙ)/Δt w + D ∇c·∇w − c v·∇w − σ_w c w − R w] dv
+//!     + ∫ τ (v·∇w) [(c − cₙ)/Δt + v·∇c + σ_s c − R] dv = 0,
+//! with σ_w = ∇·v, σ_s = 0 for `paper` and σ_w = 0, σ_s = ∇·v for `conservative`.
+//!
+//! The advective term of `paper` is integrated by parts: design.md's ∫ (v·∇c) w dv −
+//! ∫Γo c (v·n) w da (the outer-surface term by Nanson's formula, da n = J F⁻ᵀ N₀ dA) equals
+//! −∫ c v·∇w dv − ∫ c (∇·v) w dv exactly, because the zero-total-flux condition makes the
+//! surface terms cancel. The volume form needs no surface quadrature and keeps the discrete
+//! mass balance exact: with w = 1, d/dt ∫c dv = inflow through Γi + ∫ c ∇·v dv (paper only) +
+//! ∫ R dv.
+//!
+//! SUPG (design.md): τ = ((2/Δt)² + (2|v|/h)² + 9 (4D/h²)²)^(−1/2) with h the element length
+//! along v, h = 2|v| / Σₐ |v·∇Nₐ|.
+
+use crate::fem::hex::NODES;
+use glam::DVec3;
+use serde::{Deserialize, Serialize};
+
+/// `transport.advection_form`: how the advective term is written.
+#[derive(Clone, Copy, Debug, Serialize, Deserialize, PartialEq, Eq, Default)]
+#[serde(rename_all = "snake_case")]
+pub enum AdvectionForm {
+    /// −v·∇c as the paper writes it: the diverging fields add ∫ c ∇·v dv of cells.
+    #[default]
+    Paper,
+    /// −∇·(c v): cells change only by the inner-surface inflow and R.
+    Conservative,
+}
+
+/// The coefficients of the transport equation that do not vary in space.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct TransportCoefficients {
+    /// D, mm²/s.
+    pub diffusivity: f64,
+    pub form: AdvectionForm,
+    pub supg: bool,
+}
+
+/// What the weak form reads at one quadrature point of the deformed element.
+#[derive(Clone, Copy, Debug)]
+pub struct TransportPoint {
+    /// Nₐ.
+    pub n: [f64; NODES],
+    /// ∇x Nₐ = F⁻ᵀ Grad Nₐ.
+    pub grad_n: [DVec3; NODES],
+    /// J dV, the deformed volume weight.
+    pub dv: f64,
+    /// v at the point.
+    pub v: DVec3,
+    /// ∇x·v.
+    pub div_v: f64,
+}
+
+/// τ of SUPG for a step Δt, speed |v|, streamline length h and diffusivity D.
+pub fn supg_tau(dt: f64, speed: f64, h: f64, diffusivity: f64) -> f64 {
+    let a = 2.0 / dt;
+    let b = 2.0 * speed / h;
+    let d = 4.0 * diffusivity / (h * h);
+    (a * a + b * b + 9.0 * d * d).powf(-0.5)
+}
+
+/// The element length along v, h = 2|v| / Σₐ |v·∇Nₐ|; None where v = 0.
+pub fn streamline_length(v: DVec3, grad_n: &[DVec3; NODES]) -> Option<f64> {
+    let sum: f64 = grad_n.iter().map(|g| v.dot(*g).abs()).sum();
+    (sum > 0.0).then(|| 2.0 * v.length() / sum)
+}
+
+/// The contributions of one quadrature point to the element matrix A and to the element vector
+/// b of A c = b (backward Euler from cₙ, proliferation R at the point), added to `a` (row a =
+/// test function a, column b) and `rhs`.
+pub fn transport_point(
+    k: &TransportCoefficients,
+    p: &TransportPoint,
+    dt: f64,
+    c_old: f64,
+    reaction: f64,
+    a: &mut [[f64; NODES]; NODES],
+    rhs: &mut [f64; NODES],
+) {
+    let (sigma_w, sigma_s) = match k.form {
+        AdvectionForm::Paper => (p.div_v, 0.0),
+        AdvectionForm::Conservative => (0.0, p.div_v),
+    };
+    let tau = match streamline_length(p.v, &p.grad_n) {
+        Some(h) if k.supg => supg_tau(dt, p.v.length(), h, k.diffusivity),
+        _ => 0.0,
+    };
+    let v_grad: [f64; NODES] = p.grad_n.map(|g| p.v.dot(g));
+    let source = c_old / dt + reaction;
+    for i in 0..NODES {
+        // The Petrov–Galerkin test function w + τ v·∇w.
+        let w_pg = p.n[i] + tau * v_grad[i];
+        rhs[i] += p.dv * source * w_pg;
+        for j in 0..NODES {
+            let galerkin = p.n[i] * p.n[j] / dt + k.diffusivity * p.grad_n[i].dot(p.grad_n[j])
+                - p.n[j] * v_grad[i]
+                - sigma_w * p.n[i] * p.n[j];
+            let supg = tau * v_grad[i] * (p.n[j] / dt + v_grad[j] + sigma_s * p.n[j]);
+            a[i][j] += p.dv * (galerkin + supg);
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn tau_takes_the_limits_of_each_regime() {
+        // Advection-dominated: τ → h / (2|v|).
+        let t = supg_tau(1e9, 1.0, 0.1, 1e-12);
+        assert!((t - 0.05).abs() < 1e-12);
+        // Diffusion-dominated: τ → h² / (12 D).
+        let t = supg_tau(1e9, 1e-12, 0.1, 1.0);
+        assert!((t - 0.01 / 12.0).abs() < 1e-12);
+        // Transient: τ → Δt / 2.
+        let t = supg_tau(1e-6, 1e-3, 1.0, 1e-3);
+        assert!((t - 5e-7).abs() < 1e-15);
+    }
+
+    #[test]
+    fn streamline_length_of_a_unit_cube_is_its_edge_along_an_axis() {
+        // Unit cube, centre point: ∂Nₐ/∂x = ±¼ in each direction.
+        let grad = crate::fem::hex::NODE_XI.map(|[a, b, c]| DVec3::new(a, b, c) * 0.25);
+        let h = streamline_length(DVec3::X * 3.0, &grad).unwrap();
+        assert!((h - 1.0).abs() < 1e-14);
+        // Along the diagonal: Σ|v·∇Nₐ| = 3 for |v| = √3, so h = 2/√3 (not the diagonal √3).
+        let h = streamline_length(DVec3::ONE, &grad).unwrap();
+        assert!((h - 2.0 / 3f64.sqrt()).abs() < 1e-14);
+        assert_eq!(streamline_length(DVec3::ZERO, &grad), None);
+    }
+}

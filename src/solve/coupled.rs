@@ -1,0 +1,172 @@
+//! One time step of the coupled problem (design.md "Coupling and time"), staggered: the cells
+//! move on the configuration at the start of the step, then f(c) and g(f) follow at every
+//! quadrature point, then Newton finds the mechanical equilibrium of the new growth. A step
+//! fails, for the stepper to cut, when the transport or Newton fails, when f would pass
+//! `growth.f_max`, or when f would grow by more than the cap on its increment.
+
+use super::linear::ReusedFactorization;
+use super::newton::{self, NewtonSettings};
+use crate::backend::Backend;
+use crate::backend::cpu::transport::CpuTransport;
+use crate::fem::geometry::interpolate_to_points;
+use crate::physics::growth::{GrowthLaw, growth_factor, growth_stretch};
+
+/// The state of a run at one time.
+#[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct State {
+    pub t: f64,
+    /// Displacement at the free dofs (empty without mechanics).
+    pub u: Vec<f64>,
+    /// c at every node, where transport runs.
+    pub c: Option<Vec<f64>>,
+    /// f and g at every quadrature point.
+    pub f: Vec<f64>,
+    pub g: Vec<f64>,
+}
+
+/// Where f comes from.
+pub enum GrowthSource {
+    /// f = 1 + (f(t) − 1)(1 + ξ) in the cortex, with ξ the imperfection at each point.
+    Prescribed {
+        f_of_t: Box<dyn Fn(f64) -> f64>,
+        perturbation: Vec<f64>,
+    },
+    /// f = max(1, c / c_cr) in the cortex (paper eq. 1b), c_cr at each point.
+    Cells { c_cr: Vec<f64> },
+}
+
+pub struct GrowthModel {
+    pub law: GrowthLaw,
+    pub f_max: f64,
+    /// The largest change of f at any point in one step, if capped.
+    pub max_increment: Option<f64>,
+    /// Whether each quadrature point lies in the cortex.
+    pub cortex: Vec<bool>,
+    pub source: GrowthSource,
+}
+
+impl GrowthModel {
+    /// f at every quadrature point at time t with cells c (every node).
+    pub fn f(&self, t: f64, c: Option<&[f64]>, mesh: &crate::mesh::Mesh) -> Vec<f64> {
+        match &self.source {
+            GrowthSource::Prescribed {
+                f_of_t,
+                perturbation,
+            } => {
+                let f = f_of_t(t);
+                (self.cortex.iter().zip(perturbation))
+                    .map(|(&cortex, &xi)| {
+                        if cortex {
+                            1.0 + (f - 1.0) * (1.0 + xi)
+                        } else {
+                            1.0
+                        }
+                    })
+                    .collect()
+            }
+            GrowthSource::Cells { c_cr } => {
+                let c = interpolate_to_points(mesh, c.expect("cells drive growth"));
+                (self.cortex.iter().zip(c.iter().zip(c_cr)))
+                    .map(
+                        |(&cortex, (&c, &c_cr))| {
+                            if cortex { growth_factor(c, c_cr) } else { 1.0 }
+                        },
+                    )
+                    .collect()
+            }
+        }
+    }
+}
+
+/// The growth-mechanics part: a backend and its Newton solver.
+pub struct Mechanics {
+    pub backend: Box<dyn Backend>,
+    pub linear: ReusedFactorization,
+    pub settings: NewtonSettings,
+}
+
+impl Mechanics {
+    /// The displacement at every dof.
+    pub fn full(&self, u: &[f64]) -> Vec<f64> {
+        let dofs = &self.backend.problem().dofs;
+        let mut full = vec![0.0; dofs.n_dofs()];
+        dofs.expand(u, &mut full);
+        full
+    }
+}
+
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct StepStats {
+    pub newton_iterations: usize,
+    pub krylov_iterations: usize,
+    pub residual_norm: f64,
+}
+
+pub struct Coupled {
+    pub mesh: std::sync::Arc<crate::mesh::Mesh>,
+    pub mechanics: Option<Mechanics>,
+    pub transport: Option<CpuTransport>,
+    pub growth: GrowthModel,
+}
+
+impl Coupled {
+    /// The state after a step Δt from `s`, or why the step failed.
+    pub fn attempt(&mut self, s: &State, dt: f64) -> Result<(State, StepStats), String> {
+        let t = s.t + dt;
+        let u_full = self.mechanics.as_ref().map(|m| m.full(&s.u));
+        let c = match (&mut self.transport, &s.c) {
+            (Some(tr), Some(c_old)) => Some(
+                tr.step(u_full.as_deref(), c_old, dt)
+                    .map_err(|e| e.to_string())?,
+            ),
+            _ => None,
+        };
+        let f = self.growth.f(t, c.as_deref(), &self.mesh);
+        let (q_max, f_peak) = f
+            .iter()
+            .enumerate()
+            .fold((0, 1.0), |m, (q, &v)| if v > m.1 { (q, v) } else { m });
+        if f_peak > self.growth.f_max {
+            let what = if self.growth.law == GrowthLaw::Paper {
+                "growth law singular"
+            } else {
+                "growth reached growth.f_max"
+            };
+            return Err(format!(
+                "{what} (f = {f_peak:.6} > growth.f_max = {} at element {}, t = {t:.6e})",
+                self.growth.f_max,
+                q_max / crate::fem::hex::QPS
+            ));
+        }
+        if let Some(cap) = self.growth.max_increment {
+            let df = f.iter().zip(&s.f).map(|(a, b)| a - b).fold(0.0, f64::max);
+            if df > cap {
+                return Err(format!(
+                    "growth increment Δf = {df:.3e} > time.max_growth_increment = {cap}"
+                ));
+            }
+        }
+        let g: Vec<f64> = f
+            .iter()
+            .map(|&f| growth_stretch(self.growth.law, f))
+            .collect();
+        let mut stats = StepStats::default();
+        let mut u = s.u.clone();
+        if let Some(m) = &mut self.mechanics {
+            m.backend.set_growth_stretch(&g);
+            match newton::solve(m.backend.as_mut(), &mut m.linear, &mut u, &m.settings) {
+                Ok(n) => {
+                    stats.newton_iterations = n.iterations;
+                    stats.krylov_iterations = n.krylov_iterations;
+                    stats.residual_norm = n.residual_norm;
+                }
+                Err(e) => {
+                    m.linear.invalidate();
+                    m.backend.set_growth_stretch(&s.g);
+                    return Err(e.to_string());
+                }
+            }
+        }
+        Ok((State { t, u, c, f, g }, stats))
+    }
+}
