@@ -383,16 +383,8 @@ pub fn run(case: &Case, options: &RunOptions) -> Result<Summary, RunError> {
         write_atomic(&pvd, vtu::collection(series).as_bytes()).map_err(io_err(&pvd))
     };
 
-    std::fs::create_dir_all(&fields_dir).map_err(io_err(&fields_dir))?;
-    // summary.json marks a finished run: an earlier one's must not sit beside this run's
-    // partial output.
-    let stale = out.join("summary.json");
-    if stale.exists() {
-        std::fs::remove_file(&stale).map_err(io_err(&stale))?;
-    }
-
     let checkpoint_path = out.join(checkpoint::FILE);
-    let (mut state, mut progress) = if options.resume {
+    let resumed: Option<Checkpoint> = if options.resume {
         let text = std::fs::read_to_string(&checkpoint_path).map_err(|e| {
             RunError::Input(InputError(format!(
                 "--resume: {}: {e}",
@@ -411,6 +403,19 @@ pub fn run(case: &Case, options: &RunOptions) -> Result<Summary, RunError> {
                 checkpoint_path.display()
             ))));
         }
+        Some(cp)
+    } else {
+        None
+    };
+    std::fs::create_dir_all(&fields_dir).map_err(io_err(&fields_dir))?;
+    // summary.json marks a finished run: an earlier one's must not sit beside this run's
+    // partial output.
+    let stale = out.join("summary.json");
+    if stale.exists() {
+        std::fs::remove_file(&stale).map_err(io_err(&stale))?;
+    }
+
+    let (mut state, mut progress) = if let Some(cp) = resumed {
         control.dt = cp.dt;
         if let Some(m) = &mut coupled.mechanics {
             m.backend.set_growth_stretch(&cp.state.g);

@@ -1,0 +1,295 @@
+//! Coupled runs end to end (`sulcus run` on the paper's scenes at reduced meshes): quick
+//! versions of two scenes complete with every output; the f_max guard ends a run with the failed
+//! status and its reason, never NaN; a run resumed from a checkpoint reproduces the
+//! uninterrupted one to round-off; the transport runs alone with mechanics off.
+
+use std::path::Path;
+use std::process::Command;
+
+fn sulcus(args: &[&str]) -> (Option<i32>, String) {
+    let output = Command::new(env!("CARGO_BIN_EXE_sulcus"))
+        .args(args)
+        .output()
+        .unwrap();
+    (
+        output.status.code(),
+        String::from_utf8_lossy(&output.stderr).into_owned(),
+    )
+}
+
+fn case(name: &str) -> String {
+    format!("{}/cases/{name}.toml", env!("CARGO_MANIFEST_DIR"))
+}
+
+fn summary(out: &Path) -> serde_json::Value {
+    serde_json::from_str(&std::fs::read_to_string(out.join("summary.json")).unwrap()).unwrap()
+}
+
+/// The coupled summary keys of the issue, on top of design.md's.
+const COUPLED_KEYS: [&str; 6] = [
+    "c_pole",
+    "max_f",
+    "cell_mass",
+    "outer_area_ratio",
+    "outer_normal_displacement_rms",
+    "outer_normal_displacement_range",
+];
+
+fn assert_complete_outputs(out: &Path) {
+    for f in ["summary.json", "energy.csv", "energy.png", "fields.pvd"] {
+        assert!(out.join(f).is_file(), "{f} missing in {}", out.display());
+    }
+    let csv = std::fs::read_to_string(out.join("energy.csv")).unwrap();
+    assert!(!csv.to_lowercase().contains("nan"), "NaN in energy.csv");
+    let json = std::fs::read_to_string(out.join("summary.json")).unwrap();
+    assert!(!json.to_lowercase().contains("nan"), "NaN in summary.json");
+    let header = csv.lines().next().unwrap();
+    for col in [
+        "t",
+        "dt",
+        "energy",
+        "d2E_dt2",
+        "max_f",
+        "cell_mass",
+        "wall_seconds",
+    ] {
+        assert!(
+            header.split(',').any(|h| h == col),
+            "energy.csv lacks {col}"
+        );
+    }
+}
+
+#[test]
+fn quick_scenes_run_to_their_end_with_every_output() {
+    let tmp = tempfile::tempdir().unwrap();
+    for (name, t_end) in [
+        ("ellipsoid-radial-07", "4.0"),
+        ("ellipsoid-proliferation-07", "3.0"),
+    ] {
+        let out = tmp.path().join(name);
+        let (code, stderr) = sulcus(&[
+            "run",
+            &case(name),
+            "--backend",
+            "cpu",
+            "--out",
+            out.to_str().unwrap(),
+            "--set",
+            "mesh.n=8",
+            "--set",
+            &format!("time.t_end={t_end}"),
+        ]);
+        assert_eq!(code, Some(0), "{name}: {stderr}");
+        assert_complete_outputs(&out);
+        let s = summary(&out);
+        assert_eq!(s["status"], "completed");
+        for key in COUPLED_KEYS {
+            assert!(s[key].is_number(), "{name}: `{key}` = {}", s[key]);
+        }
+        // Cells have arrived and the cortex has grown and pushed the surface out.
+        assert!(
+            s["max_f"].as_f64().unwrap() > 1.05,
+            "{name}: {}",
+            s["max_f"]
+        );
+        assert!(s["outer_area_ratio"].as_f64().unwrap() > 1.0);
+        assert!(s["u_pole"][0].as_f64().unwrap() > 0.0);
+        let c_pole = s["c_pole"].as_f64().unwrap();
+        assert!(c_pole > 0.5, "{name}: c_pole = {c_pole}");
+    }
+}
+
+#[test]
+fn the_f_max_guard_stops_the_run_with_its_reason() {
+    let tmp = tempfile::tempdir().unwrap();
+    let out = tmp.path().join("guard");
+    // Under the paper's law with f_max = 1.2 the guard trips in the first seconds.
+    let (code, stderr) = sulcus(&[
+        "run",
+        &case("ellipsoid-proliferation-07"),
+        "--out",
+        out.to_str().unwrap(),
+        "--set",
+        "mesh.n=6",
+        "--set",
+        "growth.law=\"paper\"",
+        "--set",
+        "growth.f_max=1.2",
+        "--set",
+        "time.dt_min=0.1",
+    ]);
+    assert_eq!(code, Some(1), "{stderr}");
+    assert_complete_outputs(&out);
+    let s = summary(&out);
+    let status = s["status"].as_str().unwrap();
+    assert!(
+        status.starts_with("failed: growth law singular (f = "),
+        "{status}"
+    );
+    assert!(status.contains("t = "), "{status}");
+    // The last good state: f below the guard, time short of t_end.
+    assert!(s["max_f"].as_f64().unwrap() <= 1.2);
+    assert!(s["t_final"].as_f64().unwrap() < 2.0);
+    assert!(stderr.contains("cut: growth law singular"), "{stderr}");
+}
+
+/// summary.json numbers that must not depend on an interruption.
+fn results(s: &serde_json::Value) -> Vec<String> {
+    [
+        "status",
+        "steps",
+        "t_final",
+        "newton_iterations",
+        "krylov_iterations",
+        "factorizations",
+        "energy",
+        "u_pole",
+        "c_pole",
+        "cell_mass",
+        "max_f",
+        "outer_normal_displacement_range",
+        "step_cuts",
+    ]
+    .iter()
+    .map(|k| format!("{k} = {}", s[k]))
+    .collect()
+}
+
+#[test]
+fn a_resumed_run_reproduces_the_uninterrupted_one() {
+    let tmp = tempfile::tempdir().unwrap();
+    let whole = tmp.path().join("whole");
+    let args = |out: &Path| -> Vec<String> {
+        [
+            "run",
+            &case("ellipsoid-radial-07"),
+            "--set",
+            "mesh.n=6",
+            "--set",
+            "time.t_end=6.0",
+            "--set",
+            "output.checkpoint_every=3",
+        ]
+        .iter()
+        .map(|s| s.to_string())
+        .chain(["--out".to_string(), out.to_str().unwrap().to_string()])
+        .collect()
+    };
+    let a = args(&whole);
+    let (code, stderr) = sulcus(&a.iter().map(String::as_str).collect::<Vec<_>>());
+    assert_eq!(code, Some(0), "{stderr}");
+    let reference = summary(&whole);
+    let steps = reference["steps"].as_u64().unwrap();
+    assert!(steps > 3, "the run has steps after its first checkpoint");
+
+    // An interrupted run: its folder as it stood when the last checkpoint was written.
+    let resumed = tmp.path().join("resumed");
+    std::fs::create_dir_all(resumed.join("fields")).unwrap();
+    let checkpoint: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(whole.join("checkpoint.json")).unwrap())
+            .unwrap();
+    let at = checkpoint["step"].as_u64().unwrap();
+    assert!(at < steps, "checkpoint at step {at} of {steps}");
+    std::fs::copy(
+        whole.join("checkpoint.json"),
+        resumed.join("checkpoint.json"),
+    )
+    .unwrap();
+    for entry in checkpoint["series"].as_array().unwrap() {
+        let file = entry[1].as_str().unwrap();
+        std::fs::copy(whole.join(file), resumed.join(file)).unwrap();
+    }
+    let mut b: Vec<String> = a[..a.len() - 2].to_vec();
+    b.extend([
+        "--resume".to_string(),
+        resumed.to_str().unwrap().to_string(),
+    ]);
+    let (code, stderr) = sulcus(&b.iter().map(String::as_str).collect::<Vec<_>>());
+    assert_eq!(code, Some(0), "{stderr}");
+    assert!(
+        stderr.contains(&format!("resuming at step {at}")),
+        "{stderr}"
+    );
+    assert_eq!(results(&summary(&resumed)), results(&reference));
+    // energy.csv agrees row by row except for the wall time.
+    let rows = |dir: &Path| -> Vec<String> {
+        std::fs::read_to_string(dir.join("energy.csv"))
+            .unwrap()
+            .lines()
+            .map(|l| l.rsplit_once(',').unwrap().0.to_string())
+            .collect()
+    };
+    assert_eq!(rows(&resumed), rows(&whole));
+    assert_complete_outputs(&resumed);
+}
+
+#[test]
+fn a_resume_of_another_case_is_refused() {
+    let tmp = tempfile::tempdir().unwrap();
+    let out = tmp.path().join("r");
+    let base = [
+        "run",
+        &case("ellipsoid-proliferation-07"),
+        "--set",
+        "mesh.n=6",
+        "--set",
+        "time.t_end=2.0",
+        "--set",
+        "output.checkpoint_every=1",
+    ];
+    let mut a: Vec<&str> = base.to_vec();
+    a.extend(["--out", out.to_str().unwrap()]);
+    assert_eq!(sulcus(&a).0, Some(0));
+    let mut b: Vec<&str> = base.to_vec();
+    b.extend([
+        "--set",
+        "transport.R=0.2",
+        "--resume",
+        out.to_str().unwrap(),
+    ]);
+    let (code, stderr) = sulcus(&b);
+    assert_eq!(code, Some(2), "{stderr}");
+    assert!(stderr.contains("different case"), "{stderr}");
+}
+
+#[test]
+fn with_mechanics_off_the_cells_move_on_the_reference_mesh() {
+    let tmp = tempfile::tempdir().unwrap();
+    let out = tmp.path().join("cells");
+    let (code, stderr) = sulcus(&[
+        "run",
+        &case("ellipsoid-radial-07"),
+        "--out",
+        out.to_str().unwrap(),
+        "--set",
+        "mesh.n=8",
+        "--set",
+        "mechanics.enabled=false",
+        "--set",
+        "time.t_end=5.0",
+    ]);
+    assert_eq!(code, Some(0), "{stderr}");
+    assert_complete_outputs(&out);
+    let s = summary(&out);
+    assert_eq!(s["newton_iterations"], 0);
+    assert_eq!(s["max_displacement"], 0.0);
+    assert_eq!(s["outer_area_ratio"], 1.0);
+    assert!(s["c_pole"].as_f64().unwrap() > 0.5);
+    assert!(s["max_f"].as_f64().unwrap() > 1.0);
+}
+
+#[test]
+fn a_resume_without_a_checkpoint_is_an_input_error() {
+    let tmp = tempfile::tempdir().unwrap();
+    let missing = tmp.path().join("never-ran");
+    let (code, stderr) = sulcus(&[
+        "run",
+        &case("ellipsoid-radial-07"),
+        "--resume",
+        missing.to_str().unwrap(),
+    ]);
+    assert_eq!(code, Some(2), "{stderr}");
+    assert!(stderr.contains("checkpoint.json"), "{stderr}");
+    assert!(!missing.exists(), "a refused resume created its folder");
+}

@@ -1,0 +1,318 @@
+//! The cell transport on fixed meshes: a manufactured solution converges at second order in L2
+//! without SUPG (both advection forms); SUPG keeps a cell-Péclet-100 boundary layer within 1 %
+//! of its range where plain Galerkin oscillates; the mass balance holds to solver tolerance for
+//! both forms, on the reference and on a deformed shell; D = 0, v = 0 is pointwise.
+
+mod common;
+
+use glam::DVec3;
+use std::sync::Arc;
+use sulcus::backend::cpu::transport::CpuTransport;
+use sulcus::backend::transport::TransportProblem;
+use sulcus::fem::dofs::DofMap;
+use sulcus::fem::geometry::ReferenceGeometry;
+use sulcus::fem::hex::{self, NODES};
+use sulcus::mesh::Mesh;
+use sulcus::mesh::shell::hemi_ellipsoid_shell;
+use sulcus::mesh::slab::{SlabSpec, slab};
+use sulcus::mesh::tags;
+use sulcus::physics::transport::{AdvectionForm, TransportCoefficients};
+use sulcus::physics::velocity::{EllipsoidalShell, VelocityKind};
+
+fn unit_box(nx: usize, ny: usize, nz: usize, size: [f64; 3]) -> Mesh {
+    slab(&SlabSpec {
+        size,
+        film_fraction: 0.5,
+        nx,
+        ny,
+        film_layers: nz / 2,
+        substrate_layers: nz / 2,
+    })
+}
+
+fn problem(
+    mesh: Mesh,
+    dirichlet: impl Fn(DVec3) -> Option<f64>,
+    coefficients: TransportCoefficients,
+    velocity: impl Fn(DVec3) -> DVec3,
+    reaction: impl Fn(DVec3) -> f64,
+) -> TransportProblem {
+    let constraints: Vec<(usize, f64)> = (mesh.nodes.iter().enumerate())
+        .filter_map(|(n, &x)| dirichlet(x).map(|c| (n, c)))
+        .collect();
+    let dofs = DofMap::with_components(1, mesh.n_nodes(), constraints);
+    let velocity = mesh.nodes.iter().map(|&x| velocity(x)).collect();
+    let reaction = mesh.nodes.iter().map(|&x| reaction(x)).collect();
+    let geometry = Arc::new(ReferenceGeometry::new(&mesh).unwrap());
+    TransportProblem::new(
+        Arc::new(mesh),
+        geometry,
+        dofs,
+        coefficients,
+        velocity,
+        reaction,
+    )
+}
+
+/// c* = eˣ sin(πy) cos(πz/2): ∇²c* = (1 − 5π²/4) c*.
+fn exact(x: DVec3) -> f64 {
+    use std::f64::consts::PI;
+    x.x.exp() * (PI * x.y).sin() * (0.5 * PI * x.z).cos()
+}
+
+fn exact_gradient(x: DVec3) -> DVec3 {
+    use std::f64::consts::PI;
+    let e = x.x.exp();
+    let (sy, cy) = (PI * x.y).sin_cos();
+    let (sz, cz) = (0.5 * PI * x.z).sin_cos();
+    DVec3::new(e * sy * cz, PI * e * cy * cz, -0.5 * PI * e * sy * sz)
+}
+
+/// A velocity Q1 interpolates exactly, with ∇·v = ½.
+fn mms_velocity(x: DVec3) -> DVec3 {
+    DVec3::new(1.0 + x.x, -0.5 * x.y, 0.5)
+}
+
+/// ‖c_h − c*‖ in L2 for nodal c_h.
+fn l2_error(p: &TransportProblem, c: &[f64]) -> f64 {
+    let shape = hex::gauss_points().map(hex::shape_values);
+    let mut sum = 0.0;
+    for e in 0..p.mesh.n_elements() {
+        let nodes = p.mesh.elements[e];
+        for (q, qp) in p.geometry.element(e).iter().enumerate() {
+            let ch: f64 = (0..NODES).map(|a| shape[q][a] * c[nodes[a] as usize]).sum();
+            sum += (ch - exact(qp.x)).powi(2) * qp.dv;
+        }
+    }
+    sum.sqrt()
+}
+
+#[test]
+fn manufactured_solution_converges_at_second_order_without_supg() {
+    let d = 0.5;
+    for form in [AdvectionForm::Paper, AdvectionForm::Conservative] {
+        let mut errors = Vec::new();
+        for n in [4, 8, 16] {
+            let on_boundary = |x: DVec3| {
+                let e = 1e-12;
+                x.min_element() < e || x.max_element() > 1.0 - e
+            };
+            let source = move |x: DVec3| {
+                use std::f64::consts::PI;
+                let laplacian = (1.0 - 1.25 * PI * PI) * exact(x);
+                let v = mms_velocity(x);
+                let conservative = match form {
+                    AdvectionForm::Paper => 0.0,
+                    AdvectionForm::Conservative => 0.5 * exact(x),
+                };
+                -d * laplacian + v.dot(exact_gradient(x)) + conservative
+            };
+            let p = problem(
+                unit_box(n, n, n, [1.0; 3]),
+                |x| on_boundary(x).then(|| exact(x)),
+                TransportCoefficients {
+                    diffusivity: d,
+                    form,
+                    supg: false,
+                },
+                mms_velocity,
+                source,
+            );
+            let c_old: Vec<f64> = p.mesh.nodes.iter().map(|&x| exact(x)).collect();
+            let mut solver = CpuTransport::new(p);
+            // A long step: the steady problem, which c* solves.
+            let c = solver.step(None, &c_old, 1e8).unwrap();
+            errors.push(l2_error(&solver.problem, &c));
+        }
+        let orders: Vec<f64> = errors.windows(2).map(|w| (w[0] / w[1]).log2()).collect();
+        eprintln!("{form:?}: L2 errors {errors:?}, orders {orders:?}");
+        assert!(
+            orders.iter().all(|&o| o > 1.8),
+            "{form:?}: orders {orders:?}"
+        );
+    }
+}
+
+/// Steady advection–diffusion across [0, 1] at cell Péclet number |v| h / (2D) = 100, c = 0 at
+/// x = 0 and 1 at x = 1: the exact solution is a boundary layer of width D/|v| at x = 1.
+fn boundary_layer(supg: bool) -> (f64, f64) {
+    let n = 10;
+    let h = 1.0 / n as f64;
+    let speed = 1.0;
+    let d = speed * h / (2.0 * 100.0);
+    let p = problem(
+        unit_box(n, 2, 2, [1.0, 0.2, 0.2]),
+        |x| {
+            if x.x < 1e-12 {
+                Some(0.0)
+            } else if x.x > 1.0 - 1e-12 {
+                Some(1.0)
+            } else {
+                None
+            }
+        },
+        TransportCoefficients {
+            diffusivity: d,
+            form: AdvectionForm::Conservative,
+            supg,
+        },
+        |_| DVec3::X * speed,
+        |_| 0.0,
+    );
+    let c_old = vec![0.0; p.mesh.n_nodes()];
+    let c = CpuTransport::new(p).step(None, &c_old, 1e8).unwrap();
+    let lo = c.iter().copied().fold(f64::INFINITY, f64::min);
+    let hi = c.iter().copied().fold(f64::NEG_INFINITY, f64::max);
+    (lo, hi)
+}
+
+#[test]
+fn supg_keeps_a_peclet_100_boundary_layer_free_of_oscillations() {
+    // The exact solution lies in [0, 1].
+    let (lo, hi) = boundary_layer(true);
+    eprintln!("SUPG: c in [{lo:.3e}, {hi:.6}]");
+    assert!(lo >= -0.01 && hi <= 1.01, "SUPG: [{lo}, {hi}]");
+    let (lo, hi) = boundary_layer(false);
+    eprintln!("Galerkin: c in [{lo:.3e}, {hi:.6}]");
+    assert!(
+        lo < -0.01 || hi > 1.01,
+        "Galerkin did not oscillate: [{lo}, {hi}]"
+    );
+}
+
+/// One transport step on the paper's ellipsoidal shell with R = 0, radial migration, on the
+/// reference or a deformed configuration: (ΔM / Δt, inflow, ∫ c ∇·v dv, M).
+fn mass_balance(form: AdvectionForm, deformed: bool) -> (f64, f64, f64, f64) {
+    let spec = common::small_shell(6, 1, 3, [1.0, 0.75, 1.0]);
+    let mesh = hemi_ellipsoid_shell(&spec);
+    let shell = EllipsoidalShell {
+        axes: DVec3::new(1.0, 0.75, 1.0),
+        inner_radius: 10.0,
+        outer_radius: 20.0,
+    };
+    let inner: Vec<bool> = mesh
+        .node_tags
+        .iter()
+        .map(|t| t & tags::INNER != 0)
+        .collect();
+    let p = problem(
+        mesh,
+        |_| None,
+        TransportCoefficients {
+            diffusivity: 0.1,
+            form,
+            supg: true,
+        },
+        |x| shell.velocity(VelocityKind::Radial, 0.1, x),
+        |_| 0.0,
+    );
+    // The problem above has no Dirichlet nodes; rebuild its dof map with c = 1 on Γi.
+    let dofs = DofMap::concentration(&p.mesh, 1.0);
+    let p = TransportProblem::new(
+        p.mesh.clone(),
+        p.geometry.clone(),
+        dofs,
+        p.coefficients,
+        p.velocity.clone(),
+        p.reaction.clone(),
+    );
+    let c_old: Vec<f64> = inner.iter().map(|&i| if i { 1.0 } else { 0.5 }).collect();
+    // A smooth, non-uniform deformation: 3 % radial stretch with a twist.
+    let u: Option<Vec<f64>> = deformed.then(|| {
+        p.mesh
+            .nodes
+            .iter()
+            .flat_map(|x| (*x * 0.03 + DVec3::new(0.0, 0.01 * x.z, -0.01 * x.y)).to_array())
+            .collect()
+    });
+    let dt = 2.0;
+    let mut solver = CpuTransport::new(p);
+    let c = solver.step(u.as_deref(), &c_old, dt).unwrap();
+    let p = &solver.problem;
+    let m_old = p.cell_mass(&c_old, u.as_deref()).unwrap();
+    let m_new = p.cell_mass(&c, u.as_deref()).unwrap();
+    let r = solver.residual(u.as_deref(), &c_old, &c, dt).unwrap();
+    let inflow: f64 = (0..r.len()).filter(|&n| inner[n]).map(|n| r[n]).sum();
+    let free_residual = (0..r.len())
+        .filter(|&n| !inner[n])
+        .map(|n| r[n].abs())
+        .fold(0.0, f64::max);
+    assert!(free_residual < 1e-9, "free residual {free_residual}");
+    let gain = p.divergence_gain(&c, u.as_deref()).unwrap();
+    ((m_new - m_old) / dt, inflow, gain, m_new)
+}
+
+#[test]
+fn cell_mass_changes_by_the_inflow_and_for_paper_the_divergence_gain() {
+    for deformed in [false, true] {
+        let (rate, inflow, _, mass) = mass_balance(AdvectionForm::Conservative, deformed);
+        eprintln!("conservative, deformed {deformed}: dM/dt {rate:.9e}, inflow {inflow:.9e}");
+        assert!(inflow > 0.0);
+        assert!((rate - inflow).abs() < 1e-10 * mass, "{rate} vs {inflow}");
+
+        let (rate, inflow, gain_paper, mass) = mass_balance(AdvectionForm::Paper, deformed);
+        eprintln!(
+            "paper, deformed {deformed}: dM/dt {rate:.9e}, inflow {inflow:.9e}, ∫c∇·v {gain_paper:.9e}"
+        );
+        assert!(inflow > 0.0 && gain_paper > 0.0);
+        // The gain is no round-off: the two forms differ by it.
+        assert!(gain_paper > 1e-3 * rate.abs());
+        assert!(
+            (rate - inflow - gain_paper).abs() < 1e-10 * mass,
+            "{rate} vs {inflow} + {gain_paper}"
+        );
+    }
+}
+
+#[test]
+fn without_diffusion_or_velocity_the_step_is_pointwise() {
+    let spec = common::small_shell(4, 1, 2, [1.0, 0.75, 1.0]);
+    let mesh = hemi_ellipsoid_shell(&spec);
+    let inner: Vec<bool> = mesh
+        .node_tags
+        .iter()
+        .map(|t| t & tags::INNER != 0)
+        .collect();
+    let n = mesh.n_nodes();
+    let geometry = Arc::new(ReferenceGeometry::new(&mesh).unwrap());
+    let dofs = DofMap::concentration(&mesh, 1.0);
+    let p = TransportProblem::new(
+        Arc::new(mesh),
+        geometry,
+        dofs,
+        TransportCoefficients {
+            diffusivity: 0.0,
+            form: AdvectionForm::Paper,
+            supg: true,
+        },
+        vec![DVec3::ZERO; n],
+        vec![0.1; n],
+    );
+    assert!(p.is_pointwise());
+    let c_old: Vec<f64> = inner.iter().map(|&i| if i { 1.0 } else { 0.5 }).collect();
+    let mut solver = CpuTransport::new(p);
+    let c = solver.step(None, &c_old, 0.5).unwrap();
+    assert_eq!(solver.factorizations(), 0);
+    for (k, &i) in inner.iter().enumerate() {
+        let expected = if i { 1.0 } else { 0.55 };
+        assert!((c[k] - expected).abs() < 1e-15);
+    }
+    // The assembled weak form gives the same away from the inner surface: the mass matrix maps
+    // c − cₙ = Δt R onto itself. (Next to Γi the consistent mass matrix couples a free node to
+    // the held value there, which the pointwise solution, exact for the PDE, does not.)
+    let r = solver.residual(None, &c_old, &c, 0.5).unwrap();
+    let mut near_inner = inner.clone();
+    for nodes in &solver.problem.mesh.elements {
+        if nodes.iter().any(|&a| inner[a as usize]) {
+            for &a in nodes {
+                near_inner[a as usize] = true;
+            }
+        }
+    }
+    assert!(near_inner.iter().any(|x| !x));
+    let worst = (0..n)
+        .filter(|&k| !near_inner[k])
+        .map(|k| r[k].abs())
+        .fold(0.0, f64::max);
+    assert!(worst < 1e-12, "{worst}");
+}
