@@ -440,15 +440,14 @@ pub fn run(case: &Case, options: &RunOptions) -> Result<Summary, RunError> {
             .iter()
             .map(|&f| growth_stretch(case.growth.law, f))
             .collect();
+        let n_u = coupled
+            .mechanics
+            .as_ref()
+            .map_or(0, |m| m.backend.problem().dofs.n_free());
         let state = State {
             t: 0.0,
-            u: vec![
-                0.0;
-                coupled
-                    .mechanics
-                    .as_ref()
-                    .map_or(0, |m| m.backend.problem().dofs.n_free())
-            ],
+            u: vec![0.0; n_u],
+            u_rate: vec![0.0; n_u],
             c: case.transport.enabled.then(|| c0.clone()),
             f,
             g,

@@ -17,6 +17,8 @@ pub struct State {
     pub t: f64,
     /// Displacement at the free dofs (empty without mechanics).
     pub u: Vec<f64>,
+    /// du/dt over the last step (zeros at the start): the predictor of the next step's u.
+    pub u_rate: Vec<f64>,
     /// c at every node, where transport runs.
     pub c: Option<Vec<f64>>,
     /// f and g at every quadrature point.
@@ -154,7 +156,24 @@ impl Coupled {
         let mut u = s.u.clone();
         if let Some(m) = &mut self.mechanics {
             m.backend.set_growth_stretch(&g);
-            match newton::solve(m.backend.as_mut(), &mut m.linear, &mut u, &m.settings) {
+            // Newton starts from the linear extrapolation u + Δt du/dt where that state is
+            // admissible; the tolerance stays relative to the residual at u.
+            let mut r = vec![0.0; u.len()];
+            let reference = match m.backend.residual(&u, &mut r) {
+                Ok(()) => Some(crate::solve::krylov::norm(&r)),
+                Err(_) => None,
+            };
+            let predicted: Vec<f64> = (u.iter().zip(&s.u_rate)).map(|(u, v)| u + dt * v).collect();
+            if m.backend.residual(&predicted, &mut r).is_ok() {
+                u = predicted;
+            }
+            match newton::solve_to(
+                m.backend.as_mut(),
+                &mut m.linear,
+                &mut u,
+                &m.settings,
+                reference,
+            ) {
                 Ok(n) => {
                     stats.newton_iterations = n.iterations;
                     stats.krylov_iterations = n.krylov_iterations;
@@ -167,6 +186,17 @@ impl Coupled {
                 }
             }
         }
-        Ok((State { t, u, c, f, g }, stats))
+        let u_rate = (u.iter().zip(&s.u)).map(|(a, b)| (a - b) / dt).collect();
+        Ok((
+            State {
+                t,
+                u,
+                u_rate,
+                c,
+                f,
+                g,
+            },
+            stats,
+        ))
     }
 }

@@ -71,12 +71,24 @@ pub fn symmetry_of(form: StressForm) -> Symmetry {
     }
 }
 
-/// Solves r(u) = 0 from the given u (updated in place).
+/// Solves r(u) = 0 from the given u (updated in place), to ‖r‖ ≤ max(atol, rtol ‖r(u₀)‖).
 pub fn solve(
     backend: &mut dyn Backend,
     linear: &mut ReusedFactorization,
     u: &mut [f64],
     settings: &NewtonSettings,
+) -> Result<NewtonStats, NewtonFailure> {
+    solve_to(backend, linear, u, settings, None)
+}
+
+/// As `solve`, with the relative tolerance taken against `reference_norm` where given (the
+/// residual before a predictor moved u, so that a good start is not held to a tighter target).
+pub fn solve_to(
+    backend: &mut dyn Backend,
+    linear: &mut ReusedFactorization,
+    u: &mut [f64],
+    settings: &NewtonSettings,
+    reference_norm: Option<f64>,
 ) -> Result<NewtonStats, NewtonFailure> {
     let n = u.len();
     let variational = backend.problem().form == StressForm::Consistent;
@@ -95,7 +107,9 @@ pub fn solve(
         residual_norm: r_norm,
         ..Default::default()
     };
-    let target = settings.atol.max(settings.rtol * r_norm);
+    let target = settings
+        .atol
+        .max(settings.rtol * reference_norm.unwrap_or(r_norm));
     let mut delta = vec![0.0; n];
     let mut trial = vec![0.0; n];
     let mut r_trial = vec![0.0; n];
