@@ -167,9 +167,9 @@ fn a_resumed_run_reproduces_the_uninterrupted_one() {
             "--set",
             "mesh.n=6",
             "--set",
-            "time.t_end=6.0",
+            "time.t_end=8.0",
             "--set",
-            "output.checkpoint_every=3",
+            "output.checkpoint_every=4",
         ]
         .iter()
         .map(|s| s.to_string())
@@ -181,7 +181,7 @@ fn a_resumed_run_reproduces_the_uninterrupted_one() {
     assert_eq!(code, Some(0), "{stderr}");
     let reference = summary(&whole);
     let steps = reference["steps"].as_u64().unwrap();
-    assert!(steps > 3, "the run has steps after its first checkpoint");
+    assert!(steps > 4, "the run has steps after its first checkpoint");
 
     // An interrupted run: its folder as it stood when the last checkpoint was written.
     let resumed = tmp.path().join("resumed");
