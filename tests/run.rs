@@ -18,6 +18,7 @@ fn run(args: &[&str], out: &Path) -> (Option<i32>, String) {
 }
 
 const QUICKSTART: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/cases/quickstart.toml");
+const SLAB: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/cases/slab-film.toml");
 
 /// The keys of design.md section 3 that users' scripts read.
 const SUMMARY_KEYS: [&str; 17] = [
@@ -59,11 +60,13 @@ fn quickstart_writes_every_output_with_the_auto_backend() {
         assert!(s.get(key).is_some(), "summary.json lacks `{key}`");
     }
     assert_eq!(s["status"], "completed");
-    assert_eq!(s["t_final"], 1.0);
+    assert_eq!(s["t_final"], 20.0);
     assert!(
         s["u_pole"][0].as_f64().unwrap() > 0.0,
         "the grown cortex pushes the pole outward"
     );
+    // The quick start folds: d²E/dt² turns negative and the outer surface is no longer smooth.
+    assert!(s["outer_normal_displacement_range"].as_f64().unwrap() > 2.0);
     let steps = s["steps"].as_u64().unwrap() as usize;
     let csv = std::fs::read_to_string(out.join("energy.csv")).unwrap();
     // The header, the initial state and one row per step.
@@ -76,6 +79,10 @@ fn quickstart_writes_every_output_with_the_auto_backend() {
     assert!(
         last[5].parse::<f64>().is_ok(),
         "d²E/dt² is written once four points exist"
+    );
+    assert!(
+        csv.lines().skip(1).any(|l| l.split(',').nth(6) == Some("1")),
+        "d²E/dt² turns negative somewhere"
     );
     let pvd = std::fs::read_to_string(out.join("fields.pvd")).unwrap();
     assert_eq!(pvd.matches("<DataSet").count(), steps + 1);
@@ -120,9 +127,11 @@ fn growth_past_f_max_stops_with_the_reason_and_no_nan() {
     let out = tmp.path().join("guard");
     let args = [
         "run",
-        QUICKSTART,
+        SLAB,
         "--set",
         "mesh.n=4",
+        "--set",
+        "growth.law=\"paper\"",
         "--set",
         "growth.prescribed_rate=2.0",
         "--set",
