@@ -120,6 +120,10 @@ pub struct Mechanics {
     pub formulation: StressForm,
     /// "q1" (the paper's element) or "fbar" (free of volumetric locking as ν → 0.5).
     pub element: ElementKind,
+    /// ξ in Pa·s/mm²: a drag body force −ξ ∂u/∂t (lumped, backward Euler) that carries the
+    /// shell through snap-throughs, where no quasi-static equilibrium lies near the last one;
+    /// 0 = quasi-static.
+    pub damping: f64,
 }
 
 impl Default for Mechanics {
@@ -128,6 +132,7 @@ impl Default for Mechanics {
             enabled: true,
             formulation: StressForm::Consistent,
             element: ElementKind::Q1,
+            damping: 0.0,
         }
     }
 }
@@ -540,6 +545,12 @@ impl Case {
             if g.kind == GeometryKind::Slab && tr.velocity != VelocityKind::None {
                 return Err("key `transport.velocity`: the radial and normal fields need a shell geometry; use \"none\" on a slab".into());
             }
+        }
+        let damping = self.mechanics.damping;
+        if !(damping.is_finite() && damping >= 0.0) {
+            return Err(format!(
+                "key `mechanics.damping` = {damping} must be non-negative"
+            ));
         }
         if !self.mechanics.enabled && !tr.enabled {
             return Err("key `mechanics.enabled` = false with transport off leaves nothing to solve: enable `transport.enabled`".into());

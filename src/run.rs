@@ -241,11 +241,14 @@ pub fn run(case: &Case, options: &RunOptions) -> Result<Summary, RunError> {
             atol: case.solver.newton_atol,
             max_iterations: case.solver.max_newton as usize,
         };
+        let drag = (case.mechanics.damping > 0.0)
+            .then(|| crate::solve::coupled::Drag::new(backend.problem(), case.mechanics.damping));
         (
             Some(Mechanics {
                 backend,
                 linear,
                 settings,
+                drag,
             }),
             picked,
         )

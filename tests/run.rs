@@ -81,7 +81,9 @@ fn quickstart_writes_every_output_with_the_auto_backend() {
         "d²E/dt² is written once four points exist"
     );
     assert!(
-        csv.lines().skip(1).any(|l| l.split(',').nth(6) == Some("1")),
+        csv.lines()
+            .skip(1)
+            .any(|l| l.split(',').nth(6) == Some("1")),
         "d²E/dt² turns negative somewhere"
     );
     let pvd = std::fs::read_to_string(out.join("fields.pvd")).unwrap();

@@ -92,6 +92,24 @@ impl MechanicsProblem {
         }
     }
 
+    /// The lumped volume Σₑ ∫ Nₐ dV of each free dof's node.
+    pub fn lumped_volumes(&self) -> Vec<f64> {
+        let shape = crate::fem::hex::gauss_points().map(crate::fem::hex::shape_values);
+        let mut nodal = vec![0.0; self.mesh.n_nodes()];
+        for (e, nodes) in self.mesh.elements.iter().enumerate() {
+            for (q, qp) in self.geometry.element(e).iter().enumerate() {
+                for (a, &n) in nodes.iter().enumerate() {
+                    nodal[n as usize] += shape[q][a] * qp.dv;
+                }
+            }
+        }
+        self.dofs
+            .dof_of_free()
+            .iter()
+            .map(|&d| nodal[d as usize / crate::fem::dofs::DIM])
+            .collect()
+    }
+
     /// g at each quadrature point for a uniform f in the cortex and f = 1 elsewhere.
     pub fn uniform_cortex_stretch(&self, g_cortex: f64) -> Vec<f64> {
         let mut g = vec![1.0; self.n_qps()];

@@ -4,10 +4,11 @@
 //! fails, for the stepper to cut, when the transport or Newton fails, when f would pass
 //! `growth.f_max`, or when f would grow by more than the cap on its increment.
 
+use super::damping::Damped;
 use super::linear::ReusedFactorization;
 use super::newton::{self, NewtonSettings};
-use crate::backend::Backend;
 use crate::backend::cpu::transport::CpuTransport;
+use crate::backend::{Backend, SparseMatrix};
 use crate::fem::geometry::interpolate_to_points;
 use crate::physics::growth::{GrowthLaw, growth_factor, growth_stretch};
 
@@ -85,6 +86,28 @@ pub struct Mechanics {
     pub backend: Box<dyn Backend>,
     pub linear: ReusedFactorization,
     pub settings: NewtonSettings,
+    /// The drag of `mechanics.damping`, where it is on.
+    pub drag: Option<Drag>,
+}
+
+/// What the drag term needs besides Δt and uₙ.
+pub struct Drag {
+    /// ξ Vₐ at each free dof.
+    pub xi_volume: Vec<f64>,
+    pub diagonal_positions: Vec<usize>,
+    pub tangent: SparseMatrix,
+}
+
+impl Drag {
+    pub fn new(problem: &crate::backend::MechanicsProblem, xi: f64) -> Self {
+        Drag {
+            xi_volume: problem.lumped_volumes().iter().map(|v| xi * v).collect(),
+            diagonal_positions: (0..problem.dofs.n_free())
+                .map(|i| problem.pattern.position(i, i))
+                .collect(),
+            tangent: SparseMatrix::zeros(problem.pattern.clone()),
+        }
+    }
 }
 
 impl Mechanics {
@@ -167,13 +190,27 @@ impl Coupled {
             if m.backend.residual(&predicted, &mut r).is_ok() {
                 u = predicted;
             }
-            match newton::solve_to(
-                m.backend.as_mut(),
-                &mut m.linear,
-                &mut u,
-                &m.settings,
-                reference,
-            ) {
+            let solved = match &mut m.drag {
+                Some(drag) => {
+                    let coefficient: Vec<f64> = drag.xi_volume.iter().map(|v| v / dt).collect();
+                    let mut damped = Damped {
+                        inner: m.backend.as_mut(),
+                        coefficient: &coefficient,
+                        start: &s.u,
+                        diagonal_positions: &drag.diagonal_positions,
+                        tangent: &mut drag.tangent,
+                    };
+                    newton::solve_to(&mut damped, &mut m.linear, &mut u, &m.settings, reference)
+                }
+                None => newton::solve_to(
+                    m.backend.as_mut(),
+                    &mut m.linear,
+                    &mut u,
+                    &m.settings,
+                    reference,
+                ),
+            };
+            match solved {
                 Ok(n) => {
                     stats.newton_iterations = n.iterations;
                     stats.krylov_iterations = n.krylov_iterations;

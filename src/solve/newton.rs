@@ -144,7 +144,13 @@ pub fn solve_to(
         stats.krylov_iterations += outcome.iterations;
 
         // Backtracking: α = 1, ½, ¼, …
-        let slope = dot(&r, &delta);
+        let mut slope = dot(&r, &delta);
+        // With an indefinite tangent (past a bifurcation) the Newton direction can climb the
+        // energy towards a saddle; its reverse descends towards a stable state.
+        if variational && slope > 0.0 {
+            delta.iter_mut().for_each(|d| *d = -*d);
+            slope = -slope;
+        }
         let mut alpha = 1.0;
         let mut accepted = false;
         for _ in 0..MAX_BACKTRACKS {
@@ -156,8 +162,8 @@ pub fn solve_to(
                 let ok = if variational {
                     match backend.energy(&trial) {
                         Ok(e) => {
-                            // Where an indefinite tangent gives no descent direction, the
-                            // residual norm judges the step instead.
+                            // A direction orthogonal to the gradient: the residual norm
+                            // judges the step instead.
                             let armijo = if slope < 0.0 {
                                 e <= energy + ARMIJO * alpha * slope
                             } else {

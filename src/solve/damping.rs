@@ -1,0 +1,83 @@
+//! The drag of `mechanics.damping`: a body force −ξ ∂u/∂t, lumped and backward Euler, so a step
+//! from uₙ solves r(u) + (ξ/Δt) M (u − uₙ) = 0 with M the lumped volumes. It is the gradient of
+//! E(u) + (ξ/2Δt) (u − uₙ)ᵀ M (u − uₙ) (the incremental potential, so the energy line search
+//! still applies), and its tangent K + (ξ/Δt) M is positive definite for small enough Δt: where
+//! a snap-through leaves no quasi-static equilibrium near uₙ, the cut steps follow the drag-limited
+//! motion to the folded state instead of failing.
+
+use crate::backend::{Backend, MechanicsProblem, SparseMatrix, StateError};
+
+/// A backend with the drag term added.
+pub struct Damped<'a> {
+    pub inner: &'a mut dyn Backend,
+    /// ξ Vₐ / Δt at each free dof.
+    pub coefficient: &'a [f64],
+    /// uₙ, the state at the start of the step.
+    pub start: &'a [f64],
+    /// Position of each diagonal entry in the tangent's value array.
+    pub diagonal_positions: &'a [usize],
+    /// Room for K + (ξ/Δt) M.
+    pub tangent: &'a mut SparseMatrix,
+}
+
+impl Backend for Damped<'_> {
+    fn name(&self) -> &'static str {
+        self.inner.name()
+    }
+
+    fn adapter(&self) -> String {
+        self.inner.adapter()
+    }
+
+    fn problem(&self) -> &MechanicsProblem {
+        self.inner.problem()
+    }
+
+    fn set_growth_stretch(&mut self, g: &[f64]) {
+        self.inner.set_growth_stretch(g);
+    }
+
+    fn residual(&mut self, u: &[f64], r: &mut [f64]) -> Result<(), StateError> {
+        self.inner.residual(u, r)?;
+        for i in 0..r.len() {
+            r[i] += self.coefficient[i] * (u[i] - self.start[i]);
+        }
+        Ok(())
+    }
+
+    fn energy(&mut self, u: &[f64]) -> Result<f64, StateError> {
+        let drag: f64 = (0..u.len())
+            .map(|i| 0.5 * self.coefficient[i] * (u[i] - self.start[i]).powi(2))
+            .sum();
+        Ok(self.inner.energy(u)? + drag)
+    }
+
+    fn apply_tangent(&mut self, u: &[f64], v: &[f64], y: &mut [f64]) -> Result<(), StateError> {
+        self.inner.apply_tangent(u, v, y)?;
+        for i in 0..y.len() {
+            y[i] += self.coefficient[i] * v[i];
+        }
+        Ok(())
+    }
+
+    fn diagonal(&mut self, u: &[f64], d: &mut [f64]) -> Result<(), StateError> {
+        self.inner.diagonal(u, d)?;
+        for (di, k) in d.iter_mut().zip(self.coefficient) {
+            *di += k;
+        }
+        Ok(())
+    }
+
+    fn assemble_tangent(&mut self, u: &[f64]) -> Option<Result<&SparseMatrix, StateError>> {
+        match self.inner.assemble_tangent(u)? {
+            Err(e) => Some(Err(e)),
+            Ok(k) => {
+                self.tangent.values.copy_from_slice(&k.values);
+                for (i, &p) in self.diagonal_positions.iter().enumerate() {
+                    self.tangent.values[p] += self.coefficient[i];
+                }
+                Some(Ok(&*self.tangent))
+            }
+        }
+    }
+}
