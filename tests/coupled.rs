@@ -293,3 +293,30 @@ fn a_resume_without_a_checkpoint_is_an_input_error() {
     assert!(stderr.contains("checkpoint.json"), "{stderr}");
     assert!(!missing.exists(), "a refused resume created its folder");
 }
+
+#[test]
+fn one_imperfection_seed_gives_one_run_and_another_seed_another() {
+    let tmp = tempfile::tempdir().unwrap();
+    let run_with = |seed: u64, dir: &str| -> serde_json::Value {
+        let out = tmp.path().join(dir);
+        let (code, stderr) = sulcus(&[
+            "run",
+            &case("ellipsoid-proliferation-07"),
+            "--out",
+            out.to_str().unwrap(),
+            "--set",
+            "mesh.n=6",
+            "--set",
+            "time.t_end=3.0",
+            "--set",
+            &format!("growth.imperfection={{ amplitude = 0.05, seed = {seed} }}"),
+        ]);
+        assert_eq!(code, Some(0), "{stderr}");
+        summary(&out)
+    };
+    let a = run_with(7, "a");
+    let b = run_with(7, "b");
+    let c = run_with(8, "c");
+    assert_eq!(results(&a), results(&b));
+    assert_ne!(a["u_pole"], c["u_pole"]);
+}
