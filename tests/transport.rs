@@ -1,7 +1,8 @@
 //! The cell transport on fixed meshes: a manufactured solution converges at second order in L2
 //! without SUPG (both advection forms); SUPG keeps a cell-Péclet-100 boundary layer within 1 %
 //! of its range where plain Galerkin oscillates; the mass balance holds to solver tolerance for
-//! both forms, on the reference and on a deformed shell; D = 0, v = 0 is pointwise.
+//! both forms, on the reference and on a deformed shell; D = 0, v = 0 is pointwise; the volume
+//! form of the `paper` advection term equals design.md's form with the Nanson surface term.
 
 mod common;
 
@@ -315,4 +316,119 @@ fn without_diffusion_or_velocity_the_step_is_pointwise() {
         .map(|k| r[k].abs())
         .fold(0.0, f64::max);
     assert!(worst < 1e-12, "{worst}");
+}
+
+/// design.md's `paper` advection terms, ∫ (v·∇c) w dv − ∫Γo c (v·n) w da with da n = J F⁻ᵀ N₀ dA
+/// (Nanson) on the deformed outer surface, against the volume form the code integrates,
+/// −∫ c v·∇w dv − ∫ c (∇·v) w dv, for every nodal test function w = Nₐ off the inner surface:
+/// max |difference| over max |volume form|, on the paper's shell deformed by a smooth field.
+fn nanson_discrepancy(n: usize) -> f64 {
+    let spec = common::small_shell(n, n / 4, n / 2, [1.0, 0.75, 1.0]);
+    let mesh = hemi_ellipsoid_shell(&spec);
+    let shell = EllipsoidalShell {
+        axes: DVec3::new(1.0, 0.75, 1.0),
+        inner_radius: 10.0,
+        outer_radius: 20.0,
+    };
+    let displacement = |x: DVec3| x * 0.03 + DVec3::new(0.0, 0.01 * x.z, -0.01 * x.y);
+    let c_of = |x: DVec3| 0.5 + 1e-3 * x.length_squared() + 0.02 * (0.3 * x.y).sin();
+    let velocity: Vec<DVec3> = (mesh.nodes.iter())
+        .map(|&x| shell.velocity(VelocityKind::Radial, 0.1, x))
+        .collect();
+    let c: Vec<f64> = mesh.nodes.iter().map(|&x| c_of(x)).collect();
+    let u: Vec<DVec3> = mesh.nodes.iter().map(|&x| displacement(x)).collect();
+    let n_nodes = mesh.n_nodes();
+    let (mut design, mut ours) = (vec![0.0; n_nodes], vec![0.0; n_nodes]);
+
+    // The deformed-state quantities at a reference point ξ of element e.
+    let at = |e: usize, xi: DVec3| {
+        let nodes = mesh.elements[e];
+        let x = nodes.map(|a| mesh.nodes[a as usize]);
+        let dn = hex::shape_gradients(xi);
+        let nv = hex::shape_values(xi);
+        let jac = (0..NODES).fold(glam::DMat3::ZERO, |j, a| {
+            j + glam::DMat3::from_cols(x[a] * dn[a].x, x[a] * dn[a].y, x[a] * dn[a].z)
+        });
+        let jit = jac.inverse().transpose();
+        let grad_ref: Vec<DVec3> = dn.iter().map(|g| jit * *g).collect();
+        let f = (0..NODES).fold(glam::DMat3::IDENTITY, |f, a| {
+            let ua = u[nodes[a] as usize];
+            let g = grad_ref[a];
+            f + glam::DMat3::from_cols(ua * g.x, ua * g.y, ua * g.z)
+        });
+        (nodes, jac, nv, grad_ref, f)
+    };
+    let g = 1.0 / 3f64.sqrt();
+    for e in 0..mesh.n_elements() {
+        for xi in hex::gauss_points() {
+            let (nodes, jac, nv, grad_ref, f) = at(e, xi);
+            let j = f.determinant();
+            let fit = f.inverse().transpose();
+            let grad: Vec<DVec3> = grad_ref.iter().map(|gr| fit * *gr).collect();
+            let dv = j * jac.determinant();
+            let cq: f64 = (0..NODES).map(|a| nv[a] * c[nodes[a] as usize]).sum();
+            let vq: DVec3 = (0..NODES)
+                .map(|a| velocity[nodes[a] as usize] * nv[a])
+                .sum();
+            let grad_c: DVec3 = (0..NODES).map(|a| grad[a] * c[nodes[a] as usize]).sum();
+            let div_v: f64 = (0..NODES)
+                .map(|a| velocity[nodes[a] as usize].dot(grad[a]))
+                .sum();
+            for a in 0..NODES {
+                let k = nodes[a] as usize;
+                design[k] += vq.dot(grad_c) * nv[a] * dv;
+                ours[k] += (-cq * vq.dot(grad[a]) - cq * div_v * nv[a]) * dv;
+            }
+        }
+        // Outer faces: ξ_k = ±1 with all four nodes on the outer surface.
+        for k in 0..3 {
+            for side in [-1.0, 1.0] {
+                let face: Vec<usize> = (0..NODES).filter(|&a| hex::NODE_XI[a][k] == side).collect();
+                let nodes = mesh.elements[e];
+                if !face
+                    .iter()
+                    .all(|&a| mesh.node_tags[nodes[a] as usize] & tags::OUTER != 0)
+                {
+                    continue;
+                }
+                let (i, l) = ((k + 1) % 3, (k + 2) % 3);
+                for (s, t) in [(-g, -g), (g, -g), (g, g), (-g, g)] {
+                    let mut xi = DVec3::ZERO;
+                    xi[k] = side;
+                    xi[i] = s;
+                    xi[l] = t;
+                    let (nodes, jac, nv, _, f) = at(e, xi);
+                    // N₀ dA = ∂X/∂ξᵢ × ∂X/∂ξₗ dξᵢ dξₗ, pointing out of the element.
+                    let mut n0 = jac.col(i).cross(jac.col(l));
+                    if n0.dot(jac.col(k) * side) < 0.0 {
+                        n0 = -n0;
+                    }
+                    let nanson = f.determinant() * (f.inverse().transpose() * n0);
+                    let cq: f64 = (0..NODES).map(|a| nv[a] * c[nodes[a] as usize]).sum();
+                    let vq: DVec3 = (0..NODES)
+                        .map(|a| velocity[nodes[a] as usize] * nv[a])
+                        .sum();
+                    for a in 0..NODES {
+                        design[nodes[a] as usize] -= cq * vq.dot(nanson) * nv[a];
+                    }
+                }
+            }
+        }
+    }
+    let free = (0..n_nodes).filter(|&k| mesh.node_tags[k] & tags::INNER == 0);
+    let worst = free
+        .clone()
+        .map(|k| (design[k] - ours[k]).abs())
+        .fold(0.0, f64::max);
+    let scale = free.map(|k| ours[k].abs()).fold(0.0, f64::max);
+    worst / scale
+}
+
+#[test]
+fn the_volume_form_equals_the_nanson_boundary_form_as_the_mesh_is_refined() {
+    let coarse = nanson_discrepancy(8);
+    let fine = nanson_discrepancy(16);
+    eprintln!("relative discrepancy: n = 8 {coarse:.3e}, n = 16 {fine:.3e}");
+    assert!(fine < 0.3 * coarse, "{coarse} → {fine}");
+    assert!(fine < 1e-6, "{fine}");
 }
