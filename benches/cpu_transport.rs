@@ -1,6 +1,6 @@
 //! CPU cost of one backward-Euler step of the cell transport (element matrices, assembly over
-//! the free nodes, sparse LU, solve) on ellipsoid-radial-07 at its default mesh (n = 32, about
-//! 38k nodes), on the reference configuration. `cargo bench --bench cpu_transport`.
+//! the free nodes, sparse LU, solve) on ellipsoid-radial-07 at n = 32 (about 38k nodes), on the
+//! reference configuration. `cargo bench --bench cpu_transport`.
 
 use std::sync::{Arc, LazyLock, Mutex};
 use sulcus::backend::cpu::transport::CpuTransport;
@@ -17,7 +17,7 @@ static SETUP: LazyLock<Mutex<Setup>> = LazyLock::new(|| {
         env!("CARGO_MANIFEST_DIR"),
         "/cases/ellipsoid-radial-07.toml"
     );
-    let case = Case::load(path.as_ref(), &[]).unwrap();
+    let case = Case::load(path.as_ref(), &["mesh.n=32".to_string()]).unwrap();
     let mesh = Arc::new(sulcus::run::build_mesh(&case));
     let geometry = Arc::new(ReferenceGeometry::new(&mesh).unwrap());
     let c = sulcus::run::initial_concentration(&case, &mesh);
