@@ -320,3 +320,39 @@ fn one_imperfection_seed_gives_one_run_and_another_seed_another() {
     assert_eq!(results(&a), results(&b));
     assert_ne!(a["u_pole"], c["u_pole"]);
 }
+
+#[test]
+fn the_growth_increment_cap_cuts_steps_and_holds_every_step_below_it() {
+    let tmp = tempfile::tempdir().unwrap();
+    let out = tmp.path().join("cap");
+    let (code, stderr) = sulcus(&[
+        "run",
+        &case("ellipsoid-proliferation-07"),
+        "--out",
+        out.to_str().unwrap(),
+        "--set",
+        "mesh.n=6",
+        "--set",
+        "time.t_end=2.0",
+        "--set",
+        "time.max_growth_increment=0.05",
+    ]);
+    assert_eq!(code, Some(0), "{stderr}");
+    assert!(
+        stderr.contains("cut: growth increment Δf = "),
+        "the first step (Δf = 0.1) is cut: {stderr}"
+    );
+    // f = 1 + 0.2 t in the cortex: no accepted step raises max f by more than the cap.
+    let csv = std::fs::read_to_string(out.join("energy.csv")).unwrap();
+    let header: Vec<&str> = csv.lines().next().unwrap().split(',').collect();
+    let col = header.iter().position(|h| *h == "max_f").unwrap();
+    let f: Vec<f64> = csv
+        .lines()
+        .skip(1)
+        .map(|l| l.split(',').nth(col).unwrap().parse().unwrap())
+        .collect();
+    assert!(f.len() > 3);
+    for w in f.windows(2) {
+        assert!(w[1] - w[0] <= 0.05 + 1e-9, "{} → {}", w[0], w[1]);
+    }
+}
