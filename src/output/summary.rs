@@ -21,6 +21,7 @@ pub struct Summary {
     pub wall_seconds: f64,
     pub newton_iterations: usize,
     pub krylov_iterations: usize,
+    /// Sparse factorisations: of the mechanics tangent and of the transport operator.
     pub factorizations: usize,
     pub energy: f64,
     /// Displacement of the outer pole node (α Ro, 0, 0).
