@@ -571,6 +571,9 @@ pub fn run(case: &Case, options: &RunOptions) -> Result<Summary, RunError> {
                     if let Some(m) = &mut coupled.mechanics {
                         m.linear.invalidate();
                     }
+                    if let Some(tr) = &mut coupled.transport {
+                        tr.invalidate();
+                    }
                     let cp = Checkpoint {
                         case: fingerprint(case),
                         step,

@@ -432,3 +432,59 @@ fn the_volume_form_equals_the_nanson_boundary_form_as_the_mesh_is_refined() {
     assert!(fine < 0.3 * coarse, "{coarse} → {fine}");
     assert!(fine < 1e-6, "{fine}");
 }
+
+#[test]
+fn a_reused_lu_gives_the_fresh_solution_on_later_steps() {
+    let spec = common::small_shell(6, 1, 3, [1.0, 0.75, 1.0]);
+    let mesh = hemi_ellipsoid_shell(&spec);
+    let shell = EllipsoidalShell {
+        axes: DVec3::new(1.0, 0.75, 1.0),
+        inner_radius: 10.0,
+        outer_radius: 20.0,
+    };
+    let inner: Vec<bool> = mesh
+        .node_tags
+        .iter()
+        .map(|t| t & tags::INNER != 0)
+        .collect();
+    let build = |mesh: &Mesh| {
+        let geometry = Arc::new(ReferenceGeometry::new(mesh).unwrap());
+        let dofs = DofMap::concentration(mesh, 1.0);
+        let velocity = (mesh.nodes.iter())
+            .map(|&x| shell.velocity(VelocityKind::Radial, 0.1, x))
+            .collect();
+        CpuTransport::new(TransportProblem::new(
+            Arc::new(mesh.clone()),
+            geometry,
+            dofs,
+            TransportCoefficients {
+                diffusivity: 0.1,
+                form: AdvectionForm::Paper,
+                supg: true,
+            },
+            velocity,
+            vec![0.0; mesh.n_nodes()],
+        ))
+    };
+    let (mut reused, mut fresh) = (build(&mesh), build(&mesh));
+    let mut c: Vec<f64> = inner.iter().map(|&i| if i { 1.0 } else { 0.5 }).collect();
+    for (k, dt) in [0.5, 0.75, 1.0, 0.6].into_iter().enumerate() {
+        // A mesh that moves a little from step to step.
+        let s = 0.01 * (k + 1) as f64;
+        let u: Vec<f64> = (mesh.nodes.iter())
+            .flat_map(|x| (*x * s + DVec3::new(0.0, s * x.z, 0.0)).to_array())
+            .collect();
+        fresh.invalidate();
+        let a = reused.step(Some(&u), &c, dt).unwrap();
+        let b = fresh.step(Some(&u), &c, dt).unwrap();
+        let worst = a
+            .iter()
+            .zip(&b)
+            .map(|(x, y)| (x - y).abs())
+            .fold(0.0, f64::max);
+        assert!(worst < 1e-10, "step {k}: {worst}");
+        c = a;
+    }
+    assert_eq!(reused.factorizations(), 1, "the first LU served every step");
+    assert_eq!(fresh.factorizations(), 4);
+}

@@ -1,7 +1,9 @@
 //! One backward-Euler step of the cell transport on the CPU: element matrices of
 //! `physics::transport` on all cores, assembled over the free nodes (inner-surface values moved
 //! to the right-hand side), and solved by sparse LU, since SUPG and advection make the operator
-//! nonsymmetric. With D = 0 and v = 0 the step is pointwise, c = cₙ + Δt R, and no system is
+//! nonsymmetric. The LU of one step preconditions GMRES on the next ones (the operator changes
+//! only with Δt and the slowly moving mesh) until GMRES needs more than a few iterations; then it
+//! is refreshed. With D = 0 and v = 0 the step is pointwise, c = cₙ + Δt R, and no system is
 //! built.
 
 use crate::backend::SparseMatrix;
@@ -9,10 +11,17 @@ use crate::backend::transport::{InvertedElement, TransportProblem};
 use crate::fem::hex::NODES;
 use crate::physics::transport::transport_point;
 use crate::solve::direct::{DirectSolver, FactorError, Symmetry};
+use crate::solve::krylov::gmres;
 use rayon::prelude::*;
 use std::fmt;
 
 type ElementSystem = ([[f64; NODES]; NODES], [f64; NODES]);
+
+/// GMRES on a later step's operator, preconditioned by an earlier LU, stops at this relative
+/// residual…
+const RTOL: f64 = 1e-12;
+/// …within this many iterations, or the LU is refreshed.
+const MAX_REUSE_ITERATIONS: usize = 10;
 
 #[derive(Debug, Clone, PartialEq)]
 pub enum TransportFailure {
@@ -40,6 +49,8 @@ pub struct CpuTransport {
     pub problem: TransportProblem,
     /// Nothing is allocated for a pointwise problem.
     system: Option<(SparseMatrix, DirectSolver)>,
+    /// The next step factors afresh instead of reusing the last LU.
+    refresh: bool,
 }
 
 impl CpuTransport {
@@ -50,7 +61,16 @@ impl CpuTransport {
                 DirectSolver::new(Symmetry::General, None),
             )
         });
-        CpuTransport { problem, system }
+        CpuTransport {
+            problem,
+            system,
+            refresh: true,
+        }
+    }
+
+    /// Forces a fresh LU at the next step (so a resumed run repeats this one's arithmetic).
+    pub fn invalidate(&mut self) {
+        self.refresh = true;
     }
 
     /// LU factorisations so far.
@@ -141,13 +161,30 @@ impl CpuTransport {
                 }
             }
         }
-        solver.factor(matrix).map_err(TransportFailure::Factor)?;
-        solver.solve_in_place(&mut rhs);
-        if !rhs.iter().all(|v| v.is_finite()) {
+        let mut x = vec![0.0; rhs.len()];
+        let reused = !self.refresh && solver.is_factored() && {
+            let outcome = gmres(
+                |v, y| matrix.mul_vec(v, y),
+                |z| solver.solve_in_place(z),
+                &rhs,
+                &mut x,
+                RTOL,
+                MAX_REUSE_ITERATIONS,
+                MAX_REUSE_ITERATIONS,
+            );
+            outcome.converged && x.iter().all(|v| v.is_finite())
+        };
+        if !reused {
+            solver.factor(matrix).map_err(TransportFailure::Factor)?;
+            x.copy_from_slice(&rhs);
+            solver.solve_in_place(&mut x);
+            self.refresh = false;
+        }
+        if !x.iter().all(|v| v.is_finite()) {
             return Err(TransportFailure::NonFinite);
         }
         for (f, &node) in p.dofs.dof_of_free().iter().enumerate() {
-            c[node as usize] = rhs[f];
+            c[node as usize] = x[f];
         }
         Ok(c)
     }
