@@ -140,7 +140,9 @@ impl Default for Mechanics {
 #[derive(Clone, Debug, Serialize, Deserialize, PartialEq)]
 #[serde(deny_unknown_fields)]
 pub struct Imperfection {
+    /// c_cr (or f − 1 under prescribed growth) is raised by up to this fraction at each node.
     pub amplitude: f64,
+    /// The seed of the per-node random values: one seed, one run.
     pub seed: u64,
 }
 
@@ -148,7 +150,8 @@ pub struct Imperfection {
 #[serde(deny_unknown_fields, default)]
 pub struct Growth {
     pub law: GrowthLaw,
-    /// A step whose f would pass this is cut; below 2, where the paper law is singular.
+    /// A step whose f would pass this anywhere is cut; below 2 under the paper law, which is
+    /// singular there.
     pub f_max: f64,
     /// Uniform f in the cortex, reached linearly at t_end: f = 1 + (f_p − 1) t / t_end.
     pub prescribed_f: Option<f64>,
@@ -172,14 +175,20 @@ impl Default for Growth {
 #[derive(Clone, Debug, Serialize, Deserialize, PartialEq)]
 #[serde(deny_unknown_fields, default)]
 pub struct Transport {
+    /// Cells drive the growth: f = max(1, c / c_cr), c_cr = c at t = 0.
     pub enabled: bool,
+    /// D, mm²/s.
     #[serde(rename = "D")]
     pub diffusivity: f64,
     pub velocity: VelocityKind,
+    /// The migration speed constant, mm/s.
     pub v_c: f64,
+    /// Proliferation R, 1/s.
     #[serde(rename = "R")]
     pub reaction: f64,
+    /// c held on the inner (ventricular) surface.
     pub c_inner: f64,
+    /// c everywhere else at t = 0.
     pub c_initial: f64,
     pub supg: bool,
     pub advection_form: AdvectionForm,
