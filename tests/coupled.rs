@@ -21,6 +21,17 @@ fn case(name: &str) -> String {
     format!("{}/cases/{name}.toml", env!("CARGO_MANIFEST_DIR"))
 }
 
+/// `sulcus run cases/<name>.toml --backend cpu --out <out> --set <each override>`.
+fn run_scene(name: &str, out: &Path, sets: &[&str]) -> (Option<i32>, String) {
+    let mut args = vec!["run".to_string(), case(name), "--backend".to_string()];
+    args.extend(["cpu".to_string(), "--out".to_string()]);
+    args.push(out.to_str().unwrap().to_string());
+    for s in sets {
+        args.extend(["--set".to_string(), s.to_string()]);
+    }
+    sulcus(&args.iter().map(String::as_str).collect::<Vec<_>>())
+}
+
 fn summary(out: &Path) -> serde_json::Value {
     serde_json::from_str(&std::fs::read_to_string(out.join("summary.json")).unwrap()).unwrap()
 }
@@ -68,18 +79,7 @@ fn quick_scenes_run_to_their_end_with_every_output() {
         ("ellipsoid-proliferation-07", "3.0"),
     ] {
         let out = tmp.path().join(name);
-        let (code, stderr) = sulcus(&[
-            "run",
-            &case(name),
-            "--backend",
-            "cpu",
-            "--out",
-            out.to_str().unwrap(),
-            "--set",
-            "mesh.n=8",
-            "--set",
-            &format!("time.t_end={t_end}"),
-        ]);
+        let (code, stderr) = run_scene(name, &out, &["mesh.n=8", &format!("time.t_end={t_end}")]);
         assert_eq!(code, Some(0), "{name}: {stderr}");
         assert_complete_outputs(&out);
         let s = summary(&out);
@@ -105,20 +105,16 @@ fn the_f_max_guard_stops_the_run_with_its_reason() {
     let tmp = tempfile::tempdir().unwrap();
     let out = tmp.path().join("guard");
     // Under the paper's law with f_max = 1.2 the guard trips in the first seconds.
-    let (code, stderr) = sulcus(&[
-        "run",
-        &case("ellipsoid-proliferation-07"),
-        "--out",
-        out.to_str().unwrap(),
-        "--set",
-        "mesh.n=6",
-        "--set",
-        "growth.law=\"paper\"",
-        "--set",
-        "growth.f_max=1.2",
-        "--set",
-        "time.dt_min=0.1",
-    ]);
+    let (code, stderr) = run_scene(
+        "ellipsoid-proliferation-07",
+        &out,
+        &[
+            "mesh.n=6",
+            "growth.law=\"paper\"",
+            "growth.f_max=1.2",
+            "time.dt_min=0.1",
+        ],
+    );
     assert_eq!(code, Some(1), "{stderr}");
     assert_complete_outputs(&out);
     let s = summary(&out);
@@ -257,18 +253,11 @@ fn a_resume_of_another_case_is_refused() {
 fn with_mechanics_off_the_cells_move_on_the_reference_mesh() {
     let tmp = tempfile::tempdir().unwrap();
     let out = tmp.path().join("cells");
-    let (code, stderr) = sulcus(&[
-        "run",
-        &case("ellipsoid-radial-07"),
-        "--out",
-        out.to_str().unwrap(),
-        "--set",
-        "mesh.n=8",
-        "--set",
-        "mechanics.enabled=false",
-        "--set",
-        "time.t_end=5.0",
-    ]);
+    let (code, stderr) = run_scene(
+        "ellipsoid-radial-07",
+        &out,
+        &["mesh.n=8", "mechanics.enabled=false", "time.t_end=5.0"],
+    );
     assert_eq!(code, Some(0), "{stderr}");
     assert_complete_outputs(&out);
     let s = summary(&out);
@@ -299,18 +288,15 @@ fn one_imperfection_seed_gives_one_run_and_another_seed_another() {
     let tmp = tempfile::tempdir().unwrap();
     let run_with = |seed: u64, dir: &str| -> serde_json::Value {
         let out = tmp.path().join(dir);
-        let (code, stderr) = sulcus(&[
-            "run",
-            &case("ellipsoid-proliferation-07"),
-            "--out",
-            out.to_str().unwrap(),
-            "--set",
-            "mesh.n=6",
-            "--set",
-            "time.t_end=3.0",
-            "--set",
-            &format!("growth.imperfection={{ amplitude = 0.05, seed = {seed} }}"),
-        ]);
+        let (code, stderr) = run_scene(
+            "ellipsoid-proliferation-07",
+            &out,
+            &[
+                "mesh.n=6",
+                "time.t_end=3.0",
+                &format!("growth.imperfection={{ amplitude = 0.05, seed = {seed} }}"),
+            ],
+        );
         assert_eq!(code, Some(0), "{stderr}");
         summary(&out)
     };
@@ -325,18 +311,15 @@ fn one_imperfection_seed_gives_one_run_and_another_seed_another() {
 fn the_growth_increment_cap_cuts_steps_and_holds_every_step_below_it() {
     let tmp = tempfile::tempdir().unwrap();
     let out = tmp.path().join("cap");
-    let (code, stderr) = sulcus(&[
-        "run",
-        &case("ellipsoid-proliferation-07"),
-        "--out",
-        out.to_str().unwrap(),
-        "--set",
-        "mesh.n=6",
-        "--set",
-        "time.t_end=2.0",
-        "--set",
-        "time.max_growth_increment=0.05",
-    ]);
+    let (code, stderr) = run_scene(
+        "ellipsoid-proliferation-07",
+        &out,
+        &[
+            "mesh.n=6",
+            "time.t_end=2.0",
+            "time.max_growth_increment=0.05",
+        ],
+    );
     assert_eq!(code, Some(0), "{stderr}");
     assert!(
         stderr.contains("cut: growth increment Δf = "),
