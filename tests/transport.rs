@@ -181,53 +181,54 @@ fn supg_keeps_a_peclet_100_boundary_layer_free_of_oscillations() {
     );
 }
 
-/// One transport step on the paper's ellipsoidal shell with R = 0, radial migration, on the
-/// reference or a deformed configuration: (ΔM / Δt, inflow, ∫ c ∇·v dv, M).
-fn mass_balance(form: AdvectionForm, deformed: bool) -> (f64, f64, f64, f64) {
-    let spec = common::small_shell(6, 1, 3, [1.0, 0.75, 1.0]);
-    let mesh = hemi_ellipsoid_shell(&spec);
-    let shell = EllipsoidalShell {
-        axes: DVec3::new(1.0, 0.75, 1.0),
-        inner_radius: 10.0,
-        outer_radius: 20.0,
-    };
-    let inner: Vec<bool> = mesh
-        .node_tags
-        .iter()
-        .map(|t| t & tags::INNER != 0)
+/// The paper's hemi-ellipsoidal shell (axes 1 : 0.75 : 1, radii 10 and 20).
+const PAPER_SHELL: EllipsoidalShell = EllipsoidalShell {
+    axes: DVec3::new(1.0, 0.75, 1.0),
+    inner_radius: 10.0,
+    outer_radius: 20.0,
+};
+
+/// Radial migration (D = 0.1, v_c = 0.1, R = 0, SUPG) on a shell mesh with c = 1 on Γi, and the
+/// paper's initial concentration (1 on Γi, 0.5 elsewhere).
+fn radial_migration(mesh: &Mesh, form: AdvectionForm) -> (CpuTransport, Vec<f64>) {
+    let geometry = Arc::new(ReferenceGeometry::new(mesh).unwrap());
+    let dofs = DofMap::concentration(mesh, 1.0);
+    let velocity = (mesh.nodes.iter())
+        .map(|&x| PAPER_SHELL.velocity(VelocityKind::Radial, 0.1, x))
         .collect();
-    let p = problem(
-        mesh,
-        |_| None,
+    let c0 = (mesh.node_tags.iter())
+        .map(|t| if t & tags::INNER != 0 { 1.0 } else { 0.5 })
+        .collect();
+    let problem = TransportProblem::new(
+        Arc::new(mesh.clone()),
+        geometry,
+        dofs,
         TransportCoefficients {
             diffusivity: 0.1,
             form,
             supg: true,
         },
-        |x| shell.velocity(VelocityKind::Radial, 0.1, x),
-        |_| 0.0,
+        velocity,
+        vec![0.0; mesh.n_nodes()],
     );
-    // The problem above has no Dirichlet nodes; rebuild its dof map with c = 1 on Γi.
-    let dofs = DofMap::concentration(&p.mesh, 1.0);
-    let p = TransportProblem::new(
-        p.mesh.clone(),
-        p.geometry.clone(),
-        dofs,
-        p.coefficients,
-        p.velocity.clone(),
-        p.reaction.clone(),
-    );
-    let c_old: Vec<f64> = inner.iter().map(|&i| if i { 1.0 } else { 0.5 }).collect();
+    (CpuTransport::new(problem), c0)
+}
+
+/// One transport step on the paper's ellipsoidal shell with R = 0, radial migration, on the
+/// reference or a deformed configuration: (ΔM / Δt, inflow, ∫ c ∇·v dv, M).
+fn mass_balance(form: AdvectionForm, deformed: bool) -> (f64, f64, f64, f64) {
+    let mesh = hemi_ellipsoid_shell(&common::small_shell(6, 1, 3, [1.0, 0.75, 1.0]));
+    let inner: Vec<bool> = (mesh.node_tags.iter())
+        .map(|t| t & tags::INNER != 0)
+        .collect();
+    let (mut solver, c_old) = radial_migration(&mesh, form);
     // A smooth, non-uniform deformation: 3 % radial stretch with a twist.
     let u: Option<Vec<f64>> = deformed.then(|| {
-        p.mesh
-            .nodes
-            .iter()
+        (mesh.nodes.iter())
             .flat_map(|x| (*x * 0.03 + DVec3::new(0.0, 0.01 * x.z, -0.01 * x.y)).to_array())
             .collect()
     });
     let dt = 2.0;
-    let mut solver = CpuTransport::new(p);
     let c = solver.step(u.as_deref(), &c_old, dt).unwrap();
     let p = &solver.problem;
     let m_old = p.cell_mass(&c_old, u.as_deref()).unwrap();
@@ -325,15 +326,10 @@ fn without_diffusion_or_velocity_the_step_is_pointwise() {
 fn nanson_discrepancy(n: usize) -> f64 {
     let spec = common::small_shell(n, n / 4, n / 2, [1.0, 0.75, 1.0]);
     let mesh = hemi_ellipsoid_shell(&spec);
-    let shell = EllipsoidalShell {
-        axes: DVec3::new(1.0, 0.75, 1.0),
-        inner_radius: 10.0,
-        outer_radius: 20.0,
-    };
     let displacement = |x: DVec3| x * 0.03 + DVec3::new(0.0, 0.01 * x.z, -0.01 * x.y);
     let c_of = |x: DVec3| 0.5 + 1e-3 * x.length_squared() + 0.02 * (0.3 * x.y).sin();
     let velocity: Vec<DVec3> = (mesh.nodes.iter())
-        .map(|&x| shell.velocity(VelocityKind::Radial, 0.1, x))
+        .map(|&x| PAPER_SHELL.velocity(VelocityKind::Radial, 0.1, x))
         .collect();
     let c: Vec<f64> = mesh.nodes.iter().map(|&x| c_of(x)).collect();
     let u: Vec<DVec3> = mesh.nodes.iter().map(|&x| displacement(x)).collect();
@@ -435,39 +431,9 @@ fn the_volume_form_equals_the_nanson_boundary_form_as_the_mesh_is_refined() {
 
 #[test]
 fn a_reused_lu_gives_the_fresh_solution_on_later_steps() {
-    let spec = common::small_shell(6, 1, 3, [1.0, 0.75, 1.0]);
-    let mesh = hemi_ellipsoid_shell(&spec);
-    let shell = EllipsoidalShell {
-        axes: DVec3::new(1.0, 0.75, 1.0),
-        inner_radius: 10.0,
-        outer_radius: 20.0,
-    };
-    let inner: Vec<bool> = mesh
-        .node_tags
-        .iter()
-        .map(|t| t & tags::INNER != 0)
-        .collect();
-    let build = |mesh: &Mesh| {
-        let geometry = Arc::new(ReferenceGeometry::new(mesh).unwrap());
-        let dofs = DofMap::concentration(mesh, 1.0);
-        let velocity = (mesh.nodes.iter())
-            .map(|&x| shell.velocity(VelocityKind::Radial, 0.1, x))
-            .collect();
-        CpuTransport::new(TransportProblem::new(
-            Arc::new(mesh.clone()),
-            geometry,
-            dofs,
-            TransportCoefficients {
-                diffusivity: 0.1,
-                form: AdvectionForm::Paper,
-                supg: true,
-            },
-            velocity,
-            vec![0.0; mesh.n_nodes()],
-        ))
-    };
-    let (mut reused, mut fresh) = (build(&mesh), build(&mesh));
-    let mut c: Vec<f64> = inner.iter().map(|&i| if i { 1.0 } else { 0.5 }).collect();
+    let mesh = hemi_ellipsoid_shell(&common::small_shell(6, 1, 3, [1.0, 0.75, 1.0]));
+    let (mut reused, mut c) = radial_migration(&mesh, AdvectionForm::Paper);
+    let (mut fresh, _) = radial_migration(&mesh, AdvectionForm::Paper);
     for (k, dt) in [0.5, 0.75, 1.0, 0.6].into_iter().enumerate() {
         // A mesh that moves a little from step to step.
         let s = 0.01 * (k + 1) as f64;
