@@ -2,6 +2,7 @@
 //! kernels. The Newton–Krylov loop and the time stepper see only this trait.
 
 pub mod cpu;
+pub mod gpu;
 pub mod problem;
 pub mod transport;
 

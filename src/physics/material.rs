@@ -1,5 +1,6 @@
 //! Compressible neo-Hookean material (paper eq. 2b, design.md section 1).
 
+use super::log::ln_1p;
 use super::tensor::{ddot, trace};
 use glam::DMat3;
 
@@ -55,7 +56,7 @@ impl NeoHookean {
     pub fn strain_energy(&self, s: &ElasticState) -> f64 {
         let jm1 = s.je_minus_1;
         let je2_minus_1 = jm1 * (jm1 + 2.0);
-        let ln_je = jm1.ln_1p();
+        let ln_je = ln_1p(jm1);
         self.lambda / 4.0 * je2_minus_1 - (self.lambda / 2.0 + self.mu) * ln_je
             + self.mu / 2.0 * (2.0 * trace(&s.he) + ddot(&s.he, &s.he))
     }

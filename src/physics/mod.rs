@@ -5,6 +5,7 @@
 
 pub mod energy;
 pub mod growth;
+pub mod log;
 pub mod material;
 pub mod mechanics;
 pub mod tensor;

@@ -50,3 +50,18 @@ impl Lcg {
         (z >> 11) as f64 / (1u64 << 52) as f64 - 1.0
     }
 }
+
+/// The GPU for a test. Where none opens the test is skipped with a line on stderr — unless
+/// `SULCUS_REQUIRE_GPU=1` (CI, with lavapipe installed), where that is a failure.
+pub fn gpu_or_skip(test: &str) -> Option<sulcus::backend::gpu::Gpu> {
+    match sulcus::backend::gpu::Gpu::open() {
+        Ok(gpu) => Some(gpu),
+        Err(e) if std::env::var("SULCUS_REQUIRE_GPU").as_deref() == Ok("1") => {
+            panic!("{test}: SULCUS_REQUIRE_GPU=1 but no GPU opens: {e}")
+        }
+        Err(e) => {
+            eprintln!("{test}: skipped, no GPU: {e}");
+            None
+        }
+    }
+}

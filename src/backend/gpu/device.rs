@@ -1,0 +1,268 @@
+//! The compute device: adapter discovery (`sulcus info`), selection (`--backend gpu|auto`,
+//! `SULCUS_ADAPTER`), the features and limits requested, and buffer helpers.
+
+use std::fmt;
+use wgpu::util::DeviceExt;
+
+/// What `sulcus info` prints of one adapter, and what selection looks at.
+#[derive(Clone, Debug)]
+pub struct AdapterSummary {
+    pub name: String,
+    pub backend: String,
+    pub device_type: String,
+    pub driver: String,
+    pub f64: bool,
+    /// The largest storage binding, bytes (lavapipe: 128 MiB).
+    pub max_storage_binding: u64,
+    pub max_buffer: u64,
+    pub max_storage_buffers_per_stage: u32,
+    pub max_workgroups_per_dimension: u32,
+}
+
+impl fmt::Display for AdapterSummary {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        write!(
+            f,
+            "{} ({}, {}; driver {}): f64 {}, storage binding ≤ {} MiB, buffer ≤ {} MiB, {} storage buffers per stage, {} workgroups per dimension",
+            self.name,
+            self.backend,
+            self.device_type,
+            if self.driver.is_empty() {
+                "?"
+            } else {
+                &self.driver
+            },
+            if self.f64 { "yes" } else { "no" },
+            self.max_storage_binding >> 20,
+            self.max_buffer >> 20,
+            self.max_storage_buffers_per_stage,
+            self.max_workgroups_per_dimension,
+        )
+    }
+}
+
+/// Why no device could be opened; a message for the user (exit status 2 for `--backend gpu`).
+#[derive(Clone, Debug, PartialEq)]
+pub struct GpuUnavailable(pub String);
+
+impl fmt::Display for GpuUnavailable {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.write_str(&self.0)
+    }
+}
+
+const SOFTWARE_HINT: &str = "for the software Vulkan adapter (lavapipe) on Debian or Ubuntu: apt-get install mesa-vulkan-drivers libvulkan1";
+
+/// Storage buffers a kernel binds at once (the mechanics kernels bind ten).
+pub const STORAGE_BUFFERS_NEEDED: u32 = 10;
+
+/// An open device with its queue (clones share them).
+#[derive(Clone)]
+pub struct Gpu {
+    pub device: wgpu::Device,
+    pub queue: wgpu::Queue,
+    pub summary: AdapterSummary,
+    pub limits: wgpu::Limits,
+}
+
+fn instance() -> wgpu::Instance {
+    let mut desc = wgpu::InstanceDescriptor::new_without_display_handle_from_env();
+    // GL has no f64; Vulkan, Metal and DX12 are the compute backends (WGPU_BACKEND overrides).
+    if std::env::var_os("WGPU_BACKEND").is_none() {
+        desc.backends = wgpu::Backends::PRIMARY;
+    }
+    wgpu::Instance::new(desc)
+}
+
+fn summarise(adapter: &wgpu::Adapter) -> AdapterSummary {
+    let info = adapter.get_info();
+    let limits = adapter.limits();
+    AdapterSummary {
+        name: info.name,
+        backend: format!("{:?}", info.backend),
+        device_type: format!("{:?}", info.device_type),
+        driver: [info.driver, info.driver_info]
+            .into_iter()
+            .filter(|s| !s.is_empty())
+            .collect::<Vec<_>>()
+            .join(" "),
+        f64: adapter.features().contains(wgpu::Features::SHADER_F64),
+        max_storage_binding: limits.max_storage_buffer_binding_size as u64,
+        max_buffer: limits.max_buffer_size,
+        max_storage_buffers_per_stage: limits.max_storage_buffers_per_shader_stage,
+        max_workgroups_per_dimension: limits.max_compute_workgroups_per_dimension,
+    }
+}
+
+/// Every adapter wgpu finds, in its order.
+pub fn adapters() -> Vec<AdapterSummary> {
+    pollster::block_on(instance().enumerate_adapters(wgpu::Backends::all()))
+        .iter()
+        .map(summarise)
+        .collect()
+}
+
+fn preference(t: wgpu::DeviceType) -> u8 {
+    match t {
+        wgpu::DeviceType::DiscreteGpu => 0,
+        wgpu::DeviceType::IntegratedGpu => 1,
+        wgpu::DeviceType::VirtualGpu => 2,
+        wgpu::DeviceType::Cpu => 3,
+        wgpu::DeviceType::Other => 4,
+    }
+}
+
+impl Gpu {
+    /// Opens the best usable adapter: f64 and enough storage buffers, the name containing
+    /// `SULCUS_ADAPTER` (case-insensitive) where that is set, discrete before integrated before
+    /// software.
+    pub fn open() -> Result<Gpu, GpuUnavailable> {
+        let wanted = std::env::var("SULCUS_ADAPTER")
+            .ok()
+            .filter(|s| !s.is_empty());
+        let instance = instance();
+        let all = pollster::block_on(instance.enumerate_adapters(wgpu::Backends::all()));
+        if all.is_empty() {
+            return Err(GpuUnavailable(format!(
+                "no GPU adapter found (Vulkan, Metal or DX12); {SOFTWARE_HINT}"
+            )));
+        }
+        let listing = || {
+            all.iter()
+                .map(|a| format!("  {}", summarise(a)))
+                .collect::<Vec<_>>()
+                .join("\n")
+        };
+        let mut usable: Vec<&wgpu::Adapter> = all
+            .iter()
+            .filter(|a| {
+                let s = summarise(a);
+                s.f64
+                    && s.max_storage_buffers_per_stage >= STORAGE_BUFFERS_NEEDED
+                    && wanted
+                        .as_ref()
+                        .is_none_or(|w| s.name.to_lowercase().contains(&w.to_lowercase()))
+            })
+            .collect();
+        usable.sort_by_key(|a| preference(a.get_info().device_type));
+        let Some(adapter) = usable.first() else {
+            let why = match &wanted {
+                Some(w) => format!("no adapter with f64 (SHADER_F64) matches SULCUS_ADAPTER={w:?}"),
+                None => {
+                    "no adapter has f64 shaders (SHADER_F64) and ≥ 10 storage buffers per stage"
+                        .into()
+                }
+            };
+            return Err(GpuUnavailable(format!(
+                "{why}; adapters found:\n{}\n{SOFTWARE_HINT}",
+                listing()
+            )));
+        };
+        let summary = summarise(adapter);
+        let limits = adapter.limits();
+        let (device, queue) = pollster::block_on(adapter.request_device(&wgpu::DeviceDescriptor {
+            label: Some("sulcus"),
+            required_features: wgpu::Features::SHADER_F64,
+            required_limits: limits.clone(),
+            experimental_features: wgpu::ExperimentalFeatures::disabled(),
+            memory_hints: wgpu::MemoryHints::Performance,
+            trace: wgpu::Trace::Off,
+        }))
+        .map_err(|e| GpuUnavailable(format!("{}: cannot open the device: {e}", summary.name)))?;
+        Ok(Gpu {
+            device,
+            queue,
+            summary,
+            limits,
+        })
+    }
+
+    /// A storage buffer holding `data`, checked against the binding limit.
+    pub fn storage<T: bytemuck::Pod>(
+        &self,
+        label: &str,
+        data: &[T],
+        writable: bool,
+    ) -> Result<wgpu::Buffer, GpuUnavailable> {
+        let bytes: &[u8] = bytemuck::cast_slice(data);
+        self.check_binding(label, bytes.len() as u64)?;
+        let mut usage = wgpu::BufferUsages::STORAGE | wgpu::BufferUsages::COPY_DST;
+        if writable {
+            usage |= wgpu::BufferUsages::COPY_SRC;
+        }
+        // A zero-sized binding is invalid: pad empty arrays to one element.
+        let padded = [0u8; 8];
+        Ok(self
+            .device
+            .create_buffer_init(&wgpu::util::BufferInitDescriptor {
+                label: Some(label),
+                contents: if bytes.is_empty() { &padded } else { bytes },
+                usage,
+            }))
+    }
+
+    pub fn uniform<T: bytemuck::Pod>(&self, label: &str, value: &T) -> wgpu::Buffer {
+        self.device
+            .create_buffer_init(&wgpu::util::BufferInitDescriptor {
+                label: Some(label),
+                contents: bytemuck::bytes_of(value),
+                usage: wgpu::BufferUsages::UNIFORM | wgpu::BufferUsages::COPY_DST,
+            })
+    }
+
+    /// A host-readable buffer of `bytes`.
+    pub fn readback(&self, label: &str, bytes: u64) -> wgpu::Buffer {
+        self.device.create_buffer(&wgpu::BufferDescriptor {
+            label: Some(label),
+            size: bytes.max(8),
+            usage: wgpu::BufferUsages::MAP_READ | wgpu::BufferUsages::COPY_DST,
+            mapped_at_creation: false,
+        })
+    }
+
+    /// Arrays beyond one binding would have to be split; until the kernels do, such a mesh is
+    /// refused with the numbers.
+    fn check_binding(&self, label: &str, bytes: u64) -> Result<(), GpuUnavailable> {
+        let limit = self.limits.max_storage_buffer_binding_size as u64;
+        if bytes > limit {
+            return Err(GpuUnavailable(format!(
+                "{}: the array `{label}` needs {} MiB, beyond this adapter's storage binding limit of {} MiB; use a smaller mesh or --backend cpu",
+                self.summary.name,
+                bytes >> 20,
+                limit >> 20
+            )));
+        }
+        Ok(())
+    }
+
+    /// Waits for the queue and copies `buffer` (MAP_READ) into `out`.
+    pub fn read<T: bytemuck::Pod>(&self, buffer: &wgpu::Buffer, out: &mut [T]) {
+        let bytes = std::mem::size_of_val(out) as u64;
+        let slice = buffer.slice(..bytes);
+        slice.map_async(wgpu::MapMode::Read, |r| {
+            r.expect("mapping a readback buffer failed");
+        });
+        self.device
+            .poll(wgpu::PollType::wait_indefinitely())
+            .expect("the GPU queue did not finish");
+        {
+            let view = slice
+                .get_mapped_range()
+                .expect("readback buffer not mapped");
+            out.copy_from_slice(bytemuck::cast_slice(&view));
+        }
+        buffer.unmap();
+    }
+
+    /// Workgroup counts covering `threads` threads at `workgroup` per group, 2D where one
+    /// dimension is not enough (kernels index gid.x + gid.y · nwg.x · workgroup).
+    pub fn workgroups(&self, threads: u32, workgroup: u32) -> (u32, u32) {
+        let groups = threads.div_ceil(workgroup).max(1);
+        let max = self.limits.max_compute_workgroups_per_dimension;
+        if groups <= max {
+            (groups, 1)
+        } else {
+            (max, groups.div_ceil(max))
+        }
+    }
+}

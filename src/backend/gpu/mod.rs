@@ -1,0 +1,413 @@
+//! The GPU backend: the mechanics element kernels of `shaders/` on a wgpu device. The mesh,
+//! the growth normals and the reference shape-function gradients live on the device; every
+//! call uploads the state, runs one kernel per element colour and reads back the result.
+
+pub mod device;
+pub mod shaders;
+
+use super::{Backend, MechanicsProblem, SparseMatrix, StateError};
+use crate::fem::ElementKind;
+use crate::fem::dofs::DIM;
+use crate::fem::hex::{self, NODES, QPS};
+use crate::physics::mechanics::elastic_state;
+pub use device::{Gpu, GpuUnavailable};
+use shaders::{MECHANICS_ENTRY_POINTS, MechanicsVariant};
+
+/// Threads per workgroup of every kernel (`WORKGROUP` in the shaders).
+const WORKGROUP: u32 = 64;
+const NO_ELEMENT: u32 = u32::MAX;
+
+#[derive(Clone, Copy, PartialEq, Eq)]
+enum Kernel {
+    Residual = 0,
+    TangentProduct = 1,
+    BlockDiagonal = 2,
+    Energy = 3,
+}
+
+pub struct GpuBackend {
+    problem: MechanicsProblem,
+    gpu: Gpu,
+    pipelines: Vec<wgpu::ComputePipeline>,
+    state: wgpu::BindGroup,
+    /// One bind group per element colour with its (start, count) in the colour list.
+    colours: Vec<(wgpu::BindGroup, u32)>,
+    all_elements: wgpu::BindGroup,
+    u: wgpu::Buffer,
+    v: wgpu::Buffer,
+    stretch: wgpu::Buffer,
+    out: wgpu::Buffer,
+    status: wgpu::Buffer,
+    out_readback: wgpu::Buffer,
+    status_readback: wgpu::Buffer,
+    /// Host copies: the in-plane stretch, full-length u and v, the read-back result.
+    g: Vec<f64>,
+    u_full: Vec<f64>,
+    v_full: Vec<f64>,
+    out_host: Vec<f64>,
+}
+
+fn storage_entry(binding: u32, read_only: bool) -> wgpu::BindGroupLayoutEntry {
+    wgpu::BindGroupLayoutEntry {
+        binding,
+        visibility: wgpu::ShaderStages::COMPUTE,
+        ty: wgpu::BindingType::Buffer {
+            ty: wgpu::BufferBindingType::Storage { read_only },
+            has_dynamic_offset: false,
+            min_binding_size: None,
+        },
+        count: None,
+    }
+}
+
+fn uniform_entry(binding: u32) -> wgpu::BindGroupLayoutEntry {
+    wgpu::BindGroupLayoutEntry {
+        binding,
+        visibility: wgpu::ShaderStages::COMPUTE,
+        ty: wgpu::BindingType::Buffer {
+            ty: wgpu::BufferBindingType::Uniform,
+            has_dynamic_offset: false,
+            min_binding_size: None,
+        },
+        count: None,
+    }
+}
+
+impl GpuBackend {
+    /// The mechanics kernels for `problem` on the best adapter (`Gpu::open`), growth compiled in.
+    pub fn new(problem: MechanicsProblem) -> Result<Self, GpuUnavailable> {
+        let variant = MechanicsVariant {
+            form: problem.form,
+            growth: true,
+        };
+        Self::with_variant(Gpu::open()?, problem, variant)
+    }
+
+    /// As `new`, on a device already open.
+    pub fn new_on(gpu: Gpu, problem: MechanicsProblem) -> Result<Self, GpuUnavailable> {
+        let variant = MechanicsVariant {
+            form: problem.form,
+            growth: true,
+        };
+        Self::with_variant(gpu, problem, variant)
+    }
+
+    pub fn with_variant(
+        gpu: Gpu,
+        problem: MechanicsProblem,
+        variant: MechanicsVariant,
+    ) -> Result<Self, GpuUnavailable> {
+        if problem.element != ElementKind::Q1 {
+            return Err(GpuUnavailable(
+                "mechanics.element = \"fbar\" has no GPU kernels yet: use --backend cpu".into(),
+            ));
+        }
+        assert_eq!(variant.form, problem.form, "variant of another stress form");
+        let mesh = &problem.mesh;
+        let n_nodes = mesh.n_nodes();
+        let n_elements = mesh.n_elements();
+        let coords: Vec<f64> = mesh.nodes.iter().flat_map(|x| x.to_array()).collect();
+        let elements: Vec<u32> = mesh.elements.iter().flatten().copied().collect();
+        let normals: Vec<f64> = problem.normals.iter().flat_map(|n| n.to_array()).collect();
+        let g = vec![1.0; problem.n_qps()];
+        let dn_dxi: Vec<f64> = hex::gauss_points()
+            .iter()
+            .flat_map(|&xi| hex::shape_gradients(xi))
+            .flat_map(|d| d.to_array())
+            .collect();
+        let colour_list: Vec<u32> = problem.colours.iter().flatten().copied().collect();
+        // The block diagonal is the largest result: 9 values per node.
+        let out_len = (9 * n_nodes).max(n_elements);
+        let material = [problem.material.lambda, problem.material.mu];
+
+        let material_buf = gpu.uniform("material", &material);
+        let coords_buf = gpu.storage("coords", &coords, false)?;
+        let elements_buf = gpu.storage("elements", &elements, false)?;
+        let normals_buf = gpu.storage("normals", &normals, false)?;
+        let stretch = gpu.storage("stretch", &g, false)?;
+        let u = gpu.storage("u", &vec![0.0f64; DIM * n_nodes], false)?;
+        let v = gpu.storage("v", &vec![0.0f64; DIM * n_nodes], false)?;
+        let out = gpu.storage("out", &vec![0.0f64; out_len], true)?;
+        let colours_buf = gpu.storage("colour_elements", &colour_list, false)?;
+        let status = gpu.storage("status", &[NO_ELEMENT, 0], true)?;
+        let dn_dxi_buf = gpu.storage("dn_dxi", &dn_dxi, false)?;
+
+        let device = &gpu.device;
+        let state_layout = device.create_bind_group_layout(&wgpu::BindGroupLayoutDescriptor {
+            label: Some("mechanics state"),
+            entries: &[
+                uniform_entry(0),
+                storage_entry(1, true),
+                storage_entry(2, true),
+                storage_entry(3, true),
+                storage_entry(4, true),
+                storage_entry(5, true),
+                storage_entry(6, true),
+                storage_entry(7, false),
+                storage_entry(8, true),
+                storage_entry(9, false),
+                storage_entry(10, true),
+            ],
+        });
+        let range_layout = device.create_bind_group_layout(&wgpu::BindGroupLayoutDescriptor {
+            label: Some("element range"),
+            entries: &[uniform_entry(0)],
+        });
+        let buffers = [
+            &material_buf,
+            &coords_buf,
+            &elements_buf,
+            &normals_buf,
+            &stretch,
+            &u,
+            &v,
+            &out,
+            &colours_buf,
+            &status,
+            &dn_dxi_buf,
+        ];
+        let entries: Vec<wgpu::BindGroupEntry> = buffers
+            .iter()
+            .enumerate()
+            .map(|(i, b)| wgpu::BindGroupEntry {
+                binding: i as u32,
+                resource: b.as_entire_binding(),
+            })
+            .collect();
+        let state = device.create_bind_group(&wgpu::BindGroupDescriptor {
+            label: Some("mechanics state"),
+            layout: &state_layout,
+            entries: &entries,
+        });
+        let range_group = |start: u32, count: u32| {
+            let buffer = gpu.uniform("element range", &[start, count, 0, 0]);
+            device.create_bind_group(&wgpu::BindGroupDescriptor {
+                label: Some("element range"),
+                layout: &range_layout,
+                entries: &[wgpu::BindGroupEntry {
+                    binding: 0,
+                    resource: buffer.as_entire_binding(),
+                }],
+            })
+        };
+        let mut start = 0;
+        let colours = problem
+            .colours
+            .iter()
+            .map(|c| {
+                let count = c.len() as u32;
+                let group = range_group(start, count);
+                start += count;
+                (group, count)
+            })
+            .collect();
+        let all_elements = range_group(0, n_elements as u32);
+
+        let module = device.create_shader_module(wgpu::ShaderModuleDescriptor {
+            label: Some("mechanics kernels"),
+            source: wgpu::ShaderSource::Wgsl(shaders::mechanics_source().into()),
+        });
+        let layout = device.create_pipeline_layout(&wgpu::PipelineLayoutDescriptor {
+            label: Some("mechanics"),
+            bind_group_layouts: &[Some(&state_layout), Some(&range_layout)],
+            immediate_size: 0,
+        });
+        let constants = variant.constants();
+        let pipelines = MECHANICS_ENTRY_POINTS
+            .iter()
+            .map(|entry| {
+                device.create_compute_pipeline(&wgpu::ComputePipelineDescriptor {
+                    label: Some(entry),
+                    layout: Some(&layout),
+                    module: &module,
+                    entry_point: Some(entry),
+                    compilation_options: wgpu::PipelineCompilationOptions {
+                        constants: &constants,
+                        zero_initialize_workgroup_memory: false,
+                    },
+                    cache: None,
+                })
+            })
+            .collect();
+        let out_readback = gpu.readback("out readback", (8 * out_len) as u64);
+        let status_readback = gpu.readback("status readback", 8);
+        Ok(GpuBackend {
+            problem,
+            pipelines,
+            state,
+            colours,
+            all_elements,
+            u,
+            v,
+            stretch,
+            out,
+            status,
+            out_readback,
+            status_readback,
+            g,
+            u_full: vec![0.0; DIM * n_nodes],
+            v_full: vec![0.0; DIM * n_nodes],
+            out_host: vec![0.0; out_len],
+            gpu,
+        })
+    }
+
+    pub fn gpu(&self) -> &Gpu {
+        &self.gpu
+    }
+
+    fn upload(&self, buffer: &wgpu::Buffer, values: &[f64]) {
+        self.gpu
+            .queue
+            .write_buffer(buffer, 0, bytemuck::cast_slice(values));
+    }
+
+    /// Runs `kernel` (over the colours for the scatter kernels, over all elements for the
+    /// energy) and reads the first `len` values of its result into `out_host`.
+    fn launch(&mut self, kernel: Kernel, len: usize) -> Result<(), StateError> {
+        let gpu = &self.gpu;
+        gpu.queue
+            .write_buffer(&self.status, 0, bytemuck::cast_slice(&[NO_ELEMENT, 0]));
+        let mut encoder = gpu
+            .device
+            .create_command_encoder(&wgpu::CommandEncoderDescriptor { label: None });
+        encoder.clear_buffer(&self.out, 0, None);
+        {
+            let mut pass = encoder.begin_compute_pass(&wgpu::ComputePassDescriptor {
+                label: None,
+                timestamp_writes: None,
+            });
+            pass.set_pipeline(&self.pipelines[kernel as usize]);
+            pass.set_bind_group(0, &self.state, &[]);
+            let n_elements = self.problem.mesh.n_elements() as u32;
+            let all = [(&self.all_elements, n_elements)];
+            let ranges: Vec<(&wgpu::BindGroup, u32)> = if kernel == Kernel::Energy {
+                all.to_vec()
+            } else {
+                self.colours.iter().map(|(g, c)| (g, *c)).collect()
+            };
+            for (group, count) in ranges {
+                let (x, y) = gpu.workgroups(count, WORKGROUP);
+                pass.set_bind_group(1, group, &[]);
+                pass.dispatch_workgroups(x, y, 1);
+            }
+        }
+        encoder.copy_buffer_to_buffer(&self.out, 0, &self.out_readback, 0, (8 * len) as u64);
+        encoder.copy_buffer_to_buffer(&self.status, 0, &self.status_readback, 0, 8);
+        gpu.queue.submit([encoder.finish()]);
+        let mut status = [0u32; 2];
+        gpu.read(&self.status_readback, &mut status);
+        if status[0] != NO_ELEMENT {
+            let element = status[0] as usize;
+            return Err(StateError::Inverted {
+                element,
+                je: self.smallest_je(element),
+            });
+        }
+        gpu.read(&self.out_readback, &mut self.out_host[..len]);
+        Ok(())
+    }
+
+    /// min det Fe over the element's quadrature points, by the Rust reference (for messages).
+    fn smallest_je(&self, e: usize) -> f64 {
+        let nodes = &self.problem.mesh.elements[e];
+        self.problem
+            .geometry
+            .element(e)
+            .iter()
+            .enumerate()
+            .map(|(q, qp)| {
+                let h = (0..NODES).fold(glam::DMat3::ZERO, |h, a| {
+                    let i = DIM * nodes[a] as usize;
+                    let ua = glam::DVec3::from_slice(&self.u_full[i..i + 3]);
+                    h + crate::physics::tensor::outer(ua, qp.grad_n[a])
+                });
+                let growth = self.problem.growth_at(QPS * e + q, self.g[QPS * e + q]);
+                match elastic_state(&h, &growth) {
+                    Ok(s) => s.je(),
+                    Err(inv) => inv.je,
+                }
+            })
+            .fold(f64::INFINITY, f64::min)
+    }
+
+    fn set_state(&mut self, u: &[f64]) {
+        self.problem.dofs.expand(u, &mut self.u_full);
+        self.upload(&self.u, &self.u_full);
+    }
+
+    /// The nodal 3 × 3 blocks of K(u), 9 per node, column-major, over all dofs (prescribed
+    /// rows and columns included).
+    pub fn block_diagonal(&mut self, u: &[f64], blocks: &mut [f64]) -> Result<(), StateError> {
+        self.set_state(u);
+        let len = 9 * self.problem.mesh.n_nodes();
+        self.launch(Kernel::BlockDiagonal, len)?;
+        blocks.copy_from_slice(&self.out_host[..len]);
+        Ok(())
+    }
+}
+
+impl Backend for GpuBackend {
+    fn name(&self) -> &'static str {
+        "gpu"
+    }
+
+    fn adapter(&self) -> String {
+        let s = &self.gpu.summary;
+        format!("{} ({}, {})", s.name, s.backend, s.device_type)
+    }
+
+    fn problem(&self) -> &MechanicsProblem {
+        &self.problem
+    }
+
+    fn set_growth_stretch(&mut self, g: &[f64]) {
+        assert_eq!(g.len(), self.g.len());
+        self.g.copy_from_slice(g);
+        self.upload(&self.stretch, g);
+    }
+
+    fn residual(&mut self, u: &[f64], r: &mut [f64]) -> Result<(), StateError> {
+        self.set_state(u);
+        let len = self.u_full.len();
+        self.launch(Kernel::Residual, len)?;
+        self.problem.dofs.restrict(&self.out_host[..len], r);
+        Ok(())
+    }
+
+    fn energy(&mut self, u: &[f64]) -> Result<f64, StateError> {
+        self.set_state(u);
+        let n = self.problem.mesh.n_elements();
+        self.launch(Kernel::Energy, n)?;
+        // Summed in element order, as the CPU backend does.
+        Ok(self.out_host[..n].iter().sum())
+    }
+
+    fn apply_tangent(&mut self, u: &[f64], v: &[f64], y: &mut [f64]) -> Result<(), StateError> {
+        self.set_state(u);
+        self.v_full.fill(0.0);
+        for (f, &dof) in self.problem.dofs.dof_of_free().iter().enumerate() {
+            self.v_full[dof as usize] = v[f];
+        }
+        self.upload(&self.v, &self.v_full);
+        let len = self.u_full.len();
+        self.launch(Kernel::TangentProduct, len)?;
+        self.problem.dofs.restrict(&self.out_host[..len], y);
+        Ok(())
+    }
+
+    fn diagonal(&mut self, u: &[f64], d: &mut [f64]) -> Result<(), StateError> {
+        self.set_state(u);
+        let n_nodes = self.problem.mesh.n_nodes();
+        self.launch(Kernel::BlockDiagonal, 9 * n_nodes)?;
+        for (f, &dof) in self.problem.dofs.dof_of_free().iter().enumerate() {
+            let (node, i) = (dof as usize / DIM, dof as usize % DIM);
+            d[f] = self.out_host[9 * node + 4 * i];
+        }
+        Ok(())
+    }
+
+    fn assemble_tangent(&mut self, _u: &[f64]) -> Option<Result<&SparseMatrix, StateError>> {
+        None
+    }
+}

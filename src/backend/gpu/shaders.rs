@@ -1,0 +1,79 @@
+//! The WGSL sources: each kernel file with the helper files it uses before it (WGSL has no
+//! include), and the override constants that specialise a kernel to a scene.
+
+use crate::physics::mechanics::StressForm;
+
+/// `ln_1p` in f64 (its tests run it alone).
+pub const LOG: &str = include_str!("../../../shaders/log.wgsl");
+
+/// Helpers first, kernels last; the order matters only for reading.
+const MECHANICS_FILES: [(&str, &str); 7] = [
+    ("tensor.wgsl", include_str!("../../../shaders/tensor.wgsl")),
+    ("log.wgsl", LOG),
+    ("growth.wgsl", include_str!("../../../shaders/growth.wgsl")),
+    (
+        "material.wgsl",
+        include_str!("../../../shaders/material.wgsl"),
+    ),
+    (
+        "mechanics.wgsl",
+        include_str!("../../../shaders/mechanics.wgsl"),
+    ),
+    ("hex.wgsl", include_str!("../../../shaders/hex.wgsl")),
+    (
+        "mechanics_kernels.wgsl",
+        include_str!("../../../shaders/mechanics_kernels.wgsl"),
+    ),
+];
+
+/// The mechanics kernels' module.
+pub fn mechanics_source() -> String {
+    concatenate(&MECHANICS_FILES)
+}
+
+fn concatenate(files: &[(&str, &str)]) -> String {
+    files
+        .iter()
+        .map(|(name, text)| format!("// ---- {name}\n{text}"))
+        .collect::<Vec<_>>()
+        .join("\n")
+}
+
+/// The entry points of the mechanics module.
+pub const MECHANICS_ENTRY_POINTS: [&str; 4] = [
+    "element_residual",
+    "element_tangent_product",
+    "element_block_diagonal",
+    "element_energy",
+];
+
+/// One specialisation of the mechanics kernels.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct MechanicsVariant {
+    pub form: StressForm,
+    pub growth: bool,
+}
+
+impl MechanicsVariant {
+    /// Every variant the program can build.
+    pub fn all() -> [MechanicsVariant; 4] {
+        [StressForm::Consistent, StressForm::Paper]
+            .into_iter()
+            .flat_map(|form| [true, false].map(|growth| MechanicsVariant { form, growth }))
+            .collect::<Vec<_>>()
+            .try_into()
+            .expect("four variants")
+    }
+
+    /// Values of the module's `override` constants.
+    pub fn constants(&self) -> [(&'static str, f64); 2] {
+        let form = match self.form {
+            StressForm::Consistent => 0.0,
+            StressForm::Paper => 1.0,
+        };
+        [
+            ("FORM", form),
+            ("GROWTH", if self.growth { 1.0 } else { 0.0 }),
+        ]
+    }
+}

@@ -1,0 +1,286 @@
+//! The WGSL kernels against their Rust twins: every mechanics kernel and every specialisation
+//! on random states (relative difference ≤ 1e-12 in f64), the tangent product against central
+//! differences of the GPU residual, the f64 ln helper against Rust's ln, naga validation of
+//! every shader variant, and bit-identical repeats.
+
+mod common;
+
+use common::{Lcg, gpu_or_skip, shell_problem, small_shell};
+use sulcus::backend::Backend;
+use sulcus::backend::cpu::CpuBackend;
+use sulcus::backend::gpu::GpuBackend;
+use sulcus::backend::gpu::shaders::{self, MECHANICS_ENTRY_POINTS, MechanicsVariant};
+use sulcus::fem::hex::QPS;
+use sulcus::mesh::Region;
+use sulcus::physics::mechanics::StressForm;
+
+fn relative_difference(a: &[f64], b: &[f64]) -> f64 {
+    let diff = a
+        .iter()
+        .zip(b)
+        .map(|(x, y)| (x - y).abs())
+        .fold(0.0, f64::max);
+    let scale = b.iter().map(|y| y.abs()).fold(0.0, f64::max);
+    diff / scale
+}
+
+#[test]
+fn every_shader_variant_parses_validates_and_translates() {
+    let source = shaders::mechanics_source();
+    let module = naga::front::wgsl::parse_str(&source).unwrap_or_else(|e| {
+        panic!("{}", e.emit_to_string(&source));
+    });
+    let mut validator = naga::valid::Validator::new(
+        naga::valid::ValidationFlags::all(),
+        naga::valid::Capabilities::default() | naga::valid::Capabilities::FLOAT64,
+    );
+    let info = validator
+        .validate(&module)
+        .unwrap_or_else(|e| panic!("{}", e.emit_to_string(&source)));
+    for variant in MechanicsVariant::all() {
+        let constants: naga::back::PipelineConstants = variant
+            .constants()
+            .iter()
+            .map(|(k, v)| (k.to_string(), *v))
+            .collect();
+        for entry in MECHANICS_ENTRY_POINTS {
+            let (specialised, specialised_info) =
+                naga::back::pipeline_constants::process_overrides(
+                    &module,
+                    &info,
+                    Some((naga::ShaderStage::Compute, entry)),
+                    &constants,
+                )
+                .unwrap_or_else(|e| panic!("{variant:?} {entry}: {e}"));
+            let options = naga::back::spv::Options::default();
+            let pipeline = naga::back::spv::PipelineOptions {
+                shader_stage: naga::ShaderStage::Compute,
+                entry_point: entry.to_string(),
+            };
+            let words = naga::back::spv::write_vec(
+                &specialised,
+                &specialised_info,
+                &options,
+                Some(&pipeline),
+            )
+            .unwrap_or_else(|e| panic!("{variant:?} {entry}: SPIR-V: {e}"));
+            assert!(
+                words.len() > 100,
+                "{variant:?} {entry}: {} words",
+                words.len()
+            );
+        }
+    }
+}
+
+/// A random strained, grown state on a small hemi-ellipsoid: displacements up to 0.1 mm,
+/// g ∈ [1, 1.5] in the cortex.
+fn random_state(cpu: &CpuBackend, seed: u64) -> (Vec<f64>, Vec<f64>, Vec<f64>) {
+    let p = cpu.problem();
+    let mut rng = Lcg(seed);
+    let u: Vec<f64> = (0..p.dofs.n_free()).map(|_| 0.1 * rng.next()).collect();
+    let v: Vec<f64> = (0..p.dofs.n_free()).map(|_| rng.next()).collect();
+    let mut g = vec![1.0; p.n_qps()];
+    for (e, region) in p.mesh.regions.iter().enumerate() {
+        if *region == Region::Cortex {
+            for q in 0..QPS {
+                g[QPS * e + q] = 1.25 + 0.25 * rng.next();
+            }
+        }
+    }
+    (u, v, g)
+}
+
+#[test]
+fn mechanics_kernels_match_the_rust_reference_for_every_variant() {
+    let Some(gpu) = gpu_or_skip("mechanics kernels") else {
+        return;
+    };
+    let spec = small_shell(4, 2, 2, [1.0, 0.75, 1.0]);
+    for variant in MechanicsVariant::all() {
+        let mut cpu = CpuBackend::new(shell_problem(&spec, variant.form));
+        let mut gpu =
+            GpuBackend::with_variant(gpu.clone(), shell_problem(&spec, variant.form), variant)
+                .unwrap();
+        let (u, v, mut g) = random_state(&cpu, 11);
+        if !variant.growth {
+            g.fill(1.0);
+        }
+        cpu.set_growth_stretch(&g);
+        gpu.set_growth_stretch(&g);
+        let n = u.len();
+        let (mut a, mut b) = (vec![0.0; n], vec![0.0; n]);
+
+        cpu.residual(&u, &mut a).unwrap();
+        gpu.residual(&u, &mut b).unwrap();
+        let residual = relative_difference(&b, &a);
+
+        cpu.apply_tangent(&u, &v, &mut a).unwrap();
+        gpu.apply_tangent(&u, &v, &mut b).unwrap();
+        let product = relative_difference(&b, &a);
+
+        cpu.diagonal(&u, &mut a).unwrap();
+        gpu.diagonal(&u, &mut b).unwrap();
+        let diagonal = relative_difference(&b, &a);
+
+        let (ec, eg) = (cpu.energy(&u).unwrap(), gpu.energy(&u).unwrap());
+        let energy = (eg - ec).abs() / ec.abs();
+        eprintln!(
+            "{variant:?}: residual {residual:.2e}, J·v {product:.2e}, diagonal {diagonal:.2e}, energy {energy:.2e}"
+        );
+        for (what, d) in [
+            ("residual", residual),
+            ("J·v", product),
+            ("diagonal", diagonal),
+            ("energy", energy),
+        ] {
+            assert!(d <= 1e-12, "{variant:?} {what}: relative difference {d:e}");
+        }
+    }
+}
+
+#[test]
+fn gpu_tangent_product_matches_central_differences_of_the_gpu_residual() {
+    let Some(gpu) = gpu_or_skip("tangent product against differences") else {
+        return;
+    };
+    let spec = small_shell(4, 2, 2, [1.0, 0.75, 1.0]);
+    for form in [StressForm::Consistent, StressForm::Paper] {
+        let cpu = CpuBackend::new(shell_problem(&spec, form));
+        let (u, v, g) = random_state(&cpu, 5);
+        let variant = MechanicsVariant { form, growth: true };
+        let mut gpu =
+            GpuBackend::with_variant(gpu.clone(), shell_problem(&spec, form), variant).unwrap();
+        gpu.set_growth_stretch(&g);
+        let n = u.len();
+        let mut jv = vec![0.0; n];
+        gpu.apply_tangent(&u, &v, &mut jv).unwrap();
+        let h = 1e-6;
+        let shifted = |s: f64| u.iter().zip(&v).map(|(a, b)| a + s * b).collect::<Vec<_>>();
+        let (mut rp, mut rm) = (vec![0.0; n], vec![0.0; n]);
+        gpu.residual(&shifted(h), &mut rp).unwrap();
+        gpu.residual(&shifted(-h), &mut rm).unwrap();
+        let fd: Vec<f64> = rp
+            .iter()
+            .zip(&rm)
+            .map(|(p, m)| (p - m) / (2.0 * h))
+            .collect();
+        let d = relative_difference(&jv, &fd);
+        eprintln!("{form:?}: |J·v − FD| / |FD| = {d:.2e}");
+        assert!(d < 1e-6, "{form:?}: {d:e}");
+    }
+}
+
+#[test]
+fn gpu_results_repeat_bit_for_bit() {
+    let Some(gpu) = gpu_or_skip("determinism") else {
+        return;
+    };
+    let spec = small_shell(4, 2, 2, [1.0, 0.75, 1.0]);
+    let cpu = CpuBackend::new(shell_problem(&spec, StressForm::Consistent));
+    let (u, v, g) = random_state(&cpu, 3);
+    let mut gpu = GpuBackend::new_on(gpu, shell_problem(&spec, StressForm::Consistent)).unwrap();
+    gpu.set_growth_stretch(&g);
+    let n = u.len();
+    let run = |gpu: &mut GpuBackend| {
+        let (mut r, mut y) = (vec![0.0; n], vec![0.0; n]);
+        gpu.residual(&u, &mut r).unwrap();
+        gpu.apply_tangent(&u, &v, &mut y).unwrap();
+        (r, y, gpu.energy(&u).unwrap())
+    };
+    let first = run(&mut gpu);
+    let second = run(&mut gpu);
+    assert!(
+        first
+            .0
+            .iter()
+            .zip(&second.0)
+            .all(|(a, b)| a.to_bits() == b.to_bits())
+    );
+    assert!(
+        first
+            .1
+            .iter()
+            .zip(&second.1)
+            .all(|(a, b)| a.to_bits() == b.to_bits())
+    );
+    assert_eq!(first.2.to_bits(), second.2.to_bits());
+}
+
+/// Runs `ln_1p` of shaders/log.wgsl on the device over `x`.
+fn gpu_ln_1p(gpu: &sulcus::backend::gpu::Gpu, x: &[f64]) -> Vec<f64> {
+    use wgpu::util::DeviceExt;
+    let source = format!(
+        "{}\n@group(0) @binding(0) var<storage, read_write> data: array<f64>;\n\
+         @compute @workgroup_size(64) fn main(@builtin(global_invocation_id) id: vec3<u32>) {{\n\
+         if id.x < arrayLength(&data) {{ data[id.x] = ln_1p(data[id.x]); }} }}",
+        shaders::LOG
+    );
+    let device = &gpu.device;
+    let module = device.create_shader_module(wgpu::ShaderModuleDescriptor {
+        label: None,
+        source: wgpu::ShaderSource::Wgsl(source.into()),
+    });
+    let pipeline = device.create_compute_pipeline(&wgpu::ComputePipelineDescriptor {
+        label: None,
+        layout: None,
+        module: &module,
+        entry_point: Some("main"),
+        compilation_options: Default::default(),
+        cache: None,
+    });
+    let data = device.create_buffer_init(&wgpu::util::BufferInitDescriptor {
+        label: None,
+        contents: bytemuck::cast_slice(x),
+        usage: wgpu::BufferUsages::STORAGE | wgpu::BufferUsages::COPY_SRC,
+    });
+    let bytes = std::mem::size_of_val(x) as u64;
+    let readback = gpu.readback("ln readback", bytes);
+    let group = device.create_bind_group(&wgpu::BindGroupDescriptor {
+        label: None,
+        layout: &pipeline.get_bind_group_layout(0),
+        entries: &[wgpu::BindGroupEntry {
+            binding: 0,
+            resource: data.as_entire_binding(),
+        }],
+    });
+    let mut encoder = device.create_command_encoder(&Default::default());
+    {
+        let mut pass = encoder.begin_compute_pass(&Default::default());
+        pass.set_pipeline(&pipeline);
+        pass.set_bind_group(0, &group, &[]);
+        pass.dispatch_workgroups((x.len() as u32).div_ceil(64), 1, 1);
+    }
+    encoder.copy_buffer_to_buffer(&data, 0, &readback, 0, bytes);
+    gpu.queue.submit([encoder.finish()]);
+    let mut out = vec![0.0; x.len()];
+    gpu.read(&readback, &mut out);
+    out
+}
+
+#[test]
+fn wgsl_ln_matches_rust_ln_over_six_decades() {
+    let Some(gpu) = gpu_or_skip("f64 ln") else {
+        return;
+    };
+    // 1 + x log-spaced over (1e-3, 1e3), and |x| down to 1e-12 where ln(1 + x) ≈ x.
+    let mut y: Vec<f64> = (0..=60_000)
+        .map(|i| 10f64.powf(-3.0 + 6.0 * i as f64 / 60_000.0))
+        .collect();
+    y.retain(|&y| y > 1e-3 && y < 1e3);
+    let mut x: Vec<f64> = y.iter().map(|y| y - 1.0).collect();
+    x.extend((0..200).flat_map(|k| {
+        let s = 10f64.powf(-12.0 + 10.0 * k as f64 / 200.0);
+        [s, -s]
+    }));
+    let got = gpu_ln_1p(&gpu, &x);
+    let worst = x
+        .iter()
+        .zip(&got)
+        .map(|(x, g)| (g - x.ln_1p()).abs() / x.ln_1p().abs())
+        .fold(0.0, f64::max);
+    eprintln!("worst relative difference of WGSL ln_1p against Rust: {worst:.2e}");
+    assert!(worst <= 1e-14, "{worst:e}");
+    // f64::max passes over NaN, so finiteness is checked apart.
+    assert!(got.iter().all(|v| v.is_finite()));
+}
