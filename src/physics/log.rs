@@ -6,8 +6,8 @@
 //! ln 2 is split into a high part exact in k·ln2_hi and a low part (fdlibm's constants). Where
 //! k = 0 the argument x is used as m − 1 directly, so digits of a small x are kept (log1p).
 
-const LN2_HI: f64 = 6.931_471_803_691_238_164_90e-1;
-const LN2_LO: f64 = 1.908_214_929_270_587_700_02e-10;
+const LN2_HI: f64 = 6.931_471_803_691_238e-1;
+const LN2_LO: f64 = 1.908_214_929_270_587_7e-10;
 const SQRT_2: f64 = std::f64::consts::SQRT_2;
 const SQRT_HALF: f64 = std::f64::consts::FRAC_1_SQRT_2;
 

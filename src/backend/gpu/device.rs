@@ -87,7 +87,7 @@ fn summarise(adapter: &wgpu::Adapter) -> AdapterSummary {
             .collect::<Vec<_>>()
             .join(" "),
         f64: adapter.features().contains(wgpu::Features::SHADER_F64),
-        max_storage_binding: limits.max_storage_buffer_binding_size as u64,
+        max_storage_binding: limits.max_storage_buffer_binding_size,
         max_buffer: limits.max_buffer_size,
         max_storage_buffers_per_stage: limits.max_storage_buffers_per_shader_stage,
         max_workgroups_per_dimension: limits.max_compute_workgroups_per_dimension,
@@ -223,7 +223,7 @@ impl Gpu {
     /// Arrays beyond one binding would have to be split; until the kernels do, such a mesh is
     /// refused with the numbers.
     fn check_binding(&self, label: &str, bytes: u64) -> Result<(), GpuUnavailable> {
-        let limit = self.limits.max_storage_buffer_binding_size as u64;
+        let limit = self.limits.max_storage_buffer_binding_size;
         if bytes > limit {
             return Err(GpuUnavailable(format!(
                 "{}: the array `{label}` needs {} MiB, beyond this adapter's storage binding limit of {} MiB; use a smaller mesh or --backend cpu",
