@@ -241,12 +241,12 @@ impl Default for Time {
 #[derive(Clone, Copy, Debug, Serialize, Deserialize, PartialEq, Eq, Default)]
 #[serde(rename_all = "snake_case")]
 pub enum LinearMode {
-    /// The backend's best: direct on the CPU backend.
+    /// The backend's best: direct on the CPU backend, Krylov on the GPU backend.
     #[default]
     Auto,
     /// Assembled tangent, sparse factorisation reused as the preconditioner of GMRES.
     Direct,
-    /// Matrix-free Krylov.
+    /// Matrix-free Krylov on tangent products (`solver.krylov`, `solver.preconditioner`).
     Krylov,
 }
 
@@ -268,9 +268,10 @@ pub struct Solver {
     pub newton_atol: f64,
     pub max_newton: u32,
     pub linear: LinearMode,
-    /// `auto`, `gmres`, `cg` or `minres`.
+    /// Matrix-free Krylov method: `auto` (CG for `consistent`, GMRES for `paper`), `cg`, `gmres`.
     pub krylov: String,
-    /// `auto`, `factorization`, `jacobi`, `block_jacobi`, `chebyshev`.
+    /// `auto` (the factorisation for `direct`, `block_jacobi` for `krylov`), `factorization`,
+    /// `jacobi` (the tangent's diagonal), `block_jacobi` (its nodal 3 × 3 blocks).
     pub preconditioner: String,
     pub precision: Precision,
 }
@@ -593,33 +594,18 @@ impl Case {
         if s.max_newton == 0 {
             return Err("key `solver.max_newton` = 0 must be at least 1".into());
         }
-        if s.linear == LinearMode::Krylov {
+        if s.precision != Precision::F64 {
             return Err(
-                "key `solver.linear` = \"krylov\" is not supported yet: use \"direct\" or \"auto\""
+                "key `solver.precision`: only \"f64\" is implemented (f32 and mixed are not yet)"
                     .into(),
             );
         }
-        if s.precision != Precision::F64 {
-            return Err(
-                "key `solver.precision`: only \"f64\" is supported by the CPU backend".into(),
-            );
-        }
         for (key, v, allowed) in [
-            (
-                "solver.krylov",
-                &s.krylov,
-                &["auto", "gmres", "cg", "minres"][..],
-            ),
+            ("solver.krylov", &s.krylov, &["auto", "gmres", "cg"][..]),
             (
                 "solver.preconditioner",
                 &s.preconditioner,
-                &[
-                    "auto",
-                    "factorization",
-                    "jacobi",
-                    "block_jacobi",
-                    "chebyshev",
-                ][..],
+                &["auto", "factorization", "jacobi", "block_jacobi"][..],
             ),
         ] {
             if !allowed.contains(&v.as_str()) {
@@ -628,6 +614,20 @@ impl Case {
                     allowed.join(", ")
                 ));
             }
+        }
+        let matrix_free_choice =
+            s.krylov != "auto" || ["jacobi", "block_jacobi"].contains(&s.preconditioner.as_str());
+        if s.linear == LinearMode::Direct && matrix_free_choice {
+            return Err(format!(
+                "keys `solver.krylov` = \"{}\" and `solver.preconditioner` = \"{}\" choose a matrix-free solve, but `solver.linear` = \"direct\": set solver.linear = \"krylov\"",
+                s.krylov, s.preconditioner
+            ));
+        }
+        if s.linear == LinearMode::Krylov && s.preconditioner == "factorization" {
+            return Err("key `solver.preconditioner` = \"factorization\" needs an assembled tangent: use solver.linear = \"direct\", or \"jacobi\" / \"block_jacobi\"".into());
+        }
+        if s.krylov == "cg" && self.mechanics.formulation == StressForm::Paper {
+            return Err("key `solver.krylov` = \"cg\" needs a symmetric tangent, and `mechanics.formulation` = \"paper\" is not: use \"gmres\"".into());
         }
 
         let o = &self.output;

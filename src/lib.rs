@@ -2,6 +2,7 @@
 //! interchangeable CPU and GPU backends. See `design.md` for the model and the contracts.
 
 pub mod backend;
+pub mod bench;
 pub mod case;
 pub mod fem;
 pub mod mesh;

@@ -4,6 +4,7 @@ use clap::{Parser, Subcommand};
 use std::io::IsTerminal;
 use std::path::PathBuf;
 use std::process::ExitCode;
+use sulcus::bench::{self, BenchBackends};
 use sulcus::case::Case;
 use sulcus::mesh::quality::scaled_jacobian_range;
 use sulcus::mesh::{Region, tags};
@@ -50,6 +51,25 @@ enum Command {
     },
     /// List the compute devices sulcus can use.
     Info,
+    /// Throughput of the mechanics kernels (residual, J·v in DoF/s) and Krylov iterations per
+    /// Newton step, per backend and mesh size: a table on stdout and DIR/bench.json.
+    Bench {
+        /// Mesh sizes (`mesh.n`) of the hemi-ellipsoid scene.
+        #[arg(long, value_delimiter = ',', default_values_t = [8, 16, 24])]
+        sizes: Vec<usize>,
+        #[arg(long, value_enum, default_value = "all")]
+        backend: BenchChoice,
+        #[arg(long, default_value = "runs/bench")]
+        out: PathBuf,
+    },
+}
+
+#[derive(Clone, Copy, clap::ValueEnum)]
+enum BenchChoice {
+    /// The CPU and, where one opens, the GPU.
+    All,
+    Cpu,
+    Gpu,
 }
 
 fn main() -> ExitCode {
@@ -155,12 +175,63 @@ fn main() -> ExitCode {
             println!("wrote {}", out.display());
             ExitCode::SUCCESS
         }
+        Command::Bench {
+            sizes,
+            backend,
+            out,
+        } => {
+            let which = match backend {
+                BenchChoice::All => BenchBackends::All,
+                BenchChoice::Cpu => BenchBackends::Cpu,
+                BenchChoice::Gpu => BenchBackends::Gpu,
+            };
+            let rows = match bench::run(&sizes, which, |r| {
+                eprintln!(
+                    "{} n = {}: {} free dofs, J·v {:.2} MDoF/s, {:.1} Krylov per Newton",
+                    r.backend,
+                    r.mesh_n,
+                    r.n_free_dofs,
+                    r.jv_dofs_per_s / 1e6,
+                    r.krylov_per_newton
+                )
+            }) {
+                Ok(rows) => rows,
+                Err(e) => return input_error(e),
+            };
+            print!("{}", bench::table(&rows));
+            let json = serde_json::to_string_pretty(&rows).expect("rows serialise");
+            let path = out.join("bench.json");
+            if let Err(e) =
+                std::fs::create_dir_all(&out).and_then(|()| write_atomic(&path, json.as_bytes()))
+            {
+                eprintln!("error: {}: {e}", path.display());
+                return ExitCode::from(1);
+            }
+            println!("wrote {}", path.display());
+            ExitCode::SUCCESS
+        }
         Command::Info => {
             println!(
                 "cpu: {} threads, f64; sparse direct solvers from faer",
                 rayon::current_num_threads()
             );
-            println!("gpu: not built yet (see the GPU backend issue)");
+            let adapters = sulcus::backend::gpu::device::adapters();
+            if adapters.is_empty() {
+                println!("gpu: no adapter found (Vulkan, Metal or DX12)");
+            }
+            for a in &adapters {
+                println!("gpu: {a}");
+            }
+            match sulcus::backend::gpu::Gpu::open() {
+                Ok(gpu) => println!("--backend gpu would use: {}", gpu.summary.name),
+                Err(e) => println!("--backend gpu: unavailable: {e}"),
+            }
+            match sulcus::backend::gpu::Gpu::open_hardware() {
+                Ok(gpu) => println!("--backend auto would use: {}", gpu.summary.name),
+                Err(_) => println!(
+                    "--backend auto would use: the CPU (no hardware adapter with f64; software adapters only where SULCUS_ADAPTER names them)"
+                ),
+            }
             ExitCode::SUCCESS
         }
     }

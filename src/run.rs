@@ -4,9 +4,10 @@
 
 use crate::backend::cpu::CpuBackend;
 use crate::backend::cpu::transport::CpuTransport;
+use crate::backend::gpu::{Gpu, GpuBackend};
 use crate::backend::transport::TransportProblem;
 use crate::backend::{Backend, MechanicsProblem};
-use crate::case::{Case, GeometryKind, InputError};
+use crate::case::{Case, GeometryKind, InputError, LinearMode};
 use crate::fem::dofs::DofMap;
 use crate::fem::geometry::{ReferenceGeometry, interpolate_to_points};
 use crate::fem::hex::QPS;
@@ -22,7 +23,8 @@ use crate::physics::growth::growth_stretch;
 use crate::physics::transport::TransportCoefficients;
 use crate::physics::velocity::EllipsoidalShell;
 use crate::solve::coupled::{Coupled, GrowthModel, GrowthSource, Mechanics, State};
-use crate::solve::linear::ReusedFactorization;
+use crate::solve::linear::LinearSolver;
+use crate::solve::matrix_free::{KrylovMethod, MatrixFree, Preconditioner};
 use crate::solve::newton::NewtonSettings;
 use crate::solve::stepping::StepControl;
 use glam::DVec3;
@@ -33,7 +35,7 @@ use std::time::Instant;
 
 #[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
 pub enum BackendChoice {
-    /// A GPU adapter with f64 where one exists, else the CPU backend.
+    /// A hardware GPU adapter with f64 where one exists and runs the case, else the CPU backend.
     Auto,
     Cpu,
     Gpu,
@@ -112,16 +114,65 @@ pub fn select_backend(
     choice: BackendChoice,
     problem: MechanicsProblem,
 ) -> Result<(Box<dyn Backend>, String), InputError> {
-    match choice {
-        BackendChoice::Cpu => Ok((Box::new(CpuBackend::new(problem)), "backend: cpu".into())),
-        BackendChoice::Auto => Ok((
+    let cpu = |problem, why: &str| -> (Box<dyn Backend>, String) {
+        (
             Box::new(CpuBackend::new(problem)),
-            "backend: auto chose cpu (this build has no GPU backend yet)".into(),
-        )),
-        BackendChoice::Gpu => Err(InputError(
-            "--backend gpu: this build of sulcus has no GPU backend yet; use --backend cpu or auto"
-                .into(),
-        )),
+            format!("backend: {why}"),
+        )
+    };
+    match choice {
+        BackendChoice::Cpu => Ok(cpu(problem, "cpu")),
+        BackendChoice::Gpu => {
+            let backend =
+                GpuBackend::new(problem).map_err(|e| InputError(format!("--backend gpu: {e}")))?;
+            let picked = format!("backend: gpu on {}", backend.adapter());
+            Ok((Box::new(backend), picked))
+        }
+        BackendChoice::Auto => match Gpu::open_hardware()
+            .and_then(|gpu| GpuBackend::supports(&gpu, &problem).map(|()| gpu))
+        {
+            Ok(gpu) => {
+                let backend = GpuBackend::new_on(gpu, problem)
+                    .map_err(|e| InputError(format!("--backend auto: {e}")))?;
+                let picked = format!("backend: auto chose gpu on {}", backend.adapter());
+                Ok((Box::new(backend), picked))
+            }
+            Err(e) => {
+                let reason = e.0.lines().next().unwrap_or_default().to_string();
+                Ok(cpu(problem, &format!("auto chose cpu ({reason})")))
+            }
+        },
+    }
+}
+
+/// The linear solver of a case's Newton iterations on a backend: `solver.linear = "auto"` is
+/// the reused factorisation where the backend assembles (CPU) and Krylov elsewhere.
+pub fn select_linear(case: &Case, backend: &dyn Backend) -> Result<LinearSolver, InputError> {
+    let s = &case.solver;
+    let mode = match (s.linear, backend.name()) {
+        (LinearMode::Auto, "cpu") => LinearMode::Direct,
+        (LinearMode::Auto, _) => LinearMode::Krylov,
+        (mode, _) => mode,
+    };
+    let problem = backend.problem();
+    match mode {
+        LinearMode::Direct if backend.name() != "cpu" => Err(InputError(format!(
+            "key `solver.linear` = \"direct\" needs the CPU backend (the {} backend assembles no matrix): use solver.linear = \"krylov\" or --backend cpu",
+            backend.name()
+        ))),
+        LinearMode::Direct => Ok(LinearSolver::direct(problem)),
+        _ => {
+            let mut m = MatrixFree::for_form(problem.form);
+            match s.krylov.as_str() {
+                "cg" => m.method = KrylovMethod::Cg,
+                "gmres" => m.method = KrylovMethod::Gmres,
+                _ => {}
+            }
+            if s.preconditioner == "jacobi" {
+                m.preconditioner = Preconditioner::Jacobi;
+            }
+            Ok(LinearSolver::MatrixFree(m))
+        }
     }
 }
 
@@ -235,7 +286,7 @@ pub fn run(case: &Case, options: &RunOptions) -> Result<Summary, RunError> {
     let (mechanics, picked) = if case.mechanics.enabled {
         let problem = build_problem_on(case, mesh.clone())?;
         let (backend, picked) = select_backend(options.backend, problem)?;
-        let linear = ReusedFactorization::new(backend.problem());
+        let linear = select_linear(case, backend.as_ref())?;
         let settings = NewtonSettings {
             rtol: case.solver.newton_rtol,
             atol: case.solver.newton_atol,
@@ -549,13 +600,13 @@ pub fn run(case: &Case, options: &RunOptions) -> Result<Summary, RunError> {
                 let t = state.t;
                 bar.set_position((1000.0 * t / t_end) as u64);
                 bar.set_message(format!(
-                    "t = {t:.4e}  Δt = {dt:.3e}  Newton {}  GMRES {}  max f {max_f:.4}",
+                    "t = {t:.4e}  Δt = {dt:.3e}  Newton {}  Krylov {}  max f {max_f:.4}",
                     stats.newton_iterations, stats.krylov_iterations
                 ));
                 if !options.progress {
                     let mass = mass.map_or(String::new(), |m| format!(", ∫c dv = {m:.6e}"));
                     log(format!(
-                        "step {step}: t = {t:.6e}, Δt = {dt:.3e}, max f = {max_f:.6}, Newton {}, GMRES {}, E = {:.9e}{mass}",
+                        "step {step}: t = {t:.6e}, Δt = {dt:.3e}, max f = {max_f:.6}, Newton {}, Krylov {}, E = {:.9e}{mass}",
                         stats.newton_iterations, stats.krylov_iterations, progress.energy
                     ));
                 }

@@ -11,7 +11,7 @@ use sulcus::fem::ElementKind;
 use sulcus::fem::dofs::DofMap;
 use sulcus::mesh::slab::{SlabSpec, slab};
 use sulcus::physics::mechanics::StressForm;
-use sulcus::solve::linear::ReusedFactorization;
+use sulcus::solve::linear::LinearSolver;
 use sulcus::solve::newton::{self, NewtonSettings};
 
 #[test]
@@ -65,7 +65,7 @@ fn homogeneous_deformation_is_reproduced_on_a_distorted_mesh() {
         problem.element = element;
         let mut backend = CpuBackend::new(problem);
         let mut u = vec![0.0; backend.problem().dofs.n_free()];
-        let mut linear = ReusedFactorization::new(backend.problem());
+        let mut linear = LinearSolver::direct(backend.problem());
         let settings = NewtonSettings {
             rtol: 1e-14,
             atol: 1e-10,

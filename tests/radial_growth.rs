@@ -12,7 +12,7 @@ use sulcus::mesh::shell::hemi_ellipsoid_shell;
 use sulcus::physics::growth::{GrowthLaw, growth_stretch};
 use sulcus::physics::material::NeoHookean;
 use sulcus::physics::mechanics::StressForm;
-use sulcus::solve::linear::ReusedFactorization;
+use sulcus::solve::linear::LinearSolver;
 use sulcus::solve::newton::{self, NewtonSettings};
 
 const F: f64 = 1.1;
@@ -52,7 +52,7 @@ fn pole_displacement(
     let mut backend = CpuBackend::new(problem);
     backend.set_growth_stretch(&g);
     let mut u = vec![0.0; backend.problem().dofs.n_free()];
-    let mut linear = ReusedFactorization::new(backend.problem());
+    let mut linear = LinearSolver::direct(backend.problem());
     let settings = NewtonSettings {
         rtol: 1e-11,
         atol: 1e-9,

@@ -72,6 +72,9 @@ pub trait Backend {
     fn apply_tangent(&mut self, u: &[f64], v: &[f64], y: &mut [f64]) -> Result<(), StateError>;
     /// The diagonal of K(u).
     fn diagonal(&mut self, u: &[f64], d: &mut [f64]) -> Result<(), StateError>;
+    /// The nodal 3 × 3 blocks of K(u) over all nodes (prescribed dofs included), 9 values per
+    /// node, column-major: blocks[9 n + 3 j + i] = K(3n + i, 3n + j).
+    fn block_diagonal(&mut self, u: &[f64], blocks: &mut [f64]) -> Result<(), StateError>;
     /// The assembled tangent K(u), where the backend can assemble one.
     fn assemble_tangent(&mut self, u: &[f64]) -> Option<Result<&SparseMatrix, StateError>>;
 }

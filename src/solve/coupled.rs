@@ -5,7 +5,7 @@
 //! `growth.f_max`, or when f would grow by more than the cap on its increment.
 
 use super::damping::Damped;
-use super::linear::ReusedFactorization;
+use super::linear::LinearSolver;
 use super::newton::{self, NewtonSettings};
 use crate::backend::cpu::transport::CpuTransport;
 use crate::backend::{Backend, SparseMatrix};
@@ -84,7 +84,7 @@ impl GrowthModel {
 /// The growth-mechanics part: a backend and its Newton solver.
 pub struct Mechanics {
     pub backend: Box<dyn Backend>,
-    pub linear: ReusedFactorization,
+    pub linear: LinearSolver,
     pub settings: NewtonSettings,
     /// The drag of `mechanics.damping`, where it is on.
     pub drag: Option<Drag>,

@@ -68,6 +68,16 @@ impl Backend for Damped<'_> {
         Ok(())
     }
 
+    fn block_diagonal(&mut self, u: &[f64], blocks: &mut [f64]) -> Result<(), StateError> {
+        self.inner.block_diagonal(u, blocks)?;
+        let dofs = &self.inner.problem().dofs;
+        for (&dof, k) in dofs.dof_of_free().iter().zip(self.coefficient) {
+            let (node, i) = (dof as usize / 3, dof as usize % 3);
+            blocks[9 * node + 4 * i] += k;
+        }
+        Ok(())
+    }
+
     fn assemble_tangent(&mut self, u: &[f64]) -> Option<Result<&SparseMatrix, StateError>> {
         match self.inner.assemble_tangent(u)? {
             Err(e) => Some(Err(e)),

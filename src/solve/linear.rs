@@ -10,8 +10,9 @@
 
 use super::direct::{DirectSolver, FactorError, Symmetry};
 use super::krylov::gmres;
+use super::matrix_free::MatrixFree;
 use super::newton::symmetry_of;
-use crate::backend::{MechanicsProblem, SparseMatrix};
+use crate::backend::{Backend, MechanicsProblem, SparseMatrix};
 use crate::fem::ordering::nested_dissection;
 
 /// GMRES iterations beyond which the next solve refactors first.
@@ -23,6 +24,65 @@ const MAX_STALE: usize = 30;
 pub struct LinearOutcome {
     pub iterations: usize,
     pub refactored: bool,
+}
+
+/// The linear solve of a Newton iteration: on the assembled tangent (`solver.linear =
+/// "direct"`) or matrix-free (`"krylov"`).
+pub enum LinearSolver {
+    Direct(Box<ReusedFactorization>),
+    MatrixFree(MatrixFree),
+}
+
+impl LinearSolver {
+    /// The reused factorisation for the tangents of `problem`.
+    pub fn direct(problem: &MechanicsProblem) -> Self {
+        LinearSolver::Direct(Box::new(ReusedFactorization::new(problem)))
+    }
+
+    /// Krylov on tangent products, the method and preconditioner chosen for the stress form.
+    pub fn matrix_free(problem: &MechanicsProblem) -> Self {
+        LinearSolver::MatrixFree(MatrixFree::for_form(problem.form))
+    }
+
+    pub fn factorizations(&self) -> usize {
+        match self {
+            LinearSolver::Direct(f) => f.factorizations(),
+            LinearSolver::MatrixFree(_) => 0,
+        }
+    }
+
+    /// After a rejected step: the next direct solve refactors.
+    pub fn invalidate(&mut self) {
+        if let LinearSolver::Direct(f) = self {
+            f.invalidate();
+        }
+    }
+
+    /// δ ≈ K(u)⁻¹ b to relative residual `rtol`.
+    pub fn solve(
+        &mut self,
+        backend: &mut dyn Backend,
+        u: &[f64],
+        b: &[f64],
+        x: &mut [f64],
+        rtol: f64,
+    ) -> Result<LinearOutcome, String> {
+        match self {
+            LinearSolver::Direct(f) => {
+                let k = match backend.assemble_tangent(u) {
+                    Some(k) => k.map_err(|e| e.to_string())?,
+                    None => {
+                        return Err(format!(
+                            "the {} backend assembles no tangent: set solver.linear = \"krylov\"",
+                            backend.name()
+                        ));
+                    }
+                };
+                f.solve(k, b, x, rtol).map_err(|e| e.to_string())
+            }
+            LinearSolver::MatrixFree(m) => m.solve(backend, u, b, x, rtol),
+        }
+    }
 }
 
 pub struct ReusedFactorization {

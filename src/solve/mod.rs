@@ -6,5 +6,6 @@ pub mod damping;
 pub mod direct;
 pub mod krylov;
 pub mod linear;
+pub mod matrix_free;
 pub mod newton;
 pub mod stepping;

@@ -3,7 +3,7 @@
 
 use super::direct::Symmetry;
 use super::krylov::{dot, norm};
-use super::linear::ReusedFactorization;
+use super::linear::LinearSolver;
 use crate::backend::{Backend, StateError};
 use crate::physics::mechanics::StressForm;
 use std::fmt;
@@ -74,7 +74,7 @@ pub fn symmetry_of(form: StressForm) -> Symmetry {
 /// Solves r(u) = 0 from the given u (updated in place), to ‖r‖ ≤ max(atol, rtol ‖r(u₀)‖).
 pub fn solve(
     backend: &mut dyn Backend,
-    linear: &mut ReusedFactorization,
+    linear: &mut LinearSolver,
     u: &mut [f64],
     settings: &NewtonSettings,
 ) -> Result<NewtonStats, NewtonFailure> {
@@ -85,7 +85,7 @@ pub fn solve(
 /// residual before a predictor moved u, so that a good start is not held to a tighter target).
 pub fn solve_to(
     backend: &mut dyn Backend,
-    linear: &mut ReusedFactorization,
+    linear: &mut LinearSolver,
     u: &mut [f64],
     settings: &NewtonSettings,
     reference_norm: Option<f64>,
@@ -128,19 +128,10 @@ pub fn solve_to(
             eta = (0.9 * (r_norm / previous_norm).powi(2)).min(1e-2);
         }
         let rtol = eta.max(0.25 * target / r_norm).min(1e-2);
-        let k = match backend.assemble_tangent(u) {
-            Some(k) => k.map_err(NewtonFailure::Inverted)?,
-            None => {
-                return Err(NewtonFailure::Linear(
-                    "this backend assembles no tangent; solver.linear = \"krylov\" is needed"
-                        .into(),
-                ));
-            }
-        };
         let minus_r: Vec<f64> = r.iter().map(|v| -v).collect();
         let outcome = linear
-            .solve(k, &minus_r, &mut delta, rtol)
-            .map_err(|e| NewtonFailure::Linear(e.to_string()))?;
+            .solve(backend, u, &minus_r, &mut delta, rtol)
+            .map_err(NewtonFailure::Linear)?;
         stats.krylov_iterations += outcome.iterations;
 
         // Backtracking: α = 1, ½, ¼, …

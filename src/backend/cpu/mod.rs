@@ -110,6 +110,31 @@ impl CpuBackend {
     }
 }
 
+impl CpuBackend {
+    /// As `scatter_nodal` for 9 values per node.
+    fn scatter_blocks<F>(&self, out: &mut [f64], kernel: F) -> Result<(), StateError>
+    where
+        F: Fn(usize) -> Result<[[f64; 9]; NODES], StateError> + Sync,
+    {
+        out.fill(0.0);
+        let target = DisjointWrites::new(out);
+        let elements = &self.problem.mesh.elements;
+        for colour in &self.problem.colours {
+            colour.par_iter().try_for_each(|&e| {
+                let y = kernel(e as usize)?;
+                for (a, &node) in elements[e as usize].iter().enumerate() {
+                    for (l, &yl) in y[a].iter().enumerate() {
+                        // Safety: elements of one colour share no node.
+                        unsafe { target.add(9 * node as usize + l, yl) };
+                    }
+                }
+                Ok(())
+            })?;
+        }
+        Ok(())
+    }
+}
+
 fn nodal_vectors(full: &[f64], nodes: &[u32; NODES]) -> [DVec3; NODES] {
     nodes.map(|n| {
         let i = DIM * n as usize;
@@ -209,6 +234,23 @@ impl Backend for CpuBackend {
         });
         self.problem.dofs.restrict(&out, d);
         self.work = out;
+        result
+    }
+
+    fn block_diagonal(&mut self, u: &[f64], blocks: &mut [f64]) -> Result<(), StateError> {
+        self.problem.dofs.expand(u, &mut self.u_full);
+        let mut out = vec![0.0; 3 * self.u_full.len()];
+        let c = self.constitutive();
+        let result = self.scatter_blocks(&mut out, |e| {
+            let k = kernels::element_tangent(
+                c,
+                &Self::element(&self.problem, &self.growth, &self.u_full, e),
+            )?;
+            Ok(std::array::from_fn(|a| {
+                std::array::from_fn(|l| k[3 * a + l % 3][3 * a + l / 3])
+            }))
+        });
+        blocks.copy_from_slice(&out);
         result
     }
 

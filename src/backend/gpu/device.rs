@@ -117,6 +117,16 @@ impl Gpu {
     /// `SULCUS_ADAPTER` (case-insensitive) where that is set, discrete before integrated before
     /// software.
     pub fn open() -> Result<Gpu, GpuUnavailable> {
+        Self::open_with(true)
+    }
+
+    /// As `open`, for `--backend auto`: a software adapter (lavapipe runs on the same cores as
+    /// the CPU backend, and slower) only where `SULCUS_ADAPTER` names it.
+    pub fn open_hardware() -> Result<Gpu, GpuUnavailable> {
+        Self::open_with(std::env::var_os("SULCUS_ADAPTER").is_some())
+    }
+
+    fn open_with(allow_software: bool) -> Result<Gpu, GpuUnavailable> {
         let wanted = std::env::var("SULCUS_ADAPTER")
             .ok()
             .filter(|s| !s.is_empty());
@@ -138,6 +148,7 @@ impl Gpu {
             .filter(|a| {
                 let s = summarise(a);
                 s.f64
+                    && (allow_software || a.get_info().device_type != wgpu::DeviceType::Cpu)
                     && s.max_storage_buffers_per_stage >= STORAGE_BUFFERS_NEEDED
                     && wanted
                         .as_ref()

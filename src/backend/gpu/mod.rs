@@ -17,8 +17,9 @@ use shaders::{MECHANICS_ENTRY_POINTS, MechanicsVariant};
 const WORKGROUP: u32 = 64;
 const NO_ELEMENT: u32 = u32::MAX;
 
-#[derive(Clone, Copy, PartialEq, Eq)]
-enum Kernel {
+/// The mechanics kernels, in the order of `MECHANICS_ENTRY_POINTS`.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Kernel {
     Residual = 0,
     TangentProduct = 1,
     BlockDiagonal = 2,
@@ -92,16 +93,40 @@ impl GpuBackend {
         Self::with_variant(gpu, problem, variant)
     }
 
-    pub fn with_variant(
-        gpu: Gpu,
-        problem: MechanicsProblem,
-        variant: MechanicsVariant,
-    ) -> Result<Self, GpuUnavailable> {
+    /// Whether the kernels can run `problem` on `gpu`: the element has GPU kernels and every
+    /// array fits one storage binding.
+    pub fn supports(gpu: &Gpu, problem: &MechanicsProblem) -> Result<(), GpuUnavailable> {
         if problem.element != ElementKind::Q1 {
             return Err(GpuUnavailable(
                 "mechanics.element = \"fbar\" has no GPU kernels yet: use --backend cpu".into(),
             ));
         }
+        let largest = 8 * [
+            9 * problem.mesh.n_nodes(),
+            problem.mesh.n_elements(),
+            3 * problem.n_qps(),
+        ]
+        .into_iter()
+        .max()
+        .unwrap_or(0) as u64;
+        let limit = gpu.limits.max_storage_buffer_binding_size;
+        if largest > limit {
+            return Err(GpuUnavailable(format!(
+                "{}: this mesh needs {} MiB in one array, beyond the adapter's storage binding limit of {} MiB (arrays are not split yet); use a smaller mesh or --backend cpu",
+                gpu.summary.name,
+                largest >> 20,
+                limit >> 20
+            )));
+        }
+        Ok(())
+    }
+
+    pub fn with_variant(
+        gpu: Gpu,
+        problem: MechanicsProblem,
+        variant: MechanicsVariant,
+    ) -> Result<Self, GpuUnavailable> {
+        Self::supports(&gpu, &problem)?;
         assert_eq!(variant.form, problem.form, "variant of another stress form");
         let mesh = &problem.mesh;
         let n_nodes = mesh.n_nodes();
@@ -262,6 +287,48 @@ impl GpuBackend {
             .write_buffer(buffer, 0, bytemuck::cast_slice(values));
     }
 
+    /// Records the dispatches of `kernel` into a pass: over the colours for the scatter
+    /// kernels, over all elements for the energy.
+    fn record(&self, pass: &mut wgpu::ComputePass, kernel: Kernel) {
+        pass.set_pipeline(&self.pipelines[kernel as usize]);
+        pass.set_bind_group(0, &self.state, &[]);
+        let n_elements = self.problem.mesh.n_elements() as u32;
+        let all = [(&self.all_elements, n_elements)];
+        let ranges: Vec<(&wgpu::BindGroup, u32)> = if kernel == Kernel::Energy {
+            all.to_vec()
+        } else {
+            self.colours.iter().map(|(g, c)| (g, *c)).collect()
+        };
+        for (group, count) in ranges {
+            let (x, y) = self.gpu.workgroups(count, WORKGROUP);
+            pass.set_bind_group(1, group, &[]);
+            pass.dispatch_workgroups(x, y, 1);
+        }
+    }
+
+    /// Seconds per application of `kernel` on the device alone, at the state of the last
+    /// call: `repeats` applications in one submission, no transfers (for `sulcus bench`).
+    pub fn time_kernel(&self, kernel: Kernel, repeats: usize) -> f64 {
+        let gpu = &self.gpu;
+        let mut encoder = gpu
+            .device
+            .create_command_encoder(&wgpu::CommandEncoderDescriptor { label: None });
+        for _ in 0..repeats {
+            encoder.clear_buffer(&self.out, 0, None);
+            let mut pass = encoder.begin_compute_pass(&wgpu::ComputePassDescriptor {
+                label: None,
+                timestamp_writes: None,
+            });
+            self.record(&mut pass, kernel);
+        }
+        let start = std::time::Instant::now();
+        gpu.queue.submit([encoder.finish()]);
+        gpu.device
+            .poll(wgpu::PollType::wait_indefinitely())
+            .expect("the GPU queue did not finish");
+        start.elapsed().as_secs_f64() / repeats as f64
+    }
+
     /// Runs `kernel` (over the colours for the scatter kernels, over all elements for the
     /// energy) and reads the first `len` values of its result into `out_host`.
     fn launch(&mut self, kernel: Kernel, len: usize) -> Result<(), StateError> {
@@ -277,20 +344,7 @@ impl GpuBackend {
                 label: None,
                 timestamp_writes: None,
             });
-            pass.set_pipeline(&self.pipelines[kernel as usize]);
-            pass.set_bind_group(0, &self.state, &[]);
-            let n_elements = self.problem.mesh.n_elements() as u32;
-            let all = [(&self.all_elements, n_elements)];
-            let ranges: Vec<(&wgpu::BindGroup, u32)> = if kernel == Kernel::Energy {
-                all.to_vec()
-            } else {
-                self.colours.iter().map(|(g, c)| (g, *c)).collect()
-            };
-            for (group, count) in ranges {
-                let (x, y) = gpu.workgroups(count, WORKGROUP);
-                pass.set_bind_group(1, group, &[]);
-                pass.dispatch_workgroups(x, y, 1);
-            }
+            self.record(&mut pass, kernel);
         }
         encoder.copy_buffer_to_buffer(&self.out, 0, &self.out_readback, 0, (8 * len) as u64);
         encoder.copy_buffer_to_buffer(&self.status, 0, &self.status_readback, 0, 8);
@@ -334,16 +388,6 @@ impl GpuBackend {
     fn set_state(&mut self, u: &[f64]) {
         self.problem.dofs.expand(u, &mut self.u_full);
         self.upload(&self.u, &self.u_full);
-    }
-
-    /// The nodal 3 × 3 blocks of K(u), 9 per node, column-major, over all dofs (prescribed
-    /// rows and columns included).
-    pub fn block_diagonal(&mut self, u: &[f64], blocks: &mut [f64]) -> Result<(), StateError> {
-        self.set_state(u);
-        let len = 9 * self.problem.mesh.n_nodes();
-        self.launch(Kernel::BlockDiagonal, len)?;
-        blocks.copy_from_slice(&self.out_host[..len]);
-        Ok(())
     }
 }
 
@@ -404,6 +448,14 @@ impl Backend for GpuBackend {
             let (node, i) = (dof as usize / DIM, dof as usize % DIM);
             d[f] = self.out_host[9 * node + 4 * i];
         }
+        Ok(())
+    }
+
+    fn block_diagonal(&mut self, u: &[f64], blocks: &mut [f64]) -> Result<(), StateError> {
+        self.set_state(u);
+        let len = 9 * self.problem.mesh.n_nodes();
+        self.launch(Kernel::BlockDiagonal, len)?;
+        blocks.copy_from_slice(&self.out_host[..len]);
         Ok(())
     }
 

@@ -1,0 +1,177 @@
+//! `sulcus bench`: throughput of the mechanics kernels and the cost of a matrix-free Newton
+//! solve, per backend, at several mesh sizes — residual and tangent products in DoF/s (free
+//! dofs per second of one application), and Krylov iterations per Newton step. Written as a
+//! table on stdout and as bench.json.
+
+use crate::backend::Backend;
+use crate::backend::cpu::CpuBackend;
+use crate::backend::gpu::{Gpu, GpuBackend, Kernel};
+use crate::case::{Case, InputError};
+use crate::physics::growth::growth_stretch;
+use crate::solve::linear::LinearSolver;
+use crate::solve::newton::{self, NewtonSettings};
+use serde::Serialize;
+use std::time::Instant;
+
+/// The scene every row measures: the hemi-ellipsoid with a 10 % cortex grown to f = 1.1 (Q1,
+/// `consistent`, the paper's material), at `mesh.n` = n.
+const SCENE: &str = r#"
+name = "bench"
+[geometry]
+kind = "hemi_ellipsoid"
+cortex_fraction = 0.1
+[mechanics]
+element = "q1"
+[growth]
+law = "paper"
+prescribed_f = 1.1
+[time]
+t_end = 1.0
+dt = 1.0
+"#;
+
+#[derive(Clone, Debug, Serialize)]
+pub struct BenchRow {
+    pub backend: String,
+    pub adapter: String,
+    pub mesh_n: u32,
+    pub n_elements: usize,
+    pub n_free_dofs: usize,
+    /// Free dofs per second of one residual evaluation, host vectors in and out.
+    pub residual_dofs_per_s: f64,
+    /// The same for the tangent product K(u) v.
+    pub jv_dofs_per_s: f64,
+    /// J·v on the device alone (no transfers); GPU only.
+    pub jv_kernel_dofs_per_s: Option<f64>,
+    pub newton_iterations: usize,
+    pub krylov_iterations: usize,
+    pub krylov_per_newton: f64,
+    pub newton_seconds: f64,
+}
+
+/// Seconds per call of `f`, repeated until about `budget` seconds have passed (at least 3 calls).
+fn seconds_per_call(budget: f64, mut f: impl FnMut()) -> f64 {
+    f();
+    let start = Instant::now();
+    let mut calls = 0;
+    while calls < 3 || start.elapsed().as_secs_f64() < budget {
+        f();
+        calls += 1;
+    }
+    start.elapsed().as_secs_f64() / calls as f64
+}
+
+fn measure(backend: &mut dyn Backend, case: &Case) -> BenchRow {
+    let problem = backend.problem();
+    let n = problem.dofs.n_free();
+    let g = problem.uniform_cortex_stretch(growth_stretch(
+        case.growth.law,
+        case.growth.prescribed_f.unwrap_or(1.0),
+    ));
+    let (n_elements, mesh_n) = (problem.mesh.n_elements(), case.mesh.n);
+    backend.set_growth_stretch(&g);
+    // A smooth strained state, small enough to keep every element admissible.
+    let u: Vec<f64> = (0..n).map(|i| 1e-3 * (i as f64 * 0.37).sin()).collect();
+    let v: Vec<f64> = (0..n).map(|i| (i as f64 * 0.11).cos()).collect();
+    let mut y = vec![0.0; n];
+    let residual = seconds_per_call(1.0, || backend.residual(&u, &mut y).unwrap());
+    let jv = seconds_per_call(1.0, || backend.apply_tangent(&u, &v, &mut y).unwrap());
+
+    let mut linear = LinearSolver::matrix_free(backend.problem());
+    let settings = NewtonSettings {
+        rtol: case.solver.newton_rtol,
+        atol: case.solver.newton_atol,
+        max_iterations: case.solver.max_newton as usize,
+    };
+    let mut u0 = vec![0.0; n];
+    let start = Instant::now();
+    let stats = newton::solve(backend, &mut linear, &mut u0, &settings);
+    let newton_seconds = start.elapsed().as_secs_f64();
+    let (newton_iterations, krylov_iterations) = match stats {
+        Ok(s) => (s.iterations, s.krylov_iterations),
+        Err(_) => (0, 0),
+    };
+    BenchRow {
+        backend: backend.name().into(),
+        adapter: backend.adapter(),
+        mesh_n,
+        n_elements,
+        n_free_dofs: n,
+        residual_dofs_per_s: n as f64 / residual,
+        jv_dofs_per_s: n as f64 / jv,
+        jv_kernel_dofs_per_s: None,
+        newton_iterations,
+        krylov_iterations,
+        krylov_per_newton: krylov_iterations as f64 / newton_iterations.max(1) as f64,
+        newton_seconds,
+    }
+}
+
+/// Which backends to measure.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum BenchBackends {
+    All,
+    Cpu,
+    Gpu,
+}
+
+/// One row per (mesh size, backend); `progress` gets a line per row as it finishes.
+pub fn run(
+    sizes: &[usize],
+    which: BenchBackends,
+    mut progress: impl FnMut(&BenchRow),
+) -> Result<Vec<BenchRow>, InputError> {
+    let gpu = match which {
+        BenchBackends::Cpu => None,
+        BenchBackends::Gpu => {
+            Some(Gpu::open().map_err(|e| InputError(format!("--backend gpu: {e}")))?)
+        }
+        BenchBackends::All => Gpu::open().ok(),
+    };
+    let mut rows = Vec::new();
+    for &n in sizes {
+        let case = Case::from_toml(SCENE, "the bench scene", "bench", &[format!("mesh.n={n}")])?;
+        if which != BenchBackends::Gpu {
+            let mut cpu = CpuBackend::new(crate::run::build_problem(&case)?);
+            let row = measure(&mut cpu, &case);
+            progress(&row);
+            rows.push(row);
+        }
+        if let Some(gpu) = &gpu {
+            let problem = crate::run::build_problem(&case)?;
+            let mut backend = GpuBackend::new_on(gpu.clone(), problem)
+                .map_err(|e| InputError(format!("bench at mesh.n = {n}: {e}")))?;
+            let mut row = measure(&mut backend, &case);
+            // At the state the Newton solve ended on, kernels only.
+            let t = backend.time_kernel(Kernel::TangentProduct, 20);
+            row.jv_kernel_dofs_per_s = Some(row.n_free_dofs as f64 / t);
+            progress(&row);
+            rows.push(row);
+        }
+    }
+    Ok(rows)
+}
+
+/// The rows as a Markdown table.
+pub fn table(rows: &[BenchRow]) -> String {
+    let mut s = String::from(
+        "| backend | n | free dofs | residual MDoF/s | J·v MDoF/s | J·v kernel MDoF/s | Newton | Krylov | Krylov/Newton | solve s |\n|---|---|---|---|---|---|---|---|---|---|\n",
+    );
+    for r in rows {
+        s += &format!(
+            "| {} | {} | {} | {:.2} | {:.2} | {} | {} | {} | {:.1} | {:.2} |\n",
+            r.backend,
+            r.mesh_n,
+            r.n_free_dofs,
+            r.residual_dofs_per_s / 1e6,
+            r.jv_dofs_per_s / 1e6,
+            r.jv_kernel_dofs_per_s
+                .map_or("–".into(), |v| format!("{:.2}", v / 1e6)),
+            r.newton_iterations,
+            r.krylov_iterations,
+            r.krylov_per_newton,
+            r.newton_seconds
+        );
+    }
+    s
+}

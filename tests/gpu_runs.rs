@@ -1,0 +1,125 @@
+//! Whole runs on the GPU backend against the CPU backend: the prescribed-growth hemisphere and
+//! a quick coupled scene (cells, growth, drag, adaptive steps), and two GPU runs that must agree
+//! bit for bit. On lavapipe in CI (`SULCUS_REQUIRE_GPU=1`), skipped with a line elsewhere.
+
+mod common;
+
+use serde_json::Value;
+use std::path::Path;
+use std::process::Command;
+
+const HEMISPHERE: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/cases/hemisphere-growth.toml");
+const QUICKSTART: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/cases/quickstart.toml");
+
+fn run(case: &str, args: &[&str], out: &Path) -> Value {
+    let output = Command::new(env!("CARGO_BIN_EXE_sulcus"))
+        .arg("run")
+        .arg(case)
+        .args(args)
+        .arg("--out")
+        .arg(out)
+        .output()
+        .unwrap();
+    assert_eq!(
+        output.status.code(),
+        Some(0),
+        "{case} {args:?}: {}",
+        String::from_utf8_lossy(&output.stderr)
+    );
+    serde_json::from_str(&std::fs::read_to_string(out.join("summary.json")).unwrap()).unwrap()
+}
+
+fn relative(a: &Value, b: &Value) -> f64 {
+    let (a, b) = (a.as_f64().unwrap(), b.as_f64().unwrap());
+    (a - b).abs() / b.abs()
+}
+
+/// The pole displacement (x₁) and the energy of the two runs agree to the given tolerances.
+fn assert_agree(gpu: &Value, cpu: &Value, pole_tol: f64, energy_tol: f64) {
+    assert_eq!(gpu["backend"], "gpu");
+    assert_eq!(cpu["backend"], "cpu");
+    assert_eq!(gpu["status"], "completed");
+    assert_eq!(gpu["steps"], cpu["steps"]);
+    let pole = relative(&gpu["u_pole"][0], &cpu["u_pole"][0]);
+    let energy = relative(&gpu["energy"], &cpu["energy"]);
+    eprintln!(
+        "{}: u_pole {pole:.2e}, energy {energy:.2e} relative",
+        gpu["case"]
+    );
+    assert!(pole <= pole_tol, "u_pole differs by {pole:e}");
+    assert!(energy <= energy_tol, "energy differs by {energy:e}");
+}
+
+#[test]
+fn hemisphere_growth_on_the_gpu_matches_the_cpu_direct_solve() {
+    if common::gpu_or_skip("hemisphere growth on the GPU").is_none() {
+        return;
+    }
+    let dir = tempfile::tempdir().unwrap();
+    // Q1 (the GPU has no F-bar kernels yet), a small mesh, Newton to 1e-11.
+    let set = [
+        "--set",
+        "mechanics.element=q1",
+        "--set",
+        "mesh.n=8",
+        "--set",
+        "solver.newton_rtol=1e-11",
+    ];
+    let gpu = run(
+        HEMISPHERE,
+        &[&["--backend", "gpu"][..], &set].concat(),
+        &dir.path().join("gpu"),
+    );
+    let cpu = run(
+        HEMISPHERE,
+        &[&["--backend", "cpu"][..], &set].concat(),
+        &dir.path().join("cpu"),
+    );
+    assert_agree(&gpu, &cpu, 1e-8, 1e-10);
+}
+
+#[test]
+fn a_coupled_scene_on_the_gpu_matches_the_cpu_matrix_free_path_and_repeats_bit_for_bit() {
+    if common::gpu_or_skip("coupled scene on the GPU").is_none() {
+        return;
+    }
+    let dir = tempfile::tempdir().unwrap();
+    // Transport, cell-driven growth, drag and adaptive steps; the CPU takes the same Krylov
+    // path, so both make the same step decisions.
+    let set = [
+        "--set",
+        "mesh.n=8",
+        "--set",
+        "time.t_end=4",
+        "--set",
+        "solver.linear=krylov",
+    ];
+    let gpu = run(
+        QUICKSTART,
+        &[&["--backend", "gpu"][..], &set].concat(),
+        &dir.path().join("gpu"),
+    );
+    let cpu = run(
+        QUICKSTART,
+        &[&["--backend", "cpu"][..], &set].concat(),
+        &dir.path().join("cpu"),
+    );
+    assert_agree(&gpu, &cpu, 1e-8, 1e-10);
+    assert!(gpu["c_pole"].as_f64().unwrap() > 0.5, "cells moved");
+
+    let again = run(
+        QUICKSTART,
+        &[&["--backend", "gpu"][..], &set].concat(),
+        &dir.path().join("again"),
+    );
+    for key in [
+        "energy",
+        "u_pole",
+        "c_pole",
+        "max_displacement",
+        "krylov_iterations",
+        "steps",
+    ] {
+        assert_eq!(gpu[key], again[key], "{key} differs between two GPU runs");
+    }
+}
