@@ -10,7 +10,17 @@ fn sulcus() -> Command {
 }
 
 fn check_rejected(args: &[&str], out: &Path, expect: &[&str]) {
-    let output = sulcus().args(args).arg("--out").arg(out).output().unwrap();
+    check_rejected_with_env(args, &[], out, expect);
+}
+
+fn check_rejected_with_env(args: &[&str], env: &[(&str, &str)], out: &Path, expect: &[&str]) {
+    let output = sulcus()
+        .args(args)
+        .envs(env.iter().copied())
+        .arg("--out")
+        .arg(out)
+        .output()
+        .unwrap();
     let stderr = String::from_utf8_lossy(&output.stderr);
     assert_eq!(
         output.status.code(),
@@ -29,7 +39,8 @@ fn check_rejected(args: &[&str], out: &Path, expect: &[&str]) {
         stderr
             .trim()
             .lines()
-            .filter(|l| l.starts_with("error"))
+            // Mesa's Wayland client complains on headless machines when Vulkan starts.
+            .filter(|l| l.starts_with("error") && !l.contains("XDG_RUNTIME_DIR"))
             .count(),
         1,
         "{args:?}: one message, got {stderr}"
@@ -85,6 +96,13 @@ fn missing_file_bad_override_and_missing_gpu_are_input_errors() {
         &["quickstart.toml", "mesh.n"],
     );
     check_rejected(&["run", quick, "--set", "mesh.bogus=1"], &out, &["bogus"]);
+    // No adapter matches: the message says what is missing and how to get the software one.
+    check_rejected_with_env(
+        &["run", quick, "--backend", "gpu"],
+        &[("SULCUS_ADAPTER", "no-such-adapter")],
+        &out,
+        &["--backend gpu", "apt-get install mesa-vulkan-drivers"],
+    );
     check_rejected(
         &["run", quick, "--set", "geometry.kind.x=1"],
         &out,

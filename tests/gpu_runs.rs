@@ -123,3 +123,84 @@ fn a_coupled_scene_on_the_gpu_matches_the_cpu_matrix_free_path_and_repeats_bit_f
         assert_eq!(gpu[key], again[key], "{key} differs between two GPU runs");
     }
 }
+
+#[test]
+fn info_lists_the_adapter_and_bench_measures_both_backends() {
+    let gpu = common::gpu_or_skip("info and bench").is_some();
+    let info = Command::new(env!("CARGO_BIN_EXE_sulcus"))
+        .arg("info")
+        .output()
+        .unwrap();
+    assert_eq!(info.status.code(), Some(0));
+    let text = String::from_utf8_lossy(&info.stdout);
+    assert!(text.starts_with("cpu: "), "{text}");
+    if gpu {
+        assert!(text.contains("f64 yes"), "{text}");
+        assert!(text.contains("--backend gpu would use: "), "{text}");
+    }
+
+    let dir = tempfile::tempdir().unwrap();
+    let out = Command::new(env!("CARGO_BIN_EXE_sulcus"))
+        .args(["bench", "--sizes", "4,6", "--out"])
+        .arg(dir.path())
+        .output()
+        .unwrap();
+    assert_eq!(
+        out.status.code(),
+        Some(0),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let rows: Vec<Value> =
+        serde_json::from_str(&std::fs::read_to_string(dir.path().join("bench.json")).unwrap())
+            .unwrap();
+    let backends: Vec<&str> = rows
+        .iter()
+        .map(|r| r["backend"].as_str().unwrap())
+        .collect();
+    let expected: &[&str] = if gpu {
+        &["cpu", "gpu", "cpu", "gpu"]
+    } else {
+        &["cpu", "cpu"]
+    };
+    assert_eq!(backends, expected);
+    for r in &rows {
+        assert!(r["residual_dofs_per_s"].as_f64().unwrap() > 0.0, "{r}");
+        assert!(r["jv_dofs_per_s"].as_f64().unwrap() > 0.0, "{r}");
+        assert!(
+            r["newton_iterations"].as_u64().unwrap() > 0,
+            "the Newton solve converged: {r}"
+        );
+        assert!(r["krylov_per_newton"].as_f64().unwrap() >= 1.0, "{r}");
+        assert_eq!(
+            r["jv_kernel_dofs_per_s"].is_number(),
+            r["backend"] == "gpu",
+            "{r}"
+        );
+    }
+    // The mesh grows with n.
+    assert!(rows[0]["n_free_dofs"].as_u64() < rows[rows.len() - 1]["n_free_dofs"].as_u64());
+}
+
+#[test]
+fn the_gpu_backend_refuses_a_direct_solve_and_the_fbar_element_with_exit_status_2() {
+    if common::gpu_or_skip("GPU input errors").is_none() {
+        return;
+    }
+    let dir = tempfile::tempdir().unwrap();
+    for (set, expect) in [
+        ("solver.linear=\"direct\"", "solver.linear"),
+        ("mechanics.element=\"fbar\"", "fbar"),
+    ] {
+        let out = dir.path().join("out");
+        let output = Command::new(env!("CARGO_BIN_EXE_sulcus"))
+            .args(["run", QUICKSTART, "--backend", "gpu", "--set", set, "--out"])
+            .arg(&out)
+            .output()
+            .unwrap();
+        let stderr = String::from_utf8_lossy(&output.stderr);
+        assert_eq!(output.status.code(), Some(2), "{set}: {stderr}");
+        assert!(stderr.contains(expect), "{set}: {stderr}");
+        assert!(!out.exists(), "{set}: left an output folder");
+    }
+}
