@@ -4,7 +4,9 @@
 
 use crate::backend::cpu::CpuBackend;
 use crate::backend::cpu::transport::CpuTransport;
+use crate::backend::gpu::transport::GpuTransport;
 use crate::backend::gpu::{Gpu, GpuBackend};
+use crate::backend::transport::Transport;
 use crate::backend::transport::TransportProblem;
 use crate::backend::{Backend, MechanicsProblem};
 use crate::case::{Case, GeometryKind, InputError, LinearMode};
@@ -109,34 +111,41 @@ fn build_problem_on(case: &Case, mesh: Arc<Mesh>) -> Result<MechanicsProblem, In
     Ok(problem)
 }
 
-/// The backend for a choice, with a line saying what was picked.
+/// A backend, the line saying what was picked, and for the GPU backend the device (which the
+/// transport then shares).
+pub type SelectedBackend = (Box<dyn Backend>, String, Option<Gpu>);
+
+/// The backend for a choice.
 pub fn select_backend(
     choice: BackendChoice,
     problem: MechanicsProblem,
-) -> Result<(Box<dyn Backend>, String), InputError> {
-    let cpu = |problem, why: &str| -> (Box<dyn Backend>, String) {
+) -> Result<SelectedBackend, InputError> {
+    let cpu = |problem, why: &str| -> SelectedBackend {
         (
             Box::new(CpuBackend::new(problem)),
             format!("backend: {why}"),
+            None,
         )
+    };
+    // `flag` names the option in errors, `how` the choice in the line that reports it.
+    let gpu_backend = |gpu: Gpu, problem, flag: &str, how: &str| {
+        GpuBackend::new_on(gpu.clone(), problem)
+            .map(|b| {
+                let picked = format!("backend: {how} on {}", b.adapter());
+                (Box::new(b) as Box<dyn Backend>, picked, Some(gpu))
+            })
+            .map_err(|e| InputError(format!("--backend {flag}: {e}")))
     };
     match choice {
         BackendChoice::Cpu => Ok(cpu(problem, "cpu")),
         BackendChoice::Gpu => {
-            let backend =
-                GpuBackend::new(problem).map_err(|e| InputError(format!("--backend gpu: {e}")))?;
-            let picked = format!("backend: gpu on {}", backend.adapter());
-            Ok((Box::new(backend), picked))
+            let gpu = Gpu::open().map_err(|e| InputError(format!("--backend gpu: {e}")))?;
+            gpu_backend(gpu, problem, "gpu", "gpu")
         }
         BackendChoice::Auto => match Gpu::open_hardware()
             .and_then(|gpu| GpuBackend::supports(&gpu, &problem).map(|()| gpu))
         {
-            Ok(gpu) => {
-                let backend = GpuBackend::new_on(gpu, problem)
-                    .map_err(|e| InputError(format!("--backend auto: {e}")))?;
-                let picked = format!("backend: auto chose gpu on {}", backend.adapter());
-                Ok((Box::new(backend), picked))
-            }
+            Ok(gpu) => gpu_backend(gpu, problem, "auto", "auto chose gpu"),
             Err(e) => {
                 let reason = e.0.lines().next().unwrap_or_default().to_string();
                 Ok(cpu(problem, &format!("auto chose cpu ({reason})")))
@@ -283,9 +292,9 @@ pub fn run(case: &Case, options: &RunOptions) -> Result<Summary, RunError> {
     let out = &options.out;
     let fields_dir = out.join("fields");
 
-    let (mechanics, picked) = if case.mechanics.enabled {
+    let (mechanics, picked, gpu) = if case.mechanics.enabled {
         let problem = build_problem_on(case, mesh.clone())?;
-        let (backend, picked) = select_backend(options.backend, problem)?;
+        let (backend, picked, gpu) = select_backend(options.backend, problem)?;
         let linear = select_linear(case, backend.as_ref())?;
         let settings = NewtonSettings {
             rtol: case.solver.newton_rtol,
@@ -302,11 +311,13 @@ pub fn run(case: &Case, options: &RunOptions) -> Result<Summary, RunError> {
                 drag,
             }),
             picked,
+            gpu,
         )
     } else {
         (
             None,
             "backend: cpu (mechanics off: the cells move on the reference mesh)".into(),
+            None,
         )
     };
     let geometry = match &mechanics {
@@ -321,10 +332,17 @@ pub fn run(case: &Case, options: &RunOptions) -> Result<Summary, RunError> {
             .map(|q| mesh.normals.at(q.x))
             .collect(),
     };
-    let transport = case
-        .transport
-        .enabled
-        .then(|| CpuTransport::new(build_transport(case, mesh.clone(), geometry.clone())));
+    // The transport runs where the mechanics does.
+    let transport = match (case.transport.enabled, gpu) {
+        (false, _) => None,
+        (true, None) => Some(Transport::Cpu(Box::new(CpuTransport::new(
+            build_transport(case, mesh.clone(), geometry.clone()),
+        )))),
+        (true, Some(gpu)) => Some(Transport::Gpu(Box::new(
+            GpuTransport::new(gpu, build_transport(case, mesh.clone(), geometry.clone()))
+                .map_err(|e| InputError(format!("--backend gpu: {e}")))?,
+        ))),
+    };
 
     let cortex: Vec<bool> = mesh
         .regions
@@ -366,8 +384,8 @@ pub fn run(case: &Case, options: &RunOptions) -> Result<Summary, RunError> {
         n_free += m.backend.problem().dofs.n_free();
     }
     if let Some(tr) = &coupled.transport {
-        n_dofs += tr.problem.dofs.n_dofs();
-        n_free += tr.problem.dofs.n_free();
+        n_dofs += tr.problem().dofs.n_dofs();
+        n_free += tr.problem().dofs.n_free();
     }
     eprintln!(
         "{picked}; {n_nodes} nodes, {} elements, {n_free} free dofs",
@@ -392,7 +410,7 @@ pub fn run(case: &Case, options: &RunOptions) -> Result<Summary, RunError> {
         match (&coupled.transport, &s.c) {
             (Some(tr), Some(c)) => {
                 let u = coupled.mechanics.as_ref().map(|m| m.full(&s.u));
-                tr.problem
+                tr.problem()
                     .cell_mass(c, u.as_deref())
                     .map(Some)
                     .map_err(|e| {

@@ -24,11 +24,11 @@ fn relative_difference(a: &[f64], b: &[f64]) -> f64 {
     diff / scale
 }
 
-#[test]
-fn every_shader_variant_parses_validates_and_translates() {
-    let source = shaders::mechanics_source();
-    let module = naga::front::wgsl::parse_str(&source).unwrap_or_else(|e| {
-        panic!("{}", e.emit_to_string(&source));
+/// Parses and validates a module (f64 on), then specialises and translates it to SPIR-V for
+/// each (entry point, constants) pair.
+fn check_module(source: &str, pipelines: &[(&str, Vec<(&str, f64)>)]) {
+    let module = naga::front::wgsl::parse_str(source).unwrap_or_else(|e| {
+        panic!("{}", e.emit_to_string(source));
     });
     let mut validator = naga::valid::Validator::new(
         naga::valid::ValidationFlags::all(),
@@ -36,41 +36,53 @@ fn every_shader_variant_parses_validates_and_translates() {
     );
     let info = validator
         .validate(&module)
-        .unwrap_or_else(|e| panic!("{}", e.emit_to_string(&source)));
-    for variant in MechanicsVariant::all() {
-        let constants: naga::back::PipelineConstants = variant
-            .constants()
-            .iter()
-            .map(|(k, v)| (k.to_string(), *v))
-            .collect();
-        for entry in MECHANICS_ENTRY_POINTS {
-            let (specialised, specialised_info) =
-                naga::back::pipeline_constants::process_overrides(
-                    &module,
-                    &info,
-                    Some((naga::ShaderStage::Compute, entry)),
-                    &constants,
-                )
-                .unwrap_or_else(|e| panic!("{variant:?} {entry}: {e}"));
-            let options = naga::back::spv::Options::default();
-            let pipeline = naga::back::spv::PipelineOptions {
-                shader_stage: naga::ShaderStage::Compute,
-                entry_point: entry.to_string(),
-            };
-            let words = naga::back::spv::write_vec(
-                &specialised,
-                &specialised_info,
-                &options,
-                Some(&pipeline),
-            )
-            .unwrap_or_else(|e| panic!("{variant:?} {entry}: SPIR-V: {e}"));
-            assert!(
-                words.len() > 100,
-                "{variant:?} {entry}: {} words",
-                words.len()
-            );
-        }
+        .unwrap_or_else(|e| panic!("{}", e.emit_to_string(source)));
+    for (entry, constants) in pipelines {
+        let constants: naga::back::PipelineConstants =
+            constants.iter().map(|(k, v)| (k.to_string(), *v)).collect();
+        let (specialised, specialised_info) = naga::back::pipeline_constants::process_overrides(
+            &module,
+            &info,
+            Some((naga::ShaderStage::Compute, entry)),
+            &constants,
+        )
+        .unwrap_or_else(|e| panic!("{entry} {constants:?}: {e}"));
+        let pipeline = naga::back::spv::PipelineOptions {
+            shader_stage: naga::ShaderStage::Compute,
+            entry_point: entry.to_string(),
+        };
+        let words = naga::back::spv::write_vec(
+            &specialised,
+            &specialised_info,
+            &naga::back::spv::Options::default(),
+            Some(&pipeline),
+        )
+        .unwrap_or_else(|e| panic!("{entry} {constants:?}: SPIR-V: {e}"));
+        assert!(words.len() > 100, "{entry}: {} words", words.len());
     }
+}
+
+#[test]
+fn every_shader_variant_parses_validates_and_translates() {
+    let mechanics: Vec<(&str, Vec<(&str, f64)>)> = MechanicsVariant::all()
+        .iter()
+        .flat_map(|v| MECHANICS_ENTRY_POINTS.map(|e| (e, v.constants().to_vec())))
+        .collect();
+    check_module(&shaders::mechanics_source(), &mechanics);
+    use shaders::{TransportOperation, TransportVariant};
+    let transport: Vec<(&str, Vec<(&str, f64)>)> = TransportVariant::all()
+        .iter()
+        .flat_map(|v| {
+            [
+                TransportOperation::Residual,
+                TransportOperation::Product,
+                TransportOperation::Diagonal,
+            ]
+            .map(|op| ("transport_element", v.constants(op).to_vec()))
+        })
+        .collect();
+    assert_eq!(transport.len(), 60);
+    check_module(&shaders::transport_source(), &transport);
 }
 
 /// A random strained, grown state on a small hemi-ellipsoid: displacements up to 0.1 mm,
@@ -283,4 +295,145 @@ fn wgsl_ln_matches_rust_ln_over_six_decades() {
     assert!(worst <= 1e-14, "{worst:e}");
     // f64::max passes over NaN, so finiteness is checked apart.
     assert!(got.iter().all(|v| v.is_finite()));
+}
+
+/// A transport problem on a small hemi-ellipsoid with the terms of `variant`: D = 0.1, a radial
+/// velocity field with speed 0.1, R = 0.1.
+fn transport_problem(
+    variant: &shaders::TransportVariant,
+) -> sulcus::backend::transport::TransportProblem {
+    use glam::DVec3;
+    use std::sync::Arc;
+    use sulcus::fem::dofs::DofMap;
+    use sulcus::fem::geometry::ReferenceGeometry;
+    use sulcus::physics::transport::{AdvectionForm, TransportCoefficients};
+    let mesh = sulcus::mesh::shell::hemi_ellipsoid_shell(&small_shell(4, 2, 2, [1.0, 0.75, 1.0]));
+    let geometry = Arc::new(ReferenceGeometry::new(&mesh).unwrap());
+    let dofs = DofMap::concentration(&mesh, 1.0);
+    let velocity = (mesh.nodes.iter())
+        .map(|x| {
+            if variant.advection {
+                x.normalize() * 0.1
+            } else {
+                DVec3::ZERO
+            }
+        })
+        .collect();
+    let reaction = vec![if variant.reaction { 0.1 } else { 0.0 }; mesh.n_nodes()];
+    let coefficients = TransportCoefficients {
+        diffusivity: if variant.diffusion { 0.1 } else { 0.0 },
+        form: if variant.conservative {
+            AdvectionForm::Conservative
+        } else {
+            AdvectionForm::Paper
+        },
+        supg: variant.supg,
+    };
+    sulcus::backend::transport::TransportProblem::new(
+        Arc::new(mesh),
+        geometry,
+        dofs,
+        coefficients,
+        velocity,
+        reaction,
+    )
+}
+
+/// A x − b, A x and diag A at every node from the Rust reference (`TransportProblem::points`,
+/// `transport_point`), element by element.
+fn transport_reference(
+    p: &sulcus::backend::transport::TransportProblem,
+    u: &[f64],
+    c_old: &[f64],
+    x: &[f64],
+    dt: f64,
+) -> [Vec<f64>; 3] {
+    use sulcus::physics::transport::transport_point;
+    let n = p.mesh.n_nodes();
+    let (mut residual, mut product, mut diagonal) = (vec![0.0; n], vec![0.0; n], vec![0.0; n]);
+    for (e, nodes) in p.mesh.elements.iter().enumerate() {
+        let (mut a, mut b) = ([[0.0; 8]; 8], [0.0; 8]);
+        for point in &p.points(e, Some(u)).unwrap() {
+            let at = |f: &[f64]| -> f64 { (0..8).map(|k| f[nodes[k] as usize] * point.n[k]).sum() };
+            let (c_q, r_q) = (at(c_old), at(&p.reaction));
+            transport_point(&p.coefficients, point, dt, c_q, r_q, &mut a, &mut b);
+        }
+        for i in 0..8 {
+            let ax: f64 = (0..8).map(|j| a[i][j] * x[nodes[j] as usize]).sum();
+            let node = nodes[i] as usize;
+            residual[node] += ax - b[i];
+            product[node] += ax;
+            diagonal[node] += a[i][i];
+        }
+    }
+    [residual, product, diagonal]
+}
+
+#[test]
+fn transport_kernels_match_the_rust_reference_for_every_variant() {
+    use sulcus::backend::gpu::shaders::{TransportOperation, TransportVariant};
+    use sulcus::backend::gpu::transport::GpuTransport;
+    let Some(gpu) = gpu_or_skip("transport kernels") else {
+        return;
+    };
+    let mut worst: f64 = 0.0;
+    for variant in TransportVariant::all() {
+        let problem = transport_problem(&variant);
+        assert_eq!(GpuTransport::variant(&problem), variant);
+        let n = problem.mesh.n_nodes();
+        let mut rng = Lcg(17);
+        let u: Vec<f64> = (0..3 * n).map(|_| 0.1 * rng.next()).collect();
+        let c_old: Vec<f64> = (0..n).map(|_| 0.75 + 0.25 * rng.next()).collect();
+        let x: Vec<f64> = (0..n).map(|_| 0.75 + 0.25 * rng.next()).collect();
+        let dt = 0.5;
+        let reference = transport_reference(&problem, &u, &c_old, &x, dt);
+        let mut gpu = GpuTransport::new(gpu.clone(), problem).unwrap();
+        for (k, op) in [
+            TransportOperation::Residual,
+            TransportOperation::Product,
+            TransportOperation::Diagonal,
+        ]
+        .into_iter()
+        .enumerate()
+        {
+            let got = gpu.evaluate(op, Some(&u), &c_old, &x, dt).unwrap();
+            let d = relative_difference(&got, &reference[k]);
+            worst = worst.max(d);
+            assert!(d <= 1e-12, "{variant:?} {op:?}: relative difference {d:e}");
+        }
+    }
+    eprintln!(
+        "transport kernels, 20 variants × 3 operations: worst relative difference {worst:.2e}"
+    );
+}
+
+#[test]
+fn a_gpu_transport_step_matches_the_cpu_lu_step() {
+    use sulcus::backend::cpu::transport::CpuTransport;
+    use sulcus::backend::gpu::shaders::TransportVariant;
+    use sulcus::backend::gpu::transport::GpuTransport;
+    let Some(gpu) = gpu_or_skip("transport step") else {
+        return;
+    };
+    let variant = TransportVariant {
+        diffusion: true,
+        advection: true,
+        reaction: true,
+        supg: true,
+        conservative: false,
+    };
+    let n = transport_problem(&variant).mesh.n_nodes();
+    let mut rng = Lcg(23);
+    let u: Vec<f64> = (0..3 * n).map(|_| 0.05 * rng.next()).collect();
+    let c_old: Vec<f64> = (0..n).map(|_| 0.5 + 0.1 * rng.next()).collect();
+    let mut cpu = CpuTransport::new(transport_problem(&variant));
+    let mut gpu = GpuTransport::new(gpu, transport_problem(&variant)).unwrap();
+    for dt in [0.5, 2.0] {
+        let a = cpu.step(Some(&u), &c_old, dt).unwrap();
+        let b = gpu.step(Some(&u), &c_old, dt).unwrap();
+        let d = relative_difference(&b, &a);
+        eprintln!("Δt = {dt}: GPU GMRES against CPU LU {d:.2e}");
+        assert!(d <= 1e-10, "Δt = {dt}: {d:e}");
+    }
+    assert!(gpu.krylov_iterations() > 0);
 }

@@ -4,14 +4,102 @@
 //! `physics::transport` is evaluated at.
 
 use crate::backend::cpu::kernels::displacement_gradient;
+use crate::backend::cpu::transport::CpuTransport;
+use crate::backend::gpu::transport::GpuTransport;
 use crate::fem::dofs::{DIM, DofMap};
 use crate::fem::geometry::ReferenceGeometry;
 use crate::fem::hex::{self, NODES, QPS};
 use crate::fem::sparsity::Pattern;
 use crate::mesh::Mesh;
 use crate::physics::transport::{TransportCoefficients, TransportPoint};
+use crate::solve::direct::FactorError;
 use glam::{DMat3, DVec3};
+use std::fmt;
 use std::sync::Arc;
+
+#[derive(Debug, Clone, PartialEq)]
+pub enum TransportFailure {
+    Inverted(InvertedElement),
+    Factor(FactorError),
+    /// The solve returned a non-finite concentration.
+    NonFinite,
+    /// The matrix-free solve (GPU) did not reach its tolerance.
+    NotConverged {
+        iterations: usize,
+        relative_residual: f64,
+    },
+}
+
+impl fmt::Display for TransportFailure {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        match self {
+            TransportFailure::Inverted(e) => write!(
+                f,
+                "transport: det F = {:.3e} ≤ 0 in element {}",
+                e.j, e.element
+            ),
+            TransportFailure::Factor(e) => write!(f, "transport: {e}"),
+            TransportFailure::NonFinite => write!(f, "transport: non-finite concentration"),
+            TransportFailure::NotConverged {
+                iterations,
+                relative_residual,
+            } => write!(
+                f,
+                "transport: GMRES stopped at relative residual {relative_residual:.2e} after {iterations} iterations"
+            ),
+        }
+    }
+}
+
+/// The transport solver of a run: assembled and factored on the CPU, or matrix-free on the GPU.
+pub enum Transport {
+    Cpu(Box<CpuTransport>),
+    Gpu(Box<GpuTransport>),
+}
+
+impl Transport {
+    pub fn problem(&self) -> &TransportProblem {
+        match self {
+            Transport::Cpu(t) => &t.problem,
+            Transport::Gpu(t) => &t.problem,
+        }
+    }
+
+    /// c at every node after a step Δt from `c_old`, on the configuration of `u`.
+    pub fn step(
+        &mut self,
+        u: Option<&[f64]>,
+        c_old: &[f64],
+        dt: f64,
+    ) -> Result<Vec<f64>, TransportFailure> {
+        match self {
+            Transport::Cpu(t) => t.step(u, c_old, dt),
+            Transport::Gpu(t) => t.step(u, c_old, dt),
+        }
+    }
+
+    /// Forces a fresh factorisation at the next step (CPU; the GPU path keeps none).
+    pub fn invalidate(&mut self) {
+        if let Transport::Cpu(t) = self {
+            t.invalidate();
+        }
+    }
+
+    pub fn factorizations(&self) -> usize {
+        match self {
+            Transport::Cpu(t) => t.factorizations(),
+            Transport::Gpu(_) => 0,
+        }
+    }
+
+    /// Krylov iterations of the transport solves (the GPU's GMRES).
+    pub fn krylov_iterations(&self) -> usize {
+        match self {
+            Transport::Cpu(_) => 0,
+            Transport::Gpu(t) => t.krylov_iterations(),
+        }
+    }
+}
 
 pub struct TransportProblem {
     pub mesh: Arc<Mesh>,

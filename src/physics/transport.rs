@@ -65,13 +65,67 @@ pub fn supg_tau(dt: f64, speed: f64, h: f64, diffusivity: f64) -> f64 {
     let a = 2.0 / dt;
     let b = 2.0 * speed / h;
     let d = 4.0 * diffusivity / (h * h);
-    (a * a + b * b + 9.0 * d * d).powf(-0.5)
+    // 1/√ rather than powf(−0.5): the WGSL twin has no f64 pow on lavapipe.
+    1.0 / (a * a + b * b + 9.0 * d * d).sqrt()
 }
 
 /// The element length along v, h = 2|v| / Σₐ |v·∇Nₐ|; None where v = 0.
 pub fn streamline_length(v: DVec3, grad_n: &[DVec3; NODES]) -> Option<f64> {
     let sum: f64 = grad_n.iter().map(|g| v.dot(*g).abs()).sum();
     (sum > 0.0).then(|| 2.0 * v.length() / sum)
+}
+
+/// The (σ_w, σ_s) of the advection form and SUPG's τ at a point.
+fn point_parameters(k: &TransportCoefficients, p: &TransportPoint, dt: f64) -> (f64, f64, f64) {
+    let (sigma_w, sigma_s) = match k.form {
+        AdvectionForm::Paper => (p.div_v, 0.0),
+        AdvectionForm::Conservative => (0.0, p.div_v),
+    };
+    let tau = match streamline_length(p.v, &p.grad_n) {
+        Some(h) if k.supg => supg_tau(dt, p.v.length(), h, k.diffusivity),
+        _ => 0.0,
+    };
+    (sigma_w, sigma_s, tau)
+}
+
+/// The action Σⱼ Aᵢⱼ cⱼ of one point's contribution to the element matrix on nodal values c,
+/// added to `y`, without forming A (the matrix-free form of [`transport_point`]):
+///   yᵢ += dv [Nᵢ c/Δt + D ∇Nᵢ·∇c − (v·∇Nᵢ) c − σ_w Nᵢ c + τ (v·∇Nᵢ)(c/Δt + v·∇c + σ_s c)].
+pub fn transport_action(
+    k: &TransportCoefficients,
+    p: &TransportPoint,
+    dt: f64,
+    c: &[f64; NODES],
+    y: &mut [f64; NODES],
+) {
+    let (sigma_w, sigma_s, tau) = point_parameters(k, p, dt);
+    let c_q: f64 = (0..NODES).map(|a| p.n[a] * c[a]).sum();
+    let grad_c: DVec3 = (0..NODES).map(|a| p.grad_n[a] * c[a]).sum();
+    let v_grad_c = p.v.dot(grad_c);
+    let strong = c_q / dt + v_grad_c + sigma_s * c_q;
+    for (i, yi) in y.iter_mut().enumerate() {
+        let v_grad_i = p.v.dot(p.grad_n[i]);
+        let galerkin = p.n[i] * c_q / dt + k.diffusivity * p.grad_n[i].dot(grad_c)
+            - v_grad_i * c_q
+            - sigma_w * p.n[i] * c_q;
+        *yi += p.dv * (galerkin + tau * v_grad_i * strong);
+    }
+}
+
+/// One point's contribution to the element vector b, added to `rhs`: dv (cₙ/Δt + R)(Nᵢ + τ v·∇Nᵢ).
+pub fn transport_load(
+    k: &TransportCoefficients,
+    p: &TransportPoint,
+    dt: f64,
+    c_old: f64,
+    reaction: f64,
+    rhs: &mut [f64; NODES],
+) {
+    let (_, _, tau) = point_parameters(k, p, dt);
+    let source = c_old / dt + reaction;
+    for (i, ri) in rhs.iter_mut().enumerate() {
+        *ri += p.dv * source * (p.n[i] + tau * p.v.dot(p.grad_n[i]));
+    }
 }
 
 /// The contributions of one quadrature point to the element matrix A and to the element vector
@@ -86,14 +140,7 @@ pub fn transport_point(
     a: &mut [[f64; NODES]; NODES],
     rhs: &mut [f64; NODES],
 ) {
-    let (sigma_w, sigma_s) = match k.form {
-        AdvectionForm::Paper => (p.div_v, 0.0),
-        AdvectionForm::Conservative => (0.0, p.div_v),
-    };
-    let tau = match streamline_length(p.v, &p.grad_n) {
-        Some(h) if k.supg => supg_tau(dt, p.v.length(), h, k.diffusivity),
-        _ => 0.0,
-    };
+    let (sigma_w, sigma_s, tau) = point_parameters(k, p, dt);
     let v_grad: [f64; NODES] = p.grad_n.map(|g| p.v.dot(g));
     let source = c_old / dt + reaction;
     for i in 0..NODES {
@@ -125,6 +172,47 @@ mod tests {
         // Transient: τ → Δt / 2.
         let t = supg_tau(1e-6, 1e-3, 1.0, 1e-3);
         assert!((t - 5e-7).abs() < 1e-15);
+    }
+
+    /// A point with every term on: a skewed gradient set, a velocity, a divergence.
+    fn some_point() -> TransportPoint {
+        let g = crate::fem::hex::NODE_XI
+            .map(|[a, b, c]| DVec3::new(a + 0.1 * b, b - 0.2 * c, c + 0.05 * a) * 0.3);
+        TransportPoint {
+            n: [0.05, 0.1, 0.15, 0.2, 0.1, 0.15, 0.1, 0.15],
+            grad_n: g,
+            dv: 0.7,
+            v: DVec3::new(0.3, -0.1, 0.2),
+            div_v: 0.04,
+        }
+    }
+
+    #[test]
+    fn the_action_and_the_load_are_the_matrix_times_c_and_its_right_hand_side() {
+        let c = [0.5, 0.7, 1.1, 0.2, 0.9, 0.4, 0.3, 0.8];
+        for form in [AdvectionForm::Paper, AdvectionForm::Conservative] {
+            for supg in [false, true] {
+                let k = TransportCoefficients {
+                    diffusivity: 0.1,
+                    form,
+                    supg,
+                };
+                let p = some_point();
+                let (mut a, mut b) = ([[0.0; NODES]; NODES], [0.0; NODES]);
+                transport_point(&k, &p, 0.5, 0.6, 0.1, &mut a, &mut b);
+                let (mut y, mut load) = ([0.0; NODES], [0.0; NODES]);
+                transport_action(&k, &p, 0.5, &c, &mut y);
+                transport_load(&k, &p, 0.5, 0.6, 0.1, &mut load);
+                for i in 0..NODES {
+                    let ac: f64 = (0..NODES).map(|j| a[i][j] * c[j]).sum();
+                    assert!(
+                        (y[i] - ac).abs() < 1e-14 * ac.abs().max(1.0),
+                        "{form:?} {supg}"
+                    );
+                    assert!((load[i] - b[i]).abs() < 1e-15, "{form:?} {supg}");
+                }
+            }
+        }
     }
 
     #[test]

@@ -7,7 +7,7 @@
 use super::damping::Damped;
 use super::linear::LinearSolver;
 use super::newton::{self, NewtonSettings};
-use crate::backend::cpu::transport::CpuTransport;
+use crate::backend::transport::Transport;
 use crate::backend::{Backend, SparseMatrix};
 use crate::fem::geometry::interpolate_to_points;
 use crate::physics::growth::{GrowthLaw, growth_factor, growth_stretch};
@@ -130,7 +130,7 @@ pub struct StepStats {
 pub struct Coupled {
     pub mesh: std::sync::Arc<crate::mesh::Mesh>,
     pub mechanics: Option<Mechanics>,
-    pub transport: Option<CpuTransport>,
+    pub transport: Option<Transport>,
     pub growth: GrowthModel,
 }
 

@@ -7,13 +7,13 @@
 //! built.
 
 use crate::backend::SparseMatrix;
+pub use crate::backend::transport::TransportFailure;
 use crate::backend::transport::{InvertedElement, TransportProblem};
 use crate::fem::hex::NODES;
 use crate::physics::transport::transport_point;
-use crate::solve::direct::{DirectSolver, FactorError, Symmetry};
+use crate::solve::direct::{DirectSolver, Symmetry};
 use crate::solve::krylov::gmres;
 use rayon::prelude::*;
-use std::fmt;
 
 type ElementSystem = ([[f64; NODES]; NODES], [f64; NODES]);
 
@@ -22,28 +22,6 @@ type ElementSystem = ([[f64; NODES]; NODES], [f64; NODES]);
 const RTOL: f64 = 1e-12;
 /// …within this many iterations, or the LU is refreshed.
 const MAX_REUSE_ITERATIONS: usize = 10;
-
-#[derive(Debug, Clone, PartialEq)]
-pub enum TransportFailure {
-    Inverted(InvertedElement),
-    Factor(FactorError),
-    /// The solve returned a non-finite concentration.
-    NonFinite,
-}
-
-impl fmt::Display for TransportFailure {
-    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
-        match self {
-            TransportFailure::Inverted(e) => write!(
-                f,
-                "transport: det F = {:.3e} ≤ 0 in element {}",
-                e.j, e.element
-            ),
-            TransportFailure::Factor(e) => write!(f, "transport: {e}"),
-            TransportFailure::NonFinite => write!(f, "transport: non-finite concentration"),
-        }
-    }
-}
 
 pub struct CpuTransport {
     pub problem: TransportProblem,

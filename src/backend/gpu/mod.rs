@@ -3,7 +3,9 @@
 //! call uploads the state, runs one kernel per element colour and reads back the result.
 
 pub mod device;
+pub mod dispatch;
 pub mod shaders;
+pub mod transport;
 
 use super::{Backend, MechanicsProblem, SparseMatrix, StateError};
 use crate::fem::ElementKind;
@@ -11,11 +13,8 @@ use crate::fem::dofs::DIM;
 use crate::fem::hex::{self, NODES, QPS};
 use crate::physics::mechanics::elastic_state;
 pub use device::{Gpu, GpuUnavailable};
+use dispatch::{Scatter, bind_in_order, storage_entry, uniform_entry};
 use shaders::{MECHANICS_ENTRY_POINTS, MechanicsVariant};
-
-/// Threads per workgroup of every kernel (`WORKGROUP` in the shaders).
-const WORKGROUP: u32 = 64;
-const NO_ELEMENT: u32 = u32::MAX;
 
 /// The mechanics kernels, in the order of `MECHANICS_ENTRY_POINTS`.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -31,47 +30,14 @@ pub struct GpuBackend {
     gpu: Gpu,
     pipelines: Vec<wgpu::ComputePipeline>,
     state: wgpu::BindGroup,
-    /// One bind group per element colour with its (start, count) in the colour list.
-    colours: Vec<(wgpu::BindGroup, u32)>,
-    all_elements: wgpu::BindGroup,
+    scatter: Scatter,
     u: wgpu::Buffer,
     v: wgpu::Buffer,
     stretch: wgpu::Buffer,
-    out: wgpu::Buffer,
-    status: wgpu::Buffer,
-    out_readback: wgpu::Buffer,
-    status_readback: wgpu::Buffer,
-    /// Host copies: the in-plane stretch, full-length u and v, the read-back result.
+    /// Host copies: the in-plane stretch, full-length u and v.
     g: Vec<f64>,
     u_full: Vec<f64>,
     v_full: Vec<f64>,
-    out_host: Vec<f64>,
-}
-
-fn storage_entry(binding: u32, read_only: bool) -> wgpu::BindGroupLayoutEntry {
-    wgpu::BindGroupLayoutEntry {
-        binding,
-        visibility: wgpu::ShaderStages::COMPUTE,
-        ty: wgpu::BindingType::Buffer {
-            ty: wgpu::BufferBindingType::Storage { read_only },
-            has_dynamic_offset: false,
-            min_binding_size: None,
-        },
-        count: None,
-    }
-}
-
-fn uniform_entry(binding: u32) -> wgpu::BindGroupLayoutEntry {
-    wgpu::BindGroupLayoutEntry {
-        binding,
-        visibility: wgpu::ShaderStages::COMPUTE,
-        ty: wgpu::BindingType::Buffer {
-            ty: wgpu::BufferBindingType::Uniform,
-            has_dynamic_offset: false,
-            min_binding_size: None,
-        },
-        count: None,
-    }
 }
 
 impl GpuBackend {
@@ -140,11 +106,10 @@ impl GpuBackend {
             .flat_map(|&xi| hex::shape_gradients(xi))
             .flat_map(|d| d.to_array())
             .collect();
-        let colour_list: Vec<u32> = problem.colours.iter().flatten().copied().collect();
         // The block diagonal is the largest result: 9 values per node.
         let out_len = (9 * n_nodes).max(n_elements);
+        let scatter = Scatter::new(&gpu, &problem.colours, n_elements, out_len)?;
         let material = [problem.material.lambda, problem.material.mu];
-
         let material_buf = gpu.uniform("material", &material);
         let coords_buf = gpu.storage("coords", &coords, false)?;
         let elements_buf = gpu.storage("elements", &elements, false)?;
@@ -152,127 +117,73 @@ impl GpuBackend {
         let stretch = gpu.storage("stretch", &g, false)?;
         let u = gpu.storage("u", &vec![0.0f64; DIM * n_nodes], false)?;
         let v = gpu.storage("v", &vec![0.0f64; DIM * n_nodes], false)?;
-        let out = gpu.storage("out", &vec![0.0f64; out_len], true)?;
-        let colours_buf = gpu.storage("colour_elements", &colour_list, false)?;
-        let status = gpu.storage("status", &[NO_ELEMENT, 0], true)?;
         let dn_dxi_buf = gpu.storage("dn_dxi", &dn_dxi, false)?;
 
-        let device = &gpu.device;
-        let state_layout = device.create_bind_group_layout(&wgpu::BindGroupLayoutDescriptor {
-            label: Some("mechanics state"),
-            entries: &[
-                uniform_entry(0),
-                storage_entry(1, true),
-                storage_entry(2, true),
-                storage_entry(3, true),
-                storage_entry(4, true),
-                storage_entry(5, true),
-                storage_entry(6, true),
-                storage_entry(7, false),
-                storage_entry(8, true),
-                storage_entry(9, false),
-                storage_entry(10, true),
+        let state_layout = gpu
+            .device
+            .create_bind_group_layout(&wgpu::BindGroupLayoutDescriptor {
+                label: Some("mechanics state"),
+                entries: &[
+                    uniform_entry(0),
+                    storage_entry(1, true),
+                    storage_entry(2, true),
+                    storage_entry(3, true),
+                    storage_entry(4, true),
+                    storage_entry(5, true),
+                    storage_entry(6, true),
+                    storage_entry(7, false),
+                    storage_entry(8, true),
+                    storage_entry(9, false),
+                    storage_entry(10, true),
+                ],
+            });
+        let state = bind_in_order(
+            &gpu,
+            "mechanics state",
+            &state_layout,
+            &[
+                &material_buf,
+                &coords_buf,
+                &elements_buf,
+                &normals_buf,
+                &stretch,
+                &u,
+                &v,
+                &scatter.out,
+                &scatter.colour_elements,
+                &scatter.status,
+                &dn_dxi_buf,
             ],
-        });
-        let range_layout = device.create_bind_group_layout(&wgpu::BindGroupLayoutDescriptor {
-            label: Some("element range"),
-            entries: &[uniform_entry(0)],
-        });
-        let buffers = [
-            &material_buf,
-            &coords_buf,
-            &elements_buf,
-            &normals_buf,
-            &stretch,
-            &u,
-            &v,
-            &out,
-            &colours_buf,
-            &status,
-            &dn_dxi_buf,
-        ];
-        let entries: Vec<wgpu::BindGroupEntry> = buffers
-            .iter()
-            .enumerate()
-            .map(|(i, b)| wgpu::BindGroupEntry {
-                binding: i as u32,
-                resource: b.as_entire_binding(),
-            })
-            .collect();
-        let state = device.create_bind_group(&wgpu::BindGroupDescriptor {
-            label: Some("mechanics state"),
-            layout: &state_layout,
-            entries: &entries,
-        });
-        let range_group = |start: u32, count: u32| {
-            let buffer = gpu.uniform("element range", &[start, count, 0, 0]);
-            device.create_bind_group(&wgpu::BindGroupDescriptor {
-                label: Some("element range"),
-                layout: &range_layout,
-                entries: &[wgpu::BindGroupEntry {
-                    binding: 0,
-                    resource: buffer.as_entire_binding(),
-                }],
-            })
-        };
-        let mut start = 0;
-        let colours = problem
-            .colours
-            .iter()
-            .map(|c| {
-                let count = c.len() as u32;
-                let group = range_group(start, count);
-                start += count;
-                (group, count)
-            })
-            .collect();
-        let all_elements = range_group(0, n_elements as u32);
-
-        let module = device.create_shader_module(wgpu::ShaderModuleDescriptor {
-            label: Some("mechanics kernels"),
-            source: wgpu::ShaderSource::Wgsl(shaders::mechanics_source().into()),
-        });
-        let layout = device.create_pipeline_layout(&wgpu::PipelineLayoutDescriptor {
-            label: Some("mechanics"),
-            bind_group_layouts: &[Some(&state_layout), Some(&range_layout)],
-            immediate_size: 0,
-        });
+        );
+        let module = gpu
+            .device
+            .create_shader_module(wgpu::ShaderModuleDescriptor {
+                label: Some("mechanics kernels"),
+                source: wgpu::ShaderSource::Wgsl(shaders::mechanics_source().into()),
+            });
+        let layout = gpu
+            .device
+            .create_pipeline_layout(&wgpu::PipelineLayoutDescriptor {
+                label: Some("mechanics"),
+                bind_group_layouts: &[Some(&state_layout), Some(&scatter.range_layout)],
+                immediate_size: 0,
+            });
         let constants = variant.constants();
         let pipelines = MECHANICS_ENTRY_POINTS
             .iter()
-            .map(|entry| {
-                device.create_compute_pipeline(&wgpu::ComputePipelineDescriptor {
-                    label: Some(entry),
-                    layout: Some(&layout),
-                    module: &module,
-                    entry_point: Some(entry),
-                    compilation_options: wgpu::PipelineCompilationOptions {
-                        constants: &constants,
-                        zero_initialize_workgroup_memory: false,
-                    },
-                    cache: None,
-                })
-            })
+            .map(|entry| dispatch::pipeline(&gpu, &layout, &module, entry, &constants))
             .collect();
-        let out_readback = gpu.readback("out readback", (8 * out_len) as u64);
-        let status_readback = gpu.readback("status readback", 8);
         Ok(GpuBackend {
             problem,
             pipelines,
             state,
-            colours,
-            all_elements,
+            scatter,
             u,
             v,
             stretch,
-            out,
-            status,
-            out_readback,
-            status_readback,
             g,
             u_full: vec![0.0; DIM * n_nodes],
             v_full: vec![0.0; DIM * n_nodes],
-            out_host: vec![0.0; out_len],
             gpu,
         })
     }
@@ -287,79 +198,25 @@ impl GpuBackend {
             .write_buffer(buffer, 0, bytemuck::cast_slice(values));
     }
 
-    /// Records the dispatches of `kernel` into a pass: over the colours for the scatter
-    /// kernels, over all elements for the energy.
-    fn record(&self, pass: &mut wgpu::ComputePass, kernel: Kernel) {
-        pass.set_pipeline(&self.pipelines[kernel as usize]);
-        pass.set_bind_group(0, &self.state, &[]);
-        let n_elements = self.problem.mesh.n_elements() as u32;
-        let all = [(&self.all_elements, n_elements)];
-        let ranges: Vec<(&wgpu::BindGroup, u32)> = if kernel == Kernel::Energy {
-            all.to_vec()
-        } else {
-            self.colours.iter().map(|(g, c)| (g, *c)).collect()
-        };
-        for (group, count) in ranges {
-            let (x, y) = self.gpu.workgroups(count, WORKGROUP);
-            pass.set_bind_group(1, group, &[]);
-            pass.dispatch_workgroups(x, y, 1);
-        }
-    }
-
     /// Seconds per application of `kernel` on the device alone, at the state of the last
     /// call: `repeats` applications in one submission, no transfers (for `sulcus bench`).
     pub fn time_kernel(&self, kernel: Kernel, repeats: usize) -> f64 {
-        let gpu = &self.gpu;
-        let mut encoder = gpu
-            .device
-            .create_command_encoder(&wgpu::CommandEncoderDescriptor { label: None });
-        for _ in 0..repeats {
-            encoder.clear_buffer(&self.out, 0, None);
-            let mut pass = encoder.begin_compute_pass(&wgpu::ComputePassDescriptor {
-                label: None,
-                timestamp_writes: None,
-            });
-            self.record(&mut pass, kernel);
-        }
-        let start = std::time::Instant::now();
-        gpu.queue.submit([encoder.finish()]);
-        gpu.device
-            .poll(wgpu::PollType::wait_indefinitely())
-            .expect("the GPU queue did not finish");
-        start.elapsed().as_secs_f64() / repeats as f64
+        let pipeline = &self.pipelines[kernel as usize];
+        let by_colour = kernel != Kernel::Energy;
+        self.scatter
+            .time(&self.gpu, pipeline, &self.state, by_colour, repeats)
     }
 
-    /// Runs `kernel` (over the colours for the scatter kernels, over all elements for the
-    /// energy) and reads the first `len` values of its result into `out_host`.
+    /// Runs `kernel` and reads the first `len` values of its result into `scatter.out_host`.
     fn launch(&mut self, kernel: Kernel, len: usize) -> Result<(), StateError> {
-        let gpu = &self.gpu;
-        gpu.queue
-            .write_buffer(&self.status, 0, bytemuck::cast_slice(&[NO_ELEMENT, 0]));
-        let mut encoder = gpu
-            .device
-            .create_command_encoder(&wgpu::CommandEncoderDescriptor { label: None });
-        encoder.clear_buffer(&self.out, 0, None);
-        {
-            let mut pass = encoder.begin_compute_pass(&wgpu::ComputePassDescriptor {
-                label: None,
-                timestamp_writes: None,
-            });
-            self.record(&mut pass, kernel);
-        }
-        encoder.copy_buffer_to_buffer(&self.out, 0, &self.out_readback, 0, (8 * len) as u64);
-        encoder.copy_buffer_to_buffer(&self.status, 0, &self.status_readback, 0, 8);
-        gpu.queue.submit([encoder.finish()]);
-        let mut status = [0u32; 2];
-        gpu.read(&self.status_readback, &mut status);
-        if status[0] != NO_ELEMENT {
-            let element = status[0] as usize;
-            return Err(StateError::Inverted {
+        let pipeline = &self.pipelines[kernel as usize];
+        let by_colour = kernel != Kernel::Energy;
+        self.scatter
+            .launch(&self.gpu, pipeline, &self.state, by_colour, len)
+            .map_err(|element| StateError::Inverted {
                 element,
                 je: self.smallest_je(element),
-            });
-        }
-        gpu.read(&self.out_readback, &mut self.out_host[..len]);
-        Ok(())
+            })
     }
 
     /// min det Fe over the element's quadrature points, by the Rust reference (for messages).
@@ -415,7 +272,7 @@ impl Backend for GpuBackend {
         self.set_state(u);
         let len = self.u_full.len();
         self.launch(Kernel::Residual, len)?;
-        self.problem.dofs.restrict(&self.out_host[..len], r);
+        self.problem.dofs.restrict(&self.scatter.out_host[..len], r);
         Ok(())
     }
 
@@ -424,7 +281,7 @@ impl Backend for GpuBackend {
         let n = self.problem.mesh.n_elements();
         self.launch(Kernel::Energy, n)?;
         // Summed in element order, as the CPU backend does.
-        Ok(self.out_host[..n].iter().sum())
+        Ok(self.scatter.out_host[..n].iter().sum())
     }
 
     fn apply_tangent(&mut self, u: &[f64], v: &[f64], y: &mut [f64]) -> Result<(), StateError> {
@@ -436,7 +293,7 @@ impl Backend for GpuBackend {
         self.upload(&self.v, &self.v_full);
         let len = self.u_full.len();
         self.launch(Kernel::TangentProduct, len)?;
-        self.problem.dofs.restrict(&self.out_host[..len], y);
+        self.problem.dofs.restrict(&self.scatter.out_host[..len], y);
         Ok(())
     }
 
@@ -446,7 +303,7 @@ impl Backend for GpuBackend {
         self.launch(Kernel::BlockDiagonal, 9 * n_nodes)?;
         for (f, &dof) in self.problem.dofs.dof_of_free().iter().enumerate() {
             let (node, i) = (dof as usize / DIM, dof as usize % DIM);
-            d[f] = self.out_host[9 * node + 4 * i];
+            d[f] = self.scatter.out_host[9 * node + 4 * i];
         }
         Ok(())
     }
@@ -455,7 +312,7 @@ impl Backend for GpuBackend {
         self.set_state(u);
         let len = 9 * self.problem.mesh.n_nodes();
         self.launch(Kernel::BlockDiagonal, len)?;
-        blocks.copy_from_slice(&self.out_host[..len]);
+        blocks.copy_from_slice(&self.scatter.out_host[..len]);
         Ok(())
     }
 

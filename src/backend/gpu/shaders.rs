@@ -26,6 +26,88 @@ const MECHANICS_FILES: [(&str, &str); 7] = [
     ),
 ];
 
+const TRANSPORT_FILES: [(&str, &str); 4] = [
+    ("tensor.wgsl", include_str!("../../../shaders/tensor.wgsl")),
+    ("hex.wgsl", include_str!("../../../shaders/hex.wgsl")),
+    (
+        "transport.wgsl",
+        include_str!("../../../shaders/transport.wgsl"),
+    ),
+    (
+        "transport_kernels.wgsl",
+        include_str!("../../../shaders/transport_kernels.wgsl"),
+    ),
+];
+
+/// The transport kernels' module (one entry point, `transport_element`).
+pub fn transport_source() -> String {
+    concatenate(&TRANSPORT_FILES)
+}
+
+/// What a transport pipeline computes (`OPERATION` in the shader).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum TransportOperation {
+    /// A x − b.
+    Residual = 0,
+    /// A x.
+    Product = 1,
+    /// diag A.
+    Diagonal = 2,
+}
+
+/// One specialisation of the transport kernel: the terms a scene has.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct TransportVariant {
+    pub diffusion: bool,
+    pub advection: bool,
+    pub reaction: bool,
+    pub supg: bool,
+    pub conservative: bool,
+}
+
+impl TransportVariant {
+    /// Every variant the program can build: SUPG and the advection form only with advection.
+    pub fn all() -> Vec<TransportVariant> {
+        let mut out = Vec::new();
+        for diffusion in [false, true] {
+            for reaction in [false, true] {
+                out.push(TransportVariant {
+                    diffusion,
+                    advection: false,
+                    reaction,
+                    supg: false,
+                    conservative: false,
+                });
+                for supg in [false, true] {
+                    for conservative in [false, true] {
+                        out.push(TransportVariant {
+                            diffusion,
+                            advection: true,
+                            reaction,
+                            supg,
+                            conservative,
+                        });
+                    }
+                }
+            }
+        }
+        out
+    }
+
+    /// Values of the module's `override` constants for one operation.
+    pub fn constants(&self, operation: TransportOperation) -> [(&'static str, f64); 6] {
+        let b = |x: bool| if x { 1.0 } else { 0.0 };
+        [
+            ("DIFFUSION", b(self.diffusion)),
+            ("ADVECTION", b(self.advection)),
+            ("REACTION", b(self.reaction)),
+            ("SUPG", b(self.supg)),
+            ("CONSERVATIVE", b(self.conservative)),
+            ("OPERATION", operation as u32 as f64),
+        ]
+    }
+}
+
 /// The mechanics kernels' module.
 pub fn mechanics_source() -> String {
     concatenate(&MECHANICS_FILES)

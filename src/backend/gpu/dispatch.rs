@@ -1,0 +1,228 @@
+//! Colour-by-colour dispatch of element kernels: one thread per element, elements of one colour
+//! share no node, so each kernel adds its element's result straight into the nodal output and
+//! the sums are taken in colour order — no atomics, the same result on every run. Also the
+//! `status` word in which a kernel reports the lowest-numbered inverted element, and the
+//! read-back of the output.
+
+use super::device::{Gpu, GpuUnavailable};
+
+/// Threads per workgroup of every element kernel (`WORKGROUP` in the shaders).
+pub const WORKGROUP: u32 = 64;
+pub const NO_ELEMENT: u32 = u32::MAX;
+
+/// The output, status and element-range bindings every element kernel shares.
+pub struct Scatter {
+    pub range_layout: wgpu::BindGroupLayout,
+    /// One bind group per colour with its (start, count) in `colour_elements`.
+    colours: Vec<(wgpu::BindGroup, u32)>,
+    /// (0, n_elements), for kernels that write one value per element.
+    all: (wgpu::BindGroup, u32),
+    pub colour_elements: wgpu::Buffer,
+    pub out: wgpu::Buffer,
+    pub status: wgpu::Buffer,
+    out_readback: wgpu::Buffer,
+    status_readback: wgpu::Buffer,
+    /// The last result read back.
+    pub out_host: Vec<f64>,
+}
+
+pub fn storage_entry(binding: u32, read_only: bool) -> wgpu::BindGroupLayoutEntry {
+    wgpu::BindGroupLayoutEntry {
+        binding,
+        visibility: wgpu::ShaderStages::COMPUTE,
+        ty: wgpu::BindingType::Buffer {
+            ty: wgpu::BufferBindingType::Storage { read_only },
+            has_dynamic_offset: false,
+            min_binding_size: None,
+        },
+        count: None,
+    }
+}
+
+pub fn uniform_entry(binding: u32) -> wgpu::BindGroupLayoutEntry {
+    wgpu::BindGroupLayoutEntry {
+        binding,
+        visibility: wgpu::ShaderStages::COMPUTE,
+        ty: wgpu::BindingType::Buffer {
+            ty: wgpu::BufferBindingType::Uniform,
+            has_dynamic_offset: false,
+            min_binding_size: None,
+        },
+        count: None,
+    }
+}
+
+/// A bind group over `buffers`, bound at 0, 1, 2, … in order.
+pub fn bind_in_order(
+    gpu: &Gpu,
+    label: &str,
+    layout: &wgpu::BindGroupLayout,
+    buffers: &[&wgpu::Buffer],
+) -> wgpu::BindGroup {
+    let entries: Vec<wgpu::BindGroupEntry> = buffers
+        .iter()
+        .enumerate()
+        .map(|(i, b)| wgpu::BindGroupEntry {
+            binding: i as u32,
+            resource: b.as_entire_binding(),
+        })
+        .collect();
+    gpu.device.create_bind_group(&wgpu::BindGroupDescriptor {
+        label: Some(label),
+        layout,
+        entries: &entries,
+    })
+}
+
+impl Scatter {
+    /// For a mesh of `n_elements` coloured as `colours`, with room for `out_len` results.
+    pub fn new(
+        gpu: &Gpu,
+        colours: &[Vec<u32>],
+        n_elements: usize,
+        out_len: usize,
+    ) -> Result<Self, GpuUnavailable> {
+        let range_layout = gpu
+            .device
+            .create_bind_group_layout(&wgpu::BindGroupLayoutDescriptor {
+                label: Some("element range"),
+                entries: &[uniform_entry(0)],
+            });
+        let range_group = |start: u32, count: u32| {
+            let buffer = gpu.uniform("element range", &[start, count, 0, 0]);
+            bind_in_order(gpu, "element range", &range_layout, &[&buffer])
+        };
+        let mut start = 0;
+        let colour_groups = colours
+            .iter()
+            .map(|c| {
+                let count = c.len() as u32;
+                let group = range_group(start, count);
+                start += count;
+                (group, count)
+            })
+            .collect();
+        let all = (range_group(0, n_elements as u32), n_elements as u32);
+        let list: Vec<u32> = colours.iter().flatten().copied().collect();
+        Ok(Scatter {
+            colours: colour_groups,
+            all,
+            colour_elements: gpu.storage("colour_elements", &list, false)?,
+            out: gpu.storage("out", &vec![0.0f64; out_len], true)?,
+            status: gpu.storage("status", &[NO_ELEMENT, 0], true)?,
+            out_readback: gpu.readback("out readback", (8 * out_len) as u64),
+            status_readback: gpu.readback("status readback", 8),
+            out_host: vec![0.0; out_len],
+            range_layout,
+        })
+    }
+
+    /// Records the dispatches of `pipeline`: colour by colour, or once over all elements.
+    pub fn record(
+        &self,
+        gpu: &Gpu,
+        pass: &mut wgpu::ComputePass,
+        pipeline: &wgpu::ComputePipeline,
+        state: &wgpu::BindGroup,
+        by_colour: bool,
+    ) {
+        pass.set_pipeline(pipeline);
+        pass.set_bind_group(0, state, &[]);
+        let ranges: Vec<(&wgpu::BindGroup, u32)> = if by_colour {
+            self.colours.iter().map(|(g, c)| (g, *c)).collect()
+        } else {
+            vec![(&self.all.0, self.all.1)]
+        };
+        for (group, count) in ranges {
+            let (x, y) = gpu.workgroups(count, WORKGROUP);
+            pass.set_bind_group(1, group, &[]);
+            pass.dispatch_workgroups(x, y, 1);
+        }
+    }
+
+    /// Clears the output, runs the kernel and reads the first `len` values into `out_host`;
+    /// Err(element) where the kernel flagged an inverted element.
+    pub fn launch(
+        &mut self,
+        gpu: &Gpu,
+        pipeline: &wgpu::ComputePipeline,
+        state: &wgpu::BindGroup,
+        by_colour: bool,
+        len: usize,
+    ) -> Result<(), usize> {
+        gpu.queue
+            .write_buffer(&self.status, 0, bytemuck::cast_slice(&[NO_ELEMENT, 0]));
+        let mut encoder = gpu
+            .device
+            .create_command_encoder(&wgpu::CommandEncoderDescriptor { label: None });
+        encoder.clear_buffer(&self.out, 0, None);
+        {
+            let mut pass = encoder.begin_compute_pass(&wgpu::ComputePassDescriptor {
+                label: None,
+                timestamp_writes: None,
+            });
+            self.record(gpu, &mut pass, pipeline, state, by_colour);
+        }
+        encoder.copy_buffer_to_buffer(&self.out, 0, &self.out_readback, 0, (8 * len) as u64);
+        encoder.copy_buffer_to_buffer(&self.status, 0, &self.status_readback, 0, 8);
+        gpu.queue.submit([encoder.finish()]);
+        let mut status = [0u32; 2];
+        gpu.read(&self.status_readback, &mut status);
+        if status[0] != NO_ELEMENT {
+            return Err(status[0] as usize);
+        }
+        gpu.read(&self.out_readback, &mut self.out_host[..len]);
+        Ok(())
+    }
+
+    /// Seconds per application of the kernel on the device alone: `repeats` applications in
+    /// one submission, no transfers.
+    pub fn time(
+        &self,
+        gpu: &Gpu,
+        pipeline: &wgpu::ComputePipeline,
+        state: &wgpu::BindGroup,
+        by_colour: bool,
+        repeats: usize,
+    ) -> f64 {
+        let mut encoder = gpu
+            .device
+            .create_command_encoder(&wgpu::CommandEncoderDescriptor { label: None });
+        for _ in 0..repeats {
+            encoder.clear_buffer(&self.out, 0, None);
+            let mut pass = encoder.begin_compute_pass(&wgpu::ComputePassDescriptor {
+                label: None,
+                timestamp_writes: None,
+            });
+            self.record(gpu, &mut pass, pipeline, state, by_colour);
+        }
+        let start = std::time::Instant::now();
+        gpu.queue.submit([encoder.finish()]);
+        gpu.device
+            .poll(wgpu::PollType::wait_indefinitely())
+            .expect("the GPU queue did not finish");
+        start.elapsed().as_secs_f64() / repeats as f64
+    }
+}
+
+/// A compute pipeline for `entry` of `module` with its override constants.
+pub fn pipeline(
+    gpu: &Gpu,
+    layout: &wgpu::PipelineLayout,
+    module: &wgpu::ShaderModule,
+    entry: &str,
+    constants: &[(&str, f64)],
+) -> wgpu::ComputePipeline {
+    gpu.device
+        .create_compute_pipeline(&wgpu::ComputePipelineDescriptor {
+            label: Some(entry),
+            layout: Some(layout),
+            module,
+            entry_point: Some(entry),
+            compilation_options: wgpu::PipelineCompilationOptions {
+                constants,
+                zero_initialize_workgroup_memory: false,
+            },
+            cache: None,
+        })
+}

@@ -1,0 +1,288 @@
+//! One backward-Euler step of the cell transport on the GPU, matrix-free: the kernels of
+//! `shaders/transport_kernels.wgsl` give A x − b, A x and diag A on the deformed mesh, and
+//! GMRES with Jacobi solves A c = b over the free nodes (the inner-surface values enter through
+//! the residual at c = c_inner there, 0 elsewhere). The kernel is specialised to the terms the
+//! scene has (diffusion, advection, reaction, SUPG, the advection form).
+
+use super::device::{Gpu, GpuUnavailable};
+use super::dispatch::{self, Scatter, bind_in_order, storage_entry, uniform_entry};
+use super::shaders::{self, TransportOperation, TransportVariant};
+use crate::backend::transport::{InvertedElement, TransportFailure, TransportProblem};
+use crate::fem::dofs::DIM;
+use crate::fem::hex;
+use crate::physics::transport::AdvectionForm;
+use crate::solve::krylov::gmres;
+use glam::DVec3;
+
+/// GMRES stops at this relative residual (as tight as the CPU path's reuse test).
+const RTOL: f64 = 1e-12;
+const MAX_ITERATIONS: usize = 2000;
+const RESTART: usize = 60;
+
+pub struct GpuTransport {
+    pub problem: TransportProblem,
+    gpu: Gpu,
+    /// Indexed by `TransportOperation`.
+    pipelines: Vec<wgpu::ComputePipeline>,
+    state: wgpu::BindGroup,
+    scatter: Scatter,
+    coefficients: wgpu::Buffer,
+    u: wgpu::Buffer,
+    x: wgpu::Buffer,
+    c_old: wgpu::Buffer,
+    krylov_iterations: usize,
+}
+
+impl GpuTransport {
+    /// The variant of the kernel for the problem's terms.
+    pub fn variant(problem: &TransportProblem) -> TransportVariant {
+        let k = &problem.coefficients;
+        let advection = problem.velocity.iter().any(|v| *v != DVec3::ZERO);
+        TransportVariant {
+            diffusion: k.diffusivity != 0.0,
+            advection,
+            reaction: problem.reaction.iter().any(|r| *r != 0.0),
+            supg: advection && k.supg,
+            conservative: advection && k.form == AdvectionForm::Conservative,
+        }
+    }
+
+    pub fn new(gpu: Gpu, problem: TransportProblem) -> Result<Self, GpuUnavailable> {
+        let mesh = &problem.mesh;
+        let (n_nodes, n_elements) = (mesh.n_nodes(), mesh.n_elements());
+        let coords: Vec<f64> = mesh.nodes.iter().flat_map(|x| x.to_array()).collect();
+        let elements: Vec<u32> = mesh.elements.iter().flatten().copied().collect();
+        let velocity: Vec<f64> = problem.velocity.iter().flat_map(|v| v.to_array()).collect();
+        let gauss = hex::gauss_points();
+        let dn_dxi: Vec<f64> = gauss
+            .iter()
+            .flat_map(|&xi| hex::shape_gradients(xi))
+            .flat_map(|d| d.to_array())
+            .collect();
+        let shape_n: Vec<f64> = gauss.iter().flat_map(|&xi| hex::shape_values(xi)).collect();
+        let colours = crate::fem::colouring::colour_elements(mesh);
+        let scatter = Scatter::new(&gpu, &colours, n_elements, n_nodes)?;
+        let coefficients = gpu.uniform("transport coefficients", &[0.0f64; 2]);
+        let coords_buf = gpu.storage("coords", &coords, false)?;
+        let elements_buf = gpu.storage("elements", &elements, false)?;
+        let velocity_buf = gpu.storage("velocity", &velocity, false)?;
+        let reaction_buf = gpu.storage("reaction", &problem.reaction, false)?;
+        let u = gpu.storage("u", &vec![0.0f64; DIM * n_nodes], false)?;
+        let x = gpu.storage("x", &vec![0.0f64; n_nodes], false)?;
+        let c_old = gpu.storage("c_old", &vec![0.0f64; n_nodes], false)?;
+        let dn_dxi_buf = gpu.storage("dn_dxi", &dn_dxi, false)?;
+        let shape_buf = gpu.storage("shape_n", &shape_n, false)?;
+        let mut entries = vec![uniform_entry(0)];
+        entries.extend((1..=12).map(|b| storage_entry(b, b != 8 && b != 10)));
+        let state_layout = gpu
+            .device
+            .create_bind_group_layout(&wgpu::BindGroupLayoutDescriptor {
+                label: Some("transport state"),
+                entries: &entries,
+            });
+        let state = bind_in_order(
+            &gpu,
+            "transport state",
+            &state_layout,
+            &[
+                &coefficients,
+                &coords_buf,
+                &elements_buf,
+                &velocity_buf,
+                &reaction_buf,
+                &u,
+                &x,
+                &c_old,
+                &scatter.out,
+                &scatter.colour_elements,
+                &scatter.status,
+                &dn_dxi_buf,
+                &shape_buf,
+            ],
+        );
+        let module = gpu
+            .device
+            .create_shader_module(wgpu::ShaderModuleDescriptor {
+                label: Some("transport kernels"),
+                source: wgpu::ShaderSource::Wgsl(shaders::transport_source().into()),
+            });
+        let layout = gpu
+            .device
+            .create_pipeline_layout(&wgpu::PipelineLayoutDescriptor {
+                label: Some("transport"),
+                bind_group_layouts: &[Some(&state_layout), Some(&scatter.range_layout)],
+                immediate_size: 0,
+            });
+        let variant = Self::variant(&problem);
+        let pipelines = [
+            TransportOperation::Residual,
+            TransportOperation::Product,
+            TransportOperation::Diagonal,
+        ]
+        .iter()
+        .map(|&op| {
+            dispatch::pipeline(
+                &gpu,
+                &layout,
+                &module,
+                "transport_element",
+                &variant.constants(op),
+            )
+        })
+        .collect();
+        Ok(GpuTransport {
+            problem,
+            gpu,
+            pipelines,
+            state,
+            scatter,
+            coefficients,
+            u,
+            x,
+            c_old,
+            krylov_iterations: 0,
+        })
+    }
+
+    /// GMRES iterations of all steps so far.
+    pub fn krylov_iterations(&self) -> usize {
+        self.krylov_iterations
+    }
+
+    /// Sets the configuration, cₙ and Δt the operator is taken at.
+    fn set_step(&self, u: Option<&[f64]>, c_old: &[f64], dt: f64) {
+        let q = &self.gpu.queue;
+        let n_nodes = self.problem.mesh.n_nodes();
+        match u {
+            Some(u) => q.write_buffer(&self.u, 0, bytemuck::cast_slice(u)),
+            None => q.write_buffer(
+                &self.u,
+                0,
+                bytemuck::cast_slice(&vec![0.0f64; DIM * n_nodes]),
+            ),
+        }
+        q.write_buffer(&self.c_old, 0, bytemuck::cast_slice(c_old));
+        let k = [self.problem.coefficients.diffusivity, dt];
+        q.write_buffer(&self.coefficients, 0, bytemuck::cast_slice(&k));
+    }
+
+    /// `operation` applied to the nodal values `x` (every node), the result at every node.
+    fn apply(&mut self, operation: TransportOperation, x: &[f64]) -> Result<&[f64], usize> {
+        self.gpu
+            .queue
+            .write_buffer(&self.x, 0, bytemuck::cast_slice(x));
+        let n = self.problem.mesh.n_nodes();
+        self.scatter.launch(
+            &self.gpu,
+            &self.pipelines[operation as usize],
+            &self.state,
+            true,
+            n,
+        )?;
+        Ok(&self.scatter.out_host[..n])
+    }
+
+    /// `operation` at the step from `c_old` over Δt on the configuration of `u`, applied to the
+    /// nodal values `x`: A x − b (as `CpuTransport::residual`), A x or diag A, at every node.
+    pub fn evaluate(
+        &mut self,
+        operation: TransportOperation,
+        u: Option<&[f64]>,
+        c_old: &[f64],
+        x: &[f64],
+        dt: f64,
+    ) -> Result<Vec<f64>, InvertedElement> {
+        self.set_step(u, c_old, dt);
+        self.apply(operation, x)
+            .map(|r| r.to_vec())
+            .map_err(|element| self.inverted(element, u))
+    }
+
+    fn inverted(&self, element: usize, u: Option<&[f64]>) -> InvertedElement {
+        match self.problem.points(element, u) {
+            Err(e) => e,
+            // The device saw det F ≤ 0 where the host does not: report the element.
+            Ok(_) => InvertedElement { element, j: 0.0 },
+        }
+    }
+
+    /// c at every node after a step Δt from `c_old`, on the configuration of `u`.
+    pub fn step(
+        &mut self,
+        u: Option<&[f64]>,
+        c_old: &[f64],
+        dt: f64,
+    ) -> Result<Vec<f64>, TransportFailure> {
+        let dofs = self.problem.dofs.clone();
+        let mut c = vec![0.0; self.problem.mesh.n_nodes()];
+        dofs.expand(&vec![0.0; dofs.n_free()], &mut c);
+        if self.problem.is_pointwise() {
+            for &node in dofs.dof_of_free() {
+                let n = node as usize;
+                c[n] = c_old[n] + dt * self.problem.reaction[n];
+            }
+            return Ok(c);
+        }
+        self.set_step(u, c_old, dt);
+        let fail = |s: &Self, e: usize| TransportFailure::Inverted(s.inverted(e, u));
+        // b − A c₀ over the free nodes, c₀ = c_inner on Γi and 0 elsewhere.
+        let r0 = match self.apply(TransportOperation::Residual, &c) {
+            Ok(r) => r.to_vec(),
+            Err(e) => return Err(fail(self, e)),
+        };
+        let rhs: Vec<f64> = dofs
+            .dof_of_free()
+            .iter()
+            .map(|&d| -r0[d as usize])
+            .collect();
+        let diagonal = match self.apply(TransportOperation::Diagonal, &c) {
+            Ok(d) => d.to_vec(),
+            Err(e) => return Err(fail(self, e)),
+        };
+        let inverse: Vec<f64> = dofs
+            .dof_of_free()
+            .iter()
+            .map(|&d| 1.0 / diagonal[d as usize])
+            .collect();
+        let mut x = vec![0.0; rhs.len()];
+        let mut v_full = vec![0.0; c.len()];
+        let mut failure = None;
+        let outcome = gmres(
+            |v, y| {
+                for (f, &d) in dofs.dof_of_free().iter().enumerate() {
+                    v_full[d as usize] = v[f];
+                }
+                match self.apply(TransportOperation::Product, &v_full) {
+                    Ok(full) => dofs.restrict(full, y),
+                    Err(e) => {
+                        failure = Some(e);
+                        y.fill(0.0);
+                    }
+                }
+            },
+            |z| z.iter_mut().zip(&inverse).for_each(|(zi, di)| *zi *= di),
+            &rhs,
+            &mut x,
+            RTOL,
+            MAX_ITERATIONS,
+            RESTART,
+        );
+        if let Some(e) = failure {
+            return Err(fail(self, e));
+        }
+        self.krylov_iterations += outcome.iterations;
+        if !outcome.converged {
+            return Err(TransportFailure::NotConverged {
+                iterations: outcome.iterations,
+                relative_residual: outcome.relative_residual,
+            });
+        }
+        if !x.iter().all(|v| v.is_finite()) {
+            return Err(TransportFailure::NonFinite);
+        }
+        for (f, &node) in dofs.dof_of_free().iter().enumerate() {
+            c[node as usize] = x[f];
+        }
+        Ok(c)
+    }
+}
