@@ -437,3 +437,69 @@ fn a_gpu_transport_step_matches_the_cpu_lu_step() {
     }
     assert!(gpu.krylov_iterations() > 0);
 }
+
+#[test]
+fn the_device_dot_product_matches_a_rust_sum_and_repeats_bit_for_bit() {
+    use sulcus::backend::gpu::krylov::DeviceCg;
+    let Some(gpu) = gpu_or_skip("device dot product") else {
+        return;
+    };
+    // More entries than one pass of the reduction covers (1024 groups of 256).
+    let n = 300_007;
+    let mut rng = Lcg(41);
+    let a: Vec<f64> = (0..n).map(|_| rng.next()).collect();
+    let c: Vec<f64> = (0..n).map(|_| rng.next()).collect();
+    let buffer = gpu.storage("dummy", &vec![0.0f64; n], true).unwrap();
+    let cg = DeviceCg::new(&gpu, n, &buffer, &buffer, &vec![1.0; n]);
+    let device = cg.dot(&gpu, &a, &c);
+    let host: f64 = a.iter().zip(&c).map(|(x, y)| x * y).sum();
+    let scale: f64 = a.iter().zip(&c).map(|(x, y)| (x * y).abs()).sum();
+    eprintln!(
+        "dot: device {device:e}, host {host:e}, difference / Σ|aᵢcᵢ| {:.2e}",
+        (device - host).abs() / scale
+    );
+    assert!((device - host).abs() <= 1e-14 * scale);
+    assert_eq!(cg.dot(&gpu, &a, &c).to_bits(), device.to_bits());
+    let norm2 = cg.dot(&gpu, &a, &a);
+    let host2: f64 = a.iter().map(|x| x * x).sum();
+    assert!((norm2 - host2).abs() <= 1e-14 * host2);
+}
+
+#[test]
+fn device_cg_matches_host_cg_on_the_same_tangent() {
+    use sulcus::solve::linear::LinearSolver;
+    let Some(gpu) = gpu_or_skip("device CG") else {
+        return;
+    };
+    let spec = small_shell(6, 2, 2, [1.0, 0.75, 1.0]);
+    let mut cpu = CpuBackend::new(shell_problem(&spec, StressForm::Consistent));
+    let mut gpu = GpuBackend::new_on(gpu, shell_problem(&spec, StressForm::Consistent)).unwrap();
+    let (u, v, _) = random_state(&cpu, 9);
+    // A mildly grown state that keeps the tangent positive definite.
+    let g = cpu.problem().uniform_cortex_stretch(1.02);
+    let u: Vec<f64> = u.iter().map(|x| 0.1 * x).collect();
+    cpu.set_growth_stretch(&g);
+    gpu.set_growth_stretch(&g);
+    let n = u.len();
+    let (mut x_cpu, mut x_gpu) = (vec![0.0; n], vec![0.0; n]);
+    let mut host = LinearSolver::matrix_free(cpu.problem());
+    let mut device = LinearSolver::matrix_free(gpu.problem());
+    let a = host.solve(&mut cpu, &u, &v, &mut x_cpu, 1e-10).unwrap();
+    let b = device.solve(&mut gpu, &u, &v, &mut x_gpu, 1e-10).unwrap();
+    let d = relative_difference(&x_gpu, &x_cpu);
+    eprintln!(
+        "CG: host {} iterations, device {}, solutions {d:.2e} apart",
+        a.iterations, b.iterations
+    );
+    assert!(a.iterations.abs_diff(b.iterations) <= 2, "{a:?} {b:?}");
+    assert!(d <= 1e-8, "{d:e}");
+    // The device path repeats bit for bit.
+    let mut again = vec![0.0; n];
+    device.solve(&mut gpu, &u, &v, &mut again, 1e-10).unwrap();
+    assert!(
+        again
+            .iter()
+            .zip(&x_gpu)
+            .all(|(p, q)| p.to_bits() == q.to_bits())
+    );
+}

@@ -55,6 +55,18 @@ impl SparseMatrix {
     }
 }
 
+/// A CG solve of (K(u) + diag shift) x = b with its vectors on the device (free-dof vectors).
+pub struct DeviceSolve<'a> {
+    pub u: &'a [f64],
+    /// A diagonal added to the tangent (the drag's ξV/Δt).
+    pub shift: Option<&'a [f64]>,
+    pub b: &'a [f64],
+    pub rtol: f64,
+    pub max_iterations: usize,
+    /// Nodal 3 × 3 block Jacobi, else Jacobi.
+    pub block_jacobi: bool,
+}
+
 /// What a backend evaluates for the growth mechanics. Vectors are over free dofs.
 pub trait Backend {
     /// "cpu" or "gpu".
@@ -75,6 +87,15 @@ pub trait Backend {
     /// The nodal 3 × 3 blocks of K(u) over all nodes (prescribed dofs included), 9 values per
     /// node, column-major: blocks[9 n + 3 j + i] = K(3n + i, 3n + j).
     fn block_diagonal(&mut self, u: &[f64], blocks: &mut [f64]) -> Result<(), StateError>;
+    /// Preconditioned CG with the Krylov vectors on the device, where the backend has it (the
+    /// host-side Krylov methods run otherwise).
+    fn device_cg(
+        &mut self,
+        _request: &DeviceSolve,
+        _x: &mut [f64],
+    ) -> Option<Result<crate::solve::krylov::KrylovOutcome, StateError>> {
+        None
+    }
     /// The assembled tangent K(u), where the backend can assemble one.
     fn assemble_tangent(&mut self, u: &[f64]) -> Option<Result<&SparseMatrix, StateError>>;
 }

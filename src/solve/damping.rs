@@ -5,7 +5,8 @@
 //! a snap-through leaves no quasi-static equilibrium near uₙ, the cut steps follow the drag-limited
 //! motion to the folded state instead of failing.
 
-use crate::backend::{Backend, MechanicsProblem, SparseMatrix, StateError};
+use crate::backend::{Backend, DeviceSolve, MechanicsProblem, SparseMatrix, StateError};
+use crate::solve::krylov::KrylovOutcome;
 
 /// A backend with the drag term added.
 pub struct Damped<'a> {
@@ -76,6 +77,22 @@ impl Backend for Damped<'_> {
             blocks[9 * node + 4 * i] += k;
         }
         Ok(())
+    }
+
+    fn device_cg(
+        &mut self,
+        request: &DeviceSolve,
+        x: &mut [f64],
+    ) -> Option<Result<KrylovOutcome, StateError>> {
+        let shift: Vec<f64> = match request.shift {
+            Some(s) => s.iter().zip(self.coefficient).map(|(a, b)| a + b).collect(),
+            None => self.coefficient.to_vec(),
+        };
+        let damped = DeviceSolve {
+            shift: Some(&shift),
+            ..*request
+        };
+        self.inner.device_cg(&damped, x)
     }
 
     fn assemble_tangent(&mut self, u: &[f64]) -> Option<Result<&SparseMatrix, StateError>> {

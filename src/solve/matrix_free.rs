@@ -7,8 +7,8 @@
 
 use super::krylov::{dot, gmres, norm};
 use super::linear::LinearOutcome;
-use crate::backend::{Backend, StateError};
-use crate::fem::dofs::DIM;
+use crate::backend::{Backend, DeviceSolve, StateError};
+use crate::fem::dofs::{DIM, DofMap};
 use crate::physics::mechanics::StressForm;
 use glam::DMat3;
 
@@ -57,6 +57,53 @@ impl Inverse {
     }
 }
 
+/// The inverse of each node's 3 × 3 block of K + diag shift (column-major, 9 per node) over its
+/// free components, with the rows and columns of prescribed dofs zero; only its diagonal where
+/// `block` is false (Jacobi). `blocks` are the nodal blocks over all dofs, `shift` over the free
+/// ones.
+pub fn nodal_inverse_blocks(
+    dofs: &DofMap,
+    blocks: &[f64],
+    shift: Option<&[f64]>,
+    block: bool,
+) -> Vec<f64> {
+    let n_nodes = dofs.n_dofs() / DIM;
+    let mut out = vec![0.0; 9 * n_nodes];
+    for node in 0..n_nodes {
+        let free: [Option<usize>; DIM] = std::array::from_fn(|c| dofs.free(DIM * node + c));
+        let mut m = DMat3::from_cols_slice(&blocks[9 * node..9 * node + 9]);
+        for c in 0..DIM {
+            match free[c] {
+                Some(f) => m.col_mut(c)[c] += shift.map_or(0.0, |s| s[f]),
+                // Identity over the prescribed components, so the free block is inverted alone.
+                None => {
+                    for k in 0..DIM {
+                        m.col_mut(c)[k] = if k == c { 1.0 } else { 0.0 };
+                        m.col_mut(k)[c] = if k == c { 1.0 } else { 0.0 };
+                    }
+                }
+            }
+        }
+        let inv = if block {
+            m.inverse()
+        } else {
+            DMat3::from_diagonal(glam::DVec3::new(
+                1.0 / m.x_axis.x,
+                1.0 / m.y_axis.y,
+                1.0 / m.z_axis.z,
+            ))
+        };
+        for j in 0..DIM {
+            for i in 0..DIM {
+                if free[i].is_some() && free[j].is_some() {
+                    out[9 * node + 3 * j + i] = inv.col(j)[i];
+                }
+            }
+        }
+    }
+    out
+}
+
 impl MatrixFree {
     /// CG for `consistent`, GMRES for `paper`; block Jacobi.
     pub fn for_form(form: StressForm) -> Self {
@@ -82,30 +129,20 @@ impl MatrixFree {
                 ))
             }
             Preconditioner::BlockJacobi => {
-                let dofs = &backend.problem().dofs;
-                let n_nodes = dofs.n_dofs() / DIM;
-                let dof_of_free = dofs.dof_of_free().to_vec();
-                let free: Vec<Option<usize>> = (0..dofs.n_dofs()).map(|d| dofs.free(d)).collect();
-                let mut blocks = vec![0.0; 9 * n_nodes];
+                let mut blocks = vec![0.0; 3 * backend.problem().dofs.n_dofs()];
                 backend.block_diagonal(u, &mut blocks)?;
-                let rows = dof_of_free
+                let dofs = &backend.problem().dofs;
+                let inverse = nodal_inverse_blocks(dofs, &blocks, None, true);
+                let rows = dofs
+                    .dof_of_free()
                     .iter()
                     .map(|&dof| {
                         let (node, i) = (dof as usize / DIM, dof as usize % DIM);
-                        // The block over the node's free components, identity elsewhere.
-                        let b = &blocks[9 * node..9 * node + 9];
-                        let mut m = DMat3::from_cols_slice(b);
-                        for c in 0..DIM {
-                            if free[DIM * node + c].is_none() {
-                                for k in 0..DIM {
-                                    m.col_mut(c)[k] = if k == c { 1.0 } else { 0.0 };
-                                    m.col_mut(k)[c] = if k == c { 1.0 } else { 0.0 };
-                                }
-                            }
-                        }
-                        let inv = m.inverse();
                         (0..DIM)
-                            .filter_map(|j| free[DIM * node + j].map(|f| (f, inv.col(j)[i])))
+                            .filter_map(|j| {
+                                let f = dofs.free(DIM * node + j)?;
+                                Some((f, inverse[9 * node + 3 * j + i]))
+                            })
                             .collect()
                     })
                     .collect();
@@ -123,6 +160,20 @@ impl MatrixFree {
         x: &mut [f64],
         rtol: f64,
     ) -> Result<LinearOutcome, String> {
+        if self.method == KrylovMethod::Cg {
+            let request = DeviceSolve {
+                u,
+                shift: None,
+                b,
+                rtol,
+                max_iterations: MAX_ITERATIONS,
+                block_jacobi: self.preconditioner == Preconditioner::BlockJacobi,
+            };
+            if let Some(outcome) = backend.device_cg(&request, x) {
+                let out = outcome.map_err(|e| e.to_string())?;
+                return self.accept(out.iterations, out.converged, out.relative_residual);
+            }
+        }
         let m = self.inverse(backend, u).map_err(|e| e.to_string())?;
         x.fill(0.0);
         let mut failure = None;
@@ -154,7 +205,16 @@ impl MatrixFree {
             return Err(e.to_string());
         }
         let (iterations, converged, relative) = outcome.map_err(|e| e.to_string())?;
-        // An unconverged solve that still reduced the residual is an inexact Newton step.
+        self.accept(iterations, converged, relative)
+    }
+
+    /// An unconverged solve that still reduced the residual is an inexact Newton step.
+    fn accept(
+        &self,
+        iterations: usize,
+        converged: bool,
+        relative: f64,
+    ) -> Result<LinearOutcome, String> {
         if !converged && (relative.is_nan() || relative >= 0.5) {
             return Err(format!(
                 "{:?} stopped at relative residual {relative:.2e} after {iterations} iterations",

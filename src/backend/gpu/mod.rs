@@ -4,16 +4,20 @@
 
 pub mod device;
 pub mod dispatch;
+pub mod krylov;
 pub mod shaders;
 pub mod transport;
 
-use super::{Backend, MechanicsProblem, SparseMatrix, StateError};
+use super::{Backend, DeviceSolve, MechanicsProblem, SparseMatrix, StateError};
 use crate::fem::ElementKind;
 use crate::fem::dofs::DIM;
 use crate::fem::hex::{self, NODES, QPS};
 use crate::physics::mechanics::elastic_state;
+use crate::solve::krylov::{KrylovOutcome, norm};
+use crate::solve::matrix_free::nodal_inverse_blocks;
 pub use device::{Gpu, GpuUnavailable};
 use dispatch::{Scatter, bind_in_order, storage_entry, uniform_entry};
+use krylov::{DeviceCg, DeviceOperator};
 use shaders::{MECHANICS_ENTRY_POINTS, MechanicsVariant};
 
 /// The mechanics kernels, in the order of `MECHANICS_ENTRY_POINTS`.
@@ -38,6 +42,8 @@ pub struct GpuBackend {
     g: Vec<f64>,
     u_full: Vec<f64>,
     v_full: Vec<f64>,
+    /// The device-side CG, made at its first use.
+    cg: Option<DeviceCg>,
 }
 
 impl GpuBackend {
@@ -184,6 +190,7 @@ impl GpuBackend {
             g,
             u_full: vec![0.0; DIM * n_nodes],
             v_full: vec![0.0; DIM * n_nodes],
+            cg: None,
             gpu,
         })
     }
@@ -245,6 +252,19 @@ impl GpuBackend {
     fn set_state(&mut self, u: &[f64]) {
         self.problem.dofs.expand(u, &mut self.u_full);
         self.upload(&self.u, &self.u_full);
+    }
+}
+
+impl DeviceOperator for GpuBackend {
+    fn record_product(&self, encoder: &mut wgpu::CommandEncoder) {
+        encoder.clear_buffer(&self.scatter.out, 0, None);
+        let mut pass = encoder.begin_compute_pass(&wgpu::ComputePassDescriptor {
+            label: None,
+            timestamp_writes: None,
+        });
+        let pipeline = &self.pipelines[Kernel::TangentProduct as usize];
+        self.scatter
+            .record(&self.gpu, &mut pass, pipeline, &self.state, true);
     }
 }
 
@@ -314,6 +334,67 @@ impl Backend for GpuBackend {
         self.launch(Kernel::BlockDiagonal, len)?;
         blocks.copy_from_slice(&self.scatter.out_host[..len]);
         Ok(())
+    }
+
+    fn device_cg(
+        &mut self,
+        request: &DeviceSolve,
+        x: &mut [f64],
+    ) -> Option<Result<KrylovOutcome, StateError>> {
+        let n = self.u_full.len();
+        let b_norm = norm(request.b);
+        if b_norm == 0.0 {
+            x.fill(0.0);
+            return Some(Ok(KrylovOutcome {
+                iterations: 0,
+                converged: true,
+                relative_residual: 0.0,
+            }));
+        }
+        if self.cg.is_none() {
+            let mut mask = vec![0.0; n];
+            for &d in self.problem.dofs.dof_of_free() {
+                mask[d as usize] = 1.0;
+            }
+            self.cg = Some(DeviceCg::new(
+                &self.gpu,
+                n,
+                &self.v,
+                &self.scatter.out,
+                &mask,
+            ));
+        }
+        let mut blocks = vec![0.0; 3 * n];
+        if let Err(e) = self.block_diagonal(request.u, &mut blocks) {
+            return Some(Err(e));
+        }
+        let dofs = &self.problem.dofs;
+        let inverse = nodal_inverse_blocks(dofs, &blocks, request.shift, request.block_jacobi);
+        let mut full = vec![0.0; n];
+        let expand = |v: &[f64], out: &mut Vec<f64>| {
+            out.fill(0.0);
+            for (f, &d) in dofs.dof_of_free().iter().enumerate() {
+                out[d as usize] = v[f];
+            }
+        };
+        let cg = self.cg.as_ref().expect("made above");
+        let q = &self.gpu.queue;
+        q.write_buffer(&cg.inverse_blocks, 0, bytemuck::cast_slice(&inverse));
+        expand(request.shift.unwrap_or(&vec![0.0; x.len()]), &mut full);
+        q.write_buffer(&cg.shift, 0, bytemuck::cast_slice(&full));
+        expand(request.b, &mut full);
+        q.write_buffer(&cg.r, 0, bytemuck::cast_slice(&full));
+        let outcome = cg.solve(
+            &self.gpu,
+            self,
+            &self.v,
+            b_norm,
+            request.rtol,
+            request.max_iterations,
+            &mut full,
+        );
+        dofs.restrict(&full, x);
+        Some(Ok(outcome))
     }
 
     fn assemble_tangent(&mut self, _u: &[f64]) -> Option<Result<&SparseMatrix, StateError>> {

@@ -6,6 +6,9 @@ use crate::physics::mechanics::StressForm;
 /// `ln_1p` in f64 (its tests run it alone).
 pub const LOG: &str = include_str!("../../../shaders/log.wgsl");
 
+/// The vector kernels of the device-side Krylov solvers (self-contained).
+pub const VECTOR: &str = include_str!("../../../shaders/vector.wgsl");
+
 /// Helpers first, kernels last; the order matters only for reading.
 const MECHANICS_FILES: [(&str, &str); 7] = [
     ("tensor.wgsl", include_str!("../../../shaders/tensor.wgsl")),
