@@ -72,9 +72,9 @@ pub fn nodal_inverse_blocks(
     for node in 0..n_nodes {
         let free: [Option<usize>; DIM] = std::array::from_fn(|c| dofs.free(DIM * node + c));
         let mut m = DMat3::from_cols_slice(&blocks[9 * node..9 * node + 9]);
-        for c in 0..DIM {
-            match free[c] {
-                Some(f) => m.col_mut(c)[c] += shift.map_or(0.0, |s| s[f]),
+        for (c, fc) in free.iter().enumerate() {
+            match fc {
+                Some(f) => m.col_mut(c)[c] += shift.map_or(0.0, |s| s[*f]),
                 // Identity over the prescribed components, so the free block is inverted alone.
                 None => {
                     for k in 0..DIM {

@@ -26,6 +26,8 @@ struct Groups {
 
 pub struct DeviceCg {
     n: usize,
+    /// The operator's input buffer, CG's search direction.
+    p: wgpu::Buffer,
     groups_count: u32,
     pub x: wgpu::Buffer,
     pub r: wgpu::Buffer,
@@ -132,6 +134,7 @@ impl DeviceCg {
             |entry: &str| super::dispatch::pipeline(gpu, &pipeline_layout, &module, entry, &[]);
         DeviceCg {
             n,
+            p: p.clone(),
             groups_count,
             axpy: pipeline("axpy"),
             xpay: pipeline("xpay"),
@@ -209,7 +212,6 @@ impl DeviceCg {
         &self,
         gpu: &Gpu,
         operator: &dyn DeviceOperator,
-        p: &wgpu::Buffer,
         b_norm: f64,
         rtol: f64,
         max_iterations: usize,
@@ -218,7 +220,7 @@ impl DeviceCg {
         let mut encoder = Self::encoder(gpu);
         encoder.clear_buffer(&self.x, 0, None);
         self.elementwise(&mut encoder, &self.precondition, &self.groups.z_is_m_inv_r);
-        encoder.copy_buffer_to_buffer(&self.z, 0, p, 0, (8 * self.n) as u64);
+        encoder.copy_buffer_to_buffer(&self.z, 0, &self.p, 0, (8 * self.n) as u64);
         self.record_dot(&mut encoder, &self.groups.dot_rz);
         let mut rz = self.finish(gpu, encoder)[2];
         let mut summary = KrylovOutcome {
@@ -237,7 +239,7 @@ impl DeviceCg {
             self.record_dot(&mut encoder, &self.groups.dot_pq);
             let pq = self.finish(gpu, encoder)[0];
             summary.iterations = k + 1;
-            if !(pq > 0.0) {
+            if pq.is_nan() || pq <= 0.0 {
                 // Negative curvature: the iterate so far, or on the first iteration the
                 // preconditioned gradient, is still a descent direction.
                 if k == 0 {

@@ -387,7 +387,6 @@ impl Backend for GpuBackend {
         let outcome = cg.solve(
             &self.gpu,
             self,
-            &self.v,
             b_norm,
             request.rtol,
             request.max_iterations,
