@@ -32,6 +32,9 @@ struct Range {
 
 const WORKGROUP: u32 = 64u;
 
+// `mechanics.element`: 0 = Q1, 1 = F-bar (`fbar.wgsl`).
+override ELEMENT: u32 = 0u;
+
 // The thread's position in the range; dispatches are 2D where one dimension is not enough.
 fn thread_index(gid: vec3<u32>, nwg: vec3<u32>) -> u32 {
     return gid.x + gid.y * nwg.x * WORKGROUP;
@@ -90,6 +93,15 @@ fn element_residual(@builtin(global_invocation_id) gid: vec3<u32>,
     let e = colour_elements[range.start + t];
     let x = element_coordinates(e);
     let ue = element_values(e, true);
+    if ELEMENT == 1u {
+        let fr = fbar_residual(e, x, ue);
+        if fr.inverted {
+            flag_inverted(e);
+            return;
+        }
+        scatter(e, fr.y);
+        return;
+    }
     var r: array<Vec3, 8>;
     for (var q = 0u; q < 8u; q++) {
         let qp = quadrature_point(x, q);
@@ -118,6 +130,15 @@ fn element_tangent_product(@builtin(global_invocation_id) gid: vec3<u32>,
     let x = element_coordinates(e);
     let ue = element_values(e, true);
     let ve = element_values(e, false);
+    if ELEMENT == 1u {
+        let d = dilatation(x, ue);
+        if d.inverted {
+            flag_inverted(e);
+            return;
+        }
+        scatter(e, fbar_tangent_product(e, x, ue, d, ve));
+        return;
+    }
     var y: array<Vec3, 8>;
     for (var q = 0u; q < 8u; q++) {
         let qp = quadrature_point(x, q);
@@ -148,7 +169,22 @@ fn element_block_diagonal(@builtin(global_invocation_id) gid: vec3<u32>,
     let x = element_coordinates(e);
     let ue = element_values(e, true);
     var blocks: array<Mat3, 8>;
-    for (var q = 0u; q < 8u; q++) {
+    if ELEMENT == 1u {
+        // Column j of node a's block: the product with the unit direction (a, j).
+        let d = dilatation(x, ue);
+        if d.inverted {
+            flag_inverted(e);
+            return;
+        }
+        for (var a = 0u; a < 8u; a++) {
+            for (var j = 0u; j < 3u; j++) {
+                var unit: array<Vec3, 8>;
+                unit[a][j] = 1.0lf;
+                blocks[a][j] = fbar_tangent_product(e, x, ue, d, unit)[a];
+            }
+        }
+    }
+    for (var q = 0u; q < 8u && ELEMENT == 0u; q++) {
         let qp = quadrature_point(x, q);
         let gr = growth_at(e, q);
         let s = elastic_state(displacement_gradient(ue, qp.grad_n), gr);
@@ -188,6 +224,16 @@ fn element_energy(@builtin(global_invocation_id) gid: vec3<u32>,
     let e = range.start + t;
     let x = element_coordinates(e);
     let ue = element_values(e, true);
+    if ELEMENT == 1u {
+        let fe = fbar_energy(e, x, ue);
+        if fe.inverted {
+            flag_inverted(e);
+            out[e] = 0.0lf;
+            return;
+        }
+        out[e] = fe.value;
+        return;
+    }
     var energy = 0.0lf;
     for (var q = 0u; q < 8u; q++) {
         let qp = quadrature_point(x, q);

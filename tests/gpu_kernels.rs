@@ -110,10 +110,13 @@ fn mechanics_kernels_match_the_rust_reference_for_every_variant() {
     };
     let spec = small_shell(4, 2, 2, [1.0, 0.75, 1.0]);
     for variant in MechanicsVariant::all() {
-        let mut cpu = CpuBackend::new(shell_problem(&spec, variant.form));
-        let mut gpu =
-            GpuBackend::with_variant(gpu.clone(), shell_problem(&spec, variant.form), variant)
-                .unwrap();
+        let problem = || {
+            let mut p = shell_problem(&spec, variant.form);
+            p.element = variant.element;
+            p
+        };
+        let mut cpu = CpuBackend::new(problem());
+        let mut gpu = GpuBackend::with_variant(gpu.clone(), problem(), variant).unwrap();
         let (u, v, mut g) = random_state(&cpu, 11);
         if !variant.growth {
             g.fill(1.0);
@@ -157,12 +160,13 @@ fn gpu_tangent_product_matches_central_differences_of_the_gpu_residual() {
         return;
     };
     let spec = small_shell(4, 2, 2, [1.0, 0.75, 1.0]);
-    for form in [StressForm::Consistent, StressForm::Paper] {
+    for variant in MechanicsVariant::all().into_iter().filter(|v| v.growth) {
+        let form = variant.form;
         let cpu = CpuBackend::new(shell_problem(&spec, form));
         let (u, v, g) = random_state(&cpu, 5);
-        let variant = MechanicsVariant { form, growth: true };
-        let mut gpu =
-            GpuBackend::with_variant(gpu.clone(), shell_problem(&spec, form), variant).unwrap();
+        let mut problem = shell_problem(&spec, form);
+        problem.element = variant.element;
+        let mut gpu = GpuBackend::with_variant(gpu.clone(), problem, variant).unwrap();
         gpu.set_growth_stretch(&g);
         let n = u.len();
         let mut jv = vec![0.0; n];
@@ -178,8 +182,8 @@ fn gpu_tangent_product_matches_central_differences_of_the_gpu_residual() {
             .map(|(p, m)| (p - m) / (2.0 * h))
             .collect();
         let d = relative_difference(&jv, &fd);
-        eprintln!("{form:?}: |J·v − FD| / |FD| = {d:.2e}");
-        assert!(d < 1e-6, "{form:?}: {d:e}");
+        eprintln!("{variant:?}: |J·v − FD| / |FD| = {d:.2e}");
+        assert!(d < 1e-6, "{variant:?}: {d:e}");
     }
 }
 

@@ -56,15 +56,8 @@ fn hemisphere_growth_on_the_gpu_matches_the_cpu_direct_solve() {
         return;
     }
     let dir = tempfile::tempdir().unwrap();
-    // Q1 (the GPU has no F-bar kernels yet), a small mesh, Newton to 1e-11.
-    let set = [
-        "--set",
-        "mechanics.element=q1",
-        "--set",
-        "mesh.n=8",
-        "--set",
-        "solver.newton_rtol=1e-11",
-    ];
+    // The case's F-bar element, a small mesh, Newton to 1e-11.
+    let set = ["--set", "mesh.n=8", "--set", "solver.newton_rtol=1e-11"];
     let gpu = run(
         HEMISPHERE,
         &[&["--backend", "gpu"][..], &set].concat(),
@@ -183,24 +176,27 @@ fn info_lists_the_adapter_and_bench_measures_both_backends() {
 }
 
 #[test]
-fn the_gpu_backend_refuses_a_direct_solve_and_the_fbar_element_with_exit_status_2() {
+fn the_gpu_backend_refuses_a_direct_solve_with_exit_status_2() {
     if common::gpu_or_skip("GPU input errors").is_none() {
         return;
     }
     let dir = tempfile::tempdir().unwrap();
-    for (set, expect) in [
-        ("solver.linear=\"direct\"", "solver.linear"),
-        ("mechanics.element=\"fbar\"", "fbar"),
-    ] {
-        let out = dir.path().join("out");
-        let output = Command::new(env!("CARGO_BIN_EXE_sulcus"))
-            .args(["run", QUICKSTART, "--backend", "gpu", "--set", set, "--out"])
-            .arg(&out)
-            .output()
-            .unwrap();
-        let stderr = String::from_utf8_lossy(&output.stderr);
-        assert_eq!(output.status.code(), Some(2), "{set}: {stderr}");
-        assert!(stderr.contains(expect), "{set}: {stderr}");
-        assert!(!out.exists(), "{set}: left an output folder");
-    }
+    let out = dir.path().join("out");
+    let output = Command::new(env!("CARGO_BIN_EXE_sulcus"))
+        .args([
+            "run",
+            QUICKSTART,
+            "--backend",
+            "gpu",
+            "--set",
+            "solver.linear=\"direct\"",
+        ])
+        .arg("--out")
+        .arg(&out)
+        .output()
+        .unwrap();
+    let stderr = String::from_utf8_lossy(&output.stderr);
+    assert_eq!(output.status.code(), Some(2), "{stderr}");
+    assert!(stderr.contains("solver.linear"), "{stderr}");
+    assert!(!out.exists(), "left an output folder");
 }

@@ -9,7 +9,6 @@ pub mod shaders;
 pub mod transport;
 
 use super::{Backend, DeviceSolve, MechanicsProblem, SparseMatrix, StateError};
-use crate::fem::ElementKind;
 use crate::fem::dofs::DIM;
 use crate::fem::hex::{self, NODES, QPS};
 use crate::physics::mechanics::elastic_state;
@@ -49,11 +48,7 @@ pub struct GpuBackend {
 impl GpuBackend {
     /// The mechanics kernels for `problem` on the best adapter (`Gpu::open`), growth compiled in.
     pub fn new(problem: MechanicsProblem) -> Result<Self, GpuUnavailable> {
-        let variant = MechanicsVariant {
-            form: problem.form,
-            growth: true,
-        };
-        Self::with_variant(Gpu::open()?, problem, variant)
+        Self::new_on(Gpu::open()?, problem)
     }
 
     /// As `new`, on a device already open.
@@ -61,18 +56,13 @@ impl GpuBackend {
         let variant = MechanicsVariant {
             form: problem.form,
             growth: true,
+            element: problem.element,
         };
         Self::with_variant(gpu, problem, variant)
     }
 
-    /// Whether the kernels can run `problem` on `gpu`: the element has GPU kernels and every
-    /// array fits one storage binding.
+    /// Whether the kernels can run `problem` on `gpu`: every array fits one storage binding.
     pub fn supports(gpu: &Gpu, problem: &MechanicsProblem) -> Result<(), GpuUnavailable> {
-        if problem.element != ElementKind::Q1 {
-            return Err(GpuUnavailable(
-                "mechanics.element = \"fbar\" has no GPU kernels yet: use --backend cpu".into(),
-            ));
-        }
         let largest = 8 * [
             9 * problem.mesh.n_nodes(),
             problem.mesh.n_elements(),
@@ -100,6 +90,10 @@ impl GpuBackend {
     ) -> Result<Self, GpuUnavailable> {
         Self::supports(&gpu, &problem)?;
         assert_eq!(variant.form, problem.form, "variant of another stress form");
+        assert_eq!(
+            variant.element, problem.element,
+            "variant of another element"
+        );
         let mesh = &problem.mesh;
         let n_nodes = mesh.n_nodes();
         let n_elements = mesh.n_elements();

@@ -1,6 +1,7 @@
 //! The WGSL sources: each kernel file with the helper files it uses before it (WGSL has no
 //! include), and the override constants that specialise a kernel to a scene.
 
+use crate::fem::ElementKind;
 use crate::physics::mechanics::StressForm;
 
 /// `ln_1p` in f64 (its tests run it alone).
@@ -10,7 +11,7 @@ pub const LOG: &str = include_str!("../../../shaders/log.wgsl");
 pub const VECTOR: &str = include_str!("../../../shaders/vector.wgsl");
 
 /// Helpers first, kernels last; the order matters only for reading.
-const MECHANICS_FILES: [(&str, &str); 7] = [
+const MECHANICS_FILES: [(&str, &str); 8] = [
     ("tensor.wgsl", include_str!("../../../shaders/tensor.wgsl")),
     ("log.wgsl", LOG),
     ("growth.wgsl", include_str!("../../../shaders/growth.wgsl")),
@@ -23,6 +24,7 @@ const MECHANICS_FILES: [(&str, &str); 7] = [
         include_str!("../../../shaders/mechanics.wgsl"),
     ),
     ("hex.wgsl", include_str!("../../../shaders/hex.wgsl")),
+    ("fbar.wgsl", include_str!("../../../shaders/fbar.wgsl")),
     (
         "mechanics_kernels.wgsl",
         include_str!("../../../shaders/mechanics_kernels.wgsl"),
@@ -137,28 +139,41 @@ pub const MECHANICS_ENTRY_POINTS: [&str; 4] = [
 pub struct MechanicsVariant {
     pub form: StressForm,
     pub growth: bool,
+    pub element: ElementKind,
 }
 
 impl MechanicsVariant {
     /// Every variant the program can build.
-    pub fn all() -> [MechanicsVariant; 4] {
-        [StressForm::Consistent, StressForm::Paper]
-            .into_iter()
-            .flat_map(|form| [true, false].map(|growth| MechanicsVariant { form, growth }))
-            .collect::<Vec<_>>()
-            .try_into()
-            .expect("four variants")
+    pub fn all() -> Vec<MechanicsVariant> {
+        let mut out = Vec::new();
+        for element in [ElementKind::Q1, ElementKind::Fbar] {
+            for form in [StressForm::Consistent, StressForm::Paper] {
+                for growth in [true, false] {
+                    out.push(MechanicsVariant {
+                        form,
+                        growth,
+                        element,
+                    });
+                }
+            }
+        }
+        out
     }
 
     /// Values of the module's `override` constants.
-    pub fn constants(&self) -> [(&'static str, f64); 2] {
+    pub fn constants(&self) -> [(&'static str, f64); 3] {
         let form = match self.form {
             StressForm::Consistent => 0.0,
             StressForm::Paper => 1.0,
         };
+        let element = match self.element {
+            ElementKind::Q1 => 0.0,
+            ElementKind::Fbar => 1.0,
+        };
         [
             ("FORM", form),
             ("GROWTH", if self.growth { 1.0 } else { 0.0 }),
+            ("ELEMENT", element),
         ]
     }
 }
