@@ -271,7 +271,8 @@ pub struct Solver {
     /// Matrix-free Krylov method: `auto` (CG for `consistent`, GMRES for `paper`), `cg`, `gmres`.
     pub krylov: String,
     /// `auto` (the factorisation for `direct`, `block_jacobi` for `krylov`), `factorization`,
-    /// `jacobi` (the tangent's diagonal), `block_jacobi` (its nodal 3 × 3 blocks).
+    /// `jacobi` (the tangent's diagonal), `block_jacobi` (its nodal 3 × 3 blocks), `chebyshev`
+    /// (a degree-4 Chebyshev polynomial in the block-Jacobi-scaled tangent, host vectors).
     pub preconditioner: String,
     pub precision: Precision,
 }
@@ -605,7 +606,13 @@ impl Case {
             (
                 "solver.preconditioner",
                 &s.preconditioner,
-                &["auto", "factorization", "jacobi", "block_jacobi"][..],
+                &[
+                    "auto",
+                    "factorization",
+                    "jacobi",
+                    "block_jacobi",
+                    "chebyshev",
+                ][..],
             ),
         ] {
             if !allowed.contains(&v.as_str()) {

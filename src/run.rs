@@ -177,8 +177,10 @@ pub fn select_linear(case: &Case, backend: &dyn Backend) -> Result<LinearSolver,
                 "gmres" => m.method = KrylovMethod::Gmres,
                 _ => {}
             }
-            if s.preconditioner == "jacobi" {
-                m.preconditioner = Preconditioner::Jacobi;
+            match s.preconditioner.as_str() {
+                "jacobi" => m.preconditioner = Preconditioner::Jacobi,
+                "chebyshev" => m.preconditioner = Preconditioner::Chebyshev,
+                _ => {}
             }
             Ok(LinearSolver::MatrixFree(m))
         }

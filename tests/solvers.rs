@@ -64,3 +64,44 @@ fn direct_and_preconditioned_solves_reach_their_accuracy() {
         assert!(outcome.iterations <= 40, "{form:?}: {outcome:?}");
     }
 }
+
+/// The matrix-free solves (CG for `consistent`, GMRES for `paper`) with each preconditioner
+/// reach their tolerance on a grown shell's tangent, against the assembled matrix; Chebyshev–
+/// Jacobi needs fewer Krylov iterations than block Jacobi, which needs fewer than Jacobi.
+#[test]
+fn matrix_free_solves_converge_with_every_preconditioner() {
+    use sulcus::solve::matrix_free::{MatrixFree, Preconditioner};
+    for form in [StressForm::Consistent, StressForm::Paper] {
+        let problem = shell_problem(&small_shell(8, 1, 3, [1.0, 0.75, 1.0]), form);
+        let g = problem.uniform_cortex_stretch(growth_stretch(GrowthLaw::Sqrt, 1.02));
+        let mut backend = CpuBackend::new(problem);
+        backend.set_growth_stretch(&g);
+        let n = backend.problem().dofs.n_free();
+        let mut rng = Lcg(29);
+        let u: Vec<f64> = (0..n).map(|_| 0.001 * rng.next()).collect();
+        let b: Vec<f64> = (0..n).map(|_| rng.next()).collect();
+        let k = backend.assemble_tangent(&u).unwrap().unwrap().clone();
+        let mut iterations = Vec::new();
+        for preconditioner in [
+            Preconditioner::Jacobi,
+            Preconditioner::BlockJacobi,
+            Preconditioner::Chebyshev,
+        ] {
+            let mut solver = MatrixFree::for_form(form);
+            solver.preconditioner = preconditioner;
+            let mut x = vec![0.0; n];
+            let out = solver.solve(&mut backend, &u, &b, &mut x, 1e-10).unwrap();
+            let r = relative_residual(&k, &x, &b);
+            println!(
+                "{form:?} {preconditioner:?}: {} iterations, relative residual {r:.2e}",
+                out.iterations
+            );
+            assert!(r < 1e-9, "{form:?} {preconditioner:?}: {r:e}");
+            iterations.push(out.iterations);
+        }
+        assert!(
+            iterations[2] < iterations[1] && iterations[1] < iterations[0],
+            "{form:?}: {iterations:?}"
+        );
+    }
+}

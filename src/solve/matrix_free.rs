@@ -1,6 +1,7 @@
 //! The matrix-free linear solve inside Newton: Krylov iterations on the backend's tangent
 //! product K(u) v, preconditioned by what the backend evaluates without assembling K — its
-//! diagonal (Jacobi) or its nodal 3 × 3 blocks (block Jacobi). CG for the symmetric
+//! diagonal (Jacobi), its nodal 3 × 3 blocks (block Jacobi), or a Chebyshev polynomial in the
+//! block-Jacobi-scaled tangent (Chebyshev–Jacobi). CG for the symmetric
 //! `consistent` tangent, stopping at negative curvature (past a bifurcation K is indefinite:
 //! the iterate so far, or the preconditioned gradient on the first iteration, is still a descent
 //! direction for the energy line search); restarted GMRES for the nonsymmetric `paper` form.
@@ -11,6 +12,7 @@ use crate::backend::{Backend, DeviceSolve, StateError};
 use crate::fem::dofs::{DIM, DofMap};
 use crate::physics::mechanics::StressForm;
 use glam::DMat3;
+use std::cell::RefCell;
 
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum KrylovMethod {
@@ -22,7 +24,17 @@ pub enum KrylovMethod {
 pub enum Preconditioner {
     Jacobi,
     BlockJacobi,
+    /// Degree `CHEBYSHEV_DEGREE` in D⁻¹K, D the nodal blocks.
+    Chebyshev,
 }
+
+/// The Chebyshev polynomial's degree (tangent products per application) …
+const CHEBYSHEV_DEGREE: usize = 4;
+/// … and the interval it fits, [λ_max / RANGE, λ_max] of D⁻¹K.
+const CHEBYSHEV_RANGE: f64 = 30.0;
+/// Power iterations of the λ_max estimate, and the margin put on it.
+const POWER_ITERATIONS: usize = 12;
+const LAMBDA_MARGIN: f64 = 1.1;
 
 /// Iterations a solve may take (CG; GMRES restarts every `GMRES_RESTART`).
 const MAX_ITERATIONS: usize = 4000;
@@ -34,6 +46,12 @@ pub struct MatrixFree {
 }
 
 /// M⁻¹ for the current u.
+enum Preconditioning {
+    Plain(Inverse),
+    Chebyshev { inner: Inverse, lambda_max: f64 },
+}
+
+/// (Block) Jacobi.
 enum Inverse {
     Diagonal(Vec<f64>),
     /// Per free dof: its node's block row restricted to the free dofs, as (free index, value).
@@ -55,6 +73,75 @@ impl Inverse {
             }
         }
     }
+}
+
+impl Preconditioning {
+    /// z = M⁻¹ r. Chebyshev (Saad alg. 12.1 on D⁻¹K z = D⁻¹r from z = 0, over [λ_min, λ_max]):
+    /// d = D⁻¹r/θ, then d ← ρ'ρ d + (2ρ'/δ) D⁻¹(r − K z), z ← z + d, with θ, δ the interval's
+    /// centre and half-width, σ = θ/δ, ρ' = 1/(2σ − ρ). A fixed polynomial, so M⁻¹ is symmetric.
+    fn apply(
+        &self,
+        backend: &mut dyn Backend,
+        u: &[f64],
+        r: &[f64],
+        z: &mut [f64],
+    ) -> Result<(), StateError> {
+        let (inner, lambda_max) = match self {
+            Preconditioning::Plain(m) => {
+                m.apply(r, z);
+                return Ok(());
+            }
+            Preconditioning::Chebyshev { inner, lambda_max } => (inner, *lambda_max),
+        };
+        let lambda_min = lambda_max / CHEBYSHEV_RANGE;
+        let theta = 0.5 * (lambda_max + lambda_min);
+        let delta = 0.5 * (lambda_max - lambda_min);
+        let sigma = theta / delta;
+        let mut rho = 1.0 / sigma;
+        let n = r.len();
+        let mut d = vec![0.0; n];
+        inner.apply(r, &mut d);
+        d.iter_mut().for_each(|v| *v /= theta);
+        z.copy_from_slice(&d);
+        let (mut kz, mut res, mut scaled) = (vec![0.0; n], vec![0.0; n], vec![0.0; n]);
+        for _ in 1..CHEBYSHEV_DEGREE {
+            backend.apply_tangent(u, z, &mut kz)?;
+            for i in 0..n {
+                res[i] = r[i] - kz[i];
+            }
+            inner.apply(&res, &mut scaled);
+            let rho_next = 1.0 / (2.0 * sigma - rho);
+            for i in 0..n {
+                d[i] = rho_next * rho * d[i] + 2.0 * rho_next / delta * scaled[i];
+                z[i] += d[i];
+            }
+            rho = rho_next;
+        }
+        Ok(())
+    }
+}
+
+/// λ_max of D⁻¹K by power iteration from a fixed start, with a margin.
+fn largest_eigenvalue(
+    backend: &mut dyn Backend,
+    u: &[f64],
+    inner: &Inverse,
+    n: usize,
+) -> Result<f64, StateError> {
+    let mut x: Vec<f64> = (0..n)
+        .map(|i| 1.0 + 0.5 * ((i as f64) * 0.618).sin())
+        .collect();
+    let (mut kx, mut y) = (vec![0.0; n], vec![0.0; n]);
+    let mut lambda = 0.0;
+    for _ in 0..POWER_ITERATIONS {
+        let x_norm = norm(&x);
+        x.iter_mut().for_each(|v| *v /= x_norm);
+        backend.apply_tangent(u, &x, &mut kx)?;
+        inner.apply(&kx, &mut y);
+        lambda = norm(&y);
+        std::mem::swap(&mut x, &mut y);
+    }
+    Ok(LAMBDA_MARGIN * lambda)
 }
 
 /// The inverse of each node's 3 × 3 block of K + diag shift (column-major, 9 per node) over its
@@ -116,9 +203,26 @@ impl MatrixFree {
         }
     }
 
-    fn inverse(&self, backend: &mut dyn Backend, u: &[f64]) -> Result<Inverse, StateError> {
+    fn preconditioning(
+        &self,
+        backend: &mut dyn Backend,
+        u: &[f64],
+    ) -> Result<Preconditioning, StateError> {
+        if self.preconditioner == Preconditioner::Chebyshev {
+            let inner = Self::inverse(Preconditioner::BlockJacobi, backend, u)?;
+            let lambda_max = largest_eigenvalue(backend, u, &inner, u.len())?;
+            return Ok(Preconditioning::Chebyshev { inner, lambda_max });
+        }
+        Self::inverse(self.preconditioner, backend, u).map(Preconditioning::Plain)
+    }
+
+    fn inverse(
+        kind: Preconditioner,
+        backend: &mut dyn Backend,
+        u: &[f64],
+    ) -> Result<Inverse, StateError> {
         let n = u.len();
-        match self.preconditioner {
+        match kind {
             Preconditioner::Jacobi => {
                 let mut d = vec![0.0; n];
                 backend.diagonal(u, &mut d)?;
@@ -148,6 +252,7 @@ impl MatrixFree {
                     .collect();
                 Ok(Inverse::Blocks(rows))
             }
+            Preconditioner::Chebyshev => unreachable!("Chebyshev wraps block Jacobi"),
         }
     }
 
@@ -160,7 +265,7 @@ impl MatrixFree {
         x: &mut [f64],
         rtol: f64,
     ) -> Result<LinearOutcome, String> {
-        if self.method == KrylovMethod::Cg {
+        if self.method == KrylovMethod::Cg && self.preconditioner != Preconditioner::Chebyshev {
             let request = DeviceSolve {
                 u,
                 shift: None,
@@ -174,22 +279,28 @@ impl MatrixFree {
                 return self.accept(out.iterations, out.converged, out.relative_residual);
             }
         }
-        let m = self.inverse(backend, u).map_err(|e| e.to_string())?;
+        let m = self
+            .preconditioning(backend, u)
+            .map_err(|e| e.to_string())?;
         x.fill(0.0);
-        let mut failure = None;
+        let failure = RefCell::new(None);
         let outcome = match self.method {
             KrylovMethod::Cg => cg(backend, u, &m, b, x, rtol),
             KrylovMethod::Gmres => {
                 let mut z = vec![0.0; b.len()];
+                // Both closures evaluate tangent products (Chebyshev applies K too).
+                let backend = RefCell::new(backend);
                 let out = gmres(
                     |v, y| {
-                        if let Err(e) = backend.apply_tangent(u, v, y) {
-                            failure = Some(e);
+                        if let Err(e) = backend.borrow_mut().apply_tangent(u, v, y) {
+                            *failure.borrow_mut() = Some(e);
                             y.fill(0.0);
                         }
                     },
                     |r| {
-                        m.apply(r, &mut z);
+                        if let Err(e) = m.apply(*backend.borrow_mut(), u, r, &mut z) {
+                            *failure.borrow_mut() = Some(e);
+                        }
                         r.copy_from_slice(&z);
                     },
                     b,
@@ -201,7 +312,7 @@ impl MatrixFree {
                 Ok((out.iterations, out.converged, out.relative_residual))
             }
         };
-        if let Some(e) = failure {
+        if let Some(e) = failure.into_inner() {
             return Err(e.to_string());
         }
         let (iterations, converged, relative) = outcome.map_err(|e| e.to_string())?;
@@ -233,7 +344,7 @@ impl MatrixFree {
 fn cg(
     backend: &mut dyn Backend,
     u: &[f64],
-    m: &Inverse,
+    m: &Preconditioning,
     b: &[f64],
     x: &mut [f64],
     rtol: f64,
@@ -245,7 +356,7 @@ fn cg(
     }
     let mut r = b.to_vec();
     let mut z = vec![0.0; n];
-    m.apply(&r, &mut z);
+    m.apply(backend, u, &r, &mut z)?;
     let mut p = z.clone();
     let mut q = vec![0.0; n];
     let mut rz = dot(&r, &z);
@@ -268,7 +379,7 @@ fn cg(
         if rel <= rtol {
             return Ok((k + 1, true, rel));
         }
-        m.apply(&r, &mut z);
+        m.apply(backend, u, &r, &mut z)?;
         let rz_next = dot(&r, &z);
         let beta = rz_next / rz;
         rz = rz_next;
