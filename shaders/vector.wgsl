@@ -46,6 +46,22 @@ fn xpay(@builtin(global_invocation_id) id: vec3<u32>) {
     }
 }
 
+// b ← c a.
+@compute @workgroup_size(256)
+fn scale(@builtin(global_invocation_id) id: vec3<u32>) {
+    if id.x < params.n {
+        b[id.x] = coefficient[params.coefficient_index] * a[id.x];
+    }
+}
+
+// b ← inverse ∘ a: Jacobi for one dof per node.
+@compute @workgroup_size(256)
+fn diagonal_precondition(@builtin(global_invocation_id) id: vec3<u32>) {
+    if id.x < params.n {
+        b[id.x] = inverse_blocks[id.x] * a[id.x];
+    }
+}
+
 // b ← mask ∘ (b + shift ∘ a): completes y = (K + diag shift) a from the element kernels' K a.
 @compute @workgroup_size(256)
 fn finish_product(@builtin(global_invocation_id) id: vec3<u32>) {

@@ -453,8 +453,20 @@ fn the_device_dot_product_matches_a_rust_sum_and_repeats_bit_for_bit() {
     let mut rng = Lcg(41);
     let a: Vec<f64> = (0..n).map(|_| rng.next()).collect();
     let c: Vec<f64> = (0..n).map(|_| rng.next()).collect();
-    let buffer = gpu.storage("dummy", &vec![0.0f64; n], true).unwrap();
-    let cg = DeviceCg::new(&gpu, n, &buffer, &buffer, &vec![1.0; n]);
+    /// No operator is applied: the reduction alone is tested.
+    struct Unused(wgpu::Buffer, wgpu::Buffer);
+    impl sulcus::backend::gpu::krylov::DeviceOperator for Unused {
+        fn input(&self) -> &wgpu::Buffer {
+            &self.0
+        }
+        fn output(&self) -> &wgpu::Buffer {
+            &self.1
+        }
+        fn record_product(&self, _: &mut wgpu::CommandEncoder) {}
+    }
+    let buffer = || gpu.storage("unused", &vec![0.0f64; n], true).unwrap();
+    let operator = Unused(buffer(), buffer());
+    let cg = DeviceCg::new(&gpu, &operator, n, 3, &vec![1.0; n]);
     let device = cg.dot(&gpu, &a, &c);
     let host: f64 = a.iter().zip(&c).map(|(x, y)| x * y).sum();
     let scale: f64 = a.iter().zip(&c).map(|(x, y)| (x * y).abs()).sum();
@@ -467,6 +479,44 @@ fn the_device_dot_product_matches_a_rust_sum_and_repeats_bit_for_bit() {
     let norm2 = cg.dot(&gpu, &a, &a);
     let host2: f64 = a.iter().map(|x| x * x).sum();
     assert!((norm2 - host2).abs() <= 1e-14 * host2);
+}
+
+#[test]
+fn device_gmres_matches_host_gmres_on_the_paper_tangent() {
+    use sulcus::solve::linear::LinearSolver;
+    let Some(gpu) = gpu_or_skip("device GMRES") else {
+        return;
+    };
+    let spec = small_shell(4, 2, 2, [1.0, 0.75, 1.0]);
+    let mut cpu = CpuBackend::new(shell_problem(&spec, StressForm::Paper));
+    let mut gpu = GpuBackend::new_on(gpu, shell_problem(&spec, StressForm::Paper)).unwrap();
+    // A strained state without growth: the operator GMRES sees is well conditioned, so the
+    // test is about the device recurrence (restarts included), not about a hard system.
+    let (u, v, _) = random_state(&cpu, 13);
+    let u: Vec<f64> = u.iter().map(|x| 0.1 * x).collect();
+    let n = u.len();
+    let (mut x_cpu, mut x_gpu) = (vec![0.0; n], vec![0.0; n]);
+    let mut host = LinearSolver::matrix_free(cpu.problem());
+    let mut device = LinearSolver::matrix_free(gpu.problem());
+    let a = host.solve(&mut cpu, &u, &v, &mut x_cpu, 1e-10).unwrap();
+    let b = device.solve(&mut gpu, &u, &v, &mut x_gpu, 1e-10).unwrap();
+    let d = relative_difference(&x_gpu, &x_cpu);
+    eprintln!(
+        "GMRES: host {} iterations, device {}, solutions {d:.2e} apart",
+        a.iterations, b.iterations
+    );
+    // Restarts (60) are passed, so the restarted path is exercised.
+    assert!(b.iterations > 60, "{b:?}");
+    assert!(a.iterations.abs_diff(b.iterations) <= 3, "{a:?} {b:?}");
+    assert!(d <= 1e-8, "{d:e}");
+    let mut again = vec![0.0; n];
+    device.solve(&mut gpu, &u, &v, &mut again, 1e-10).unwrap();
+    assert!(
+        again
+            .iter()
+            .zip(&x_gpu)
+            .all(|(p, q)| p.to_bits() == q.to_bits())
+    );
 }
 
 #[test]

@@ -55,8 +55,9 @@ impl SparseMatrix {
     }
 }
 
-/// A CG solve of (K(u) + diag shift) x = b with its vectors on the device (free-dof vectors).
+/// A Krylov solve of (K(u) + diag shift) x = b with its vectors on the device (free-dof vectors).
 pub struct DeviceSolve<'a> {
+    pub method: crate::solve::matrix_free::KrylovMethod,
     pub u: &'a [f64],
     /// A diagonal added to the tangent (the drag's ξV/Δt).
     pub shift: Option<&'a [f64]>,
@@ -87,9 +88,9 @@ pub trait Backend {
     /// The nodal 3 × 3 blocks of K(u) over all nodes (prescribed dofs included), 9 values per
     /// node, column-major: blocks[9 n + 3 j + i] = K(3n + i, 3n + j).
     fn block_diagonal(&mut self, u: &[f64], blocks: &mut [f64]) -> Result<(), StateError>;
-    /// Preconditioned CG with the Krylov vectors on the device, where the backend has it (the
-    /// host-side Krylov methods run otherwise).
-    fn device_cg(
+    /// A preconditioned Krylov solve with its vectors on the device, where the backend has one
+    /// (the host-side Krylov methods run otherwise).
+    fn device_krylov(
         &mut self,
         _request: &DeviceSolve,
         _x: &mut [f64],

@@ -79,7 +79,7 @@ impl Backend for Damped<'_> {
         Ok(())
     }
 
-    fn device_cg(
+    fn device_krylov(
         &mut self,
         request: &DeviceSolve,
         x: &mut [f64],
@@ -92,7 +92,7 @@ impl Backend for Damped<'_> {
             shift: Some(&shift),
             ..*request
         };
-        self.inner.device_cg(&damped, x)
+        self.inner.device_krylov(&damped, x)
     }
 
     fn assemble_tangent(&mut self, u: &[f64]) -> Option<Result<&SparseMatrix, StateError>> {

@@ -38,7 +38,7 @@ const LAMBDA_MARGIN: f64 = 1.1;
 
 /// Iterations a solve may take (CG; GMRES restarts every `GMRES_RESTART`).
 const MAX_ITERATIONS: usize = 4000;
-const GMRES_RESTART: usize = 60;
+pub const GMRES_RESTART: usize = 60;
 
 pub struct MatrixFree {
     pub method: KrylovMethod,
@@ -265,8 +265,9 @@ impl MatrixFree {
         x: &mut [f64],
         rtol: f64,
     ) -> Result<LinearOutcome, String> {
-        if self.method == KrylovMethod::Cg && self.preconditioner != Preconditioner::Chebyshev {
+        if self.preconditioner != Preconditioner::Chebyshev {
             let request = DeviceSolve {
+                method: self.method,
                 u,
                 shift: None,
                 b,
@@ -274,7 +275,7 @@ impl MatrixFree {
                 max_iterations: MAX_ITERATIONS,
                 block_jacobi: self.preconditioner == Preconditioner::BlockJacobi,
             };
-            if let Some(outcome) = backend.device_cg(&request, x) {
+            if let Some(outcome) = backend.device_krylov(&request, x) {
                 let out = outcome.map_err(|e| e.to_string())?;
                 return self.accept(out.iterations, out.converged, out.relative_residual);
             }

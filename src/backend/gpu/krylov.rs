@@ -1,19 +1,49 @@
-//! Preconditioned CG with its vectors on the device (Saad alg. 9.1, with the negative-curvature
-//! exit of `solve::matrix_free`): per iteration one tangent product by the element kernels, three
-//! axpy-type updates, the (block) Jacobi preconditioner and three dot products by the fixed-tree
-//! reductions of `shaders/vector.wgsl`; the host reads back three scalars per iteration and
-//! writes back α and β. Vectors are full length (3 per node), zero at prescribed dofs.
+//! Krylov methods with their vectors on the device, over an operator whose products the element
+//! kernels compute there. Vectors are full length (every dof), zero where the mask is; each
+//! iteration the host reads back a few scalars (dot products) and writes back a few (the
+//! recurrence's coefficients); sums are the fixed trees of `shaders/vector.wgsl`, so a solve
+//! repeats bit for bit.
+//!
+//! - CG (Saad alg. 9.1) with the negative-curvature exit of `solve::matrix_free`: one product,
+//!   three updates, the preconditioner and three dot products per iteration, two round trips.
+//! - Restarted GMRES with right preconditioning (Saad alg. 9.5), Arnoldi by classical
+//!   Gram–Schmidt applied twice (CGS2: as stable as modified Gram–Schmidt, and each pass is one
+//!   batch of dot products), three round trips per iteration; the small Hessenberg problem is
+//!   solved on the host with Givens rotations.
 
 use super::device::Gpu;
-use super::dispatch::{bind_in_order, storage_entry, uniform_entry};
+use super::vectors::{VectorKernel, VectorKernels};
 use crate::solve::krylov::KrylovOutcome;
 
-const BLOCK: u32 = 256;
-/// Partial sums of the first reduction pass, at most.
-const MAX_GROUPS: u32 = 1024;
+/// An operator y = K x on the device: the kernels read x from `input` and write K x (before
+/// the mask and the shift) into `output`.
+pub trait DeviceOperator {
+    fn input(&self) -> &wgpu::Buffer;
+    fn output(&self) -> &wgpu::Buffer;
+    fn record_product(&self, encoder: &mut wgpu::CommandEncoder);
+}
 
-/// The named bind groups of the CG recurrence: (operands) → result.
-struct Groups {
+/// The preconditioner kernel for `components` dofs per node.
+fn preconditioner_kernel(components: usize) -> VectorKernel {
+    match components {
+        3 => VectorKernel::BlockPrecondition,
+        _ => VectorKernel::DiagonalPrecondition,
+    }
+}
+
+fn copy(encoder: &mut wgpu::CommandEncoder, from: &wgpu::Buffer, to: &wgpu::Buffer, n: usize) {
+    encoder.copy_buffer_to_buffer(from, 0, to, 0, (8 * n) as u64);
+}
+
+/// Reads the first n values of `buffer` into `out` through `readback`.
+fn read_vector(gpu: &Gpu, buffer: &wgpu::Buffer, readback: &wgpu::Buffer, out: &mut [f64]) {
+    let mut encoder = VectorKernels::encoder(gpu);
+    copy(&mut encoder, buffer, readback, out.len());
+    gpu.queue.submit([encoder.finish()]);
+    gpu.read(readback, out);
+}
+
+struct CgGroups {
     x_plus_alpha_p: wgpu::BindGroup,
     r_minus_alpha_q: wgpu::BindGroup,
     p_is_z_plus_beta_p: wgpu::BindGroup,
@@ -25,189 +55,66 @@ struct Groups {
 }
 
 pub struct DeviceCg {
-    n: usize,
-    /// The operator's input buffer, CG's search direction.
+    pub vectors: VectorKernels,
+    precondition: VectorKernel,
+    /// The operator's input and output: CG's p and q.
     p: wgpu::Buffer,
-    groups_count: u32,
-    pub x: wgpu::Buffer,
+    x: wgpu::Buffer,
+    /// The right-hand side is written here; it becomes the residual.
     pub r: wgpu::Buffer,
     z: wgpu::Buffer,
-    pub mask: wgpu::Buffer,
-    pub shift: wgpu::Buffer,
-    pub inverse_blocks: wgpu::Buffer,
-    coefficients: wgpu::Buffer,
-    result: wgpu::Buffer,
-    result_readback: wgpu::Buffer,
     x_readback: wgpu::Buffer,
-    axpy: wgpu::ComputePipeline,
-    xpay: wgpu::ComputePipeline,
-    finish: wgpu::ComputePipeline,
-    precondition: wgpu::ComputePipeline,
-    dot_partial: wgpu::ComputePipeline,
-    dot_final: wgpu::ComputePipeline,
-    groups: Groups,
-}
-
-/// What the CG loop needs of the operator: record q = K p (unmasked) into an encoder.
-pub trait DeviceOperator {
-    fn record_product(&self, encoder: &mut wgpu::CommandEncoder);
+    groups: CgGroups,
 }
 
 impl DeviceCg {
-    /// For full-length vectors of `n` entries, with p the operator's input buffer and q its
-    /// output buffer (both owned by the element kernels' bind group).
-    pub fn new(gpu: &Gpu, n: usize, p: &wgpu::Buffer, q: &wgpu::Buffer, mask: &[f64]) -> Self {
-        let zeros = vec![0.0f64; n];
-        let storage = |label: &str, data: &[f64]| {
-            gpu.storage(label, data, true)
-                .expect("CG vectors are no larger than the element kernels' buffers")
+    /// Slots: coefficients α, −α, β; results p·q, r·r, r·z.
+    pub fn new(
+        gpu: &Gpu,
+        operator: &dyn DeviceOperator,
+        n: usize,
+        components: usize,
+        mask: &[f64],
+    ) -> Self {
+        let vectors = VectorKernels::new(gpu, n, 4, 3 * n, mask);
+        let (p, q) = (operator.input(), operator.output());
+        let x = vectors.vector(gpu, "cg x");
+        let r = vectors.vector(gpu, "cg r");
+        let z = vectors.vector(gpu, "cg z");
+        let g = |a, b, c, k, res| vectors.group(gpu, a, b, c, k, res);
+        let groups = CgGroups {
+            x_plus_alpha_p: g(p, &x, p, 0, 0),
+            r_minus_alpha_q: g(q, &r, q, 1, 0),
+            p_is_z_plus_beta_p: g(&z, p, &z, 2, 0),
+            finish_q: g(p, q, p, 0, 0),
+            z_is_m_inv_r: g(&r, &z, &r, 0, 0),
+            dot_pq: vectors.dot_group(gpu, p, q, 0),
+            dot_rr: vectors.dot_group(gpu, &r, &r, 1),
+            dot_rz: vectors.dot_group(gpu, &r, &z, 2),
         };
-        let x = storage("cg x", &zeros);
-        let r = storage("cg r", &zeros);
-        let z = storage("cg z", &zeros);
-        let dummy = storage("cg scratch", &[0.0]);
-        let mask_buf = storage("cg mask", mask);
-        let shift = storage("cg shift", &zeros);
-        let inverse_blocks = storage("cg preconditioner", &vec![0.0f64; 3 * n]);
-        let coefficients = storage("cg coefficients", &[0.0; 4]);
-        let groups_count = (n as u32).div_ceil(BLOCK).clamp(1, MAX_GROUPS);
-        let partial = storage("cg partial sums", &vec![0.0f64; groups_count as usize]);
-        let result = storage("cg results", &[0.0; 4]);
-        let result_readback = gpu.readback("cg results readback", 32);
-        let x_readback = gpu.readback("cg x readback", (8 * n) as u64);
-
-        let mut entries: Vec<wgpu::BindGroupLayoutEntry> = (0..=9)
-            .map(|b| storage_entry(b, !matches!(b, 1 | 3 | 4)))
-            .collect();
-        entries[5] = uniform_entry(5);
-        let layout = gpu
-            .device
-            .create_bind_group_layout(&wgpu::BindGroupLayoutDescriptor {
-                label: Some("vector kernels"),
-                entries: &entries,
-            });
-        // a, b, c and the two indices of one kernel application.
-        let group = |a: &wgpu::Buffer, b: &wgpu::Buffer, c: &wgpu::Buffer, k: u32, res: u32| {
-            let params = gpu.uniform("vector params", &[n as u32, k, res, groups_count]);
-            bind_in_order(
-                gpu,
-                "vector kernel",
-                &layout,
-                &[
-                    a,
-                    b,
-                    &coefficients,
-                    &partial,
-                    &result,
-                    &params,
-                    &mask_buf,
-                    &shift,
-                    &inverse_blocks,
-                    c,
-                ],
-            )
-        };
-        let groups = Groups {
-            x_plus_alpha_p: group(p, &x, p, 0, 0),
-            r_minus_alpha_q: group(q, &r, q, 1, 0),
-            p_is_z_plus_beta_p: group(&z, p, &z, 2, 0),
-            finish_q: group(p, q, p, 0, 0),
-            z_is_m_inv_r: group(&r, &z, &r, 0, 0),
-            dot_pq: group(p, &dummy, q, 0, 0),
-            dot_rr: group(&r, &dummy, &r, 0, 1),
-            dot_rz: group(&r, &dummy, &z, 0, 2),
-        };
-        let module = gpu
-            .device
-            .create_shader_module(wgpu::ShaderModuleDescriptor {
-                label: Some("vector kernels"),
-                source: wgpu::ShaderSource::Wgsl(super::shaders::VECTOR.into()),
-            });
-        let pipeline_layout = gpu
-            .device
-            .create_pipeline_layout(&wgpu::PipelineLayoutDescriptor {
-                label: Some("vector kernels"),
-                bind_group_layouts: &[Some(&layout)],
-                immediate_size: 0,
-            });
-        let pipeline =
-            |entry: &str| super::dispatch::pipeline(gpu, &pipeline_layout, &module, entry, &[]);
         DeviceCg {
-            n,
+            precondition: preconditioner_kernel(components),
             p: p.clone(),
-            groups_count,
-            axpy: pipeline("axpy"),
-            xpay: pipeline("xpay"),
-            finish: pipeline("finish_product"),
-            precondition: pipeline("block_precondition"),
-            dot_partial: pipeline("dot_partial"),
-            dot_final: pipeline("dot_final"),
+            x_readback: gpu.readback("cg x readback", (8 * n) as u64),
+            vectors,
             x,
             r,
             z,
-            mask: mask_buf,
-            shift,
-            inverse_blocks,
-            coefficients,
-            result,
-            result_readback,
-            x_readback,
             groups,
         }
-    }
-
-    fn elementwise(
-        &self,
-        encoder: &mut wgpu::CommandEncoder,
-        pipeline: &wgpu::ComputePipeline,
-        group: &wgpu::BindGroup,
-    ) {
-        let mut pass = encoder.begin_compute_pass(&wgpu::ComputePassDescriptor {
-            label: None,
-            timestamp_writes: None,
-        });
-        pass.set_pipeline(pipeline);
-        pass.set_bind_group(0, group, &[]);
-        pass.dispatch_workgroups((self.n as u32).div_ceil(BLOCK), 1, 1);
-    }
-
-    fn record_dot(&self, encoder: &mut wgpu::CommandEncoder, group: &wgpu::BindGroup) {
-        let mut pass = encoder.begin_compute_pass(&wgpu::ComputePassDescriptor {
-            label: None,
-            timestamp_writes: None,
-        });
-        pass.set_pipeline(&self.dot_partial);
-        pass.set_bind_group(0, group, &[]);
-        pass.dispatch_workgroups(self.groups_count, 1, 1);
-        pass.set_pipeline(&self.dot_final);
-        pass.dispatch_workgroups(1, 1, 1);
-    }
-
-    /// Submits `encoder` after copying the results out, and returns them.
-    fn finish(&self, gpu: &Gpu, mut encoder: wgpu::CommandEncoder) -> [f64; 4] {
-        encoder.copy_buffer_to_buffer(&self.result, 0, &self.result_readback, 0, 32);
-        gpu.queue.submit([encoder.finish()]);
-        let mut out = [0.0; 4];
-        gpu.read(&self.result_readback, &mut out);
-        out
-    }
-
-    fn encoder(gpu: &Gpu) -> wgpu::CommandEncoder {
-        gpu.device
-            .create_command_encoder(&wgpu::CommandEncoderDescriptor { label: None })
     }
 
     /// a · c by the device's fixed-tree reduction (for tests of the reduction; overwrites r and z).
     pub fn dot(&self, gpu: &Gpu, a: &[f64], c: &[f64]) -> f64 {
         gpu.queue.write_buffer(&self.r, 0, bytemuck::cast_slice(a));
         gpu.queue.write_buffer(&self.z, 0, bytemuck::cast_slice(c));
-        let mut encoder = Self::encoder(gpu);
-        self.record_dot(&mut encoder, &self.groups.dot_rz);
-        self.finish(gpu, encoder)[2]
+        let mut encoder = VectorKernels::encoder(gpu);
+        self.vectors.record_dot(&mut encoder, &self.groups.dot_rz);
+        self.vectors.submit_and_read(gpu, encoder)[2]
     }
 
-    /// Solves A x = b, A = mask (K + diag shift) mask, with r = b already in `self.r` (full
-    /// length, masked) and M⁻¹ in `inverse_blocks`; the solution is read into `x_full`.
+    /// Solves A x = b, A = mask (K + diag shift) mask, with b already in `r` (masked) and M⁻¹ in
+    /// `vectors.inverse`; the solution is read into `x_full`.
     pub fn solve(
         &self,
         gpu: &Gpu,
@@ -217,67 +124,277 @@ impl DeviceCg {
         max_iterations: usize,
         x_full: &mut [f64],
     ) -> KrylovOutcome {
-        let mut encoder = Self::encoder(gpu);
+        let (v, g, n) = (&self.vectors, &self.groups, self.vectors.n);
+        let mut encoder = VectorKernels::encoder(gpu);
         encoder.clear_buffer(&self.x, 0, None);
-        self.elementwise(&mut encoder, &self.precondition, &self.groups.z_is_m_inv_r);
-        encoder.copy_buffer_to_buffer(&self.z, 0, &self.p, 0, (8 * self.n) as u64);
-        self.record_dot(&mut encoder, &self.groups.dot_rz);
-        let mut rz = self.finish(gpu, encoder)[2];
-        let mut summary = KrylovOutcome {
+        v.record(&mut encoder, self.precondition, &g.z_is_m_inv_r);
+        copy(&mut encoder, &self.z, &self.p, n);
+        v.record_dot(&mut encoder, &g.dot_rz);
+        let mut rz = v.submit_and_read(gpu, encoder)[2];
+        let mut outcome = KrylovOutcome {
             iterations: 0,
             converged: false,
             relative_residual: 1.0,
         };
         let mut pending_beta = false;
         for k in 0..max_iterations {
-            let mut encoder = Self::encoder(gpu);
+            let mut encoder = VectorKernels::encoder(gpu);
             if pending_beta {
-                self.elementwise(&mut encoder, &self.xpay, &self.groups.p_is_z_plus_beta_p);
+                v.record(&mut encoder, VectorKernel::Xpay, &g.p_is_z_plus_beta_p);
             }
             operator.record_product(&mut encoder);
-            self.elementwise(&mut encoder, &self.finish, &self.groups.finish_q);
-            self.record_dot(&mut encoder, &self.groups.dot_pq);
-            let pq = self.finish(gpu, encoder)[0];
-            summary.iterations = k + 1;
+            v.record(&mut encoder, VectorKernel::FinishProduct, &g.finish_q);
+            v.record_dot(&mut encoder, &g.dot_pq);
+            let pq = v.submit_and_read(gpu, encoder)[0];
+            outcome.iterations = k + 1;
             if pq.is_nan() || pq <= 0.0 {
                 // Negative curvature: the iterate so far, or on the first iteration the
                 // preconditioned gradient, is still a descent direction.
                 if k == 0 {
-                    let mut encoder = Self::encoder(gpu);
-                    encoder.copy_buffer_to_buffer(&self.z, 0, &self.x, 0, (8 * self.n) as u64);
+                    let mut encoder = VectorKernels::encoder(gpu);
+                    copy(&mut encoder, &self.z, &self.x, n);
                     gpu.queue.submit([encoder.finish()]);
                 }
-                summary.converged = pq <= 0.0;
+                outcome.converged = pq <= 0.0;
                 break;
             }
             let alpha = rz / pq;
-            gpu.queue.write_buffer(
-                &self.coefficients,
-                0,
-                bytemuck::cast_slice(&[alpha, -alpha]),
-            );
-            let mut encoder = Self::encoder(gpu);
-            self.elementwise(&mut encoder, &self.axpy, &self.groups.x_plus_alpha_p);
-            self.elementwise(&mut encoder, &self.axpy, &self.groups.r_minus_alpha_q);
-            self.elementwise(&mut encoder, &self.precondition, &self.groups.z_is_m_inv_r);
-            self.record_dot(&mut encoder, &self.groups.dot_rr);
-            self.record_dot(&mut encoder, &self.groups.dot_rz);
-            let results = self.finish(gpu, encoder);
-            summary.relative_residual = results[1].max(0.0).sqrt() / b_norm;
-            if summary.relative_residual <= rtol {
-                summary.converged = true;
+            v.set_coefficients(gpu, 0, &[alpha, -alpha]);
+            let mut encoder = VectorKernels::encoder(gpu);
+            v.record(&mut encoder, VectorKernel::Axpy, &g.x_plus_alpha_p);
+            v.record(&mut encoder, VectorKernel::Axpy, &g.r_minus_alpha_q);
+            v.record(&mut encoder, self.precondition, &g.z_is_m_inv_r);
+            v.record_dot(&mut encoder, &g.dot_rr);
+            v.record_dot(&mut encoder, &g.dot_rz);
+            let results = v.submit_and_read(gpu, encoder);
+            outcome.relative_residual = results[1].max(0.0).sqrt() / b_norm;
+            if outcome.relative_residual <= rtol {
+                outcome.converged = true;
                 break;
             }
             let beta = results[2] / rz;
             rz = results[2];
-            gpu.queue
-                .write_buffer(&self.coefficients, 16, bytemuck::cast_slice(&[beta]));
+            v.set_coefficients(gpu, 2, &[beta]);
             pending_beta = true;
         }
-        let mut encoder = Self::encoder(gpu);
-        encoder.copy_buffer_to_buffer(&self.x, 0, &self.x_readback, 0, (8 * self.n) as u64);
+        read_vector(gpu, &self.x, &self.x_readback, x_full);
+        outcome
+    }
+}
+
+/// The bind groups of GMRES(m): per basis vector j, and the fixed ones.
+struct GmresGroups {
+    /// z ← M⁻¹ Vⱼ
+    precondition_basis: Vec<wgpu::BindGroup>,
+    /// Vⱼ · w into result j
+    dot_basis_w: Vec<wgpu::BindGroup>,
+    /// w ← w + cⱼ Vⱼ
+    w_plus_basis: Vec<wgpu::BindGroup>,
+    /// Vⱼ ← c w
+    basis_is_scaled_w: Vec<wgpu::BindGroup>,
+    /// t ← t + cⱼ Vⱼ
+    t_plus_basis: Vec<wgpu::BindGroup>,
+    finish_w: wgpu::BindGroup,
+    dot_ww: wgpu::BindGroup,
+    w_is_b_minus_w: wgpu::BindGroup,
+    z_is_m_inv_t: wgpu::BindGroup,
+    x_plus_z: wgpu::BindGroup,
+}
+
+pub struct DeviceGmres {
+    pub vectors: VectorKernels,
+    precondition: VectorKernel,
+    restart: usize,
+    input: wgpu::Buffer,
+    x: wgpu::Buffer,
+    /// The right-hand side is written here.
+    pub b: wgpu::Buffer,
+    z: wgpu::Buffer,
+    t: wgpu::Buffer,
+    x_readback: wgpu::Buffer,
+    groups: GmresGroups,
+}
+
+impl DeviceGmres {
+    /// Coefficient slots 0..=m: −hⱼ or yⱼ; m + 1: 1/‖w‖; m + 2: +1; m + 3: −1. Result slots
+    /// 0..=m: Vⱼ · w; m + 1: w · w.
+    pub fn new(
+        gpu: &Gpu,
+        operator: &dyn DeviceOperator,
+        n: usize,
+        components: usize,
+        mask: &[f64],
+        restart: usize,
+    ) -> Self {
+        let m = restart;
+        let vectors = VectorKernels::new(gpu, n, m + 4, 3 * n, mask);
+        let w = operator.output();
+        let basis: Vec<wgpu::Buffer> = (0..=m)
+            .map(|_| vectors.vector(gpu, "gmres basis"))
+            .collect();
+        let x = vectors.vector(gpu, "gmres x");
+        let b = vectors.vector(gpu, "gmres b");
+        let z = vectors.vector(gpu, "gmres z");
+        let t = vectors.vector(gpu, "gmres t");
+        let g = |a, bb, c, k, res| vectors.group(gpu, a, bb, c, k, res);
+        let groups = GmresGroups {
+            precondition_basis: basis.iter().map(|v| g(v, &z, v, 0, 0)).collect(),
+            dot_basis_w: (basis.iter().enumerate())
+                .map(|(j, v)| vectors.dot_group(gpu, v, w, j))
+                .collect(),
+            w_plus_basis: (basis.iter().enumerate())
+                .map(|(j, v)| g(v, w, v, j, 0))
+                .collect(),
+            basis_is_scaled_w: basis.iter().map(|v| g(w, v, w, m + 1, 0)).collect(),
+            t_plus_basis: (basis.iter().enumerate())
+                .map(|(j, v)| g(v, &t, v, j, 0))
+                .collect(),
+            finish_w: g(operator.input(), w, operator.input(), 0, 0),
+            dot_ww: vectors.dot_group(gpu, w, w, m + 1),
+            w_is_b_minus_w: g(&b, w, &b, m + 3, 0),
+            z_is_m_inv_t: g(&t, &z, &t, 0, 0),
+            x_plus_z: g(&z, &x, &z, m + 2, 0),
+        };
+        vectors.set_coefficients(gpu, m + 2, &[1.0, -1.0]);
+        DeviceGmres {
+            precondition: preconditioner_kernel(components),
+            restart,
+            input: operator.input().clone(),
+            x_readback: gpu.readback("gmres x readback", (8 * n) as u64),
+            vectors,
+            x,
+            b,
+            z,
+            t,
+            groups,
+        }
+    }
+
+    /// w ← b − A x and ‖w‖.
+    fn residual(&self, gpu: &Gpu, operator: &dyn DeviceOperator) -> f64 {
+        let (v, g) = (&self.vectors, &self.groups);
+        let mut encoder = VectorKernels::encoder(gpu);
+        copy(&mut encoder, &self.x, &self.input, v.n);
+        operator.record_product(&mut encoder);
+        v.record(&mut encoder, VectorKernel::FinishProduct, &g.finish_w);
+        v.record(&mut encoder, VectorKernel::Xpay, &g.w_is_b_minus_w);
+        v.record_dot(&mut encoder, &g.dot_ww);
+        v.submit_and_read(gpu, encoder)[self.restart + 1]
+            .max(0.0)
+            .sqrt()
+    }
+
+    /// Solves A x = b, A = mask (K + diag shift) mask, from x = 0, with b already in `b`
+    /// (masked) and M⁻¹ in `vectors.inverse`; the solution is read into `x_full`.
+    pub fn solve(
+        &self,
+        gpu: &Gpu,
+        operator: &dyn DeviceOperator,
+        b_norm: f64,
+        rtol: f64,
+        max_iterations: usize,
+        x_full: &mut [f64],
+    ) -> KrylovOutcome {
+        let (v, g, m, n) = (&self.vectors, &self.groups, self.restart, self.vectors.n);
+        let mut encoder = VectorKernels::encoder(gpu);
+        encoder.clear_buffer(&self.x, 0, None);
         gpu.queue.submit([encoder.finish()]);
-        gpu.read(&self.x_readback, x_full);
-        summary
+        let mut outcome = KrylovOutcome {
+            iterations: 0,
+            converged: false,
+            relative_residual: 1.0,
+        };
+        loop {
+            let beta = self.residual(gpu, operator);
+            outcome.relative_residual = beta / b_norm;
+            if outcome.relative_residual <= rtol || outcome.iterations >= max_iterations {
+                outcome.converged = outcome.relative_residual <= rtol;
+                break;
+            }
+            v.set_coefficients(gpu, m + 1, &[1.0 / beta]);
+            let steps = m.min(max_iterations - outcome.iterations);
+            let mut h = vec![vec![0.0; steps]; steps + 1];
+            let (mut cs, mut sn) = (vec![0.0; steps], vec![0.0; steps]);
+            let mut rhs = vec![0.0; steps + 1];
+            rhs[0] = beta;
+            let mut k = 0;
+            while k < steps {
+                // V_k ← w/‖w‖, w ← A M⁻¹ V_k, first Gram–Schmidt pass.
+                let mut encoder = VectorKernels::encoder(gpu);
+                v.record(&mut encoder, VectorKernel::Scale, &g.basis_is_scaled_w[k]);
+                v.record(&mut encoder, self.precondition, &g.precondition_basis[k]);
+                copy(&mut encoder, &self.z, &self.input, n);
+                operator.record_product(&mut encoder);
+                v.record(&mut encoder, VectorKernel::FinishProduct, &g.finish_w);
+                for dot in &g.dot_basis_w[..=k] {
+                    v.record_dot(&mut encoder, dot);
+                }
+                let first = v.submit_and_read(gpu, encoder);
+                // w ← w − Σ hⱼ Vⱼ, then the second pass's projections, then its update and ‖w‖.
+                let minus: Vec<f64> = first[..=k].iter().map(|p| -p).collect();
+                v.set_coefficients(gpu, 0, &minus);
+                let mut encoder = VectorKernels::encoder(gpu);
+                for axpy in &g.w_plus_basis[..=k] {
+                    v.record(&mut encoder, VectorKernel::Axpy, axpy);
+                }
+                for dot in &g.dot_basis_w[..=k] {
+                    v.record_dot(&mut encoder, dot);
+                }
+                let second = v.submit_and_read(gpu, encoder);
+                let minus: Vec<f64> = second[..=k].iter().map(|p| -p).collect();
+                v.set_coefficients(gpu, 0, &minus);
+                let mut encoder = VectorKernels::encoder(gpu);
+                for axpy in &g.w_plus_basis[..=k] {
+                    v.record(&mut encoder, VectorKernel::Axpy, axpy);
+                }
+                v.record_dot(&mut encoder, &g.dot_ww);
+                let norm2 = v.submit_and_read(gpu, encoder)[m + 1];
+                for i in 0..=k {
+                    h[i][k] = first[i] + second[i];
+                }
+                h[k + 1][k] = norm2.max(0.0).sqrt();
+                let next = h[k + 1][k];
+                for i in 0..k {
+                    let t = cs[i] * h[i][k] + sn[i] * h[i + 1][k];
+                    h[i + 1][k] = -sn[i] * h[i][k] + cs[i] * h[i + 1][k];
+                    h[i][k] = t;
+                }
+                let denom = h[k][k].hypot(h[k + 1][k]);
+                (cs[k], sn[k]) = if denom == 0.0 {
+                    (1.0, 0.0)
+                } else {
+                    (h[k][k] / denom, h[k + 1][k] / denom)
+                };
+                h[k][k] = denom;
+                h[k + 1][k] = 0.0;
+                rhs[k + 1] = -sn[k] * rhs[k];
+                rhs[k] *= cs[k];
+                k += 1;
+                outcome.iterations += 1;
+                if next > 0.0 {
+                    v.set_coefficients(gpu, m + 1, &[1.0 / next]);
+                }
+                if rhs[k].abs() / b_norm <= rtol || next == 0.0 {
+                    break;
+                }
+            }
+            // x ← x + M⁻¹ Σ yⱼ Vⱼ with H y = g (upper triangular, k × k).
+            let mut y = vec![0.0; k];
+            for i in (0..k).rev() {
+                let s: f64 = (i + 1..k).map(|j| h[i][j] * y[j]).sum();
+                y[i] = (rhs[i] - s) / h[i][i];
+            }
+            v.set_coefficients(gpu, 0, &y);
+            let mut encoder = VectorKernels::encoder(gpu);
+            encoder.clear_buffer(&self.t, 0, None);
+            for axpy in &g.t_plus_basis[..k] {
+                v.record(&mut encoder, VectorKernel::Axpy, axpy);
+            }
+            v.record(&mut encoder, self.precondition, &g.z_is_m_inv_t);
+            v.record(&mut encoder, VectorKernel::Axpy, &g.x_plus_z);
+            gpu.queue.submit([encoder.finish()]);
+        }
+        read_vector(gpu, &self.x, &self.x_readback, x_full);
+        outcome
     }
 }

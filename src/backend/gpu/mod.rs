@@ -7,6 +7,7 @@ pub mod dispatch;
 pub mod krylov;
 pub mod shaders;
 pub mod transport;
+pub mod vectors;
 
 use super::{Backend, DeviceSolve, MechanicsProblem, SparseMatrix, StateError};
 use crate::fem::dofs::DIM;
@@ -14,9 +15,10 @@ use crate::fem::hex::{self, NODES, QPS};
 use crate::physics::mechanics::elastic_state;
 use crate::solve::krylov::{KrylovOutcome, norm};
 use crate::solve::matrix_free::nodal_inverse_blocks;
+use crate::solve::matrix_free::{GMRES_RESTART, KrylovMethod};
 pub use device::{Gpu, GpuUnavailable};
 use dispatch::{Scatter, bind_in_order, storage_entry, uniform_entry};
-use krylov::{DeviceCg, DeviceOperator};
+use krylov::{DeviceCg, DeviceGmres, DeviceOperator};
 use shaders::{MECHANICS_ENTRY_POINTS, MechanicsVariant};
 
 /// The mechanics kernels, in the order of `MECHANICS_ENTRY_POINTS`.
@@ -41,8 +43,9 @@ pub struct GpuBackend {
     g: Vec<f64>,
     u_full: Vec<f64>,
     v_full: Vec<f64>,
-    /// The device-side CG, made at its first use.
+    /// The device-side Krylov methods, made at their first use.
     cg: Option<DeviceCg>,
+    gmres: Option<DeviceGmres>,
 }
 
 impl GpuBackend {
@@ -185,6 +188,7 @@ impl GpuBackend {
             u_full: vec![0.0; DIM * n_nodes],
             v_full: vec![0.0; DIM * n_nodes],
             cg: None,
+            gmres: None,
             gpu,
         })
     }
@@ -250,6 +254,14 @@ impl GpuBackend {
 }
 
 impl DeviceOperator for GpuBackend {
+    fn input(&self) -> &wgpu::Buffer {
+        &self.v
+    }
+
+    fn output(&self) -> &wgpu::Buffer {
+        &self.scatter.out
+    }
+
     fn record_product(&self, encoder: &mut wgpu::CommandEncoder) {
         encoder.clear_buffer(&self.scatter.out, 0, None);
         let mut pass = encoder.begin_compute_pass(&wgpu::ComputePassDescriptor {
@@ -330,7 +342,7 @@ impl Backend for GpuBackend {
         Ok(())
     }
 
-    fn device_cg(
+    fn device_krylov(
         &mut self,
         request: &DeviceSolve,
         x: &mut [f64],
@@ -345,18 +357,22 @@ impl Backend for GpuBackend {
                 relative_residual: 0.0,
             }));
         }
-        if self.cg.is_none() {
+        let mask = || {
             let mut mask = vec![0.0; n];
             for &d in self.problem.dofs.dof_of_free() {
                 mask[d as usize] = 1.0;
             }
-            self.cg = Some(DeviceCg::new(
-                &self.gpu,
-                n,
-                &self.v,
-                &self.scatter.out,
-                &mask,
-            ));
+            mask
+        };
+        match request.method {
+            KrylovMethod::Cg if self.cg.is_none() => {
+                self.cg = Some(DeviceCg::new(&self.gpu, self, n, DIM, &mask()));
+            }
+            KrylovMethod::Gmres if self.gmres.is_none() => {
+                let m = mask();
+                self.gmres = Some(DeviceGmres::new(&self.gpu, self, n, DIM, &m, GMRES_RESTART));
+            }
+            _ => {}
         }
         let mut blocks = vec![0.0; 3 * n];
         if let Err(e) = self.block_diagonal(request.u, &mut blocks) {
@@ -364,28 +380,40 @@ impl Backend for GpuBackend {
         }
         let dofs = &self.problem.dofs;
         let inverse = nodal_inverse_blocks(dofs, &blocks, request.shift, request.block_jacobi);
-        let mut full = vec![0.0; n];
-        let expand = |v: &[f64], out: &mut Vec<f64>| {
-            out.fill(0.0);
+        let expand = |v: &[f64]| {
+            let mut out = vec![0.0; n];
             for (f, &d) in dofs.dof_of_free().iter().enumerate() {
                 out[d as usize] = v[f];
             }
+            out
         };
-        let cg = self.cg.as_ref().expect("made above");
+        let (vectors, rhs) = match request.method {
+            KrylovMethod::Cg => {
+                let cg = self.cg.as_ref().expect("made above");
+                (&cg.vectors, &cg.r)
+            }
+            KrylovMethod::Gmres => {
+                let gmres = self.gmres.as_ref().expect("made above");
+                (&gmres.vectors, &gmres.b)
+            }
+        };
         let q = &self.gpu.queue;
-        q.write_buffer(&cg.inverse_blocks, 0, bytemuck::cast_slice(&inverse));
-        expand(request.shift.unwrap_or(&vec![0.0; x.len()]), &mut full);
-        q.write_buffer(&cg.shift, 0, bytemuck::cast_slice(&full));
-        expand(request.b, &mut full);
-        q.write_buffer(&cg.r, 0, bytemuck::cast_slice(&full));
-        let outcome = cg.solve(
-            &self.gpu,
-            self,
-            b_norm,
-            request.rtol,
-            request.max_iterations,
-            &mut full,
-        );
+        q.write_buffer(&vectors.inverse, 0, bytemuck::cast_slice(&inverse));
+        let shift = expand(request.shift.unwrap_or(&vec![0.0; x.len()]));
+        q.write_buffer(&vectors.shift, 0, bytemuck::cast_slice(&shift));
+        q.write_buffer(rhs, 0, bytemuck::cast_slice(&expand(request.b)));
+        let mut full = vec![0.0; n];
+        let (rtol, max) = (request.rtol, request.max_iterations);
+        let outcome = match request.method {
+            KrylovMethod::Cg => {
+                let cg = self.cg.as_ref().expect("made above");
+                cg.solve(&self.gpu, self, b_norm, rtol, max, &mut full)
+            }
+            KrylovMethod::Gmres => {
+                let gmres = self.gmres.as_ref().expect("made above");
+                gmres.solve(&self.gpu, self, b_norm, rtol, max, &mut full)
+            }
+        };
         dofs.restrict(&full, x);
         Some(Ok(outcome))
     }

@@ -1,17 +1,18 @@
 //! One backward-Euler step of the cell transport on the GPU, matrix-free: the kernels of
 //! `shaders/transport_kernels.wgsl` give A x − b, A x and diag A on the deformed mesh, and
-//! GMRES with Jacobi solves A c = b over the free nodes (the inner-surface values enter through
-//! the residual at c = c_inner there, 0 elsewhere). The kernel is specialised to the terms the
+//! GMRES with Jacobi, its vectors on the device (`krylov::DeviceGmres`), solves A c = b over the
+//! free nodes (the inner-surface values enter through the residual at c = c_inner there, 0
+//! elsewhere). The kernel is specialised to the terms the
 //! scene has (diffusion, advection, reaction, SUPG, the advection form).
 
 use super::device::{Gpu, GpuUnavailable};
 use super::dispatch::{self, Scatter, bind_in_order, storage_entry, uniform_entry};
+use super::krylov::{DeviceGmres, DeviceOperator};
 use super::shaders::{self, TransportOperation, TransportVariant};
 use crate::backend::transport::{InvertedElement, TransportFailure, TransportProblem};
 use crate::fem::dofs::DIM;
 use crate::fem::hex;
 use crate::physics::transport::AdvectionForm;
-use crate::solve::krylov::gmres;
 use glam::DVec3;
 
 /// GMRES stops at this relative residual (as tight as the CPU path's reuse test).
@@ -31,6 +32,29 @@ pub struct GpuTransport {
     x: wgpu::Buffer,
     c_old: wgpu::Buffer,
     krylov_iterations: usize,
+    /// Made at the first step that needs a solve.
+    gmres: Option<DeviceGmres>,
+}
+
+impl DeviceOperator for GpuTransport {
+    fn input(&self) -> &wgpu::Buffer {
+        &self.x
+    }
+
+    fn output(&self) -> &wgpu::Buffer {
+        &self.scatter.out
+    }
+
+    fn record_product(&self, encoder: &mut wgpu::CommandEncoder) {
+        encoder.clear_buffer(&self.scatter.out, 0, None);
+        let mut pass = encoder.begin_compute_pass(&wgpu::ComputePassDescriptor {
+            label: None,
+            timestamp_writes: None,
+        });
+        let pipeline = &self.pipelines[TransportOperation::Product as usize];
+        self.scatter
+            .record(&self.gpu, &mut pass, pipeline, &self.state, true);
+    }
 }
 
 impl GpuTransport {
@@ -141,6 +165,7 @@ impl GpuTransport {
             x,
             c_old,
             krylov_iterations: 0,
+            gmres: None,
         })
     }
 
@@ -239,37 +264,35 @@ impl GpuTransport {
             Ok(d) => d.to_vec(),
             Err(e) => return Err(fail(self, e)),
         };
-        let inverse: Vec<f64> = dofs
-            .dof_of_free()
-            .iter()
-            .map(|&d| 1.0 / diagonal[d as usize])
-            .collect();
-        let mut x = vec![0.0; rhs.len()];
-        let mut v_full = vec![0.0; c.len()];
-        let mut failure = None;
-        let outcome = gmres(
-            |v, y| {
-                for (f, &d) in dofs.dof_of_free().iter().enumerate() {
-                    v_full[d as usize] = v[f];
-                }
-                match self.apply(TransportOperation::Product, &v_full) {
-                    Ok(full) => dofs.restrict(full, y),
-                    Err(e) => {
-                        failure = Some(e);
-                        y.fill(0.0);
-                    }
-                }
-            },
-            |z| z.iter_mut().zip(&inverse).for_each(|(zi, di)| *zi *= di),
-            &rhs,
-            &mut x,
-            RTOL,
-            MAX_ITERATIONS,
-            RESTART,
-        );
-        if let Some(e) = failure {
-            return Err(fail(self, e));
+        let n = c.len();
+        let mut inverse = vec![0.0; n];
+        let mut b = vec![0.0; n];
+        for (f, &d) in dofs.dof_of_free().iter().enumerate() {
+            inverse[d as usize] = 1.0 / diagonal[d as usize];
+            b[d as usize] = rhs[f];
         }
+        if self.gmres.is_none() {
+            let mask: Vec<f64> = inverse
+                .iter()
+                .map(|&v| if v != 0.0 { 1.0 } else { 0.0 })
+                .collect();
+            self.gmres = Some(DeviceGmres::new(&self.gpu, self, n, 1, &mask, RESTART));
+        }
+        let gmres = self.gmres.as_ref().expect("made above");
+        let q = &self.gpu.queue;
+        q.write_buffer(&gmres.vectors.inverse, 0, bytemuck::cast_slice(&inverse));
+        q.write_buffer(&gmres.b, 0, bytemuck::cast_slice(&b));
+        let mut x_full = vec![0.0; n];
+        let b_norm = crate::solve::krylov::norm(&rhs);
+        let outcome = if b_norm == 0.0 {
+            crate::solve::krylov::KrylovOutcome {
+                iterations: 0,
+                converged: true,
+                relative_residual: 0.0,
+            }
+        } else {
+            gmres.solve(&self.gpu, self, b_norm, RTOL, MAX_ITERATIONS, &mut x_full)
+        };
         self.krylov_iterations += outcome.iterations;
         if !outcome.converged {
             return Err(TransportFailure::NotConverged {
@@ -277,6 +300,11 @@ impl GpuTransport {
                 relative_residual: outcome.relative_residual,
             });
         }
+        let x: Vec<f64> = dofs
+            .dof_of_free()
+            .iter()
+            .map(|&d| x_full[d as usize])
+            .collect();
         if !x.iter().all(|v| v.is_finite()) {
             return Err(TransportFailure::NonFinite);
         }
