@@ -557,3 +557,36 @@ fn device_cg_matches_host_cg_on_the_same_tangent() {
             .all(|(p, q)| p.to_bits() == q.to_bits())
     );
 }
+
+/// A state that turns an element inside out is reported, not evaluated: every mechanics
+/// kernel returns an error naming an inverted element (the lowest-numbered) and its det Fe ≤ 0.
+#[test]
+fn an_inverted_element_is_reported_by_every_gpu_kernel() {
+    use sulcus::backend::StateError;
+    let Some(gpu) = gpu_or_skip("inverted element") else {
+        return;
+    };
+    let spec = small_shell(4, 2, 2, [1.0, 0.75, 1.0]);
+    let mut cpu = CpuBackend::new(shell_problem(&spec, StressForm::Consistent));
+    let mut gpu = GpuBackend::new_on(gpu, shell_problem(&spec, StressForm::Consistent)).unwrap();
+    let n = cpu.problem().dofs.n_free();
+    // Push one free dof 50 mm: the elements around its node fold over.
+    let mut u = vec![0.0; n];
+    u[n / 2] = -50.0;
+    let mut r = vec![0.0; n];
+    let Err(StateError::Inverted { element, je }) = gpu.residual(&u, &mut r) else {
+        panic!("the GPU residual evaluated an inverted state");
+    };
+    assert!(je <= 0.0, "det Fe = {je}");
+    assert!(cpu.residual(&u, &mut r).is_err());
+    assert!(matches!(gpu.energy(&u), Err(StateError::Inverted { element: e, .. }) if e == element));
+    assert!(gpu.apply_tangent(&u, &r, &mut vec![0.0; n]).is_err());
+    assert!(gpu.diagonal(&u, &mut vec![0.0; n]).is_err());
+    // The reported element is one of those around the moved node.
+    let nodes = &cpu.problem().mesh.elements[element];
+    let dof = cpu.problem().dofs.dof_of_free()[n / 2] as usize / 3;
+    assert!(
+        nodes.contains(&(dof as u32)),
+        "element {element} holds the moved node"
+    );
+}
