@@ -1,6 +1,8 @@
-//! The GPU backend: the mechanics element kernels of `shaders/` on a wgpu device. The mesh,
-//! the growth normals and the reference shape-function gradients live on the device; every
-//! call uploads the state, runs one kernel per element colour and reads back the result.
+//! The GPU backend: the mechanics element kernels of `shaders/` (Q1 and F-bar) on a wgpu device.
+//! The mesh, the growth normals and the reference shape-function gradients live on the device;
+//! each trait call uploads the state, runs one kernel per element colour and reads back the
+//! result, and `device_krylov` runs a whole CG or GMRES solve there (`krylov`), reading back
+//! only scalars per iteration.
 
 pub mod device;
 pub mod dispatch;
