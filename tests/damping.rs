@@ -33,8 +33,7 @@ fn damped_residual_and_tangent_are_derivatives_of_the_damped_energy() {
         inner: &mut inner,
         coefficient: &coefficient,
         start: &start,
-        diagonal_positions: &drag.diagonal_positions,
-        tangent: &mut drag.tangent,
+        assembly: &mut drag.assembly,
     };
     let h = 1e-6;
     let shifted = |s: f64| -> Vec<f64> { u.iter().zip(&v).map(|(u, v)| u + s * v).collect() };

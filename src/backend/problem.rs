@@ -13,7 +13,7 @@ use crate::physics::growth::TangentialGrowth;
 use crate::physics::material::NeoHookean;
 use crate::physics::mechanics::StressForm;
 use glam::DVec3;
-use std::sync::Arc;
+use std::sync::{Arc, OnceLock};
 
 pub struct MechanicsProblem {
     /// Shared with the transport problem of a coupled run.
@@ -28,7 +28,9 @@ pub struct MechanicsProblem {
     pub normals: Vec<DVec3>,
     /// Element colours: no two elements of one colour share a node.
     pub colours: Vec<Vec<u32>>,
-    pub pattern: Arc<Pattern>,
+    /// The tangent's sparsity over the free dofs, built at first use: matrix-free (GPU) runs
+    /// never need it.
+    pattern: OnceLock<Arc<Pattern>>,
 }
 
 impl MechanicsProblem {
@@ -46,7 +48,6 @@ impl MechanicsProblem {
             .map(|q| mesh.normals.at(q.x))
             .collect();
         let colours = colour_elements(&mesh);
-        let pattern = Arc::new(Pattern::new(&mesh, &dofs));
         Ok(MechanicsProblem {
             mesh,
             geometry,
@@ -56,7 +57,7 @@ impl MechanicsProblem {
             element: ElementKind::Q1,
             normals,
             colours,
-            pattern,
+            pattern: OnceLock::new(),
         })
     }
 
@@ -69,6 +70,12 @@ impl MechanicsProblem {
         let mesh = mesh.into();
         let dofs = DofMap::mechanics(&mesh);
         Self::new(mesh, dofs, material, form)
+    }
+
+    /// The sparsity pattern of the assembled tangent over the free dofs.
+    pub fn pattern(&self) -> &Arc<Pattern> {
+        self.pattern
+            .get_or_init(|| Arc::new(Pattern::new(&self.mesh, &self.dofs)))
     }
 
     /// What the element kernels read of the problem.

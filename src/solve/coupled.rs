@@ -94,18 +94,33 @@ pub struct Mechanics {
 pub struct Drag {
     /// ξ Vₐ at each free dof.
     pub xi_volume: Vec<f64>,
+    /// For an assembled tangent, made at its first use (matrix-free runs need none).
+    pub assembly: Option<DragAssembly>,
+}
+
+/// Room for K + (ξ/Δt) M and where its diagonal entries sit.
+pub struct DragAssembly {
     pub diagonal_positions: Vec<usize>,
     pub tangent: SparseMatrix,
+}
+
+impl DragAssembly {
+    pub fn new(problem: &crate::backend::MechanicsProblem) -> Self {
+        let pattern = problem.pattern();
+        DragAssembly {
+            diagonal_positions: (0..problem.dofs.n_free())
+                .map(|i| pattern.position(i, i))
+                .collect(),
+            tangent: SparseMatrix::zeros(pattern.clone()),
+        }
+    }
 }
 
 impl Drag {
     pub fn new(problem: &crate::backend::MechanicsProblem, xi: f64) -> Self {
         Drag {
             xi_volume: problem.lumped_volumes().iter().map(|v| xi * v).collect(),
-            diagonal_positions: (0..problem.dofs.n_free())
-                .map(|i| problem.pattern.position(i, i))
-                .collect(),
-            tangent: SparseMatrix::zeros(problem.pattern.clone()),
+            assembly: None,
         }
     }
 }
@@ -197,8 +212,7 @@ impl Coupled {
                         inner: m.backend.as_mut(),
                         coefficient: &coefficient,
                         start: &s.u,
-                        diagonal_positions: &drag.diagonal_positions,
-                        tangent: &mut drag.tangent,
+                        assembly: &mut drag.assembly,
                     };
                     newton::solve_to(&mut damped, &mut m.linear, &mut u, &m.settings, reference)
                 }

@@ -6,6 +6,7 @@
 //! motion to the folded state instead of failing.
 
 use crate::backend::{Backend, DeviceSolve, MechanicsProblem, SparseMatrix, StateError};
+use crate::solve::coupled::DragAssembly;
 use crate::solve::krylov::KrylovOutcome;
 
 /// A backend with the drag term added.
@@ -15,10 +16,8 @@ pub struct Damped<'a> {
     pub coefficient: &'a [f64],
     /// uₙ, the state at the start of the step.
     pub start: &'a [f64],
-    /// Position of each diagonal entry in the tangent's value array.
-    pub diagonal_positions: &'a [usize],
-    /// Room for K + (ξ/Δt) M.
-    pub tangent: &'a mut SparseMatrix,
+    /// Room for K + (ξ/Δt) M, made when the tangent is first assembled.
+    pub assembly: &'a mut Option<DragAssembly>,
 }
 
 impl Backend for Damped<'_> {
@@ -96,14 +95,19 @@ impl Backend for Damped<'_> {
     }
 
     fn assemble_tangent(&mut self, u: &[f64]) -> Option<Result<&SparseMatrix, StateError>> {
+        // Only the direct solve assembles, so only it pays for the room.
+        if self.assembly.is_none() {
+            *self.assembly = Some(DragAssembly::new(self.inner.problem()));
+        }
         match self.inner.assemble_tangent(u)? {
             Err(e) => Some(Err(e)),
             Ok(k) => {
-                self.tangent.values.copy_from_slice(&k.values);
-                for (i, &p) in self.diagonal_positions.iter().enumerate() {
-                    self.tangent.values[p] += self.coefficient[i];
+                let assembly = self.assembly.as_mut().expect("made above");
+                assembly.tangent.values.copy_from_slice(&k.values);
+                for (i, &p) in assembly.diagonal_positions.iter().enumerate() {
+                    assembly.tangent.values[p] += self.coefficient[i];
                 }
-                Some(Ok(&*self.tangent))
+                Some(Ok(&assembly.tangent))
             }
         }
     }

@@ -99,8 +99,8 @@ impl ReusedFactorization {
         let ordering = nested_dissection(&problem.mesh, &problem.dofs);
         let symmetric_part = (symmetry_of(problem.form) == Symmetry::General).then(|| {
             (
-                problem.pattern.transpose_positions(),
-                SparseMatrix::zeros(problem.pattern.clone()),
+                problem.pattern().transpose_positions(),
+                SparseMatrix::zeros(problem.pattern().clone()),
             )
         });
         ReusedFactorization {

@@ -57,7 +57,7 @@ impl CpuBackend {
             .map(|q| problem.growth_at(q, 1.0))
             .collect();
         let n = problem.dofs.n_dofs();
-        let tangent = SparseMatrix::zeros(problem.pattern.clone());
+        let tangent = SparseMatrix::zeros(problem.pattern().clone());
         CpuBackend {
             problem,
             growth,
@@ -274,7 +274,7 @@ impl Backend for CpuBackend {
                     for (la, row) in free.iter().enumerate() {
                         let Some(row) = *row else { continue };
                         // Safety: entry (row, col) couples two nodes of this element only.
-                        unsafe { target.add(problem.pattern.position(row, col), k[la][lb]) };
+                        unsafe { target.add(problem.pattern().position(row, col), k[la][lb]) };
                     }
                 }
                 Ok(())
