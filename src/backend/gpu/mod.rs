@@ -195,10 +195,6 @@ impl GpuBackend {
         })
     }
 
-    pub fn gpu(&self) -> &Gpu {
-        &self.gpu
-    }
-
     fn upload(&self, buffer: &wgpu::Buffer, values: &[f64]) {
         self.gpu
             .queue
