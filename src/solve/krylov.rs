@@ -18,6 +18,37 @@ pub fn norm(a: &[f64]) -> f64 {
     dot(a, a).sqrt()
 }
 
+/// Column k of GMRES's Hessenberg matrix, just filled: applies the earlier Givens rotations to
+/// it, makes the rotation that zeroes h[k+1][k], and applies that to the right-hand side g (whose
+/// entry k + 1 is then the residual norm estimate).
+pub fn givens_step(h: &mut [Vec<f64>], cs: &mut [f64], sn: &mut [f64], g: &mut [f64], k: usize) {
+    for i in 0..k {
+        let t = cs[i] * h[i][k] + sn[i] * h[i + 1][k];
+        h[i + 1][k] = -sn[i] * h[i][k] + cs[i] * h[i + 1][k];
+        h[i][k] = t;
+    }
+    let denom = h[k][k].hypot(h[k + 1][k]);
+    (cs[k], sn[k]) = if denom == 0.0 {
+        (1.0, 0.0)
+    } else {
+        (h[k][k] / denom, h[k + 1][k] / denom)
+    };
+    h[k][k] = denom;
+    h[k + 1][k] = 0.0;
+    g[k + 1] = -sn[k] * g[k];
+    g[k] *= cs[k];
+}
+
+/// y with H y = g for the leading k × k upper-triangular block of H.
+pub fn back_substitute(h: &[Vec<f64>], g: &[f64], k: usize) -> Vec<f64> {
+    let mut y = vec![0.0; k];
+    for i in (0..k).rev() {
+        let s: f64 = (i + 1..k).map(|j| h[i][j] * y[j]).sum();
+        y[i] = (g[i] - s) / h[i][i];
+    }
+    y
+}
+
 /// Solves A x = b from the initial x with GMRES(restart), preconditioner M⁻¹ applied in place,
 /// until ‖b − A x‖ ≤ rtol ‖b‖ or `max_iter` iterations.
 pub fn gmres(
@@ -76,21 +107,7 @@ pub fn gmres(
             }
             let hk1 = norm(&w);
             h[k + 1][k] = hk1;
-            for i in 0..k {
-                let t = cs[i] * h[i][k] + sn[i] * h[i + 1][k];
-                h[i + 1][k] = -sn[i] * h[i][k] + cs[i] * h[i + 1][k];
-                h[i][k] = t;
-            }
-            let denom = h[k][k].hypot(h[k + 1][k]);
-            (cs[k], sn[k]) = if denom == 0.0 {
-                (1.0, 0.0)
-            } else {
-                (h[k][k] / denom, h[k + 1][k] / denom)
-            };
-            h[k][k] = denom;
-            h[k + 1][k] = 0.0;
-            g[k + 1] = -sn[k] * g[k];
-            g[k] *= cs[k];
+            givens_step(&mut h, &mut cs, &mut sn, &mut g, k);
             let next = hk1;
             if next > 0.0 {
                 v.push(w.iter().map(|wi| wi / next).collect());
@@ -103,11 +120,7 @@ pub fn gmres(
             }
         }
         // x += Z y with H y = g (upper triangular, k × k).
-        let mut y = vec![0.0; k];
-        for i in (0..k).rev() {
-            let s: f64 = (i + 1..k).map(|j| h[i][j] * y[j]).sum();
-            y[i] = (g[i] - s) / h[i][i];
-        }
+        let y = back_substitute(&h, &g, k);
         for (yi, zi) in y.iter().zip(&zs) {
             for (xj, zij) in x.iter_mut().zip(zi) {
                 *xj += yi * zij;

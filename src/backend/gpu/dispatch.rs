@@ -140,6 +140,23 @@ impl Scatter {
         }
     }
 
+    /// Records, into an encoder, clearing the output and then the kernel colour by colour (the
+    /// product of a device-side Krylov operator).
+    pub fn record_cleared(
+        &self,
+        gpu: &Gpu,
+        encoder: &mut wgpu::CommandEncoder,
+        pipeline: &wgpu::ComputePipeline,
+        state: &wgpu::BindGroup,
+    ) {
+        encoder.clear_buffer(&self.out, 0, None);
+        let mut pass = encoder.begin_compute_pass(&wgpu::ComputePassDescriptor {
+            label: None,
+            timestamp_writes: None,
+        });
+        self.record(gpu, &mut pass, pipeline, state, true);
+    }
+
     /// Clears the output, runs the kernel and reads the first `len` values into `out_host`;
     /// Err(element) where the kernel flagged an inverted element.
     pub fn launch(

@@ -13,7 +13,7 @@
 
 use super::device::Gpu;
 use super::vectors::{VectorKernel, VectorKernels};
-use crate::solve::krylov::KrylovOutcome;
+use crate::solve::krylov::{KrylovOutcome, back_substitute, givens_step};
 
 /// An operator y = K x on the device: the kernels read x from `input` and write K x (before
 /// the mask and the shift) into `output`.
@@ -331,22 +331,22 @@ impl DeviceGmres {
                 }
                 let first = v.submit_and_read(gpu, encoder);
                 // w ← w − Σ hⱼ Vⱼ, then the second pass's projections, then its update and ‖w‖.
-                let minus: Vec<f64> = first[..=k].iter().map(|p| -p).collect();
-                v.set_coefficients(gpu, 0, &minus);
-                let mut encoder = VectorKernels::encoder(gpu);
-                for axpy in &g.w_plus_basis[..=k] {
-                    v.record(&mut encoder, VectorKernel::Axpy, axpy);
-                }
+                // An encoder that starts with w ← w − Σ pⱼ Vⱼ.
+                let project_out = |p: &[f64]| {
+                    let minus: Vec<f64> = p[..=k].iter().map(|p| -p).collect();
+                    v.set_coefficients(gpu, 0, &minus);
+                    let mut encoder = VectorKernels::encoder(gpu);
+                    for axpy in &g.w_plus_basis[..=k] {
+                        v.record(&mut encoder, VectorKernel::Axpy, axpy);
+                    }
+                    encoder
+                };
+                let mut encoder = project_out(&first);
                 for dot in &g.dot_basis_w[..=k] {
                     v.record_dot(&mut encoder, dot);
                 }
                 let second = v.submit_and_read(gpu, encoder);
-                let minus: Vec<f64> = second[..=k].iter().map(|p| -p).collect();
-                v.set_coefficients(gpu, 0, &minus);
-                let mut encoder = VectorKernels::encoder(gpu);
-                for axpy in &g.w_plus_basis[..=k] {
-                    v.record(&mut encoder, VectorKernel::Axpy, axpy);
-                }
+                let mut encoder = project_out(&second);
                 v.record_dot(&mut encoder, &g.dot_ww);
                 let norm2 = v.submit_and_read(gpu, encoder)[m + 1];
                 for i in 0..=k {
@@ -354,21 +354,7 @@ impl DeviceGmres {
                 }
                 h[k + 1][k] = norm2.max(0.0).sqrt();
                 let next = h[k + 1][k];
-                for i in 0..k {
-                    let t = cs[i] * h[i][k] + sn[i] * h[i + 1][k];
-                    h[i + 1][k] = -sn[i] * h[i][k] + cs[i] * h[i + 1][k];
-                    h[i][k] = t;
-                }
-                let denom = h[k][k].hypot(h[k + 1][k]);
-                (cs[k], sn[k]) = if denom == 0.0 {
-                    (1.0, 0.0)
-                } else {
-                    (h[k][k] / denom, h[k + 1][k] / denom)
-                };
-                h[k][k] = denom;
-                h[k + 1][k] = 0.0;
-                rhs[k + 1] = -sn[k] * rhs[k];
-                rhs[k] *= cs[k];
+                givens_step(&mut h, &mut cs, &mut sn, &mut rhs, k);
                 k += 1;
                 outcome.iterations += 1;
                 if next > 0.0 {
@@ -379,11 +365,7 @@ impl DeviceGmres {
                 }
             }
             // x ← x + M⁻¹ Σ yⱼ Vⱼ with H y = g (upper triangular, k × k).
-            let mut y = vec![0.0; k];
-            for i in (0..k).rev() {
-                let s: f64 = (i + 1..k).map(|j| h[i][j] * y[j]).sum();
-                y[i] = (rhs[i] - s) / h[i][i];
-            }
+            let y = back_substitute(&h, &rhs, k);
             v.set_coefficients(gpu, 0, &y);
             let mut encoder = VectorKernels::encoder(gpu);
             encoder.clear_buffer(&self.t, 0, None);

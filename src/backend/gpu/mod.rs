@@ -261,14 +261,9 @@ impl DeviceOperator for GpuBackend {
     }
 
     fn record_product(&self, encoder: &mut wgpu::CommandEncoder) {
-        encoder.clear_buffer(&self.scatter.out, 0, None);
-        let mut pass = encoder.begin_compute_pass(&wgpu::ComputePassDescriptor {
-            label: None,
-            timestamp_writes: None,
-        });
         let pipeline = &self.pipelines[Kernel::TangentProduct as usize];
         self.scatter
-            .record(&self.gpu, &mut pass, pipeline, &self.state, true);
+            .record_cleared(&self.gpu, encoder, pipeline, &self.state);
     }
 }
 
