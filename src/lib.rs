@@ -10,3 +10,4 @@ pub mod output;
 pub mod physics;
 pub mod run;
 pub mod solve;
+pub mod verify;

@@ -11,6 +11,7 @@ use sulcus::mesh::{Region, tags};
 use sulcus::output::vtu::{self, DataArray};
 use sulcus::output::write_atomic;
 use sulcus::run::{self, BackendChoice, RunError, RunOptions};
+use sulcus::verify;
 
 #[derive(Parser)]
 #[command(
@@ -51,6 +52,20 @@ enum Command {
     },
     /// List the compute devices sulcus can use.
     Info,
+    /// Accuracy for the time taken, and where the solver breaks: the symmetric growth benchmark
+    /// and the transport manufactured solution at several meshes and tolerances with every
+    /// backend, the stiffness study and the extreme cases. Writes DIR/verify.json, verify.md and
+    /// work_precision.png; exits 1 if an expected order or bound is missed.
+    Verify {
+        /// The small study (under 10 minutes on 2 cores; run in CI).
+        #[arg(long)]
+        quick: bool,
+        #[arg(long, default_value = "runs/verify")]
+        out: PathBuf,
+        /// `all`: the CPU modes and, where an adapter opens, the GPU.
+        #[arg(long, value_enum, default_value = "all")]
+        backend: BenchChoice,
+    },
     /// Throughput of the mechanics kernels (residual, J·v in DoF/s) and Krylov iterations per
     /// Newton step, per backend and mesh size: a table on stdout and DIR/bench.json.
     Bench {
@@ -205,10 +220,55 @@ fn main() -> ExitCode {
                 std::fs::create_dir_all(&out).and_then(|()| write_atomic(&path, json.as_bytes()))
             {
                 eprintln!("error: {}: {e}", path.display());
-                return ExitCode::from(1);
+                return ExitCode::from(2);
             }
             println!("wrote {}", path.display());
             ExitCode::SUCCESS
+        }
+        Command::Verify {
+            quick,
+            out,
+            backend,
+        } => {
+            // An unwritable folder is found before the studies run, not after.
+            if let Err(e) = std::fs::create_dir_all(&out) {
+                eprintln!("error: --out {}: {e}", out.display());
+                return ExitCode::from(2);
+            }
+            if matches!(backend, BenchChoice::Gpu) {
+                eprintln!(
+                    "error: --backend gpu: verify compares the GPU with the CPU modes; use all"
+                );
+                return ExitCode::from(2);
+            }
+            let options = verify::VerifyOptions {
+                plan: verify::Plan::new(quick),
+                out: out.clone(),
+                gpu: matches!(backend, BenchChoice::All),
+            };
+            let report = verify::verify(&options);
+            if let Err(e) = verify::report::write(&report, &out) {
+                eprintln!("error: {e}");
+                return ExitCode::from(2);
+            }
+            for c in report.checks.iter().filter(|c| !c.pass) {
+                eprintln!(
+                    "verify: FAILED {}: expected {}, observed {}",
+                    c.name, c.expected, c.observed
+                );
+            }
+            println!(
+                "verify: {} of {} checks passed in {:.0} s; wrote {}/verify.md, verify.json, work_precision.png",
+                report.checks.iter().filter(|c| c.pass).count(),
+                report.checks.len(),
+                report.wall_seconds,
+                out.display()
+            );
+            if report.passed() {
+                ExitCode::SUCCESS
+            } else {
+                ExitCode::from(1)
+            }
         }
         Command::Info => {
             println!(

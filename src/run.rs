@@ -89,10 +89,7 @@ pub fn build_mesh(case: &Case) -> Mesh {
 }
 
 fn degenerate(d: crate::fem::geometry::DegenerateElement) -> InputError {
-    InputError(format!(
-        "the mesh has a degenerate element {} (det J = {:.3e})",
-        d.element, d.det_j
-    ))
+    InputError(format!("the mesh has a {d}"))
 }
 
 /// The mechanics problem of a case: its mesh with the standard constraints.

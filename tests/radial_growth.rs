@@ -1,9 +1,8 @@
 //! Spherically symmetric growth on the hemisphere: the pole displacement of the 3D solve
-//! converges at second order to the 1D reference (tests/common/radial.rs), both stress forms.
+//! converges at second order to the 1D reference (`verify::radial`), both stress forms.
 
 mod common;
 
-use common::radial::{Form, RadialProblem};
 use common::{PAPER_MATERIAL, small_shell};
 use sulcus::backend::cpu::CpuBackend;
 use sulcus::backend::{Backend, MechanicsProblem};
@@ -14,6 +13,7 @@ use sulcus::physics::material::NeoHookean;
 use sulcus::physics::mechanics::StressForm;
 use sulcus::solve::linear::LinearSolver;
 use sulcus::solve::newton::{self, NewtonSettings};
+use sulcus::verify::radial::{Form, RadialProblem};
 
 const F: f64 = 1.1;
 
@@ -175,4 +175,22 @@ fn q1_converges_to_the_reference_for_the_paper_material() {
         );
         assert!(orders[1] > orders[0], "{form:?}: orders {orders:?}");
     }
+}
+
+/// At n = 12 the F-bar tangent at rest is nearly singular (smallest eigenvalue 2e-2 against a
+/// largest of 2.6e6: the grown cortex, compressed, is close to a buckling mode there), and the
+/// factored Newton step is 20 times the solution. The direct path then takes the truncated-CG
+/// step and converges in a few iterations, to the same accuracy as its neighbours.
+#[test]
+fn direct_newton_from_a_nearly_singular_tangent_at_rest_converges() {
+    let exact = reference(PAPER_MATERIAL, Form::Consistent);
+    let u = pole_displacement(
+        PAPER_MATERIAL,
+        StressForm::Consistent,
+        ElementKind::Fbar,
+        (12, 3, 6),
+    );
+    let e = (u - exact).abs() / exact;
+    println!("n = 12 F-bar: u_pole = {u:.10e}, relative error {e:.3e}");
+    assert!(e < 2e-3, "relative error {e:.3e}");
 }

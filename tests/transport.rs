@@ -15,115 +15,24 @@ use sulcus::fem::geometry::ReferenceGeometry;
 use sulcus::fem::hex::{self, NODES};
 use sulcus::mesh::Mesh;
 use sulcus::mesh::shell::hemi_ellipsoid_shell;
-use sulcus::mesh::slab::{SlabSpec, slab};
 use sulcus::mesh::tags;
 use sulcus::physics::transport::{AdvectionForm, TransportCoefficients};
 use sulcus::physics::velocity::{EllipsoidalShell, VelocityKind};
-
-fn unit_box(nx: usize, ny: usize, nz: usize, size: [f64; 3]) -> Mesh {
-    slab(&SlabSpec {
-        size,
-        film_fraction: 0.5,
-        nx,
-        ny,
-        film_layers: nz / 2,
-        substrate_layers: nz / 2,
-    })
-}
-
-fn problem(
-    mesh: Mesh,
-    dirichlet: impl Fn(DVec3) -> Option<f64>,
-    coefficients: TransportCoefficients,
-    velocity: impl Fn(DVec3) -> DVec3,
-    reaction: impl Fn(DVec3) -> f64,
-) -> TransportProblem {
-    let constraints: Vec<(usize, f64)> = (mesh.nodes.iter().enumerate())
-        .filter_map(|(n, &x)| dirichlet(x).map(|c| (n, c)))
-        .collect();
-    let dofs = DofMap::with_components(1, mesh.n_nodes(), constraints);
-    let velocity = mesh.nodes.iter().map(|&x| velocity(x)).collect();
-    let reaction = mesh.nodes.iter().map(|&x| reaction(x)).collect();
-    let geometry = Arc::new(ReferenceGeometry::new(&mesh).unwrap());
-    TransportProblem::new(
-        Arc::new(mesh),
-        geometry,
-        dofs,
-        coefficients,
-        velocity,
-        reaction,
-    )
-}
-
-/// c* = eˣ sin(πy) cos(πz/2): ∇²c* = (1 − 5π²/4) c*.
-fn exact(x: DVec3) -> f64 {
-    use std::f64::consts::PI;
-    x.x.exp() * (PI * x.y).sin() * (0.5 * PI * x.z).cos()
-}
-
-fn exact_gradient(x: DVec3) -> DVec3 {
-    use std::f64::consts::PI;
-    let e = x.x.exp();
-    let (sy, cy) = (PI * x.y).sin_cos();
-    let (sz, cz) = (0.5 * PI * x.z).sin_cos();
-    DVec3::new(e * sy * cz, PI * e * cy * cz, -0.5 * PI * e * sy * sz)
-}
-
-/// A velocity Q1 interpolates exactly, with ∇·v = ½.
-fn mms_velocity(x: DVec3) -> DVec3 {
-    DVec3::new(1.0 + x.x, -0.5 * x.y, 0.5)
-}
-
-/// ‖c_h − c*‖ in L2 for nodal c_h.
-fn l2_error(p: &TransportProblem, c: &[f64]) -> f64 {
-    let shape = hex::gauss_points().map(hex::shape_values);
-    let mut sum = 0.0;
-    for e in 0..p.mesh.n_elements() {
-        let nodes = p.mesh.elements[e];
-        for (q, qp) in p.geometry.element(e).iter().enumerate() {
-            let ch: f64 = (0..NODES).map(|a| shape[q][a] * c[nodes[a] as usize]).sum();
-            sum += (ch - exact(qp.x)).powi(2) * qp.dv;
-        }
-    }
-    sum.sqrt()
-}
+use sulcus::verify::manufactured::{
+    STEADY_DT, boundary_layer, exact, l2_error, manufactured_problem,
+};
 
 #[test]
 fn manufactured_solution_converges_at_second_order_without_supg() {
-    let d = 0.5;
     for form in [AdvectionForm::Paper, AdvectionForm::Conservative] {
         let mut errors = Vec::new();
         for n in [4, 8, 16] {
-            let on_boundary = |x: DVec3| {
-                let e = 1e-12;
-                x.min_element() < e || x.max_element() > 1.0 - e
-            };
-            let source = move |x: DVec3| {
-                use std::f64::consts::PI;
-                let laplacian = (1.0 - 1.25 * PI * PI) * exact(x);
-                let v = mms_velocity(x);
-                let conservative = match form {
-                    AdvectionForm::Paper => 0.0,
-                    AdvectionForm::Conservative => 0.5 * exact(x),
-                };
-                -d * laplacian + v.dot(exact_gradient(x)) + conservative
-            };
-            let p = problem(
-                unit_box(n, n, n, [1.0; 3]),
-                |x| on_boundary(x).then(|| exact(x)),
-                TransportCoefficients {
-                    diffusivity: d,
-                    form,
-                    supg: false,
-                },
-                mms_velocity,
-                source,
-            );
+            let p = manufactured_problem(n, form, false).unwrap();
             let c_old: Vec<f64> = p.mesh.nodes.iter().map(|&x| exact(x)).collect();
             let mut solver = CpuTransport::new(p);
             // A long step: the steady problem, which c* solves.
-            let c = solver.step(None, &c_old, 1e8).unwrap();
-            errors.push(l2_error(&solver.problem, &c));
+            let c = solver.step(None, &c_old, STEADY_DT).unwrap();
+            errors.push(l2_error(&solver.problem, &c).0);
         }
         let orders: Vec<f64> = errors.windows(2).map(|w| (w[0] / w[1]).log2()).collect();
         eprintln!("{form:?}: L2 errors {errors:?}, orders {orders:?}");
@@ -134,46 +43,13 @@ fn manufactured_solution_converges_at_second_order_without_supg() {
     }
 }
 
-/// Steady advection–diffusion across [0, 1] at cell Péclet number |v| h / (2D) = 100, c = 0 at
-/// x = 0 and 1 at x = 1: the exact solution is a boundary layer of width D/|v| at x = 1.
-fn boundary_layer(supg: bool) -> (f64, f64) {
-    let n = 10;
-    let h = 1.0 / n as f64;
-    let speed = 1.0;
-    let d = speed * h / (2.0 * 100.0);
-    let p = problem(
-        unit_box(n, 2, 2, [1.0, 0.2, 0.2]),
-        |x| {
-            if x.x < 1e-12 {
-                Some(0.0)
-            } else if x.x > 1.0 - 1e-12 {
-                Some(1.0)
-            } else {
-                None
-            }
-        },
-        TransportCoefficients {
-            diffusivity: d,
-            form: AdvectionForm::Conservative,
-            supg,
-        },
-        |_| DVec3::X * speed,
-        |_| 0.0,
-    );
-    let c_old = vec![0.0; p.mesh.n_nodes()];
-    let c = CpuTransport::new(p).step(None, &c_old, 1e8).unwrap();
-    let lo = c.iter().copied().fold(f64::INFINITY, f64::min);
-    let hi = c.iter().copied().fold(f64::NEG_INFINITY, f64::max);
-    (lo, hi)
-}
-
 #[test]
 fn supg_keeps_a_peclet_100_boundary_layer_free_of_oscillations() {
     // The exact solution lies in [0, 1].
-    let (lo, hi) = boundary_layer(true);
+    let (lo, hi) = boundary_layer(10, 100.0, true).unwrap();
     eprintln!("SUPG: c in [{lo:.3e}, {hi:.6}]");
     assert!(lo >= -0.01 && hi <= 1.01, "SUPG: [{lo}, {hi}]");
-    let (lo, hi) = boundary_layer(false);
+    let (lo, hi) = boundary_layer(10, 100.0, false).unwrap();
     eprintln!("Galerkin: c in [{lo:.3e}, {hi:.6}]");
     assert!(
         lo < -0.01 || hi > 1.01,

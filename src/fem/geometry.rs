@@ -27,6 +27,16 @@ pub struct DegenerateElement {
     pub det_j: f64,
 }
 
+impl std::fmt::Display for DegenerateElement {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(
+            f,
+            "degenerate element {} (det J = {:.3e})",
+            self.element, self.det_j
+        )
+    }
+}
+
 impl ReferenceGeometry {
     pub fn new(mesh: &Mesh) -> Result<Self, DegenerateElement> {
         let xi = hex::gauss_points();

@@ -8,7 +8,7 @@ use std::sync::Once;
 
 static FONT: Once = Once::new();
 
-fn register_font() {
+pub fn register_font() {
     FONT.call_once(|| {
         // The font ships with the binary, so plots render the same on every machine.
         let bytes: &'static [u8] = include_bytes!("../../assets/DejaVuSans.ttf");

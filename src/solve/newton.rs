@@ -4,6 +4,7 @@
 use super::direct::Symmetry;
 use super::krylov::{dot, norm};
 use super::linear::LinearSolver;
+use super::matrix_free::MatrixFree;
 use crate::backend::{Backend, StateError};
 use crate::physics::mechanics::StressForm;
 use std::fmt;
@@ -111,8 +112,6 @@ pub fn solve_to(
         .atol
         .max(settings.rtol * reference_norm.unwrap_or(r_norm));
     let mut delta = vec![0.0; n];
-    let mut trial = vec![0.0; n];
-    let mut r_trial = vec![0.0; n];
     let mut previous_norm = r_norm;
     let mut eta: f64 = 1e-2;
     while r_norm > target {
@@ -133,72 +132,127 @@ pub fn solve_to(
             .solve(backend, u, &minus_r, &mut delta, rtol)
             .map_err(NewtonFailure::Linear)?;
         stats.krylov_iterations += outcome.iterations;
-
-        // Backtracking: α = 1, ½, ¼, …
-        let mut slope = dot(&r, &delta);
-        // With an indefinite tangent (past a bifurcation) the Newton direction can climb the
-        // energy towards a saddle; its reverse descends towards a stable state.
-        if variational && slope > 0.0 {
-            delta.iter_mut().for_each(|d| *d = -*d);
-            slope = -slope;
-        }
-        let mut alpha = 1.0;
-        let mut accepted = false;
-        for _ in 0..MAX_BACKTRACKS {
-            for i in 0..n {
-                trial[i] = u[i] + alpha * delta[i];
-            }
-            if backend.residual(&trial, &mut r_trial).is_ok() {
-                let trial_norm = norm(&r_trial);
-                let ok = if variational {
-                    match backend.energy(&trial) {
-                        Ok(e) => {
-                            // A direction orthogonal to the gradient: the residual norm
-                            // judges the step instead.
-                            let armijo = if slope < 0.0 {
-                                e <= energy + ARMIJO * alpha * slope
-                            } else {
-                                trial_norm <= (1.0 - ARMIJO * alpha) * r_norm
-                            };
-                            // Near convergence energy differences drown in round-off; then the
-                            // residual decides.
-                            let flat = (e - energy).abs() <= 1e-12 * energy.abs().max(1e-300);
-                            let ok = armijo || (flat && trial_norm < r_norm);
-                            if ok {
-                                energy = e;
-                            }
-                            ok
-                        }
-                        Err(_) => false,
-                    }
-                } else {
-                    trial_norm <= (1.0 - ARMIJO * alpha) * r_norm
-                };
-                if ok {
-                    accepted = true;
-                    // After a large update (the first step from rest, say) the tangent has
-                    // changed too much for the old factorisation to precondition it well.
-                    if alpha * norm(&delta) > LARGE_UPDATE * norm(&trial) {
-                        linear.invalidate();
-                    }
-                    u.copy_from_slice(&trial);
-                    std::mem::swap(&mut r, &mut r_trial);
-                    previous_norm = r_norm;
-                    r_norm = trial_norm;
-                    break;
+        let current = Point { r_norm, energy };
+        let mut step = line_search(backend, u, &r, current, variational, &mut delta);
+        // A factored Newton step that needs backtracking has left the region where the
+        // quadratic model holds: near a singular tangent (the grown cortex at rest, say) it can
+        // be hundreds of times too long. CG stopped at the forcing tolerance or at negative
+        // curvature does not resolve the near-null modes; where its step ends lower, it is taken.
+        if variational
+            && matches!(linear, LinearSolver::Direct(_))
+            && step.as_ref().is_none_or(|s| s.alpha < 1.0)
+        {
+            let mut truncated = MatrixFree::for_form(StressForm::Consistent);
+            let mut cg_delta = vec![0.0; n];
+            if let Ok(o) = truncated.solve(backend, u, &minus_r, &mut cg_delta, rtol) {
+                stats.krylov_iterations += o.iterations;
+                let cg_step = line_search(backend, u, &r, current, variational, &mut cg_delta);
+                if let Some(c) = cg_step
+                    && step
+                        .as_ref()
+                        .is_none_or(|s| c.point.energy < s.point.energy)
+                {
+                    step = Some(c);
+                    delta = cg_delta;
                 }
             }
-            alpha *= 0.5;
         }
         stats.iterations += 1;
-        if !accepted {
+        let Some(step) = step else {
             linear.invalidate();
             return Err(NewtonFailure::LineSearch {
                 iteration: stats.iterations,
             });
+        };
+        // After a large update (the first step from rest, say) the tangent has changed too
+        // much for the old factorisation to precondition it well.
+        if step.alpha * norm(&delta) > LARGE_UPDATE * norm(&step.u) {
+            linear.invalidate();
         }
+        u.copy_from_slice(&step.u);
+        r = step.r;
+        previous_norm = r_norm;
+        r_norm = step.point.r_norm;
+        energy = step.point.energy;
     }
     stats.residual_norm = r_norm;
     stats.factorizations = linear.factorizations() - factorizations_before;
     Ok(stats)
+}
+
+/// The residual norm and (variational form) the energy at a state.
+#[derive(Clone, Copy, Debug)]
+struct Point {
+    r_norm: f64,
+    energy: f64,
+}
+
+/// An accepted step u + α δ with its residual.
+struct Step {
+    alpha: f64,
+    u: Vec<f64>,
+    r: Vec<f64>,
+    point: Point,
+}
+
+/// Backtracking along δ from u (α = 1, ½, ¼, …): Armijo on the energy for the variational
+/// form, on the residual norm otherwise. δ is reversed first where it climbs the energy.
+fn line_search(
+    backend: &mut dyn Backend,
+    u: &[f64],
+    r: &[f64],
+    current: Point,
+    variational: bool,
+    delta: &mut [f64],
+) -> Option<Step> {
+    let mut slope = dot(r, delta);
+    // With an indefinite tangent (past a bifurcation) the Newton direction can climb the
+    // energy towards a saddle; its reverse descends towards a stable state.
+    if variational && slope > 0.0 {
+        delta.iter_mut().for_each(|d| *d = -*d);
+        slope = -slope;
+    }
+    let n = u.len();
+    let mut trial = vec![0.0; n];
+    let mut r_trial = vec![0.0; n];
+    let mut alpha = 1.0;
+    for _ in 0..MAX_BACKTRACKS {
+        for i in 0..n {
+            trial[i] = u[i] + alpha * delta[i];
+        }
+        if backend.residual(&trial, &mut r_trial).is_ok() {
+            let trial_norm = norm(&r_trial);
+            let accepted = if variational {
+                backend.energy(&trial).ok().filter(|&e| {
+                    // A direction orthogonal to the gradient: the residual norm judges the
+                    // step instead.
+                    let armijo = if slope < 0.0 {
+                        e <= current.energy + ARMIJO * alpha * slope
+                    } else {
+                        trial_norm <= (1.0 - ARMIJO * alpha) * current.r_norm
+                    };
+                    // Near convergence energy differences drown in round-off; then the
+                    // residual decides.
+                    let flat =
+                        (e - current.energy).abs() <= 1e-12 * current.energy.abs().max(1e-300);
+                    armijo || (flat && trial_norm < current.r_norm)
+                })
+            } else {
+                (trial_norm <= (1.0 - ARMIJO * alpha) * current.r_norm).then_some(0.0)
+            };
+            if let Some(energy) = accepted {
+                return Some(Step {
+                    alpha,
+                    u: trial,
+                    r: r_trial,
+                    point: Point {
+                        r_norm: trial_norm,
+                        energy,
+                    },
+                });
+            }
+        }
+        alpha *= 0.5;
+    }
+    None
 }

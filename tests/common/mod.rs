@@ -1,8 +1,6 @@
 //! Helpers shared by the integration tests.
 #![allow(dead_code)]
 
-pub mod radial;
-
 use sulcus::backend::MechanicsProblem;
 use sulcus::mesh::shell::{ShellSpec, hemi_ellipsoid_shell};
 use sulcus::physics::material::NeoHookean;

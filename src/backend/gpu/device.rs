@@ -19,6 +19,13 @@ pub struct AdapterSummary {
     pub max_workgroups_per_dimension: u32,
 }
 
+impl AdapterSummary {
+    /// A software rasteriser on the host's cores (lavapipe).
+    pub fn is_software(&self) -> bool {
+        self.device_type == format!("{:?}", wgpu::DeviceType::Cpu)
+    }
+}
+
 impl fmt::Display for AdapterSummary {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
         write!(
