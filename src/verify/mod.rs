@@ -356,7 +356,7 @@ fn work_precision(plan: &Plan, modes: &[Mode], gpu: Option<&Gpu>, report: &mut R
                 .filter(|r| r.form == form && r.mode == mode && r.newton_rtol == tightest)
                 .collect();
             let case = format!("{form:?}, F-bar, ν = 0.49, Newton rtol {tightest:.0e}");
-            let quantities: [(&str, fn(&symmetric::Measured) -> f64, Option<f64>); 3] = [
+            let quantities: [(&str, ErrorOf, Option<f64>); 3] = [
                 ("pole displacement", |m| m.pole_error, Some(2.0)),
                 ("u in L2", |m| m.l2_error, Some(2.0)),
                 ("energy", |m| m.energy_error, None),
@@ -428,6 +428,9 @@ fn check_agreement(report: &mut Report, form: StressForm, rtol: f64) {
     }
     report.checks.extend(checks);
 }
+
+/// Which error of a measured solve.
+type ErrorOf = fn(&symmetric::Measured) -> f64;
 
 /// How closely the modes must agree at the tightest Newton tolerance.
 pub const AGREEMENT: f64 = 1e-6;

@@ -33,6 +33,9 @@ pub struct RadialProblem {
     pub form: Form,
 }
 
+/// (R, r, Tr) at each RK4 node, per region (subcortex, cortex).
+type Nodes = [Vec<(f64, f64, f64)>; 2];
+
 /// RK4 steps per region of the reference: u(Ro) is converged to 1e-10 relative at 500.
 pub const REFERENCE_STEPS: usize = 4000;
 
@@ -102,12 +105,7 @@ impl RadialProblem {
     }
 
     /// (r, Tr) at Ro from Tr(ri) = tr0; with `nodes`, every RK4 node's (R, r, Tr) per region.
-    fn integrate(
-        &self,
-        tr0: f64,
-        steps: usize,
-        mut nodes: Option<&mut [Vec<(f64, f64, f64)>; 2]>,
-    ) -> (f64, f64) {
+    fn integrate(&self, tr0: f64, steps: usize, mut nodes: Option<&mut Nodes>) -> (f64, f64) {
         let (mut r, mut tr) = (self.ri, tr0);
         let regions = [(self.ri, self.rc, 1.0), (self.rc, self.ro, self.g)];
         for (region, (a, b, g)) in regions.into_iter().enumerate() {
