@@ -230,15 +230,15 @@ fn main() -> ExitCode {
             out,
             backend,
         } => {
-            // An unwritable folder is found before the studies run, not after.
-            if let Err(e) = std::fs::create_dir_all(&out) {
-                eprintln!("error: --out {}: {e}", out.display());
-                return ExitCode::from(2);
-            }
             if matches!(backend, BenchChoice::Gpu) {
                 eprintln!(
                     "error: --backend gpu: verify compares the GPU with the CPU modes; use all"
                 );
+                return ExitCode::from(2);
+            }
+            // An unwritable folder is found before the studies run, not after.
+            if let Err(e) = std::fs::create_dir_all(&out) {
+                eprintln!("error: --out {}: {e}", out.display());
                 return ExitCode::from(2);
             }
             let options = verify::VerifyOptions {

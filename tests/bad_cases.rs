@@ -109,3 +109,16 @@ fn missing_file_bad_override_and_missing_gpu_are_input_errors() {
         &["geometry.kind"],
     );
 }
+
+#[test]
+fn verify_refuses_a_gpu_only_study_and_an_unwritable_folder_before_running() {
+    let tmp = tempfile::tempdir().unwrap();
+    check_rejected(
+        &["verify", "--quick", "--backend", "gpu"],
+        &tmp.path().join("out"),
+        &["--backend gpu"],
+    );
+    let file = tmp.path().join("file");
+    std::fs::write(&file, "").unwrap();
+    check_rejected(&["verify", "--quick"], &file.join("out"), &["--out"]);
+}

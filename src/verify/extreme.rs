@@ -34,6 +34,9 @@ fn case(name: &str, overrides: &[String]) -> Result<Case, String> {
     Case::from_toml(BASE, "cases/quickstart.toml", name, &all).map_err(|e| e.to_string())
 }
 
+/// Negative values this small are the solver's round-off, not a loss of positivity.
+const POSITIVITY_ROUND_OFF: f64 = 1e-9;
+
 /// The cell Péclet study: the steady boundary layer at Pe = |v| h / (2D) with and without SUPG.
 pub fn peclet(peclet: f64, supg: bool) -> Extreme {
     let name = format!("Pe = {peclet}, {}", if supg { "SUPG" } else { "Galerkin" });
@@ -46,7 +49,7 @@ pub fn peclet(peclet: f64, supg: bool) -> Extreme {
                 if bounded { "bounded" } else { "oscillates" }.to_string(),
                 format!(
                     "c ∈ [{lo:.3e}, {hi:.4}]: undershoot {under:.2e}, overshoot {over:.2e}, {}",
-                    if lo >= 0.0 {
+                    if lo >= -POSITIVITY_ROUND_OFF {
                         "positive"
                     } else {
                         "not positive"
@@ -114,7 +117,7 @@ pub fn transport_dt(scale: f64, n: usize, t_end: f64, finest: &mut Option<Vec<f6
                 *finest = Some(c);
             }
             (
-                if finite && lo >= 0.0 {
+                if finite && lo >= -POSITIVITY_ROUND_OFF {
                     "bounded"
                 } else {
                     "unbounded or negative"

@@ -717,3 +717,38 @@ fn slug(s: &str) -> String {
         .collect::<Vec<_>>()
         .join("-")
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn orders_of_a_second_order_sequence_on_uneven_meshes() {
+        let points: Vec<(usize, f64)> = [4, 8, 12, 16]
+            .iter()
+            .map(|&n| (n, 3.0 / (n * n) as f64))
+            .collect();
+        let o = Orders::new("x", String::new(), Mode::CpuDirect, &points, Some(2.0));
+        assert!(
+            o.orders.iter().all(|p| (p - 2.0).abs() < 1e-12),
+            "{:?}",
+            o.orders
+        );
+        let mut checks = Vec::new();
+        check_orders(&o, 4, &mut checks);
+        assert!(checks[0].pass);
+        // A level that failed to solve fails the check, whatever the orders.
+        check_orders(&o, 5, &mut checks);
+        assert!(!checks[1].pass);
+    }
+
+    #[test]
+    fn time_to_an_error_interpolates_log_log_between_the_bracketing_meshes() {
+        // e = 1/t: the error 1e-2 is reached at t = 100.
+        let curve = [(1.0, 1.0), (10.0, 0.1), (1000.0, 1e-3)];
+        let t = time_to_reach(&curve, 1e-2).unwrap();
+        assert!((t - 100.0).abs() < 1e-9, "{t}");
+        assert_eq!(time_to_reach(&curve, 1e-4), None);
+        assert_eq!(time_to_reach(&curve, 2.0), Some(1.0));
+    }
+}

@@ -172,16 +172,27 @@ pub fn markdown(r: &Report) -> String {
     for form in [StressForm::Consistent, StressForm::Paper] {
         let mut times: Vec<_> = r.time_to_target.iter().filter(|t| t.form == form).collect();
         times.sort_by(|a, b| a.wall_seconds.total_cmp(&b.wall_seconds));
-        if let [first, second, ..] = times.as_slice() {
+        if let [first, rest @ ..] = times.as_slice()
+            && !rest.is_empty()
+        {
+            let others: Vec<String> = rest
+                .iter()
+                .map(|t| {
+                    format!(
+                        "{} {:.2}× slower ({:.2} s)",
+                        t.mode.label(),
+                        t.wall_seconds / first.wall_seconds,
+                        t.wall_seconds
+                    )
+                })
+                .collect();
             let _ = writeln!(
                 s,
-                "\n{}: fastest {} ({:.2} s), {:.2}× faster than {} ({:.2} s).",
+                "\n{}: fastest {} ({:.2} s); {}.",
                 form_name(form),
                 first.mode.label(),
                 first.wall_seconds,
-                second.wall_seconds / first.wall_seconds,
-                second.mode.label(),
-                second.wall_seconds
+                others.join(", ")
             );
         }
     }
@@ -293,8 +304,8 @@ pub fn markdown(r: &Report) -> String {
             "| {} | {} | {} | {} | {} |",
             c.group,
             c.case,
-            c.outcome.replace('|', "/"),
-            c.detail.replace('|', "/"),
+            c.outcome.replace('|', "\\|"),
+            c.detail.replace('|', "\\|"),
             if c.finite { "yes" } else { "**no**" }
         );
     }
