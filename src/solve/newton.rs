@@ -1,5 +1,7 @@
 //! Newton's method on the backend's residual with a backtracking line search: on the energy for
-//! the variational `consistent` form (Armijo), on the residual norm for the `paper` form.
+//! the variational `consistent` form (Armijo), on the residual norm for the `paper` form. On the
+//! variational form a factored step that needs backtracking is weighed against the truncated-CG
+//! step, which stays out of the near-null modes of a nearly singular tangent.
 
 use super::direct::Symmetry;
 use super::krylov::{dot, norm};
@@ -136,7 +138,7 @@ pub fn solve_to(
         let mut step = line_search(backend, u, &r, current, variational, &mut delta);
         // A factored Newton step that needs backtracking has left the region where the
         // quadratic model holds: near a singular tangent (the grown cortex at rest, say) it can
-        // be hundreds of times too long. CG stopped at the forcing tolerance or at negative
+        // be many times too long. CG stopped at the forcing tolerance or at negative
         // curvature does not resolve the near-null modes; where its step ends lower, it is taken.
         if variational
             && matches!(linear, LinearSolver::Direct(_))
