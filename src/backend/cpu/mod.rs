@@ -86,35 +86,11 @@ impl CpuBackend {
         }
     }
 
-    /// Runs `kernel` on every element, colour by colour, and adds its nodal vectors to `out`.
-    fn scatter_nodal<F>(&self, out: &mut [f64], kernel: F) -> Result<(), StateError>
+    /// Runs `kernel` on every element, colour by colour, and adds its `W` values per node to
+    /// `out` (3 for a nodal vector, 9 for a nodal block).
+    fn scatter<const W: usize, F>(&self, out: &mut [f64], kernel: F) -> Result<(), StateError>
     where
-        F: Fn(usize) -> Result<[DVec3; NODES], StateError> + Sync,
-    {
-        out.fill(0.0);
-        let target = DisjointWrites::new(out);
-        let elements = &self.problem.mesh.elements;
-        for colour in &self.problem.colours {
-            colour.par_iter().try_for_each(|&e| {
-                let y = kernel(e as usize)?;
-                for (a, &node) in elements[e as usize].iter().enumerate() {
-                    for (i, &yi) in y[a].to_array().iter().enumerate() {
-                        // Safety: elements of one colour share no node.
-                        unsafe { target.add(DIM * node as usize + i, yi) };
-                    }
-                }
-                Ok(())
-            })?;
-        }
-        Ok(())
-    }
-}
-
-impl CpuBackend {
-    /// As `scatter_nodal` for 9 values per node.
-    fn scatter_blocks<F>(&self, out: &mut [f64], kernel: F) -> Result<(), StateError>
-    where
-        F: Fn(usize) -> Result<[[f64; 9]; NODES], StateError> + Sync,
+        F: Fn(usize) -> Result<[[f64; W]; NODES], StateError> + Sync,
     {
         out.fill(0.0);
         let target = DisjointWrites::new(out);
@@ -125,13 +101,21 @@ impl CpuBackend {
                 for (a, &node) in elements[e as usize].iter().enumerate() {
                     for (l, &yl) in y[a].iter().enumerate() {
                         // Safety: elements of one colour share no node.
-                        unsafe { target.add(9 * node as usize + l, yl) };
+                        unsafe { target.add(W * node as usize + l, yl) };
                     }
                 }
                 Ok(())
             })?;
         }
         Ok(())
+    }
+
+    /// `scatter` of the nodal vectors `kernel` returns.
+    fn scatter_nodal<F>(&self, out: &mut [f64], kernel: F) -> Result<(), StateError>
+    where
+        F: Fn(usize) -> Result<[DVec3; NODES], StateError> + Sync,
+    {
+        self.scatter::<DIM, _>(out, |e| kernel(e).map(|y| y.map(|v| v.to_array())))
     }
 }
 
@@ -241,7 +225,7 @@ impl Backend for CpuBackend {
         self.problem.dofs.expand(u, &mut self.u_full);
         let mut out = vec![0.0; 3 * self.u_full.len()];
         let c = self.constitutive();
-        let result = self.scatter_blocks(&mut out, |e| {
+        let result = self.scatter::<9, _>(&mut out, |e| {
             let k = kernels::element_tangent(
                 c,
                 &Self::element(&self.problem, &self.growth, &self.u_full, e),
