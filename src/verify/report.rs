@@ -35,12 +35,30 @@ fn form_name(form: StressForm) -> &'static str {
     }
 }
 
+/// Text for a Markdown table cell: `|` escaped (reasons quote |r|).
+fn cell(text: &str) -> String {
+    text.replace('|', "\\|")
+}
+
+/// A Markdown table's header row and its separator.
+fn header(s: &mut String, columns: &[&str]) {
+    let _ = writeln!(s, "| {} |", columns.join(" | "));
+    let _ = writeln!(s, "|{}", "---|".repeat(columns.len()));
+}
+
 fn orders_table(s: &mut String, orders: &[&Orders]) {
-    let _ = writeln!(
+    header(
         s,
-        "| quantity | case | mode | levels (n) | errors | orders | expected |"
+        &[
+            "quantity",
+            "case",
+            "mode",
+            "levels (n)",
+            "errors",
+            "orders",
+            "expected",
+        ],
     );
-    let _ = writeln!(s, "|---|---|---|---|---|---|---|");
     for o in orders {
         let list = |v: &[f64], f: fn(f64) -> String| {
             v.iter().map(|&x| f(x)).collect::<Vec<_>>().join(", ")
@@ -92,15 +110,15 @@ pub fn markdown(r: &Report) -> String {
     }
 
     let _ = writeln!(s, "## Checks\n");
-    let _ = writeln!(s, "| | check | expected | observed |\n|---|---|---|---|");
+    header(&mut s, &["", "check", "expected", "observed"]);
     for c in &r.checks {
         let _ = writeln!(
             s,
             "| {} | {} | {} | {} |",
             if c.pass { "pass" } else { "**FAIL**" },
-            c.name,
-            c.expected,
-            c.observed
+            cell(&c.name),
+            cell(&c.expected),
+            cell(&c.observed)
         );
     }
 
@@ -112,11 +130,22 @@ pub fn markdown(r: &Report) -> String {
          n/2 subcortical layers. Errors are relative, against the 1D reference (RK4, 4000 steps \
          per region). Wall time covers meshing, set-up and the Newton solve.\n"
     );
-    let _ = writeln!(
-        s,
-        "| form | mode | n | free dofs | Newton rtol | Newton | Krylov | pole error | energy error | L2 error of u | wall s |"
+    header(
+        &mut s,
+        &[
+            "form",
+            "mode",
+            "n",
+            "free dofs",
+            "Newton rtol",
+            "Newton",
+            "Krylov",
+            "pole error",
+            "energy error",
+            "L2 error of u",
+            "wall s",
+        ],
     );
-    let _ = writeln!(s, "|---|---|---|---|---|---|---|---|---|---|---|");
     for row in &r.work_precision {
         match &row.measured {
             Some(m) => {
@@ -144,7 +173,7 @@ pub fn markdown(r: &Report) -> String {
                     row.mode.label(),
                     row.n,
                     row.newton_rtol,
-                    row.status
+                    cell(&row.status)
                 );
             }
         }
@@ -155,10 +184,7 @@ pub fn markdown(r: &Report) -> String {
          (log–log interpolation between the meshes that bracket it; looser tolerances can land \
          nearer the reference by chance, so they are not used here):\n"
     );
-    let _ = writeln!(
-        s,
-        "| form | mode | Newton rtol | wall s |\n|---|---|---|---|"
-    );
+    header(&mut s, &["form", "mode", "Newton rtol", "wall s"]);
     for t in &r.time_to_target {
         let _ = writeln!(
             s,
@@ -208,11 +234,19 @@ pub fn markdown(r: &Report) -> String {
          the boundary, the steady problem (one backward-Euler step of Δt = 1e8). Relative L2 \
          error.\n"
     );
-    let _ = writeln!(
-        s,
-        "| advection | SUPG | mode | n | free dofs | Krylov | L2 error of c | wall s |"
+    header(
+        &mut s,
+        &[
+            "advection",
+            "SUPG",
+            "mode",
+            "n",
+            "free dofs",
+            "Krylov",
+            "L2 error of c",
+            "wall s",
+        ],
     );
-    let _ = writeln!(s, "|---|---|---|---|---|---|---|---|");
     for row in &r.transport {
         match &row.measured {
             Some(m) => {
@@ -237,7 +271,7 @@ pub fn markdown(r: &Report) -> String {
                     row.supg,
                     row.mode.label(),
                     row.n,
-                    row.status
+                    cell(&row.status)
                 );
             }
         }
@@ -249,11 +283,22 @@ pub fn markdown(r: &Report) -> String {
          μ = 1.67e3, λ = 2μν/(1 − 2ν), Newton rtol 1e-8)\n",
         r.plan.stiff_n
     );
-    let _ = writeln!(
-        s,
-        "| ν | λ | element | mode | Newton | Krylov | pole error | energy error | L2 error of u | wall s | outcome |"
+    header(
+        &mut s,
+        &[
+            "ν",
+            "λ",
+            "element",
+            "mode",
+            "Newton",
+            "Krylov",
+            "pole error",
+            "energy error",
+            "L2 error of u",
+            "wall s",
+            "outcome",
+        ],
     );
-    let _ = writeln!(s, "|---|---|---|---|---|---|---|---|---|---|---|");
     for row in &r.stiff {
         let lambda = super::symmetric::lambda_for(row.poisson_ratio);
         match &row.measured {
@@ -271,7 +316,7 @@ pub fn markdown(r: &Report) -> String {
                     sci(m.energy_error),
                     sci(m.l2_error),
                     m.wall_seconds,
-                    row.status
+                    cell(&row.status)
                 );
             }
             None => {
@@ -282,7 +327,7 @@ pub fn markdown(r: &Report) -> String {
                     lambda,
                     row.element,
                     row.mode.label(),
-                    row.status
+                    cell(&row.status)
                 );
             }
         }
@@ -294,18 +339,15 @@ pub fn markdown(r: &Report) -> String {
          mesh.n = {}, t_end = {} s unless the row says otherwise, on the CPU.\n",
         r.plan.extreme_n, r.plan.extreme_t_end
     );
-    let _ = writeln!(
-        s,
-        "| group | case | outcome | detail | finite |\n|---|---|---|---|---|"
-    );
+    header(&mut s, &["group", "case", "outcome", "detail", "finite"]);
     for c in &r.extreme {
         let _ = writeln!(
             s,
             "| {} | {} | {} | {} | {} |",
             c.group,
             c.case,
-            c.outcome.replace('|', "\\|"),
-            c.detail.replace('|', "\\|"),
+            cell(&c.outcome),
+            cell(&c.detail),
             if c.finite { "yes" } else { "**no**" }
         );
     }
@@ -425,4 +467,99 @@ pub fn work_precision_png(r: &Report, path: &Path) -> Result<(), String> {
         root.present().map_err(e)?;
     }
     std::fs::rename(&tmp, path).map_err(|err| format!("{}: {err}", path.display()))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::super::{Check, MechanicsRow, Plan, TransportRow, extreme::Extreme, symmetric};
+    use super::*;
+    use crate::fem::ElementKind;
+    use crate::physics::transport::AdvectionForm;
+
+    /// Every row of every table has its header's column count, solved or failed.
+    #[test]
+    fn every_table_row_has_its_headers_columns() {
+        let measured = symmetric::Measured {
+            n_free_dofs: 10,
+            u_pole: 0.4,
+            energy: 1.0,
+            pole_error: 1e-3,
+            energy_error: 1e-3,
+            l2_error: 1e-2,
+            newton_iterations: 4,
+            krylov_iterations: 40,
+            wall_seconds: 1.0,
+        };
+        let row = |measured: Option<symmetric::Measured>| MechanicsRow {
+            form: StressForm::Paper,
+            element: ElementKind::Fbar,
+            poisson_ratio: 0.49,
+            mode: Mode::CpuKrylov,
+            n: 8,
+            newton_rtol: 1e-8,
+            status: "failed: a | in the reason".into(),
+            measured,
+        };
+        let transport = |measured| TransportRow {
+            form: AdvectionForm::Paper,
+            supg: true,
+            mode: Mode::Gpu,
+            n: 8,
+            status: "converged".into(),
+            measured,
+        };
+        let t = super::super::manufactured::Measured {
+            n_free_dofs: 10,
+            l2_error: 1e-3,
+            krylov_iterations: 3,
+            wall_seconds: 0.1,
+        };
+        let report = Report {
+            plan: Plan::new(true),
+            modes: vec![Mode::CpuDirect, Mode::CpuKrylov, Mode::Gpu],
+            adapter: Some("test".into()),
+            software_adapter: true,
+            cpu_threads: 2,
+            work_precision: vec![row(Some(measured.clone())), row(None)],
+            transport: vec![transport(Some(t)), transport(None)],
+            orders: vec![Orders::new(
+                "pole displacement",
+                "case".into(),
+                Mode::CpuDirect,
+                &[(4, 1e-2), (8, 2.5e-3)],
+                Some(2.0),
+            )],
+            time_to_target: vec![],
+            stiff: vec![row(Some(measured)), row(None)],
+            extreme: vec![Extreme {
+                group: "g".into(),
+                case: "c".into(),
+                outcome: "stopped: |r| too large".into(),
+                detail: "max |c| = 1".into(),
+                finite: true,
+            }],
+            checks: vec![Check {
+                name: "n".into(),
+                expected: "e".into(),
+                observed: "o".into(),
+                pass: true,
+            }],
+            wall_seconds: 1.0,
+        };
+        let md = markdown(&report);
+        let cells = |line: &str| line.replace("\\|", "").matches('|').count();
+        let mut tables = 0;
+        let mut columns = None;
+        for line in md.lines() {
+            if line.starts_with('|') {
+                let n = cells(line);
+                let expected = *columns.get_or_insert(n);
+                assert_eq!(n, expected, "row with the wrong column count: {line}");
+            } else {
+                tables += usize::from(columns.is_some());
+                columns = None;
+            }
+        }
+        assert_eq!(tables + usize::from(columns.is_some()), 7, "{md}");
+    }
 }
