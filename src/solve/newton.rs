@@ -1,6 +1,6 @@
 //! Newton's method on the backend's residual with a backtracking line search: on the energy for
 //! the variational `consistent` form (Armijo), on the residual norm for the `paper` form. On the
-//! variational form a factored step that needs backtracking is weighed against the truncated-CG
+//! variational form a factored step that needs repeated backtracking is weighed against the truncated-CG
 //! step, which stays out of the near-null modes of a nearly singular tangent.
 
 use super::direct::Symmetry;
@@ -136,13 +136,14 @@ pub fn solve_to(
         stats.krylov_iterations += outcome.iterations;
         let current = Point { r_norm, energy };
         let mut step = line_search(backend, u, &r, current, variational, &mut delta);
-        // A factored Newton step that needs backtracking has left the region where the
+        // A factored Newton step that needs two or more halvings has left the region where the
         // quadratic model holds: near a singular tangent (the grown cortex at rest, say) it can
         // be many times too long. CG stopped at the forcing tolerance or at negative
         // curvature does not resolve the near-null modes; where its step ends lower, it is taken.
+        // (One halving is common on hard time steps and not worth a CG solve.)
         if variational
             && matches!(linear, LinearSolver::Direct(_))
-            && step.as_ref().is_none_or(|s| s.alpha < 1.0)
+            && step.as_ref().is_none_or(|s| s.alpha < 0.5)
         {
             let mut truncated = MatrixFree::for_form(StressForm::Consistent);
             let mut cg_delta = vec![0.0; n];
