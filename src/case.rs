@@ -8,6 +8,7 @@ use crate::physics::material::NeoHookean;
 use crate::physics::mechanics::StressForm;
 pub use crate::physics::transport::AdvectionForm;
 use crate::physics::velocity::VelocityKind;
+use crate::render::{RenderField, View};
 use serde::{Deserialize, Serialize};
 use std::fmt;
 use std::path::Path;
@@ -302,6 +303,17 @@ pub struct Output {
     pub fields: Vec<String>,
     /// Write `checkpoint.json` every this many steps, for `sulcus run --resume`; 0: never.
     pub checkpoint_every: u32,
+    /// Render PNGs of the outer surface every this many steps; 0: the final state only (which
+    /// is always rendered).
+    pub render_every: u32,
+    /// The field the renders are coloured by.
+    pub render_field: RenderField,
+    pub render_views: Vec<View>,
+    /// Width and height of each render in pixels.
+    pub render_size: u32,
+    /// Where the wavelength is measured: the cut's coordinate along e₁ on the shells (e₂ on
+    /// the slab); unset: through the deepest point of the surface, as the paper measures.
+    pub wavelength_cut: Option<f64>,
 }
 
 impl Default for Output {
@@ -310,6 +322,11 @@ impl Default for Output {
             every: 1,
             fields: FIELD_NAMES.iter().map(|s| s.to_string()).collect(),
             checkpoint_every: 0,
+            render_every: 0,
+            render_field: RenderField::Auto,
+            render_views: View::ALL.to_vec(),
+            render_size: 800,
+            wavelength_cut: None,
         }
     }
 }
@@ -640,6 +657,20 @@ impl Case {
         let o = &self.output;
         if o.every == 0 {
             return Err("key `output.every` = 0 must be at least 1".into());
+        }
+        if !(64..=4096).contains(&o.render_size) {
+            return Err(format!(
+                "key `output.render_size` = {} must lie in 64..=4096 (pixels)",
+                o.render_size
+            ));
+        }
+        if o.render_views.is_empty() {
+            return Err("key `output.render_views` must name at least one view".into());
+        }
+        if let Some(x) = o.wavelength_cut.filter(|x| !x.is_finite()) {
+            return Err(format!(
+                "key `output.wavelength_cut` = {x} must be a number"
+            ));
         }
         for f in &o.fields {
             if !FIELD_NAMES.contains(&f.as_str()) {

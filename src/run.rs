@@ -16,14 +16,18 @@ use crate::fem::hex::QPS;
 use crate::mesh::shell::{ShellSpec, hemi_ellipsoid_shell};
 use crate::mesh::slab::{SlabSpec, slab};
 use crate::mesh::{Mesh, Region, tags};
+use crate::morphometrics::hull::Opening;
+use crate::morphometrics::surface::{self, OuterSurface};
+use crate::morphometrics::{self, CutAt, Morphometrics};
 use crate::output::checkpoint::{self, Checkpoint};
 use crate::output::energy::{self, StepRecord};
 use crate::output::fields::Snapshot;
 use crate::output::summary::Summary;
-use crate::output::{plot, surface, vtu, write_atomic};
+use crate::output::{plot, vtu, write_atomic};
 use crate::physics::growth::growth_stretch;
 use crate::physics::transport::TransportCoefficients;
 use crate::physics::velocity::EllipsoidalShell;
+use crate::render::{self, Renderer};
 use crate::solve::coupled::{Coupled, GrowthModel, GrowthSource, Mechanics, State};
 use crate::solve::linear::LinearSolver;
 use crate::solve::matrix_free::{KrylovMethod, MatrixFree, Preconditioner};
@@ -255,6 +259,47 @@ pub fn prescribed_f(case: &Case, t: f64) -> f64 {
     }
 }
 
+/// How the morphometrics read a case's surface: the shells open at the basal plane and cut
+/// in the e₂–e₃ plane, the slab's film top cut in the e₁–e₃ plane; a sulcus is deeper than a
+/// quarter of the cortical (film) thickness.
+pub fn morphometry(case: &Case) -> morphometrics::Settings {
+    let g = &case.geometry;
+    let (opening, cut_normal, thickness) = match g.kind {
+        GeometryKind::Hemisphere | GeometryKind::HemiEllipsoid => (
+            Opening::Plane {
+                normal: DVec3::NEG_X,
+            },
+            DVec3::X,
+            g.cortex_fraction * g.outer_radius,
+        ),
+        GeometryKind::Slab => (
+            Opening::Facing { up: DVec3::Z },
+            DVec3::Y,
+            g.cortex_fraction * g.size[2],
+        ),
+    };
+    morphometrics::Settings {
+        opening,
+        cut_normal,
+        cut_at: case
+            .output
+            .wavelength_cut
+            .map_or(CutAt::DeepestSulcus, CutAt::At),
+        sulcus_depth: 0.25 * thickness,
+    }
+}
+
+/// The morphometrics of a deformed state; None (with a line on stderr) where its hull fails.
+fn measure(
+    mesh: &Mesh,
+    u_full: &[f64],
+    settings: &morphometrics::Settings,
+) -> Option<Morphometrics> {
+    morphometrics::measure(&OuterSurface::deformed(mesh, u_full), settings)
+        .map_err(|e| eprintln!("morphometrics: {e}"))
+        .ok()
+}
+
 pub struct RunOptions {
     pub backend: BackendChoice,
     pub out: PathBuf,
@@ -454,6 +499,33 @@ pub fn run(case: &Case, options: &RunOptions) -> Result<Summary, RunError> {
         write_atomic(&pvd, vtu::collection(series).as_bytes()).map_err(io_err(&pvd))
     };
 
+    let settings = morphometry(case);
+    let renderer = std::cell::OnceCell::new();
+    let style = render::Style {
+        case: case.name.clone(),
+        field: case.output.render_field,
+        views: case.output.render_views.clone(),
+        size: case.output.render_size,
+    };
+    let renders_dir = out.join("renders");
+    let render = |coupled: &Coupled, stem: &str, s: &State| -> Result<Vec<PathBuf>, RunError> {
+        let u_full = full_u(coupled, &s.u);
+        let state = render::State {
+            mesh: &mesh,
+            u_full: &u_full,
+            c: s.c.as_deref(),
+            t: s.t,
+        };
+        render::render_state(
+            renderer.get_or_init(Renderer::pick),
+            &renders_dir,
+            stem,
+            &state,
+            &style,
+        )
+        .map_err(|e| RunError::Io(format!("render {stem}: {e}")))
+    };
+
     let checkpoint_path = out.join(checkpoint::FILE);
     let resumed: Option<Checkpoint> = if options.resume {
         let text = std::fs::read_to_string(&checkpoint_path).map_err(|e| {
@@ -479,6 +551,10 @@ pub fn run(case: &Case, options: &RunOptions) -> Result<Summary, RunError> {
         None
     };
     std::fs::create_dir_all(&fields_dir).map_err(io_err(&fields_dir))?;
+    // An earlier run's pictures would pass for this run's.
+    if !options.resume && renders_dir.exists() {
+        std::fs::remove_dir_all(&renders_dir).map_err(io_err(&renders_dir))?;
+    }
     // summary.json marks a finished run: an earlier one's must not sit beside this run's
     // partial output.
     let stale = out.join("summary.json");
@@ -534,6 +610,7 @@ pub fn run(case: &Case, options: &RunOptions) -> Result<Summary, RunError> {
             max_f: state.f.iter().copied().fold(1.0, f64::max),
             cell_mass: cell_mass(&coupled, &state)?,
             wall_seconds: 0.0,
+            morphometrics: measure(&mesh, &full_u(&coupled, &state.u), &settings),
         };
         (
             state,
@@ -613,6 +690,7 @@ pub fn run(case: &Case, options: &RunOptions) -> Result<Summary, RunError> {
                     max_f,
                     cell_mass: mass,
                     wall_seconds: step_start.elapsed().as_secs_f64(),
+                    morphometrics: measure(&mesh, &full_u(&coupled, &state.u), &settings),
                 });
                 let t = state.t;
                 bar.set_position((1000.0 * t / t_end) as u64);
@@ -631,6 +709,10 @@ pub fn run(case: &Case, options: &RunOptions) -> Result<Summary, RunError> {
                 let last = t >= t_end * (1.0 - 1e-12);
                 if last || step % case.output.every as usize == 0 {
                     write_snapshot(&coupled, step, &state, &mut progress.series)?;
+                }
+                let every = case.output.render_every as usize;
+                if every > 0 && step % every == 0 {
+                    render(&coupled, &format!("step_{step:05}"), &state)?;
                 }
                 let every = case.output.checkpoint_every as usize;
                 if every > 0 && step % every == 0 {
@@ -685,6 +767,15 @@ pub fn run(case: &Case, options: &RunOptions) -> Result<Summary, RunError> {
     bar.finish_and_clear();
 
     let u_full = full_u(&coupled, &state.u);
+    let renders = render(&coupled, "final", &state)?
+        .iter()
+        .map(|p| {
+            p.strip_prefix(&out)
+                .unwrap_or(p)
+                .to_string_lossy()
+                .into_owned()
+        })
+        .collect();
     let snap = Snapshot {
         mesh: &mesh,
         geometry: &geometry,
@@ -729,6 +820,8 @@ pub fn run(case: &Case, options: &RunOptions) -> Result<Summary, RunError> {
         outer_normal_displacement_rms: rms,
         outer_normal_displacement_range: range,
         step_cuts: progress.cuts,
+        morphometrics: measure(&mesh, &u_full, &settings),
+        renders,
     };
     let csv_path = out.join("energy.csv");
     write_atomic(&csv_path, energy::csv(&progress.records).as_bytes())

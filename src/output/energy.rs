@@ -2,6 +2,7 @@
 //! rates of `physics::energy` (empty where fewer than four points exist) and a flag on steps
 //! where d²E/dt² < 0.
 
+use crate::morphometrics::Morphometrics;
 use crate::physics::energy::energy_rates;
 use serde::{Deserialize, Serialize};
 use std::fmt::Write as _;
@@ -18,9 +19,12 @@ pub struct StepRecord {
     /// ∫ c dv over the deformed shell; empty in the csv where transport does not run.
     pub cell_mass: Option<f64>,
     pub wall_seconds: f64,
+    /// The outer surface's measures (`morphometrics`); none where the hull could not be built.
+    #[serde(default)]
+    pub morphometrics: Option<Morphometrics>,
 }
 
-pub const HEADER: &str = "step,t,dt,energy,dE_dt,d2E_dt2,d2E_dt2_negative,newton_iterations,krylov_iterations,max_f,cell_mass,wall_seconds";
+pub const HEADER: &str = "step,t,dt,energy,dE_dt,d2E_dt2,d2E_dt2_negative,newton_iterations,krylov_iterations,max_f,cell_mass,wall_seconds,gyrification_index,sulcal_depth_mean,sulcal_depth_max,wavelength,wavelength_cut,fold_onset";
 
 /// (dE/dt, d²E/dt²) of each record.
 pub fn rates(records: &[StepRecord]) -> Vec<Option<(f64, f64)>> {
@@ -40,9 +44,11 @@ pub fn csv(records: &[StepRecord]) -> String {
             ),
             None => (String::new(), String::new(), String::new()),
         };
+        let opt = |v: Option<f64>| v.map_or(String::new(), |v| format!("{v:.9e}"));
+        let m = r.morphometrics.as_ref();
         let _ = writeln!(
             s,
-            "{},{:.12e},{:.12e},{:.15e},{d1},{d2},{negative},{},{},{:.12e},{},{:.4}",
+            "{},{:.12e},{:.12e},{:.15e},{d1},{d2},{negative},{},{},{:.12e},{},{:.4},{},{},{},{},{},{}",
             r.step,
             r.t,
             r.dt,
@@ -51,7 +57,13 @@ pub fn csv(records: &[StepRecord]) -> String {
             r.krylov_iterations,
             r.max_f,
             r.cell_mass.map_or(String::new(), |m| format!("{m:.12e}")),
-            r.wall_seconds
+            r.wall_seconds,
+            opt(m.map(|m| m.gyrification_index)),
+            opt(m.map(|m| m.sulcal_depth_mean)),
+            opt(m.map(|m| m.sulcal_depth_max)),
+            opt(m.and_then(|m| m.wavelength)),
+            opt(m.map(|m| m.wavelength_cut)),
+            opt(m.and_then(|m| m.fold_onset)),
         );
     }
     s

@@ -7,7 +7,6 @@ pub mod energy;
 pub mod fields;
 pub mod plot;
 pub mod summary;
-pub mod surface;
 pub mod vtu;
 
 use std::io;

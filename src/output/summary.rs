@@ -1,5 +1,6 @@
 //! summary.json (design.md section 3): the keys users' scripts read.
 
+use crate::morphometrics::Morphometrics;
 use serde::Serialize;
 
 #[derive(Clone, Debug, Serialize, PartialEq)]
@@ -38,4 +39,11 @@ pub struct Summary {
     pub outer_normal_displacement_rms: f64,
     pub outer_normal_displacement_range: f64,
     pub step_cuts: usize,
+    /// gyrification_index, sulcal_depth_mean, sulcal_depth_max, wavelength, wavelength_crests,
+    /// wavelength_cut, fold_onset of the final state (`morphometrics`); absent where its hull
+    /// could not be built.
+    #[serde(flatten)]
+    pub morphometrics: Option<Morphometrics>,
+    /// The PNGs of the final state, relative to the output folder.
+    pub renders: Vec<String>,
 }

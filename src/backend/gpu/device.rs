@@ -72,7 +72,7 @@ pub struct Gpu {
     pub limits: wgpu::Limits,
 }
 
-fn instance() -> wgpu::Instance {
+pub(crate) fn instance() -> wgpu::Instance {
     let mut desc = wgpu::InstanceDescriptor::new_without_display_handle_from_env();
     // GL has no f64; Vulkan, Metal and DX12 are the compute backends (WGPU_BACKEND overrides).
     if std::env::var_os("WGPU_BACKEND").is_none() {

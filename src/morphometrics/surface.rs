@@ -1,10 +1,76 @@
-//! Measures of the outer surface that summary.json reports: its deformed area over its
-//! reference area, and the spread of the outer nodes' normal displacement about its mean, which
-//! folds raise and smooth growth does not.
+//! The deformed outer surface as a quadrilateral mesh of its own, and the measures of it that
+//! summary.json reports: its deformed area over its reference area, and the spread of the outer
+//! nodes' normal displacement about its mean, which folds raise and smooth growth does not.
 
 use crate::fem::dofs::DIM;
 use crate::mesh::{Mesh, tags};
 use glam::DVec3;
+
+/// The outer surface in its own numbering: point `i` is mesh node `nodes[i]` at `points[i]`.
+#[derive(Clone, Debug)]
+pub struct OuterSurface {
+    pub points: Vec<DVec3>,
+    /// Bilinear quadrilaterals, corners in order around each.
+    pub quads: Vec<[usize; 4]>,
+    pub nodes: Vec<usize>,
+}
+
+impl OuterSurface {
+    /// The outer surface of `mesh` displaced by `u_full` (3 values per mesh node).
+    pub fn deformed(mesh: &Mesh, u_full: &[f64]) -> OuterSurface {
+        let faces = mesh.outer_faces();
+        let mut local = vec![usize::MAX; mesh.n_nodes()];
+        let mut nodes = Vec::new();
+        let quads = faces
+            .iter()
+            .map(|f| {
+                f.map(|n| {
+                    let n = n as usize;
+                    if local[n] == usize::MAX {
+                        local[n] = nodes.len();
+                        nodes.push(n);
+                    }
+                    local[n]
+                })
+            })
+            .collect();
+        let points = nodes
+            .iter()
+            .map(|&n| displaced(mesh, u_full, n as u32))
+            .collect();
+        OuterSurface {
+            points,
+            quads,
+            nodes,
+        }
+    }
+
+    pub fn area(&self) -> f64 {
+        self.quads
+            .iter()
+            .map(|q| quad_area(q.map(|i| self.points[i])))
+            .sum()
+    }
+
+    /// The area that belongs to each point: a quarter of each quadrilateral around it.
+    pub fn point_areas(&self) -> Vec<f64> {
+        let mut a = vec![0.0; self.points.len()];
+        for q in &self.quads {
+            let quarter = 0.25 * quad_area(q.map(|i| self.points[i]));
+            for &i in q {
+                a[i] += quarter;
+            }
+        }
+        a
+    }
+
+    /// Each quadrilateral as two triangles (split along its 0–2 diagonal).
+    pub fn triangles(&self) -> impl Iterator<Item = [usize; 3]> + '_ {
+        self.quads
+            .iter()
+            .flat_map(|q| [[q[0], q[1], q[2]], [q[0], q[2], q[3]]])
+    }
+}
 
 /// Area of the bilinear quadrilateral through four corners (2×2 Gauss on |∂x/∂ξ × ∂x/∂η|).
 fn quad_area(x: [DVec3; 4]) -> f64 {

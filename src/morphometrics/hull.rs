@@ -1,0 +1,154 @@
+//! The enveloping surface of the gyrification index: the convex hull of the deformed outer
+//! surface (Quickhull, by the `chull` crate), less the hull facets that close the surface's
+//! opening rather than envelope it.
+
+use glam::DVec3;
+
+/// How the outer surface is open, and so which hull facets are not part of its envelope.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum Opening {
+    /// Open at a plane (the shells' basal plane X₁ = 0, which u₁ = 0 keeps planar): the hull
+    /// facets lying in it, those with outward normal `normal`, are left out. A smooth
+    /// hemisphere would otherwise have an envelope 3/2 its area.
+    Plane { normal: DVec3 },
+    /// A film's top: only the hull facets facing along `up` envelope it (the rest of its hull
+    /// spans the sides and the underside of the troughs).
+    Facing { up: DVec3 },
+}
+
+impl Opening {
+    /// Whether a hull facet of unit outward normal `n` belongs to the envelope.
+    fn envelops(&self, n: DVec3) -> bool {
+        // Facets in a plane have normals equal to the plane's to round-off.
+        const PLANAR: f64 = 1e-9;
+        match *self {
+            Opening::Plane { normal } => n.dot(normal) < 1.0 - PLANAR,
+            Opening::Facing { up } => n.dot(up) > PLANAR,
+        }
+    }
+}
+
+#[derive(Clone, Copy, Debug, PartialEq)]
+struct Facet {
+    /// Unit outward normal.
+    normal: DVec3,
+    /// Support distance: the facet's plane is x · normal = offset.
+    offset: f64,
+    area: f64,
+}
+
+/// The envelope's facets.
+#[derive(Clone, Debug)]
+pub struct Envelope {
+    facets: Vec<Facet>,
+}
+
+#[derive(Debug, thiserror::Error, PartialEq)]
+#[error("the convex hull of the outer surface failed: {0}")]
+pub struct HullError(String);
+
+impl Envelope {
+    pub fn of(points: &[DVec3], opening: Opening) -> Result<Envelope, HullError> {
+        if points.is_empty() {
+            return Err(HullError("no points".into()));
+        }
+        // chull's tolerance is absolute: work in a box of unit size about the centroid.
+        let centroid = points.iter().copied().sum::<DVec3>() / points.len() as f64;
+        let scale = points
+            .iter()
+            .map(|p| (*p - centroid).abs().max_element())
+            .fold(0.0, f64::max);
+        if !(scale > 0.0 && scale.is_finite()) {
+            return Err(HullError("the points are not finite and distinct".into()));
+        }
+        let scaled: Vec<Vec<f64>> = points
+            .iter()
+            .map(|p| ((*p - centroid) / scale).to_array().to_vec())
+            .collect();
+        let hull = chull::ConvexHull::try_new(&scaled, 1e-12, None)
+            .map_err(|e| HullError(e.to_string()))?;
+        let (vertices, indices) = hull.vertices_indices();
+        let vertex = |i: usize| centroid + scale * DVec3::from_slice(&vertices[i]);
+        let inside =
+            vertices.iter().map(|v| DVec3::from_slice(v)).sum::<DVec3>() / vertices.len() as f64;
+        let inside = centroid + scale * inside;
+        let facets = indices
+            .chunks_exact(3)
+            .filter_map(|t| {
+                let [a, b, c] = [vertex(t[0]), vertex(t[1]), vertex(t[2])];
+                let cross = (b - a).cross(c - a);
+                let area = 0.5 * cross.length();
+                if area == 0.0 {
+                    return None;
+                }
+                // A convex hull's facets face away from any interior point.
+                let mut normal = cross.normalize();
+                if normal.dot(a - inside) < 0.0 {
+                    normal = -normal;
+                }
+                Some(Facet {
+                    normal,
+                    offset: normal.dot(a),
+                    area,
+                })
+            })
+            .filter(|f| opening.envelops(f.normal))
+            .collect();
+        Ok(Envelope { facets })
+    }
+
+    pub fn area(&self) -> f64 {
+        self.facets.iter().map(|f| f.area).sum()
+    }
+
+    /// Distance from a point of the surface (inside the hull) to the envelope: the smallest
+    /// distance to the planes of its facets.
+    pub fn depth(&self, x: DVec3) -> f64 {
+        self.facets
+            .iter()
+            .map(|f| f.offset - f.normal.dot(x))
+            .fold(f64::INFINITY, f64::min)
+            .max(0.0)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn cube() -> Vec<DVec3> {
+        let mut p = Vec::new();
+        for i in 0..=4 {
+            for j in 0..=4 {
+                for k in 0..=4 {
+                    p.push(DVec3::new(i as f64, j as f64, k as f64) * 0.5);
+                }
+            }
+        }
+        p
+    }
+
+    #[test]
+    fn the_envelope_of_a_cube_with_coplanar_points_is_its_faces() {
+        let all = Envelope::of(&cube(), Opening::Facing { up: DVec3::Z }).unwrap();
+        assert!((all.area() - 4.0).abs() < 1e-12, "{}", all.area());
+        let open = Envelope::of(
+            &cube(),
+            Opening::Plane {
+                normal: DVec3::NEG_X,
+            },
+        )
+        .unwrap();
+        assert!((open.area() - 20.0).abs() < 1e-12, "{}", open.area());
+        assert!((open.depth(DVec3::new(0.5, 0.8, 1.0)) - 0.8).abs() < 1e-12);
+        // The open face is no part of the envelope: depth is measured to the others.
+        assert!((open.depth(DVec3::new(0.1, 1.0, 1.0)) - 1.0).abs() < 1e-12);
+    }
+
+    #[test]
+    fn no_points_is_an_error_not_a_panic() {
+        assert!(Envelope::of(&[], Opening::Facing { up: DVec3::Z }).is_err());
+        let flat = [DVec3::ZERO, DVec3::X, DVec3::Y, DVec3::ONE.with_z(0.0)];
+        assert!(Envelope::of(&flat, Opening::Facing { up: DVec3::Z }).is_err());
+    }
+}

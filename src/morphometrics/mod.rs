@@ -1,0 +1,107 @@
+//! Morphometrics of the deformed outer surface, the numbers the paper reads off its figures:
+//!
+//! - the gyrification index GI = A / A_env, the surface's area over that of its envelope (the
+//!   convex hull, less its facets across the opening: `hull`), 1 for a smooth convex surface
+//!   and larger the more it folds (paper section 1: about 2.55 for adult human brains);
+//! - the sulcal depth, each point's distance to the envelope: its area-weighted mean and its
+//!   maximum;
+//! - the folding wavelength on a planar cut (section 6 a), by default the cut through the
+//!   deepest point (the paper measures "at the locations of deepest sulcification"): `cut`;
+//! - the fold onset (section 6 b): the largest coordinate along the cut normal (x₁ on the
+//!   shells) of a point deeper than the sulcus threshold. Folding reaches from there down to the
+//!   basal plane; a surface with no such point is smooth.
+//!
+//! A point counts as in a sulcus where it lies deeper than `sulcus_depth` below the envelope;
+//! `sulcus` (module `run`) sets it to a quarter of the cortical thickness.
+
+pub mod curvature;
+pub mod cut;
+pub mod hull;
+pub mod surface;
+
+use glam::DVec3;
+use hull::{Envelope, HullError, Opening};
+use rayon::prelude::*;
+use serde::{Deserialize, Serialize};
+use surface::OuterSurface;
+
+/// Where the wavelength is measured.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum CutAt {
+    /// Through the deepest point of the surface.
+    DeepestSulcus,
+    /// At this coordinate along the cut normal.
+    At(f64),
+}
+
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Settings {
+    pub opening: Opening,
+    /// Normal of the cutting planes (e₁ on the shells: cuts in the e₂–e₃ plane).
+    pub cut_normal: DVec3,
+    pub cut_at: CutAt,
+    pub sulcus_depth: f64,
+}
+
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Morphometrics {
+    pub gyrification_index: f64,
+    pub sulcal_depth_mean: f64,
+    pub sulcal_depth_max: f64,
+    /// Coordinate of the cut along its normal (x₁ on the shells).
+    pub wavelength_cut: f64,
+    /// Mean crest-to-crest distance on the cut; None with fewer than two crests there.
+    pub wavelength: Option<f64>,
+    pub wavelength_crests: usize,
+    /// Largest coordinate along the cut normal of a point in a sulcus; None on a smooth surface.
+    pub fold_onset: Option<f64>,
+}
+
+pub fn measure(surface: &OuterSurface, settings: &Settings) -> Result<Morphometrics, HullError> {
+    let envelope = Envelope::of(&surface.points, settings.opening)?;
+    let depth: Vec<f64> = surface
+        .points
+        .par_iter()
+        .map(|&p| envelope.depth(p))
+        .collect();
+    let areas = surface.point_areas();
+    let area: f64 = areas.iter().sum();
+    let sulcal_depth_mean = depth.iter().zip(&areas).map(|(d, a)| d * a).sum::<f64>() / area;
+    let (deepest, sulcal_depth_max) = depth.iter().copied().enumerate().fold(
+        (0, 0.0),
+        |(i, m), (j, d)| if d > m { (j, d) } else { (i, m) },
+    );
+    let along = |p: DVec3| p.dot(settings.cut_normal);
+    let fold_onset = surface
+        .points
+        .iter()
+        .zip(&depth)
+        .filter(|&(_, &d)| d > settings.sulcus_depth)
+        .map(|(&p, _)| along(p))
+        .reduce(f64::max);
+    // The cut stays a little inside the surface's extent: a plane through its rim (the basal
+    // plane) meets it only in edges.
+    let (lo, hi) = surface
+        .points
+        .iter()
+        .fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), &p| {
+            (lo.min(along(p)), hi.max(along(p)))
+        });
+    let margin = 1e-3 * (hi - lo);
+    let wavelength_cut = match settings.cut_at {
+        CutAt::DeepestSulcus => along(surface.points[deepest]),
+        CutAt::At(x) => x,
+    }
+    .clamp(lo + margin, hi - margin);
+    let wavelength = cut::cut(surface, settings.cut_normal, wavelength_cut)
+        .and_then(|curve| cut::wavelength(&curve, &envelope, settings.sulcus_depth));
+    Ok(Morphometrics {
+        gyrification_index: area / envelope.area(),
+        sulcal_depth_mean,
+        sulcal_depth_max,
+        wavelength_cut,
+        wavelength: wavelength.map(|w| w.mean),
+        wavelength_crests: wavelength.map_or(0, |w| w.crests),
+        fold_onset,
+    })
+}

@@ -1,0 +1,72 @@
+//! The surface a picture shows: the deformed outer surface of a run's state, triangulated,
+//! with the chosen field at its vertices.
+
+use super::{RenderField, Surface};
+use crate::fem::dofs::DIM;
+use crate::mesh::Mesh;
+use crate::morphometrics::curvature::{mean_curvature, vertex_normals};
+use crate::morphometrics::surface::OuterSurface;
+use glam::DVec3;
+
+/// `Auto` resolved: c where the state has it, else the normal displacement.
+pub fn resolve(field: RenderField, has_c: bool) -> RenderField {
+    match field {
+        RenderField::Auto if has_c => RenderField::C,
+        RenderField::Auto => RenderField::NormalDisplacement,
+        f => f,
+    }
+}
+
+/// The outer surface of `mesh` displaced by `u_full`, coloured by `field` (resolved; `C`
+/// needs `c`).
+pub fn outer_surface(
+    mesh: &Mesh,
+    u_full: &[f64],
+    c: Option<&[f64]>,
+    field: RenderField,
+) -> Result<Surface, String> {
+    let outer = OuterSurface::deformed(mesh, u_full);
+    let triangles: Vec<[usize; 3]> = outer.triangles().collect();
+    let normals = vertex_normals(&outer.points, &triangles);
+    let values = match field {
+        RenderField::C => {
+            let c = c.ok_or("the field `c` is not in this state (transport does not run)")?;
+            outer.nodes.iter().map(|&n| c[n]).collect()
+        }
+        RenderField::NormalDisplacement | RenderField::Auto => outer
+            .nodes
+            .iter()
+            .map(|&n| {
+                let u = DVec3::from_slice(&u_full[DIM * n..DIM * n + 3]);
+                u.dot(mesh.normals.at(mesh.nodes[n]))
+            })
+            .collect(),
+        RenderField::MeanCurvature => mean_curvature(&outer.points, &triangles),
+    };
+    Ok(Surface {
+        positions: outer.points,
+        normals,
+        triangles: triangles.iter().map(|t| t.map(|i| i as u32)).collect(),
+        values,
+    })
+}
+
+/// The colour bar's range: the values' extent, symmetric about zero for signed fields.
+pub fn range(values: &[f64], signed: bool) -> (f64, f64) {
+    let (lo, hi) = values
+        .iter()
+        .fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), &v| {
+            (lo.min(v), hi.max(v))
+        });
+    if !(lo.is_finite() && hi.is_finite()) {
+        return (0.0, 1.0);
+    }
+    if signed {
+        let m = lo.abs().max(hi.abs()).max(1e-12);
+        (-m, m)
+    } else if hi > lo {
+        (lo, hi)
+    } else {
+        (lo - 0.5, hi + 0.5)
+    }
+}
