@@ -153,3 +153,30 @@ fn the_wavelength_of_a_sinusoidal_corrugation_is_recovered_to_two_percent() {
     assert!((w - chord).abs() < 0.02 * chord, "{w} against {chord}");
     assert!(m.fold_onset.unwrap() > 15.0, "{m:?}");
 }
+
+#[test]
+fn the_mean_curvature_of_a_sphere_is_its_inverse_radius() {
+    let mesh = hemisphere(16);
+    let surface = OuterSurface::deformed(&mesh, &vec![0.0; 3 * mesh.n_nodes()]);
+    let triangles: Vec<[usize; 3]> = surface.triangles().collect();
+    let h = sulcus::morphometrics::curvature::mean_curvature(&surface.points, &triangles);
+    // Away from the open rim, where the stencil is cut off and H is reported as 0.
+    let inner: Vec<f64> = surface
+        .points
+        .iter()
+        .zip(&h)
+        .filter(|(p, _)| p.x > 2.0)
+        .map(|(_, &h)| h)
+        .collect();
+    assert!(!inner.is_empty());
+    // The cube-sphere's three valence-3 corners (an irregular stencil) are 60 % high; every
+    // other point is within 4 %.
+    let off = |tol: f64| {
+        inner
+            .iter()
+            .filter(|&&h| (h * 20.0 - 1.0).abs() > tol)
+            .count()
+    };
+    assert!(off(0.04) <= 3, "{} points off by more than 4 %", off(0.04));
+    assert_eq!(off(0.7), 0, "a point off by more than 70 %");
+}

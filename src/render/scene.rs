@@ -51,7 +51,9 @@ pub fn outer_surface(
     })
 }
 
-/// The colour bar's range: the values' extent, symmetric about zero for signed fields.
+/// The colour bar's range: the values' extent; for signed fields ± the 99th percentile of |v|,
+/// so that a few extreme points (the mean curvature at the mesh's irregular corners) do not
+/// wash out the rest.
 pub fn range(values: &[f64], signed: bool) -> (f64, f64) {
     let (lo, hi) = values
         .iter()
@@ -62,7 +64,9 @@ pub fn range(values: &[f64], signed: bool) -> (f64, f64) {
         return (0.0, 1.0);
     }
     if signed {
-        let m = lo.abs().max(hi.abs()).max(1e-12);
+        let mut magnitudes: Vec<f64> = values.iter().map(|v| v.abs()).collect();
+        magnitudes.sort_by(f64::total_cmp);
+        let m = magnitudes[(magnitudes.len() - 1) * 99 / 100].max(1e-12);
         (-m, m)
     } else if hi > lo {
         (lo, hi)
