@@ -12,4 +12,5 @@ pub mod physics;
 pub mod render;
 pub mod run;
 pub mod solve;
+pub mod sweep;
 pub mod verify;

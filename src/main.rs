@@ -11,6 +11,7 @@ use sulcus::mesh::{Region, tags};
 use sulcus::output::vtu::{self, DataArray};
 use sulcus::output::write_atomic;
 use sulcus::run::{self, BackendChoice, RunError, RunOptions};
+use sulcus::sweep::Sweep;
 use sulcus::verify;
 
 #[derive(Parser)]
@@ -41,6 +42,20 @@ enum Command {
         /// `output.checkpoint_every` steps); the outputs go to DIR.
         #[arg(long, value_name = "DIR", conflicts_with = "out")]
         resume: Option<PathBuf>,
+    },
+    /// A parameter study: every combination of the swept keys' values runs as its own `sulcus
+    /// run` (in DIR/runs/NNN, logs beside), then DIR/sweep.csv and one plot per output,
+    /// DIR/sweep_<output>.png. Exit 1 if a run failed.
+    Sweep {
+        sweep: PathBuf,
+        /// Output folder (default runs/<sweep name>).
+        #[arg(long)]
+        out: Option<PathBuf>,
+        /// Runs at once, each its own process.
+        #[arg(long, default_value_t = 1)]
+        jobs: usize,
+        #[arg(long, value_enum, default_value = "auto")]
+        backend: BackendChoice,
     },
     /// Mesh a case and write the mesh with its region ids and boundary tags.
     Mesh {
@@ -133,6 +148,54 @@ fn main() -> ExitCode {
                 }
                 Err(RunError::Input(e)) => input_error(e),
                 Err(RunError::Io(m)) => {
+                    eprintln!("error: {m}");
+                    ExitCode::from(1)
+                }
+            }
+        }
+        Command::Sweep {
+            sweep,
+            out,
+            jobs,
+            backend,
+        } => {
+            let sweep = match Sweep::load(&sweep) {
+                Ok(s) => s,
+                Err(e) => return input_error(e),
+            };
+            if jobs == 0 {
+                eprintln!("error: --jobs 0: at least one run must go at a time");
+                return ExitCode::from(2);
+            }
+            let out = out.unwrap_or_else(|| PathBuf::from("runs").join(&sweep.name));
+            if let Err(e) = std::fs::create_dir_all(&out) {
+                eprintln!("error: --out {}: {e}", out.display());
+                return ExitCode::from(2);
+            }
+            eprintln!(
+                "{}: {} runs of {}, {jobs} at a time",
+                sweep.name,
+                sweep.points.len(),
+                sweep.base.display()
+            );
+            match sulcus::sweep::run(&sweep, &out, jobs, backend) {
+                Ok(outcomes) => {
+                    let failed = outcomes.iter().filter(|o| o.status != "completed").count();
+                    println!(
+                        "{}: {} of {} runs completed; {} and the plots in {}",
+                        sweep.name,
+                        outcomes.len() - failed,
+                        outcomes.len(),
+                        out.join("sweep.csv").display(),
+                        out.display()
+                    );
+                    if failed == 0 {
+                        ExitCode::SUCCESS
+                    } else {
+                        ExitCode::from(1)
+                    }
+                }
+                Err(m) => {
                     eprintln!("error: {m}");
                     ExitCode::from(1)
                 }
