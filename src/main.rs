@@ -10,6 +10,8 @@ use sulcus::mesh::quality::scaled_jacobian_range;
 use sulcus::mesh::{Region, tags};
 use sulcus::output::vtu::{self, DataArray};
 use sulcus::output::write_atomic;
+use sulcus::render::RenderField;
+use sulcus::render::saved::{SavedError, render_saved};
 use sulcus::run::{self, BackendChoice, RunError, RunOptions};
 use sulcus::sweep::Sweep;
 use sulcus::verify;
@@ -57,6 +59,17 @@ enum Command {
         #[arg(long, value_enum, default_value = "auto")]
         backend: BackendChoice,
     },
+    /// Pictures of a saved state of a run: DIR/renders/step_NNNNN_<view>.png, from the run's
+    /// case.toml and the snapshot in fields/ (the last one unless --step names another).
+    Render {
+        dir: PathBuf,
+        /// The time step whose snapshot to render (one written under `output.every`).
+        #[arg(long)]
+        step: Option<usize>,
+        /// Colour by this field instead of the case's `output.render_field`.
+        #[arg(long, value_enum)]
+        field: Option<FieldChoice>,
+    },
     /// Mesh a case and write the mesh with its region ids and boundary tags.
     Mesh {
         case: PathBuf,
@@ -92,6 +105,13 @@ enum Command {
         #[arg(long, default_value = "runs/bench")]
         out: PathBuf,
     },
+}
+
+#[derive(Clone, Copy, clap::ValueEnum)]
+enum FieldChoice {
+    C,
+    NormalDisplacement,
+    MeanCurvature,
 }
 
 #[derive(Clone, Copy, clap::ValueEnum)]
@@ -196,6 +216,26 @@ fn main() -> ExitCode {
                     }
                 }
                 Err(m) => {
+                    eprintln!("error: {m}");
+                    ExitCode::from(1)
+                }
+            }
+        }
+        Command::Render { dir, step, field } => {
+            let field = field.map(|f| match f {
+                FieldChoice::C => RenderField::C,
+                FieldChoice::NormalDisplacement => RenderField::NormalDisplacement,
+                FieldChoice::MeanCurvature => RenderField::MeanCurvature,
+            });
+            match render_saved(&dir, step, field) {
+                Ok(paths) => {
+                    for p in paths {
+                        println!("wrote {}", p.display());
+                    }
+                    ExitCode::SUCCESS
+                }
+                Err(SavedError::Input(e)) => input_error(e),
+                Err(SavedError::Io(m)) => {
                     eprintln!("error: {m}");
                     ExitCode::from(1)
                 }

@@ -551,6 +551,10 @@ pub fn run(case: &Case, options: &RunOptions) -> Result<Summary, RunError> {
         None
     };
     std::fs::create_dir_all(&fields_dir).map_err(io_err(&fields_dir))?;
+    // The resolved case, for `sulcus render` and for the record.
+    let case_file = out.join(render::saved::CASE_FILE);
+    let resolved = toml::to_string(case).expect("a case serialises");
+    write_atomic(&case_file, resolved.as_bytes()).map_err(io_err(&case_file))?;
     // An earlier run's pictures would pass for this run's.
     if !options.resume && renders_dir.exists() {
         std::fs::remove_dir_all(&renders_dir).map_err(io_err(&renders_dir))?;
@@ -770,7 +774,7 @@ pub fn run(case: &Case, options: &RunOptions) -> Result<Summary, RunError> {
     let renders = render(&coupled, "final", &state)?
         .iter()
         .map(|p| {
-            p.strip_prefix(&out)
+            p.strip_prefix(out)
                 .unwrap_or(p)
                 .to_string_lossy()
                 .into_owned()

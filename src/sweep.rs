@@ -72,8 +72,8 @@ impl Sweep {
         let file = path.display().to_string();
         let text = std::fs::read_to_string(path)
             .map_err(|e| InputError(format!("{file}: cannot read the sweep file: {e}")))?;
-        let raw: SweepFile = toml::from_str(&text)
-            .map_err(|e| InputError(format!("{file}: {}", e.message())))?;
+        let raw: SweepFile =
+            toml::from_str(&text).map_err(|e| InputError(format!("{file}: {}", e.message())))?;
         let base = path.parent().unwrap_or(Path::new(".")).join(&raw.base);
         if raw.parameters.is_empty() {
             return Err(InputError(format!(
@@ -84,14 +84,11 @@ impl Sweep {
         let mut keys = Vec::new();
         let mut lists = Vec::new();
         for (key, values) in &raw.parameters {
-            let list = values
-                .as_array()
-                .filter(|a| !a.is_empty())
-                .ok_or_else(|| {
-                    InputError(format!(
-                        "{file}: `parameters.\"{key}\"` must be a non-empty list of values"
-                    ))
-                })?;
+            let list = values.as_array().filter(|a| !a.is_empty()).ok_or_else(|| {
+                InputError(format!(
+                    "{file}: `parameters.\"{key}\"` must be a non-empty list of values"
+                ))
+            })?;
             keys.push(key.clone());
             lists.push(list.clone());
         }
@@ -267,7 +264,11 @@ fn table(sweep: &Sweep, outcomes: &[Outcome]) -> String {
             v => v.to_string(),
         }));
         row.push(quote(&o.status));
-        row.extend(o.outputs.iter().map(|v| v.map_or(String::new(), |v| format!("{v:.9e}"))));
+        row.extend(
+            o.outputs
+                .iter()
+                .map(|v| v.map_or(String::new(), |v| format!("{v:.9e}"))),
+        );
         s.push_str(&row.join(","));
         s.push('\n');
     }
@@ -281,7 +282,12 @@ fn plot(path: &Path, sweep: &Sweep, outcomes: &[Outcome], k: usize) -> Result<()
     let name = &sweep.outputs[k];
     let mut series: Vec<(String, Vec<(f64, f64)>)> = Vec::new();
     for (p, o) in sweep.points.iter().zip(outcomes) {
-        let (Some(x), Some(y)) = (p.values[0].as_float().or(p.values[0].as_integer().map(|i| i as f64)), o.outputs[k]) else {
+        let (Some(x), Some(y)) = (
+            p.values[0]
+                .as_float()
+                .or(p.values[0].as_integer().map(|i| i as f64)),
+            o.outputs[k],
+        ) else {
             continue;
         };
         let label = sweep.keys[1..]
@@ -297,7 +303,12 @@ fn plot(path: &Path, sweep: &Sweep, outcomes: &[Outcome], k: usize) -> Result<()
     }
     let all = series.iter().flat_map(|(_, p)| p.iter());
     let (x0, x1, y0, y1) = all.fold(
-        (f64::INFINITY, f64::NEG_INFINITY, f64::INFINITY, f64::NEG_INFINITY),
+        (
+            f64::INFINITY,
+            f64::NEG_INFINITY,
+            f64::INFINITY,
+            f64::NEG_INFINITY,
+        ),
         |(a, b, c, d), &(x, y)| (a.min(x), b.max(x), c.min(y), d.max(y)),
     );
     let pad = |lo: f64, hi: f64| {

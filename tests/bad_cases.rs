@@ -122,3 +122,76 @@ fn verify_refuses_a_gpu_only_study_and_an_unwritable_folder_before_running() {
     std::fs::write(&file, "").unwrap();
     check_rejected(&["verify", "--quick"], &file.join("out"), &["--out"]);
 }
+
+#[test]
+fn bad_sweeps_and_renders_are_refused_before_anything_runs() {
+    let tmp = tempfile::tempdir().unwrap();
+    let quick = concat!(env!("CARGO_MANIFEST_DIR"), "/cases/quickstart.toml");
+    let out = tmp.path().join("out");
+    let cases = [
+        (
+            "no-base.toml",
+            "[parameters]\n\"mesh.n\" = [4]\n".to_string(),
+            "base",
+        ),
+        (
+            "empty-list.toml",
+            format!("base = \"{quick}\"\n[parameters]\n\"mesh.n\" = []\n"),
+            "parameters.\"mesh.n\"",
+        ),
+        (
+            "zip-lengths.toml",
+            format!(
+                "base = \"{quick}\"\ncombine = \"zip\"\n[parameters]\n\"mesh.n\" = [4, 8]\n\"time.t_end\" = [1.0]\n"
+            ),
+            "zip",
+        ),
+        (
+            "bad-value.toml",
+            format!("base = \"{quick}\"\n[parameters]\n\"mesh.n\" = [4, -8]\n"),
+            "mesh.n",
+        ),
+        (
+            "missing-base.toml",
+            "base = \"no-such-case.toml\"\n[parameters]\n\"mesh.n\" = [4]\n".to_string(),
+            "no-such-case.toml",
+        ),
+    ];
+    for (name, text, expect) in cases {
+        let path = tmp.path().join(name);
+        std::fs::write(&path, text).unwrap();
+        check_rejected(&["sweep", path.to_str().unwrap()], &out, &[name, expect]);
+    }
+    // `render` of a folder that holds no run, and of a step that was not saved.
+    let output = sulcus().arg("render").arg(tmp.path()).output().unwrap();
+    let stderr = String::from_utf8_lossy(&output.stderr);
+    assert_eq!(output.status.code(), Some(2), "{stderr}");
+    assert!(stderr.contains("case.toml"), "{stderr}");
+    let run = tmp.path().join("run");
+    let status = sulcus()
+        .args([
+            "run",
+            quick,
+            "--set",
+            "mesh.n=4",
+            "--set",
+            "time.t_end=1.0",
+            "--out",
+        ])
+        .arg(&run)
+        .output()
+        .unwrap()
+        .status;
+    assert!(status.success());
+    let output = sulcus()
+        .args(["render", "--step", "77"])
+        .arg(&run)
+        .output()
+        .unwrap();
+    let stderr = String::from_utf8_lossy(&output.stderr);
+    assert_eq!(output.status.code(), Some(2), "{stderr}");
+    assert!(
+        stderr.contains("--step 77") && stderr.contains("saved steps: 0"),
+        "{stderr}"
+    );
+}

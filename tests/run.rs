@@ -97,6 +97,43 @@ fn quickstart_writes_every_output_with_the_auto_backend() {
             .unwrap()
             .starts_with(b"\x89PNG")
     );
+    // The final state's pictures, listed in summary.json, and its morphometrics: folded, so
+    // the surface exceeds its hull and a wavelength is found.
+    let renders: Vec<&str> = s["renders"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|r| r.as_str().unwrap())
+        .collect();
+    assert_eq!(
+        renders,
+        [
+            "renders/final_lateral.png",
+            "renders/final_superior.png",
+            "renders/final_isometric.png"
+        ]
+    );
+    for r in renders {
+        assert!(std::fs::read(out.join(r)).unwrap().starts_with(b"\x89PNG"));
+    }
+    assert!(s["gyrification_index"].as_f64().unwrap() > 1.0, "{s}");
+    assert!(s["sulcal_depth_max"].as_f64().unwrap() > 1.0, "{s}");
+    assert!(s["wavelength"].as_f64().unwrap() > 0.0, "{s}");
+    assert!(s["fold_onset"].as_f64().unwrap() > 0.0, "{s}");
+    // `sulcus render` pictures a saved step from the run's case.toml and snapshot.
+    let rendered = Command::new(env!("CARGO_BIN_EXE_sulcus"))
+        .args(["render", "--step", "2", "--field", "mean-curvature"])
+        .arg(&out)
+        .output()
+        .unwrap();
+    assert!(rendered.status.success(), "{rendered:?}");
+    for view in ["lateral", "superior", "isometric"] {
+        let png = out.join(format!("renders/step_00002_{view}.png"));
+        assert!(
+            std::fs::read(&png).unwrap().starts_with(b"\x89PNG"),
+            "{png:?}"
+        );
+    }
     // A rerun into the same folder replaces the earlier run's output: stale snapshots go.
     std::fs::write(out.join("fields/step_99999.vtu"), b"stale").unwrap();
     let (code, _) = run(&["run", QUICKSTART, "--set", "time.t_end=0.5"], &out);
@@ -104,6 +141,10 @@ fn quickstart_writes_every_output_with_the_auto_backend() {
     assert!(
         !out.join("fields/step_99999.vtu").exists(),
         "stale snapshots are removed"
+    );
+    assert!(
+        !out.join("renders/step_00002_lateral.png").exists(),
+        "stale pictures are removed"
     );
     assert_eq!(summary(&out)["t_final"], 0.5);
     let leftovers: Vec<_> = walk(&out)
@@ -161,4 +202,57 @@ fn growth_past_f_max_stops_with_the_reason_and_no_nan() {
             .unwrap()
             .contains("NaN")
     );
+}
+
+#[test]
+fn a_sweep_runs_every_value_and_tabulates_the_outputs() {
+    let tmp = tempfile::tempdir().unwrap();
+    let sweep = tmp.path().join("sweep.toml");
+    std::fs::write(
+        &sweep,
+        format!(
+            r#"base = "{QUICKSTART}"
+outputs = ["gyrification_index", "u_pole", "max_displacement"]
+[set]
+"mesh.n" = 4
+"time.t_end" = 1.0
+"output.render_size" = 64
+[parameters]
+"geometry.cortex_fraction" = [0.1, 0.2]
+"#
+        ),
+    )
+    .unwrap();
+    let out = tmp.path().join("out");
+    let output = Command::new(env!("CARGO_BIN_EXE_sulcus"))
+        .arg("sweep")
+        .arg(&sweep)
+        .args(["--jobs", "2", "--backend", "cpu", "--out"])
+        .arg(&out)
+        .output()
+        .unwrap();
+    assert!(output.status.success(), "{output:?}");
+    let csv = std::fs::read_to_string(out.join("sweep.csv")).unwrap();
+    let lines: Vec<&str> = csv.lines().collect();
+    assert_eq!(
+        lines[0],
+        "run,geometry.cortex_fraction,status,gyrification_index,u_pole,max_displacement"
+    );
+    assert_eq!(lines.len(), 3, "{csv}");
+    for (line, fraction) in lines[1..].iter().zip(["0.1", "0.2"]) {
+        let cells: Vec<&str> = line.split(',').collect();
+        assert_eq!(cells[1], fraction);
+        assert_eq!(cells[2], "\"completed\"");
+        assert!(cells[3].parse::<f64>().unwrap() > 0.9);
+        // u_pole is a vector, not a number: an empty cell.
+        assert_eq!(cells[4], "");
+        assert!(cells[5].parse::<f64>().unwrap() > 0.0);
+    }
+    // Each run is the base case with its overrides.
+    let s = summary(&out.join("runs/001"));
+    assert_eq!(s["t_final"], 1.0);
+    for name in ["gyrification_index", "max_displacement"] {
+        let png = std::fs::read(out.join(format!("sweep_{name}.png"))).unwrap();
+        assert!(png.starts_with(b"\x89PNG"));
+    }
 }

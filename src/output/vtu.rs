@@ -130,3 +130,101 @@ pub fn collection(entries: &[(f64, String)]) -> String {
     s.push_str("</Collection>\n</VTKFile>\n");
     s
 }
+
+/// A Float64 array of a .vtu file that [`unstructured_grid`] wrote (raw appended data, UInt64
+/// block headers), by name; None where the file has no such array.
+pub fn read_f64_array(bytes: &[u8], name: &str) -> Result<Option<Vec<f64>>, String> {
+    let marker = b"<AppendedData encoding=\"raw\">\n_";
+    let start = bytes
+        .windows(marker.len())
+        .position(|w| w == marker)
+        .ok_or("no raw appended data: not a .vtu file sulcus wrote")?
+        + marker.len();
+    let xml = String::from_utf8_lossy(&bytes[..start]);
+    let Some(header) = xml
+        .lines()
+        .find(|l| l.contains(&format!("Name=\"{name}\"")) && l.contains("<DataArray"))
+    else {
+        return Ok(None);
+    };
+    if !header.contains("type=\"Float64\"") {
+        return Err(format!("the array `{name}` is not Float64"));
+    }
+    let offset: usize = header
+        .split("offset=\"")
+        .nth(1)
+        .and_then(|s| s.split('"').next())
+        .and_then(|s| s.parse().ok())
+        .ok_or_else(|| format!("the array `{name}` has no offset"))?;
+    let at = start + offset;
+    let size = bytes
+        .get(at..at + 8)
+        .map(|b| u64::from_le_bytes(b.try_into().expect("8 bytes")) as usize)
+        .ok_or_else(|| format!("the array `{name}` lies beyond the end of the file"))?;
+    let data = bytes
+        .get(at + 8..at + 8 + size)
+        .ok_or_else(|| format!("the array `{name}` is cut short"))?;
+    Ok(Some(
+        data.chunks_exact(8)
+            .map(|b| f64::from_le_bytes(b.try_into().expect("8 bytes")))
+            .collect(),
+    ))
+}
+
+/// The (time, file) pairs of a .pvd collection that [`collection`] wrote.
+pub fn read_collection(text: &str) -> Vec<(f64, String)> {
+    let attribute = |line: &str, key: &str| {
+        line.split(&format!("{key}=\""))
+            .nth(1)
+            .and_then(|s| s.split('"').next())
+            .map(str::to_string)
+    };
+    text.lines()
+        .filter(|l| l.contains("<DataSet"))
+        .filter_map(|l| {
+            let t = attribute(l, "timestep")?.parse().ok()?;
+            Some((t, attribute(l, "file")?))
+        })
+        .collect()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn arrays_written_are_read_back_bit_for_bit() {
+        let points = [DVec3::ZERO, DVec3::X, DVec3::Y];
+        let u = [0.1, -2.5e-300, 3.0, 1.0, 2.0, f64::MAX, 7.0, 8.0, 9.0];
+        let c = [0.5, 1.5, 2.5];
+        let bytes = unstructured_grid(
+            &points,
+            &[],
+            &[
+                DataArray::F64 {
+                    name: "u",
+                    components: 3,
+                    values: &u,
+                },
+                DataArray::F64 {
+                    name: "c",
+                    components: 1,
+                    values: &c,
+                },
+            ],
+            &[],
+        );
+        assert_eq!(read_f64_array(&bytes, "u").unwrap().unwrap(), u);
+        assert_eq!(read_f64_array(&bytes, "c").unwrap().unwrap(), c);
+        assert_eq!(read_f64_array(&bytes, "f").unwrap(), None);
+        assert!(read_f64_array(b"not a vtu", "u").is_err());
+        let pvd = collection(&[(0.0, "fields/a.vtu".into()), (2.5, "fields/b.vtu".into())]);
+        assert_eq!(
+            read_collection(&pvd),
+            [
+                (0.0, "fields/a.vtu".to_string()),
+                (2.5, "fields/b.vtu".into())
+            ]
+        );
+    }
+}

@@ -1,5 +1,6 @@
-//! The frame around a rendered surface: the title (case, time) above, the colour bar with its
-//! range and the field's name on the right; written as PNG through a temporary file.
+//! The frame around a rendered surface: the title (case, time, field) above, the colour bar
+//! with its range on the right, the view's name below; written as PNG through a temporary
+//! file.
 
 use super::camera::Area;
 use super::colour::{colour_at, table};
@@ -75,12 +76,6 @@ pub fn write_png(path: &Path, image: &Image, picture: &Picture) -> Result<(), St
             ))
             .map_err(e)?;
         }
-        root.draw(&Text::new(
-            picture.label.clone(),
-            (px(0.78), y1 + px(0.03)),
-            small.clone(),
-        ))
-        .map_err(e)?;
         root.draw(&Text::new(picture.view.name(), (px(0.03), px(0.95)), small))
             .map_err(e)?;
         root.present().map_err(e)?;

@@ -12,6 +12,7 @@ pub mod colour;
 pub mod frame;
 pub mod gpu;
 pub mod raster;
+pub mod saved;
 pub mod scene;
 
 use serde::{Deserialize, Serialize};
