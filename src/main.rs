@@ -11,7 +11,7 @@ use sulcus::mesh::{Region, tags};
 use sulcus::output::vtu::{self, DataArray};
 use sulcus::output::write_atomic;
 use sulcus::render::RenderField;
-use sulcus::render::saved::{SavedError, render_saved};
+use sulcus::render::saved::{Overrides, SavedError, render_saved};
 use sulcus::run::{self, BackendChoice, RunError, RunOptions};
 use sulcus::sweep::Sweep;
 use sulcus::verify;
@@ -69,6 +69,9 @@ enum Command {
         /// Colour by this field instead of the case's `output.render_field`.
         #[arg(long, value_enum)]
         field: Option<FieldChoice>,
+        /// Picture size in pixels instead of the case's `output.render_size`.
+        #[arg(long)]
+        size: Option<u32>,
     },
     /// Mesh a case and write the mesh with its region ids and boundary tags.
     Mesh {
@@ -221,13 +224,18 @@ fn main() -> ExitCode {
                 }
             }
         }
-        Command::Render { dir, step, field } => {
+        Command::Render {
+            dir,
+            step,
+            field,
+            size,
+        } => {
             let field = field.map(|f| match f {
                 FieldChoice::C => RenderField::C,
                 FieldChoice::NormalDisplacement => RenderField::NormalDisplacement,
                 FieldChoice::MeanCurvature => RenderField::MeanCurvature,
             });
-            match render_saved(&dir, step, field) {
+            match render_saved(&dir, step, Overrides { field, size }) {
                 Ok(paths) => {
                     for p in paths {
                         println!("wrote {}", p.display());

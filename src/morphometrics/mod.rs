@@ -12,7 +12,7 @@
 //!   basal plane; a surface with no such point is smooth.
 //!
 //! A point counts as in a sulcus where it lies deeper than `sulcus_depth` below the envelope;
-//! `sulcus` (module `run`) sets it to a quarter of the cortical thickness.
+//! `run::morphometry` sets it to a quarter of the cortical thickness.
 
 pub mod curvature;
 pub mod cut;

@@ -17,12 +17,19 @@ pub enum SavedError {
     Io(String),
 }
 
+/// What `sulcus render` may change of the case's picture style.
+#[derive(Clone, Copy, Debug, Default)]
+pub struct Overrides {
+    pub field: Option<RenderField>,
+    pub size: Option<u32>,
+}
+
 /// Renders snapshot `step` (the last one where None) of the run in `dir` into
-/// `dir/renders/step_NNNNN_<view>.png`, coloured by `field` where given.
+/// `dir/renders/step_NNNNN_<view>.png`.
 pub fn render_saved(
     dir: &Path,
     step: Option<usize>,
-    field: Option<RenderField>,
+    overrides: Overrides,
 ) -> Result<Vec<PathBuf>, SavedError> {
     let input = |m: String| SavedError::Input(InputError(m));
     let case_path = dir.join(CASE_FILE);
@@ -91,10 +98,16 @@ pub fn render_saved(
     let c = array("c", 1)?;
     let style = Style {
         case: case.name.clone(),
-        field: field.unwrap_or(case.output.render_field),
+        field: overrides.field.unwrap_or(case.output.render_field),
         views: case.output.render_views.clone(),
-        size: case.output.render_size,
+        size: overrides.size.unwrap_or(case.output.render_size),
     };
+    if !(64..=4096).contains(&style.size) {
+        return Err(input(format!(
+            "--size {}: must lie in 64..=4096 (pixels)",
+            style.size
+        )));
+    }
     if style.field == RenderField::C && c.is_none() {
         return Err(input(format!(
             "--field c: {} holds no `c`",
