@@ -265,13 +265,9 @@ pub fn prescribed_f(case: &Case, t: f64) -> f64 {
 pub fn morphometry(case: &Case) -> morphometrics::Settings {
     let g = &case.geometry;
     let (opening, cut_normal, thickness) = match g.kind {
-        GeometryKind::Hemisphere | GeometryKind::HemiEllipsoid => (
-            Opening::Plane {
-                normal: DVec3::NEG_X,
-            },
-            DVec3::X,
-            g.cortex_fraction * g.outer_radius,
-        ),
+        GeometryKind::Hemisphere | GeometryKind::HemiEllipsoid => {
+            (Opening::Rim, DVec3::X, g.cortex_fraction * g.outer_radius)
+        }
         GeometryKind::Slab => (
             Opening::Facing { up: DVec3::Z },
             DVec3::Y,

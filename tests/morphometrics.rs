@@ -27,9 +27,7 @@ fn hemisphere(n: usize) -> Mesh {
 
 fn shell_settings(cut_at: CutAt, sulcus_depth: f64) -> Settings {
     Settings {
-        opening: Opening::Plane {
-            normal: DVec3::NEG_X,
-        },
+        opening: Opening::Rim,
         cut_normal: DVec3::X,
         cut_at,
         sulcus_depth,
@@ -68,6 +66,18 @@ fn a_smooth_hemisphere_has_a_gyrification_index_of_one_within_mesh_error() {
         errors[1] < errors[0],
         "no convergence with the mesh: {errors:?}"
     );
+    // An affine shear keeps the surface convex and its rim planar but tilts the rim out of the
+    // plane X₁ = 0: still no fold, GI still 1.
+    let mesh = hemisphere(16);
+    let sheared: Vec<f64> = mesh
+        .nodes
+        .iter()
+        .flat_map(|x| [0.2 * x.y, 0.0, 0.0])
+        .collect();
+    let surface = OuterSurface::deformed(&mesh, &sheared);
+    let m = measure(&surface, &shell_settings(CutAt::DeepestSulcus, 0.25)).unwrap();
+    assert!((m.gyrification_index - 1.0).abs() < 5e-3, "{m:?}");
+    assert_eq!(m.fold_onset, None);
 }
 
 /// A film of [0, 3λ] × [0, W] whose top is displaced by A cos(2πx/λ).

@@ -7,25 +7,13 @@ use glam::DVec3;
 /// How the outer surface is open, and so which hull facets are not part of its envelope.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub enum Opening {
-    /// Open at a plane (the shells' basal plane X₁ = 0, which u₁ = 0 keeps planar): the hull
-    /// facets lying in it, those with outward normal `normal`, are left out. A smooth
-    /// hemisphere would otherwise have an envelope 3/2 its area.
-    Plane { normal: DVec3 },
+    /// Open along its rim (the shells' basal rim on X₁ = 0): the hull facets spanning the
+    /// opening, those with all three corners on the rim, are left out. A smooth hemisphere
+    /// would otherwise have an envelope 3/2 its area.
+    Rim,
     /// A film's top: only the hull facets facing along `up` envelope it (the rest of its hull
     /// spans the sides and the underside of the troughs).
     Facing { up: DVec3 },
-}
-
-impl Opening {
-    /// Whether a hull facet of unit outward normal `n` belongs to the envelope.
-    fn envelops(&self, n: DVec3) -> bool {
-        // Facets in a plane have normals equal to the plane's to round-off.
-        const PLANAR: f64 = 1e-9;
-        match *self {
-            Opening::Plane { normal } => n.dot(normal) < 1.0 - PLANAR,
-            Opening::Facing { up } => n.dot(up) > PLANAR,
-        }
-    }
 }
 
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -48,7 +36,9 @@ pub struct Envelope {
 pub struct HullError(String);
 
 impl Envelope {
-    pub fn of(points: &[DVec3], opening: Opening) -> Result<Envelope, HullError> {
+    /// The envelope of `points`, `on_rim[i]` telling whether point i lies on the surface's open
+    /// boundary.
+    pub fn of(points: &[DVec3], on_rim: &[bool], opening: Opening) -> Result<Envelope, HullError> {
         if points.is_empty() {
             return Err(HullError("no points".into()));
         }
@@ -68,12 +58,21 @@ impl Envelope {
         let hull = chull::ConvexHull::try_new(&scaled, 1e-12, None)
             .map_err(|e| HullError(e.to_string()))?;
         let (vertices, indices) = hull.vertices_indices();
+        // The hull's vertices are copies of the scaled points: find each one's point by its bits.
+        let bits = |p: &[f64]| [p[0].to_bits(), p[1].to_bits(), p[2].to_bits()];
+        let index: std::collections::HashMap<[u64; 3], usize> = scaled
+            .iter()
+            .enumerate()
+            .map(|(i, p)| (bits(p), i))
+            .collect();
+        let rim = |i: usize| index.get(&bits(&vertices[i])).is_some_and(|&p| on_rim[p]);
         let vertex = |i: usize| centroid + scale * DVec3::from_slice(&vertices[i]);
         let inside =
             vertices.iter().map(|v| DVec3::from_slice(v)).sum::<DVec3>() / vertices.len() as f64;
         let inside = centroid + scale * inside;
         let facets = indices
             .chunks_exact(3)
+            .filter(|t| opening != Opening::Rim || !t.iter().all(|&i| rim(i)))
             .filter_map(|t| {
                 let [a, b, c] = [vertex(t[0]), vertex(t[1]), vertex(t[2])];
                 let cross = (b - a).cross(c - a);
@@ -92,7 +91,11 @@ impl Envelope {
                     area,
                 })
             })
-            .filter(|f| opening.envelops(f.normal))
+            .filter(|f| match opening {
+                Opening::Rim => true,
+                // Facets in a vertical plane have n · up = 0 to round-off.
+                Opening::Facing { up } => f.normal.dot(up) > 1e-9,
+            })
             .collect();
         Ok(Envelope { facets })
     }
@@ -130,15 +133,15 @@ mod tests {
 
     #[test]
     fn the_envelope_of_a_cube_with_coplanar_points_is_its_faces() {
-        let all = Envelope::of(&cube(), Opening::Facing { up: DVec3::Z }).unwrap();
-        assert!((all.area() - 4.0).abs() < 1e-12, "{}", all.area());
-        let open = Envelope::of(
-            &cube(),
-            Opening::Plane {
-                normal: DVec3::NEG_X,
-            },
-        )
-        .unwrap();
+        let cube = cube();
+        let none = vec![false; cube.len()];
+        let top = Envelope::of(&cube, &none, Opening::Facing { up: DVec3::Z }).unwrap();
+        assert!((top.area() - 4.0).abs() < 1e-12, "{}", top.area());
+        let closed = Envelope::of(&cube, &none, Opening::Rim).unwrap();
+        assert!((closed.area() - 24.0).abs() < 1e-12, "{}", closed.area());
+        // Open at x = 0: every point there on the rim.
+        let rim: Vec<bool> = cube.iter().map(|p| p.x == 0.0).collect();
+        let open = Envelope::of(&cube, &rim, Opening::Rim).unwrap();
         assert!((open.area() - 20.0).abs() < 1e-12, "{}", open.area());
         assert!((open.depth(DVec3::new(0.5, 0.8, 1.0)) - 0.8).abs() < 1e-12);
         // The open face is no part of the envelope: depth is measured to the others.
@@ -147,8 +150,8 @@ mod tests {
 
     #[test]
     fn no_points_is_an_error_not_a_panic() {
-        assert!(Envelope::of(&[], Opening::Facing { up: DVec3::Z }).is_err());
+        assert!(Envelope::of(&[], &[], Opening::Rim).is_err());
         let flat = [DVec3::ZERO, DVec3::X, DVec3::Y, DVec3::ONE.with_z(0.0)];
-        assert!(Envelope::of(&flat, Opening::Facing { up: DVec3::Z }).is_err());
+        assert!(Envelope::of(&flat, &[false; 4], Opening::Rim).is_err());
     }
 }

@@ -58,7 +58,7 @@ pub struct Morphometrics {
 }
 
 pub fn measure(surface: &OuterSurface, settings: &Settings) -> Result<Morphometrics, HullError> {
-    let envelope = Envelope::of(&surface.points, settings.opening)?;
+    let envelope = Envelope::of(&surface.points, &surface.rim(), settings.opening)?;
     let depth: Vec<f64> = surface
         .points
         .par_iter()

@@ -64,6 +64,26 @@ impl OuterSurface {
         a
     }
 
+    /// Whether each point lies on the surface's open boundary: on an edge of only one
+    /// quadrilateral.
+    pub fn rim(&self) -> Vec<bool> {
+        let mut uses = std::collections::HashMap::new();
+        for q in &self.quads {
+            for k in 0..4 {
+                let (a, b) = (q[k], q[(k + 1) % 4]);
+                *uses.entry((a.min(b), a.max(b))).or_insert(0u8) += 1;
+            }
+        }
+        let mut rim = vec![false; self.points.len()];
+        for ((a, b), n) in uses {
+            if n == 1 {
+                rim[a] = true;
+                rim[b] = true;
+            }
+        }
+        rim
+    }
+
     /// Each quadrilateral as two triangles (split along its 0–2 diagonal).
     pub fn triangles(&self) -> impl Iterator<Item = [usize; 3]> + '_ {
         self.quads
