@@ -122,24 +122,28 @@ impl Sweep {
                     .collect();
             }
         }
+        let base_case = Case::load(&base, &fixed)
+            .map_err(|e| InputError(format!("{file}: `base`: {}", e.0)))?;
+        let name = raw.name.unwrap_or(format!("sweep-{}", base_case.name));
+        // Each run is named after the sweep and its number, so its summary.json says which it is.
         let points: Vec<Point> = points
             .into_iter()
-            .map(|values| {
+            .enumerate()
+            .map(|(i, values)| {
                 let mut overrides = fixed.clone();
                 overrides.extend(keys.iter().zip(&values).map(|(k, v)| format!("{k}={v}")));
+                overrides.push(format!("name=\"{name}-{i:03}\""));
                 Point { values, overrides }
             })
             .collect();
         // Every run's case must load before any runs.
-        let mut name = raw.name.clone();
         for p in &points {
-            let case = Case::load(&base, &p.overrides).map_err(|e| {
+            Case::load(&base, &p.overrides).map_err(|e| {
                 InputError(format!("{file}: with {}: {}", p.overrides.join(" "), e.0))
             })?;
-            name.get_or_insert(format!("sweep-{}", case.name));
         }
         Ok(Sweep {
-            name: name.unwrap_or_default(),
+            name,
             base,
             outputs: raw.outputs,
             keys,

@@ -251,6 +251,7 @@ outputs = ["gyrification_index", "u_pole", "max_displacement"]
     // Each run is the base case with its overrides.
     let s = summary(&out.join("runs/001"));
     assert_eq!(s["t_final"], 1.0);
+    assert_eq!(s["case"], "sweep-quickstart-001");
     for name in ["gyrification_index", "max_displacement"] {
         let png = std::fs::read(out.join(format!("sweep_{name}.png"))).unwrap();
         assert!(png.starts_with(b"\x89PNG"));
