@@ -209,11 +209,19 @@ fn a_resumed_run_reproduces_the_uninterrupted_one() {
     );
     assert_eq!(results(&summary(&resumed)), results(&reference));
     // energy.csv agrees row by row except for the wall time.
+    let wall = sulcus::output::energy::HEADER
+        .split(',')
+        .position(|c| c == "wall_seconds")
+        .unwrap();
     let rows = |dir: &Path| -> Vec<String> {
         std::fs::read_to_string(dir.join("energy.csv"))
             .unwrap()
             .lines()
-            .map(|l| l.rsplit_once(',').unwrap().0.to_string())
+            .map(|l| {
+                let mut cells: Vec<&str> = l.split(',').collect();
+                cells.remove(wall);
+                cells.join(",")
+            })
             .collect()
     };
     assert_eq!(rows(&resumed), rows(&whole));

@@ -6,7 +6,8 @@
 //! - the sulcal depth, each point's distance to the envelope: its area-weighted mean and its
 //!   maximum;
 //! - the folding wavelength on a planar cut (section 6 a), by default the cut through the
-//!   deepest point (the paper measures "at the locations of deepest sulcification"): `cut`;
+//!   deepest point (the paper measures "at the locations of deepest sulcification"; half way
+//!   along the surface's extent where no point lies below the envelope): `cut`;
 //! - the fold onset (section 6 b): the largest coordinate along the cut normal (x₁ on the
 //!   shells) of a point deeper than the sulcus threshold. Folding reaches from there down to the
 //!   basal plane; a surface with no such point is smooth.
@@ -59,18 +60,34 @@ pub struct Morphometrics {
 
 pub fn measure(surface: &OuterSurface, settings: &Settings) -> Result<Morphometrics, HullError> {
     let envelope = Envelope::of(&surface.points, &surface.rim(), settings.opening)?;
+    // Depths at round-off (a point of a smooth convex surface lies on its hull) are zero, so
+    // that a smooth surface has no deepest point to cut through.
+    let (corner_lo, corner_hi) = surface.points.iter().fold(
+        (DVec3::splat(f64::INFINITY), DVec3::splat(f64::NEG_INFINITY)),
+        |(lo, hi), &p| (lo.min(p), hi.max(p)),
+    );
+    let round_off = 1e-9 * (corner_hi - corner_lo).length();
     let depth: Vec<f64> = surface
         .points
         .par_iter()
-        .map(|&p| envelope.depth(p))
+        .map(|&p| {
+            Some(envelope.depth(p))
+                .filter(|&d| d > round_off)
+                .unwrap_or(0.0)
+        })
         .collect();
     let areas = surface.point_areas();
     let area: f64 = areas.iter().sum();
     let sulcal_depth_mean = depth.iter().zip(&areas).map(|(d, a)| d * a).sum::<f64>() / area;
-    let (deepest, sulcal_depth_max) = depth.iter().copied().enumerate().fold(
-        (0, 0.0),
-        |(i, m), (j, d)| if d > m { (j, d) } else { (i, m) },
-    );
+    let (deepest, sulcal_depth_max) =
+        depth
+            .iter()
+            .copied()
+            .enumerate()
+            .fold(
+                (None, 0.0),
+                |(i, m), (j, d)| if d > m { (Some(j), d) } else { (i, m) },
+            );
     let along = |p: DVec3| p.dot(settings.cut_normal);
     let fold_onset = surface
         .points
@@ -89,7 +106,7 @@ pub fn measure(surface: &OuterSurface, settings: &Settings) -> Result<Morphometr
         });
     let margin = 1e-3 * (hi - lo);
     let wavelength_cut = match settings.cut_at {
-        CutAt::DeepestSulcus => along(surface.points[deepest]),
+        CutAt::DeepestSulcus => deepest.map_or(0.5 * (lo + hi), |i| along(surface.points[i])),
         CutAt::At(x) => x,
     }
     .clamp(lo + margin, hi - margin);
