@@ -1,16 +1,15 @@
 //! The picture on wgpu's render pipeline (shaders/render_surface.wgsl), headless: the surface
 //! drawn into an offscreen texture at twice the picture's size with a depth buffer, copied to
-//! a buffer, read back and box-filtered down as the CPU rasteriser does. Any adapter serves
+//! a buffer, read back and box-filtered down as the CPU rasteriser's is. Any adapter serves
 //! (no f64 is needed); lavapipe does in CI.
 
 use super::camera::{Camera, light};
 use super::colour::{ENTRIES, Table, normalised};
-use super::{Image, Picture, Surface};
+use super::{Image, Picture, SUPERSAMPLE, Surface};
 use wgpu::util::DeviceExt;
 
 pub const SHADER: &str = include_str!("../../shaders/render_surface.wgsl");
 
-const SUPERSAMPLE: u32 = 2;
 const FORMAT: wgpu::TextureFormat = wgpu::TextureFormat::Rgba8Unorm;
 const DEPTH: wgpu::TextureFormat = wgpu::TextureFormat::Depth32Float;
 
@@ -252,28 +251,6 @@ impl GpuRenderer {
             .expect("the GPU queue did not finish");
         let rgba = slice.get_mapped_range().expect("picture mapped").to_vec();
         readback.unmap();
-        let n = picture.size;
-        let mut rgb = Vec::with_capacity((n * n * 3) as usize);
-        for y in 0..n {
-            for x in 0..n {
-                let mut sum = [0u32; 3];
-                for dy in 0..SUPERSAMPLE {
-                    for dx in 0..SUPERSAMPLE {
-                        let k =
-                            ((y * SUPERSAMPLE + dy) * row + 4 * (x * SUPERSAMPLE + dx)) as usize;
-                        for c in 0..3 {
-                            sum[c] += rgba[k + c] as u32;
-                        }
-                    }
-                }
-                let m = SUPERSAMPLE * SUPERSAMPLE;
-                rgb.extend(sum.map(|s| ((s + m / 2) / m) as u8));
-            }
-        }
-        Image {
-            width: n,
-            height: n,
-            rgb,
-        }
+        super::downsample(&rgba, row as usize, 4, picture.size, SUPERSAMPLE)
     }
 }

@@ -105,6 +105,37 @@ pub struct Image {
     pub rgb: Vec<u8>,
 }
 
+/// Both rasterisers draw at this many times the picture's size, for smooth edges.
+pub const SUPERSAMPLE: u32 = 2;
+
+/// The box filter from a supersampled image (`row` bytes per row, `channels` bytes per pixel,
+/// the first three RGB) to a `size`² RGB picture.
+fn downsample(src: &[u8], row: usize, channels: usize, size: u32, factor: u32) -> Image {
+    let f = factor as usize;
+    let n = size as usize;
+    let mut rgb = Vec::with_capacity(3 * n * n);
+    for y in 0..n {
+        for x in 0..n {
+            let mut sum = [0u32; 3];
+            for dy in 0..f {
+                for dx in 0..f {
+                    let k = (y * f + dy) * row + channels * (x * f + dx);
+                    for c in 0..3 {
+                        sum[c] += src[k + c] as u32;
+                    }
+                }
+            }
+            let m = (f * f) as u32;
+            rgb.extend(sum.map(|s| ((s + m / 2) / m) as u8));
+        }
+    }
+    Image {
+        width: size,
+        height: size,
+        rgb,
+    }
+}
+
 /// The two rasterisers.
 pub enum Renderer {
     Gpu(gpu::GpuRenderer),

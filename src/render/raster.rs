@@ -1,15 +1,13 @@
 //! The CPU rasteriser: per triangle, an edge-function scan of the pixels it covers, a depth
 //! test, and per pixel the interpolated normal and value shaded and coloured as the fragment
-//! shader does. Rendered at twice the resolution and box-filtered down, for smooth edges.
+//! shader does, at `SUPERSAMPLE` times the resolution and box-filtered down.
 //! Triangles are drawn in order and a tie in depth keeps the first, so a picture is the same
 //! every time.
 
 use super::camera::{Camera, light, shade};
 use super::colour::{Table, colour_at, normalised};
-use super::{Image, Picture, Surface};
+use super::{Image, Picture, SUPERSAMPLE, Surface};
 use glam::DVec3;
-
-const SUPERSAMPLE: u32 = 2;
 
 pub fn draw(surface: &Surface, camera: &Camera, lut: &Table, picture: &Picture) -> Image {
     let s = SUPERSAMPLE as f64;
@@ -61,26 +59,9 @@ pub fn draw(surface: &Surface, camera: &Camera, lut: &Table, picture: &Picture) 
             }
         }
     }
-    let size = picture.size;
-    let mut out = Vec::with_capacity((size * size * 3) as usize);
-    for y in 0..size {
-        for x in 0..size {
-            let mut sum = [0.0f32; 3];
-            for dy in 0..SUPERSAMPLE {
-                for dx in 0..SUPERSAMPLE {
-                    let k = ((y * SUPERSAMPLE + dy) * w + x * SUPERSAMPLE + dx) as usize;
-                    for c in 0..3 {
-                        sum[c] += rgb[k][c];
-                    }
-                }
-            }
-            let n = (SUPERSAMPLE * SUPERSAMPLE) as f32;
-            out.extend(sum.map(|c| (c / n * 255.0).round().clamp(0.0, 255.0) as u8));
-        }
-    }
-    Image {
-        width: size,
-        height: size,
-        rgb: out,
-    }
+    let bytes: Vec<u8> = rgb
+        .iter()
+        .flat_map(|c| c.map(|v| (v * 255.0).round().clamp(0.0, 255.0) as u8))
+        .collect();
+    super::downsample(&bytes, 3 * w as usize, 3, picture.size, SUPERSAMPLE)
 }
