@@ -2,7 +2,8 @@
 //! values for dotted keys; every combination runs as its own `sulcus run` process (at most
 //! `--jobs` at once; `combine = "zip"` pairs the lists' values instead, the first of each,
 //! the second of each, …), then `sweep.csv` collects each run's swept values, status and chosen
-//! summary.json outputs, and one plot per output shows it against the first swept key.
+//! summary.json outputs, and one plot per output shows it against the first swept key, beside
+//! reference values where the file gives them (one per run, in run order).
 //!
 //! ```toml
 //! base = "ellipsoid-radial-07.toml"          # relative to the sweep file
@@ -11,6 +12,8 @@
 //! "mesh.n" = 16
 //! [parameters]                                # swept keys: every combination runs
 //! "geometry.cortex_fraction" = [0.07, 0.10, 0.14, 0.18]
+//! [reference]                                 # optional: expected values per output
+//! wavelength = [19.3, 22.1, 25.8, 38.7]
 //! ```
 
 use crate::case::{Case, InputError};
@@ -35,6 +38,8 @@ struct SweepFile {
     #[serde(default)]
     set: toml::Table,
     parameters: toml::Table,
+    #[serde(default)]
+    reference: std::collections::BTreeMap<String, Vec<f64>>,
 }
 
 /// How the swept lists make runs.
@@ -58,6 +63,10 @@ pub struct Sweep {
     pub keys: Vec<String>,
     /// One `--set` list per run: the fixed overrides, then this run's swept values.
     pub points: Vec<Point>,
+    /// The swept keys vary together (`combine = "zip"`): one line per plot.
+    pub zipped: bool,
+    /// Reference values of outputs, one per run.
+    pub reference: Vec<(String, Vec<f64>)>,
 }
 
 #[derive(Clone, Debug)]
@@ -142,7 +151,23 @@ impl Sweep {
                 InputError(format!("{file}: with {}: {}", p.overrides.join(" "), e.0))
             })?;
         }
+        for (output, values) in &raw.reference {
+            if !raw.outputs.contains(output) {
+                return Err(InputError(format!(
+                    "{file}: `reference.{output}`: not one of the `outputs`"
+                )));
+            }
+            if values.len() != points.len() {
+                return Err(InputError(format!(
+                    "{file}: `reference.{output}` has {} values for {} runs",
+                    values.len(),
+                    points.len()
+                )));
+            }
+        }
         Ok(Sweep {
+            zipped: raw.combine == Combine::Zip,
+            reference: raw.reference.into_iter().collect(),
             name,
             base,
             outputs: raw.outputs,
@@ -258,6 +283,12 @@ fn table(sweep: &Sweep, outcomes: &[Outcome]) -> String {
         .chain(sweep.keys.iter().cloned())
         .chain(["status".to_string()])
         .chain(sweep.outputs.iter().cloned())
+        .chain(
+            sweep
+                .reference
+                .iter()
+                .map(|(o, _)| format!("reference_{o}")),
+        )
         .collect::<Vec<_>>()
         .join(",");
     s.push('\n');
@@ -273,10 +304,16 @@ fn table(sweep: &Sweep, outcomes: &[Outcome]) -> String {
                 .iter()
                 .map(|v| v.map_or(String::new(), |v| format!("{v:.9e}"))),
         );
+        row.extend(sweep.reference.iter().map(|(_, r)| r[i].to_string()));
         s.push_str(&row.join(","));
         s.push('\n');
     }
     s
+}
+
+/// A swept value as a number, where it is one.
+fn number(v: &toml::Value) -> Option<f64> {
+    v.as_float().or(v.as_integer().map(|i| i as f64))
 }
 
 /// Output `k` against the first swept key (numeric values only), one line per combination of
@@ -286,24 +323,32 @@ fn plot(path: &Path, sweep: &Sweep, outcomes: &[Outcome], k: usize) -> Result<()
     let name = &sweep.outputs[k];
     let mut series: Vec<(String, Vec<(f64, f64)>)> = Vec::new();
     for (p, o) in sweep.points.iter().zip(outcomes) {
-        let (Some(x), Some(y)) = (
-            p.values[0]
-                .as_float()
-                .or(p.values[0].as_integer().map(|i| i as f64)),
-            o.outputs[k],
-        ) else {
+        let (Some(x), Some(y)) = (number(&p.values[0]), o.outputs[k]) else {
             continue;
         };
-        let label = sweep.keys[1..]
-            .iter()
-            .zip(&p.values[1..])
-            .map(|(k, v)| format!("{k} = {v}"))
-            .collect::<Vec<_>>()
-            .join(", ");
+        let label = if sweep.zipped {
+            "sulcus".to_string()
+        } else {
+            sweep.keys[1..]
+                .iter()
+                .zip(&p.values[1..])
+                .map(|(k, v)| format!("{k} = {v}"))
+                .collect::<Vec<_>>()
+                .join(", ")
+        };
         match series.iter_mut().find(|(l, _)| *l == label) {
             Some((_, pts)) => pts.push((x, y)),
             None => series.push((label, vec![(x, y)])),
         }
+    }
+    if let Some((_, r)) = sweep.reference.iter().find(|(o, _)| o == name) {
+        let pts = sweep
+            .points
+            .iter()
+            .zip(r)
+            .filter_map(|(p, &y)| Some((number(&p.values[0])?, y)))
+            .collect();
+        series.push(("reference".into(), pts));
     }
     let all = series.iter().flat_map(|(_, p)| p.iter());
     let (x0, x1, y0, y1) = all.fold(
@@ -343,6 +388,7 @@ fn plot(path: &Path, sweep: &Sweep, outcomes: &[Outcome], k: usize) -> Result<()
             .label_style(("sans-serif", 15))
             .draw()
             .map_err(e)?;
+        let series_count = series.len();
         for (i, (label, mut pts)) in series.into_iter().enumerate() {
             pts.sort_by(|a, b| a.0.total_cmp(&b.0));
             let colour = Palette99::pick(i).to_rgba();
@@ -355,7 +401,7 @@ fn plot(path: &Path, sweep: &Sweep, outcomes: &[Outcome], k: usize) -> Result<()
                 .draw_series(pts.iter().map(|&p| Circle::new(p, 4, colour.filled())))
                 .map_err(e)?;
         }
-        if sweep.keys.len() > 1 {
+        if series_count > 1 {
             chart
                 .configure_series_labels()
                 .background_style(WHITE.mix(0.8))

@@ -152,6 +152,13 @@ fn bad_sweeps_and_renders_are_refused_before_anything_runs() {
             "mesh.n",
         ),
         (
+            "reference-length.toml",
+            format!(
+                "base = \"{quick}\"\noutputs = [\"energy\"]\n[parameters]\n\"mesh.n\" = [4, 8]\n[reference]\nenergy = [1.0]\n"
+            ),
+            "reference.energy",
+        ),
+        (
             "missing-base.toml",
             "base = \"no-such-case.toml\"\n[parameters]\n\"mesh.n\" = [4]\n".to_string(),
             "no-such-case.toml",

@@ -219,6 +219,8 @@ outputs = ["gyrification_index", "u_pole", "max_displacement"]
 "output.render_size" = 64
 [parameters]
 "geometry.cortex_fraction" = [0.1, 0.2]
+[reference]
+max_displacement = [1.5, 2.5]
 "#
         ),
     )
@@ -236,7 +238,7 @@ outputs = ["gyrification_index", "u_pole", "max_displacement"]
     let lines: Vec<&str> = csv.lines().collect();
     assert_eq!(
         lines[0],
-        "run,geometry.cortex_fraction,status,gyrification_index,u_pole,max_displacement"
+        "run,geometry.cortex_fraction,status,gyrification_index,u_pole,max_displacement,reference_max_displacement"
     );
     assert_eq!(lines.len(), 3, "{csv}");
     for (line, fraction) in lines[1..].iter().zip(["0.1", "0.2"]) {
@@ -247,6 +249,7 @@ outputs = ["gyrification_index", "u_pole", "max_displacement"]
         // u_pole is a vector, not a number: an empty cell.
         assert_eq!(cells[4], "");
         assert!(cells[5].parse::<f64>().unwrap() > 0.0);
+        assert!(cells[6] == "1.5" || cells[6] == "2.5");
     }
     // Each run is the base case with its overrides.
     let s = summary(&out.join("runs/001"));
