@@ -8,10 +8,19 @@ use crate::morphometrics::curvature::{mean_curvature, vertex_normals};
 use crate::morphometrics::surface::OuterSurface;
 use glam::DVec3;
 
-/// `Auto` resolved: c where the state has it, else the normal displacement.
-pub fn resolve(field: RenderField, has_c: bool) -> RenderField {
+/// `Auto` resolved: c where the state has it and it varies (by more than 1e-6 relative),
+/// else the normal displacement (proliferation alone keeps c uniform).
+pub fn resolve(field: RenderField, c: Option<&[f64]>) -> RenderField {
+    let varies = |c: &[f64]| {
+        let (lo, hi) = c
+            .iter()
+            .fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), &v| {
+                (lo.min(v), hi.max(v))
+            });
+        hi - lo > 1e-6 * hi.abs().max(lo.abs())
+    };
     match field {
-        RenderField::Auto if has_c => RenderField::C,
+        RenderField::Auto if c.is_some_and(varies) => RenderField::C,
         RenderField::Auto => RenderField::NormalDisplacement,
         f => f,
     }
