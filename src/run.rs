@@ -265,9 +265,11 @@ pub fn prescribed_f(case: &Case, t: f64) -> f64 {
 pub fn morphometry(case: &Case) -> morphometrics::Settings {
     let g = &case.geometry;
     let (opening, cut_normal, thickness) = match g.kind {
-        GeometryKind::Hemisphere | GeometryKind::HemiEllipsoid => {
-            (Opening::Rim, DVec3::X, g.cortex_fraction * g.outer_radius)
-        }
+        GeometryKind::Hemisphere | GeometryKind::HemiEllipsoid => (
+            Opening::Rim { base: DVec3::NEG_X },
+            DVec3::X,
+            g.cortex_fraction * g.outer_radius,
+        ),
         GeometryKind::Slab => (
             Opening::Facing { up: DVec3::Z },
             DVec3::Y,

@@ -27,7 +27,7 @@ fn hemisphere(n: usize) -> Mesh {
 
 fn shell_settings(cut_at: CutAt, sulcus_depth: f64) -> Settings {
     Settings {
-        opening: Opening::Rim,
+        opening: Opening::Rim { base: DVec3::NEG_X },
         cut_normal: DVec3::X,
         cut_at,
         sulcus_depth,

@@ -7,10 +7,12 @@ use glam::DVec3;
 /// How the outer surface is open, and so which hull facets are not part of its envelope.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub enum Opening {
-    /// Open along its rim (the shells' basal rim on X₁ = 0): the hull facets spanning the
-    /// opening, those with all three corners on the rim, are left out. A smooth hemisphere
-    /// would otherwise have an envelope 3/2 its area.
-    Rim,
+    /// Open along its rim, at a base whose outward normal is `base` (−e₁ for the shells'
+    /// basal plane X₁ = 0): the hull facets closing the opening are left out, those with all
+    /// three corners on the rim and those facing the base (n · base > 1/2, where folds next
+    /// to the rim dip below the base plane). A smooth hemisphere would otherwise have an
+    /// envelope 3/2 its area.
+    Rim { base: DVec3 },
     /// A film's top: only the hull facets facing along `up` envelope it (the rest of its hull
     /// spans the sides and the underside of the troughs).
     Facing { up: DVec3 },
@@ -72,7 +74,7 @@ impl Envelope {
         let inside = centroid + scale * inside;
         let facets = indices
             .chunks_exact(3)
-            .filter(|t| opening != Opening::Rim || !t.iter().all(|&i| rim(i)))
+            .filter(|t| !matches!(opening, Opening::Rim { .. }) || !t.iter().all(|&i| rim(i)))
             .filter_map(|t| {
                 let [a, b, c] = [vertex(t[0]), vertex(t[1]), vertex(t[2])];
                 let cross = (b - a).cross(c - a);
@@ -92,7 +94,7 @@ impl Envelope {
                 })
             })
             .filter(|f| match opening {
-                Opening::Rim => true,
+                Opening::Rim { base } => f.normal.dot(base) <= 0.5,
                 // Facets in a vertical plane have n · up = 0 to round-off.
                 Opening::Facing { up } => f.normal.dot(up) > 1e-9,
             })
@@ -137,11 +139,19 @@ mod tests {
         let none = vec![false; cube.len()];
         let top = Envelope::of(&cube, &none, Opening::Facing { up: DVec3::Z }).unwrap();
         assert!((top.area() - 4.0).abs() < 1e-12, "{}", top.area());
-        let closed = Envelope::of(&cube, &none, Opening::Rim).unwrap();
-        assert!((closed.area() - 24.0).abs() < 1e-12, "{}", closed.area());
-        // Open at x = 0: every point there on the rim.
+        // Open at x = 0: the face there closes the opening, by its normal or by its rim.
+        let base = Opening::Rim { base: DVec3::NEG_X };
+        let by_normal = Envelope::of(&cube, &none, base).unwrap();
+        assert!(
+            (by_normal.area() - 20.0).abs() < 1e-12,
+            "{}",
+            by_normal.area()
+        );
         let rim: Vec<bool> = cube.iter().map(|p| p.x == 0.0).collect();
-        let open = Envelope::of(&cube, &rim, Opening::Rim).unwrap();
+        let down = Opening::Rim { base: DVec3::NEG_Z };
+        let by_rim = Envelope::of(&cube, &rim, down).unwrap();
+        assert!((by_rim.area() - 16.0).abs() < 1e-12, "{}", by_rim.area());
+        let open = Envelope::of(&cube, &rim, base).unwrap();
         assert!((open.area() - 20.0).abs() < 1e-12, "{}", open.area());
         assert!((open.depth(DVec3::new(0.5, 0.8, 1.0)) - 0.8).abs() < 1e-12);
         // The open face is no part of the envelope: depth is measured to the others.
@@ -150,8 +160,9 @@ mod tests {
 
     #[test]
     fn no_points_is_an_error_not_a_panic() {
-        assert!(Envelope::of(&[], &[], Opening::Rim).is_err());
+        let base = Opening::Rim { base: DVec3::NEG_X };
+        assert!(Envelope::of(&[], &[], base).is_err());
         let flat = [DVec3::ZERO, DVec3::X, DVec3::Y, DVec3::ONE.with_z(0.0)];
-        assert!(Envelope::of(&flat, &[false; 4], Opening::Rim).is_err());
+        assert!(Envelope::of(&flat, &[false; 4], base).is_err());
     }
 }
