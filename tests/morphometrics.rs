@@ -78,6 +78,18 @@ fn a_smooth_hemisphere_has_a_gyrification_index_of_one_within_mesh_error() {
     let m = measure(&surface, &shell_settings(CutAt::DeepestSulcus, 0.25)).unwrap();
     assert!((m.gyrification_index - 1.0).abs() < 5e-3, "{m:?}");
     assert_eq!(m.fold_onset, None);
+    // Points next to the rim pushed 1 mm below the basal plane (folds there can do this): the
+    // hull facets under them face the base and stay out of the envelope.
+    let dipped = displace_outer(&mesh, |x| {
+        if x.x > 0.0 && x.x < 3.0 && x.y > 0.0 && x.z > 0.0 {
+            -DVec3::X * (x.x + 1.0)
+        } else {
+            DVec3::ZERO
+        }
+    });
+    let surface = OuterSurface::deformed(&mesh, &dipped);
+    let m = measure(&surface, &shell_settings(CutAt::DeepestSulcus, 0.25)).unwrap();
+    assert!(m.gyrification_index > 0.99, "{m:?}");
 }
 
 /// A film of [0, 3λ] × [0, W] whose top is displaced by A cos(2πx/λ).
