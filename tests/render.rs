@@ -22,7 +22,9 @@ fn hemisphere_surface() -> sulcus::render::Surface {
         .iter()
         .flat_map(|x| [0.05 * x.z, 0.0, 0.0])
         .collect();
-    scene::outer_surface(&mesh, &u, None, RenderField::NormalDisplacement).unwrap()
+    scene::outer_surface(&mesh, &u, None, RenderField::NormalDisplacement)
+        .unwrap()
+        .0
 }
 
 fn picture(view: View, surface: &sulcus::render::Surface) -> Picture {

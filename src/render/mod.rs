@@ -45,7 +45,8 @@ impl View {
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
 pub enum RenderField {
-    /// c where transport runs and c is not uniform, else the normal displacement.
+    /// c where transport runs and c varies over the outer surface, else the normal
+    /// displacement.
     Auto,
     /// Cell concentration.
     C,
@@ -210,8 +211,7 @@ pub fn render_state(
     state: &State,
     style: &Style,
 ) -> Result<Vec<std::path::PathBuf>, String> {
-    let field = scene::resolve(style.field, state.c);
-    let surface = scene::outer_surface(state.mesh, state.u_full, state.c, field)?;
+    let (surface, field) = scene::outer_surface(state.mesh, state.u_full, state.c, style.field)?;
     let range = scene::range(&surface.values, field.signed());
     std::fs::create_dir_all(dir).map_err(|e| format!("{}: {e}", dir.display()))?;
     style

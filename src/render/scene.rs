@@ -8,39 +8,37 @@ use crate::morphometrics::curvature::{mean_curvature, vertex_normals};
 use crate::morphometrics::surface::OuterSurface;
 use glam::DVec3;
 
-/// `Auto` resolved: c where the state has it and it varies (by more than 1e-6 relative),
-/// else the normal displacement (proliferation alone keeps c uniform).
-pub fn resolve(field: RenderField, c: Option<&[f64]>) -> RenderField {
-    let varies = |c: &[f64]| {
-        let (lo, hi) = c
-            .iter()
-            .fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), &v| {
-                (lo.min(v), hi.max(v))
-            });
-        hi - lo > 1e-6 * hi.abs().max(lo.abs())
-    };
-    match field {
-        RenderField::Auto if c.is_some_and(varies) => RenderField::C,
-        RenderField::Auto => RenderField::NormalDisplacement,
-        f => f,
-    }
+/// Whether values vary by more than 1e-6 relative.
+fn varies(values: &[f64]) -> bool {
+    let (lo, hi) = values
+        .iter()
+        .fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), &v| {
+            (lo.min(v), hi.max(v))
+        });
+    hi - lo > 1e-6 * hi.abs().max(lo.abs())
 }
 
-/// The outer surface of `mesh` displaced by `u_full`, coloured by `field` (resolved; `C`
-/// needs `c`).
+/// The outer surface of `mesh` displaced by `u_full`, coloured by `field` (`C` needs `c`), and
+/// the field it is coloured by: `Auto` is c where c varies over the outer surface, else the
+/// normal displacement (proliferation alone keeps c uniform there).
 pub fn outer_surface(
     mesh: &Mesh,
     u_full: &[f64],
     c: Option<&[f64]>,
     field: RenderField,
-) -> Result<Surface, String> {
+) -> Result<(Surface, RenderField), String> {
     let outer = OuterSurface::deformed(mesh, u_full);
     let triangles: Vec<[usize; 3]> = outer.triangles().collect();
     let normals = vertex_normals(&outer.points, &triangles);
+    let c_values = c.map(|c| outer.nodes.iter().map(|&n| c[n]).collect::<Vec<f64>>());
+    let field = match (field, &c_values) {
+        (RenderField::Auto, Some(c)) if varies(c) => RenderField::C,
+        (RenderField::Auto, _) => RenderField::NormalDisplacement,
+        (f, _) => f,
+    };
     let values = match field {
         RenderField::C => {
-            let c = c.ok_or("the field `c` is not in this state (transport does not run)")?;
-            outer.nodes.iter().map(|&n| c[n]).collect()
+            c_values.ok_or("the field `c` is not in this state (transport does not run)")?
         }
         RenderField::NormalDisplacement | RenderField::Auto => outer
             .nodes
@@ -52,12 +50,13 @@ pub fn outer_surface(
             .collect(),
         RenderField::MeanCurvature => mean_curvature(&outer.points, &triangles),
     };
-    Ok(Surface {
+    let surface = Surface {
         positions: outer.points,
         normals,
         triangles: triangles.iter().map(|t| t.map(|i| i as u32)).collect(),
         values,
-    })
+    };
+    Ok((surface, field))
 }
 
 /// The colour bar's range: the values' extent; for signed fields ± the 99th percentile of |v|,
