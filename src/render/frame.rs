@@ -1,5 +1,5 @@
-//! The frame around a rendered surface: the title (case, time, field) above, the colour bar
-//! with its range on the right, the view's name below; written as PNG through a temporary
+//! The frame around a rendered surface: the title (case, time) above, the colour bar with
+//! the field's name and range on the right, the view's name below; written as PNG through a temporary
 //! file.
 
 use super::camera::Area;
@@ -8,6 +8,7 @@ use super::{Image, Picture};
 use crate::output::plot::register_font;
 use plotters::backend::DrawingBackend;
 use plotters::prelude::*;
+use plotters::style::text_anchor::{HPos, Pos, VPos};
 use std::path::Path;
 
 /// The part of a square canvas of `size` pixels the surface is drawn in: below the title,
@@ -67,6 +68,16 @@ pub fn write_png(path: &Path, image: &Image, picture: &Picture) -> Result<(), St
         root.draw(&Rectangle::new([(x0, y0), (x1, y1)], BLACK.stroke_width(1)))
             .map_err(e)?;
         let small = ("sans-serif", (0.028 * s).max(9.0)).into_font();
+        // The field's name over the bar, flush with the canvas's right edge.
+        root.draw(&Text::new(
+            picture.label.clone(),
+            (px(0.97), px(0.085)),
+            small
+                .clone()
+                .into_text_style(&root)
+                .pos(Pos::new(HPos::Right, VPos::Top)),
+        ))
+        .map_err(e)?;
         let (lo, hi) = picture.range;
         for (v, y) in [(hi, y0), (0.5 * (lo + hi), (y0 + y1) / 2), (lo, y1)] {
             root.draw(&Text::new(
