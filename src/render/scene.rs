@@ -50,13 +50,31 @@ pub fn outer_surface(
             .collect(),
         RenderField::MeanCurvature => mean_curvature(&outer.points, &triangles),
     };
-    let surface = Surface {
-        positions: outer.points,
+    Ok((fan(&outer, normals, values), field))
+}
+
+/// The surface drawn: each quadrilateral as four triangles about its centre (the bilinear
+/// patch's midpoint, the corners' mean), which the fixed two-triangle split would draw as a
+/// saw-tooth wherever a fold runs diagonally across the elements.
+fn fan(outer: &OuterSurface, mut normals: Vec<DVec3>, mut values: Vec<f64>) -> Surface {
+    let mut positions = outer.points.clone();
+    let mut triangles = Vec::with_capacity(4 * outer.quads.len());
+    for q in &outer.quads {
+        let centre = positions.len() as u32;
+        let mean = |f: &dyn Fn(usize) -> DVec3| q.iter().map(|&i| f(i)).sum::<DVec3>() / 4.0;
+        positions.push(mean(&|i| outer.points[i]));
+        normals.push(mean(&|i| normals[i]).normalize_or_zero());
+        values.push(q.iter().map(|&i| values[i]).sum::<f64>() / 4.0);
+        for k in 0..4 {
+            triangles.push([q[k] as u32, q[(k + 1) % 4] as u32, centre]);
+        }
+    }
+    Surface {
+        positions,
         normals,
-        triangles: triangles.iter().map(|t| t.map(|i| i as u32)).collect(),
+        triangles,
         values,
-    };
-    Ok((surface, field))
+    }
 }
 
 /// The colour bar's range: the values' extent; for signed fields ± the 99th percentile of |v|,
