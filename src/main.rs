@@ -58,6 +58,10 @@ enum Command {
         jobs: usize,
         #[arg(long, value_enum, default_value = "auto")]
         backend: BackendChoice,
+        /// Keep the runs in DIR/runs that completed with the same case (an interrupted or
+        /// extended sweep); run the rest.
+        #[arg(long)]
+        resume: bool,
     },
     /// Pictures of a saved state of a run: DIR/renders/step_NNNNN_<view>.png, from the run's
     /// case.toml and the snapshot in fields/ (the last one unless --step names another).
@@ -181,6 +185,7 @@ fn main() -> ExitCode {
             out,
             jobs,
             backend,
+            resume,
         } => {
             let sweep = match Sweep::load(&sweep) {
                 Ok(s) => s,
@@ -201,7 +206,7 @@ fn main() -> ExitCode {
                 sweep.points.len(),
                 sweep.base.display()
             );
-            match sulcus::sweep::run(&sweep, &out, jobs, backend) {
+            match sulcus::sweep::run(&sweep, &out, jobs, backend, resume) {
                 Ok(outcomes) => {
                     let failed = outcomes.iter().filter(|o| o.status != "completed").count();
                     println!(

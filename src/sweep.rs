@@ -74,6 +74,8 @@ pub struct Point {
     /// The swept values, one per key, as TOML literals.
     pub values: Vec<toml::Value>,
     pub overrides: Vec<String>,
+    /// The case this run resolves to, as `sulcus run` writes it to case.toml.
+    pub case: String,
 }
 
 impl Sweep {
@@ -142,15 +144,18 @@ impl Sweep {
                 let mut overrides = fixed.clone();
                 overrides.extend(keys.iter().zip(&values).map(|(k, v)| format!("{k}={v}")));
                 overrides.push(format!("name=\"{name}-{i:03}\""));
-                Point { values, overrides }
+                // Every run's case must load before any runs.
+                let case = Case::load(&base, &overrides).map_err(|e| {
+                    InputError(format!("{file}: with {}: {}", overrides.join(" "), e.0))
+                })?;
+                let case = toml::to_string(&case).expect("a case serialises");
+                Ok(Point {
+                    values,
+                    overrides,
+                    case,
+                })
             })
-            .collect();
-        // Every run's case must load before any runs.
-        for p in &points {
-            Case::load(&base, &p.overrides).map_err(|e| {
-                InputError(format!("{file}: with {}: {}", p.overrides.join(" "), e.0))
-            })?;
-        }
+            .collect::<Result<_, InputError>>()?;
         for (output, values) in &raw.reference {
             if !raw.outputs.contains(output) {
                 return Err(InputError(format!(
@@ -192,13 +197,21 @@ fn backend_flag(b: BackendChoice) -> &'static str {
     }
 }
 
+/// Whether `dir` holds a completed run of exactly `case` (its case.toml and summary.json).
+fn completed_before(dir: &Path, case: &str) -> bool {
+    let same_case = std::fs::read_to_string(dir.join("case.toml")).is_ok_and(|c| c == case);
+    same_case && outcome(dir, &[]).status == "completed"
+}
+
 /// Runs every point (each its own process, `jobs` at once; logs in `out/runs/NNN.log`), then
-/// writes `out/sweep.csv` and `out/sweep_<output>.png`.
+/// writes `out/sweep.csv` and `out/sweep_<output>.png`. With `resume`, a point whose folder
+/// already holds a completed run of the same case is kept, not run again.
 pub fn run(
     sweep: &Sweep,
     out: &Path,
     jobs: usize,
     backend: BackendChoice,
+    resume: bool,
 ) -> Result<Vec<Outcome>, String> {
     let exe = std::env::current_exe().map_err(|e| format!("cannot find the sulcus binary: {e}"))?;
     let runs = out.join("runs");
@@ -210,6 +223,15 @@ pub fn run(
     while next < n || !running.is_empty() {
         while next < n && running.len() < jobs.max(1) {
             let p = &sweep.points[next];
+            if resume && completed_before(&dir(next), &p.case) {
+                eprintln!(
+                    "[{}/{n}] kept: {} holds a completed run of this case",
+                    next + 1,
+                    dir(next).display()
+                );
+                next += 1;
+                continue;
+            }
             let log_path = runs.join(format!("{next:03}.log"));
             let log = std::fs::File::create(&log_path)
                 .map_err(|e| format!("{}: {e}", log_path.display()))?;
@@ -316,6 +338,23 @@ fn number(v: &toml::Value) -> Option<f64> {
     v.as_float().or(v.as_integer().map(|i| i as f64))
 }
 
+/// The unit of a summary.json number, for the plots' axes.
+fn unit(key: &str) -> Option<&'static str> {
+    match key {
+        "wavelength"
+        | "wavelength_cut"
+        | "fold_onset"
+        | "sulcal_depth_mean"
+        | "sulcal_depth_max"
+        | "max_displacement"
+        | "outer_normal_displacement_rms"
+        | "outer_normal_displacement_range" => Some("mm"),
+        "energy" => Some("nJ"),
+        "t_final" | "wall_seconds" => Some("s"),
+        _ => None,
+    }
+}
+
 /// Output `k` against the first swept key (numeric values only), one line per combination of
 /// the other keys.
 fn plot(path: &Path, sweep: &Sweep, outcomes: &[Outcome], k: usize) -> Result<(), String> {
@@ -384,7 +423,10 @@ fn plot(path: &Path, sweep: &Sweep, outcomes: &[Outcome], k: usize) -> Result<()
         chart
             .configure_mesh()
             .x_desc(sweep.keys[0].as_str())
-            .y_desc(name.as_str())
+            .y_desc(match unit(name) {
+                Some(u) => format!("{name} [{u}]"),
+                None => name.clone(),
+            })
             .label_style(("sans-serif", 15))
             .draw()
             .map_err(e)?;

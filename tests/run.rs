@@ -259,4 +259,33 @@ max_displacement = [1.5, 2.5]
         let png = std::fs::read(out.join(format!("sweep_{name}.png"))).unwrap();
         assert!(png.starts_with(b"\x89PNG"));
     }
+
+    // Extended by a third value and resumed: the two completed runs are kept as they are.
+    let first = std::fs::read_to_string(out.join("runs/000/summary.json")).unwrap();
+    let text = std::fs::read_to_string(&sweep)
+        .unwrap()
+        .replace("[0.1, 0.2]", "[0.1, 0.2, 0.3]")
+        .replace("[1.5, 2.5]", "[1.5, 2.5, 3.5]");
+    std::fs::write(&sweep, text).unwrap();
+    let output = Command::new(env!("CARGO_BIN_EXE_sulcus"))
+        .arg("sweep")
+        .arg(&sweep)
+        .args(["--resume", "--backend", "cpu", "--out"])
+        .arg(&out)
+        .output()
+        .unwrap();
+    assert!(output.status.success(), "{output:?}");
+    let log = String::from_utf8_lossy(&output.stderr);
+    assert!(
+        log.contains("[1/3] kept") && log.contains("[2/3] kept"),
+        "{log}"
+    );
+    assert!(log.contains("[3/3] started"), "{log}");
+    assert_eq!(
+        std::fs::read_to_string(out.join("runs/000/summary.json")).unwrap(),
+        first
+    );
+    let csv = std::fs::read_to_string(out.join("sweep.csv")).unwrap();
+    assert_eq!(csv.lines().count(), 4, "{csv}");
+    assert!(csv.lines().all(|l| !l.contains("failed")), "{csv}");
 }
