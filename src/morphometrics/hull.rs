@@ -67,16 +67,33 @@ impl Envelope {
             .enumerate()
             .map(|(i, p)| (bits(p), i))
             .collect();
-        let rim = |i: usize| index.get(&bits(&vertices[i])).is_some_and(|&p| on_rim[p]);
-        let vertex = |i: usize| centroid + scale * DVec3::from_slice(&vertices[i]);
-        let inside =
-            vertices.iter().map(|v| DVec3::from_slice(v)).sum::<DVec3>() / vertices.len() as f64;
-        let inside = centroid + scale * inside;
-        let facets = indices
+        let point_of = |i: usize| {
+            index
+                .get(&bits(&vertices[i]))
+                .copied()
+                .ok_or_else(|| HullError("a hull vertex is none of the points".into()))
+        };
+        // chull's order of facets and of their corners varies from run to run (it iterates
+        // hash sets): each facet starts at its smallest point and the facets are sorted, so
+        // that the same points give the same envelope to the last bit.
+        let mut triangles = indices
             .chunks_exact(3)
-            .filter(|t| !matches!(opening, Opening::Rim { .. }) || !t.iter().all(|&i| rim(i)))
+            .map(|t| {
+                let t = [point_of(t[0])?, point_of(t[1])?, point_of(t[2])?];
+                let first = (0..3).min_by_key(|&k| t[k]).expect("three corners");
+                Ok([0, 1, 2].map(|k| t[(first + k) % 3]))
+            })
+            .collect::<Result<Vec<[usize; 3]>, HullError>>()?;
+        triangles.sort_unstable();
+        let mut corners: Vec<usize> = triangles.iter().flatten().copied().collect();
+        corners.sort_unstable();
+        corners.dedup();
+        let inside = corners.iter().map(|&p| points[p]).sum::<DVec3>() / corners.len() as f64;
+        let facets = triangles
+            .iter()
+            .filter(|t| !matches!(opening, Opening::Rim { .. }) || !t.iter().all(|&p| on_rim[p]))
             .filter_map(|t| {
-                let [a, b, c] = [vertex(t[0]), vertex(t[1]), vertex(t[2])];
+                let [a, b, c] = t.map(|p| points[p]);
                 let cross = (b - a).cross(c - a);
                 let area = 0.5 * cross.length();
                 if area == 0.0 {
@@ -156,6 +173,36 @@ mod tests {
         assert!((open.depth(DVec3::new(0.5, 0.8, 1.0)) - 0.8).abs() < 1e-12);
         // The open face is no part of the envelope: depth is measured to the others.
         assert!((open.depth(DVec3::new(0.1, 1.0, 1.0)) - 1.0).abs() < 1e-12);
+    }
+
+    #[test]
+    fn the_same_points_give_the_same_envelope_to_the_last_bit() {
+        // A bumpy dome: many nearly coplanar hull facets, whose order chull varies.
+        let mut points = Vec::new();
+        for i in 0..40 {
+            for j in 0..20 {
+                let (phi, theta) = (i as f64 * 0.157, j as f64 * 0.078);
+                let r = 20.0 + 0.3 * (5.0 * phi).sin() * (7.0 * theta).cos();
+                points.push(
+                    r * DVec3::new(
+                        theta.cos(),
+                        theta.sin() * phi.cos(),
+                        theta.sin() * phi.sin(),
+                    ),
+                );
+            }
+        }
+        let rim = vec![false; points.len()];
+        let opening = Opening::Rim { base: DVec3::NEG_X };
+        let measure = || {
+            let e = Envelope::of(&points, &rim, opening).unwrap();
+            let depths: Vec<u64> = points.iter().map(|&p| e.depth(p).to_bits()).collect();
+            (e.area().to_bits(), depths)
+        };
+        let first = measure();
+        for _ in 0..8 {
+            assert!(measure() == first, "the envelope changed between calls");
+        }
     }
 
     #[test]
