@@ -1,6 +1,7 @@
 //! Meshes of hexahedra: the hemispherical and hemi-ellipsoidal shells, the slab, their region
 //! and boundary tags, and the element quality measure.
 
+pub mod hierarchy;
 pub mod quality;
 pub mod shell;
 pub mod slab;

@@ -57,13 +57,42 @@ impl ShellSpec {
     }
 }
 
-/// Unit directions of the hemisphere's surface grid and its quadrilaterals.
-struct SurfaceGrid {
-    directions: Vec<DVec3>,
-    quads: Vec<[u32; 4]>,
+/// Unit directions of the hemisphere's surface grid and its quadrilaterals, face by face.
+#[derive(Clone, Debug)]
+pub(crate) struct SurfaceGrid {
+    pub directions: Vec<DVec3>,
+    pub quads: Vec<[u32; 4]>,
+    /// Each cube face's grid of direction indices, `ids[i][j]` (rows i across the face, columns
+    /// j along it); its quadrilaterals are consecutive in `quads`, row by row.
+    pub faces: Vec<Vec<Vec<u32>>>,
 }
 
-fn surface_grid(n: usize) -> SurfaceGrid {
+impl SurfaceGrid {
+    /// The face's quadrilaterals, `ids[i][j]`, `ids[i + 1][j]`, `ids[i + 1][j + 1]`,
+    /// `ids[i][j + 1]`, counter-clockwise seen from outside.
+    pub(crate) fn from_faces(directions: Vec<DVec3>, faces: Vec<Vec<Vec<u32>>>) -> SurfaceGrid {
+        let mut quads = Vec::new();
+        for ids in &faces {
+            for i in 0..ids.len() - 1 {
+                for j in 0..ids[i].len() - 1 {
+                    let q = [ids[i][j], ids[i + 1][j], ids[i + 1][j + 1], ids[i][j + 1]];
+                    // Counter-clockwise seen from outside, so the extruded hexahedra are
+                    // right-handed.
+                    let p = q.map(|k| directions[k as usize]);
+                    let outward = (p[1] - p[0]).cross(p[3] - p[0]).dot(p[0] + p[2]) > 0.0;
+                    quads.push(if outward { q } else { [q[0], q[3], q[2], q[1]] });
+                }
+            }
+        }
+        SurfaceGrid {
+            directions,
+            quads,
+            faces,
+        }
+    }
+}
+
+pub(crate) fn surface_grid(n: usize) -> SurfaceGrid {
     // tan of the equiangular coordinates −π/4 + k π/(2n); the ends are exactly ∓1 so that the
     // same seam point computed from two faces is bit-identical.
     let t: Vec<f64> = (0..=n)
@@ -88,44 +117,47 @@ fn surface_grid(n: usize) -> SurfaceGrid {
     ];
     let mut index: HashMap<[i64; 3], u32> = HashMap::new();
     let mut directions = Vec::new();
-    let mut quads = Vec::new();
+    let mut grids = Vec::new();
     for (range, dir) in &faces {
-        let is: Vec<usize> = range.clone().collect();
-        let mut ids = vec![vec![0u32; n + 1]; is.len()];
-        for (ii, &i) in is.iter().enumerate() {
-            for j in 0..=n {
-                let d = dir(t[i], t[j]).normalize();
-                let key = d
-                    .to_array()
-                    .map(|v| (v * (1u64 << 40) as f64).round() as i64);
-                ids[ii][j] = *index.entry(key).or_insert_with(|| {
-                    directions.push(d);
-                    (directions.len() - 1) as u32
-                });
-            }
-        }
-        for ii in 0..is.len() - 1 {
-            for j in 0..n {
-                let q = [
-                    ids[ii][j],
-                    ids[ii + 1][j],
-                    ids[ii + 1][j + 1],
-                    ids[ii][j + 1],
-                ];
-                // Counter-clockwise seen from outside, so the extruded hexahedra are right-handed.
-                let p = q.map(|k| directions[k as usize]);
-                let outward = (p[1] - p[0]).cross(p[3] - p[0]).dot(p[0] + p[2]) > 0.0;
-                quads.push(if outward { q } else { [q[0], q[3], q[2], q[1]] });
-            }
-        }
+        let ids: Vec<Vec<u32>> = range
+            .clone()
+            .map(|i| {
+                (0..=n)
+                    .map(|j| {
+                        let d = dir(t[i], t[j]).normalize();
+                        let key = d
+                            .to_array()
+                            .map(|v| (v * (1u64 << 40) as f64).round() as i64);
+                        *index.entry(key).or_insert_with(|| {
+                            directions.push(d);
+                            (directions.len() - 1) as u32
+                        })
+                    })
+                    .collect()
+            })
+            .collect();
+        grids.push(ids);
     }
-    SurfaceGrid { directions, quads }
+    SurfaceGrid::from_faces(directions, grids)
 }
 
 pub fn hemi_ellipsoid_shell(spec: &ShellSpec) -> Mesh {
-    let grid = surface_grid(spec.n);
-    let radii = spec.layer_radii();
-    let axes = DVec3::from_array(spec.axes);
+    extrude(
+        &surface_grid(spec.n),
+        &spec.layer_radii(),
+        spec.subcortex_layers,
+        DVec3::from_array(spec.axes),
+    )
+}
+
+/// The shell over `grid` through the layer interfaces `radii` (inner surface first), its first
+/// `subcortex_layers` layers subcortex, the rest cortex, mapped to the ellipsoid of `axes`.
+pub(crate) fn extrude(
+    grid: &SurfaceGrid,
+    radii: &[f64],
+    subcortex_layers: usize,
+    axes: DVec3,
+) -> Mesh {
     let n_surf = grid.directions.len();
     let n_layers = radii.len() - 1;
 
@@ -152,7 +184,7 @@ pub fn hemi_ellipsoid_shell(spec: &ShellSpec) -> Mesh {
     for k in 0..n_layers {
         let below = (k * n_surf) as u32;
         let above = ((k + 1) * n_surf) as u32;
-        let region = if k >= spec.subcortex_layers {
+        let region = if k >= subcortex_layers {
             Region::Cortex
         } else {
             Region::Subcortex

@@ -17,29 +17,37 @@ pub struct SlabSpec {
 
 pub fn slab(spec: &SlabSpec) -> Mesh {
     let [lx, ly, h] = spec.size;
-    let (nx, ny) = (spec.nx, spec.ny);
-    let nz = spec.film_layers + spec.substrate_layers;
     let zc = (1.0 - spec.film_fraction) * h;
-    let z: Vec<f64> = (0..=nz)
+    let (m, f) = (spec.substrate_layers, spec.film_layers);
+    let z: Vec<f64> = (0..=m + f)
         .map(|k| {
-            if k <= spec.substrate_layers {
-                zc * k as f64 / spec.substrate_layers as f64
+            if k <= m {
+                zc * k as f64 / m as f64
             } else {
-                zc + (h - zc) * (k - spec.substrate_layers) as f64 / spec.film_layers as f64
+                zc + (h - zc) * (k - m) as f64 / f as f64
             }
         })
         .collect();
+    let x: Vec<f64> = (0..=spec.nx)
+        .map(|i| lx * i as f64 / spec.nx as f64)
+        .collect();
+    let y: Vec<f64> = (0..=spec.ny)
+        .map(|j| ly * j as f64 / spec.ny as f64)
+        .collect();
+    grid_box(&x, &y, &z, m)
+}
+
+/// The box gridded at the planes `x`, `y`, `z`, its first `substrate_layers` layers in z the
+/// substrate, the rest the film.
+pub(crate) fn grid_box(x: &[f64], y: &[f64], z: &[f64], substrate_layers: usize) -> Mesh {
+    let (nx, ny, nz) = (x.len() - 1, y.len() - 1, z.len() - 1);
     let id = |i: usize, j: usize, k: usize| (k * (ny + 1) * (nx + 1) + j * (nx + 1) + i) as u32;
     let mut nodes = Vec::new();
     let mut node_tags = Vec::new();
     for (k, &zk) in z.iter().enumerate() {
-        for j in 0..=ny {
-            for i in 0..=nx {
-                nodes.push(DVec3::new(
-                    lx * i as f64 / nx as f64,
-                    ly * j as f64 / ny as f64,
-                    zk,
-                ));
+        for (j, &yj) in y.iter().enumerate() {
+            for (i, &xi) in x.iter().enumerate() {
+                nodes.push(DVec3::new(xi, yj, zk));
                 let mut t = 0;
                 if k == 0 {
                     t |= tags::INNER;
@@ -72,7 +80,7 @@ pub fn slab(spec: &SlabSpec) -> Mesh {
                     id(i + 1, j + 1, k + 1),
                     id(i, j + 1, k + 1),
                 ]);
-                regions.push(if k >= spec.substrate_layers {
+                regions.push(if k >= substrate_layers {
                     Region::Cortex
                 } else {
                     Region::Subcortex
