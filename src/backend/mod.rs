@@ -77,6 +77,12 @@ pub trait Backend {
     fn problem(&self) -> &MechanicsProblem;
     /// Sets the in-plane growth stretch g at every quadrature point (element-major).
     fn set_growth_stretch(&mut self, g: &[f64]);
+    /// The growth stretch last set (1 everywhere before).
+    fn growth_stretch(&self) -> &[f64];
+    /// A diagonal the tangent carries besides K(u) (the drag's ξV/Δt), over the free dofs.
+    fn tangent_shift(&self) -> Option<&[f64]> {
+        None
+    }
     /// r(u) = ∫ P : Grad w dV, the internal force (= ∂E/∂u for `consistent`).
     fn residual(&mut self, u: &[f64], r: &mut [f64]) -> Result<(), StateError>;
     /// E(u) = ∫ Jg W(Fe) dV (`consistent`) or ∫ W(Fe) dV (`paper`).
@@ -99,4 +105,51 @@ pub trait Backend {
     }
     /// The assembled tangent K(u), where the backend can assemble one.
     fn assemble_tangent(&mut self, u: &[f64]) -> Option<Result<&SparseMatrix, StateError>>;
+}
+
+/// A borrowed backend is a backend (a wrapper can own either).
+impl<B: Backend + ?Sized> Backend for &mut B {
+    fn name(&self) -> &'static str {
+        (**self).name()
+    }
+    fn adapter(&self) -> String {
+        (**self).adapter()
+    }
+    fn problem(&self) -> &MechanicsProblem {
+        (**self).problem()
+    }
+    fn set_growth_stretch(&mut self, g: &[f64]) {
+        (**self).set_growth_stretch(g)
+    }
+    fn growth_stretch(&self) -> &[f64] {
+        (**self).growth_stretch()
+    }
+    fn tangent_shift(&self) -> Option<&[f64]> {
+        (**self).tangent_shift()
+    }
+    fn residual(&mut self, u: &[f64], r: &mut [f64]) -> Result<(), StateError> {
+        (**self).residual(u, r)
+    }
+    fn energy(&mut self, u: &[f64]) -> Result<f64, StateError> {
+        (**self).energy(u)
+    }
+    fn apply_tangent(&mut self, u: &[f64], v: &[f64], y: &mut [f64]) -> Result<(), StateError> {
+        (**self).apply_tangent(u, v, y)
+    }
+    fn diagonal(&mut self, u: &[f64], d: &mut [f64]) -> Result<(), StateError> {
+        (**self).diagonal(u, d)
+    }
+    fn block_diagonal(&mut self, u: &[f64], blocks: &mut [f64]) -> Result<(), StateError> {
+        (**self).block_diagonal(u, blocks)
+    }
+    fn device_krylov(
+        &mut self,
+        request: &DeviceSolve,
+        x: &mut [f64],
+    ) -> Option<Result<crate::solve::krylov::KrylovOutcome, StateError>> {
+        (**self).device_krylov(request, x)
+    }
+    fn assemble_tangent(&mut self, u: &[f64]) -> Option<Result<&SparseMatrix, StateError>> {
+        (**self).assemble_tangent(u)
+    }
 }

@@ -44,6 +44,20 @@ impl Transfer {
             .map(|(&c, &w)| (c as usize, w))
     }
 
+    /// The fine node at each coarse node (the same point).
+    pub fn injection(&self) -> Vec<usize> {
+        let mut fine_of = vec![usize::MAX; self.n_coarse];
+        for i in 0..self.n_fine() {
+            let mut row = self.row(i);
+            if let (Some((c, w)), None) = (row.next(), row.next())
+                && w == 1.0
+            {
+                fine_of[c] = i;
+            }
+        }
+        fine_of
+    }
+
     /// fine = P coarse, for nodal vectors of `components` values per node.
     pub fn prolong(&self, coarse: &[f64], fine: &mut [f64], components: usize) {
         for i in 0..self.n_fine() {

@@ -37,6 +37,14 @@ impl Backend for Damped<'_> {
         self.inner.set_growth_stretch(g);
     }
 
+    fn growth_stretch(&self) -> &[f64] {
+        self.inner.growth_stretch()
+    }
+
+    fn tangent_shift(&self) -> Option<&[f64]> {
+        Some(self.coefficient)
+    }
+
     fn residual(&mut self, u: &[f64], r: &mut [f64]) -> Result<(), StateError> {
         self.inner.residual(u, r)?;
         for i in 0..r.len() {

@@ -8,6 +8,7 @@
 
 use super::krylov::{dot, gmres, norm};
 use super::linear::LinearOutcome;
+use super::multigrid::Multigrid;
 use crate::backend::{Backend, DeviceSolve, StateError};
 use crate::fem::dofs::{DIM, DofMap};
 use crate::physics::mechanics::StressForm;
@@ -26,6 +27,8 @@ pub enum Preconditioner {
     BlockJacobi,
     /// Degree `CHEBYSHEV_DEGREE` in D⁻¹K, D the nodal blocks.
     Chebyshev,
+    /// A geometric multigrid V-cycle (`solve::multigrid`), given by `MatrixFree::multigrid`.
+    Multigrid,
 }
 
 /// The Chebyshev polynomial's degree (tangent products per application) …
@@ -43,16 +46,38 @@ pub const GMRES_RESTART: usize = 60;
 pub struct MatrixFree {
     pub method: KrylovMethod,
     pub preconditioner: Preconditioner,
+    multigrid: Option<Box<Multigrid>>,
+}
+
+/// The preconditioner of one solve: fixed at u, or the V-cycle set up at u.
+enum Active<'a> {
+    Fixed(Preconditioning),
+    Multigrid(&'a mut Multigrid),
+}
+
+impl Active<'_> {
+    fn apply(
+        &mut self,
+        backend: &mut dyn Backend,
+        u: &[f64],
+        r: &[f64],
+        z: &mut [f64],
+    ) -> Result<(), StateError> {
+        match self {
+            Active::Fixed(m) => m.apply(backend, u, r, z),
+            Active::Multigrid(mg) => mg.apply(backend, u, r, z),
+        }
+    }
 }
 
 /// M⁻¹ for the current u.
-enum Preconditioning {
+pub(crate) enum Preconditioning {
     Plain(Inverse),
     Chebyshev { inner: Inverse, lambda_max: f64 },
 }
 
 /// (Block) Jacobi.
-enum Inverse {
+pub(crate) enum Inverse {
     Diagonal(Vec<f64>),
     /// Per free dof: its node's block row restricted to the free dofs, as (free index, value).
     Blocks(Vec<Vec<(usize, f64)>>),
@@ -79,7 +104,7 @@ impl Preconditioning {
     /// z = M⁻¹ r. Chebyshev (Saad alg. 12.1 on D⁻¹K z = D⁻¹r from z = 0, over [λ_min, λ_max]):
     /// d = D⁻¹r/θ, then d ← ρ'ρ d + (2ρ'/δ) D⁻¹(r − K z), z ← z + d, with θ, δ the interval's
     /// centre and half-width, σ = θ/δ, ρ' = 1/(2σ − ρ). A fixed polynomial, so M⁻¹ is symmetric.
-    fn apply(
+    pub(crate) fn apply(
         &self,
         backend: &mut dyn Backend,
         u: &[f64],
@@ -144,6 +169,17 @@ fn largest_eigenvalue(
     Ok(LAMBDA_MARGIN * lambda)
 }
 
+/// The Chebyshev polynomial in the nodal-block-Jacobi-scaled tangent at u (the multigrid
+/// smoother, and a preconditioner alone).
+pub(crate) fn chebyshev_jacobi(
+    backend: &mut dyn Backend,
+    u: &[f64],
+) -> Result<Preconditioning, StateError> {
+    let inner = MatrixFree::inverse(Preconditioner::BlockJacobi, backend, u)?;
+    let lambda_max = largest_eigenvalue(backend, u, &inner, u.len())?;
+    Ok(Preconditioning::Chebyshev { inner, lambda_max })
+}
+
 /// The inverse of each node's 3 × 3 block of K + diag shift (column-major, 9 per node) over its
 /// free components, with the rows and columns of prescribed dofs zero; only its diagonal where
 /// `block` is false (Jacobi). `blocks` are the nodal blocks over all dofs, `shift` over the free
@@ -200,20 +236,26 @@ impl MatrixFree {
                 StressForm::Paper => KrylovMethod::Gmres,
             },
             preconditioner: Preconditioner::BlockJacobi,
+            multigrid: None,
         }
     }
 
+    /// Preconditioned by the V-cycle of `multigrid`.
+    pub fn multigrid(mut self, multigrid: Multigrid) -> Self {
+        self.preconditioner = Preconditioner::Multigrid;
+        self.multigrid = Some(Box::new(multigrid));
+        self
+    }
+
     fn preconditioning(
-        &self,
+        kind: Preconditioner,
         backend: &mut dyn Backend,
         u: &[f64],
     ) -> Result<Preconditioning, StateError> {
-        if self.preconditioner == Preconditioner::Chebyshev {
-            let inner = Self::inverse(Preconditioner::BlockJacobi, backend, u)?;
-            let lambda_max = largest_eigenvalue(backend, u, &inner, u.len())?;
-            return Ok(Preconditioning::Chebyshev { inner, lambda_max });
+        if kind == Preconditioner::Chebyshev {
+            return chebyshev_jacobi(backend, u);
         }
-        Self::inverse(self.preconditioner, backend, u).map(Preconditioning::Plain)
+        Self::inverse(kind, backend, u).map(Preconditioning::Plain)
     }
 
     fn inverse(
@@ -252,7 +294,9 @@ impl MatrixFree {
                     .collect();
                 Ok(Inverse::Blocks(rows))
             }
-            Preconditioner::Chebyshev => unreachable!("Chebyshev wraps block Jacobi"),
+            Preconditioner::Chebyshev | Preconditioner::Multigrid => {
+                unreachable!("Chebyshev and multigrid wrap block Jacobi")
+            }
         }
     }
 
@@ -265,7 +309,10 @@ impl MatrixFree {
         x: &mut [f64],
         rtol: f64,
     ) -> Result<LinearOutcome, String> {
-        if self.preconditioner != Preconditioner::Chebyshev {
+        if matches!(
+            self.preconditioner,
+            Preconditioner::Jacobi | Preconditioner::BlockJacobi
+        ) {
             let request = DeviceSolve {
                 method: self.method,
                 u,
@@ -280,13 +327,21 @@ impl MatrixFree {
                 return self.accept(out.iterations, out.converged, out.relative_residual);
             }
         }
-        let m = self
-            .preconditioning(backend, u)
-            .map_err(|e| e.to_string())?;
+        let mut m = match self.multigrid.as_deref_mut() {
+            Some(mg) => {
+                mg.setup(backend, u).map_err(|e| e.to_string())?;
+                Active::Multigrid(mg)
+            }
+            None => Active::Fixed(
+                Self::preconditioning(self.preconditioner, backend, u)
+                    .map_err(|e| e.to_string())?,
+            ),
+        };
         x.fill(0.0);
         let failure = RefCell::new(None);
-        let outcome = match self.method {
-            KrylovMethod::Cg => cg(backend, u, &m, b, x, rtol),
+        let method = self.method;
+        let outcome = match method {
+            KrylovMethod::Cg => cg(backend, u, &mut m, b, x, rtol),
             KrylovMethod::Gmres => {
                 let mut z = vec![0.0; b.len()];
                 // Both closures evaluate tangent products (Chebyshev applies K too).
@@ -345,7 +400,7 @@ impl MatrixFree {
 fn cg(
     backend: &mut dyn Backend,
     u: &[f64],
-    m: &Preconditioning,
+    m: &mut Active,
     b: &[f64],
     x: &mut [f64],
     rtol: f64,

@@ -7,5 +7,6 @@ pub mod direct;
 pub mod krylov;
 pub mod linear;
 pub mod matrix_free;
+pub mod multigrid;
 pub mod newton;
 pub mod stepping;

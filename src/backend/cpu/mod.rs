@@ -17,6 +17,8 @@ use rayon::prelude::*;
 pub struct CpuBackend {
     problem: MechanicsProblem,
     growth: Vec<TangentialGrowth>,
+    /// The stretch of `growth`, as set.
+    g: Vec<f64>,
     /// Full-length displacement (all dofs), the free values expanded.
     u_full: Vec<f64>,
     /// Full-length scratch vectors.
@@ -53,12 +55,13 @@ impl DisjointWrites {
 
 impl CpuBackend {
     pub fn new(problem: MechanicsProblem) -> Self {
-        let growth = (0..problem.n_qps())
+        let growth: Vec<TangentialGrowth> = (0..problem.n_qps())
             .map(|q| problem.growth_at(q, 1.0))
             .collect();
         let n = problem.dofs.n_dofs();
         let tangent = SparseMatrix::zeros(problem.pattern().clone());
         CpuBackend {
+            g: vec![1.0; growth.len()],
             problem,
             growth,
             u_full: vec![0.0; n],
@@ -144,9 +147,14 @@ impl Backend for CpuBackend {
 
     fn set_growth_stretch(&mut self, g: &[f64]) {
         assert_eq!(g.len(), self.growth.len());
+        self.g.copy_from_slice(g);
         for (q, (gq, &value)) in self.growth.iter_mut().zip(g).enumerate() {
             *gq = self.problem.growth_at(q, value);
         }
+    }
+
+    fn growth_stretch(&self) -> &[f64] {
+        &self.g
     }
 
     fn residual(&mut self, u: &[f64], r: &mut [f64]) -> Result<(), StateError> {

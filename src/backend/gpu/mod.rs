@@ -287,6 +287,10 @@ impl Backend for GpuBackend {
         self.upload(&self.stretch, g);
     }
 
+    fn growth_stretch(&self) -> &[f64] {
+        &self.g
+    }
+
     fn residual(&mut self, u: &[f64], r: &mut [f64]) -> Result<(), StateError> {
         self.set_state(u);
         let len = self.u_full.len();

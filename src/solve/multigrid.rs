@@ -1,0 +1,348 @@
+//! The geometric multigrid V-cycle that preconditions the matrix-free Krylov solves.
+//!
+//! Levels come from `mesh::hierarchy`: the case's mesh, then coarser ones by every other grid
+//! line. Each coarser level's operator is re-discretised, not a Galerkin product: its own
+//! element kernels at the finer state restricted to it — u injected (coarse nodes are fine
+//! nodes), the growth stretch g averaged over the finer element at each coarse quadrature point,
+//! the drag's lumped diagonal (where there is one) restricted by Pᵀ, which is the coarse mesh's
+//! lumped mass again since P reproduces constants. On every level but the coarsest, the
+//! smoother is the Chebyshev polynomial in the nodal-block-Jacobi-scaled tangent
+//! (`matrix_free`); the coarsest is assembled and factored (faer).
+//!
+//! One V-cycle for K x = b, at each level from x = 0:
+//!   x ← S b;  x ← x + P V(Pᵀ (b − K x));  x ← x + S (b − K x)
+//! with S the same fixed polynomial before and after, so the cycle is a symmetric operator for
+//! a symmetric K and CG can use it.
+
+use super::damping::Damped;
+use super::direct::{DirectSolver, FactorError, Symmetry};
+use super::matrix_free::{Preconditioning, chebyshev_jacobi};
+use crate::backend::cpu::CpuBackend;
+use crate::backend::{Backend, MechanicsProblem, StateError};
+use crate::fem::dofs::{DIM, DofMap};
+use crate::fem::hex::{NODES, QPS};
+use crate::fem::ordering::nested_dissection;
+use crate::mesh::hierarchy::{Hierarchy, Transfer};
+use crate::physics::mechanics::StressForm;
+use crate::solve::coupled::DragAssembly;
+
+/// P between the free dofs of two levels: one row per finer free dof.
+struct DofTransfer {
+    offsets: Vec<u32>,
+    coarse: Vec<u32>,
+    weights: Vec<f64>,
+}
+
+impl DofTransfer {
+    /// The nodal P of `t` per displacement component, over the free dofs (a prescribed coarse
+    /// dof is zero in every correction, so it drops out).
+    fn new(t: &Transfer, fine: &DofMap, coarse: &DofMap) -> Self {
+        let mut offsets = vec![0];
+        let (mut cols, mut weights) = (Vec::new(), Vec::new());
+        for &dof in fine.dof_of_free() {
+            let (node, c) = (dof as usize / DIM, dof as usize % DIM);
+            for (j, w) in t.row(node) {
+                if let Some(f) = coarse.free(DIM * j + c) {
+                    cols.push(f as u32);
+                    weights.push(w);
+                }
+            }
+            offsets.push(cols.len() as u32);
+        }
+        DofTransfer {
+            offsets,
+            coarse: cols,
+            weights,
+        }
+    }
+
+    fn row(&self, i: usize) -> impl Iterator<Item = (usize, f64)> + '_ {
+        let range = self.offsets[i] as usize..self.offsets[i + 1] as usize;
+        self.coarse[range.clone()]
+            .iter()
+            .zip(&self.weights[range])
+            .map(|(&c, &w)| (c as usize, w))
+    }
+
+    /// fine += P coarse.
+    fn prolong_add(&self, coarse: &[f64], fine: &mut [f64]) {
+        for (i, f) in fine.iter_mut().enumerate() {
+            *f += self.row(i).map(|(j, w)| w * coarse[j]).sum::<f64>();
+        }
+    }
+
+    /// coarse = Pᵀ fine.
+    fn restrict(&self, fine: &[f64], coarse: &mut [f64]) {
+        coarse.fill(0.0);
+        for (i, &f) in fine.iter().enumerate() {
+            for (j, w) in self.row(i) {
+                coarse[j] += w * f;
+            }
+        }
+    }
+}
+
+/// A coarser level: its own problem on the CPU, and what restricts the finer state to it.
+struct CoarseLevel {
+    backend: CpuBackend,
+    /// From this level to the next finer one.
+    transfer: DofTransfer,
+    /// The finer free dof at each of this level's free dofs (same node, same component).
+    injection: Vec<usize>,
+    /// Per element, the finer element at each corner (the one holding quadrature point a).
+    corner_child: Vec<[usize; NODES]>,
+    u: Vec<f64>,
+    g: Vec<f64>,
+    /// The drag's diagonal, restricted.
+    shift: Option<Vec<f64>>,
+    smoother: Option<Preconditioning>,
+}
+
+impl CoarseLevel {
+    /// This level's tangent, with the drag where the finest has one.
+    fn operator<'a>(
+        backend: &'a mut CpuBackend,
+        shift: &'a Option<Vec<f64>>,
+        start: &'a [f64],
+        assembly: &'a mut Option<DragAssembly>,
+    ) -> Box<dyn Backend + 'a> {
+        match shift {
+            Some(coefficient) => Box::new(Damped {
+                inner: backend,
+                coefficient,
+                start,
+                assembly,
+            }),
+            None => Box::new(backend),
+        }
+    }
+}
+
+/// Why the V-cycle could not be set up at a state.
+#[derive(Debug, thiserror::Error)]
+pub enum SetupError {
+    #[error("{0}")]
+    State(StateError),
+    #[error("the coarsest level's {0}")]
+    Factor(FactorError),
+}
+
+impl From<StateError> for SetupError {
+    fn from(e: StateError) -> Self {
+        SetupError::State(e)
+    }
+}
+
+impl From<FactorError> for SetupError {
+    fn from(e: FactorError) -> Self {
+        SetupError::Factor(e)
+    }
+}
+
+pub struct Multigrid {
+    /// Coarser levels, the next coarser first.
+    coarse: Vec<CoarseLevel>,
+    fine_smoother: Option<Preconditioning>,
+    direct: DirectSolver,
+    /// Room for the coarsest level's tangent with the drag.
+    drag_assembly: Option<DragAssembly>,
+}
+
+impl Multigrid {
+    /// The levels of `hierarchy` below its finest, whose problem is `fine` (same material,
+    /// stress form and element; the standard constraints on every level). At least two levels.
+    pub fn new(hierarchy: &Hierarchy, fine: &MechanicsProblem) -> Result<Multigrid, String> {
+        if hierarchy.levels.len() < 2 {
+            return Err("the mesh does not coarsen: multigrid needs at least two levels".into());
+        }
+        let mut coarse = Vec::new();
+        let mut finer_dofs = fine.dofs.clone();
+        let mut finer_mesh = fine.mesh.clone();
+        for pair in hierarchy.levels.windows(2) {
+            let transfer = pair[0].from_coarser.as_ref().expect("a coarser level");
+            let mesh = pair[1].mesh.clone();
+            let dofs = DofMap::mechanics(&mesh);
+            let mut problem = MechanicsProblem::new(mesh.clone(), dofs, fine.material, fine.form)
+                .map_err(|e| format!("a coarse multigrid level: {e}"))?;
+            problem.element = fine.element;
+            let fine_node = transfer.injection();
+            let injection = problem
+                .dofs
+                .dof_of_free()
+                .iter()
+                .map(|&d| {
+                    let (node, c) = (d as usize / DIM, d as usize % DIM);
+                    finer_dofs
+                        .free(DIM * fine_node[node] + c)
+                        .expect("the same constraints on the same point")
+                })
+                .collect();
+            let mut corner_child = vec![[usize::MAX; NODES]; mesh.n_elements()];
+            for (e, &parent) in transfer.parent.iter().enumerate() {
+                for (a, &corner) in mesh.elements[parent as usize].iter().enumerate() {
+                    if finer_mesh.elements[e][a] as usize == fine_node[corner as usize] {
+                        corner_child[parent as usize][a] = e;
+                    }
+                }
+            }
+            let n = problem.dofs.n_free();
+            let n_qps = problem.n_qps();
+            coarse.push(CoarseLevel {
+                transfer: DofTransfer::new(transfer, &finer_dofs, &problem.dofs),
+                injection,
+                corner_child,
+                u: vec![0.0; n],
+                g: vec![1.0; n_qps],
+                shift: None,
+                smoother: None,
+                backend: CpuBackend::new(problem),
+            });
+            finer_dofs = coarse
+                .last()
+                .expect("pushed")
+                .backend
+                .problem()
+                .dofs
+                .clone();
+            finer_mesh = mesh;
+        }
+        let last = coarse.last().expect("two levels").backend.problem();
+        let direct = match fine.form {
+            StressForm::Consistent => DirectSolver::new(
+                Symmetry::Symmetric,
+                Some(nested_dissection(&last.mesh, &last.dofs)),
+            ),
+            StressForm::Paper => DirectSolver::new(Symmetry::General, None),
+        };
+        Ok(Multigrid {
+            coarse,
+            fine_smoother: None,
+            direct,
+            drag_assembly: None,
+        })
+    }
+
+    pub fn levels(&self) -> usize {
+        self.coarse.len() + 1
+    }
+
+    /// The level operators at the finest state u: states restricted, smoothers fitted, the
+    /// coarsest tangent factored.
+    pub fn setup(&mut self, fine: &mut dyn Backend, u: &[f64]) -> Result<(), SetupError> {
+        self.fine_smoother = Some(chebyshev_jacobi(fine, u)?);
+        let mut finer_u = u.to_vec();
+        let mut finer_g = fine.growth_stretch().to_vec();
+        let mut finer_shift = fine.tangent_shift().map(<[f64]>::to_vec);
+        let last = self.coarse.len() - 1;
+        for (l, level) in self.coarse.iter_mut().enumerate() {
+            level.u = level.injection.iter().map(|&f| finer_u[f]).collect();
+            for (e, children) in level.corner_child.iter().enumerate() {
+                for (q, &child) in children.iter().enumerate() {
+                    let g = &finer_g[QPS * child..QPS * (child + 1)];
+                    level.g[QPS * e + q] = g.iter().sum::<f64>() / QPS as f64;
+                }
+            }
+            level.backend.set_growth_stretch(&level.g);
+            level.shift = finer_shift.as_ref().map(|s| {
+                let mut c = vec![0.0; level.u.len()];
+                level.transfer.restrict(s, &mut c);
+                c
+            });
+            let zeros = vec![0.0; level.u.len()];
+            let mut unassembled = None;
+            let mut op =
+                CoarseLevel::operator(&mut level.backend, &level.shift, &zeros, &mut unassembled);
+            level.smoother = if l < last {
+                Some(chebyshev_jacobi(op.as_mut(), &level.u)?)
+            } else {
+                None
+            };
+            drop(op);
+            finer_u.clone_from(&level.u);
+            finer_g.clone_from(&level.g);
+            finer_shift.clone_from(&level.shift);
+        }
+        let level = self.coarse.last_mut().expect("two levels");
+        let zeros = vec![0.0; level.u.len()];
+        let mut op = CoarseLevel::operator(
+            &mut level.backend,
+            &level.shift,
+            &zeros,
+            &mut self.drag_assembly,
+        );
+        let k = op
+            .assemble_tangent(&level.u)
+            .expect("the CPU backend assembles")?;
+        self.direct.factor(k)?;
+        Ok(())
+    }
+
+    /// z = V r: one V-cycle at the state of the last `setup`.
+    pub fn apply(
+        &mut self,
+        fine: &mut dyn Backend,
+        u: &[f64],
+        r: &[f64],
+        z: &mut [f64],
+    ) -> Result<(), StateError> {
+        let smoother = self.fine_smoother.as_ref().expect("setup before apply");
+        cycle(fine, u, smoother, &mut self.coarse, &self.direct, r, z)
+    }
+}
+
+/// One V-cycle from x = 0 on the level of `backend` at state `u`, `coarser` below it.
+fn cycle(
+    backend: &mut dyn Backend,
+    u: &[f64],
+    smoother: &Preconditioning,
+    coarser: &mut [CoarseLevel],
+    direct: &DirectSolver,
+    b: &[f64],
+    x: &mut [f64],
+) -> Result<(), StateError> {
+    let n = b.len();
+    let (next, rest) = coarser.split_first_mut().expect("a coarser level");
+    smoother.apply(backend, u, b, x)?;
+    let mut r = vec![0.0; n];
+    residual(backend, u, b, x, &mut r)?;
+    let mut bc = vec![0.0; next.u.len()];
+    next.transfer.restrict(&r, &mut bc);
+    let mut xc = vec![0.0; bc.len()];
+    if rest.is_empty() {
+        xc.copy_from_slice(&bc);
+        direct.solve_in_place(&mut xc);
+    } else {
+        let zeros = vec![0.0; next.u.len()];
+        let mut unassembled = None;
+        let mut op =
+            CoarseLevel::operator(&mut next.backend, &next.shift, &zeros, &mut unassembled);
+        let s = next
+            .smoother
+            .as_ref()
+            .expect("smoothers above the coarsest");
+        cycle(op.as_mut(), &next.u, s, rest, direct, &bc, &mut xc)?;
+    }
+    next.transfer.prolong_add(&xc, x);
+    residual(backend, u, b, x, &mut r)?;
+    let mut dx = vec![0.0; n];
+    smoother.apply(backend, u, &r, &mut dx)?;
+    for (xi, d) in x.iter_mut().zip(&dx) {
+        *xi += d;
+    }
+    Ok(())
+}
+
+/// r = b − K x.
+fn residual(
+    backend: &mut dyn Backend,
+    u: &[f64],
+    b: &[f64],
+    x: &[f64],
+    r: &mut [f64],
+) -> Result<(), StateError> {
+    backend.apply_tangent(u, x, r)?;
+    for (ri, bi) in r.iter_mut().zip(b) {
+        *ri = bi - *ri;
+    }
+    Ok(())
+}
