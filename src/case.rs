@@ -30,6 +30,9 @@ impl std::error::Error for InputError {}
 pub struct Case {
     /// Defaults to the file name without extension.
     pub name: String,
+    /// The file the case came from, for messages (not a key).
+    #[serde(skip)]
+    pub file: String,
     pub geometry: Geometry,
     pub mesh: MeshSection,
     pub material: Material,
@@ -273,8 +276,12 @@ pub struct Solver {
     pub krylov: String,
     /// `auto` (the factorisation for `direct`, `block_jacobi` for `krylov`), `factorization`,
     /// `jacobi` (the tangent's diagonal), `block_jacobi` (its nodal 3 × 3 blocks), `chebyshev`
-    /// (a degree-4 Chebyshev polynomial in the block-Jacobi-scaled tangent, host vectors).
+    /// (a degree-4 Chebyshev polynomial in the block-Jacobi-scaled tangent, host vectors),
+    /// `multigrid` (a geometric V-cycle over the coarsened mesh, host vectors).
     pub preconditioner: String,
+    /// Levels of `multigrid`, the case's mesh included; 0 = coarsen down to 4 cells along a
+    /// cube-face edge (the slab's x).
+    pub multigrid_levels: u32,
     pub precision: Precision,
 }
 
@@ -287,6 +294,7 @@ impl Default for Solver {
             linear: LinearMode::Auto,
             krylov: "auto".into(),
             preconditioner: "auto".into(),
+            multigrid_levels: 0,
             precision: Precision::F64,
         }
     }
@@ -373,6 +381,7 @@ impl Case {
         if case.name.is_empty() {
             case.name = default_name.to_string();
         }
+        case.file = file.to_string();
         case.validate()
             .map_err(|m| InputError(format!("{file}: {m}")))?;
         Ok(case)
@@ -629,6 +638,7 @@ impl Case {
                     "jacobi",
                     "block_jacobi",
                     "chebyshev",
+                    "multigrid",
                 ][..],
             ),
         ] {
@@ -639,13 +649,17 @@ impl Case {
                 ));
             }
         }
-        let matrix_free_choice =
-            s.krylov != "auto" || ["jacobi", "block_jacobi"].contains(&s.preconditioner.as_str());
+        let matrix_free_choice = s.krylov != "auto"
+            || ["jacobi", "block_jacobi", "chebyshev", "multigrid"]
+                .contains(&s.preconditioner.as_str());
         if s.linear == LinearMode::Direct && matrix_free_choice {
             return Err(format!(
                 "keys `solver.krylov` = \"{}\" and `solver.preconditioner` = \"{}\" choose a matrix-free solve, but `solver.linear` = \"direct\": set solver.linear = \"krylov\"",
                 s.krylov, s.preconditioner
             ));
+        }
+        if s.multigrid_levels == 1 {
+            return Err("key `solver.multigrid_levels` = 1: a V-cycle needs at least 2 levels (0 = as many as the mesh allows)".into());
         }
         if s.linear == LinearMode::Krylov && s.preconditioner == "factorization" {
             return Err("key `solver.preconditioner` = \"factorization\" needs an assembled tangent: use solver.linear = \"direct\", or \"jacobi\" / \"block_jacobi\"".into());

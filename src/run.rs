@@ -13,6 +13,7 @@ use crate::case::{Case, GeometryKind, InputError, LinearMode};
 use crate::fem::dofs::DofMap;
 use crate::fem::geometry::{ReferenceGeometry, interpolate_to_points};
 use crate::fem::hex::QPS;
+use crate::mesh::hierarchy::Hierarchy;
 use crate::mesh::shell::{ShellSpec, hemi_ellipsoid_shell};
 use crate::mesh::slab::{SlabSpec, slab};
 use crate::mesh::{Mesh, Region, tags};
@@ -31,6 +32,7 @@ use crate::render::{self, Renderer};
 use crate::solve::coupled::{Coupled, GrowthModel, GrowthSource, Mechanics, State};
 use crate::solve::linear::LinearSolver;
 use crate::solve::matrix_free::{KrylovMethod, MatrixFree, Preconditioner};
+use crate::solve::multigrid::Multigrid;
 use crate::solve::newton::NewtonSettings;
 use crate::solve::stepping::StepControl;
 use glam::DVec3;
@@ -64,24 +66,44 @@ fn io_err(path: &Path) -> impl Fn(std::io::Error) -> RunError + '_ {
     move |e| RunError::Io(format!("{}: {e}", path.display()))
 }
 
+/// The structured mesh a case asks for, before it is built.
+enum MeshSpec {
+    Shell(ShellSpec),
+    Slab(SlabSpec),
+}
+
 /// The mesh a case asks for.
 pub fn build_mesh(case: &Case) -> Mesh {
+    match mesh_spec(case) {
+        MeshSpec::Shell(spec) => hemi_ellipsoid_shell(&spec),
+        MeshSpec::Slab(spec) => slab(&spec),
+    }
+}
+
+/// The multigrid levels of a case's mesh (`solver.multigrid_levels`; 0 = automatic).
+pub fn build_hierarchy(case: &Case) -> Hierarchy {
+    let levels = case.solver.multigrid_levels as usize;
+    match mesh_spec(case) {
+        MeshSpec::Shell(spec) => Hierarchy::shell(&spec, levels),
+        MeshSpec::Slab(spec) => Hierarchy::slab(&spec, levels),
+    }
+}
+
+fn mesh_spec(case: &Case) -> MeshSpec {
     let g = &case.geometry;
     let m = &case.mesh;
     match g.kind {
-        GeometryKind::Hemisphere | GeometryKind::HemiEllipsoid => {
-            hemi_ellipsoid_shell(&ShellSpec {
-                outer_radius: g.outer_radius,
-                inner_radius: g.inner_radius,
-                axes: case.axes(),
-                cortex_fraction: g.cortex_fraction,
-                n: m.n as usize,
-                cortex_layers: m.cortex_layers.expect("validated") as usize,
-                subcortex_layers: m.subcortex_layers.expect("validated") as usize,
-                grading: m.grading,
-            })
-        }
-        GeometryKind::Slab => slab(&SlabSpec {
+        GeometryKind::Hemisphere | GeometryKind::HemiEllipsoid => MeshSpec::Shell(ShellSpec {
+            outer_radius: g.outer_radius,
+            inner_radius: g.inner_radius,
+            axes: case.axes(),
+            cortex_fraction: g.cortex_fraction,
+            n: m.n as usize,
+            cortex_layers: m.cortex_layers.expect("validated") as usize,
+            subcortex_layers: m.subcortex_layers.expect("validated") as usize,
+            grading: m.grading,
+        }),
+        GeometryKind::Slab => MeshSpec::Slab(SlabSpec {
             size: g.size,
             film_fraction: g.cortex_fraction,
             nx: m.n as usize,
@@ -181,6 +203,17 @@ pub fn select_linear(case: &Case, backend: &dyn Backend) -> Result<LinearSolver,
             match s.preconditioner.as_str() {
                 "jacobi" => m.preconditioner = Preconditioner::Jacobi,
                 "chebyshev" => m.preconditioner = Preconditioner::Chebyshev,
+                "multigrid" => {
+                    let hierarchy = build_hierarchy(case);
+                    if hierarchy.levels.len() < 2 {
+                        return Err(InputError(format!(
+                            "{}: key `solver.preconditioner` = \"multigrid\": the mesh (mesh.n = {}) does not coarsen; the shells halve where n is divisible by 4 (and the coarse n stays at least 4 with solver.multigrid_levels = 0), the slab where its x and y cell counts are even",
+                            case.file, case.mesh.n
+                        )));
+                    }
+                    let multigrid = Multigrid::new(&hierarchy, problem).map_err(InputError)?;
+                    m = m.multigrid(multigrid);
+                }
                 _ => {}
             }
             Ok(LinearSolver::MatrixFree(m))

@@ -289,3 +289,43 @@ max_displacement = [1.5, 2.5]
     assert_eq!(csv.lines().count(), 4, "{csv}");
     assert!(csv.lines().all(|l| !l.contains("failed")), "{csv}");
 }
+
+#[test]
+fn a_multigrid_preconditioned_run_matches_the_block_jacobi_run() {
+    // The same Newton path, linear solves to the same tolerance: the states agree to the
+    // solves' accuracy, with far fewer Krylov iterations under multigrid.
+    let tmp = tempfile::tempdir().unwrap();
+    let mut results = Vec::new();
+    for preconditioner in ["multigrid", "block_jacobi"] {
+        let out = tmp.path().join(preconditioner);
+        let set = [
+            "mesh.n=8".to_string(),
+            "time.t_end=4".into(),
+            "solver.newton_rtol=1e-12".into(),
+            "solver.linear=\"krylov\"".into(),
+            format!("solver.preconditioner=\"{preconditioner}\""),
+            "output.render_size=64".into(),
+        ];
+        let mut args = vec!["run", QUICKSTART, "--backend", "cpu"];
+        for s in &set {
+            args.extend(["--set", s]);
+        }
+        let (code, stderr) = run(&args, &out);
+        assert_eq!(code, Some(0), "{preconditioner}: {stderr}");
+        results.push(summary(&out));
+    }
+    let (mg, bj) = (&results[0], &results[1]);
+    assert_eq!(mg["steps"], bj["steps"]);
+    let pole = |s: &serde_json::Value| s["u_pole"][0].as_f64().unwrap();
+    let relative = (pole(mg) - pole(bj)).abs() / pole(bj).abs();
+    assert!(relative < 1e-8, "u_pole differs by {relative:.2e}");
+    let energy = |s: &serde_json::Value| s["energy"].as_f64().unwrap();
+    assert!((energy(mg) - energy(bj)).abs() < 1e-10 * energy(bj).abs());
+    let krylov = |s: &serde_json::Value| s["krylov_iterations"].as_u64().unwrap();
+    assert!(
+        3 * krylov(mg) < krylov(bj),
+        "multigrid {} against block Jacobi {} Krylov iterations",
+        krylov(mg),
+        krylov(bj)
+    );
+}

@@ -96,21 +96,28 @@ pub struct Hierarchy {
     pub levels: Vec<Level>,
 }
 
+/// With `levels = 0`, coarsening stops before the surface grid has fewer than this many cells
+/// along an edge (the shells' cube-face edge, the slab's x): coarser grids no longer resolve the
+/// shell's curvature, and the coarsest level is cheap to factor already.
+pub const AUTO_COARSEST_CELLS: usize = 4;
+
 impl Hierarchy {
-    /// At most `max_levels` levels of the shell of `spec`, fewer where its grid stops halving
-    /// (a cube-face grid needs n divisible by 4 to halve with its pole kept a node).
-    pub fn shell(spec: &ShellSpec, max_levels: usize) -> Hierarchy {
+    /// `levels` levels of the shell of `spec` (0: as many as keep `AUTO_COARSEST_CELLS`), fewer
+    /// where its grid stops halving (a cube-face grid needs n divisible by 4 to halve with its
+    /// pole kept a node).
+    pub fn shell(spec: &ShellSpec, levels: usize) -> Hierarchy {
         let finest = ShellGrid {
             surface: surface_grid(spec.n),
             radii: spec.layer_radii(),
             regions: [spec.subcortex_layers, spec.cortex_layers],
             axes: DVec3::from_array(spec.axes),
         };
-        Self::build(finest, max_levels, ShellGrid::mesh, ShellGrid::coarsen)
+        let cells = |g: &ShellGrid| g.surface.faces[0][0].len() - 1;
+        Self::build(finest, levels, cells, ShellGrid::mesh, ShellGrid::coarsen)
     }
 
-    /// At most `max_levels` levels of the slab of `spec`.
-    pub fn slab(spec: &SlabSpec, max_levels: usize) -> Hierarchy {
+    /// `levels` levels of the slab of `spec` (0: as many as keep `AUTO_COARSEST_CELLS`).
+    pub fn slab(spec: &SlabSpec, levels: usize) -> Hierarchy {
         let mesh = super::slab::slab(spec);
         let nz = spec.substrate_layers + spec.film_layers;
         let plane = |axis: usize, count: usize| -> Vec<f64> {
@@ -123,32 +130,38 @@ impl Hierarchy {
             z: plane(2, nz),
             regions: [spec.substrate_layers, spec.film_layers],
         };
-        Self::build(finest, max_levels, BoxGrid::mesh, BoxGrid::coarsen)
+        let cells = |g: &BoxGrid| g.x.len() - 1;
+        Self::build(finest, levels, cells, BoxGrid::mesh, BoxGrid::coarsen)
     }
 
     fn build<G>(
         finest: G,
-        max_levels: usize,
+        levels: usize,
+        cells: fn(&G) -> usize,
         mesh: fn(&G) -> Mesh,
         coarsen: fn(&G) -> Option<(G, Transfer)>,
     ) -> Hierarchy {
-        let mut levels = vec![Level {
+        let wanted = if levels == 0 { usize::MAX } else { levels };
+        let mut built = vec![Level {
             mesh: Arc::new(mesh(&finest)),
             from_coarser: None,
         }];
         let mut grid = finest;
-        while levels.len() < max_levels.max(1) {
+        while built.len() < wanted {
             let Some((coarse, transfer)) = coarsen(&grid) else {
                 break;
             };
-            levels.last_mut().expect("a level").from_coarser = Some(transfer);
-            levels.push(Level {
+            if levels == 0 && cells(&coarse) < AUTO_COARSEST_CELLS {
+                break;
+            }
+            built.last_mut().expect("a level").from_coarser = Some(transfer);
+            built.push(Level {
                 mesh: Arc::new(mesh(&coarse)),
                 from_coarser: None,
             });
             grid = coarse;
         }
-        Hierarchy { levels }
+        Hierarchy { levels: built }
     }
 }
 
@@ -526,6 +539,9 @@ mod tests {
         check_structure(&h);
         assert_eq!(Hierarchy::shell(&shell(16, 2, 4), 2).levels.len(), 2);
         assert_eq!(Hierarchy::shell(&shell(6, 2, 4), 8).levels.len(), 1);
+        // Automatic: down to n = 4.
+        assert_eq!(Hierarchy::shell(&shell(16, 2, 4), 0).levels.len(), 3);
+        assert_eq!(Hierarchy::shell(&shell(12, 2, 4), 0).levels.len(), 2);
     }
 
     #[test]
