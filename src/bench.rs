@@ -1,7 +1,8 @@
 //! `sulcus bench`: throughput of the mechanics kernels and the cost of a matrix-free Newton
 //! solve, per backend, at several mesh sizes — residual and tangent products in DoF/s (free
 //! dofs per second of one application), and Krylov iterations per Newton step. Written as a
-//! table on stdout and as bench.json.
+//! table on stdout and as bench.json. `--solvers`: the preconditioners of the matrix-free
+//! solve against each other on the CPU, at ν = 0.3 and 0.49 (solvers.json).
 
 use crate::backend::Backend;
 use crate::backend::cpu::CpuBackend;
@@ -171,6 +172,112 @@ pub fn table(rows: &[BenchRow]) -> String {
             r.krylov_iterations,
             r.krylov_per_newton,
             r.newton_seconds
+        );
+    }
+    s
+}
+
+/// One matrix-free Newton solve of the bench scene with one preconditioner.
+#[derive(Clone, Debug, Serialize)]
+pub struct SolverRow {
+    pub preconditioner: String,
+    pub nu: f64,
+    pub mesh_n: u32,
+    pub n_free_dofs: usize,
+    /// Multigrid levels, the finest included (1 for the one-level preconditioners).
+    pub levels: usize,
+    pub newton_iterations: usize,
+    pub krylov_iterations: usize,
+    pub krylov_per_newton: f64,
+    /// Newton solve wall time, multigrid set-up included; none where the solve failed.
+    pub seconds: Option<f64>,
+}
+
+/// The preconditioners compared.
+pub const PRECONDITIONERS: [&str; 4] = ["jacobi", "block_jacobi", "chebyshev", "multigrid"];
+
+/// Every preconditioner at ν = 0.3 and 0.49 (μ of the paper's material), per mesh size, on the
+/// CPU backend (CG, `consistent`); `progress` gets each row as it finishes.
+pub fn solvers(
+    sizes: &[usize],
+    mut progress: impl FnMut(&SolverRow),
+) -> Result<Vec<SolverRow>, InputError> {
+    let mu = 1.67e3;
+    let mut rows = Vec::new();
+    for &n in sizes {
+        for nu in [0.3, 0.49] {
+            let lambda = 2.0 * mu * nu / (1.0 - 2.0 * nu);
+            for preconditioner in PRECONDITIONERS {
+                let set = [
+                    format!("mesh.n={n}"),
+                    format!("material.mu={mu}"),
+                    format!("material.lambda={lambda}"),
+                    "solver.linear=\"krylov\"".into(),
+                    format!("solver.preconditioner=\"{preconditioner}\""),
+                ];
+                let case = Case::from_toml(SCENE, "the bench scene", "bench", &set)?;
+                let mut backend = CpuBackend::new(crate::run::build_problem(&case)?);
+                let problem = backend.problem();
+                let g = problem.uniform_cortex_stretch(growth_stretch(
+                    case.growth.law,
+                    case.growth.prescribed_f.unwrap_or(1.0),
+                ));
+                let n_free = problem.dofs.n_free();
+                backend.set_growth_stretch(&g);
+                let start = Instant::now();
+                let mut linear = crate::run::select_linear(&case, &backend)?;
+                let levels = match &linear {
+                    LinearSolver::MatrixFree(m) => m.levels(),
+                    LinearSolver::Direct(_) => 1,
+                };
+                let settings = NewtonSettings {
+                    rtol: case.solver.newton_rtol,
+                    atol: case.solver.newton_atol,
+                    max_iterations: case.solver.max_newton as usize,
+                };
+                let mut u = vec![0.0; n_free];
+                let stats = newton::solve(&mut backend, &mut linear, &mut u, &settings);
+                let seconds = start.elapsed().as_secs_f64();
+                let (newton_iterations, krylov_iterations, seconds) = match stats {
+                    Ok(s) => (s.iterations, s.krylov_iterations, Some(seconds)),
+                    Err(_) => (0, 0, None),
+                };
+                let row = SolverRow {
+                    preconditioner: preconditioner.into(),
+                    nu,
+                    mesh_n: n as u32,
+                    n_free_dofs: n_free,
+                    levels,
+                    newton_iterations,
+                    krylov_iterations,
+                    krylov_per_newton: krylov_iterations as f64 / newton_iterations.max(1) as f64,
+                    seconds,
+                };
+                progress(&row);
+                rows.push(row);
+            }
+        }
+    }
+    Ok(rows)
+}
+
+/// The solver rows as a Markdown table.
+pub fn solver_table(rows: &[SolverRow]) -> String {
+    let mut s = String::from(
+        "| preconditioner | ν | n | free dofs | levels | Newton | Krylov | Krylov/Newton | solve s |\n|---|---|---|---|---|---|---|---|---|\n",
+    );
+    for r in rows {
+        s += &format!(
+            "| {} | {} | {} | {} | {} | {} | {} | {:.1} | {} |\n",
+            r.preconditioner,
+            r.nu,
+            r.mesh_n,
+            r.n_free_dofs,
+            r.levels,
+            r.newton_iterations,
+            r.krylov_iterations,
+            r.krylov_per_newton,
+            r.seconds.map_or("failed".into(), |t| format!("{t:.2}"))
         );
     }
     s

@@ -111,6 +111,10 @@ enum Command {
         backend: BenchChoice,
         #[arg(long, default_value = "runs/bench")]
         out: PathBuf,
+        /// Compare the matrix-free preconditioners instead (Jacobi, block Jacobi, Chebyshev,
+        /// multigrid; ν = 0.3 and 0.49; CPU): a table and DIR/solvers.json.
+        #[arg(long)]
+        solvers: bool,
     },
 }
 
@@ -310,6 +314,42 @@ fn main() -> ExitCode {
             sizes,
             backend,
             out,
+            solvers: true,
+        } => {
+            if matches!(backend, BenchChoice::Gpu) {
+                eprintln!("error: --solvers runs on the CPU backend: leave out --backend gpu");
+                return ExitCode::from(2);
+            }
+            let rows = match bench::solvers(&sizes, |r| {
+                eprintln!(
+                    "{} ν = {} n = {}: {:.1} Krylov per Newton, {}",
+                    r.preconditioner,
+                    r.nu,
+                    r.mesh_n,
+                    r.krylov_per_newton,
+                    r.seconds.map_or("failed".into(), |t| format!("{t:.2} s"))
+                )
+            }) {
+                Ok(rows) => rows,
+                Err(e) => return input_error(e),
+            };
+            print!("{}", bench::solver_table(&rows));
+            let json = serde_json::to_string_pretty(&rows).expect("rows serialise");
+            let path = out.join("solvers.json");
+            if let Err(e) =
+                std::fs::create_dir_all(&out).and_then(|()| write_atomic(&path, json.as_bytes()))
+            {
+                eprintln!("error: {}: {e}", path.display());
+                return ExitCode::from(2);
+            }
+            println!("wrote {}", path.display());
+            ExitCode::SUCCESS
+        }
+        Command::Bench {
+            sizes,
+            backend,
+            out,
+            solvers: false,
         } => {
             let which = match backend {
                 BenchChoice::All => BenchBackends::All,

@@ -240,6 +240,11 @@ impl MatrixFree {
         }
     }
 
+    /// The multigrid levels (1 without multigrid).
+    pub fn levels(&self) -> usize {
+        self.multigrid.as_ref().map_or(1, |m| m.levels())
+    }
+
     /// Preconditioned by the V-cycle of `multigrid`.
     pub fn multigrid(mut self, multigrid: Multigrid) -> Self {
         self.preconditioner = Preconditioner::Multigrid;
