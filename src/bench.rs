@@ -180,6 +180,8 @@ pub fn table(rows: &[BenchRow]) -> String {
 /// One matrix-free Newton solve of the bench scene with one preconditioner.
 #[derive(Clone, Debug, Serialize)]
 pub struct SolverRow {
+    /// "hemisphere" or "hemi_ellipsoid".
+    pub geometry: String,
     pub preconditioner: String,
     pub nu: f64,
     pub mesh_n: u32,
@@ -196,65 +198,70 @@ pub struct SolverRow {
 /// The preconditioners compared.
 pub const PRECONDITIONERS: [&str; 4] = ["jacobi", "block_jacobi", "chebyshev", "multigrid"];
 
-/// Every preconditioner at ν = 0.3 and 0.49 (μ of the paper's material), per mesh size, on the
-/// CPU backend (CG, `consistent`); `progress` gets each row as it finishes.
+/// Every preconditioner at ν = 0.3 and 0.49 (μ of the paper's material), per shell and mesh
+/// size, on the CPU backend (CG, `consistent`); `progress` gets each row as it finishes.
 pub fn solvers(
     sizes: &[usize],
     mut progress: impl FnMut(&SolverRow),
 ) -> Result<Vec<SolverRow>, InputError> {
     let mu = 1.67e3;
     let mut rows = Vec::new();
-    for &n in sizes {
-        for nu in [0.3, 0.49] {
-            let lambda = 2.0 * mu * nu / (1.0 - 2.0 * nu);
-            for preconditioner in PRECONDITIONERS {
-                let set = [
-                    format!("mesh.n={n}"),
-                    format!("material.mu={mu}"),
-                    format!("material.lambda={lambda}"),
-                    "solver.linear=\"krylov\"".into(),
-                    format!("solver.preconditioner=\"{preconditioner}\""),
-                ];
-                let case = Case::from_toml(SCENE, "the bench scene", "bench", &set)?;
-                let mut backend = CpuBackend::new(crate::run::build_problem(&case)?);
-                let problem = backend.problem();
-                let g = problem.uniform_cortex_stretch(growth_stretch(
-                    case.growth.law,
-                    case.growth.prescribed_f.unwrap_or(1.0),
-                ));
-                let n_free = problem.dofs.n_free();
-                backend.set_growth_stretch(&g);
-                let start = Instant::now();
-                let mut linear = crate::run::select_linear(&case, &backend)?;
-                let levels = match &linear {
-                    LinearSolver::MatrixFree(m) => m.levels(),
-                    LinearSolver::Direct(_) => 1,
-                };
-                let settings = NewtonSettings {
-                    rtol: case.solver.newton_rtol,
-                    atol: case.solver.newton_atol,
-                    max_iterations: case.solver.max_newton as usize,
-                };
-                let mut u = vec![0.0; n_free];
-                let stats = newton::solve(&mut backend, &mut linear, &mut u, &settings);
-                let seconds = start.elapsed().as_secs_f64();
-                let (newton_iterations, krylov_iterations, seconds) = match stats {
-                    Ok(s) => (s.iterations, s.krylov_iterations, Some(seconds)),
-                    Err(_) => (0, 0, None),
-                };
-                let row = SolverRow {
-                    preconditioner: preconditioner.into(),
-                    nu,
-                    mesh_n: n as u32,
-                    n_free_dofs: n_free,
-                    levels,
-                    newton_iterations,
-                    krylov_iterations,
-                    krylov_per_newton: krylov_iterations as f64 / newton_iterations.max(1) as f64,
-                    seconds,
-                };
-                progress(&row);
-                rows.push(row);
+    for geometry in ["hemisphere", "hemi_ellipsoid"] {
+        for &n in sizes {
+            for nu in [0.3, 0.49] {
+                let lambda = 2.0 * mu * nu / (1.0 - 2.0 * nu);
+                for preconditioner in PRECONDITIONERS {
+                    let set = [
+                        format!("geometry.kind=\"{geometry}\""),
+                        format!("mesh.n={n}"),
+                        format!("material.mu={mu}"),
+                        format!("material.lambda={lambda}"),
+                        "solver.linear=\"krylov\"".into(),
+                        format!("solver.preconditioner=\"{preconditioner}\""),
+                    ];
+                    let case = Case::from_toml(SCENE, "the bench scene", "bench", &set)?;
+                    let mut backend = CpuBackend::new(crate::run::build_problem(&case)?);
+                    let problem = backend.problem();
+                    let g = problem.uniform_cortex_stretch(growth_stretch(
+                        case.growth.law,
+                        case.growth.prescribed_f.unwrap_or(1.0),
+                    ));
+                    let n_free = problem.dofs.n_free();
+                    backend.set_growth_stretch(&g);
+                    let start = Instant::now();
+                    let mut linear = crate::run::select_linear(&case, &backend)?;
+                    let levels = match &linear {
+                        LinearSolver::MatrixFree(m) => m.levels(),
+                        LinearSolver::Direct(_) => 1,
+                    };
+                    let settings = NewtonSettings {
+                        rtol: case.solver.newton_rtol,
+                        atol: case.solver.newton_atol,
+                        max_iterations: case.solver.max_newton as usize,
+                    };
+                    let mut u = vec![0.0; n_free];
+                    let stats = newton::solve(&mut backend, &mut linear, &mut u, &settings);
+                    let seconds = start.elapsed().as_secs_f64();
+                    let (newton_iterations, krylov_iterations, seconds) = match stats {
+                        Ok(s) => (s.iterations, s.krylov_iterations, Some(seconds)),
+                        Err(_) => (0, 0, None),
+                    };
+                    let row = SolverRow {
+                        geometry: geometry.into(),
+                        preconditioner: preconditioner.into(),
+                        nu,
+                        mesh_n: n as u32,
+                        n_free_dofs: n_free,
+                        levels,
+                        newton_iterations,
+                        krylov_iterations,
+                        krylov_per_newton: krylov_iterations as f64
+                            / newton_iterations.max(1) as f64,
+                        seconds,
+                    };
+                    progress(&row);
+                    rows.push(row);
+                }
             }
         }
     }
@@ -264,11 +271,12 @@ pub fn solvers(
 /// The solver rows as a Markdown table.
 pub fn solver_table(rows: &[SolverRow]) -> String {
     let mut s = String::from(
-        "| preconditioner | ν | n | free dofs | levels | Newton | Krylov | Krylov/Newton | solve s |\n|---|---|---|---|---|---|---|---|---|\n",
+        "| shell | preconditioner | ν | n | free dofs | levels | Newton | Krylov | Krylov/Newton | solve s |\n|---|---|---|---|---|---|---|---|---|---|\n",
     );
     for r in rows {
         s += &format!(
-            "| {} | {} | {} | {} | {} | {} | {} | {:.1} | {} |\n",
+            "| {} | {} | {} | {} | {} | {} | {} | {} | {:.1} | {} |\n",
+            r.geometry,
             r.preconditioner,
             r.nu,
             r.mesh_n,

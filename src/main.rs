@@ -322,7 +322,8 @@ fn main() -> ExitCode {
             }
             let rows = match bench::solvers(&sizes, |r| {
                 eprintln!(
-                    "{} ν = {} n = {}: {:.1} Krylov per Newton, {}",
+                    "{} {} ν = {} n = {}: {:.1} Krylov per Newton, {}",
+                    r.geometry,
                     r.preconditioner,
                     r.nu,
                     r.mesh_n,
