@@ -76,3 +76,35 @@ fn multigrid_gives_the_direct_solution_in_few_iterations() {
         }
     }
 }
+
+#[test]
+fn a_multigrid_run_of_hemisphere_growth_gives_the_direct_solution() {
+    // F-bar, ν = 0.49, one step of prescribed growth: Newton under multigrid-preconditioned CG
+    // against Newton on the assembled tangent.
+    let case = concat!(env!("CARGO_MANIFEST_DIR"), "/cases/hemisphere-growth.toml");
+    let tmp = tempfile::tempdir().unwrap();
+    let pole = |linear: &str, preconditioner: &str| {
+        let out = tmp.path().join(preconditioner);
+        let output = std::process::Command::new(env!("CARGO_BIN_EXE_sulcus"))
+            .args(["run", case, "--backend", "cpu", "--out"])
+            .arg(&out)
+            .args(["--set", "mesh.n=16", "--set", "solver.newton_rtol=1e-12"])
+            .args(["--set", &format!("solver.linear=\"{linear}\"")])
+            .args([
+                "--set",
+                &format!("solver.preconditioner=\"{preconditioner}\""),
+            ])
+            .args(["--set", "output.render_size=64"])
+            .output()
+            .unwrap();
+        assert!(output.status.success(), "{preconditioner}: {output:?}");
+        let s: serde_json::Value =
+            serde_json::from_str(&std::fs::read_to_string(out.join("summary.json")).unwrap())
+                .unwrap();
+        s["u_pole"][0].as_f64().unwrap()
+    };
+    let (mg, direct) = (pole("krylov", "multigrid"), pole("direct", "auto"));
+    let relative = (mg - direct).abs() / direct.abs();
+    println!("u_pole: multigrid {mg}, direct {direct}, relative {relative:.2e}");
+    assert!(relative < 1e-8, "{relative:.2e}");
+}
