@@ -118,6 +118,33 @@ fn a_coupled_scene_on_the_gpu_matches_the_cpu_matrix_free_path_and_repeats_bit_f
 }
 
 #[test]
+fn multigrid_over_the_gpu_fine_level_matches_the_cpu_run() {
+    // The V-cycle's finest level on the device (its tangent products and smoother), the coarser
+    // ones on the CPU: the same run as with the CPU backend throughout.
+    if common::gpu_or_skip("multigrid on the GPU").is_none() {
+        return;
+    }
+    let dir = tempfile::tempdir().unwrap();
+    let mut args = vec!["--set", "mesh.n=8", "--set", "time.t_end=4"];
+    args.extend([
+        "--set",
+        "solver.newton_rtol=1e-12",
+        "--set",
+        "solver.linear=\"krylov\"",
+    ]);
+    args.extend(["--set", "solver.preconditioner=\"multigrid\""]);
+    args.extend(["--set", "output.render_size=64"]);
+    let with = |backend: &'static str| {
+        let mut a = args.clone();
+        a.extend(["--backend", backend]);
+        run(QUICKSTART, &a, &dir.path().join(backend))
+    };
+    let (gpu, cpu) = (with("gpu"), with("cpu"));
+    assert_agree(&gpu, &cpu, 1e-8, 1e-10);
+    assert_eq!(gpu["krylov_iterations"], cpu["krylov_iterations"]);
+}
+
+#[test]
 fn info_lists_the_adapter_and_bench_measures_both_backends() {
     let gpu = common::gpu_or_skip("info and bench").is_some();
     let info = Command::new(env!("CARGO_BIN_EXE_sulcus"))
