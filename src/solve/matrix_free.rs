@@ -37,7 +37,7 @@ const CHEBYSHEV_DEGREE: usize = 4;
 const CHEBYSHEV_RANGE: f64 = 30.0;
 /// Power iterations of the λ_max estimate, and the margin put on it.
 const POWER_ITERATIONS: usize = 12;
-const LAMBDA_MARGIN: f64 = 1.1;
+const LAMBDA_MARGIN: f64 = 1.2;
 
 /// Iterations a solve may take (CG; GMRES restarts every `GMRES_RESTART`).
 const MAX_ITERATIONS: usize = 4000;
@@ -146,15 +146,23 @@ impl Preconditioning {
     }
 }
 
-/// λ_max of D⁻¹K by power iteration from a fixed start, with a margin.
+/// λ_max of D⁻¹K by power iteration from a fixed pseudo-random start, with a margin.
 fn largest_eigenvalue(
     backend: &mut dyn Backend,
     u: &[f64],
     inner: &Inverse,
     n: usize,
 ) -> Result<f64, StateError> {
-    let mut x: Vec<f64> = (0..n)
-        .map(|i| 1.0 + 0.5 * ((i as f64) * 0.618).sin())
+    // Every eigenvector in the start, the highest ones included: a smooth start leaves them
+    // so faint that twelve iterations stop well short of λ_max (n = 32: 3.04 of 4.02, and the
+    // polynomial then amplifies the modes above its interval).
+    let mut x: Vec<f64> = (0..n as u64)
+        .map(|i| {
+            let mut z = i.wrapping_mul(0x9E37_79B9_7F4A_7C15);
+            z = (z ^ (z >> 31)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
+            z ^= z >> 29;
+            (z >> 11) as f64 / (1u64 << 53) as f64 - 0.5
+        })
         .collect();
     let (mut kx, mut y) = (vec![0.0; n], vec![0.0; n]);
     let mut lambda = 0.0;
