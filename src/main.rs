@@ -335,16 +335,7 @@ fn main() -> ExitCode {
                 Err(e) => return input_error(e),
             };
             print!("{}", bench::solver_table(&rows));
-            let json = serde_json::to_string_pretty(&rows).expect("rows serialise");
-            let path = out.join("solvers.json");
-            if let Err(e) =
-                std::fs::create_dir_all(&out).and_then(|()| write_atomic(&path, json.as_bytes()))
-            {
-                eprintln!("error: {}: {e}", path.display());
-                return ExitCode::from(2);
-            }
-            println!("wrote {}", path.display());
-            ExitCode::SUCCESS
+            write_rows(&out.join("solvers.json"), &rows)
         }
         Command::Bench {
             sizes,
@@ -371,16 +362,7 @@ fn main() -> ExitCode {
                 Err(e) => return input_error(e),
             };
             print!("{}", bench::table(&rows));
-            let json = serde_json::to_string_pretty(&rows).expect("rows serialise");
-            let path = out.join("bench.json");
-            if let Err(e) =
-                std::fs::create_dir_all(&out).and_then(|()| write_atomic(&path, json.as_bytes()))
-            {
-                eprintln!("error: {}: {e}", path.display());
-                return ExitCode::from(2);
-            }
-            println!("wrote {}", path.display());
-            ExitCode::SUCCESS
+            write_rows(&out.join("bench.json"), &rows)
         }
         Command::Verify {
             quick,
@@ -452,6 +434,19 @@ fn main() -> ExitCode {
             ExitCode::SUCCESS
         }
     }
+}
+
+/// A bench's rows as JSON at `path` (its folder made first).
+fn write_rows(path: &std::path::Path, rows: &impl serde::Serialize) -> ExitCode {
+    let json = serde_json::to_string_pretty(rows).expect("rows serialise");
+    let written = std::fs::create_dir_all(path.parent().expect("a file in a folder"))
+        .and_then(|()| write_atomic(path, json.as_bytes()));
+    if let Err(e) = written {
+        eprintln!("error: {}: {e}", path.display());
+        return ExitCode::from(2);
+    }
+    println!("wrote {}", path.display());
+    ExitCode::SUCCESS
 }
 
 fn input_error(e: sulcus::case::InputError) -> ExitCode {
