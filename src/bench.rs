@@ -191,15 +191,27 @@ pub struct SolverRow {
     pub newton_iterations: usize,
     pub krylov_iterations: usize,
     pub krylov_per_newton: f64,
-    /// Newton solve wall time, multigrid set-up included; none where the solve failed.
+    /// Newton solve wall time of the growth step, multigrid set-up included; none where it or
+    /// the preload failed.
     pub seconds: Option<f64>,
 }
 
 /// The preconditioners compared.
 pub const PRECONDITIONERS: [&str; 4] = ["jacobi", "block_jacobi", "chebyshev", "multigrid"];
 
+/// The growth the solver rows start from (at equilibrium, solved directly) …
+const PRELOAD_F: f64 = 1.1;
+/// … and the growth of the one step they time, as a run's time step would grow it.
+const STEP_F: f64 = 1.12;
+
 /// Every preconditioner at ν = 0.3 and 0.49 (μ of the paper's material), per shell and mesh
 /// size, on the CPU backend (CG, `consistent`); `progress` gets each row as it finishes.
+///
+/// Each row is one growth step of a run: from the equilibrium at f = `PRELOAD_F` (found once per
+/// shell, size and ν by the direct solver, whatever the row's preconditioner) to f = `STEP_F`.
+/// A solve from rest would measure something else: there the compressed cortex makes the
+/// tangent strongly indefinite, CG stops at negative curvature within a few iterations and the
+/// line search decides the count.
 pub fn solvers(
     sizes: &[usize],
     mut progress: impl FnMut(&SolverRow),
@@ -210,41 +222,54 @@ pub fn solvers(
         for &n in sizes {
             for nu in [0.3, 0.49] {
                 let lambda = 2.0 * mu * nu / (1.0 - 2.0 * nu);
-                for preconditioner in PRECONDITIONERS {
+                let case_with = |linear: &str, preconditioner: Option<&str>| {
                     let set = [
                         format!("geometry.kind=\"{geometry}\""),
                         format!("mesh.n={n}"),
                         format!("material.mu={mu}"),
                         format!("material.lambda={lambda}"),
-                        "solver.linear=\"krylov\"".into(),
-                        format!("solver.preconditioner=\"{preconditioner}\""),
+                        format!("solver.linear=\"{linear}\""),
                     ];
-                    let case = Case::from_toml(SCENE, "the bench scene", "bench", &set)?;
-                    let mut backend = CpuBackend::new(crate::run::build_problem(&case)?);
-                    let problem = backend.problem();
-                    let g = problem.uniform_cortex_stretch(growth_stretch(
-                        case.growth.law,
-                        case.growth.prescribed_f.unwrap_or(1.0),
-                    ));
-                    let n_free = problem.dofs.n_free();
-                    backend.set_growth_stretch(&g);
+                    let pc = preconditioner.map(|p| format!("solver.preconditioner=\"{p}\""));
+                    let set: Vec<String> = set.into_iter().chain(pc).collect();
+                    Case::from_toml(SCENE, "the bench scene", "bench", &set)
+                };
+                let settings = |case: &Case| NewtonSettings {
+                    rtol: case.solver.newton_rtol,
+                    atol: case.solver.newton_atol,
+                    max_iterations: case.solver.max_newton as usize,
+                };
+                let grown = |backend: &CpuBackend, case: &Case, f: f64| {
+                    backend
+                        .problem()
+                        .uniform_cortex_stretch(growth_stretch(case.growth.law, f))
+                };
+                let preload = case_with("direct", None)?;
+                let mut backend = CpuBackend::new(crate::run::build_problem(&preload)?);
+                let n_free = backend.problem().dofs.n_free();
+                backend.set_growth_stretch(&grown(&backend, &preload, PRELOAD_F));
+                let mut direct = crate::run::select_linear(&preload, &backend)?;
+                let mut start_u = vec![0.0; n_free];
+                let preloaded =
+                    newton::solve(&mut backend, &mut direct, &mut start_u, &settings(&preload))
+                        .is_ok();
+                for preconditioner in PRECONDITIONERS {
+                    let case = case_with("krylov", Some(preconditioner))?;
+                    backend.set_growth_stretch(&grown(&backend, &case, STEP_F));
                     let start = Instant::now();
                     let mut linear = crate::run::select_linear(&case, &backend)?;
                     let levels = match &linear {
                         LinearSolver::MatrixFree(m) => m.levels(),
                         LinearSolver::Direct(_) => 1,
                     };
-                    let settings = NewtonSettings {
-                        rtol: case.solver.newton_rtol,
-                        atol: case.solver.newton_atol,
-                        max_iterations: case.solver.max_newton as usize,
-                    };
-                    let mut u = vec![0.0; n_free];
-                    let stats = newton::solve(&mut backend, &mut linear, &mut u, &settings);
+                    let mut u = start_u.clone();
+                    let stats = newton::solve(&mut backend, &mut linear, &mut u, &settings(&case))
+                        .ok()
+                        .filter(|_| preloaded);
                     let seconds = start.elapsed().as_secs_f64();
                     let (newton_iterations, krylov_iterations, seconds) = match stats {
-                        Ok(s) => (s.iterations, s.krylov_iterations, Some(seconds)),
-                        Err(_) => (0, 0, None),
+                        Some(s) => (s.iterations, s.krylov_iterations, Some(seconds)),
+                        None => (0, 0, None),
                     };
                     let row = SolverRow {
                         geometry: geometry.into(),
