@@ -83,6 +83,10 @@ fn every_shader_variant_parses_validates_and_translates() {
         .collect();
     assert_eq!(transport.len(), 60);
     check_module(&shaders::transport_source(), &transport);
+    check_module(
+        shaders::TRANSFER,
+        &[("prolong_add", vec![]), ("restrict_residual", vec![])],
+    );
 }
 
 /// A random strained, grown state on a small hemi-ellipsoid: displacements up to 0.1 mm,
@@ -589,4 +593,74 @@ fn an_inverted_element_is_reported_by_every_gpu_kernel() {
         nodes.contains(&(dof as u32)),
         "element {element} holds the moved node"
     );
+}
+
+#[test]
+fn device_grid_transfers_match_the_rust_prolongation_and_restriction() {
+    use sulcus::backend::gpu::transfer::DeviceTransfer;
+    use sulcus::mesh::hierarchy::Hierarchy;
+    let Some(gpu) =
+        gpu_or_skip("device_grid_transfers_match_the_rust_prolongation_and_restriction")
+    else {
+        return;
+    };
+    let hierarchy = Hierarchy::shell(&small_shell(8, 2, 2, [1.0, 0.75, 1.0]), 2);
+    let t = hierarchy.levels[0]
+        .from_coarser
+        .as_ref()
+        .expect("two levels");
+    let mut rng = Lcg(11);
+    for components in [3, 1] {
+        let (n_fine, n_coarse) = (components * t.n_fine(), components * t.n_coarse());
+        let fine: Vec<f64> = (0..n_fine).map(|_| rng.next()).collect();
+        let coarse: Vec<f64> = (0..n_coarse).map(|_| rng.next()).collect();
+        // Every third entry prescribed on each level.
+        let mask =
+            |n: usize| -> Vec<f64> { (0..n).map(|i| if i % 3 == 1 { 0.0 } else { 1.0 }).collect() };
+        let (fine_mask, coarse_mask) = (mask(n_fine), mask(n_coarse));
+
+        let mut prolonged = vec![0.0; n_fine];
+        t.prolong(&coarse, &mut prolonged, components);
+        let expected_fine: Vec<f64> = (0..n_fine)
+            .map(|i| fine[i] + fine_mask[i] * prolonged[i])
+            .collect();
+        let mut restricted = vec![0.0; n_coarse];
+        t.restrict(&fine, &mut restricted, components);
+        let expected_coarse: Vec<f64> = (0..n_coarse)
+            .map(|j| coarse_mask[j] * restricted[j])
+            .collect();
+
+        let device = DeviceTransfer::new(&gpu, t, components).expect("fits");
+        let buffer = |v: &[f64]| gpu.storage("test vector", v, true).expect("fits");
+        let (fine_buf, coarse_buf) = (buffer(&fine), buffer(&coarse));
+        let (fine_mask_buf, coarse_mask_buf) = (buffer(&fine_mask), buffer(&coarse_mask));
+        let restricted_buf = buffer(&vec![7.0; n_coarse]);
+        let prolong = device.prolong_group(&gpu, &coarse_buf, &fine_buf, &fine_mask_buf);
+        let restrict = device.restrict_group(&gpu, &fine_buf, &restricted_buf, &coarse_mask_buf);
+        let read = |b: &wgpu::Buffer, n: usize| {
+            let readback = gpu.readback("test readback", (8 * n) as u64);
+            let mut encoder = gpu.device.create_command_encoder(&Default::default());
+            encoder.copy_buffer_to_buffer(b, 0, &readback, 0, (8 * n) as u64);
+            gpu.queue.submit([encoder.finish()]);
+            let mut out = vec![0.0; n];
+            gpu.read(&readback, &mut out);
+            out
+        };
+        // Restrict the fine vector before the prolongation adds to it.
+        let mut encoder = gpu.device.create_command_encoder(&Default::default());
+        device.record_restrict(&mut encoder, &restrict);
+        device.record_prolong_add(&mut encoder, &prolong);
+        gpu.queue.submit([encoder.finish()]);
+        let (got_fine, got_coarse) = (read(&fine_buf, n_fine), read(&restricted_buf, n_coarse));
+        let (e_fine, e_coarse) = (
+            relative_difference(&got_fine, &expected_fine),
+            relative_difference(&got_coarse, &expected_coarse),
+        );
+        println!("{components} components: prolong {e_fine:.1e}, restrict {e_coarse:.1e}");
+        assert!(
+            e_fine <= 1e-15 && e_coarse <= 1e-15,
+            "{e_fine:.1e} {e_coarse:.1e}"
+        );
+        assert!((0..n_coarse).all(|j| coarse_mask[j] == 1.0 || got_coarse[j] == 0.0));
+    }
 }

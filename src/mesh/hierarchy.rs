@@ -44,6 +44,36 @@ impl Transfer {
             .map(|(&c, &w)| (c as usize, w))
     }
 
+    /// P in compressed rows (offsets, coarse nodes, weights), one row per fine node.
+    pub fn rows(&self) -> (&[u32], &[u32], &[f64]) {
+        (&self.offsets, &self.coarse, &self.weights)
+    }
+
+    /// Pᵀ in compressed rows, one row per coarse node, its fine nodes in increasing order (the
+    /// order in which `restrict` adds them up).
+    pub fn transposed_rows(&self) -> (Vec<u32>, Vec<u32>, Vec<f64>) {
+        let mut offsets = vec![0u32; self.n_coarse + 1];
+        for &j in &self.coarse {
+            offsets[j as usize + 1] += 1;
+        }
+        for j in 0..self.n_coarse {
+            offsets[j + 1] += offsets[j];
+        }
+        let mut next: Vec<usize> = offsets[..self.n_coarse]
+            .iter()
+            .map(|&o| o as usize)
+            .collect();
+        let (mut fine, mut weights) = (vec![0u32; self.coarse.len()], vec![0.0; self.coarse.len()]);
+        for i in 0..self.n_fine() {
+            for (j, w) in self.row(i) {
+                fine[next[j]] = i as u32;
+                weights[next[j]] = w;
+                next[j] += 1;
+            }
+        }
+        (offsets, fine, weights)
+    }
+
     /// The fine node at each coarse node (the same point).
     pub fn injection(&self) -> Vec<usize> {
         let mut fine_of = vec![usize::MAX; self.n_coarse];

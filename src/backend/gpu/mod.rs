@@ -8,6 +8,7 @@ pub mod device;
 pub mod dispatch;
 pub mod krylov;
 pub mod shaders;
+pub mod transfer;
 pub mod transport;
 pub mod vectors;
 

@@ -10,6 +10,9 @@ pub const LOG: &str = include_str!("../../../shaders/log.wgsl");
 /// The vector kernels of the device-side Krylov solvers (self-contained).
 pub const VECTOR: &str = include_str!("../../../shaders/vector.wgsl");
 
+/// The multigrid grid transfers (self-contained).
+pub const TRANSFER: &str = include_str!("../../../shaders/transfer.wgsl");
+
 /// Helpers first, kernels last; the order matters only for reading.
 const MECHANICS_FILES: [(&str, &str); 8] = [
     ("tensor.wgsl", include_str!("../../../shaders/tensor.wgsl")),

@@ -1,0 +1,146 @@
+//! The grid transfers of geometric multigrid on the device (`shaders/transfer.wgsl`): P of one
+//! `mesh::hierarchy::Transfer` by fine rows and Pᵀ by coarse rows, over full-length nodal
+//! vectors, each entry a gather in the order the Rust twins (`Transfer::prolong`,
+//! `Transfer::restrict`) add up.
+
+use super::device::{Gpu, GpuUnavailable};
+use super::dispatch::{bind_in_order, pipeline, storage_entry, uniform_entry};
+use crate::mesh::hierarchy::Transfer;
+
+const BLOCK: u32 = 256;
+
+/// One stored matrix (P or Pᵀ) in compressed rows, with its kernel's parameters.
+struct Rows {
+    offsets: wgpu::Buffer,
+    columns: wgpu::Buffer,
+    weights: wgpu::Buffer,
+    params: wgpu::Buffer,
+    /// Entries of the target vector (rows × components).
+    len: u32,
+}
+
+impl Rows {
+    fn new(
+        gpu: &Gpu,
+        (offsets, columns, weights): (&[u32], &[u32], &[f64]),
+        components: usize,
+    ) -> Result<Self, GpuUnavailable> {
+        let rows = (offsets.len() - 1) as u32;
+        Ok(Rows {
+            offsets: gpu.storage("transfer offsets", offsets, false)?,
+            columns: gpu.storage("transfer columns", columns, false)?,
+            weights: gpu.storage("transfer weights", weights, false)?,
+            params: gpu.uniform("transfer params", &[rows, components as u32, 0, 0]),
+            len: rows * components as u32,
+        })
+    }
+}
+
+pub struct DeviceTransfer {
+    prolong: Rows,
+    restrict: Rows,
+    layout: wgpu::BindGroupLayout,
+    prolong_add_pipeline: wgpu::ComputePipeline,
+    restrict_pipeline: wgpu::ComputePipeline,
+}
+
+impl DeviceTransfer {
+    /// The transfer `t` for nodal vectors of `components` values per node.
+    pub fn new(gpu: &Gpu, t: &Transfer, components: usize) -> Result<Self, GpuUnavailable> {
+        let mut entries: Vec<wgpu::BindGroupLayoutEntry> =
+            (0..=5).map(|b| storage_entry(b, b != 4)).collect();
+        entries.push(uniform_entry(6));
+        let layout = gpu
+            .device
+            .create_bind_group_layout(&wgpu::BindGroupLayoutDescriptor {
+                label: Some("grid transfer"),
+                entries: &entries,
+            });
+        let module = gpu
+            .device
+            .create_shader_module(wgpu::ShaderModuleDescriptor {
+                label: Some("grid transfer"),
+                source: wgpu::ShaderSource::Wgsl(super::shaders::TRANSFER.into()),
+            });
+        let pipeline_layout = gpu
+            .device
+            .create_pipeline_layout(&wgpu::PipelineLayoutDescriptor {
+                label: Some("grid transfer"),
+                bind_group_layouts: &[Some(&layout)],
+                immediate_size: 0,
+            });
+        let (offsets, fine, weights) = t.transposed_rows();
+        Ok(DeviceTransfer {
+            prolong: Rows::new(gpu, t.rows(), components)?,
+            restrict: Rows::new(gpu, (&offsets, &fine, &weights), components)?,
+            prolong_add_pipeline: pipeline(gpu, &pipeline_layout, &module, "prolong_add", &[]),
+            restrict_pipeline: pipeline(gpu, &pipeline_layout, &module, "restrict_residual", &[]),
+            layout,
+        })
+    }
+
+    fn group(
+        &self,
+        gpu: &Gpu,
+        rows: &Rows,
+        x: &wgpu::Buffer,
+        y: &wgpu::Buffer,
+        mask: &wgpu::Buffer,
+    ) -> wgpu::BindGroup {
+        let buffers = [
+            &rows.offsets,
+            &rows.columns,
+            &rows.weights,
+            x,
+            y,
+            mask,
+            &rows.params,
+        ];
+        bind_in_order(gpu, "grid transfer", &self.layout, &buffers)
+    }
+
+    /// The binding of fine ← fine + mask ∘ (P coarse), `mask` the fine level's.
+    pub fn prolong_group(
+        &self,
+        gpu: &Gpu,
+        coarse: &wgpu::Buffer,
+        fine: &wgpu::Buffer,
+        mask: &wgpu::Buffer,
+    ) -> wgpu::BindGroup {
+        self.group(gpu, &self.prolong, coarse, fine, mask)
+    }
+
+    /// The binding of coarse ← mask ∘ (Pᵀ fine), `mask` the coarse level's.
+    pub fn restrict_group(
+        &self,
+        gpu: &Gpu,
+        fine: &wgpu::Buffer,
+        coarse: &wgpu::Buffer,
+        mask: &wgpu::Buffer,
+    ) -> wgpu::BindGroup {
+        self.group(gpu, &self.restrict, fine, coarse, mask)
+    }
+
+    pub fn record_prolong_add(&self, encoder: &mut wgpu::CommandEncoder, group: &wgpu::BindGroup) {
+        record(encoder, &self.prolong_add_pipeline, group, self.prolong.len);
+    }
+
+    pub fn record_restrict(&self, encoder: &mut wgpu::CommandEncoder, group: &wgpu::BindGroup) {
+        record(encoder, &self.restrict_pipeline, group, self.restrict.len);
+    }
+}
+
+fn record(
+    encoder: &mut wgpu::CommandEncoder,
+    pipeline: &wgpu::ComputePipeline,
+    group: &wgpu::BindGroup,
+    len: u32,
+) {
+    let mut pass = encoder.begin_compute_pass(&wgpu::ComputePassDescriptor {
+        label: None,
+        timestamp_writes: None,
+    });
+    pass.set_pipeline(pipeline);
+    pass.set_bind_group(0, group, &[]);
+    pass.dispatch_workgroups(len.div_ceil(BLOCK), 1, 1);
+}
