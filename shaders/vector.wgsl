@@ -46,6 +46,15 @@ fn xpay(@builtin(global_invocation_id) id: vec3<u32>) {
     }
 }
 
+// b ← c a + c' b, with c' the coefficient after c.
+@compute @workgroup_size(256)
+fn axpby(@builtin(global_invocation_id) id: vec3<u32>) {
+    if id.x < params.n {
+        let k = params.coefficient_index;
+        b[id.x] = coefficient[k] * a[id.x] + coefficient[k + 1u] * b[id.x];
+    }
+}
+
 // b ← c a.
 @compute @workgroup_size(256)
 fn scale(@builtin(global_invocation_id) id: vec3<u32>) {

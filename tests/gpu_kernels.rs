@@ -525,7 +525,9 @@ fn device_gmres_matches_host_gmres_on_the_paper_tangent() {
 
 #[test]
 fn device_cg_matches_host_cg_on_the_same_tangent() {
+    use sulcus::backend::DeviceSolve;
     use sulcus::solve::linear::LinearSolver;
+    use sulcus::solve::matrix_free::{KrylovMethod, Preconditioner};
     let Some(gpu) = gpu_or_skip("device CG") else {
         return;
     };
@@ -539,27 +541,48 @@ fn device_cg_matches_host_cg_on_the_same_tangent() {
     cpu.set_growth_stretch(&g);
     gpu.set_growth_stretch(&g);
     let n = u.len();
-    let (mut x_cpu, mut x_gpu) = (vec![0.0; n], vec![0.0; n]);
-    let mut host = LinearSolver::matrix_free(cpu.problem());
-    let mut device = LinearSolver::matrix_free(gpu.problem());
-    let a = host.solve(&mut cpu, &u, &v, &mut x_cpu, 1e-10).unwrap();
-    let b = device.solve(&mut gpu, &u, &v, &mut x_gpu, 1e-10).unwrap();
-    let d = relative_difference(&x_gpu, &x_cpu);
-    eprintln!(
-        "CG: host {} iterations, device {}, solutions {d:.2e} apart",
-        a.iterations, b.iterations
-    );
-    assert!(a.iterations.abs_diff(b.iterations) <= 2, "{a:?} {b:?}");
-    assert!(d <= 1e-8, "{d:e}");
-    // The device path repeats bit for bit.
-    let mut again = vec![0.0; n];
-    device.solve(&mut gpu, &u, &v, &mut again, 1e-10).unwrap();
-    assert!(
-        again
-            .iter()
-            .zip(&x_gpu)
-            .all(|(p, q)| p.to_bits() == q.to_bits())
-    );
+    // Chebyshev runs on the device for CG (not a host fallback).
+    let request = DeviceSolve {
+        method: KrylovMethod::Cg,
+        u: &u,
+        shift: None,
+        b: &v,
+        rtol: 1e-2,
+        max_iterations: 5,
+        block_jacobi: true,
+        chebyshev_lambda_max: Some(2.0),
+    };
+    assert!(gpu.device_krylov(&request, &mut vec![0.0; n]).is_some());
+    for preconditioner in [Preconditioner::BlockJacobi, Preconditioner::Chebyshev] {
+        let (mut x_cpu, mut x_gpu) = (vec![0.0; n], vec![0.0; n]);
+        let with = |problem| match LinearSolver::matrix_free(problem) {
+            LinearSolver::MatrixFree(mut m) => {
+                m.preconditioner = preconditioner;
+                LinearSolver::MatrixFree(m)
+            }
+            direct => direct,
+        };
+        let mut host = with(cpu.problem());
+        let mut device = with(gpu.problem());
+        let a = host.solve(&mut cpu, &u, &v, &mut x_cpu, 1e-10).unwrap();
+        let b = device.solve(&mut gpu, &u, &v, &mut x_gpu, 1e-10).unwrap();
+        let d = relative_difference(&x_gpu, &x_cpu);
+        eprintln!(
+            "CG, {preconditioner:?}: host {} iterations, device {}, solutions {d:.2e} apart",
+            a.iterations, b.iterations
+        );
+        assert!(a.iterations.abs_diff(b.iterations) <= 2, "{a:?} {b:?}");
+        assert!(d <= 1e-8, "{d:e}");
+        // The device path repeats bit for bit.
+        let mut again = vec![0.0; n];
+        device.solve(&mut gpu, &u, &v, &mut again, 1e-10).unwrap();
+        assert!(
+            again
+                .iter()
+                .zip(&x_gpu)
+                .all(|(p, q)| p.to_bits() == q.to_bits())
+        );
+    }
 }
 
 /// A state that turns an element inside out is reported, not evaluated: every mechanics

@@ -66,6 +66,9 @@ pub struct DeviceSolve<'a> {
     pub max_iterations: usize,
     /// Nodal 3 × 3 block Jacobi, else Jacobi.
     pub block_jacobi: bool,
+    /// Chebyshev in the block-Jacobi-scaled tangent, for this λ_max of D⁻¹K (CG only; a
+    /// backend without it returns None).
+    pub chebyshev_lambda_max: Option<f64>,
 }
 
 /// What a backend evaluates for the growth mechanics. Vectors are over free dofs.

@@ -101,6 +101,13 @@ impl Inverse {
 }
 
 impl Preconditioning {
+    fn lambda_max(&self) -> Option<f64> {
+        match self {
+            Preconditioning::Plain(_) => None,
+            Preconditioning::Chebyshev { lambda_max, .. } => Some(*lambda_max),
+        }
+    }
+
     /// z = M⁻¹ r. Chebyshev (Saad alg. 12.1 on D⁻¹K z = D⁻¹r from z = 0, over [λ_min, λ_max]):
     /// d = D⁻¹r/θ, then d ← ρ'ρ d + (2ρ'/δ) D⁻¹(r − K z), z ← z + d, with θ, δ the interval's
     /// centre and half-width, σ = θ/δ, ρ' = 1/(2σ − ρ). A fixed polynomial, so M⁻¹ is symmetric.
@@ -118,32 +125,46 @@ impl Preconditioning {
             }
             Preconditioning::Chebyshev { inner, lambda_max } => (inner, *lambda_max),
         };
-        let lambda_min = lambda_max / CHEBYSHEV_RANGE;
-        let theta = 0.5 * (lambda_max + lambda_min);
-        let delta = 0.5 * (lambda_max - lambda_min);
-        let sigma = theta / delta;
-        let mut rho = 1.0 / sigma;
+        let (theta, steps) = chebyshev_steps(lambda_max);
         let n = r.len();
         let mut d = vec![0.0; n];
         inner.apply(r, &mut d);
         d.iter_mut().for_each(|v| *v /= theta);
         z.copy_from_slice(&d);
         let (mut kz, mut res, mut scaled) = (vec![0.0; n], vec![0.0; n], vec![0.0; n]);
-        for _ in 1..CHEBYSHEV_DEGREE {
+        for (keep, add) in steps {
             backend.apply_tangent(u, z, &mut kz)?;
             for i in 0..n {
                 res[i] = r[i] - kz[i];
             }
             inner.apply(&res, &mut scaled);
-            let rho_next = 1.0 / (2.0 * sigma - rho);
             for i in 0..n {
-                d[i] = rho_next * rho * d[i] + 2.0 * rho_next / delta * scaled[i];
+                d[i] = keep * d[i] + add * scaled[i];
                 z[i] += d[i];
             }
-            rho = rho_next;
         }
         Ok(())
     }
+}
+
+/// The Chebyshev recurrence of `Preconditioning::apply` for λ_max of D⁻¹K: the interval's centre
+/// θ, and per step the factors (ρ'ρ, 2ρ'/δ) of d ← ρ'ρ d + (2ρ'/δ) D⁻¹(r − K z). The device's
+/// smoother (`backend::gpu::chebyshev`) runs the same steps.
+pub fn chebyshev_steps(lambda_max: f64) -> (f64, Vec<(f64, f64)>) {
+    let lambda_min = lambda_max / CHEBYSHEV_RANGE;
+    let theta = 0.5 * (lambda_max + lambda_min);
+    let delta = 0.5 * (lambda_max - lambda_min);
+    let sigma = theta / delta;
+    let mut rho = 1.0 / sigma;
+    let steps = (1..CHEBYSHEV_DEGREE)
+        .map(|_| {
+            let rho_next = 1.0 / (2.0 * sigma - rho);
+            let step = (rho_next * rho, 2.0 * rho_next / delta);
+            rho = rho_next;
+            step
+        })
+        .collect();
+    (theta, steps)
 }
 
 /// λ_max of D⁻¹K by power iteration from a fixed pseudo-random start, with a margin.
@@ -260,17 +281,6 @@ impl MatrixFree {
         self
     }
 
-    fn preconditioning(
-        kind: Preconditioner,
-        backend: &mut dyn Backend,
-        u: &[f64],
-    ) -> Result<Preconditioning, StateError> {
-        if kind == Preconditioner::Chebyshev {
-            return chebyshev_jacobi(backend, u);
-        }
-        Self::inverse(kind, backend, u).map(Preconditioning::Plain)
-    }
-
     fn inverse(
         kind: Preconditioner,
         backend: &mut dyn Backend,
@@ -322,10 +332,14 @@ impl MatrixFree {
         x: &mut [f64],
         rtol: f64,
     ) -> Result<LinearOutcome, String> {
-        if matches!(
-            self.preconditioner,
-            Preconditioner::Jacobi | Preconditioner::BlockJacobi
-        ) {
+        // Chebyshev's λ_max comes from the host's power iteration, on the device or not.
+        let chebyshev = match self.preconditioner {
+            Preconditioner::Chebyshev => {
+                Some(chebyshev_jacobi(backend, u).map_err(|e| e.to_string())?)
+            }
+            _ => None,
+        };
+        if self.preconditioner != Preconditioner::Multigrid {
             let request = DeviceSolve {
                 method: self.method,
                 u,
@@ -333,20 +347,23 @@ impl MatrixFree {
                 b,
                 rtol,
                 max_iterations: MAX_ITERATIONS,
-                block_jacobi: self.preconditioner == Preconditioner::BlockJacobi,
+                block_jacobi: self.preconditioner != Preconditioner::Jacobi,
+                chebyshev_lambda_max: chebyshev.as_ref().and_then(Preconditioning::lambda_max),
             };
             if let Some(outcome) = backend.device_krylov(&request, x) {
                 let out = outcome.map_err(|e| e.to_string())?;
                 return self.accept(out.iterations, out.converged, out.relative_residual);
             }
         }
-        let mut m = match self.multigrid.as_deref_mut() {
-            Some(mg) => {
+        let mut m = match (self.multigrid.as_deref_mut(), chebyshev) {
+            (Some(mg), _) => {
                 mg.setup(backend, u).map_err(|e| e.to_string())?;
                 Active::Multigrid(mg)
             }
-            None => Active::Fixed(
-                Self::preconditioning(self.preconditioner, backend, u)
+            (None, Some(chebyshev)) => Active::Fixed(chebyshev),
+            (None, None) => Active::Fixed(
+                Self::inverse(self.preconditioner, backend, u)
+                    .map(Preconditioning::Plain)
                     .map_err(|e| e.to_string())?,
             ),
         };

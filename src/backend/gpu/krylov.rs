@@ -11,9 +11,14 @@
 //!   batch of dot products), three round trips per iteration; the small Hessenberg problem is
 //!   solved on the host with Givens rotations.
 
+use super::chebyshev::{self, DeviceChebyshev};
 use super::device::Gpu;
 use super::vectors::{VectorKernel, VectorKernels};
 use crate::solve::krylov::{KrylovOutcome, back_substitute, givens_step};
+use crate::solve::matrix_free::chebyshev_steps;
+
+/// CG's coefficient and result slots: α, −α, β; p·q, r·r, r·z (and a spare).
+const CG_SLOTS: usize = 4;
 
 /// An operator y = K x on the device: the kernels read x from `input` and write K x (before
 /// the mask and the shift) into `output`.
@@ -57,6 +62,10 @@ struct CgGroups {
 pub struct DeviceCg {
     pub vectors: VectorKernels,
     precondition: VectorKernel,
+    /// z ← M⁻¹ r by Chebyshev, where a solve asks for it; it overwrites p (the operator's
+    /// input), which `p_saved` keeps.
+    chebyshev: DeviceChebyshev,
+    p_saved: wgpu::Buffer,
     /// The operator's input and output: CG's p and q.
     p: wgpu::Buffer,
     x: wgpu::Buffer,
@@ -76,7 +85,8 @@ impl DeviceCg {
         components: usize,
         mask: &[f64],
     ) -> Self {
-        let vectors = VectorKernels::new(gpu, n, 4, 3 * n, mask);
+        let steps = chebyshev_steps(1.0).1.len();
+        let vectors = VectorKernels::new(gpu, n, CG_SLOTS + chebyshev::slots(steps), 3 * n, mask);
         let (p, q) = (operator.input(), operator.output());
         let x = vectors.vector(gpu, "cg x");
         let r = vectors.vector(gpu, "cg r");
@@ -92,8 +102,11 @@ impl DeviceCg {
             dot_rr: vectors.dot_group(gpu, &r, &r, 1),
             dot_rz: vectors.dot_group(gpu, &r, &z, 2),
         };
+        let chebyshev = DeviceChebyshev::new(gpu, &vectors, operator, &r, &z, CG_SLOTS, steps);
         DeviceCg {
             precondition: preconditioner_kernel(components),
+            chebyshev,
+            p_saved: vectors.vector(gpu, "cg p saved"),
             p: p.clone(),
             x_readback: gpu.readback("cg x readback", (8 * n) as u64),
             vectors,
@@ -113,8 +126,28 @@ impl DeviceCg {
         self.vectors.submit_and_read(gpu, encoder)[2]
     }
 
-    /// Solves A x = b, A = mask (K + diag shift) mask, with b already in `r` (masked) and M⁻¹ in
-    /// `vectors.inverse`; the solution is read into `x_full`.
+    /// z ← M⁻¹ r: (block) Jacobi, or Chebyshev in it where `chebyshev`.
+    fn record_precondition(
+        &self,
+        encoder: &mut wgpu::CommandEncoder,
+        operator: &dyn DeviceOperator,
+        chebyshev: bool,
+    ) {
+        if chebyshev {
+            copy(encoder, &self.p, &self.p_saved, self.vectors.n);
+            self.chebyshev.record(encoder, &self.vectors, operator);
+            copy(encoder, &self.p_saved, &self.p, self.vectors.n);
+        } else {
+            let g = &self.groups;
+            self.vectors
+                .record(encoder, self.precondition, &g.z_is_m_inv_r);
+        }
+    }
+
+    /// Solves A x = b, A = mask (K + diag shift) mask, with b already in `r` (masked) and the
+    /// (block) Jacobi inverse in `vectors.inverse`, Chebyshev in it for `chebyshev_lambda_max`
+    /// where given; the solution is read into `x_full`.
+    #[allow(clippy::too_many_arguments)]
     pub fn solve(
         &self,
         gpu: &Gpu,
@@ -122,12 +155,17 @@ impl DeviceCg {
         b_norm: f64,
         rtol: f64,
         max_iterations: usize,
+        chebyshev_lambda_max: Option<f64>,
         x_full: &mut [f64],
     ) -> KrylovOutcome {
         let (v, g, n) = (&self.vectors, &self.groups, self.vectors.n);
+        if let Some(lambda_max) = chebyshev_lambda_max {
+            self.chebyshev.set_lambda_max(gpu, v, lambda_max);
+        }
+        let chebyshev = chebyshev_lambda_max.is_some();
         let mut encoder = VectorKernels::encoder(gpu);
         encoder.clear_buffer(&self.x, 0, None);
-        v.record(&mut encoder, self.precondition, &g.z_is_m_inv_r);
+        self.record_precondition(&mut encoder, operator, chebyshev);
         copy(&mut encoder, &self.z, &self.p, n);
         v.record_dot(&mut encoder, &g.dot_rz);
         let mut rz = v.submit_and_read(gpu, encoder)[2];
@@ -163,7 +201,7 @@ impl DeviceCg {
             let mut encoder = VectorKernels::encoder(gpu);
             v.record(&mut encoder, VectorKernel::Axpy, &g.x_plus_alpha_p);
             v.record(&mut encoder, VectorKernel::Axpy, &g.r_minus_alpha_q);
-            v.record(&mut encoder, self.precondition, &g.z_is_m_inv_r);
+            self.record_precondition(&mut encoder, operator, chebyshev);
             v.record_dot(&mut encoder, &g.dot_rr);
             v.record_dot(&mut encoder, &g.dot_rz);
             let results = v.submit_and_read(gpu, encoder);

@@ -4,6 +4,7 @@
 //! result, and `device_krylov` runs a whole CG or GMRES solve there (`krylov`), reading back
 //! only scalars per iteration.
 
+pub mod chebyshev;
 pub mod device;
 pub mod dispatch;
 pub mod krylov;
@@ -122,7 +123,8 @@ impl GpuBackend {
         let normals_buf = gpu.storage("normals", &normals, false)?;
         let stretch = gpu.storage("stretch", &g, false)?;
         let u = gpu.storage("u", &vec![0.0f64; DIM * n_nodes], false)?;
-        let v = gpu.storage("v", &vec![0.0f64; DIM * n_nodes], false)?;
+        // Copied from as well: device CG saves p (this buffer) around a Chebyshev preconditioner.
+        let v = gpu.storage("v", &vec![0.0f64; DIM * n_nodes], true)?;
         let dn_dxi_buf = gpu.storage("dn_dxi", &dn_dxi, false)?;
 
         let state_layout = gpu
@@ -345,6 +347,9 @@ impl Backend for GpuBackend {
         request: &DeviceSolve,
         x: &mut [f64],
     ) -> Option<Result<KrylovOutcome, StateError>> {
+        if request.chebyshev_lambda_max.is_some() && request.method != KrylovMethod::Cg {
+            return None;
+        }
         let n = self.u_full.len();
         let b_norm = norm(request.b);
         if b_norm == 0.0 {
@@ -405,7 +410,8 @@ impl Backend for GpuBackend {
         let outcome = match request.method {
             KrylovMethod::Cg => {
                 let cg = self.cg.as_ref().expect("made above");
-                cg.solve(&self.gpu, self, b_norm, rtol, max, &mut full)
+                let lambda_max = request.chebyshev_lambda_max;
+                cg.solve(&self.gpu, self, b_norm, rtol, max, lambda_max, &mut full)
             }
             KrylovMethod::Gmres => {
                 let gmres = self.gmres.as_ref().expect("made above");

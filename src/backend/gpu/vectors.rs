@@ -18,6 +18,8 @@ pub enum VectorKernel {
     Xpay,
     /// b ← c a
     Scale,
+    /// b ← c a + c' b (c' the next coefficient)
+    Axpby,
     /// b ← mask ∘ (b + shift ∘ a)
     FinishProduct,
     /// b ← M⁻¹ a, 3 × 3 nodal blocks
@@ -82,6 +84,7 @@ impl VectorKernels {
             "axpy",
             "xpay",
             "scale",
+            "axpby",
             "finish_product",
             "block_precondition",
             "diagonal_precondition",
