@@ -276,7 +276,8 @@ pub struct Solver {
     pub krylov: String,
     /// `auto` (the factorisation for `direct`, `block_jacobi` for `krylov`), `factorization`,
     /// `jacobi` (the tangent's diagonal), `block_jacobi` (its nodal 3 × 3 blocks), `chebyshev`
-    /// (a degree-4 Chebyshev polynomial in the block-Jacobi-scaled tangent, host vectors),
+    /// (a degree-4 Chebyshev polynomial in the block-Jacobi-scaled tangent; on the device for
+    /// CG, host vectors for GMRES),
     /// `multigrid` (a geometric V-cycle over the coarsened mesh, host vectors).
     pub preconditioner: String,
     /// Levels of `multigrid`, the case's mesh included; 0 = coarsen down to 4 cells along a
