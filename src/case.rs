@@ -278,7 +278,8 @@ pub struct Solver {
     /// `jacobi` (the tangent's diagonal), `block_jacobi` (its nodal 3 × 3 blocks), `chebyshev`
     /// (a degree-4 Chebyshev polynomial in the block-Jacobi-scaled tangent; on the device for
     /// CG, host vectors for GMRES),
-    /// `multigrid` (a geometric V-cycle over the coarsened mesh, host vectors).
+    /// `multigrid` (a geometric V-cycle over the coarsened mesh; under `--backend gpu` with CG
+    /// its levels above the coarsest run on the device, host vectors otherwise).
     pub preconditioner: String,
     /// Levels of `multigrid`, the case's mesh included; 0 = coarsen down to 4 cells along a
     /// cube-face edge (the slab's x).

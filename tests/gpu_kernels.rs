@@ -551,6 +551,7 @@ fn device_cg_matches_host_cg_on_the_same_tangent() {
         max_iterations: 5,
         block_jacobi: true,
         chebyshev_lambda_max: Some(2.0),
+        multigrid: None,
     };
     assert!(gpu.device_krylov(&request, &mut vec![0.0; n]).is_some());
     for preconditioner in [Preconditioner::BlockJacobi, Preconditioner::Chebyshev] {
@@ -686,4 +687,81 @@ fn device_grid_transfers_match_the_rust_prolongation_and_restriction() {
         );
         assert!((0..n_coarse).all(|j| coarse_mask[j] == 1.0 || got_coarse[j] == 0.0));
     }
+}
+
+#[test]
+fn device_multigrid_cg_matches_host_multigrid_cg() {
+    use sulcus::backend::DeviceSolve;
+    use sulcus::mesh::hierarchy::Hierarchy;
+    use sulcus::solve::linear::LinearSolver;
+    use sulcus::solve::matrix_free::{KrylovMethod, MatrixFree};
+    use sulcus::solve::multigrid::Multigrid;
+    let Some(gpu) = gpu_or_skip("device multigrid") else {
+        return;
+    };
+    // Three levels (n = 8, 4, 2): the finest and the middle one on the device, the coarsest
+    // factored on the host.
+    let spec = small_shell(8, 2, 2, [1.0, 0.75, 1.0]);
+    let hierarchy = Hierarchy::shell(&spec, 3);
+    assert_eq!(hierarchy.levels.len(), 3);
+    let mut cpu = CpuBackend::new(shell_problem(&spec, StressForm::Consistent));
+    let mut gpu = GpuBackend::new_on(gpu, shell_problem(&spec, StressForm::Consistent)).unwrap();
+    let (u, v, _) = random_state(&cpu, 5);
+    // Growth small enough that the cortex's compression leaves the tangent positive definite
+    // (at 2 % the pressure, about 3λ · 0.02, exceeds μ and CG meets negative curvature).
+    let g = cpu.problem().uniform_cortex_stretch(1.002);
+    let u: Vec<f64> = u.iter().map(|x| 0.1 * x).collect();
+    cpu.set_growth_stretch(&g);
+    gpu.set_growth_stretch(&g);
+    let n = u.len();
+    let solver = |b: &dyn Backend| {
+        let mg = Multigrid::new(&hierarchy, b.problem()).unwrap();
+        LinearSolver::MatrixFree(MatrixFree::for_form(StressForm::Consistent).multigrid(mg))
+    };
+    // The V-cycle runs on the device (not a host fallback).
+    let mut mg = Multigrid::new(&hierarchy, gpu.problem()).unwrap();
+    mg.setup(&mut gpu, &u).unwrap();
+    let request = DeviceSolve {
+        method: KrylovMethod::Cg,
+        u: &u,
+        shift: None,
+        b: &v,
+        rtol: 1e-2,
+        max_iterations: 3,
+        block_jacobi: true,
+        chebyshev_lambda_max: None,
+        multigrid: Some(&mg),
+    };
+    assert!(gpu.device_krylov(&request, &mut vec![0.0; n]).is_some());
+
+    let (mut x_cpu, mut x_gpu) = (vec![0.0; n], vec![0.0; n]);
+    let (mut host, mut device) = (solver(&cpu), solver(&gpu));
+    let a = host.solve(&mut cpu, &u, &v, &mut x_cpu, 1e-10).unwrap();
+    let b = device.solve(&mut gpu, &u, &v, &mut x_gpu, 1e-10).unwrap();
+    let d = relative_difference(&x_gpu, &x_cpu);
+    eprintln!(
+        "multigrid CG: host {} iterations, device {}, solutions {d:.2e} apart",
+        a.iterations, b.iterations
+    );
+    let mut kx = vec![0.0; n];
+    cpu.apply_tangent(&u, &x_cpu, &mut kx).unwrap();
+    let residual = relative_difference(&kx, &v);
+    eprintln!("host residual {residual:.2e}");
+    assert!(residual < 1e-8, "{residual:e}");
+    let mut block_jacobi = LinearSolver::matrix_free(cpu.problem());
+    let bj = block_jacobi
+        .solve(&mut cpu, &u, &v, &mut kx, 1e-10)
+        .unwrap();
+    eprintln!("block Jacobi CG: {} iterations", bj.iterations);
+    assert!(2 * a.iterations < bj.iterations, "{a:?} {bj:?}");
+    assert!(a.iterations.abs_diff(b.iterations) <= 1, "{a:?} {b:?}");
+    assert!(d <= 1e-8, "{d:e}");
+    let mut again = vec![0.0; n];
+    device.solve(&mut gpu, &u, &v, &mut again, 1e-10).unwrap();
+    assert!(
+        again
+            .iter()
+            .zip(&x_gpu)
+            .all(|(p, q)| p.to_bits() == q.to_bits())
+    );
 }

@@ -119,8 +119,8 @@ fn a_coupled_scene_on_the_gpu_matches_the_cpu_matrix_free_path_and_repeats_bit_f
 
 #[test]
 fn multigrid_over_the_gpu_fine_level_matches_the_cpu_run() {
-    // The V-cycle's finest level on the device (its tangent products and smoother), the coarser
-    // ones on the CPU: the same run as with the CPU backend throughout.
+    // Device CG under the device V-cycle (smoothing, transfers and the finer levels on the
+    // device, the coarsest factored on the host): the same run as with the CPU backend.
     if common::gpu_or_skip("multigrid on the GPU").is_none() {
         return;
     }

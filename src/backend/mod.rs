@@ -69,6 +69,9 @@ pub struct DeviceSolve<'a> {
     /// Chebyshev in the block-Jacobi-scaled tangent, for this λ_max of D⁻¹K (CG only; a
     /// backend without it returns None).
     pub chebyshev_lambda_max: Option<f64>,
+    /// The V-cycle of this multigrid (set up at u) instead (CG only; a backend without it
+    /// returns None).
+    pub multigrid: Option<&'a crate::solve::multigrid::Multigrid>,
 }
 
 /// What a backend evaluates for the growth mechanics. Vectors are over free dofs.

@@ -101,7 +101,7 @@ impl Inverse {
 }
 
 impl Preconditioning {
-    fn lambda_max(&self) -> Option<f64> {
+    pub(crate) fn lambda_max(&self) -> Option<f64> {
         match self {
             Preconditioning::Plain(_) => None,
             Preconditioning::Chebyshev { lambda_max, .. } => Some(*lambda_max),
@@ -332,34 +332,33 @@ impl MatrixFree {
         x: &mut [f64],
         rtol: f64,
     ) -> Result<LinearOutcome, String> {
-        // Chebyshev's λ_max comes from the host's power iteration, on the device or not.
+        // Chebyshev's λ_max and the multigrid levels come from the host, for the device too.
         let chebyshev = match self.preconditioner {
             Preconditioner::Chebyshev => {
                 Some(chebyshev_jacobi(backend, u).map_err(|e| e.to_string())?)
             }
             _ => None,
         };
-        if self.preconditioner != Preconditioner::Multigrid {
-            let request = DeviceSolve {
-                method: self.method,
-                u,
-                shift: None,
-                b,
-                rtol,
-                max_iterations: MAX_ITERATIONS,
-                block_jacobi: self.preconditioner != Preconditioner::Jacobi,
-                chebyshev_lambda_max: chebyshev.as_ref().and_then(Preconditioning::lambda_max),
-            };
-            if let Some(outcome) = backend.device_krylov(&request, x) {
-                let out = outcome.map_err(|e| e.to_string())?;
-                return self.accept(out.iterations, out.converged, out.relative_residual);
-            }
+        if let Some(mg) = self.multigrid.as_deref_mut() {
+            mg.setup(backend, u).map_err(|e| e.to_string())?;
+        }
+        let request = DeviceSolve {
+            method: self.method,
+            u,
+            shift: None,
+            b,
+            rtol,
+            max_iterations: MAX_ITERATIONS,
+            block_jacobi: self.preconditioner != Preconditioner::Jacobi,
+            chebyshev_lambda_max: chebyshev.as_ref().and_then(Preconditioning::lambda_max),
+            multigrid: self.multigrid.as_deref(),
+        };
+        if let Some(outcome) = backend.device_krylov(&request, x) {
+            let out = outcome.map_err(|e| e.to_string())?;
+            return self.accept(out.iterations, out.converged, out.relative_residual);
         }
         let mut m = match (self.multigrid.as_deref_mut(), chebyshev) {
-            (Some(mg), _) => {
-                mg.setup(backend, u).map_err(|e| e.to_string())?;
-                Active::Multigrid(mg)
-            }
+            (Some(mg), _) => Active::Multigrid(mg),
             (None, Some(chebyshev)) => Active::Fixed(chebyshev),
             (None, None) => Active::Fixed(
                 Self::inverse(self.preconditioner, backend, u)

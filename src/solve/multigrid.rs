@@ -85,8 +85,10 @@ impl DofTransfer {
 /// A coarser level: its own problem on the CPU, and what restricts the finer state to it.
 struct CoarseLevel {
     backend: CpuBackend,
-    /// From this level to the next finer one.
+    /// From this level to the next finer one, over free dofs …
     transfer: DofTransfer,
+    /// … and over nodes (the device's twin uses this one).
+    nodal_transfer: Transfer,
     /// The finer free dof at each of this level's free dofs (same node, same component).
     injection: Vec<usize>,
     /// Per element, the finer element at each corner (the one holding quadrature point a).
@@ -116,6 +118,20 @@ impl CoarseLevel {
             None => Box::new(backend),
         }
     }
+}
+
+/// A coarser level as the last `Multigrid::setup` left it.
+pub struct LevelState<'a> {
+    pub problem: &'a MechanicsProblem,
+    /// The state (free dofs) and the growth stretch per quadrature point.
+    pub u: &'a [f64],
+    pub g: &'a [f64],
+    /// The drag's diagonal (free dofs), restricted.
+    pub shift: Option<&'a [f64]>,
+    /// Its smoother's λ_max of D⁻¹K; none on the coarsest (factored) level.
+    pub lambda_max: Option<f64>,
+    /// From this level to the next finer one.
+    pub transfer: &'a Transfer,
 }
 
 /// Why the V-cycle could not be set up at a state.
@@ -189,6 +205,7 @@ impl Multigrid {
             let n_qps = problem.n_qps();
             coarse.push(CoarseLevel {
                 transfer: DofTransfer::new(transfer, &finer_dofs, &problem.dofs),
+                nodal_transfer: transfer.clone(),
                 injection,
                 corner_child,
                 u: vec![0.0; n],
@@ -224,6 +241,33 @@ impl Multigrid {
 
     pub fn levels(&self) -> usize {
         self.coarse.len() + 1
+    }
+
+    /// λ_max of the finest level's smoother, at the state of the last `setup`.
+    pub fn fine_lambda_max(&self) -> f64 {
+        let smoother = self.fine_smoother.as_ref().expect("setup first");
+        smoother.lambda_max().expect("a Chebyshev smoother")
+    }
+
+    /// The coarser levels at the state of the last `setup`, the next coarser first (for a
+    /// device that runs the same cycle).
+    pub fn coarse_levels(&self) -> impl Iterator<Item = LevelState<'_>> {
+        self.coarse.iter().map(|level| LevelState {
+            problem: level.backend.problem(),
+            u: &level.u,
+            g: &level.g,
+            shift: level.shift.as_deref(),
+            lambda_max: level
+                .smoother
+                .as_ref()
+                .and_then(Preconditioning::lambda_max),
+            transfer: &level.nodal_transfer,
+        })
+    }
+
+    /// x ← K⁻¹ x on the coarsest level (free dofs), by its factorisation.
+    pub fn solve_coarsest(&self, x: &mut [f64]) {
+        self.direct.solve_in_place(x);
     }
 
     /// The level operators at the finest state u: states restricted, smoothers fitted, the

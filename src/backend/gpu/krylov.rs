@@ -13,12 +13,14 @@
 
 use super::chebyshev::{self, DeviceChebyshev};
 use super::device::Gpu;
+use super::multigrid::DeviceMultigrid;
 use super::vectors::{VectorKernel, VectorKernels};
 use crate::solve::krylov::{KrylovOutcome, back_substitute, givens_step};
 use crate::solve::matrix_free::chebyshev_steps;
+use crate::solve::multigrid::Multigrid;
 
 /// CG's coefficient and result slots: α, −α, β; p·q, r·r, r·z (and a spare).
-const CG_SLOTS: usize = 4;
+pub const CG_SLOTS: usize = 4;
 
 /// An operator y = K x on the device: the kernels read x from `input` and write K x (before
 /// the mask and the shift) into `output`.
@@ -26,6 +28,16 @@ pub trait DeviceOperator {
     fn input(&self) -> &wgpu::Buffer;
     fn output(&self) -> &wgpu::Buffer;
     fn record_product(&self, encoder: &mut wgpu::CommandEncoder);
+}
+
+/// M⁻¹ of a device CG solve.
+pub enum DevicePreconditioning<'a> {
+    /// (Block) Jacobi: the inverse in `vectors.inverse`.
+    Jacobi,
+    /// Chebyshev in it, for this λ_max of D⁻¹K.
+    Chebyshev(f64),
+    /// One V-cycle, the host's levels mirrored on the device.
+    Multigrid(&'a DeviceMultigrid, &'a Multigrid),
 }
 
 /// The preconditioner kernel for `components` dofs per node.
@@ -126,27 +138,42 @@ impl DeviceCg {
         self.vectors.submit_and_read(gpu, encoder)[2]
     }
 
-    /// z ← M⁻¹ r: (block) Jacobi, or Chebyshev in it where `chebyshev`.
+    /// r and z, the buffers a preconditioner reads and writes.
+    pub fn preconditioner_buffers(&self) -> (&wgpu::Buffer, &wgpu::Buffer) {
+        (&self.r, &self.z)
+    }
+
+    /// z ← M⁻¹ r; Chebyshev and the V-cycle overwrite p (the operator's input), which is kept.
     fn record_precondition(
         &self,
+        gpu: &Gpu,
         encoder: &mut wgpu::CommandEncoder,
         operator: &dyn DeviceOperator,
-        chebyshev: bool,
+        preconditioning: &DevicePreconditioning,
     ) {
-        if chebyshev {
-            copy(encoder, &self.p, &self.p_saved, self.vectors.n);
-            self.chebyshev.record(encoder, &self.vectors, operator);
-            copy(encoder, &self.p_saved, &self.p, self.vectors.n);
-        } else {
-            let g = &self.groups;
-            self.vectors
-                .record(encoder, self.precondition, &g.z_is_m_inv_r);
+        let n = self.vectors.n;
+        match preconditioning {
+            DevicePreconditioning::Jacobi => {
+                let g = &self.groups;
+                self.vectors
+                    .record(encoder, self.precondition, &g.z_is_m_inv_r);
+                return;
+            }
+            DevicePreconditioning::Chebyshev(_) => {
+                copy(encoder, &self.p, &self.p_saved, n);
+                self.chebyshev.record(encoder, &self.vectors, operator);
+            }
+            DevicePreconditioning::Multigrid(device, host) => {
+                copy(encoder, &self.p, &self.p_saved, n);
+                device.record(gpu, encoder, host, &self.vectors, operator);
+            }
         }
+        copy(encoder, &self.p_saved, &self.p, n);
     }
 
     /// Solves A x = b, A = mask (K + diag shift) mask, with b already in `r` (masked) and the
-    /// (block) Jacobi inverse in `vectors.inverse`, Chebyshev in it for `chebyshev_lambda_max`
-    /// where given; the solution is read into `x_full`.
+    /// (block) Jacobi inverse in `vectors.inverse` (the smoother's, under multigrid); the
+    /// solution is read into `x_full`.
     #[allow(clippy::too_many_arguments)]
     pub fn solve(
         &self,
@@ -155,17 +182,16 @@ impl DeviceCg {
         b_norm: f64,
         rtol: f64,
         max_iterations: usize,
-        chebyshev_lambda_max: Option<f64>,
+        preconditioning: &DevicePreconditioning,
         x_full: &mut [f64],
     ) -> KrylovOutcome {
         let (v, g, n) = (&self.vectors, &self.groups, self.vectors.n);
-        if let Some(lambda_max) = chebyshev_lambda_max {
-            self.chebyshev.set_lambda_max(gpu, v, lambda_max);
+        if let DevicePreconditioning::Chebyshev(lambda_max) = preconditioning {
+            self.chebyshev.set_lambda_max(gpu, v, *lambda_max);
         }
-        let chebyshev = chebyshev_lambda_max.is_some();
         let mut encoder = VectorKernels::encoder(gpu);
         encoder.clear_buffer(&self.x, 0, None);
-        self.record_precondition(&mut encoder, operator, chebyshev);
+        self.record_precondition(gpu, &mut encoder, operator, preconditioning);
         copy(&mut encoder, &self.z, &self.p, n);
         v.record_dot(&mut encoder, &g.dot_rz);
         let mut rz = v.submit_and_read(gpu, encoder)[2];
@@ -201,7 +227,7 @@ impl DeviceCg {
             let mut encoder = VectorKernels::encoder(gpu);
             v.record(&mut encoder, VectorKernel::Axpy, &g.x_plus_alpha_p);
             v.record(&mut encoder, VectorKernel::Axpy, &g.r_minus_alpha_q);
-            self.record_precondition(&mut encoder, operator, chebyshev);
+            self.record_precondition(gpu, &mut encoder, operator, preconditioning);
             v.record_dot(&mut encoder, &g.dot_rr);
             v.record_dot(&mut encoder, &g.dot_rz);
             let results = v.submit_and_read(gpu, encoder);

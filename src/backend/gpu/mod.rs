@@ -8,6 +8,7 @@ pub mod chebyshev;
 pub mod device;
 pub mod dispatch;
 pub mod krylov;
+pub mod multigrid;
 pub mod shaders;
 pub mod transfer;
 pub mod transport;
@@ -22,7 +23,8 @@ use crate::solve::matrix_free::nodal_inverse_blocks;
 use crate::solve::matrix_free::{GMRES_RESTART, KrylovMethod};
 pub use device::{Gpu, GpuUnavailable};
 use dispatch::{Scatter, bind_in_order, storage_entry, uniform_entry};
-use krylov::{DeviceCg, DeviceGmres, DeviceOperator};
+use krylov::{CG_SLOTS, DeviceCg, DeviceGmres, DeviceOperator, DevicePreconditioning};
+use multigrid::DeviceMultigrid;
 use shaders::{MECHANICS_ENTRY_POINTS, MechanicsVariant};
 
 /// The mechanics kernels, in the order of `MECHANICS_ENTRY_POINTS`.
@@ -50,6 +52,8 @@ pub struct GpuBackend {
     /// The device-side Krylov methods, made at their first use.
     cg: Option<DeviceCg>,
     gmres: Option<DeviceGmres>,
+    /// The device's V-cycle under CG, made at its first use.
+    multigrid: Option<DeviceMultigrid>,
 }
 
 impl GpuBackend {
@@ -194,6 +198,7 @@ impl GpuBackend {
             v_full: vec![0.0; DIM * n_nodes],
             cg: None,
             gmres: None,
+            multigrid: None,
             gpu,
         })
     }
@@ -347,7 +352,8 @@ impl Backend for GpuBackend {
         request: &DeviceSolve,
         x: &mut [f64],
     ) -> Option<Result<KrylovOutcome, StateError>> {
-        if request.chebyshev_lambda_max.is_some() && request.method != KrylovMethod::Cg {
+        let special = request.chebyshev_lambda_max.is_some() || request.multigrid.is_some();
+        if special && request.method != KrylovMethod::Cg {
             return None;
         }
         let n = self.u_full.len();
@@ -405,13 +411,50 @@ impl Backend for GpuBackend {
         let shift = expand(request.shift.unwrap_or(&vec![0.0; x.len()]));
         q.write_buffer(&vectors.shift, 0, bytemuck::cast_slice(&shift));
         q.write_buffer(rhs, 0, bytemuck::cast_slice(&expand(request.b)));
+        if let Some(host) = request.multigrid {
+            if self
+                .multigrid
+                .as_ref()
+                .is_none_or(|m| m.levels() != host.levels())
+            {
+                let cg = self.cg.as_ref().expect("CG under multigrid");
+                let buffers = cg.preconditioner_buffers();
+                let made =
+                    DeviceMultigrid::new(&self.gpu, host, &cg.vectors, self, buffers, CG_SLOTS);
+                match made {
+                    Ok(m) => self.multigrid = Some(m),
+                    // Levels the device cannot hold: the host runs the cycle.
+                    Err(_) => return None,
+                }
+            }
+            let cg = self.cg.as_ref().expect("CG under multigrid");
+            let device = self.multigrid.as_mut().expect("made above");
+            if let Err(e) = device.update(&self.gpu, host, &cg.vectors) {
+                return Some(Err(e));
+            }
+        }
         let mut full = vec![0.0; n];
         let (rtol, max) = (request.rtol, request.max_iterations);
         let outcome = match request.method {
             KrylovMethod::Cg => {
                 let cg = self.cg.as_ref().expect("made above");
-                let lambda_max = request.chebyshev_lambda_max;
-                cg.solve(&self.gpu, self, b_norm, rtol, max, lambda_max, &mut full)
+                let preconditioning = match (request.multigrid, request.chebyshev_lambda_max) {
+                    (Some(host), _) => {
+                        let device = self.multigrid.as_ref().expect("made above");
+                        DevicePreconditioning::Multigrid(device, host)
+                    }
+                    (None, Some(lambda_max)) => DevicePreconditioning::Chebyshev(lambda_max),
+                    (None, None) => DevicePreconditioning::Jacobi,
+                };
+                cg.solve(
+                    &self.gpu,
+                    self,
+                    b_norm,
+                    rtol,
+                    max,
+                    &preconditioning,
+                    &mut full,
+                )
             }
             KrylovMethod::Gmres => {
                 let gmres = self.gmres.as_ref().expect("made above");
