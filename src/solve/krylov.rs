@@ -8,6 +8,8 @@ pub struct KrylovOutcome {
     pub converged: bool,
     /// ‖b − A x‖ / ‖b‖ as the recurrence estimates it.
     pub relative_residual: f64,
+    /// CG stopped because rᵀM⁻¹r ≤ 0: the preconditioner is not positive definite here.
+    pub preconditioner_indefinite: bool,
 }
 
 pub fn dot(a: &[f64], b: &[f64]) -> f64 {
@@ -68,6 +70,7 @@ pub fn gmres(
             iterations: 0,
             converged: true,
             relative_residual: 0.0,
+            preconditioner_indefinite: false,
         };
     }
     let mut iterations = 0;
@@ -84,6 +87,7 @@ pub fn gmres(
                 iterations,
                 converged: rel <= rtol,
                 relative_residual: rel,
+                preconditioner_indefinite: false,
             };
         }
         let m = restart.min(max_iter - iterations);

@@ -6,7 +6,7 @@
 //! the iterate so far, or the preconditioned gradient on the first iteration, is still a descent
 //! direction for the energy line search); restarted GMRES for the nonsymmetric `paper` form.
 
-use super::krylov::{dot, gmres, norm};
+use super::krylov::{KrylovOutcome, dot, gmres, norm};
 use super::linear::LinearOutcome;
 use super::multigrid::Multigrid;
 use crate::backend::{Backend, DeviceSolve, StateError};
@@ -355,7 +355,7 @@ impl MatrixFree {
         };
         if let Some(outcome) = backend.device_krylov(&request, x) {
             let out = outcome.map_err(|e| e.to_string())?;
-            return self.accept(out.iterations, out.converged, out.relative_residual);
+            return self.conclude(backend, u, b, x, rtol, out);
         }
         let mut m = match (self.multigrid.as_deref_mut(), chebyshev) {
             (Some(mg), _) => Active::Multigrid(mg),
@@ -374,7 +374,7 @@ impl MatrixFree {
             KrylovMethod::Gmres => {
                 let mut z = vec![0.0; b.len()];
                 // Both closures evaluate tangent products (Chebyshev applies K too).
-                let backend = RefCell::new(backend);
+                let backend = RefCell::new(&mut *backend);
                 let out = gmres(
                     |v, y| {
                         if let Err(e) = backend.borrow_mut().apply_tangent(u, v, y) {
@@ -394,14 +394,42 @@ impl MatrixFree {
                     MAX_ITERATIONS,
                     GMRES_RESTART,
                 );
-                Ok((out.iterations, out.converged, out.relative_residual))
+                Ok(out)
             }
         };
         if let Some(e) = failure.into_inner() {
             return Err(e.to_string());
         }
-        let (iterations, converged, relative) = outcome.map_err(|e| e.to_string())?;
-        self.accept(iterations, converged, relative)
+        let out = outcome.map_err(|e| e.to_string())?;
+        self.conclude(backend, u, b, x, rtol, out)
+    }
+
+    /// Accepts the solve; where CG found its preconditioner indefinite, solves again under block
+    /// Jacobi. That happens after a fold snaps through: a coarser level's re-discretised tangent
+    /// turns indefinite before the fine one does, and so does the V-cycle (rᵀVr < 0 at once and
+    /// CG would run to its iteration limit).
+    fn conclude(
+        &mut self,
+        backend: &mut dyn Backend,
+        u: &[f64],
+        b: &[f64],
+        x: &mut [f64],
+        rtol: f64,
+        out: KrylovOutcome,
+    ) -> Result<LinearOutcome, String> {
+        if out.preconditioner_indefinite && self.preconditioner != Preconditioner::BlockJacobi {
+            let mut fallback = MatrixFree {
+                method: self.method,
+                preconditioner: Preconditioner::BlockJacobi,
+                multigrid: None,
+            };
+            let again = fallback.solve(backend, u, b, x, rtol)?;
+            return Ok(LinearOutcome {
+                iterations: out.iterations + again.iterations,
+                refactored: false,
+            });
+        }
+        self.accept(out.iterations, out.converged, out.relative_residual)
     }
 
     /// An unconverged solve that still reduced the residual is an inexact Newton step.
@@ -424,8 +452,8 @@ impl MatrixFree {
     }
 }
 
-/// Preconditioned CG (Saad alg. 9.1) with a negative-curvature exit. Returns (iterations,
-/// converged or stopped at negative curvature, relative residual).
+/// Preconditioned CG (Saad alg. 9.1) with a negative-curvature exit, and a stop where
+/// rᵀM⁻¹r ≤ 0 (an indefinite preconditioner, which CG cannot use).
 fn cg(
     backend: &mut dyn Backend,
     u: &[f64],
@@ -433,11 +461,17 @@ fn cg(
     b: &[f64],
     x: &mut [f64],
     rtol: f64,
-) -> Result<(usize, bool, f64), StateError> {
+) -> Result<KrylovOutcome, StateError> {
     let n = b.len();
     let b_norm = norm(b);
+    let end = |iterations, converged, relative_residual, indefinite| KrylovOutcome {
+        iterations,
+        converged,
+        relative_residual,
+        preconditioner_indefinite: indefinite,
+    };
     if b_norm == 0.0 {
-        return Ok((0, true, 0.0));
+        return Ok(end(0, true, 0.0, false));
     }
     let mut r = b.to_vec();
     let mut z = vec![0.0; n];
@@ -445,6 +479,9 @@ fn cg(
     let mut p = z.clone();
     let mut q = vec![0.0; n];
     let mut rz = dot(&r, &z);
+    if rz.is_nan() || rz <= 0.0 {
+        return Ok(end(0, false, 1.0, true));
+    }
     for k in 0..MAX_ITERATIONS {
         backend.apply_tangent(u, &p, &mut q)?;
         let pq = dot(&p, &q);
@@ -453,7 +490,7 @@ fn cg(
                 // The preconditioned gradient: a descent direction, scaled to the first step.
                 x.copy_from_slice(&z);
             }
-            return Ok((k + 1, true, norm(&r) / b_norm));
+            return Ok(end(k + 1, true, norm(&r) / b_norm, false));
         }
         let alpha = rz / pq;
         for i in 0..n {
@@ -462,15 +499,18 @@ fn cg(
         }
         let rel = norm(&r) / b_norm;
         if rel <= rtol {
-            return Ok((k + 1, true, rel));
+            return Ok(end(k + 1, true, rel, false));
         }
         m.apply(backend, u, &r, &mut z)?;
         let rz_next = dot(&r, &z);
+        if rz_next.is_nan() || rz_next <= 0.0 {
+            return Ok(end(k + 1, false, rel, true));
+        }
         let beta = rz_next / rz;
         rz = rz_next;
         for i in 0..n {
             p[i] = z[i] + beta * p[i];
         }
     }
-    Ok((MAX_ITERATIONS, false, norm(&r) / b_norm))
+    Ok(end(MAX_ITERATIONS, false, norm(&r) / b_norm, false))
 }

@@ -199,7 +199,13 @@ impl DeviceCg {
             iterations: 0,
             converged: false,
             relative_residual: 1.0,
+            preconditioner_indefinite: false,
         };
+        if rz.is_nan() || rz <= 0.0 {
+            outcome.preconditioner_indefinite = true;
+            read_vector(gpu, &self.x, &self.x_readback, x_full);
+            return outcome;
+        }
         let mut pending_beta = false;
         for k in 0..max_iterations {
             let mut encoder = VectorKernels::encoder(gpu);
@@ -234,6 +240,10 @@ impl DeviceCg {
             outcome.relative_residual = results[1].max(0.0).sqrt() / b_norm;
             if outcome.relative_residual <= rtol {
                 outcome.converged = true;
+                break;
+            }
+            if results[2].is_nan() || results[2] <= 0.0 {
+                outcome.preconditioner_indefinite = true;
                 break;
             }
             let beta = results[2] / rz;
@@ -367,6 +377,7 @@ impl DeviceGmres {
             iterations: 0,
             converged: false,
             relative_residual: 1.0,
+            preconditioner_indefinite: false,
         };
         loop {
             let beta = self.residual(gpu, operator);

@@ -364,6 +364,7 @@ impl Backend for GpuBackend {
                 iterations: 0,
                 converged: true,
                 relative_residual: 0.0,
+                preconditioner_indefinite: false,
             }));
         }
         let mask = || {

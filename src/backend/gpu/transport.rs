@@ -284,6 +284,7 @@ impl GpuTransport {
                 iterations: 0,
                 converged: true,
                 relative_residual: 0.0,
+                preconditioner_indefinite: false,
             }
         } else {
             gmres.solve(&self.gpu, self, b_norm, RTOL, MAX_ITERATIONS, &mut x_full)
