@@ -12,7 +12,8 @@
 //! One V-cycle for K x = b, at each level from x = 0:
 //!   x ← S b;  x ← x + P V(Pᵀ (b − K x));  x ← x + S (b − K x)
 //! with S the same fixed polynomial before and after, so the cycle is a symmetric operator for
-//! a symmetric K and CG can use it.
+//! a symmetric K and CG can use it. Under device CG, `backend::gpu::multigrid` runs the same
+//! cycle on the device from this set-up (`coarse_levels`, `solve_coarsest`).
 
 use super::damping::Damped;
 use super::direct::{DirectSolver, FactorError, Symmetry};
