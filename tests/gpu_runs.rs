@@ -132,7 +132,10 @@ fn multigrid_over_the_gpu_fine_level_matches_the_cpu_run() {
         "--set",
         "solver.linear=\"krylov\"",
     ]);
+    // Three levels (n = 8, 4, 2), so that a level between the finest and the coarsest, with the
+    // drag's restricted diagonal, runs on the device too.
     args.extend(["--set", "solver.preconditioner=\"multigrid\""]);
+    args.extend(["--set", "solver.multigrid_levels=3"]);
     args.extend(["--set", "output.render_size=64"]);
     let with = |backend: &'static str| {
         let mut a = args.clone();
