@@ -462,8 +462,14 @@ pub fn run(case: &Case, options: &RunOptions) -> Result<Summary, RunError> {
         n_dofs += tr.problem().dofs.n_dofs();
         n_free += tr.problem().dofs.n_free();
     }
+    let levels = match coupled.mechanics.as_ref().map(|m| &m.linear) {
+        Some(LinearSolver::MatrixFree(mf)) if mf.levels() > 1 => {
+            format!("; multigrid over {} levels", mf.levels())
+        }
+        _ => String::new(),
+    };
     eprintln!(
-        "{picked}; {n_nodes} nodes, {} elements, {n_free} free dofs",
+        "{picked}; {n_nodes} nodes, {} elements, {n_free} free dofs{levels}",
         mesh.n_elements()
     );
 
