@@ -274,7 +274,8 @@ pub struct Solver {
     pub linear: LinearMode,
     /// Matrix-free Krylov method: `auto` (CG for `consistent`, GMRES for `paper`), `cg`, `gmres`.
     pub krylov: String,
-    /// `auto` (the factorisation for `direct`, `block_jacobi` for `krylov`), `factorization`,
+    /// `auto` (the factorisation for `direct`; for `krylov`, `multigrid` where the mesh coarsens
+    /// to two levels or more, else `block_jacobi`), `factorization`,
     /// `jacobi` (the tangent's diagonal), `block_jacobi` (its nodal 3 × 3 blocks), `chebyshev`
     /// (a degree-4 Chebyshev polynomial in the block-Jacobi-scaled tangent; on the device for
     /// CG, host vectors for GMRES),

@@ -200,11 +200,21 @@ pub fn select_linear(case: &Case, backend: &dyn Backend) -> Result<LinearSolver,
                 "gmres" => m.method = KrylovMethod::Gmres,
                 _ => {}
             }
+            // `auto`: the V-cycle wherever the mesh coarsens (on a growth step it needs 3–11
+            // CG iterations where block Jacobi needs 18–230, BENCHMARKS.md), else block Jacobi.
+            let hierarchy = matches!(s.preconditioner.as_str(), "auto" | "multigrid")
+                .then(|| build_hierarchy(case));
+            let coarsens = hierarchy.as_ref().is_some_and(|h| h.levels.len() >= 2);
             match s.preconditioner.as_str() {
                 "jacobi" => m.preconditioner = Preconditioner::Jacobi,
                 "chebyshev" => m.preconditioner = Preconditioner::Chebyshev,
+                "auto" if coarsens => {
+                    let hierarchy = hierarchy.expect("built for auto");
+                    let multigrid = Multigrid::new(&hierarchy, problem).map_err(InputError)?;
+                    m = m.multigrid(multigrid);
+                }
                 "multigrid" => {
-                    let hierarchy = build_hierarchy(case);
+                    let hierarchy = hierarchy.expect("built for multigrid");
                     if hierarchy.levels.len() < 2 {
                         return Err(InputError(format!(
                             "{}: key `solver.preconditioner` = \"multigrid\": the mesh (mesh.n = {}) does not coarsen; the shells halve where n is divisible by 4 (and the coarse n stays at least 4 with solver.multigrid_levels = 0), the slab where its x and y cell counts are even",
