@@ -413,11 +413,7 @@ impl Backend for GpuBackend {
         q.write_buffer(&vectors.shift, 0, bytemuck::cast_slice(&shift));
         q.write_buffer(rhs, 0, bytemuck::cast_slice(&expand(request.b)));
         if let Some(host) = request.multigrid {
-            if self
-                .multigrid
-                .as_ref()
-                .is_none_or(|m| m.levels() != host.levels())
-            {
+            if self.multigrid.as_ref().is_none_or(|m| !m.mirrors(host)) {
                 let cg = self.cg.as_ref().expect("CG under multigrid");
                 let buffers = cg.preconditioner_buffers();
                 let made =

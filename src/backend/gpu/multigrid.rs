@@ -155,8 +155,12 @@ impl DeviceMultigrid {
         })
     }
 
-    pub fn levels(&self) -> usize {
-        self.smoothing.len() + 1
+    /// Whether these device levels mirror `host` (the same level sizes).
+    pub fn mirrors(&self, host: &Multigrid) -> bool {
+        let sizes = self.levels.iter().map(|l| l.vectors.n);
+        let sizes = sizes.chain([self.coarsest.dofs.n_dofs()]);
+        let host_sizes = host.coarse_levels().map(|s| s.problem.dofs.n_dofs());
+        self.smoothing.len() + 1 == host.levels() && sizes.eq(host_sizes)
     }
 
     /// Takes the levels' states and smoothers from the host's last `setup`; the finest level's
