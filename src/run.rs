@@ -472,14 +472,12 @@ pub fn run(case: &Case, options: &RunOptions) -> Result<Summary, RunError> {
         n_dofs += tr.problem().dofs.n_dofs();
         n_free += tr.problem().dofs.n_free();
     }
-    let levels = match coupled.mechanics.as_ref().map(|m| &m.linear) {
-        Some(LinearSolver::MatrixFree(mf)) if mf.levels() > 1 => {
-            format!("; multigrid over {} levels", mf.levels())
-        }
-        _ => String::new(),
-    };
+    let linear_solver = coupled
+        .mechanics
+        .as_ref()
+        .map_or("none".into(), |m| m.linear.describe());
     eprintln!(
-        "{picked}; {n_nodes} nodes, {} elements, {n_free} free dofs{levels}",
+        "{picked}; {n_nodes} nodes, {} elements, {n_free} free dofs; linear solver: {linear_solver}",
         mesh.n_elements()
     );
 
@@ -859,6 +857,7 @@ pub fn run(case: &Case, options: &RunOptions) -> Result<Summary, RunError> {
         wall_seconds: start.elapsed().as_secs_f64(),
         newton_iterations: progress.newton,
         krylov_iterations: progress.krylov,
+        linear_solver: linear_solver.clone(),
         factorizations: progress.factorizations + factorizations(&coupled)
             - factorizations_at_start,
         energy: progress.energy,

@@ -61,6 +61,10 @@ fn quickstart_writes_every_output_with_the_auto_backend() {
     }
     assert_eq!(s["status"], "completed");
     assert_eq!(s["t_final"], 20.0);
+    // `auto` on the CPU backend: the factorisation.
+    if s["backend"] == "cpu" {
+        assert_eq!(s["linear_solver"], "direct");
+    }
     assert!(
         s["u_pole"][0].as_f64().unwrap() > 0.0,
         "the grown cortex pushes the pole outward"
@@ -315,6 +319,8 @@ fn a_multigrid_preconditioned_run_matches_the_block_jacobi_run() {
         results.push(summary(&out));
     }
     let (mg, bj) = (&results[0], &results[1]);
+    assert_eq!(mg["linear_solver"], "krylov (cg, multigrid over 2 levels)");
+    assert_eq!(bj["linear_solver"], "krylov (cg, block_jacobi)");
     assert_eq!(mg["steps"], bj["steps"]);
     let pole = |s: &serde_json::Value| s["u_pole"][0].as_f64().unwrap();
     let relative = (pole(mg) - pole(bj)).abs() / pole(bj).abs();

@@ -22,6 +22,9 @@ pub struct Summary {
     pub wall_seconds: f64,
     pub newton_iterations: usize,
     pub krylov_iterations: usize,
+    /// The mechanics' linear solver: "direct", "krylov (cg, multigrid over 3 levels)", …;
+    /// "none" without mechanics.
+    pub linear_solver: String,
     /// Sparse factorisations: of the mechanics tangent and of the transport operator.
     pub factorizations: usize,
     pub energy: f64,

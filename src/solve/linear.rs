@@ -44,6 +44,14 @@ impl LinearSolver {
         LinearSolver::MatrixFree(MatrixFree::for_form(problem.form))
     }
 
+    /// In words (summary.json's `linear_solver`): "direct", or "krylov (<method>, <preconditioner>)".
+    pub fn describe(&self) -> String {
+        match self {
+            LinearSolver::Direct(_) => "direct".into(),
+            LinearSolver::MatrixFree(m) => m.describe(),
+        }
+    }
+
     pub fn factorizations(&self) -> usize {
         match self {
             LinearSolver::Direct(f) => f.factorizations(),

@@ -269,6 +269,21 @@ impl MatrixFree {
         }
     }
 
+    /// "krylov (cg, multigrid over 3 levels)", say.
+    pub fn describe(&self) -> String {
+        let method = match self.method {
+            KrylovMethod::Cg => "cg",
+            KrylovMethod::Gmres => "gmres",
+        };
+        let preconditioner = match self.preconditioner {
+            Preconditioner::Jacobi => "jacobi".to_string(),
+            Preconditioner::BlockJacobi => "block_jacobi".into(),
+            Preconditioner::Chebyshev => "chebyshev".into(),
+            Preconditioner::Multigrid => format!("multigrid over {} levels", self.levels()),
+        };
+        format!("krylov ({method}, {preconditioner})")
+    }
+
     /// The multigrid levels (1 without multigrid).
     pub fn levels(&self) -> usize {
         self.multigrid.as_ref().map_or(1, |m| m.levels())
