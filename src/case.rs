@@ -285,6 +285,11 @@ pub struct Solver {
     /// Levels of `multigrid`, the case's mesh included; 0 = coarsen down to 4 cells along a
     /// cube-face edge (the slab's x).
     pub multigrid_levels: u32,
+    /// The coarser levels' tangents of `multigrid`: `auto` (`galerkin` on the CPU backend,
+    /// `rediscretised` on the GPU), `galerkin` (Pᵀ K P, element by element: positive definite
+    /// wherever the finest tangent is, so folds keep the V-cycle usable), `rediscretised` (each
+    /// level's own element kernels at the injected state; matrix-free, on the device too).
+    pub coarse_operator: String,
     pub precision: Precision,
 }
 
@@ -298,6 +303,7 @@ impl Default for Solver {
             krylov: "auto".into(),
             preconditioner: "auto".into(),
             multigrid_levels: 0,
+            coarse_operator: "auto".into(),
             precision: Precision::F64,
         }
     }
@@ -632,6 +638,11 @@ impl Case {
         }
         for (key, v, allowed) in [
             ("solver.krylov", &s.krylov, &["auto", "gmres", "cg"][..]),
+            (
+                "solver.coarse_operator",
+                &s.coarse_operator,
+                &["auto", "galerkin", "rediscretised"][..],
+            ),
             (
                 "solver.preconditioner",
                 &s.preconditioner,

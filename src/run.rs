@@ -32,7 +32,7 @@ use crate::render::{self, Renderer};
 use crate::solve::coupled::{Coupled, GrowthModel, GrowthSource, Mechanics, State};
 use crate::solve::linear::LinearSolver;
 use crate::solve::matrix_free::{KrylovMethod, MatrixFree, Preconditioner};
-use crate::solve::multigrid::Multigrid;
+use crate::solve::multigrid::{CoarseOperator, Multigrid};
 use crate::solve::newton::NewtonSettings;
 use crate::solve::stepping::StepControl;
 use glam::DVec3;
@@ -205,12 +205,23 @@ pub fn select_linear(case: &Case, backend: &dyn Backend) -> Result<LinearSolver,
             let hierarchy = matches!(s.preconditioner.as_str(), "auto" | "multigrid")
                 .then(|| build_hierarchy(case));
             let coarsens = hierarchy.as_ref().is_some_and(|h| h.levels.len() >= 2);
+            let operator = match (s.coarse_operator.as_str(), backend.name()) {
+                ("galerkin", "cpu") | ("auto", "cpu") => CoarseOperator::Galerkin,
+                ("galerkin", name) => {
+                    return Err(InputError(format!(
+                        "{}: key `solver.coarse_operator` = \"galerkin\" needs the element tangents of the finest level, which the {name} backend does not form yet: use \"rediscretised\" or --backend cpu",
+                        case.file
+                    )));
+                }
+                _ => CoarseOperator::Rediscretised,
+            };
             match s.preconditioner.as_str() {
                 "jacobi" => m.preconditioner = Preconditioner::Jacobi,
                 "chebyshev" => m.preconditioner = Preconditioner::Chebyshev,
                 "auto" if coarsens => {
                     let hierarchy = hierarchy.expect("built for auto");
-                    let multigrid = Multigrid::new(&hierarchy, problem).map_err(InputError)?;
+                    let multigrid =
+                        Multigrid::new(&hierarchy, problem, operator).map_err(InputError)?;
                     m = m.multigrid(multigrid);
                 }
                 "multigrid" => {
@@ -221,7 +232,8 @@ pub fn select_linear(case: &Case, backend: &dyn Backend) -> Result<LinearSolver,
                             case.file, case.mesh.n
                         )));
                     }
-                    let multigrid = Multigrid::new(&hierarchy, problem).map_err(InputError)?;
+                    let multigrid =
+                        Multigrid::new(&hierarchy, problem, operator).map_err(InputError)?;
                     m = m.multigrid(multigrid);
                 }
                 _ => {}

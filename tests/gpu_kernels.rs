@@ -695,7 +695,7 @@ fn device_multigrid_cg_matches_host_multigrid_cg() {
     use sulcus::mesh::hierarchy::Hierarchy;
     use sulcus::solve::linear::LinearSolver;
     use sulcus::solve::matrix_free::{KrylovMethod, MatrixFree};
-    use sulcus::solve::multigrid::Multigrid;
+    use sulcus::solve::multigrid::{CoarseOperator, Multigrid};
     let Some(gpu) = gpu_or_skip("device multigrid") else {
         return;
     };
@@ -715,11 +715,11 @@ fn device_multigrid_cg_matches_host_multigrid_cg() {
     gpu.set_growth_stretch(&g);
     let n = u.len();
     let solver = |b: &dyn Backend| {
-        let mg = Multigrid::new(&hierarchy, b.problem()).unwrap();
+        let mg = Multigrid::new(&hierarchy, b.problem(), CoarseOperator::Rediscretised).unwrap();
         LinearSolver::MatrixFree(MatrixFree::for_form(StressForm::Consistent).multigrid(mg))
     };
     // The V-cycle runs on the device (not a host fallback).
-    let mut mg = Multigrid::new(&hierarchy, gpu.problem()).unwrap();
+    let mut mg = Multigrid::new(&hierarchy, gpu.problem(), CoarseOperator::Rediscretised).unwrap();
     mg.setup(&mut gpu, &u).unwrap();
     let request = DeviceSolve {
         method: KrylovMethod::Cg,

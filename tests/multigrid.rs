@@ -7,13 +7,14 @@ mod common;
 use common::{Lcg, PAPER_MATERIAL, small_shell};
 use sulcus::backend::cpu::CpuBackend;
 use sulcus::backend::{Backend, MechanicsProblem};
+use sulcus::fem::ElementKind;
 use sulcus::mesh::hierarchy::Hierarchy;
 use sulcus::mesh::shell::ShellSpec;
 use sulcus::physics::growth::{GrowthLaw, growth_stretch};
 use sulcus::physics::mechanics::StressForm;
 use sulcus::solve::krylov::norm;
 use sulcus::solve::matrix_free::{MatrixFree, Preconditioner};
-use sulcus::solve::multigrid::Multigrid;
+use sulcus::solve::multigrid::{CoarseOperator, Multigrid};
 
 /// Krylov iterations to 1e-8 with multigrid (and with block Jacobi, if `compare`), and the
 /// multigrid solution's relative distance to the assembled tangent's direct solution; the
@@ -21,6 +22,7 @@ use sulcus::solve::multigrid::Multigrid;
 fn solve(
     spec: &ShellSpec,
     form: StressForm,
+    operator: CoarseOperator,
     levels: usize,
     f: f64,
     compare: bool,
@@ -33,7 +35,7 @@ fn solve(
     )
     .unwrap();
     let g = problem.uniform_cortex_stretch(growth_stretch(GrowthLaw::Sqrt, f));
-    let multigrid = Multigrid::new(&hierarchy, &problem).unwrap();
+    let multigrid = Multigrid::new(&hierarchy, &problem, operator).unwrap();
     let mut backend = CpuBackend::new(problem);
     backend.set_growth_stretch(&g);
     let n = backend.problem().dofs.n_free();
@@ -66,13 +68,19 @@ fn multigrid_gives_the_direct_solution_in_few_iterations() {
     // ν = 0.49, Q1, the unloaded shell (its tangent is SPD): n = 16 over three levels, the
     // coarsest n = 4 (2 cortex layers, 6 subcortex ones halved to 3 then kept).
     let spec = small_shell(16, 2, 6, [1.0, 0.75, 1.0]);
-    for form in [StressForm::Consistent, StressForm::Paper] {
-        let (mg, jacobi, error) = solve(&spec, form, 3, 1.0, form == StressForm::Consistent);
-        println!("{form:?}: multigrid {mg} iterations, block Jacobi {jacobi:?}, error {error:.2e}");
-        assert!(error < 1e-6, "{form:?}: {error:.2e}");
-        assert!(mg <= 30, "{form:?}: {mg} iterations");
-        if let Some(jacobi) = jacobi {
-            assert!(10 * mg < jacobi, "{form:?}: {mg} against {jacobi}");
+    for operator in [CoarseOperator::Galerkin, CoarseOperator::Rediscretised] {
+        for form in [StressForm::Consistent, StressForm::Paper] {
+            let compare = form == StressForm::Consistent;
+            let (mg, jacobi, error) = solve(&spec, form, operator, 3, 1.0, compare);
+            let name = format!("{operator:?} {form:?}");
+            println!(
+                "{name}: multigrid {mg} iterations, block Jacobi {jacobi:?}, error {error:.2e}"
+            );
+            assert!(error < 1e-6, "{name}: {error:.2e}");
+            assert!(mg <= 30, "{name}: {mg} iterations");
+            if let Some(jacobi) = jacobi {
+                assert!(10 * mg < jacobi, "{name}: {mg} against {jacobi}");
+            }
         }
     }
 }
@@ -107,4 +115,72 @@ fn a_multigrid_run_of_hemisphere_growth_gives_the_direct_solution() {
     let relative = (mg - direct).abs() / direct.abs();
     println!("u_pole: multigrid {mg}, direct {direct}, relative {relative:.2e}");
     assert!(relative < 1e-8, "{relative:.2e}");
+}
+
+#[test]
+fn the_galerkin_coarse_operator_is_pt_k_p() {
+    // Grown and displaced (so K is not the reference stiffness), ν = 0.49, both elements: the
+    // coarse level's frozen element matrices applied to a coarse vector against P, the fine
+    // tangent product and Pᵀ, over free dofs.
+    let spec = small_shell(8, 2, 4, [1.0, 0.75, 1.0]);
+    let hierarchy = Hierarchy::shell(&spec, 2);
+    let transfer = hierarchy.levels[0].from_coarser.as_ref().unwrap();
+    let coarse_mesh = hierarchy.levels[1].mesh.clone();
+    for element in [ElementKind::Q1, ElementKind::Fbar] {
+        let problem = |mesh| {
+            let mut p = MechanicsProblem::with_standard_constraints(
+                mesh,
+                PAPER_MATERIAL,
+                StressForm::Consistent,
+            )
+            .unwrap();
+            p.element = element;
+            p
+        };
+        let mut fine = CpuBackend::new(problem(hierarchy.levels[0].mesh.clone()));
+        let g = fine.problem().uniform_cortex_stretch(1.2);
+        fine.set_growth_stretch(&g);
+        let mut rng = Lcg(11);
+        let u: Vec<f64> = (0..fine.problem().dofs.n_free())
+            .map(|_| 1e-3 * rng.next())
+            .collect();
+        let k = fine
+            .galerkin_operator(&u, &coarse_mesh, transfer)
+            .unwrap()
+            .unwrap();
+        let mut coarse = CpuBackend::new(problem(coarse_mesh.clone()));
+        coarse.freeze_tangent(Some(k));
+
+        let n_c = coarse.problem().dofs.n_free();
+        let xc: Vec<f64> = (0..n_c).map(|_| rng.next()).collect();
+        let mut frozen = vec![0.0; n_c];
+        coarse
+            .apply_tangent(&vec![0.0; n_c], &xc, &mut frozen)
+            .unwrap();
+
+        let (fine_dofs, coarse_dofs) = (&fine.problem().dofs.clone(), &coarse.problem().dofs);
+        let mut xc_full = vec![0.0; coarse_dofs.n_dofs()];
+        for (f, &dof) in coarse_dofs.dof_of_free().iter().enumerate() {
+            xc_full[dof as usize] = xc[f];
+        }
+        let mut x_full = vec![0.0; fine_dofs.n_dofs()];
+        transfer.prolong(&xc_full, &mut x_full, 3);
+        let mut x = vec![0.0; fine_dofs.n_free()];
+        fine_dofs.restrict(&x_full, &mut x);
+        let mut y = vec![0.0; x.len()];
+        fine.apply_tangent(&u, &x, &mut y).unwrap();
+        let mut y_full = vec![0.0; fine_dofs.n_dofs()];
+        for (f, &dof) in fine_dofs.dof_of_free().iter().enumerate() {
+            y_full[dof as usize] = y[f];
+        }
+        let mut yc_full = vec![0.0; coarse_dofs.n_dofs()];
+        transfer.restrict(&y_full, &mut yc_full, 3);
+        let mut product = vec![0.0; n_c];
+        coarse_dofs.restrict(&yc_full, &mut product);
+
+        let d: Vec<f64> = frozen.iter().zip(&product).map(|(a, b)| a - b).collect();
+        let relative = norm(&d) / norm(&product);
+        println!("{element:?}: |K_c x - Pᵀ K P x| / |Pᵀ K P x| = {relative:.2e}");
+        assert!(relative < 1e-12, "{element:?}: {relative:.2e}");
+    }
 }

@@ -337,31 +337,40 @@ fn a_multigrid_preconditioned_run_matches_the_block_jacobi_run() {
 }
 
 #[test]
-fn a_multigrid_run_through_the_folds_falls_back_where_the_v_cycle_turns_indefinite() {
+fn a_multigrid_run_through_the_folds_keeps_galerkin_coarse_levels_definite() {
     // ellipsoid-radial-07 at n = 12 (levels 12, 6) snaps through its first folds at t ≈ 18 s.
-    // There the coarse level's tangent turns indefinite before the fine one, and with it the
-    // V-cycle: rᵀVr < 0, which CG cannot use. Without the stop and the block-Jacobi fallback
-    // one of those solves ran to CG's 4000-iteration limit (4163 Krylov iterations in all,
-    // 90 s); with them the run takes about 2300.
+    // There the re-discretised coarse tangent turns indefinite before the fine one, and with it
+    // the V-cycle: rᵀVr < 0, which CG cannot use. Without the stop and the block-Jacobi
+    // fallback one of those solves ran to CG's 4000-iteration limit (4163 Krylov iterations in
+    // all); with them the run takes about 2300. The Galerkin coarse operator Pᵀ K P stays
+    // positive definite while K does, so the V-cycle keeps working through the folds.
     let tmp = tempfile::tempdir().unwrap();
     let case = concat!(
         env!("CARGO_MANIFEST_DIR"),
         "/cases/ellipsoid-radial-07.toml"
     );
-    let mut args = vec!["run", case, "--backend", "cpu"];
-    for s in [
-        "mesh.n=12",
-        "solver.linear=\"krylov\"",
-        "solver.preconditioner=\"multigrid\"",
-        "output.render_size=64",
-    ] {
-        args.extend(["--set", s]);
-    }
-    let (code, stderr) = run(&args, tmp.path());
-    assert_eq!(code, Some(0), "{stderr}");
-    let s = summary(tmp.path());
-    assert_eq!(s["status"], "completed");
-    assert_eq!(s["t_final"].as_f64(), Some(20.0));
-    let krylov = s["krylov_iterations"].as_u64().unwrap();
-    assert!(krylov < 3200, "{krylov} Krylov iterations");
+    let krylov = |operator: &str| {
+        let out = tmp.path().join(operator);
+        let mut args = vec!["run", case, "--backend", "cpu"];
+        let operator = format!("solver.coarse_operator=\"{operator}\"");
+        for s in [
+            "mesh.n=12",
+            "solver.linear=\"krylov\"",
+            "solver.preconditioner=\"multigrid\"",
+            &operator,
+            "output.render_size=64",
+        ] {
+            args.extend(["--set", s]);
+        }
+        let (code, stderr) = run(&args, &out);
+        assert_eq!(code, Some(0), "{operator}: {stderr}");
+        let s = summary(&out);
+        assert_eq!(s["status"], "completed", "{operator}");
+        assert_eq!(s["t_final"].as_f64(), Some(20.0), "{operator}");
+        s["krylov_iterations"].as_u64().unwrap()
+    };
+    let (galerkin, rediscretised) = (krylov("galerkin"), krylov("rediscretised"));
+    println!("Krylov iterations: Galerkin {galerkin}, re-discretised {rediscretised}");
+    assert!(rediscretised < 3200, "re-discretised: {rediscretised}");
+    assert!(3 * galerkin < rediscretised, "Galerkin {galerkin}");
 }

@@ -9,6 +9,8 @@ pub mod transport;
 pub use problem::MechanicsProblem;
 
 use crate::fem::sparsity::Pattern;
+use crate::mesh::Mesh;
+use crate::mesh::hierarchy::Transfer;
 use std::fmt;
 use std::sync::Arc;
 
@@ -111,6 +113,16 @@ pub trait Backend {
     }
     /// The assembled tangent K(u), where the backend can assemble one.
     fn assemble_tangent(&mut self, u: &[f64]) -> Option<Result<&SparseMatrix, StateError>>;
+    /// The Galerkin coarse operator Pᵀ K(u) P on `coarse` (`solve::galerkin`), as element
+    /// matrices, where the backend forms its element tangents; a wrapper's drag is not in it.
+    fn galerkin_operator(
+        &mut self,
+        _u: &[f64],
+        _coarse: &Mesh,
+        _transfer: &Transfer,
+    ) -> Option<Result<Vec<f64>, StateError>> {
+        None
+    }
 }
 
 /// A borrowed backend is a backend (a wrapper can own either).
@@ -157,5 +169,13 @@ impl<B: Backend + ?Sized> Backend for &mut B {
     }
     fn assemble_tangent(&mut self, u: &[f64]) -> Option<Result<&SparseMatrix, StateError>> {
         (**self).assemble_tangent(u)
+    }
+    fn galerkin_operator(
+        &mut self,
+        u: &[f64],
+        coarse: &Mesh,
+        transfer: &Transfer,
+    ) -> Option<Result<Vec<f64>, StateError>> {
+        (**self).galerkin_operator(u, coarse, transfer)
     }
 }

@@ -6,6 +6,8 @@
 //! motion to the folded state instead of failing.
 
 use crate::backend::{Backend, DeviceSolve, MechanicsProblem, SparseMatrix, StateError};
+use crate::mesh::Mesh;
+use crate::mesh::hierarchy::Transfer;
 use crate::solve::coupled::DragAssembly;
 use crate::solve::krylov::KrylovOutcome;
 
@@ -118,5 +120,14 @@ impl Backend for Damped<'_> {
                 Some(Ok(&assembly.tangent))
             }
         }
+    }
+
+    fn galerkin_operator(
+        &mut self,
+        u: &[f64],
+        coarse: &Mesh,
+        transfer: &Transfer,
+    ) -> Option<Result<Vec<f64>, StateError>> {
+        self.inner.galerkin_operator(u, coarse, transfer)
     }
 }

@@ -4,6 +4,7 @@
 pub mod coupled;
 pub mod damping;
 pub mod direct;
+pub mod galerkin;
 pub mod krylov;
 pub mod linear;
 pub mod matrix_free;

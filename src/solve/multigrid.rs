@@ -142,6 +142,10 @@ pub enum SetupError {
     State(StateError),
     #[error("the coarsest level's {0}")]
     Factor(FactorError),
+    #[error(
+        "Galerkin coarse operators need the finest level's element tangents, which the {0} backend does not form: use solver.coarse_operator = \"rediscretised\""
+    )]
+    NoElementTangents(&'static str),
 }
 
 impl From<StateError> for SetupError {
@@ -163,12 +167,27 @@ pub struct Multigrid {
     direct: DirectSolver,
     /// Room for the coarsest level's tangent with the drag.
     drag_assembly: Option<DragAssembly>,
+    operator: CoarseOperator,
+}
+
+/// How a coarser level's tangent is made from the next finer level.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum CoarseOperator {
+    /// Pᵀ K P (`solve::galerkin`): positive definite wherever the finest tangent is.
+    Galerkin,
+    /// The level's own element kernels at the restricted state (matrix-free, on the device
+    /// too).
+    Rediscretised,
 }
 
 impl Multigrid {
     /// The levels of `hierarchy` below its finest, whose problem is `fine` (same material,
     /// stress form and element; the standard constraints on every level). At least two levels.
-    pub fn new(hierarchy: &Hierarchy, fine: &MechanicsProblem) -> Result<Multigrid, String> {
+    pub fn new(
+        hierarchy: &Hierarchy,
+        fine: &MechanicsProblem,
+        operator: CoarseOperator,
+    ) -> Result<Multigrid, String> {
         if hierarchy.levels.len() < 2 {
             return Err("the mesh does not coarsen: multigrid needs at least two levels".into());
         }
@@ -237,6 +256,7 @@ impl Multigrid {
             fine_smoother: None,
             direct,
             drag_assembly: None,
+            operator,
         })
     }
 
@@ -279,7 +299,9 @@ impl Multigrid {
         let mut finer_g = fine.growth_stretch().to_vec();
         let mut finer_shift = fine.tangent_shift().map(<[f64]>::to_vec);
         let last = self.coarse.len() - 1;
-        for (l, level) in self.coarse.iter_mut().enumerate() {
+        for l in 0..self.coarse.len() {
+            let (finer, rest) = self.coarse.split_at_mut(l);
+            let level = &mut rest[0];
             level.u = level.injection.iter().map(|&f| finer_u[f]).collect();
             for (e, children) in level.corner_child.iter().enumerate() {
                 for (q, &child) in children.iter().enumerate() {
@@ -288,6 +310,19 @@ impl Multigrid {
                 }
             }
             level.backend.set_growth_stretch(&level.g);
+            if self.operator == CoarseOperator::Galerkin {
+                let mesh = level.backend.problem().mesh.clone();
+                let k = match finer.last_mut() {
+                    None => fine
+                        .galerkin_operator(u, &mesh, &level.nodal_transfer)
+                        .ok_or(SetupError::NoElementTangents(fine.name()))?,
+                    Some(f) => f
+                        .backend
+                        .galerkin_operator(&f.u, &mesh, &level.nodal_transfer)
+                        .expect("the CPU backend forms element tangents"),
+                }?;
+                level.backend.freeze_tangent(Some(k));
+            }
             level.shift = finer_shift.as_ref().map(|s| {
                 let mut c = vec![0.0; level.u.len()];
                 level.transfer.restrict(s, &mut c);

@@ -9,7 +9,10 @@ pub mod transport;
 use super::{Backend, MechanicsProblem, SparseMatrix, StateError};
 use crate::fem::dofs::DIM;
 use crate::fem::hex::{NODES, QPS};
+use crate::mesh::Mesh;
+use crate::mesh::hierarchy::Transfer;
 use crate::physics::growth::TangentialGrowth;
+use crate::solve::galerkin;
 use glam::DVec3;
 use kernels::{Constitutive, ElementData};
 use rayon::prelude::*;
@@ -25,6 +28,9 @@ pub struct CpuBackend {
     work: Vec<f64>,
     v_full: Vec<f64>,
     tangent: SparseMatrix,
+    /// A tangent fixed element by element (24 × 24 row-major per element, all dofs), used in
+    /// place of the kernels' K(u): a Galerkin coarse operator of `solve::galerkin`.
+    frozen: Option<Vec<f64>>,
 }
 
 /// A write-only view of a slice that elements of one colour update in parallel: they touch
@@ -68,6 +74,32 @@ impl CpuBackend {
             work: vec![0.0; n],
             v_full: vec![0.0; n],
             tangent,
+            frozen: None,
+        }
+    }
+
+    /// Replaces K(u) by the fixed element matrices `k` (ELEMENT_MATRIX values per element), or
+    /// goes back to the kernels with None.
+    pub fn freeze_tangent(&mut self, k: Option<Vec<f64>>) {
+        if let Some(k) = &k {
+            assert_eq!(k.len(), ELEMENT_MATRIX * self.problem.mesh.n_elements());
+        }
+        self.frozen = k;
+    }
+
+    /// Element e's tangent: the frozen one, or the kernel's at `u_full`.
+    fn tangent_of(&self, e: usize) -> Result<Box<[[f64; 24]; 24]>, StateError> {
+        match &self.frozen {
+            Some(k) => {
+                let mut m = Box::new([[0.0; 24]; 24]);
+                m.as_flattened_mut()
+                    .copy_from_slice(&k[ELEMENT_MATRIX * e..ELEMENT_MATRIX * (e + 1)]);
+                Ok(m)
+            }
+            None => kernels::element_tangent(
+                self.constitutive(),
+                &Self::element(&self.problem, &self.growth, &self.u_full, e),
+            ),
         }
     }
 
@@ -122,10 +154,25 @@ impl CpuBackend {
     }
 }
 
+/// Values of one element matrix (24 × 24).
+pub const ELEMENT_MATRIX: usize = 24 * 24;
+
 fn nodal_vectors(full: &[f64], nodes: &[u32; NODES]) -> [DVec3; NODES] {
     nodes.map(|n| {
         let i = DIM * n as usize;
         DVec3::new(full[i], full[i + 1], full[i + 2])
+    })
+}
+
+/// y = K v for one element's frozen matrix (row-major, from the start of `k`).
+fn frozen_product(k: &[f64], v: &[DVec3; NODES]) -> [DVec3; NODES] {
+    let v = v.map(|x| x.to_array());
+    let v = v.as_flattened();
+    std::array::from_fn(|a| {
+        DVec3::from_array(std::array::from_fn(|i| {
+            let row = &k[24 * (3 * a + i)..24 * (3 * a + i + 1)];
+            row.iter().zip(v).map(|(kij, vj)| kij * vj).sum()
+        }))
     })
 }
 
@@ -198,9 +245,14 @@ impl Backend for CpuBackend {
         let mut out = std::mem::take(&mut self.work);
         let c = self.constitutive();
         let result = self.scatter_nodal(&mut out, |e| {
-            let el = Self::element(&self.problem, &self.growth, &self.u_full, e);
             let ve = nodal_vectors(&self.v_full, &self.problem.mesh.elements[e]);
-            kernels::element_tangent_product(c, &el, &ve)
+            match &self.frozen {
+                Some(k) => Ok(frozen_product(&k[ELEMENT_MATRIX * e..], &ve)),
+                None => {
+                    let el = Self::element(&self.problem, &self.growth, &self.u_full, e);
+                    kernels::element_tangent_product(c, &el, &ve)
+                }
+            }
         });
         self.problem.dofs.restrict(&out, y);
         self.work = out;
@@ -210,12 +262,8 @@ impl Backend for CpuBackend {
     fn diagonal(&mut self, u: &[f64], d: &mut [f64]) -> Result<(), StateError> {
         self.problem.dofs.expand(u, &mut self.u_full);
         let mut out = std::mem::take(&mut self.work);
-        let c = self.constitutive();
         let result = self.scatter_nodal(&mut out, |e| {
-            let k = kernels::element_tangent(
-                c,
-                &Self::element(&self.problem, &self.growth, &self.u_full, e),
-            )?;
+            let k = self.tangent_of(e)?;
             Ok(std::array::from_fn(|a| {
                 DVec3::new(
                     k[3 * a][3 * a],
@@ -232,12 +280,8 @@ impl Backend for CpuBackend {
     fn block_diagonal(&mut self, u: &[f64], blocks: &mut [f64]) -> Result<(), StateError> {
         self.problem.dofs.expand(u, &mut self.u_full);
         let mut out = vec![0.0; 3 * self.u_full.len()];
-        let c = self.constitutive();
         let result = self.scatter::<9, _>(&mut out, |e| {
-            let k = kernels::element_tangent(
-                c,
-                &Self::element(&self.problem, &self.growth, &self.u_full, e),
-            )?;
+            let k = self.tangent_of(e)?;
             Ok(std::array::from_fn(|a| {
                 std::array::from_fn(|l| k[3 * a + l % 3][3 * a + l / 3])
             }))
@@ -246,17 +290,33 @@ impl Backend for CpuBackend {
         result
     }
 
+    fn galerkin_operator(
+        &mut self,
+        u: &[f64],
+        coarse: &Mesh,
+        transfer: &Transfer,
+    ) -> Option<Result<Vec<f64>, StateError>> {
+        self.problem.dofs.expand(u, &mut self.u_full);
+        let p = &self.problem;
+        Some(galerkin::coarsen(
+            |e| self.tangent_of(e),
+            &p.mesh,
+            &p.dofs,
+            coarse,
+            transfer,
+        ))
+    }
+
     fn assemble_tangent(&mut self, u: &[f64]) -> Option<Result<&SparseMatrix, StateError>> {
         self.problem.dofs.expand(u, &mut self.u_full);
         self.tangent.values.fill(0.0);
+        let mut values = std::mem::take(&mut self.tangent.values);
+        let target = DisjointWrites::new(&mut values);
         let problem = &self.problem;
-        let c = problem.constitutive();
-        let (growth, u_full) = (&self.growth, &self.u_full);
-        let target = DisjointWrites::new(&mut self.tangent.values);
         let result = problem.colours.iter().try_for_each(|colour| {
             colour.par_iter().try_for_each(|&e| {
                 let e = e as usize;
-                let k = kernels::element_tangent(c, &Self::element(problem, growth, u_full, e))?;
+                let k = self.tangent_of(e)?;
                 let nodes = &problem.mesh.elements[e];
                 let free: [Option<usize>; 24] = std::array::from_fn(|l| {
                     problem.dofs.free(DIM * nodes[l / DIM] as usize + l % DIM)
@@ -272,6 +332,7 @@ impl Backend for CpuBackend {
                 Ok(())
             })
         });
+        self.tangent.values = values;
         Some(result.map(|()| &self.tangent))
     }
 }

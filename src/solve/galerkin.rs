@@ -1,0 +1,119 @@
+//! Galerkin coarse operators, element by element: K_c = Pᵀ K P.
+//!
+//! P interpolates within each coarse element from its own corners only (`mesh::hierarchy`:
+//! trilinear in the coarse element's grid coordinates, and a fine node on a face between two
+//! coarse elements takes weights from that face's corners alone). So P restricted to a fine
+//! element e inside coarse element E is one 8 × 8 nodal matrix pₑ (fine corner a, coarse
+//! corner B), and
+//!   K_c = Σ_E Σ_{e ⊂ E} (pₑ ⊗ I₃)ᵀ Kₑ (pₑ ⊗ I₃)
+//! is the Galerkin product assembled from coarse element matrices, on the coarse mesh's own
+//! sparsity. The fine element matrices are masked to the fine free dofs first, so K_c is
+//! P_freeᵀ K_free P_free over the coarse free dofs.
+//!
+//! Unlike a re-discretised coarse tangent, Pᵀ K P carries the fine level's near-incompressible
+//! response exactly: a coarse Q1 or F-bar element of the cortex is stiffer in dilatation than
+//! the fine elements it covers, and the coarse correction of the V-cycle then misses the
+//! volumetric modes.
+
+use crate::backend::StateError;
+use crate::backend::cpu::ELEMENT_MATRIX;
+use crate::fem::dofs::{DIM, DofMap};
+use crate::fem::hex::NODES;
+use crate::mesh::Mesh;
+use crate::mesh::hierarchy::Transfer;
+use rayon::prelude::*;
+
+/// The coarse element matrices of Pᵀ K P (ELEMENT_MATRIX values per coarse element, row-major
+/// in (3a + i, 3b + j)) from `tangent`, fine element e's 24 × 24 matrix. Each fine element is
+/// formed once, while its parent is summed, so the fine matrices are never all held at once.
+pub fn coarsen(
+    tangent: impl Fn(usize) -> Result<Box<[[f64; 24]; 24]>, StateError> + Sync,
+    fine_mesh: &Mesh,
+    fine_dofs: &DofMap,
+    coarse_mesh: &Mesh,
+    transfer: &Transfer,
+) -> Result<Vec<f64>, StateError> {
+    let mut children = vec![Vec::new(); coarse_mesh.n_elements()];
+    for (e, &parent) in transfer.parent.iter().enumerate() {
+        children[parent as usize].push(e);
+    }
+    let mut out = vec![0.0; ELEMENT_MATRIX * coarse_mesh.n_elements()];
+    out.par_chunks_mut(ELEMENT_MATRIX)
+        .zip(&children)
+        .enumerate()
+        .try_for_each(|(parent, (a_c, children))| {
+            let corners = &coarse_mesh.elements[parent];
+            for &e in children {
+                let p = local_interpolation(transfer, &fine_mesh.elements[e], corners);
+                let free: [bool; 24] = std::array::from_fn(|l| {
+                    let node = fine_mesh.elements[e][l / DIM] as usize;
+                    fine_dofs.free(DIM * node + l % DIM).is_some()
+                });
+                add_triple_product(&*tangent(e)?, &free, &p, a_c);
+            }
+            Ok(())
+        })?;
+    Ok(out)
+}
+
+/// pₑ[a][B]: the weight of coarse corner B at fine corner a.
+fn local_interpolation(
+    transfer: &Transfer,
+    fine: &[u32; NODES],
+    corners: &[u32; NODES],
+) -> [[f64; NODES]; NODES] {
+    let mut p = [[0.0; NODES]; NODES];
+    for (a, &node) in fine.iter().enumerate() {
+        for (j, w) in transfer.row(node as usize) {
+            let b = corners
+                .iter()
+                .position(|&c| c as usize == j)
+                .expect("P interpolates from the parent element's corners");
+            p[a][b] = w;
+        }
+    }
+    p
+}
+
+/// a_c += (p ⊗ I₃)ᵀ K (p ⊗ I₃), K's rows and columns kept only where `free`.
+fn add_triple_product(
+    k: &[[f64; 24]; 24],
+    free: &[bool; 24],
+    p: &[[f64; NODES]; NODES],
+    a_c: &mut [f64],
+) {
+    // t = K (p ⊗ I₃), 24 × 24.
+    let mut t = [[0.0; 24]; 24];
+    for (r, t_row) in t.iter_mut().enumerate() {
+        if !free[r] {
+            continue;
+        }
+        let k_row = &k[r];
+        for (b, p_b) in p.iter().enumerate() {
+            for j in 0..DIM {
+                let col = DIM * b + j;
+                if !free[col] || k_row[col] == 0.0 {
+                    continue;
+                }
+                for (cb, &w) in p_b.iter().enumerate() {
+                    t_row[DIM * cb + j] += k_row[col] * w;
+                }
+            }
+        }
+    }
+    // a_c += (p ⊗ I₃)ᵀ t.
+    for (a, p_a) in p.iter().enumerate() {
+        for i in 0..DIM {
+            let t_row = &t[DIM * a + i];
+            for (ca, &w) in p_a.iter().enumerate() {
+                if w == 0.0 {
+                    continue;
+                }
+                let row = &mut a_c[24 * (DIM * ca + i)..24 * (DIM * ca + i + 1)];
+                for (x, &y) in row.iter_mut().zip(t_row) {
+                    *x += w * y;
+                }
+            }
+        }
+    }
+}
