@@ -136,6 +136,8 @@ fn multigrid_over_the_gpu_fine_level_matches_the_cpu_run() {
     // drag's restricted diagonal, runs on the device too.
     args.extend(["--set", "solver.preconditioner=\"multigrid\""]);
     args.extend(["--set", "solver.multigrid_levels=3"]);
+    // The device runs re-discretised levels; the CPU's default is Galerkin.
+    args.extend(["--set", "solver.coarse_operator=\"rediscretised\""]);
     args.extend(["--set", "output.render_size=64"]);
     let with = |backend: &'static str| {
         let mut a = args.clone();

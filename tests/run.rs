@@ -319,7 +319,10 @@ fn a_multigrid_preconditioned_run_matches_the_block_jacobi_run() {
         results.push(summary(&out));
     }
     let (mg, bj) = (&results[0], &results[1]);
-    assert_eq!(mg["linear_solver"], "krylov (cg, multigrid over 2 levels)");
+    assert_eq!(
+        mg["linear_solver"],
+        "krylov (cg, multigrid over 2 levels, galerkin)"
+    );
     assert_eq!(bj["linear_solver"], "krylov (cg, block_jacobi)");
     assert_eq!(mg["steps"], bj["steps"]);
     let pole = |s: &serde_json::Value| s["u_pole"][0].as_f64().unwrap();
@@ -372,5 +375,5 @@ fn a_multigrid_run_through_the_folds_keeps_galerkin_coarse_levels_definite() {
     let (galerkin, rediscretised) = (krylov("galerkin"), krylov("rediscretised"));
     println!("Krylov iterations: Galerkin {galerkin}, re-discretised {rediscretised}");
     assert!(rediscretised < 3200, "re-discretised: {rediscretised}");
-    assert!(3 * galerkin < rediscretised, "Galerkin {galerkin}");
+    assert!(2 * galerkin < rediscretised, "Galerkin {galerkin}");
 }

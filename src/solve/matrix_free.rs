@@ -8,7 +8,7 @@
 
 use super::krylov::{KrylovOutcome, dot, gmres, norm};
 use super::linear::LinearOutcome;
-use super::multigrid::Multigrid;
+use super::multigrid::{CoarseOperator, Multigrid};
 use crate::backend::{Backend, DeviceSolve, StateError};
 use crate::fem::dofs::{DIM, DofMap};
 use crate::physics::mechanics::StressForm;
@@ -269,7 +269,7 @@ impl MatrixFree {
         }
     }
 
-    /// "krylov (cg, multigrid over 3 levels)", say.
+    /// "krylov (cg, multigrid over 3 levels, galerkin)", say.
     pub fn describe(&self) -> String {
         let method = match self.method {
             KrylovMethod::Cg => "cg",
@@ -279,7 +279,14 @@ impl MatrixFree {
             Preconditioner::Jacobi => "jacobi".to_string(),
             Preconditioner::BlockJacobi => "block_jacobi".into(),
             Preconditioner::Chebyshev => "chebyshev".into(),
-            Preconditioner::Multigrid => format!("multigrid over {} levels", self.levels()),
+            Preconditioner::Multigrid => {
+                let mg = self.multigrid.as_ref().expect("multigrid");
+                let operator = match mg.operator() {
+                    CoarseOperator::Galerkin => "galerkin",
+                    CoarseOperator::Rediscretised => "rediscretised",
+                };
+                format!("multigrid over {} levels, {operator}", mg.levels())
+            }
         };
         format!("krylov ({method}, {preconditioner})")
     }

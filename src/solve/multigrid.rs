@@ -1,11 +1,16 @@
 //! The geometric multigrid V-cycle that preconditions the matrix-free Krylov solves.
 //!
 //! Levels come from `mesh::hierarchy`: the case's mesh, then coarser ones by every other grid
-//! line. Each coarser level's operator is re-discretised, not a Galerkin product: its own
-//! element kernels at the finer state restricted to it — u injected (coarse nodes are fine
-//! nodes), the growth stretch g averaged over the finer element at each coarse quadrature point,
-//! the drag's lumped diagonal (where there is one) restricted by Pᵀ, which is the coarse mesh's
-//! lumped mass again since P reproduces constants. On every level but the coarsest, the
+//! line. A coarser level's operator is one of (`CoarseOperator`)
+//! - the Galerkin product Pᵀ K P of the next finer level's (`solve::galerkin`), held as element
+//!   matrices: positive definite wherever the finest K is;
+//! - re-discretised: its own element kernels at the finer state restricted to it — u injected
+//!   (coarse nodes are fine nodes), the growth stretch g averaged over the finer element at
+//!   each coarse quadrature point. Matrix-free, so the device runs it too; but after a fold
+//!   snaps through, a coarse level's tangent turns indefinite before the fine one does.
+//!
+//! The drag's lumped diagonal (where there is one) is restricted by Pᵀ, which is the coarse
+//! mesh's lumped mass again since P reproduces constants. On every level but the coarsest, the
 //! smoother is the Chebyshev polynomial in the nodal-block-Jacobi-scaled tangent
 //! (`matrix_free`); the coarsest is assembled and factored (faer).
 //!
@@ -260,6 +265,10 @@ impl Multigrid {
         })
     }
 
+    pub fn operator(&self) -> CoarseOperator {
+        self.operator
+    }
+
     pub fn levels(&self) -> usize {
         self.coarse.len() + 1
     }
@@ -271,7 +280,7 @@ impl Multigrid {
     }
 
     /// The coarser levels at the state of the last `setup`, the next coarser first (for a
-    /// device that runs the same cycle).
+    /// device that runs the same cycle; re-discretised levels only).
     pub fn coarse_levels(&self) -> impl Iterator<Item = LevelState<'_>> {
         self.coarse.iter().map(|level| LevelState {
             problem: level.backend.problem(),
