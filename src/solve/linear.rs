@@ -59,10 +59,12 @@ impl LinearSolver {
         }
     }
 
-    /// After a rejected step: the next direct solve refactors.
+    /// After a rejected step: the next direct solve refactors, the next V-cycle is set up
+    /// afresh.
     pub fn invalidate(&mut self) {
-        if let LinearSolver::Direct(f) = self {
-            f.invalidate();
+        match self {
+            LinearSolver::Direct(f) => f.invalidate(),
+            LinearSolver::MatrixFree(m) => m.invalidate(),
         }
     }
 
