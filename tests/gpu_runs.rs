@@ -146,14 +146,7 @@ fn multigrid_over_the_gpu_fine_level_matches_the_cpu_run() {
     };
     let (gpu, cpu) = (with("gpu"), with("cpu"));
     assert_agree(&gpu, &cpu, 1e-8, 1e-10);
-    // Device and host CG sum in different orders, so a solve may end an iteration apart; where
-    // that crosses the V-cycle's refresh threshold the two runs set it up at different states.
-    let count = |s: &serde_json::Value| s["krylov_iterations"].as_f64().unwrap();
-    let (g, c) = (count(&gpu), count(&cpu));
-    assert!(
-        (g - c).abs() <= 0.03 * c,
-        "Krylov iterations: gpu {g}, cpu {c}"
-    );
+    assert_eq!(gpu["krylov_iterations"], cpu["krylov_iterations"]);
 }
 
 #[test]

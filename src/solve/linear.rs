@@ -59,12 +59,10 @@ impl LinearSolver {
         }
     }
 
-    /// After a rejected step: the next direct solve refactors, the next V-cycle is set up
-    /// afresh.
+    /// After a rejected step: the next direct solve refactors.
     pub fn invalidate(&mut self) {
-        match self {
-            LinearSolver::Direct(f) => f.invalidate(),
-            LinearSolver::MatrixFree(m) => m.invalidate(),
+        if let LinearSolver::Direct(f) = self {
+            f.invalidate();
         }
     }
 

@@ -39,11 +39,6 @@ const CHEBYSHEV_RANGE: f64 = 30.0;
 const POWER_ITERATIONS: usize = 12;
 const LAMBDA_MARGIN: f64 = 1.2;
 
-/// Iterations beyond which the next solve sets the V-cycle up again at its own state (until
-/// then it is kept across Newton iterations and time steps, as the direct path keeps its
-/// factorisation).
-const MULTIGRID_REFRESH_ABOVE: usize = 20;
-
 /// Iterations a solve may take (CG; GMRES restarts every `GMRES_RESTART`).
 const MAX_ITERATIONS: usize = 4000;
 pub const GMRES_RESTART: usize = 60;
@@ -52,8 +47,6 @@ pub struct MatrixFree {
     pub method: KrylovMethod,
     pub preconditioner: Preconditioner,
     multigrid: Option<Box<Multigrid>>,
-    /// Whether the V-cycle is to be set up at the next solve's state.
-    multigrid_stale: bool,
 }
 
 /// The preconditioner of one solve: fixed at u, or the V-cycle set up at u.
@@ -273,13 +266,7 @@ impl MatrixFree {
             },
             preconditioner: Preconditioner::BlockJacobi,
             multigrid: None,
-            multigrid_stale: true,
         }
-    }
-
-    /// The next solve sets the V-cycle up afresh (after a rejected or a large Newton step).
-    pub fn invalidate(&mut self) {
-        self.multigrid_stale = true;
     }
 
     /// "krylov (cg, multigrid over 3 levels, galerkin)", say.
@@ -374,12 +361,8 @@ impl MatrixFree {
             }
             _ => None,
         };
-        let fresh = self.multigrid_stale;
-        if let Some(mg) = self.multigrid.as_deref_mut()
-            && fresh
-        {
+        if let Some(mg) = self.multigrid.as_deref_mut() {
             mg.setup(backend, u).map_err(|e| e.to_string())?;
-            self.multigrid_stale = false;
         }
         let request = DeviceSolve {
             method: self.method,
@@ -394,7 +377,7 @@ impl MatrixFree {
         };
         if let Some(outcome) = backend.device_krylov(&request, x) {
             let out = outcome.map_err(|e| e.to_string())?;
-            return self.conclude(backend, u, b, x, rtol, out, fresh);
+            return self.conclude(backend, u, b, x, rtol, out);
         }
         let mut m = match (self.multigrid.as_deref_mut(), chebyshev) {
             (Some(mg), _) => Active::Multigrid(mg),
@@ -440,15 +423,13 @@ impl MatrixFree {
             return Err(e.to_string());
         }
         let out = outcome.map_err(|e| e.to_string())?;
-        self.conclude(backend, u, b, x, rtol, out, fresh)
+        self.conclude(backend, u, b, x, rtol, out)
     }
 
-    /// Accepts the solve; where CG found its preconditioner indefinite, solves again: under a
-    /// V-cycle set up at this state if the one used was kept from an earlier state, else under
-    /// block Jacobi. A re-discretised coarse level's tangent turns indefinite before the fine
-    /// one after a fold snaps through, and so does the V-cycle (rᵀVr < 0 at once, and CG would
-    /// run to its iteration limit).
-    #[allow(clippy::too_many_arguments)]
+    /// Accepts the solve; where CG found its preconditioner indefinite, solves again under block
+    /// Jacobi. That happens after a fold snaps through: a coarser level's re-discretised tangent
+    /// turns indefinite before the fine one does, and so does the V-cycle (rᵀVr < 0 at once and
+    /// CG would run to its iteration limit).
     fn conclude(
         &mut self,
         backend: &mut dyn Backend,
@@ -457,28 +438,18 @@ impl MatrixFree {
         x: &mut [f64],
         rtol: f64,
         out: KrylovOutcome,
-        fresh_multigrid: bool,
     ) -> Result<LinearOutcome, String> {
-        let again = if !out.preconditioner_indefinite {
-            None
-        } else if self.multigrid.is_some() && !fresh_multigrid {
-            self.multigrid_stale = true;
-            Some(self.solve(backend, u, b, x, rtol)?)
-        } else if self.preconditioner != Preconditioner::BlockJacobi {
-            let mut fallback = MatrixFree::for_form(StressForm::Consistent);
-            fallback.method = self.method;
-            Some(fallback.solve(backend, u, b, x, rtol)?)
-        } else {
-            None
-        };
-        if let Some(again) = again {
+        if out.preconditioner_indefinite && self.preconditioner != Preconditioner::BlockJacobi {
+            let mut fallback = MatrixFree {
+                method: self.method,
+                preconditioner: Preconditioner::BlockJacobi,
+                multigrid: None,
+            };
+            let again = fallback.solve(backend, u, b, x, rtol)?;
             return Ok(LinearOutcome {
                 iterations: out.iterations + again.iterations,
                 refactored: false,
             });
-        }
-        if out.iterations > MULTIGRID_REFRESH_ABOVE {
-            self.multigrid_stale = true;
         }
         self.accept(out.iterations, out.converged, out.relative_residual)
     }
