@@ -208,27 +208,28 @@ fn info_lists_the_adapter_and_bench_measures_both_backends() {
 }
 
 #[test]
-fn the_gpu_backend_refuses_a_direct_solve_with_exit_status_2() {
+fn the_gpu_backend_refuses_a_direct_solve_and_galerkin_levels_with_exit_status_2() {
     if common::gpu_or_skip("GPU input errors").is_none() {
         return;
     }
     let dir = tempfile::tempdir().unwrap();
-    let out = dir.path().join("out");
-    let output = Command::new(env!("CARGO_BIN_EXE_sulcus"))
-        .args([
-            "run",
-            QUICKSTART,
-            "--backend",
-            "gpu",
-            "--set",
-            "solver.linear=\"direct\"",
-        ])
-        .arg("--out")
-        .arg(&out)
-        .output()
-        .unwrap();
-    let stderr = String::from_utf8_lossy(&output.stderr);
-    assert_eq!(output.status.code(), Some(2), "{stderr}");
-    assert!(stderr.contains("solver.linear"), "{stderr}");
-    assert!(!out.exists(), "left an output folder");
+    for (set, key) in [
+        ("solver.linear=\"direct\"", "solver.linear"),
+        (
+            "solver.coarse_operator=\"galerkin\"",
+            "solver.coarse_operator",
+        ),
+    ] {
+        let out = dir.path().join(key);
+        let output = Command::new(env!("CARGO_BIN_EXE_sulcus"))
+            .args(["run", QUICKSTART, "--backend", "gpu", "--set", set])
+            .arg("--out")
+            .arg(&out)
+            .output()
+            .unwrap();
+        let stderr = String::from_utf8_lossy(&output.stderr);
+        assert_eq!(output.status.code(), Some(2), "{set}: {stderr}");
+        assert!(stderr.contains(key), "{set}: {stderr}");
+        assert!(!out.exists(), "{set}: left an output folder");
+    }
 }
