@@ -10,10 +10,10 @@
 //! sparsity. The fine element matrices are masked to the fine free dofs first, so K_c is
 //! P_freeᵀ K_free P_free over the coarse free dofs.
 //!
-//! Unlike a re-discretised coarse tangent, Pᵀ K P carries the fine level's near-incompressible
-//! response exactly: a coarse Q1 or F-bar element of the cortex is stiffer in dilatation than
-//! the fine elements it covers, and the coarse correction of the V-cycle then misses the
-//! volumetric modes.
+//! Unlike a re-discretised coarse tangent, Pᵀ K P is positive definite wherever K is: after a
+//! fold snaps through, a re-discretised coarse level turns indefinite before the fine one, and
+//! the V-cycle with it (ellipsoid-radial-07: 6.5× fewer Krylov iterations with Galerkin levels,
+//! BENCHMARKS.md). On a smooth growth step the two give the same iteration counts.
 
 use crate::backend::StateError;
 use crate::backend::cpu::ELEMENT_MATRIX;
