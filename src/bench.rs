@@ -194,18 +194,27 @@ pub struct SolverRow {
     /// Newton solve wall time of the growth step, multigrid set-up included; none where it or
     /// the preload failed.
     pub seconds: Option<f64>,
+    /// Krylov iterations of one solve to a relative residual of `FIXED_RTOL`, with the tangent
+    /// at the step's equilibrium and the step's first right-hand side: the preconditioner's
+    /// quality apart from the Newton path and its forcing terms. None where the step failed or
+    /// the solve did not converge.
+    pub krylov_to_fixed_rtol: Option<usize>,
 }
 
 /// The preconditioners compared.
 pub const PRECONDITIONERS: [&str; 4] = ["jacobi", "block_jacobi", "chebyshev", "multigrid"];
+
+/// The tolerance of `SolverRow::krylov_to_fixed_rtol`.
+pub const FIXED_RTOL: f64 = 1e-8;
 
 /// The growth the solver rows start from (at equilibrium, solved directly) …
 const PRELOAD_F: f64 = 1.1;
 /// … and the growth of the one step they time, as a run's time step would grow it.
 const STEP_F: f64 = 1.12;
 
-/// Every preconditioner at ν = 0.3 and 0.49 (μ of the paper's material), per shell and mesh
-/// size, on the CPU backend (CG, `consistent`); `progress` gets each row as it finishes.
+/// Each of `preconditioners` at ν = 0.3 and 0.49 (μ of the paper's material), per shell and
+/// mesh size, on the CPU backend (CG, `consistent`), with the keys `extra` ("key=value")
+/// applied to the bench scene after the bench's own; `progress` gets each row as it finishes.
 ///
 /// Each row is one growth step of a run: from the equilibrium at f = `PRELOAD_F` (found once per
 /// shell, size and ν by the direct solver, whatever the row's preconditioner) to f = `STEP_F`.
@@ -214,6 +223,8 @@ const STEP_F: f64 = 1.12;
 /// line search decides the count.
 pub fn solvers(
     sizes: &[usize],
+    preconditioners: &[String],
+    extra: &[String],
     mut progress: impl FnMut(&SolverRow),
 ) -> Result<Vec<SolverRow>, InputError> {
     let mu = 1.67e3;
@@ -231,7 +242,11 @@ pub fn solvers(
                         format!("solver.linear=\"{linear}\""),
                     ];
                     let pc = preconditioner.map(|p| format!("solver.preconditioner=\"{p}\""));
-                    let set: Vec<String> = set.into_iter().chain(pc).collect();
+                    let set: Vec<String> = set
+                        .into_iter()
+                        .chain(pc)
+                        .chain(extra.iter().cloned())
+                        .collect();
                     Case::from_toml(SCENE, "the bench scene", "bench", &set)
                 };
                 let settings = |case: &Case| NewtonSettings {
@@ -253,7 +268,7 @@ pub fn solvers(
                 let preloaded =
                     newton::solve(&mut backend, &mut direct, &mut start_u, &settings(&preload))
                         .is_ok();
-                for preconditioner in PRECONDITIONERS {
+                for preconditioner in preconditioners {
                     let case = case_with("krylov", Some(preconditioner))?;
                     backend.set_growth_stretch(&grown(&backend, &case, STEP_F));
                     let start = Instant::now();
@@ -271,6 +286,10 @@ pub fn solvers(
                         Some(s) => (s.iterations, s.krylov_iterations, Some(seconds)),
                         None => (0, 0, None),
                     };
+                    let krylov_to_fixed_rtol = match seconds {
+                        Some(_) => fixed_rtol_solve(&mut backend, &mut linear, &start_u, &u),
+                        None => None,
+                    };
                     let row = SolverRow {
                         geometry: geometry.into(),
                         preconditioner: preconditioner.into(),
@@ -283,6 +302,7 @@ pub fn solvers(
                         krylov_per_newton: krylov_iterations as f64
                             / newton_iterations.max(1) as f64,
                         seconds,
+                        krylov_to_fixed_rtol,
                     };
                     progress(&row);
                     rows.push(row);
@@ -293,14 +313,29 @@ pub fn solvers(
     Ok(rows)
 }
 
+/// Krylov iterations to `FIXED_RTOL` for K(u) x = −r(start), or none where the solve fails.
+fn fixed_rtol_solve(
+    backend: &mut CpuBackend,
+    linear: &mut LinearSolver,
+    start: &[f64],
+    u: &[f64],
+) -> Option<usize> {
+    let mut b = vec![0.0; u.len()];
+    backend.residual(start, &mut b).ok()?;
+    b.iter_mut().for_each(|v| *v = -*v);
+    let mut x = vec![0.0; u.len()];
+    let outcome = linear.solve(backend, u, &b, &mut x, FIXED_RTOL).ok()?;
+    Some(outcome.iterations)
+}
+
 /// The solver rows as a Markdown table.
 pub fn solver_table(rows: &[SolverRow]) -> String {
     let mut s = String::from(
-        "| shell | preconditioner | ν | n | free dofs | levels | Newton | Krylov | Krylov/Newton | solve s |\n|---|---|---|---|---|---|---|---|---|---|\n",
+        "| shell | preconditioner | ν | n | free dofs | levels | Newton | Krylov | Krylov/Newton | solve s | Krylov to 1e-8 |\n|---|---|---|---|---|---|---|---|---|---|---|\n",
     );
     for r in rows {
         s += &format!(
-            "| {} | {} | {} | {} | {} | {} | {} | {} | {:.1} | {} |\n",
+            "| {} | {} | {} | {} | {} | {} | {} | {} | {:.1} | {} | {} |\n",
             r.geometry,
             r.preconditioner,
             r.nu,
@@ -310,7 +345,9 @@ pub fn solver_table(rows: &[SolverRow]) -> String {
             r.newton_iterations,
             r.krylov_iterations,
             r.krylov_per_newton,
-            r.seconds.map_or("failed".into(), |t| format!("{t:.2}"))
+            r.seconds.map_or("failed".into(), |t| format!("{t:.2}")),
+            r.krylov_to_fixed_rtol
+                .map_or("failed".into(), |k| k.to_string())
         );
     }
     s

@@ -290,6 +290,12 @@ pub struct Solver {
     /// wherever the finest tangent is, so folds keep the V-cycle usable), `rediscretised` (each
     /// level's own element kernels at the injected state; matrix-free, on the device too).
     pub coarse_operator: String,
+    /// The Chebyshev polynomial of `chebyshev` and of the multigrid smoother: its degree (it
+    /// applies the tangent degree − 1 times) and the interval [λ_max / range, λ_max] of the
+    /// block-Jacobi-scaled tangent it damps. 0: from the material, range 20 (λ + 2μ)/μ (70 at
+    /// ν = 0.3, 1020 at ν = 0.49) and degree 4 (range / 30)^(1/4), rounded (5 and 10).
+    pub smoother_degree: u32,
+    pub smoother_range: f64,
     pub precision: Precision,
 }
 
@@ -304,6 +310,8 @@ impl Default for Solver {
             preconditioner: "auto".into(),
             multigrid_levels: 0,
             coarse_operator: "auto".into(),
+            smoother_degree: 0,
+            smoother_range: 0.0,
             precision: Precision::F64,
         }
     }
@@ -670,6 +678,18 @@ impl Case {
             return Err(format!(
                 "keys `solver.krylov` = \"{}\" and `solver.preconditioner` = \"{}\" choose a matrix-free solve, but `solver.linear` = \"direct\": set solver.linear = \"krylov\"",
                 s.krylov, s.preconditioner
+            ));
+        }
+        if !(s.smoother_range == 0.0 || s.smoother_range > 1.0 && s.smoother_range.is_finite()) {
+            return Err(format!(
+                "key `solver.smoother_range` = {} must be 0 (from the material) or a number above 1 (the interval is [λ_max / range, λ_max])",
+                s.smoother_range
+            ));
+        }
+        if s.smoother_degree > 64 {
+            return Err(format!(
+                "key `solver.smoother_degree` = {} must lie in 1..=64 (0: from the material)",
+                s.smoother_degree
             ));
         }
         if s.multigrid_levels == 1 {

@@ -115,6 +115,13 @@ enum Command {
         /// multigrid; ν = 0.3 and 0.49; CPU): a table and DIR/solvers.json.
         #[arg(long)]
         solvers: bool,
+        /// With --solvers: only these preconditioners.
+        #[arg(long, value_delimiter = ',', value_parser = bench::PRECONDITIONERS)]
+        preconditioners: Vec<String>,
+        /// With --solvers: override a key of the bench scene, e.g. --set
+        /// solver.smoother_range=300 (repeatable; applied after the bench's own keys).
+        #[arg(long = "set", value_name = "KEY=VALUE")]
+        set: Vec<String>,
     },
 }
 
@@ -315,12 +322,18 @@ fn main() -> ExitCode {
             backend,
             out,
             solvers: true,
+            preconditioners,
+            set,
         } => {
             if matches!(backend, BenchChoice::Gpu) {
                 eprintln!("error: --solvers runs on the CPU backend: leave out --backend gpu");
                 return ExitCode::from(2);
             }
-            let rows = match bench::solvers(&sizes, |r| {
+            let preconditioners = match preconditioners.is_empty() {
+                true => bench::PRECONDITIONERS.map(String::from).to_vec(),
+                false => preconditioners,
+            };
+            let rows = match bench::solvers(&sizes, &preconditioners, &set, |r| {
                 eprintln!(
                     "{} {} ν = {} n = {}: {:.1} Krylov per Newton, {}",
                     r.geometry,
@@ -342,7 +355,13 @@ fn main() -> ExitCode {
             backend,
             out,
             solvers: false,
+            preconditioners,
+            set,
         } => {
+            if !preconditioners.is_empty() || !set.is_empty() {
+                eprintln!("error: --preconditioners and --set go with --solvers");
+                return ExitCode::from(2);
+            }
             let which = match backend {
                 BenchChoice::All => BenchBackends::All,
                 BenchChoice::Cpu => BenchBackends::Cpu,

@@ -26,9 +26,11 @@ use crate::output::fields::Snapshot;
 use crate::output::summary::Summary;
 use crate::output::{plot, vtu, write_atomic};
 use crate::physics::growth::growth_stretch;
+use crate::physics::material::NeoHookean;
 use crate::physics::transport::TransportCoefficients;
 use crate::physics::velocity::EllipsoidalShell;
 use crate::render::{self, Renderer};
+use crate::solve::chebyshev::ChebyshevPolynomial;
 use crate::solve::coupled::{Coupled, GrowthModel, GrowthSource, Mechanics, State};
 use crate::solve::linear::LinearSolver;
 use crate::solve::matrix_free::{KrylovMethod, MatrixFree, Preconditioner};
@@ -205,6 +207,8 @@ pub fn select_linear(case: &Case, backend: &dyn Backend) -> Result<LinearSolver,
             let hierarchy = matches!(s.preconditioner.as_str(), "auto" | "multigrid")
                 .then(|| build_hierarchy(case));
             let coarsens = hierarchy.as_ref().is_some_and(|h| h.levels.len() >= 2);
+            let polynomial = smoother_polynomial(case, &problem.material);
+            m.polynomial = Some(polynomial);
             let operator = match (s.coarse_operator.as_str(), backend.name()) {
                 ("galerkin", "cpu") | ("auto", "cpu") => CoarseOperator::Galerkin,
                 ("galerkin", name) => {
@@ -220,8 +224,9 @@ pub fn select_linear(case: &Case, backend: &dyn Backend) -> Result<LinearSolver,
                 "chebyshev" => m.preconditioner = Preconditioner::Chebyshev,
                 "auto" if coarsens => {
                     let hierarchy = hierarchy.expect("built for auto");
-                    let multigrid =
-                        Multigrid::new(&hierarchy, problem, operator).map_err(InputError)?;
+                    let multigrid = Multigrid::new(&hierarchy, problem, operator)
+                        .map_err(InputError)?
+                        .with_polynomial(polynomial);
                     m = m.multigrid(multigrid);
                 }
                 "multigrid" => {
@@ -232,8 +237,9 @@ pub fn select_linear(case: &Case, backend: &dyn Backend) -> Result<LinearSolver,
                             case.file, case.mesh.n
                         )));
                     }
-                    let multigrid =
-                        Multigrid::new(&hierarchy, problem, operator).map_err(InputError)?;
+                    let multigrid = Multigrid::new(&hierarchy, problem, operator)
+                        .map_err(InputError)?
+                        .with_polynomial(polynomial);
                     m = m.multigrid(multigrid);
                 }
                 _ => {}
@@ -241,6 +247,21 @@ pub fn select_linear(case: &Case, backend: &dyn Backend) -> Result<LinearSolver,
             Ok(LinearSolver::MatrixFree(m))
         }
     }
+}
+
+/// The smoothers' Chebyshev polynomial: `solver.smoother_range` and `solver.smoother_degree`,
+/// each from the material where 0 (a range given alone gets the degree the material's rule
+/// gives that range).
+fn smoother_polynomial(case: &Case, material: &NeoHookean) -> ChebyshevPolynomial {
+    let s = &case.solver;
+    let mut polynomial = match s.smoother_range {
+        0.0 => ChebyshevPolynomial::for_material(material),
+        range => ChebyshevPolynomial::with_range(range),
+    };
+    if s.smoother_degree > 0 {
+        polynomial.degree = s.smoother_degree as usize;
+    }
+    polynomial
 }
 
 /// The transport problem of a case on a mesh: c = c_inner on the inner surface, the velocity

@@ -13,6 +13,7 @@ use sulcus::backend::gpu::shaders::{self, MECHANICS_ENTRY_POINTS, MechanicsVaria
 use sulcus::fem::hex::QPS;
 use sulcus::mesh::Region;
 use sulcus::physics::mechanics::StressForm;
+use sulcus::solve::chebyshev::ChebyshevPolynomial;
 
 fn relative_difference(a: &[f64], b: &[f64]) -> f64 {
     let diff = a
@@ -470,7 +471,7 @@ fn the_device_dot_product_matches_a_rust_sum_and_repeats_bit_for_bit() {
     }
     let buffer = || gpu.storage("unused", &vec![0.0f64; n], true).unwrap();
     let operator = Unused(buffer(), buffer());
-    let cg = DeviceCg::new(&gpu, &operator, n, 3, &vec![1.0; n]);
+    let cg = DeviceCg::new(&gpu, &operator, n, 3, &vec![1.0; n], 1);
     let device = cg.dot(&gpu, &a, &c);
     let host: f64 = a.iter().zip(&c).map(|(x, y)| x * y).sum();
     let scale: f64 = a.iter().zip(&c).map(|(x, y)| (x * y).abs()).sum();
@@ -550,7 +551,10 @@ fn device_cg_matches_host_cg_on_the_same_tangent() {
         rtol: 1e-2,
         max_iterations: 5,
         block_jacobi: true,
-        chebyshev_lambda_max: Some(2.0),
+        chebyshev: Some((
+            ChebyshevPolynomial::for_material(&cpu.problem().material),
+            2.0,
+        )),
         multigrid: None,
     };
     assert!(gpu.device_krylov(&request, &mut vec![0.0; n]).is_some());
@@ -729,7 +733,7 @@ fn device_multigrid_cg_matches_host_multigrid_cg() {
         rtol: 1e-2,
         max_iterations: 3,
         block_jacobi: true,
-        chebyshev_lambda_max: None,
+        chebyshev: None,
         multigrid: Some(&mg),
     };
     assert!(gpu.device_krylov(&request, &mut vec![0.0; n]).is_some());

@@ -12,19 +12,20 @@ use sulcus::mesh::hierarchy::Hierarchy;
 use sulcus::mesh::shell::ShellSpec;
 use sulcus::physics::growth::{GrowthLaw, growth_stretch};
 use sulcus::physics::mechanics::StressForm;
+use sulcus::solve::chebyshev::ChebyshevPolynomial;
 use sulcus::solve::krylov::norm;
 use sulcus::solve::matrix_free::{MatrixFree, Preconditioner};
 use sulcus::solve::multigrid::{CoarseOperator, Multigrid};
 
 /// Krylov iterations to 1e-8 with multigrid (and with block Jacobi, if `compare`), and the
 /// multigrid solution's relative distance to the assembled tangent's direct solution; the
-/// cortex grown by f.
+/// cortex grown by f; the smoothers' polynomial the material's where none is given.
 fn solve(
     spec: &ShellSpec,
-    form: StressForm,
-    operator: CoarseOperator,
+    (form, operator): (StressForm, CoarseOperator),
     levels: usize,
     f: f64,
+    polynomial: Option<ChebyshevPolynomial>,
     compare: bool,
 ) -> (usize, Option<usize>, f64) {
     let hierarchy = Hierarchy::shell(spec, levels);
@@ -35,7 +36,10 @@ fn solve(
     )
     .unwrap();
     let g = problem.uniform_cortex_stretch(growth_stretch(GrowthLaw::Sqrt, f));
-    let multigrid = Multigrid::new(&hierarchy, &problem, operator).unwrap();
+    let mut multigrid = Multigrid::new(&hierarchy, &problem, operator).unwrap();
+    if let Some(p) = polynomial {
+        multigrid = multigrid.with_polynomial(p);
+    }
     let mut backend = CpuBackend::new(problem);
     backend.set_growth_stretch(&g);
     let n = backend.problem().dofs.n_free();
@@ -71,7 +75,7 @@ fn multigrid_gives_the_direct_solution_in_few_iterations() {
     for operator in [CoarseOperator::Galerkin, CoarseOperator::Rediscretised] {
         for form in [StressForm::Consistent, StressForm::Paper] {
             let compare = form == StressForm::Consistent;
-            let (mg, jacobi, error) = solve(&spec, form, operator, 3, 1.0, compare);
+            let (mg, jacobi, error) = solve(&spec, (form, operator), 3, 1.0, None, compare);
             let name = format!("{operator:?} {form:?}");
             println!(
                 "{name}: multigrid {mg} iterations, block Jacobi {jacobi:?}, error {error:.2e}"
@@ -83,6 +87,37 @@ fn multigrid_gives_the_direct_solution_in_few_iterations() {
             }
         }
     }
+}
+
+#[test]
+fn the_smoother_reaches_below_the_shear_modes() {
+    // ν = 0.49: in the block-Jacobi-scaled tangent the shear modes lie near λ_max/51, below a
+    // polynomial fitted to [λ_max/30, λ_max], and the coarse levels cannot resolve the
+    // oscillatory ones; the material's interval [λ_max/1022, λ_max] smooths them. The
+    // unloaded shell, whose tangent is SPD.
+    let spec = small_shell(16, 2, 6, [1.0, 0.75, 1.0]);
+    let narrow = ChebyshevPolynomial::with_range(30.0);
+    let material = ChebyshevPolynomial::for_material(&PAPER_MATERIAL);
+    assert_eq!(material.degree, 10);
+    let its = |p| {
+        solve(
+            &spec,
+            (StressForm::Consistent, CoarseOperator::Galerkin),
+            3,
+            1.0,
+            Some(p),
+            false,
+        )
+    };
+    let ((narrow_its, _, e_narrow), (material_its, _, e_material)) = (its(narrow), its(material));
+    println!(
+        "{narrow:?}: {narrow_its} iterations; {material:?}: {material_its} iterations (errors {e_narrow:.1e}, {e_material:.1e})"
+    );
+    assert!(e_narrow < 1e-6 && e_material < 1e-6);
+    assert!(
+        4 * material_its <= 3 * narrow_its,
+        "{material_its} against {narrow_its}"
+    );
 }
 
 #[test]

@@ -296,8 +296,10 @@ max_displacement = [1.5, 2.5]
 
 #[test]
 fn a_multigrid_preconditioned_run_matches_the_block_jacobi_run() {
-    // The same Newton path, linear solves to the same tolerance: the states agree to the
-    // solves' accuracy, with far fewer Krylov iterations under multigrid.
+    // The same time steps, linear solves to the same tolerances: the states agree to the
+    // solves' accuracy, with far fewer Krylov iterations under multigrid. Fixed steps, since
+    // an inexact Newton iteration may take one iteration more under one preconditioner than
+    // under the other, and that alone changes the adaptive step's growth.
     let tmp = tempfile::tempdir().unwrap();
     let mut results = Vec::new();
     for preconditioner in ["multigrid", "block_jacobi"] {
@@ -305,6 +307,7 @@ fn a_multigrid_preconditioned_run_matches_the_block_jacobi_run() {
         let set = [
             "mesh.n=8".to_string(),
             "time.t_end=4".into(),
+            "time.adaptive=false".into(),
             "solver.newton_rtol=1e-12".into(),
             "solver.linear=\"krylov\"".into(),
             format!("solver.preconditioner=\"{preconditioner}\""),
@@ -321,7 +324,7 @@ fn a_multigrid_preconditioned_run_matches_the_block_jacobi_run() {
     let (mg, bj) = (&results[0], &results[1]);
     assert_eq!(
         mg["linear_solver"],
-        "krylov (cg, multigrid over 2 levels, galerkin)"
+        "krylov (cg, multigrid over 2 levels, galerkin, degree 10 over [λ_max/1022, λ_max])"
     );
     assert_eq!(bj["linear_solver"], "krylov (cg, block_jacobi)");
     assert_eq!(mg["steps"], bj["steps"]);

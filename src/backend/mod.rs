@@ -68,9 +68,9 @@ pub struct DeviceSolve<'a> {
     pub max_iterations: usize,
     /// Nodal 3 × 3 block Jacobi, else Jacobi.
     pub block_jacobi: bool,
-    /// Chebyshev in the block-Jacobi-scaled tangent, for this λ_max of D⁻¹K (CG only; a
-    /// backend without it returns None).
-    pub chebyshev_lambda_max: Option<f64>,
+    /// Chebyshev in the block-Jacobi-scaled tangent: this polynomial, for this λ_max of D⁻¹K
+    /// (CG only; a backend without it returns None).
+    pub chebyshev: Option<(crate::solve::chebyshev::ChebyshevPolynomial, f64)>,
     /// The V-cycle of this multigrid (set up at u) instead (CG only; a backend without it
     /// returns None).
     pub multigrid: Option<&'a crate::solve::multigrid::Multigrid>,

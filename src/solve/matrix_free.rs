@@ -6,6 +6,7 @@
 //! the iterate so far, or the preconditioned gradient on the first iteration, is still a descent
 //! direction for the energy line search); restarted GMRES for the nonsymmetric `paper` form.
 
+use super::chebyshev::ChebyshevPolynomial;
 use super::krylov::{KrylovOutcome, dot, gmres, norm};
 use super::linear::LinearOutcome;
 use super::multigrid::{CoarseOperator, Multigrid};
@@ -25,16 +26,12 @@ pub enum KrylovMethod {
 pub enum Preconditioner {
     Jacobi,
     BlockJacobi,
-    /// Degree `CHEBYSHEV_DEGREE` in D⁻¹K, D the nodal blocks.
+    /// A Chebyshev polynomial (`MatrixFree::polynomial`) in D⁻¹K, D the nodal blocks.
     Chebyshev,
     /// A geometric multigrid V-cycle (`solve::multigrid`), given by `MatrixFree::multigrid`.
     Multigrid,
 }
 
-/// The Chebyshev polynomial's degree (tangent products per application) …
-const CHEBYSHEV_DEGREE: usize = 4;
-/// … and the interval it fits, [λ_max / RANGE, λ_max] of D⁻¹K.
-const CHEBYSHEV_RANGE: f64 = 30.0;
 /// Power iterations of the λ_max estimate, and the margin put on it.
 const POWER_ITERATIONS: usize = 12;
 const LAMBDA_MARGIN: f64 = 1.2;
@@ -46,6 +43,9 @@ pub const GMRES_RESTART: usize = 60;
 pub struct MatrixFree {
     pub method: KrylovMethod,
     pub preconditioner: Preconditioner,
+    /// The polynomial of `Chebyshev`; none: `ChebyshevPolynomial::for_material` of the problem
+    /// solved.
+    pub polynomial: Option<ChebyshevPolynomial>,
     multigrid: Option<Box<Multigrid>>,
 }
 
@@ -73,7 +73,11 @@ impl Active<'_> {
 /// M⁻¹ for the current u.
 pub(crate) enum Preconditioning {
     Plain(Inverse),
-    Chebyshev { inner: Inverse, lambda_max: f64 },
+    Chebyshev {
+        inner: Inverse,
+        lambda_max: f64,
+        polynomial: ChebyshevPolynomial,
+    },
 }
 
 /// (Block) Jacobi.
@@ -101,10 +105,15 @@ impl Inverse {
 }
 
 impl Preconditioning {
-    pub(crate) fn lambda_max(&self) -> Option<f64> {
+    /// The Chebyshev polynomial and its λ_max of D⁻¹K, where this is one.
+    pub(crate) fn chebyshev(&self) -> Option<(ChebyshevPolynomial, f64)> {
         match self {
             Preconditioning::Plain(_) => None,
-            Preconditioning::Chebyshev { lambda_max, .. } => Some(*lambda_max),
+            Preconditioning::Chebyshev {
+                lambda_max,
+                polynomial,
+                ..
+            } => Some((*polynomial, *lambda_max)),
         }
     }
 
@@ -118,14 +127,20 @@ impl Preconditioning {
         r: &[f64],
         z: &mut [f64],
     ) -> Result<(), StateError> {
-        let (inner, lambda_max) = match self {
+        let (inner, theta, steps) = match self {
             Preconditioning::Plain(m) => {
                 m.apply(r, z);
                 return Ok(());
             }
-            Preconditioning::Chebyshev { inner, lambda_max } => (inner, *lambda_max),
+            Preconditioning::Chebyshev {
+                inner,
+                lambda_max,
+                polynomial,
+            } => {
+                let (theta, steps) = polynomial.steps(*lambda_max);
+                (inner, theta, steps)
+            }
         };
-        let (theta, steps) = chebyshev_steps(lambda_max);
         let n = r.len();
         let mut d = vec![0.0; n];
         inner.apply(r, &mut d);
@@ -145,26 +160,6 @@ impl Preconditioning {
         }
         Ok(())
     }
-}
-
-/// The Chebyshev recurrence of `Preconditioning::apply` for λ_max of D⁻¹K: the interval's centre
-/// θ, and per step the factors (ρ'ρ, 2ρ'/δ) of d ← ρ'ρ d + (2ρ'/δ) D⁻¹(r − K z). The device's
-/// smoother (`backend::gpu::chebyshev`) runs the same steps.
-pub fn chebyshev_steps(lambda_max: f64) -> (f64, Vec<(f64, f64)>) {
-    let lambda_min = lambda_max / CHEBYSHEV_RANGE;
-    let theta = 0.5 * (lambda_max + lambda_min);
-    let delta = 0.5 * (lambda_max - lambda_min);
-    let sigma = theta / delta;
-    let mut rho = 1.0 / sigma;
-    let steps = (1..CHEBYSHEV_DEGREE)
-        .map(|_| {
-            let rho_next = 1.0 / (2.0 * sigma - rho);
-            let step = (rho_next * rho, 2.0 * rho_next / delta);
-            rho = rho_next;
-            step
-        })
-        .collect();
-    (theta, steps)
 }
 
 /// λ_max of D⁻¹K by power iteration from a fixed pseudo-random start, with a margin.
@@ -203,10 +198,15 @@ fn largest_eigenvalue(
 pub(crate) fn chebyshev_jacobi(
     backend: &mut dyn Backend,
     u: &[f64],
+    polynomial: ChebyshevPolynomial,
 ) -> Result<Preconditioning, StateError> {
     let inner = MatrixFree::inverse(Preconditioner::BlockJacobi, backend, u)?;
     let lambda_max = largest_eigenvalue(backend, u, &inner, u.len())?;
-    Ok(Preconditioning::Chebyshev { inner, lambda_max })
+    Ok(Preconditioning::Chebyshev {
+        inner,
+        lambda_max,
+        polynomial,
+    })
 }
 
 /// The inverse of each node's 3 × 3 block of K + diag shift (column-major, 9 per node) over its
@@ -265,11 +265,13 @@ impl MatrixFree {
                 StressForm::Paper => KrylovMethod::Gmres,
             },
             preconditioner: Preconditioner::BlockJacobi,
+            polynomial: None,
             multigrid: None,
         }
     }
 
-    /// "krylov (cg, multigrid over 3 levels, galerkin)", say.
+    /// "krylov (cg, multigrid over 3 levels, galerkin, degree 10 over [λ_max/1022, λ_max])",
+    /// say.
     pub fn describe(&self) -> String {
         let method = match self.method {
             KrylovMethod::Cg => "cg",
@@ -278,14 +280,19 @@ impl MatrixFree {
         let preconditioner = match self.preconditioner {
             Preconditioner::Jacobi => "jacobi".to_string(),
             Preconditioner::BlockJacobi => "block_jacobi".into(),
-            Preconditioner::Chebyshev => "chebyshev".into(),
+            Preconditioner::Chebyshev => match self.polynomial {
+                Some(p) => format!("chebyshev, {}", p.describe()),
+                None => "chebyshev".into(),
+            },
             Preconditioner::Multigrid => {
                 let mg = self.multigrid.as_ref().expect("multigrid");
                 let operator = match mg.operator() {
                     CoarseOperator::Galerkin => "galerkin",
                     CoarseOperator::Rediscretised => "rediscretised",
                 };
-                format!("multigrid over {} levels, {operator}", mg.levels())
+                let levels = mg.levels();
+                let smoother = mg.polynomial().describe();
+                format!("multigrid over {levels} levels, {operator}, {smoother}")
             }
         };
         format!("krylov ({method}, {preconditioner})")
@@ -357,7 +364,10 @@ impl MatrixFree {
         // Chebyshev's λ_max and the multigrid levels come from the host, for the device too.
         let chebyshev = match self.preconditioner {
             Preconditioner::Chebyshev => {
-                Some(chebyshev_jacobi(backend, u).map_err(|e| e.to_string())?)
+                let polynomial = self.polynomial.unwrap_or_else(|| {
+                    ChebyshevPolynomial::for_material(&backend.problem().material)
+                });
+                Some(chebyshev_jacobi(backend, u, polynomial).map_err(|e| e.to_string())?)
             }
             _ => None,
         };
@@ -372,7 +382,7 @@ impl MatrixFree {
             rtol,
             max_iterations: MAX_ITERATIONS,
             block_jacobi: self.preconditioner != Preconditioner::Jacobi,
-            chebyshev_lambda_max: chebyshev.as_ref().and_then(Preconditioning::lambda_max),
+            chebyshev: chebyshev.as_ref().and_then(Preconditioning::chebyshev),
             multigrid: self.multigrid.as_deref(),
         };
         if let Some(outcome) = backend.device_krylov(&request, x) {
@@ -443,6 +453,7 @@ impl MatrixFree {
             let mut fallback = MatrixFree {
                 method: self.method,
                 preconditioner: Preconditioner::BlockJacobi,
+                polynomial: None,
                 multigrid: None,
             };
             let again = fallback.solve(backend, u, b, x, rtol)?;

@@ -1,6 +1,7 @@
 //! Solvers over the backend trait: sparse direct factorisations, Krylov methods, Newton with a
 //! line search, and adaptive time stepping.
 
+pub mod chebyshev;
 pub mod coupled;
 pub mod damping;
 pub mod direct;

@@ -20,6 +20,7 @@
 //! a symmetric K and CG can use it. Under device CG, `backend::gpu::multigrid` runs the same
 //! cycle on the device from this set-up (`coarse_levels`, `solve_coarsest`).
 
+use super::chebyshev::ChebyshevPolynomial;
 use super::damping::Damped;
 use super::direct::{DirectSolver, FactorError, Symmetry};
 use super::matrix_free::{Preconditioning, chebyshev_jacobi};
@@ -134,8 +135,8 @@ pub struct LevelState<'a> {
     pub g: &'a [f64],
     /// The drag's diagonal (free dofs), restricted.
     pub shift: Option<&'a [f64]>,
-    /// Its smoother's λ_max of D⁻¹K; none on the coarsest (factored) level.
-    pub lambda_max: Option<f64>,
+    /// Its smoother's polynomial and λ_max of D⁻¹K; none on the coarsest (factored) level.
+    pub chebyshev: Option<(ChebyshevPolynomial, f64)>,
     /// From this level to the next finer one.
     pub transfer: &'a Transfer,
 }
@@ -173,6 +174,8 @@ pub struct Multigrid {
     /// Room for the coarsest level's tangent with the drag.
     drag_assembly: Option<DragAssembly>,
     operator: CoarseOperator,
+    /// Every smoother's polynomial.
+    polynomial: ChebyshevPolynomial,
 }
 
 /// How a coarser level's tangent is made from the next finer level.
@@ -188,6 +191,8 @@ pub enum CoarseOperator {
 impl Multigrid {
     /// The levels of `hierarchy` below its finest, whose problem is `fine` (same material,
     /// stress form and element; the standard constraints on every level). At least two levels.
+    /// The smoothers' polynomial is `ChebyshevPolynomial::for_material` (`with_polynomial`
+    /// sets another).
     pub fn new(
         hierarchy: &Hierarchy,
         fine: &MechanicsProblem,
@@ -262,7 +267,18 @@ impl Multigrid {
             direct,
             drag_assembly: None,
             operator,
+            polynomial: ChebyshevPolynomial::for_material(&fine.material),
         })
+    }
+
+    /// The same levels, smoothed by `polynomial`.
+    pub fn with_polynomial(mut self, polynomial: ChebyshevPolynomial) -> Self {
+        self.polynomial = polynomial;
+        self
+    }
+
+    pub fn polynomial(&self) -> ChebyshevPolynomial {
+        self.polynomial
     }
 
     pub fn operator(&self) -> CoarseOperator {
@@ -276,7 +292,7 @@ impl Multigrid {
     /// λ_max of the finest level's smoother, at the state of the last `setup`.
     pub fn fine_lambda_max(&self) -> f64 {
         let smoother = self.fine_smoother.as_ref().expect("setup first");
-        smoother.lambda_max().expect("a Chebyshev smoother")
+        smoother.chebyshev().expect("a Chebyshev smoother").1
     }
 
     /// The coarser levels at the state of the last `setup`, the next coarser first (for a
@@ -287,10 +303,7 @@ impl Multigrid {
             u: &level.u,
             g: &level.g,
             shift: level.shift.as_deref(),
-            lambda_max: level
-                .smoother
-                .as_ref()
-                .and_then(Preconditioning::lambda_max),
+            chebyshev: level.smoother.as_ref().and_then(Preconditioning::chebyshev),
             transfer: &level.nodal_transfer,
         })
     }
@@ -303,7 +316,7 @@ impl Multigrid {
     /// The level operators at the finest state u: states restricted, smoothers fitted, the
     /// coarsest tangent factored.
     pub fn setup(&mut self, fine: &mut dyn Backend, u: &[f64]) -> Result<(), SetupError> {
-        self.fine_smoother = Some(chebyshev_jacobi(fine, u)?);
+        self.fine_smoother = Some(chebyshev_jacobi(fine, u, self.polynomial)?);
         let mut finer_u = u.to_vec();
         let mut finer_g = fine.growth_stretch().to_vec();
         let mut finer_shift = fine.tangent_shift().map(<[f64]>::to_vec);
@@ -342,7 +355,7 @@ impl Multigrid {
             let mut op =
                 CoarseLevel::operator(&mut level.backend, &level.shift, &zeros, &mut unassembled);
             level.smoother = if l < last {
-                Some(chebyshev_jacobi(op.as_mut(), &level.u)?)
+                Some(chebyshev_jacobi(op.as_mut(), &level.u, self.polynomial)?)
             } else {
                 None
             };

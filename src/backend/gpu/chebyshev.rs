@@ -1,12 +1,12 @@
 //! The Chebyshev–block-Jacobi preconditioner with its vectors on the device: the recurrence of
-//! `solve::matrix_free::Preconditioning::apply` (coefficients from `chebyshev_steps`), each
+//! `solve::matrix_free::Preconditioning::apply` (coefficients from `ChebyshevPolynomial::steps`), each
 //! tangent product by the Krylov method's own operator, recorded into the method's command
 //! encoder with no read-back.
 
 use super::device::Gpu;
 use super::krylov::DeviceOperator;
 use super::vectors::{VectorKernel, VectorKernels};
-use crate::solve::matrix_free::chebyshev_steps;
+use crate::solve::chebyshev::ChebyshevPolynomial;
 
 /// Coefficient slots: 1/θ, −1, 1, then two per step.
 pub fn slots(steps: usize) -> usize {
@@ -68,9 +68,21 @@ impl DeviceChebyshev {
         }
     }
 
-    /// Writes the coefficients for λ_max of D⁻¹K.
-    pub fn set_lambda_max(&self, gpu: &Gpu, vectors: &VectorKernels, lambda_max: f64) {
-        let (theta, steps) = chebyshev_steps(lambda_max);
+    /// The degree of the polynomials it applies.
+    pub fn degree(&self) -> usize {
+        self.steps.len() + 1
+    }
+
+    /// Writes the coefficients of `polynomial` (of the degree this was made for) for λ_max of
+    /// D⁻¹K.
+    pub fn set_lambda_max(
+        &self,
+        gpu: &Gpu,
+        vectors: &VectorKernels,
+        polynomial: ChebyshevPolynomial,
+        lambda_max: f64,
+    ) {
+        let (theta, steps) = polynomial.steps(lambda_max);
         assert_eq!(steps.len(), self.steps.len(), "the degree is fixed");
         let mut c = vec![1.0 / theta, -1.0, 1.0];
         for (keep, add) in steps {

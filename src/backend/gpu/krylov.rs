@@ -15,8 +15,8 @@ use super::chebyshev::{self, DeviceChebyshev};
 use super::device::Gpu;
 use super::multigrid::DeviceMultigrid;
 use super::vectors::{VectorKernel, VectorKernels};
+use crate::solve::chebyshev::ChebyshevPolynomial;
 use crate::solve::krylov::{KrylovOutcome, back_substitute, givens_step};
-use crate::solve::matrix_free::chebyshev_steps;
 use crate::solve::multigrid::Multigrid;
 
 /// CG's coefficient and result slots: α, −α, β; p·q, r·r, r·z (and a spare).
@@ -34,8 +34,8 @@ pub trait DeviceOperator {
 pub enum DevicePreconditioning<'a> {
     /// (Block) Jacobi: the inverse in `vectors.inverse`.
     Jacobi,
-    /// Chebyshev in it, for this λ_max of D⁻¹K.
-    Chebyshev(f64),
+    /// Chebyshev in it: this polynomial, for this λ_max of D⁻¹K.
+    Chebyshev(ChebyshevPolynomial, f64),
     /// One V-cycle, the host's levels mirrored on the device.
     Multigrid(&'a DeviceMultigrid, &'a Multigrid),
 }
@@ -89,15 +89,17 @@ pub struct DeviceCg {
 }
 
 impl DeviceCg {
-    /// Slots: coefficients α, −α, β; results p·q, r·r, r·z.
+    /// Slots: coefficients α, −α, β; results p·q, r·r, r·z; then the Chebyshev
+    /// preconditioner's, for polynomials of `chebyshev_degree`.
     pub fn new(
         gpu: &Gpu,
         operator: &dyn DeviceOperator,
         n: usize,
         components: usize,
         mask: &[f64],
+        chebyshev_degree: usize,
     ) -> Self {
-        let steps = chebyshev_steps(1.0).1.len();
+        let steps = chebyshev_degree.saturating_sub(1);
         let vectors = VectorKernels::new(gpu, n, CG_SLOTS + chebyshev::slots(steps), 3 * n, mask);
         let (p, q) = (operator.input(), operator.output());
         let x = vectors.vector(gpu, "cg x");
@@ -138,6 +140,11 @@ impl DeviceCg {
         self.vectors.submit_and_read(gpu, encoder)[2]
     }
 
+    /// The degree of the Chebyshev polynomials this was made for.
+    pub fn chebyshev_degree(&self) -> usize {
+        self.chebyshev.degree()
+    }
+
     /// r and z, the buffers a preconditioner reads and writes.
     pub fn preconditioner_buffers(&self) -> (&wgpu::Buffer, &wgpu::Buffer) {
         (&self.r, &self.z)
@@ -159,7 +166,7 @@ impl DeviceCg {
                     .record(encoder, self.precondition, &g.z_is_m_inv_r);
                 return;
             }
-            DevicePreconditioning::Chebyshev(_) => {
+            DevicePreconditioning::Chebyshev(..) => {
                 copy(encoder, &self.p, &self.p_saved, n);
                 self.chebyshev.record(encoder, &self.vectors, operator);
             }
@@ -186,8 +193,9 @@ impl DeviceCg {
         x_full: &mut [f64],
     ) -> KrylovOutcome {
         let (v, g, n) = (&self.vectors, &self.groups, self.vectors.n);
-        if let DevicePreconditioning::Chebyshev(lambda_max) = preconditioning {
-            self.chebyshev.set_lambda_max(gpu, v, *lambda_max);
+        if let DevicePreconditioning::Chebyshev(polynomial, lambda_max) = preconditioning {
+            self.chebyshev
+                .set_lambda_max(gpu, v, *polynomial, *lambda_max);
         }
         let mut encoder = VectorKernels::encoder(gpu);
         encoder.clear_buffer(&self.x, 0, None);

@@ -352,7 +352,7 @@ impl Backend for GpuBackend {
         request: &DeviceSolve,
         x: &mut [f64],
     ) -> Option<Result<KrylovOutcome, StateError>> {
-        let special = request.chebyshev_lambda_max.is_some() || request.multigrid.is_some();
+        let special = request.chebyshev.is_some() || request.multigrid.is_some();
         if special && request.method != KrylovMethod::Cg {
             return None;
         }
@@ -374,9 +374,19 @@ impl Backend for GpuBackend {
             }
             mask
         };
+        // The CG vectors hold the Chebyshev coefficients of one degree; the device's V-cycle
+        // smooths the finest level with them.
+        let degree = match (request.chebyshev, request.multigrid) {
+            (Some((polynomial, _)), _) => Some(polynomial.degree),
+            (None, Some(host)) => Some(host.polynomial().degree),
+            (None, None) => None,
+        };
+        let stale = |cg: &DeviceCg| degree.is_some_and(|d| d != cg.chebyshev_degree());
         match request.method {
-            KrylovMethod::Cg if self.cg.is_none() => {
-                self.cg = Some(DeviceCg::new(&self.gpu, self, n, DIM, &mask()));
+            KrylovMethod::Cg if self.cg.as_ref().is_none_or(stale) => {
+                let degree = degree.unwrap_or(1);
+                self.cg = Some(DeviceCg::new(&self.gpu, self, n, DIM, &mask(), degree));
+                self.multigrid = None;
             }
             KrylovMethod::Gmres if self.gmres.is_none() => {
                 let m = mask();
@@ -435,12 +445,14 @@ impl Backend for GpuBackend {
         let outcome = match request.method {
             KrylovMethod::Cg => {
                 let cg = self.cg.as_ref().expect("made above");
-                let preconditioning = match (request.multigrid, request.chebyshev_lambda_max) {
+                let preconditioning = match (request.multigrid, request.chebyshev) {
                     (Some(host), _) => {
                         let device = self.multigrid.as_ref().expect("made above");
                         DevicePreconditioning::Multigrid(device, host)
                     }
-                    (None, Some(lambda_max)) => DevicePreconditioning::Chebyshev(lambda_max),
+                    (None, Some((polynomial, lambda_max))) => {
+                        DevicePreconditioning::Chebyshev(polynomial, lambda_max)
+                    }
                     (None, None) => DevicePreconditioning::Jacobi,
                 };
                 cg.solve(

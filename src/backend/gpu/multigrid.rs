@@ -17,7 +17,7 @@ use super::transfer::DeviceTransfer;
 use super::vectors::{VectorKernel, VectorKernels};
 use crate::backend::{Backend, MechanicsProblem, StateError};
 use crate::fem::dofs::{DIM, DofMap};
-use crate::solve::matrix_free::{chebyshev_steps, nodal_inverse_blocks};
+use crate::solve::matrix_free::nodal_inverse_blocks;
 use crate::solve::multigrid::Multigrid;
 
 /// The bindings of one level's half of the cycle, above the coarsest.
@@ -88,7 +88,7 @@ impl DeviceMultigrid {
     ) -> Result<Self, GpuUnavailable> {
         let states: Vec<_> = host.coarse_levels().collect();
         let (last, above) = states.split_last().expect("a coarser level");
-        let steps = chebyshev_steps(1.0).1.len();
+        let steps = host.polynomial().degree - 1;
         let mut levels = Vec::new();
         for state in above {
             let p = state.problem;
@@ -155,12 +155,14 @@ impl DeviceMultigrid {
         })
     }
 
-    /// Whether these device levels mirror `host` (the same level sizes).
+    /// Whether these device levels mirror `host` (the same level sizes and smoother degree).
     pub fn mirrors(&self, host: &Multigrid) -> bool {
         let sizes = self.levels.iter().map(|l| l.vectors.n);
         let sizes = sizes.chain([self.coarsest.dofs.n_dofs()]);
         let host_sizes = host.coarse_levels().map(|s| s.problem.dofs.n_dofs());
-        self.smoothing.len() + 1 == host.levels() && sizes.eq(host_sizes)
+        self.smoothing.len() + 1 == host.levels()
+            && sizes.eq(host_sizes)
+            && self.smoothing[0].pre.degree() == host.polynomial().degree
     }
 
     /// Takes the levels' states and smoothers from the host's last `setup`; the finest level's
@@ -174,7 +176,7 @@ impl DeviceMultigrid {
         let lambda = host.fine_lambda_max();
         self.smoothing[0]
             .pre
-            .set_lambda_max(gpu, fine_vectors, lambda);
+            .set_lambda_max(gpu, fine_vectors, host.polynomial(), lambda);
         for ((level, state), smoothing) in self
             .levels
             .iter_mut()
@@ -193,8 +195,10 @@ impl DeviceMultigrid {
             let q = &gpu.queue;
             q.write_buffer(&level.vectors.inverse, 0, bytemuck::cast_slice(&inverse));
             q.write_buffer(&level.vectors.shift, 0, bytemuck::cast_slice(&shift));
-            let lambda = state.lambda_max.expect("a smoother above the coarsest");
-            smoothing.pre.set_lambda_max(gpu, &level.vectors, lambda);
+            let (polynomial, lambda) = state.chebyshev.expect("a smoother above the coarsest");
+            smoothing
+                .pre
+                .set_lambda_max(gpu, &level.vectors, polynomial, lambda);
         }
         Ok(())
     }
