@@ -277,7 +277,7 @@ pub struct Solver {
     /// `auto` (the factorisation for `direct`; for `krylov`, `multigrid` where the mesh coarsens
     /// to two levels or more, else `block_jacobi`), `factorization`,
     /// `jacobi` (the tangent's diagonal), `block_jacobi` (its nodal 3 × 3 blocks), `chebyshev`
-    /// (a degree-4 Chebyshev polynomial in the block-Jacobi-scaled tangent; on the device for
+    /// (a Chebyshev polynomial in the block-Jacobi-scaled tangent, `smoother_*`; on the device for
     /// CG, host vectors for GMRES),
     /// `multigrid` (a geometric V-cycle over the coarsened mesh; under `--backend gpu` with CG
     /// its levels above the coarsest run on the device, host vectors otherwise).

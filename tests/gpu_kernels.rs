@@ -558,11 +558,21 @@ fn device_cg_matches_host_cg_on_the_same_tangent() {
         multigrid: None,
     };
     assert!(gpu.device_krylov(&request, &mut vec![0.0; n]).is_some());
-    for preconditioner in [Preconditioner::BlockJacobi, Preconditioner::Chebyshev] {
+    // The material's polynomial (degree 10 here), then one of another degree on the same
+    // device backend, whose CG vectors are made again for it.
+    for (preconditioner, polynomial) in [
+        (Preconditioner::BlockJacobi, None),
+        (Preconditioner::Chebyshev, None),
+        (
+            Preconditioner::Chebyshev,
+            Some(ChebyshevPolynomial::with_range(30.0)),
+        ),
+    ] {
         let (mut x_cpu, mut x_gpu) = (vec![0.0; n], vec![0.0; n]);
         let with = |problem| match LinearSolver::matrix_free(problem) {
             LinearSolver::MatrixFree(mut m) => {
                 m.preconditioner = preconditioner;
+                m.polynomial = polynomial;
                 LinearSolver::MatrixFree(m)
             }
             direct => direct,
@@ -573,7 +583,7 @@ fn device_cg_matches_host_cg_on_the_same_tangent() {
         let b = device.solve(&mut gpu, &u, &v, &mut x_gpu, 1e-10).unwrap();
         let d = relative_difference(&x_gpu, &x_cpu);
         eprintln!(
-            "CG, {preconditioner:?}: host {} iterations, device {}, solutions {d:.2e} apart",
+            "CG, {preconditioner:?} {polynomial:?}: host {} iterations, device {}, solutions {d:.2e} apart",
             a.iterations, b.iterations
         );
         assert!(a.iterations.abs_diff(b.iterations) <= 2, "{a:?} {b:?}");

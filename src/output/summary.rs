@@ -23,7 +23,7 @@ pub struct Summary {
     pub newton_iterations: usize,
     pub krylov_iterations: usize,
     /// The mechanics' linear solver: "direct", "krylov (cg, multigrid over 3 levels, galerkin,
-    /// degree 4 over [λ_max/30, λ_max])", …; "none" without mechanics.
+    /// degree 10 over [λ_max/1022, λ_max])", …; "none" without mechanics.
     pub linear_solver: String,
     /// Sparse factorisations: of the mechanics tangent and of the transport operator.
     pub factorizations: usize,
