@@ -164,15 +164,26 @@ impl Gpu {
             .collect();
         usable.sort_by_key(|a| preference(a.get_info().device_type));
         let Some(adapter) = usable.first() else {
-            let why = match &wanted {
-                Some(w) => format!("no adapter with f64 (SHADER_F64) matches SULCUS_ADAPTER={w:?}"),
-                None => {
+            let software = all.iter().find(|a| {
+                let s = summarise(a);
+                s.f64 && s.max_storage_buffers_per_stage >= STORAGE_BUFFERS_NEEDED
+            });
+            let why = match (&wanted, software) {
+                (Some(w), _) => {
+                    format!("no adapter with f64 (SHADER_F64) matches SULCUS_ADAPTER={w:?}")
+                }
+                // Only a software adapter would do, and `auto` leaves those out.
+                (None, Some(a)) => format!(
+                    "only the software adapter {} has f64 shaders; auto uses it where SULCUS_ADAPTER names it, --backend gpu always",
+                    summarise(a).name
+                ),
+                (None, None) => {
                     "no adapter has f64 shaders (SHADER_F64) and ≥ 10 storage buffers per stage"
                         .into()
                 }
             };
             return Err(GpuUnavailable(format!(
-                "{why}; adapters found:\n{}\n{SOFTWARE_HINT}",
+                "{why}\nadapters found:\n{}\n{SOFTWARE_HINT}",
                 listing()
             )));
         };
