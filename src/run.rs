@@ -210,13 +210,7 @@ pub fn select_linear(case: &Case, backend: &dyn Backend) -> Result<LinearSolver,
             let polynomial = smoother_polynomial(case, &problem.material);
             m.polynomial = Some(polynomial);
             let operator = match (s.coarse_operator.as_str(), backend.name()) {
-                ("galerkin", "cpu") | ("auto", "cpu") => CoarseOperator::Galerkin,
-                ("galerkin", name) => {
-                    return Err(InputError(format!(
-                        "{}: key `solver.coarse_operator` = \"galerkin\" needs the element tangents of the finest level, which the {name} backend does not form yet: use \"rediscretised\" or --backend cpu",
-                        case.file
-                    )));
-                }
+                ("galerkin", _) | ("auto", "cpu") => CoarseOperator::Galerkin,
                 _ => CoarseOperator::Rediscretised,
             };
             match s.preconditioner.as_str() {

@@ -88,6 +88,47 @@ fn every_shader_variant_parses_validates_and_translates() {
         shaders::TRANSFER,
         &[("prolong_add", vec![]), ("restrict_residual", vec![])],
     );
+    check_module(shaders::ELEMENT_MATRIX, &[("frozen_product", vec![])]);
+}
+
+#[test]
+fn device_element_matrices_match_the_cpu_frozen_tangent() {
+    use sulcus::backend::cpu::ELEMENT_MATRIX;
+    use sulcus::backend::gpu::element_matrix::DeviceElementMatrices;
+    let Some(gpu) = gpu_or_skip("element matrices") else {
+        return;
+    };
+    let spec = small_shell(4, 2, 2, [1.0, 0.75, 1.0]);
+    let mut cpu = CpuBackend::new(shell_problem(&spec, StressForm::Consistent));
+    let p = shell_problem(&spec, StressForm::Consistent);
+    let mut rng = Lcg(11);
+    let k: Vec<f64> = (0..ELEMENT_MATRIX * p.mesh.n_elements())
+        .map(|_| rng.next())
+        .collect();
+    let v: Vec<f64> = (0..p.dofs.n_free()).map(|_| rng.next()).collect();
+    cpu.freeze_tangent(Some(k.clone()));
+    let mut expected = vec![0.0; v.len()];
+    cpu.apply_tangent(&vec![0.0; v.len()], &v, &mut expected)
+        .unwrap();
+    let mut device = DeviceElementMatrices::new(&gpu, &p.mesh, &p.colours).unwrap();
+    device.set_matrices(&k);
+    let mut v_full = vec![0.0; p.dofs.n_dofs()];
+    p.dofs.expand(&v, &mut v_full);
+    let mut y_full = vec![0.0; v_full.len()];
+    device.apply(&v_full, &mut y_full);
+    let mut got = vec![0.0; v.len()];
+    p.dofs.restrict(&y_full, &mut got);
+    let d = relative_difference(&got, &expected);
+    eprintln!("element matrices: device against CPU {d:.1e}");
+    assert!(d <= 1e-12, "{d:e}");
+    let mut again = vec![0.0; y_full.len()];
+    device.apply(&v_full, &mut again);
+    assert!(
+        again
+            .iter()
+            .zip(&y_full)
+            .all(|(a, b)| a.to_bits() == b.to_bits())
+    );
 }
 
 /// A random strained, grown state on a small hemi-ellipsoid: displacements up to 0.1 mm,
@@ -728,54 +769,56 @@ fn device_multigrid_cg_matches_host_multigrid_cg() {
     cpu.set_growth_stretch(&g);
     gpu.set_growth_stretch(&g);
     let n = u.len();
-    let solver = |b: &dyn Backend| {
-        let mg = Multigrid::new(&hierarchy, b.problem(), CoarseOperator::Rediscretised).unwrap();
-        LinearSolver::MatrixFree(MatrixFree::for_form(StressForm::Consistent).multigrid(mg))
-    };
-    // The V-cycle runs on the device (not a host fallback).
-    let mut mg = Multigrid::new(&hierarchy, gpu.problem(), CoarseOperator::Rediscretised).unwrap();
-    mg.setup(&mut gpu, &u).unwrap();
-    let request = DeviceSolve {
-        method: KrylovMethod::Cg,
-        u: &u,
-        shift: None,
-        b: &v,
-        rtol: 1e-2,
-        max_iterations: 3,
-        block_jacobi: true,
-        chebyshev: None,
-        multigrid: Some(&mg),
-    };
-    assert!(gpu.device_krylov(&request, &mut vec![0.0; n]).is_some());
+    for operator in [CoarseOperator::Rediscretised, CoarseOperator::Galerkin] {
+        let solver = |b: &dyn Backend| {
+            let mg = Multigrid::new(&hierarchy, b.problem(), operator).unwrap();
+            LinearSolver::MatrixFree(MatrixFree::for_form(StressForm::Consistent).multigrid(mg))
+        };
+        // The V-cycle runs on the device (not a host fallback).
+        let mut mg = Multigrid::new(&hierarchy, gpu.problem(), operator).unwrap();
+        mg.setup(&mut gpu, &u).unwrap();
+        let request = DeviceSolve {
+            method: KrylovMethod::Cg,
+            u: &u,
+            shift: None,
+            b: &v,
+            rtol: 1e-2,
+            max_iterations: 3,
+            block_jacobi: true,
+            chebyshev: None,
+            multigrid: Some(&mg),
+        };
+        assert!(gpu.device_krylov(&request, &mut vec![0.0; n]).is_some());
 
-    let (mut x_cpu, mut x_gpu) = (vec![0.0; n], vec![0.0; n]);
-    let (mut host, mut device) = (solver(&cpu), solver(&gpu));
-    let a = host.solve(&mut cpu, &u, &v, &mut x_cpu, 1e-10).unwrap();
-    let b = device.solve(&mut gpu, &u, &v, &mut x_gpu, 1e-10).unwrap();
-    let d = relative_difference(&x_gpu, &x_cpu);
-    eprintln!(
-        "multigrid CG: host {} iterations, device {}, solutions {d:.2e} apart",
-        a.iterations, b.iterations
-    );
-    let mut kx = vec![0.0; n];
-    cpu.apply_tangent(&u, &x_cpu, &mut kx).unwrap();
-    let residual = relative_difference(&kx, &v);
-    eprintln!("host residual {residual:.2e}");
-    assert!(residual < 1e-8, "{residual:e}");
-    let mut block_jacobi = LinearSolver::matrix_free(cpu.problem());
-    let bj = block_jacobi
-        .solve(&mut cpu, &u, &v, &mut kx, 1e-10)
-        .unwrap();
-    eprintln!("block Jacobi CG: {} iterations", bj.iterations);
-    assert!(2 * a.iterations < bj.iterations, "{a:?} {bj:?}");
-    assert!(a.iterations.abs_diff(b.iterations) <= 1, "{a:?} {b:?}");
-    assert!(d <= 1e-8, "{d:e}");
-    let mut again = vec![0.0; n];
-    device.solve(&mut gpu, &u, &v, &mut again, 1e-10).unwrap();
-    assert!(
-        again
-            .iter()
-            .zip(&x_gpu)
-            .all(|(p, q)| p.to_bits() == q.to_bits())
-    );
+        let (mut x_cpu, mut x_gpu) = (vec![0.0; n], vec![0.0; n]);
+        let (mut host, mut device) = (solver(&cpu), solver(&gpu));
+        let a = host.solve(&mut cpu, &u, &v, &mut x_cpu, 1e-10).unwrap();
+        let b = device.solve(&mut gpu, &u, &v, &mut x_gpu, 1e-10).unwrap();
+        let d = relative_difference(&x_gpu, &x_cpu);
+        eprintln!(
+            "multigrid CG ({operator:?}): host {} iterations, device {}, solutions {d:.2e} apart",
+            a.iterations, b.iterations
+        );
+        let mut kx = vec![0.0; n];
+        cpu.apply_tangent(&u, &x_cpu, &mut kx).unwrap();
+        let residual = relative_difference(&kx, &v);
+        eprintln!("host residual {residual:.2e}");
+        assert!(residual < 1e-8, "{residual:e}");
+        let mut block_jacobi = LinearSolver::matrix_free(cpu.problem());
+        let bj = block_jacobi
+            .solve(&mut cpu, &u, &v, &mut kx, 1e-10)
+            .unwrap();
+        eprintln!("block Jacobi CG: {} iterations", bj.iterations);
+        assert!(2 * a.iterations < bj.iterations, "{a:?} {bj:?}");
+        assert!(a.iterations.abs_diff(b.iterations) <= 1, "{a:?} {b:?}");
+        assert!(d <= 1e-8, "{d:e}");
+        let mut again = vec![0.0; n];
+        device.solve(&mut gpu, &u, &v, &mut again, 1e-10).unwrap();
+        assert!(
+            again
+                .iter()
+                .zip(&x_gpu)
+                .all(|(p, q)| p.to_bits() == q.to_bits())
+        );
+    }
 }

@@ -136,17 +136,34 @@ fn multigrid_over_the_gpu_fine_level_matches_the_cpu_run() {
     // drag's restricted diagonal, runs on the device too.
     args.extend(["--set", "solver.preconditioner=\"multigrid\""]);
     args.extend(["--set", "solver.multigrid_levels=3"]);
-    // The device runs re-discretised levels; the CPU's default is Galerkin.
-    args.extend(["--set", "solver.coarse_operator=\"rediscretised\""]);
     args.extend(["--set", "output.render_size=64"]);
-    let with = |backend: &'static str| {
-        let mut a = args.clone();
-        a.extend(["--backend", backend]);
-        run(QUICKSTART, &a, &dir.path().join(backend))
-    };
-    let (gpu, cpu) = (with("gpu"), with("cpu"));
-    assert_agree(&gpu, &cpu, 1e-8, 1e-10);
-    assert_eq!(gpu["krylov_iterations"], cpu["krylov_iterations"]);
+    // Re-discretised levels (the device's element kernels) and Galerkin ones (element matrices
+    // formed on the host, applied on the device).
+    for operator in [
+        "solver.coarse_operator=\"rediscretised\"",
+        "solver.coarse_operator=\"galerkin\"",
+    ] {
+        let with = |backend: &'static str| {
+            let mut a = args.clone();
+            a.extend(["--set", operator, "--backend", backend]);
+            run(QUICKSTART, &a, &dir.path().join(backend))
+        };
+        let (gpu, cpu) = (with("gpu"), with("cpu"));
+        assert_agree(&gpu, &cpu, 1e-8, 1e-10);
+        assert_eq!(
+            gpu["krylov_iterations"], cpu["krylov_iterations"],
+            "{operator}"
+        );
+        let solver = gpu["linear_solver"].as_str().unwrap();
+        assert!(
+            solver.contains(if operator.contains("galerkin") {
+                "galerkin"
+            } else {
+                "rediscretised"
+            }),
+            "{solver}"
+        );
+    }
 }
 
 #[test]
@@ -208,18 +225,12 @@ fn info_lists_the_adapter_and_bench_measures_both_backends() {
 }
 
 #[test]
-fn the_gpu_backend_refuses_a_direct_solve_and_galerkin_levels_with_exit_status_2() {
+fn the_gpu_backend_refuses_a_direct_solve_with_exit_status_2() {
     if common::gpu_or_skip("GPU input errors").is_none() {
         return;
     }
     let dir = tempfile::tempdir().unwrap();
-    for (set, key) in [
-        ("solver.linear=\"direct\"", "solver.linear"),
-        (
-            "solver.coarse_operator=\"galerkin\"",
-            "solver.coarse_operator",
-        ),
-    ] {
+    for (set, key) in [("solver.linear=\"direct\"", "solver.linear")] {
         let out = dir.path().join(key);
         let output = Command::new(env!("CARGO_BIN_EXE_sulcus"))
             .args(["run", QUICKSTART, "--backend", "gpu", "--set", set])

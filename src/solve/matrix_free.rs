@@ -88,6 +88,25 @@ pub(crate) enum Inverse {
 }
 
 impl Inverse {
+    /// Nodal block Jacobi of K + diag shift from K's nodal blocks (`Backend::block_diagonal`).
+    pub(crate) fn blocks(dofs: &DofMap, blocks: &[f64], shift: Option<&[f64]>) -> Self {
+        let inverse = nodal_inverse_blocks(dofs, blocks, shift, true);
+        let rows = dofs
+            .dof_of_free()
+            .iter()
+            .map(|&dof| {
+                let (node, i) = (dof as usize / DIM, dof as usize % DIM);
+                (0..DIM)
+                    .filter_map(|j| {
+                        let f = dofs.free(DIM * node + j)?;
+                        Some((f, inverse[9 * node + 3 * j + i]))
+                    })
+                    .collect()
+            })
+            .collect();
+        Inverse::Blocks(rows)
+    }
+
     fn apply(&self, r: &[f64], z: &mut [f64]) {
         match self {
             Inverse::Diagonal(d) => {
@@ -201,6 +220,16 @@ pub(crate) fn chebyshev_jacobi(
     polynomial: ChebyshevPolynomial,
 ) -> Result<Preconditioning, StateError> {
     let inner = MatrixFree::inverse(Preconditioner::BlockJacobi, backend, u)?;
+    chebyshev_over(backend, u, polynomial, inner)
+}
+
+/// The Chebyshev polynomial in `inner`-scaled tangent at u, λ_max estimated here.
+pub(crate) fn chebyshev_over(
+    backend: &mut dyn Backend,
+    u: &[f64],
+    polynomial: ChebyshevPolynomial,
+    inner: Inverse,
+) -> Result<Preconditioning, StateError> {
     let lambda_max = largest_eigenvalue(backend, u, &inner, u.len())?;
     Ok(Preconditioning::Chebyshev {
         inner,
@@ -329,22 +358,7 @@ impl MatrixFree {
             Preconditioner::BlockJacobi => {
                 let mut blocks = vec![0.0; 3 * backend.problem().dofs.n_dofs()];
                 backend.block_diagonal(u, &mut blocks)?;
-                let dofs = &backend.problem().dofs;
-                let inverse = nodal_inverse_blocks(dofs, &blocks, None, true);
-                let rows = dofs
-                    .dof_of_free()
-                    .iter()
-                    .map(|&dof| {
-                        let (node, i) = (dof as usize / DIM, dof as usize % DIM);
-                        (0..DIM)
-                            .filter_map(|j| {
-                                let f = dofs.free(DIM * node + j)?;
-                                Some((f, inverse[9 * node + 3 * j + i]))
-                            })
-                            .collect()
-                    })
-                    .collect();
-                Ok(Inverse::Blocks(rows))
+                Ok(Inverse::blocks(&backend.problem().dofs, &blocks, None))
             }
             Preconditioner::Chebyshev | Preconditioner::Multigrid => {
                 unreachable!("Chebyshev and multigrid wrap block Jacobi")

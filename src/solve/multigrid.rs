@@ -23,7 +23,7 @@
 use super::chebyshev::ChebyshevPolynomial;
 use super::damping::Damped;
 use super::direct::{DirectSolver, FactorError, Symmetry};
-use super::matrix_free::{Preconditioning, chebyshev_jacobi};
+use super::matrix_free::{Inverse, Preconditioning, chebyshev_jacobi, chebyshev_over};
 use crate::backend::cpu::CpuBackend;
 use crate::backend::{Backend, MechanicsProblem, StateError};
 use crate::fem::dofs::{DIM, DofMap};
@@ -104,6 +104,9 @@ struct CoarseLevel {
     g: Vec<f64>,
     /// The drag's diagonal, restricted.
     shift: Option<Vec<f64>>,
+    /// The nodal 3 × 3 blocks of this level's tangent (drag excluded) that its smoother
+    /// inverts; empty on the coarsest level.
+    blocks: Vec<f64>,
     smoother: Option<Preconditioning>,
 }
 
@@ -135,6 +138,11 @@ pub struct LevelState<'a> {
     pub g: &'a [f64],
     /// The drag's diagonal (free dofs), restricted.
     pub shift: Option<&'a [f64]>,
+    /// Pᵀ K P as element matrices (`solve::galerkin`), where the level is Galerkin.
+    pub element_matrices: Option<&'a [f64]>,
+    /// The nodal blocks of its tangent, drag excluded (`Backend::block_diagonal`); empty on
+    /// the coarsest level.
+    pub blocks: &'a [f64],
     /// Its smoother's polynomial and λ_max of D⁻¹K; none on the coarsest (factored) level.
     pub chebyshev: Option<(ChebyshevPolynomial, f64)>,
     /// From this level to the next finer one.
@@ -241,6 +249,7 @@ impl Multigrid {
                 u: vec![0.0; n],
                 g: vec![1.0; n_qps],
                 shift: None,
+                blocks: Vec::new(),
                 smoother: None,
                 backend: CpuBackend::new(problem),
             });
@@ -296,13 +305,15 @@ impl Multigrid {
     }
 
     /// The coarser levels at the state of the last `setup`, the next coarser first (for a
-    /// device that runs the same cycle; re-discretised levels only).
+    /// device that runs the same cycle).
     pub fn coarse_levels(&self) -> impl Iterator<Item = LevelState<'_>> {
         self.coarse.iter().map(|level| LevelState {
             problem: level.backend.problem(),
             u: &level.u,
             g: &level.g,
             shift: level.shift.as_deref(),
+            element_matrices: level.backend.frozen_tangent(),
+            blocks: &level.blocks,
             chebyshev: level.smoother.as_ref().and_then(Preconditioning::chebyshev),
             transfer: &level.nodal_transfer,
         })
@@ -350,16 +361,28 @@ impl Multigrid {
                 level.transfer.restrict(s, &mut c);
                 c
             });
-            let zeros = vec![0.0; level.u.len()];
-            let mut unassembled = None;
-            let mut op =
-                CoarseLevel::operator(&mut level.backend, &level.shift, &zeros, &mut unassembled);
-            level.smoother = if l < last {
-                Some(chebyshev_jacobi(op.as_mut(), &level.u, self.polynomial)?)
-            } else {
-                None
-            };
-            drop(op);
+            if l < last {
+                level
+                    .blocks
+                    .resize(level.backend.problem().dofs.n_dofs() * 3, 0.0);
+                level.backend.block_diagonal(&level.u, &mut level.blocks)?;
+                let dofs = &level.backend.problem().dofs;
+                let inner = Inverse::blocks(dofs, &level.blocks, level.shift.as_deref());
+                let zeros = vec![0.0; level.u.len()];
+                let mut unassembled = None;
+                let mut op = CoarseLevel::operator(
+                    &mut level.backend,
+                    &level.shift,
+                    &zeros,
+                    &mut unassembled,
+                );
+                level.smoother = Some(chebyshev_over(
+                    op.as_mut(),
+                    &level.u,
+                    self.polynomial,
+                    inner,
+                )?);
+            }
             finer_u.clone_from(&level.u);
             finer_g.clone_from(&level.g);
             finer_shift.clone_from(&level.shift);

@@ -87,6 +87,11 @@ impl CpuBackend {
         self.frozen = k;
     }
 
+    /// The fixed element matrices of `freeze_tangent`, where there are some.
+    pub fn frozen_tangent(&self) -> Option<&[f64]> {
+        self.frozen.as_deref()
+    }
+
     /// Element e's tangent: the frozen one, or the kernel's at `u_full`.
     fn tangent_of(&self, e: usize) -> Result<Box<[[f64; 24]; 24]>, StateError> {
         match &self.frozen {
@@ -157,7 +162,8 @@ impl CpuBackend {
 /// Values of one element matrix (24 × 24).
 pub const ELEMENT_MATRIX: usize = 24 * 24;
 
-fn nodal_vectors(full: &[f64], nodes: &[u32; NODES]) -> [DVec3; NODES] {
+/// The element's nodal vectors of a full-length vector.
+pub(crate) fn nodal_vectors(full: &[f64], nodes: &[u32; NODES]) -> [DVec3; NODES] {
     nodes.map(|n| {
         let i = DIM * n as usize;
         DVec3::new(full[i], full[i + 1], full[i + 2])

@@ -7,6 +7,7 @@
 pub mod chebyshev;
 pub mod device;
 pub mod dispatch;
+pub mod element_matrix;
 pub mod krylov;
 pub mod multigrid;
 pub mod shaders;
@@ -14,10 +15,16 @@ pub mod transfer;
 pub mod transport;
 pub mod vectors;
 
+use super::cpu::kernels::{self, ElementData};
+use super::cpu::nodal_vectors;
 use super::{Backend, DeviceSolve, MechanicsProblem, SparseMatrix, StateError};
 use crate::fem::dofs::DIM;
 use crate::fem::hex::{self, NODES, QPS};
+use crate::mesh::Mesh;
+use crate::mesh::hierarchy::Transfer;
+use crate::physics::growth::TangentialGrowth;
 use crate::physics::mechanics::elastic_state;
+use crate::solve::galerkin;
 use crate::solve::krylov::{KrylovOutcome, norm};
 use crate::solve::matrix_free::nodal_inverse_blocks;
 use crate::solve::matrix_free::{GMRES_RESTART, KrylovMethod};
@@ -436,9 +443,7 @@ impl Backend for GpuBackend {
             }
             let cg = self.cg.as_ref().expect("CG under multigrid");
             let device = self.multigrid.as_mut().expect("made above");
-            if let Err(e) = device.update(&self.gpu, host, &cg.vectors) {
-                return Some(Err(e));
-            }
+            device.update(&self.gpu, host, &cg.vectors);
         }
         let mut full = vec![0.0; n];
         let (rtol, max) = (request.rtol, request.max_iterations);
@@ -476,5 +481,36 @@ impl Backend for GpuBackend {
 
     fn assemble_tangent(&mut self, _u: &[f64]) -> Option<Result<&SparseMatrix, StateError>> {
         None
+    }
+
+    /// Pᵀ K P from the element tangents of this backend's Rust twins (`backend::cpu::kernels`),
+    /// formed on the host at u: one pass over the elements per multigrid set-up, while the
+    /// finest level's products stay on the device.
+    fn galerkin_operator(
+        &mut self,
+        u: &[f64],
+        coarse: &Mesh,
+        transfer: &Transfer,
+    ) -> Option<Result<Vec<f64>, StateError>> {
+        self.problem.dofs.expand(u, &mut self.u_full);
+        let (p, g, u_full) = (&self.problem, &self.g, &self.u_full);
+        let c = p.constitutive();
+        Some(galerkin::coarsen(
+            |e| {
+                let growth: [TangentialGrowth; QPS] =
+                    std::array::from_fn(|q| p.growth_at(QPS * e + q, g[QPS * e + q]));
+                let el = ElementData {
+                    index: e,
+                    points: p.geometry.element(e),
+                    growth: &growth,
+                    u: nodal_vectors(u_full, &p.mesh.elements[e]),
+                };
+                kernels::element_tangent(c, &el)
+            },
+            &p.mesh,
+            &p.dofs,
+            coarse,
+            transfer,
+        ))
     }
 }

@@ -1,8 +1,10 @@
 //! The V-cycle of `solve::multigrid` with its vectors on the device, as the preconditioner of
 //! device CG. The host's `Multigrid` stays the source of every level's state: its `setup`
 //! restricts u, g and the drag to the coarser levels, fits each smoother's λ_max and factors
-//! the coarsest level. Here the levels above the coarsest are mirrored by GPU backends with
-//! their own vector kernels, smoothed by `DeviceChebyshev` and joined by `DeviceTransfer`;
+//! the coarsest level. Here the levels above the coarsest are mirrored on the device — by GPU
+//! backends (re-discretised levels) or by the host's Galerkin element matrices
+//! (`DeviceElementMatrices`) — with their own vector kernels, smoothed by `DeviceChebyshev`
+//! with the host's nodal blocks and joined by `DeviceTransfer`;
 //! one cycle reads back only the coarsest level's right-hand side, solves it with the host's
 //! factorisation and writes the correction back.
 //!
@@ -12,10 +14,11 @@
 use super::GpuBackend;
 use super::chebyshev::{self, DeviceChebyshev};
 use super::device::{Gpu, GpuUnavailable};
+use super::element_matrix::DeviceElementMatrices;
 use super::krylov::DeviceOperator;
 use super::transfer::DeviceTransfer;
 use super::vectors::{VectorKernel, VectorKernels};
-use crate::backend::{Backend, MechanicsProblem, StateError};
+use crate::backend::{Backend, MechanicsProblem};
 use crate::fem::dofs::{DIM, DofMap};
 use crate::solve::matrix_free::nodal_inverse_blocks;
 use crate::solve::multigrid::Multigrid;
@@ -39,9 +42,26 @@ struct Smoothing {
     res: wgpu::Buffer,
 }
 
+/// A level's tangent on the device.
+enum LevelOperator {
+    /// Its own element kernels at the restricted state.
+    Rediscretised(GpuBackend),
+    /// The host's Pᵀ K P.
+    Galerkin(DeviceElementMatrices),
+}
+
+impl LevelOperator {
+    fn as_operator(&self) -> &dyn DeviceOperator {
+        match self {
+            LevelOperator::Rediscretised(backend) => backend,
+            LevelOperator::Galerkin(matrices) => matrices,
+        }
+    }
+}
+
 /// A level between the finest and the coarsest.
 struct DeviceLevel {
-    backend: GpuBackend,
+    operator: LevelOperator,
     vectors: VectorKernels,
     b: wgpu::Buffer,
     x: wgpu::Buffer,
@@ -92,17 +112,25 @@ impl DeviceMultigrid {
         let mut levels = Vec::new();
         for state in above {
             let p = state.problem;
-            let mut problem =
-                MechanicsProblem::new(p.mesh.clone(), p.dofs.clone(), p.material, p.form)
-                    .map_err(|e| GpuUnavailable(format!("a coarse multigrid level: {e}")))?;
-            problem.element = p.element;
+            let operator = match state.element_matrices {
+                Some(_) => {
+                    LevelOperator::Galerkin(DeviceElementMatrices::new(gpu, &p.mesh, &p.colours)?)
+                }
+                None => {
+                    let mut problem =
+                        MechanicsProblem::new(p.mesh.clone(), p.dofs.clone(), p.material, p.form)
+                            .map_err(|e| GpuUnavailable(format!("a coarse multigrid level: {e}")))?;
+                    problem.element = p.element;
+                    LevelOperator::Rediscretised(GpuBackend::new_on(gpu.clone(), problem)?)
+                }
+            };
             let n = p.dofs.n_dofs();
             let vectors =
                 VectorKernels::new(gpu, n, chebyshev::slots(steps), 3 * n, &free_mask(&p.dofs));
             levels.push(DeviceLevel {
                 b: vectors.vector(gpu, "multigrid b"),
                 x: vectors.vector(gpu, "multigrid x"),
-                backend: GpuBackend::new_on(gpu.clone(), problem)?,
+                operator,
                 vectors,
             });
         }
@@ -125,7 +153,13 @@ impl DeviceMultigrid {
                 (fine_vectors, fine, r, z, fine_base)
             } else {
                 let level = &levels[l - 1];
-                (&level.vectors, &level.backend, &level.b, &level.x, 0)
+                (
+                    &level.vectors,
+                    level.operator.as_operator(),
+                    &level.b,
+                    &level.x,
+                    0,
+                )
             };
             let (next_b, next_x, next_mask) = match levels.get(l) {
                 Some(next) => (&next.b, &next.x, &next.vectors.mask),
@@ -155,24 +189,27 @@ impl DeviceMultigrid {
         })
     }
 
-    /// Whether these device levels mirror `host` (the same level sizes and smoother degree).
+    /// Whether these device levels mirror `host` (the same level sizes, coarse operators and
+    /// smoother degree).
     pub fn mirrors(&self, host: &Multigrid) -> bool {
         let sizes = self.levels.iter().map(|l| l.vectors.n);
         let sizes = sizes.chain([self.coarsest.dofs.n_dofs()]);
         let host_sizes = host.coarse_levels().map(|s| s.problem.dofs.n_dofs());
+        let galerkin = self
+            .levels
+            .iter()
+            .map(|l| matches!(l.operator, LevelOperator::Galerkin(_)));
+        let host_galerkin = host.coarse_levels().map(|s| s.element_matrices.is_some());
         self.smoothing.len() + 1 == host.levels()
             && sizes.eq(host_sizes)
+            && galerkin.eq(host_galerkin.take(self.levels.len()))
             && self.smoothing[0].pre.degree() == host.polynomial().degree
     }
 
-    /// Takes the levels' states and smoothers from the host's last `setup`; the finest level's
-    /// inverse blocks and shift are the Krylov method's (already on the device).
-    pub fn update(
-        &mut self,
-        gpu: &Gpu,
-        host: &Multigrid,
-        fine_vectors: &VectorKernels,
-    ) -> Result<(), StateError> {
+    /// Takes the levels' states (or Galerkin matrices), nodal blocks and smoothers from the
+    /// host's last `setup`; the finest level's inverse blocks and shift are the Krylov
+    /// method's (already on the device).
+    pub fn update(&mut self, gpu: &Gpu, host: &Multigrid, fine_vectors: &VectorKernels) {
         let lambda = host.fine_lambda_max();
         self.smoothing[0]
             .pre
@@ -184,10 +221,16 @@ impl DeviceMultigrid {
             .zip(&self.smoothing[1..])
         {
             let dofs = &state.problem.dofs;
-            level.backend.set_growth_stretch(state.g);
-            let mut blocks = vec![0.0; 3 * dofs.n_dofs()];
-            level.backend.block_diagonal(state.u, &mut blocks)?;
-            let inverse = nodal_inverse_blocks(dofs, &blocks, state.shift, true);
+            match &mut level.operator {
+                LevelOperator::Rediscretised(backend) => {
+                    backend.set_growth_stretch(state.g);
+                    backend.set_state(state.u);
+                }
+                LevelOperator::Galerkin(matrices) => {
+                    matrices.set_matrices(state.element_matrices.expect("mirrored"));
+                }
+            }
+            let inverse = nodal_inverse_blocks(dofs, state.blocks, state.shift, true);
             let mut shift = vec![0.0; dofs.n_dofs()];
             if let Some(s) = state.shift {
                 dofs.expand(s, &mut shift);
@@ -200,7 +243,6 @@ impl DeviceMultigrid {
                 .pre
                 .set_lambda_max(gpu, &level.vectors, polynomial, lambda);
         }
-        Ok(())
     }
 
     /// r − K x into the operator's output (x the level's).
@@ -231,7 +273,7 @@ impl DeviceMultigrid {
                 (fine_vectors, fine)
             } else {
                 let level = &self.levels[l - 1];
-                (&level.vectors, &level.backend)
+                (&level.vectors, level.operator.as_operator())
             }
         };
         for (l, s) in self.smoothing.iter().enumerate() {

@@ -13,6 +13,9 @@ pub const VECTOR: &str = include_str!("../../../shaders/vector.wgsl");
 /// The multigrid grid transfers (self-contained).
 pub const TRANSFER: &str = include_str!("../../../shaders/transfer.wgsl");
 
+/// The product of fixed element matrices, multigrid's Galerkin levels (self-contained).
+pub const ELEMENT_MATRIX: &str = include_str!("../../../shaders/element_matrix.wgsl");
+
 /// Helpers first, kernels last; the order matters only for reading.
 const MECHANICS_FILES: [(&str, &str); 8] = [
     ("tensor.wgsl", include_str!("../../../shaders/tensor.wgsl")),

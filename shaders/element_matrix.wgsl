@@ -1,0 +1,50 @@
+// Fixed element matrices as an operator: y = Σₑ Kₑ vₑ, the Galerkin coarse levels of multigrid
+// (src/solve/galerkin.rs). Twin of `frozen_product` in src/backend/cpu/mod.rs: each row's sum
+// over the element's 24 dofs in the same order. One thread per element, one colour at a time (no
+// two elements of a colour share a node), so the nodal sums need no atomics and are taken in the
+// CPU backend's order.
+
+@group(0) @binding(0) var<storage, read> elements: array<u32>;
+// 24 × 24 per element, row-major in (3a + i, 3b + j).
+@group(0) @binding(1) var<storage, read> matrices: array<f64>;
+// Full-length direction (zero at prescribed dofs).
+@group(0) @binding(2) var<storage, read> v: array<f64>;
+@group(0) @binding(3) var<storage, read_write> out: array<f64>;
+@group(0) @binding(4) var<storage, read> colour_elements: array<u32>;
+
+struct Range {
+    start: u32,
+    count: u32,
+}
+@group(1) @binding(0) var<uniform> range: Range;
+
+const WORKGROUP: u32 = 64u;
+
+@compute @workgroup_size(64)
+fn frozen_product(@builtin(global_invocation_id) gid: vec3<u32>,
+                  @builtin(num_workgroups) nwg: vec3<u32>) {
+    let t = gid.x + gid.y * nwg.x * WORKGROUP;
+    if t >= range.count {
+        return;
+    }
+    let e = colour_elements[range.start + t];
+    var ve: array<f64, 24>;
+    for (var a = 0u; a < 8u; a++) {
+        let n = 3u * elements[8u * e + a];
+        for (var i = 0u; i < 3u; i++) {
+            ve[3u * a + i] = v[n + i];
+        }
+    }
+    let k = 576u * e;
+    for (var a = 0u; a < 8u; a++) {
+        let n = 3u * elements[8u * e + a];
+        for (var i = 0u; i < 3u; i++) {
+            let row = k + 24u * (3u * a + i);
+            var sum = 0.0lf;
+            for (var j = 0u; j < 24u; j++) {
+                sum += matrices[row + j] * ve[j];
+            }
+            out[n + i] += sum;
+        }
+    }
+}

@@ -1,0 +1,121 @@
+//! Fixed element matrices as a device operator (`shaders/element_matrix.wgsl`): the Galerkin
+//! coarse levels of multigrid (`solve::galerkin`) under device CG. y = Σₑ Kₑ vₑ is scattered
+//! colour by colour like the element kernels, the twin of the CPU backend's frozen tangent.
+
+use super::device::{Gpu, GpuUnavailable};
+use super::dispatch::{Scatter, bind_in_order, pipeline, storage_entry};
+use super::krylov::DeviceOperator;
+use crate::backend::cpu::ELEMENT_MATRIX;
+use crate::fem::dofs::DIM;
+use crate::mesh::Mesh;
+
+pub struct DeviceElementMatrices {
+    gpu: Gpu,
+    pipeline: wgpu::ComputePipeline,
+    state: wgpu::BindGroup,
+    scatter: Scatter,
+    matrices: wgpu::Buffer,
+    v: wgpu::Buffer,
+    n_dofs: usize,
+}
+
+impl DeviceElementMatrices {
+    /// Room for one 24 × 24 matrix per element of `mesh` (coloured as `colours`), all zero.
+    pub fn new(gpu: &Gpu, mesh: &Mesh, colours: &[Vec<u32>]) -> Result<Self, GpuUnavailable> {
+        let n_dofs = DIM * mesh.n_nodes();
+        let n_elements = mesh.n_elements();
+        let elements: Vec<u32> = mesh.elements.iter().flatten().copied().collect();
+        let scatter = Scatter::new(gpu, colours, n_elements, n_dofs)?;
+        let elements = gpu.storage("element matrix elements", &elements, false)?;
+        let matrices = gpu.storage(
+            "element matrices",
+            &vec![0.0f64; ELEMENT_MATRIX * n_elements],
+            false,
+        )?;
+        // Copied from as well: device CG saves p (this buffer) around a preconditioner.
+        let v = gpu.storage("element matrix v", &vec![0.0f64; n_dofs], true)?;
+        let layout = gpu
+            .device
+            .create_bind_group_layout(&wgpu::BindGroupLayoutDescriptor {
+                label: Some("element matrices"),
+                entries: &[
+                    storage_entry(0, true),
+                    storage_entry(1, true),
+                    storage_entry(2, true),
+                    storage_entry(3, false),
+                    storage_entry(4, true),
+                ],
+            });
+        let state = bind_in_order(
+            gpu,
+            "element matrices",
+            &layout,
+            &[
+                &elements,
+                &matrices,
+                &v,
+                &scatter.out,
+                &scatter.colour_elements,
+            ],
+        );
+        let module = gpu
+            .device
+            .create_shader_module(wgpu::ShaderModuleDescriptor {
+                label: Some("element matrices"),
+                source: wgpu::ShaderSource::Wgsl(super::shaders::ELEMENT_MATRIX.into()),
+            });
+        let pipeline_layout = gpu
+            .device
+            .create_pipeline_layout(&wgpu::PipelineLayoutDescriptor {
+                label: Some("element matrices"),
+                bind_group_layouts: &[Some(&layout), Some(&scatter.range_layout)],
+                immediate_size: 0,
+            });
+        Ok(DeviceElementMatrices {
+            pipeline: pipeline(gpu, &pipeline_layout, &module, "frozen_product", &[]),
+            gpu: gpu.clone(),
+            state,
+            scatter,
+            matrices,
+            v,
+            n_dofs,
+        })
+    }
+
+    /// Replaces the matrices (ELEMENT_MATRIX values per element, row-major in (3a + i, 3b + j)).
+    pub fn set_matrices(&self, k: &[f64]) {
+        assert_eq!(
+            k.len() * std::mem::size_of::<f64>(),
+            self.matrices.size() as usize
+        );
+        self.gpu
+            .queue
+            .write_buffer(&self.matrices, 0, bytemuck::cast_slice(k));
+    }
+
+    /// y = K v over all dofs, through host vectors (for tests: device CG keeps them there).
+    pub fn apply(&mut self, v: &[f64], y: &mut [f64]) {
+        self.gpu
+            .queue
+            .write_buffer(&self.v, 0, bytemuck::cast_slice(v));
+        self.scatter
+            .launch(&self.gpu, &self.pipeline, &self.state, true, self.n_dofs)
+            .expect("the element-matrix product flags no element");
+        y.copy_from_slice(&self.scatter.out_host[..self.n_dofs]);
+    }
+}
+
+impl DeviceOperator for DeviceElementMatrices {
+    fn input(&self) -> &wgpu::Buffer {
+        &self.v
+    }
+
+    fn output(&self) -> &wgpu::Buffer {
+        &self.scatter.out
+    }
+
+    fn record_product(&self, encoder: &mut wgpu::CommandEncoder) {
+        self.scatter
+            .record_cleared(&self.gpu, encoder, &self.pipeline, &self.state);
+    }
+}
