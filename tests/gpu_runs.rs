@@ -230,17 +230,15 @@ fn the_gpu_backend_refuses_a_direct_solve_with_exit_status_2() {
         return;
     }
     let dir = tempfile::tempdir().unwrap();
-    for (set, key) in [("solver.linear=\"direct\"", "solver.linear")] {
-        let out = dir.path().join(key);
-        let output = Command::new(env!("CARGO_BIN_EXE_sulcus"))
-            .args(["run", QUICKSTART, "--backend", "gpu", "--set", set])
-            .arg("--out")
-            .arg(&out)
-            .output()
-            .unwrap();
-        let stderr = String::from_utf8_lossy(&output.stderr);
-        assert_eq!(output.status.code(), Some(2), "{set}: {stderr}");
-        assert!(stderr.contains(key), "{set}: {stderr}");
-        assert!(!out.exists(), "{set}: left an output folder");
-    }
+    let out = dir.path().join("direct");
+    let output = Command::new(env!("CARGO_BIN_EXE_sulcus"))
+        .args(["run", QUICKSTART, "--backend", "gpu"])
+        .args(["--set", "solver.linear=\"direct\"", "--out"])
+        .arg(&out)
+        .output()
+        .unwrap();
+    let stderr = String::from_utf8_lossy(&output.stderr);
+    assert_eq!(output.status.code(), Some(2), "{stderr}");
+    assert!(stderr.contains("solver.linear"), "{stderr}");
+    assert!(!out.exists(), "left an output folder");
 }

@@ -84,10 +84,7 @@ impl DeviceElementMatrices {
 
     /// Replaces the matrices (ELEMENT_MATRIX values per element, row-major in (3a + i, 3b + j)).
     pub fn set_matrices(&self, k: &[f64]) {
-        assert_eq!(
-            k.len() * std::mem::size_of::<f64>(),
-            self.matrices.size() as usize
-        );
+        assert_eq!(std::mem::size_of_val(k), self.matrices.size() as usize);
         self.gpu
             .queue
             .write_buffer(&self.matrices, 0, bytemuck::cast_slice(k));

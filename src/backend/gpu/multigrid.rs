@@ -45,16 +45,16 @@ struct Smoothing {
 /// A level's tangent on the device.
 enum LevelOperator {
     /// Its own element kernels at the restricted state.
-    Rediscretised(GpuBackend),
+    Rediscretised(Box<GpuBackend>),
     /// The host's Pᵀ K P.
-    Galerkin(DeviceElementMatrices),
+    Galerkin(Box<DeviceElementMatrices>),
 }
 
 impl LevelOperator {
     fn as_operator(&self) -> &dyn DeviceOperator {
         match self {
-            LevelOperator::Rediscretised(backend) => backend,
-            LevelOperator::Galerkin(matrices) => matrices,
+            LevelOperator::Rediscretised(backend) => backend.as_ref(),
+            LevelOperator::Galerkin(matrices) => matrices.as_ref(),
         }
     }
 }
@@ -113,15 +113,18 @@ impl DeviceMultigrid {
         for state in above {
             let p = state.problem;
             let operator = match state.element_matrices {
-                Some(_) => {
-                    LevelOperator::Galerkin(DeviceElementMatrices::new(gpu, &p.mesh, &p.colours)?)
-                }
+                Some(_) => LevelOperator::Galerkin(Box::new(DeviceElementMatrices::new(
+                    gpu, &p.mesh, &p.colours,
+                )?)),
                 None => {
                     let mut problem =
                         MechanicsProblem::new(p.mesh.clone(), p.dofs.clone(), p.material, p.form)
                             .map_err(|e| GpuUnavailable(format!("a coarse multigrid level: {e}")))?;
                     problem.element = p.element;
-                    LevelOperator::Rediscretised(GpuBackend::new_on(gpu.clone(), problem)?)
+                    LevelOperator::Rediscretised(Box::new(GpuBackend::new_on(
+                        gpu.clone(),
+                        problem,
+                    )?))
                 }
             };
             let n = p.dofs.n_dofs();
