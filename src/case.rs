@@ -9,6 +9,7 @@ use crate::physics::mechanics::StressForm;
 pub use crate::physics::transport::AdvectionForm;
 use crate::physics::velocity::VelocityKind;
 use crate::render::{RenderField, View};
+use crate::solve::chebyshev::MAX_DEGREE;
 use serde::{Deserialize, Serialize};
 use std::fmt;
 use std::path::Path;
@@ -285,10 +286,10 @@ pub struct Solver {
     /// Levels of `multigrid`, the case's mesh included; 0 = coarsen down to 4 cells along a
     /// cube-face edge (the slab's x).
     pub multigrid_levels: u32,
-    /// The coarser levels' tangents of `multigrid`: `auto` (`galerkin` on the CPU backend,
-    /// `rediscretised` on the GPU), `galerkin` (Pᵀ K P, element by element: positive definite
-    /// wherever the finest tangent is, so folds keep the V-cycle usable), `rediscretised` (each
-    /// level's own element kernels at the injected state; matrix-free, on the device too).
+    /// The coarser levels' tangents of `multigrid`: `auto` (= `galerkin`), `galerkin` (Pᵀ K P,
+    /// element by element: positive definite wherever the finest tangent is, so folds keep the
+    /// V-cycle usable; on the GPU backend formed on the host, applied on the device),
+    /// `rediscretised` (each level's own element kernels at the injected state; matrix-free).
     pub coarse_operator: String,
     /// The Chebyshev polynomial of `chebyshev` and of the multigrid smoother: its degree (it
     /// applies the tangent degree − 1 times) and the interval [λ_max / range, λ_max] of the
@@ -686,9 +687,9 @@ impl Case {
                 s.smoother_range
             ));
         }
-        if s.smoother_degree > 64 {
+        if s.smoother_degree as usize > MAX_DEGREE {
             return Err(format!(
-                "key `solver.smoother_degree` = {} must lie in 1..=64 (0: from the material)",
+                "key `solver.smoother_degree` = {} must lie in 1..={MAX_DEGREE} (0: from the material)",
                 s.smoother_degree
             ));
         }

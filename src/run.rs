@@ -209,9 +209,9 @@ pub fn select_linear(case: &Case, backend: &dyn Backend) -> Result<LinearSolver,
             let coarsens = hierarchy.as_ref().is_some_and(|h| h.levels.len() >= 2);
             let polynomial = smoother_polynomial(case, &problem.material);
             m.polynomial = Some(polynomial);
-            let operator = match (s.coarse_operator.as_str(), backend.name()) {
-                ("galerkin", _) | ("auto", "cpu") => CoarseOperator::Galerkin,
-                _ => CoarseOperator::Rediscretised,
+            let operator = match s.coarse_operator.as_str() {
+                "rediscretised" => CoarseOperator::Rediscretised,
+                _ => CoarseOperator::Galerkin,
             };
             match s.preconditioner.as_str() {
                 "jacobi" => m.preconditioner = Preconditioner::Jacobi,

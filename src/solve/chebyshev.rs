@@ -22,6 +22,8 @@ pub struct ChebyshevPolynomial {
 const SHEAR_MARGIN: f64 = 20.0;
 /// … and the degree at range 30 (the degree grows as range^(1/4) from there).
 const DEGREE_AT_30: f64 = 4.0;
+/// The highest degree a case may ask for, or a range give.
+pub const MAX_DEGREE: usize = 64;
 
 impl ChebyshevPolynomial {
     /// For `material`: range 20 (λ + 2μ)/μ, the interval reaching well below the shear modes
@@ -34,11 +36,12 @@ impl ChebyshevPolynomial {
         Self::with_range(SHEAR_MARGIN * p_over_s)
     }
 
-    /// Over [λ_max / range, λ_max], of degree 4 (range / 30)^(1/4) rounded, and at least 2.
+    /// Over [λ_max / range, λ_max], of degree 4 (range / 30)^(1/4) rounded, within
+    /// 2..=MAX_DEGREE.
     pub fn with_range(range: f64) -> Self {
         let degree = (DEGREE_AT_30 * (range / 30.0).powf(0.25)).round() as usize;
         ChebyshevPolynomial {
-            degree: degree.max(2),
+            degree: degree.clamp(2, MAX_DEGREE),
             range,
         }
     }
@@ -89,6 +92,7 @@ mod tests {
         assert!((p.range - 70.0).abs() < 1e-9, "{p:?}");
         assert_eq!(p.degree, 5);
         assert_eq!(ChebyshevPolynomial::with_range(30.0).degree, 4);
+        assert_eq!(ChebyshevPolynomial::with_range(1e12).degree, MAX_DEGREE);
     }
 
     #[test]

@@ -3,11 +3,13 @@
 //! Levels come from `mesh::hierarchy`: the case's mesh, then coarser ones by every other grid
 //! line. A coarser level's operator is one of (`CoarseOperator`)
 //! - the Galerkin product Pᵀ K P of the next finer level's (`solve::galerkin`), held as element
-//!   matrices: positive definite wherever the finest K is;
+//!   matrices: positive definite wherever the finest K is; formed from the finest level's
+//!   element tangents once per set-up (on the host, for the GPU backend too);
 //! - re-discretised: its own element kernels at the finer state restricted to it — u injected
 //!   (coarse nodes are fine nodes), the growth stretch g averaged over the finer element at
-//!   each coarse quadrature point. Matrix-free, so the device runs it too; but after a fold
-//!   snaps through, a coarse level's tangent turns indefinite before the fine one does.
+//!   each coarse quadrature point. Matrix-free, with no pass over the finest elements; but
+//!   after a fold snaps through, a coarse level's tangent turns indefinite before the fine one
+//!   does.
 //!
 //! The drag's lumped diagonal (where there is one) is restricted by Pᵀ, which is the coarse
 //! mesh's lumped mass again since P reproduces constants. On every level but the coarsest, the
@@ -298,10 +300,11 @@ impl Multigrid {
         self.coarse.len() + 1
     }
 
-    /// λ_max of the finest level's smoother, at the state of the last `setup`.
-    pub fn fine_lambda_max(&self) -> f64 {
+    /// The finest level's smoother: its polynomial and λ_max of D⁻¹K at the state of the last
+    /// `setup`.
+    pub fn fine_chebyshev(&self) -> (ChebyshevPolynomial, f64) {
         let smoother = self.fine_smoother.as_ref().expect("setup first");
-        smoother.chebyshev().expect("a Chebyshev smoother").1
+        smoother.chebyshev().expect("a Chebyshev smoother")
     }
 
     /// The coarser levels at the state of the last `setup`, the next coarser first (for a

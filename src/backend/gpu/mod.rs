@@ -2,7 +2,8 @@
 //! The mesh, the growth normals and the reference shape-function gradients live on the device;
 //! each trait call uploads the state, runs one kernel per element colour and reads back the
 //! result, and `device_krylov` runs a whole CG or GMRES solve there (`krylov`), reading back
-//! only scalars per iteration.
+//! only scalars per iteration. Multigrid's Galerkin levels are the one host pass: the finest
+//! element tangents, by the Rust twins of the kernels, once per set-up (`galerkin_operator`).
 
 pub mod chebyshev;
 pub mod device;

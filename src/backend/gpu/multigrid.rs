@@ -213,10 +213,10 @@ impl DeviceMultigrid {
     /// host's last `setup`; the finest level's inverse blocks and shift are the Krylov
     /// method's (already on the device).
     pub fn update(&mut self, gpu: &Gpu, host: &Multigrid, fine_vectors: &VectorKernels) {
-        let lambda = host.fine_lambda_max();
+        let (polynomial, lambda) = host.fine_chebyshev();
         self.smoothing[0]
             .pre
-            .set_lambda_max(gpu, fine_vectors, host.polynomial(), lambda);
+            .set_lambda_max(gpu, fine_vectors, polynomial, lambda);
         for ((level, state), smoothing) in self
             .levels
             .iter_mut()
