@@ -1,23 +1,40 @@
 #!/usr/bin/env bash
-# The GPU measurement for a lent device machine (the device tool runs this from the repository
+# The GPU measurements for a lent device machine (the device tool runs this from the repository
 # root; $OUT comes back). That machine reaches no registry, so it cannot build: build here, strip
 # the binary under the carry limit (`cargo build --release && mkdir -p target/device && strip -o
-# target/device/sulcus target/release/sulcus`, about 13 MB) and carry `target/device/sulcus`. It lists the adapters, runs
-# `sulcus bench` on the GPU alone at three mesh sizes up to n = 120 (about 5.2M free dofs, issue
-# 4's J·v target size), the quick start on the GPU and the CPU, and issue 7's scene:
-# ellipsoid-radial-07 on the GPU under multigrid at the case's mesh and at n = 32 (each capped
-# at four minutes, so one call fits the device tool's ten).
+# target/device/sulcus target/release/sulcus`, about 13 MB) and carry `target/device/sulcus`.
+#
+# Parts, named as arguments (default: both, in this order):
+#   jv     adapters, then `sulcus bench` on the GPU alone at n = 32, 64, 120 (about 5.2M free dofs
+#          at 120, issue 4's J·v target size), and the quick start on the GPU and the CPU;
+#   paper  issue 7's scene at the paper's resolution: ellipsoid-radial-07 at n = 64 (260,757 nodes,
+#          about 780k unknowns) on the GPU under multigrid with Galerkin levels (the defaults), capped at
+#          PAPER_CAP seconds (default 420) so that both parts fit the device tool's ten minutes
+#          per call; its progress lines show how far it got.
 set -euo pipefail
 OUT=${OUT:-runs/device}
 mkdir -p "$OUT"
 sulcus=./target/device/sulcus
-"$sulcus" info | tee "$OUT/info.txt"
-"$sulcus" bench --backend gpu --sizes 32,64,120 --out "$OUT" | tee "$OUT/bench.txt"
-for b in gpu cpu; do
-    "$sulcus" run cases/quickstart.toml --backend "$b" --out "$OUT/quickstart-$b" 2>&1 | tail -1
-done
-for n in 16 32; do
-    timeout 240 "$sulcus" run cases/ellipsoid-radial-07.toml --backend gpu --set mesh.n=$n \
-        --set 'solver.preconditioner="multigrid"' --out "$OUT/ellipsoid-radial-07-n$n" 2>&1 |
-        tail -1 || echo "ellipsoid-radial-07 n = $n: stopped at the four-minute cap"
+parts=("$@")
+[ ${#parts[@]} -eq 0 ] && parts=(jv paper)
+for part in "${parts[@]}"; do
+    case "$part" in
+    jv)
+        "$sulcus" info | tee "$OUT/info.txt"
+        "$sulcus" bench --backend gpu --sizes 32,64,120 --out "$OUT" | tee "$OUT/bench.txt"
+        for b in gpu cpu; do
+            "$sulcus" run cases/quickstart.toml --backend "$b" --out "$OUT/quickstart-$b" 2>&1 | tail -1
+        done
+        ;;
+    paper)
+        timeout "${PAPER_CAP:-420}" "$sulcus" run cases/ellipsoid-radial-07.toml --backend gpu \
+            --set mesh.n=64 --out "$OUT/ellipsoid-radial-07-n64" > "$OUT/ellipsoid-radial-07-n64.log" 2>&1 ||
+            echo "ellipsoid-radial-07 n = 64: stopped at the ${PAPER_CAP:-420} s cap"
+        tail -3 "$OUT/ellipsoid-radial-07-n64.log"
+        ;;
+    *)
+        echo "device-bench.sh: unknown part '$part' (jv, paper)" >&2
+        exit 2
+        ;;
+    esac
 done

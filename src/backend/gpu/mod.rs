@@ -62,6 +62,9 @@ pub struct GpuBackend {
     gmres: Option<DeviceGmres>,
     /// The device's V-cycle under CG, made at its first use.
     multigrid: Option<DeviceMultigrid>,
+    /// Whether the device could not hold the multigrid levels: the host runs the V-cycle from
+    /// then on (said once).
+    multigrid_refused: bool,
 }
 
 impl GpuBackend {
@@ -207,6 +210,7 @@ impl GpuBackend {
             cg: None,
             gmres: None,
             multigrid: None,
+            multigrid_refused: false,
             gpu,
         })
     }
@@ -361,7 +365,9 @@ impl Backend for GpuBackend {
         x: &mut [f64],
     ) -> Option<Result<KrylovOutcome, StateError>> {
         let special = request.chebyshev.is_some() || request.multigrid.is_some();
-        if special && request.method != KrylovMethod::Cg {
+        if special && request.method != KrylovMethod::Cg
+            || request.multigrid.is_some() && self.multigrid_refused
+        {
             return None;
         }
         let n = self.u_full.len();
@@ -439,7 +445,13 @@ impl Backend for GpuBackend {
                 match made {
                     Ok(m) => self.multigrid = Some(m),
                     // Levels the device cannot hold: the host runs the cycle.
-                    Err(_) => return None,
+                    Err(e) => {
+                        eprintln!(
+                            "gpu: the multigrid levels do not fit the device ({e}); the host runs the V-cycle over the device's tangent products"
+                        );
+                        self.multigrid_refused = true;
+                        return None;
+                    }
                 }
             }
             let cg = self.cg.as_ref().expect("CG under multigrid");
