@@ -60,8 +60,11 @@ impl fmt::Display for NewtonFailure {
     }
 }
 
-/// Halvings the line search tries before it gives up.
-const MAX_BACKTRACKS: usize = 12;
+/// Halvings the line search tries before it gives up. Near a snap-through, CG under the
+/// V-cycle can return directions 400 times the shell's size (the near-null modes amplified), so
+/// twelve halvings were not enough and the step was cut instead (BENCHMARKS.md, "Snap-through
+/// steps"); a descent direction always passes Armijo once α is small enough.
+const MAX_BACKTRACKS: usize = 30;
 /// An update larger than this fraction of the new state refreshes the factorisation.
 const LARGE_UPDATE: f64 = 0.25;
 /// Armijo's sufficient-decrease constant.
