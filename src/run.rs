@@ -35,13 +35,17 @@ use crate::solve::coupled::{Coupled, GrowthModel, GrowthSource, Mechanics, State
 use crate::solve::linear::LinearSolver;
 use crate::solve::matrix_free::{KrylovMethod, MatrixFree, Preconditioner};
 use crate::solve::multigrid::{CoarseOperator, Multigrid};
-use crate::solve::newton::NewtonSettings;
+use crate::solve::newton::{NewtonProgress, NewtonSettings};
 use crate::solve::stepping::StepControl;
 use glam::DVec3;
 use indicatif::{ProgressBar, ProgressStyle};
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
 use std::time::Instant;
+
+/// Without a progress bar, a step that has run this long reports its Newton iterations this
+/// often, so that a long snap-through step is seen to move.
+const HEARTBEAT: std::time::Duration = std::time::Duration::from_secs(30);
 
 #[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
 pub enum BackendChoice {
@@ -746,7 +750,27 @@ pub fn run(case: &Case, options: &RunOptions) -> Result<Summary, RunError> {
     while state.t < t_end * (1.0 - 1e-12) {
         let dt = control.next_dt(state.t, t_end);
         let step_start = Instant::now();
-        match coupled.attempt(&state, dt) {
+        let (t0, next) = (state.t, progress.step + 1);
+        let mut heartbeat = step_start;
+        let mut observe = |p: &NewtonProgress| {
+            bar.set_message(format!(
+                "t = {t0:.4e} + Δt {dt:.3e}: Newton {}  |r| {:.2e} → {:.2e}  Krylov {}",
+                p.iteration, p.residual_norm, p.target, p.krylov_iterations
+            ));
+            if !options.progress && heartbeat.elapsed() >= HEARTBEAT {
+                heartbeat = Instant::now();
+                log(format!(
+                    "  step {next} (t = {t0:.6e} + {dt:.3e}): Newton {}, |r| = {:.3e} (stops at {:.3e}), α = {}, Krylov {}, {:.0} s so far",
+                    p.iteration,
+                    p.residual_norm,
+                    p.target,
+                    p.alpha,
+                    p.krylov_iterations,
+                    step_start.elapsed().as_secs_f64()
+                ));
+            }
+        };
+        match coupled.attempt(&state, dt, &mut observe) {
             Ok((new, stats)) => {
                 progress.step += 1;
                 let step = progress.step;

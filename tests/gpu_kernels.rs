@@ -105,8 +105,20 @@ fn device_element_matrices_match_the_cpu_frozen_tangent() {
     let k: Vec<f64> = (0..ELEMENT_MATRIX * p.mesh.n_elements())
         .map(|_| rng.next())
         .collect();
+    // The device holds the symmetric part of each matrix.
+    let mut symmetric = k.clone();
+    for (s, k) in symmetric
+        .chunks_exact_mut(24 * 24)
+        .zip(k.chunks_exact(24 * 24))
+    {
+        for r in 0..24 {
+            for c in 0..24 {
+                s[24 * r + c] = 0.5 * (k[24 * r + c] + k[24 * c + r]);
+            }
+        }
+    }
     let v: Vec<f64> = (0..p.dofs.n_free()).map(|_| rng.next()).collect();
-    cpu.freeze_tangent(Some(k.clone()));
+    cpu.freeze_tangent(Some(symmetric));
     let mut expected = vec![0.0; v.len()];
     cpu.apply_tangent(&vec![0.0; v.len()], &v, &mut expected)
         .unwrap();
@@ -821,4 +833,68 @@ fn device_multigrid_cg_matches_host_multigrid_cg() {
                 .all(|(p, q)| p.to_bits() == q.to_bits())
         );
     }
+}
+
+#[test]
+fn multigrid_levels_beyond_the_binding_limit_fall_back_to_the_host_cycle() {
+    use sulcus::backend::DeviceSolve;
+    use sulcus::backend::gpu::element_matrix::PACKED_ELEMENT_MATRIX;
+    use sulcus::mesh::hierarchy::Hierarchy;
+    use sulcus::solve::linear::LinearSolver;
+    use sulcus::solve::matrix_free::{KrylovMethod, MatrixFree};
+    use sulcus::solve::multigrid::{CoarseOperator, Multigrid};
+    let Some(gpu) = gpu_or_skip("multigrid fallback") else {
+        return;
+    };
+    let spec = small_shell(8, 2, 2, [1.0, 0.75, 1.0]);
+    let hierarchy = Hierarchy::shell(&spec, 3);
+    // A device that binds every fine-level array but not the middle level's element matrices,
+    // as lavapipe's 128 MiB cannot at ellipsoid-radial-07's n = 64.
+    let matrices = 8 * PACKED_ELEMENT_MATRIX * hierarchy.levels[1].mesh.n_elements();
+    let mut small = gpu;
+    small.limits.max_storage_buffer_binding_size = matrices as u64 - 8;
+    let mut cpu = CpuBackend::new(shell_problem(&spec, StressForm::Consistent));
+    let mut gpu = GpuBackend::new_on(small, shell_problem(&spec, StressForm::Consistent)).unwrap();
+    let (u, v, _) = random_state(&cpu, 5);
+    let g = cpu.problem().uniform_cortex_stretch(1.002);
+    let u: Vec<f64> = u.iter().map(|x| 0.1 * x).collect();
+    cpu.set_growth_stretch(&g);
+    gpu.set_growth_stretch(&g);
+    let n = u.len();
+    let solver = |b: &dyn Backend| {
+        let mg = Multigrid::new(&hierarchy, b.problem(), CoarseOperator::Galerkin).unwrap();
+        LinearSolver::MatrixFree(MatrixFree::for_form(StressForm::Consistent).multigrid(mg))
+    };
+    let mut mg = Multigrid::new(&hierarchy, gpu.problem(), CoarseOperator::Galerkin).unwrap();
+    mg.setup(&mut gpu, &u).unwrap();
+    let request = DeviceSolve {
+        method: KrylovMethod::Cg,
+        u: &u,
+        shift: None,
+        b: &v,
+        rtol: 1e-2,
+        max_iterations: 3,
+        block_jacobi: true,
+        chebyshev: None,
+        multigrid: Some(&mg),
+    };
+    // Refused, and refused again without another try.
+    assert!(gpu.device_krylov(&request, &mut vec![0.0; n]).is_none());
+    assert!(gpu.device_krylov(&request, &mut vec![0.0; n]).is_none());
+    // The host's V-cycle over the device's tangent products solves the same system.
+    let (mut x_cpu, mut x_gpu) = (vec![0.0; n], vec![0.0; n]);
+    let (mut host, mut fallback) = (solver(&cpu), solver(&gpu));
+    let a = host.solve(&mut cpu, &u, &v, &mut x_cpu, 1e-10).unwrap();
+    let b = fallback.solve(&mut gpu, &u, &v, &mut x_gpu, 1e-10).unwrap();
+    let d = relative_difference(&x_gpu, &x_cpu);
+    eprintln!(
+        "multigrid fallback: host {} iterations, device products under the host cycle {}, solutions {d:.2e} apart",
+        a.iterations, b.iterations
+    );
+    let mut kx = vec![0.0; n];
+    cpu.apply_tangent(&u, &x_gpu, &mut kx).unwrap();
+    let residual = relative_difference(&kx, &v);
+    assert!(residual < 1e-8, "{residual:e}");
+    assert!(a.iterations.abs_diff(b.iterations) <= 1, "{a:?} {b:?}");
+    assert!(d <= 1e-8, "{d:e}");
 }

@@ -71,7 +71,23 @@ fn homogeneous_deformation_is_reproduced_on_a_distorted_mesh() {
             atol: 1e-10,
             max_iterations: 20,
         };
-        newton::solve(&mut backend, &mut linear, &mut u, &settings).unwrap();
+        let mut seen = Vec::new();
+        let stats = newton::solve_to(
+            &mut backend,
+            &mut linear,
+            &mut u,
+            &settings,
+            None,
+            &mut |p| seen.push(*p),
+        )
+        .unwrap();
+        // The observer hears of every accepted iteration, the last at the converged residual.
+        assert_eq!(seen.len(), stats.iterations);
+        assert!(seen.iter().enumerate().all(|(k, p)| p.iteration == k + 1));
+        let last = seen.last().expect("Newton iterates from u = 0");
+        assert_eq!(last.residual_norm, stats.residual_norm);
+        assert!(last.residual_norm <= last.target);
+        assert_eq!(last.krylov_iterations, stats.krylov_iterations);
         let mut full = vec![0.0; backend.problem().dofs.n_dofs()];
         backend.problem().dofs.expand(&u, &mut full);
         let err = nodes

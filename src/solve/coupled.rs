@@ -6,7 +6,7 @@
 
 use super::damping::Damped;
 use super::linear::LinearSolver;
-use super::newton::{self, NewtonSettings};
+use super::newton::{self, NewtonProgress, NewtonSettings};
 use crate::backend::transport::Transport;
 use crate::backend::{Backend, SparseMatrix};
 use crate::fem::geometry::interpolate_to_points;
@@ -150,8 +150,14 @@ pub struct Coupled {
 }
 
 impl Coupled {
-    /// The state after a step Δt from `s`, or why the step failed.
-    pub fn attempt(&mut self, s: &State, dt: f64) -> Result<(State, StepStats), String> {
+    /// The state after a step Δt from `s`, or why the step failed; `observe` is told of each
+    /// accepted Newton iteration.
+    pub fn attempt(
+        &mut self,
+        s: &State,
+        dt: f64,
+        observe: &mut dyn FnMut(&NewtonProgress),
+    ) -> Result<(State, StepStats), String> {
         let t = s.t + dt;
         let u_full = self.mechanics.as_ref().map(|m| m.full(&s.u));
         let c = match (&mut self.transport, &s.c) {
@@ -214,7 +220,14 @@ impl Coupled {
                         start: &s.u,
                         assembly: &mut drag.assembly,
                     };
-                    newton::solve_to(&mut damped, &mut m.linear, &mut u, &m.settings, reference)
+                    newton::solve_to(
+                        &mut damped,
+                        &mut m.linear,
+                        &mut u,
+                        &m.settings,
+                        reference,
+                        observe,
+                    )
                 }
                 None => newton::solve_to(
                     m.backend.as_mut(),
@@ -222,6 +235,7 @@ impl Coupled {
                     &mut u,
                     &m.settings,
                     reference,
+                    observe,
                 ),
             };
             match solved {

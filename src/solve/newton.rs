@@ -26,6 +26,19 @@ pub struct NewtonStats {
     pub residual_norm: f64,
 }
 
+/// Where a Newton solve stands after an accepted iteration: for progress reports on long
+/// steps (a snap-through at paper resolution can take a hundred iterations of minutes each).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct NewtonProgress {
+    pub iteration: usize,
+    pub residual_norm: f64,
+    /// The ‖r‖ at which the solve stops.
+    pub target: f64,
+    /// The line search's step length α.
+    pub alpha: f64,
+    pub krylov_iterations: usize,
+}
+
 #[derive(Clone, Debug, PartialEq)]
 pub enum NewtonFailure {
     NotConverged {
@@ -84,17 +97,19 @@ pub fn solve(
     u: &mut [f64],
     settings: &NewtonSettings,
 ) -> Result<NewtonStats, NewtonFailure> {
-    solve_to(backend, linear, u, settings, None)
+    solve_to(backend, linear, u, settings, None, &mut |_| {})
 }
 
 /// As `solve`, with the relative tolerance taken against `reference_norm` where given (the
-/// residual before a predictor moved u, so that a good start is not held to a tighter target).
+/// residual before a predictor moved u, so that a good start is not held to a tighter target),
+/// and `observe` told of each accepted iteration.
 pub fn solve_to(
     backend: &mut dyn Backend,
     linear: &mut LinearSolver,
     u: &mut [f64],
     settings: &NewtonSettings,
     reference_norm: Option<f64>,
+    observe: &mut dyn FnMut(&NewtonProgress),
 ) -> Result<NewtonStats, NewtonFailure> {
     let n = u.len();
     let variational = backend.problem().form == StressForm::Consistent;
@@ -180,6 +195,13 @@ pub fn solve_to(
         previous_norm = r_norm;
         r_norm = step.point.r_norm;
         energy = step.point.energy;
+        observe(&NewtonProgress {
+            iteration: stats.iterations,
+            residual_norm: r_norm,
+            target,
+            alpha: step.alpha,
+            krylov_iterations: stats.krylov_iterations,
+        });
     }
     stats.residual_norm = r_norm;
     stats.factorizations = linear.factorizations() - factorizations_before;

@@ -255,10 +255,10 @@ impl Gpu {
         let limit = self.limits.max_storage_buffer_binding_size;
         if bytes > limit {
             return Err(GpuUnavailable(format!(
-                "{}: the array `{label}` needs {} MiB, beyond this adapter's storage binding limit of {} MiB; use a smaller mesh or --backend cpu",
+                "{}: the array `{label}` needs {}, beyond this adapter's storage binding limit of {}; use a smaller mesh or --backend cpu",
                 self.summary.name,
-                bytes >> 20,
-                limit >> 20
+                mebibytes(bytes),
+                mebibytes(limit)
             )));
         }
         Ok(())
@@ -294,4 +294,9 @@ impl Gpu {
             (max, groups.div_ceil(max))
         }
     }
+}
+
+/// `bytes` in MiB, to a tenth.
+fn mebibytes(bytes: u64) -> String {
+    format!("{:.1} MiB", bytes as f64 / (1u64 << 20) as f64)
 }

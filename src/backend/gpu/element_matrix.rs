@@ -1,6 +1,9 @@
-//! Fixed element matrices as a device operator (`shaders/element_matrix.wgsl`): the Galerkin
-//! coarse levels of multigrid (`solve::galerkin`) under device CG. y = Σₑ Kₑ vₑ is scattered
-//! colour by colour like the element kernels, the twin of the CPU backend's frozen tangent.
+//! Fixed symmetric element matrices as a device operator (`shaders/element_matrix.wgsl`): the
+//! Galerkin coarse levels of multigrid (`solve::galerkin`) under device CG. y = Σₑ Kₑ vₑ is
+//! scattered colour by colour like the element kernels, the twin of the CPU backend's frozen
+//! tangent. Only the upper triangles are held (300 of 576 values): CG runs only for the
+//! symmetric `consistent` tangent, and a level's matrices then fit where the full ones would
+//! not (ellipsoid-radial-07 at n = 64: 70 MiB against lavapipe's 128 MiB binding, not 135).
 
 use super::device::{Gpu, GpuUnavailable};
 use super::dispatch::{Scatter, bind_in_order, pipeline, storage_entry};
@@ -8,6 +11,9 @@ use super::krylov::DeviceOperator;
 use crate::backend::cpu::ELEMENT_MATRIX;
 use crate::fem::dofs::DIM;
 use crate::mesh::Mesh;
+
+/// Values held per element: the upper triangle of a 24 × 24 matrix.
+pub const PACKED_ELEMENT_MATRIX: usize = 24 * 25 / 2;
 
 pub struct DeviceElementMatrices {
     gpu: Gpu,
@@ -20,7 +26,8 @@ pub struct DeviceElementMatrices {
 }
 
 impl DeviceElementMatrices {
-    /// Room for one 24 × 24 matrix per element of `mesh` (coloured as `colours`), all zero.
+    /// Room for one symmetric 24 × 24 matrix per element of `mesh` (coloured as `colours`), all
+    /// zero.
     pub fn new(gpu: &Gpu, mesh: &Mesh, colours: &[Vec<u32>]) -> Result<Self, GpuUnavailable> {
         let n_dofs = DIM * mesh.n_nodes();
         let n_elements = mesh.n_elements();
@@ -29,7 +36,7 @@ impl DeviceElementMatrices {
         let elements = gpu.storage("element matrix elements", &elements, false)?;
         let matrices = gpu.storage(
             "element matrices",
-            &vec![0.0f64; ELEMENT_MATRIX * n_elements],
+            &vec![0.0f64; PACKED_ELEMENT_MATRIX * n_elements],
             false,
         )?;
         // Copied from as well: device CG saves p (this buffer) around a preconditioner.
@@ -82,12 +89,21 @@ impl DeviceElementMatrices {
         })
     }
 
-    /// Replaces the matrices (ELEMENT_MATRIX values per element, row-major in (3a + i, 3b + j)).
+    /// Replaces the matrices by the symmetric parts ½ (Kₑ + Kₑᵀ) of `k` (ELEMENT_MATRIX values
+    /// per element, row-major in (3a + i, 3b + j)): a Galerkin product of a symmetric tangent is
+    /// symmetric but for round-off, and a symmetric Kₑ is held exactly.
     pub fn set_matrices(&self, k: &[f64]) {
-        assert_eq!(std::mem::size_of_val(k), self.matrices.size() as usize);
+        let packed: Vec<f64> = k
+            .chunks_exact(ELEMENT_MATRIX)
+            .flat_map(upper_triangle)
+            .collect();
+        assert_eq!(
+            std::mem::size_of_val(&packed[..]),
+            self.matrices.size() as usize
+        );
         self.gpu
             .queue
-            .write_buffer(&self.matrices, 0, bytemuck::cast_slice(k));
+            .write_buffer(&self.matrices, 0, bytemuck::cast_slice(&packed));
     }
 
     /// y = K v over all dofs, through host vectors (for tests: device CG keeps them there).
@@ -100,6 +116,11 @@ impl DeviceElementMatrices {
             .expect("the element-matrix product flags no element");
         y.copy_from_slice(&self.scatter.out_host[..self.n_dofs]);
     }
+}
+
+/// ½ (K + Kᵀ) on and above the diagonal, row by row, for one row-major 24 × 24 matrix K.
+fn upper_triangle(k: &[f64]) -> impl Iterator<Item = f64> + '_ {
+    (0..24).flat_map(move |r| (r..24).map(move |c| 0.5 * (k[24 * r + c] + k[24 * c + r])))
 }
 
 impl DeviceOperator for DeviceElementMatrices {
