@@ -759,12 +759,14 @@ pub fn run(case: &Case, options: &RunOptions) -> Result<Summary, RunError> {
             ));
             if !options.progress && heartbeat.elapsed() >= HEARTBEAT {
                 heartbeat = Instant::now();
+                let energy = p.energy.map_or(String::new(), |e| format!(", E = {e:.9e}"));
                 log(format!(
-                    "  step {next} (t = {t0:.6e} + {dt:.3e}): Newton {}, |r| = {:.3e} (stops at {:.3e}), α = {}, Krylov {}, {:.0} s so far",
+                    "  step {next} (t = {t0:.6e} + {dt:.3e}): Newton {}, |r| = {:.3e} (stops at {:.3e}), α = {}, |α δ| = {:.3e}{energy}, Krylov {}, {:.0} s so far",
                     p.iteration,
                     p.residual_norm,
                     p.target,
                     p.alpha,
+                    p.update_norm,
                     p.krylov_iterations,
                     step_start.elapsed().as_secs_f64()
                 ));

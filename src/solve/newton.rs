@@ -34,8 +34,11 @@ pub struct NewtonProgress {
     pub residual_norm: f64,
     /// The ‖r‖ at which the solve stops.
     pub target: f64,
-    /// The line search's step length α.
+    /// The line search's step length α, and the update's length α ‖δ‖.
     pub alpha: f64,
+    pub update_norm: f64,
+    /// The incremental potential, on the variational `consistent` form.
+    pub energy: Option<f64>,
     pub krylov_iterations: usize,
 }
 
@@ -187,7 +190,8 @@ pub fn solve_to(
         };
         // After a large update (the first step from rest, say) the tangent has changed too
         // much for the old factorisation to precondition it well.
-        if step.alpha * norm(&delta) > LARGE_UPDATE * norm(&step.u) {
+        let update_norm = step.alpha * norm(&delta);
+        if update_norm > LARGE_UPDATE * norm(&step.u) {
             linear.invalidate();
         }
         u.copy_from_slice(&step.u);
@@ -200,6 +204,8 @@ pub fn solve_to(
             residual_norm: r_norm,
             target,
             alpha: step.alpha,
+            update_norm,
+            energy: variational.then_some(energy),
             krylov_iterations: stats.krylov_iterations,
         });
     }
