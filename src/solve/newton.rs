@@ -254,37 +254,39 @@ fn line_search(
         for i in 0..n {
             trial[i] = u[i] + alpha * delta[i];
         }
-        if backend.residual(&trial, &mut r_trial).is_ok() {
-            let trial_norm = norm(&r_trial);
-            let accepted = if variational {
-                backend.energy(&trial).ok().filter(|&e| {
-                    // A direction orthogonal to the gradient: the residual norm judges the
-                    // step instead.
-                    let armijo = if slope < 0.0 {
-                        e <= current.energy + ARMIJO * alpha * slope
-                    } else {
-                        trial_norm <= (1.0 - ARMIJO * alpha) * current.r_norm
-                    };
-                    // Near convergence energy differences drown in round-off; then the
-                    // residual decides.
-                    let flat =
-                        (e - current.energy).abs() <= 1e-12 * current.energy.abs().max(1e-300);
-                    armijo || (flat && trial_norm < current.r_norm)
-                })
-            } else {
-                (trial_norm <= (1.0 - ARMIJO * alpha) * current.r_norm).then_some(0.0)
-            };
-            if let Some(energy) = accepted {
-                return Some(Step {
-                    alpha,
-                    u: trial,
-                    r: r_trial,
-                    point: Point {
-                        r_norm: trial_norm,
-                        energy,
-                    },
-                });
-            }
+        let accepted = if variational {
+            // The energy judges first; the residual, which costs more, is evaluated only for a
+            // step the energy accepts or cannot judge (most trials near a snap-through are
+            // rejected: the line search halves 2–11 times).
+            backend.energy(&trial).ok().and_then(|e| {
+                let armijo = slope < 0.0 && e <= current.energy + ARMIJO * alpha * slope;
+                // Near convergence energy differences drown in round-off; then the residual
+                // decides.
+                let flat = (e - current.energy).abs() <= 1e-12 * current.energy.abs().max(1e-300);
+                if !(armijo || flat || slope >= 0.0) {
+                    return None;
+                }
+                backend.residual(&trial, &mut r_trial).ok()?;
+                let trial_norm = norm(&r_trial);
+                // A direction orthogonal to the gradient: the residual norm judges the step.
+                let orthogonal =
+                    slope >= 0.0 && trial_norm <= (1.0 - ARMIJO * alpha) * current.r_norm;
+                (armijo || orthogonal || (flat && trial_norm < current.r_norm))
+                    .then_some((trial_norm, e))
+            })
+        } else {
+            backend.residual(&trial, &mut r_trial).ok().and_then(|()| {
+                let trial_norm = norm(&r_trial);
+                (trial_norm <= (1.0 - ARMIJO * alpha) * current.r_norm).then_some((trial_norm, 0.0))
+            })
+        };
+        if let Some((r_norm, energy)) = accepted {
+            return Some(Step {
+                alpha,
+                u: trial,
+                r: r_trial,
+                point: Point { r_norm, energy },
+            });
         }
         alpha *= 0.5;
     }
