@@ -246,7 +246,8 @@ impl Default for Time {
 #[derive(Clone, Copy, Debug, Serialize, Deserialize, PartialEq, Eq, Default)]
 #[serde(rename_all = "snake_case")]
 pub enum LinearMode {
-    /// The backend's best: direct on the CPU backend, Krylov on the GPU backend.
+    /// The backend's best: Krylov on the GPU backend; on the CPU backend direct, or Krylov
+    /// where the case names a matrix-free choice or is large enough (`run::AUTO_KRYLOV_DOFS`).
     #[default]
     Auto,
     /// Assembled tangent, sparse factorisation reused as the preconditioner of GMRES.
@@ -298,6 +299,15 @@ pub struct Solver {
     pub smoother_degree: u32,
     pub smoother_range: f64,
     pub precision: Precision,
+}
+
+impl Solver {
+    /// Whether `krylov` or `preconditioner` names a matrix-free choice.
+    pub fn names_matrix_free(&self) -> bool {
+        self.krylov != "auto"
+            || ["jacobi", "block_jacobi", "chebyshev", "multigrid"]
+                .contains(&self.preconditioner.as_str())
+    }
 }
 
 impl Default for Solver {
@@ -672,10 +682,7 @@ impl Case {
                 ));
             }
         }
-        let matrix_free_choice = s.krylov != "auto"
-            || ["jacobi", "block_jacobi", "chebyshev", "multigrid"]
-                .contains(&s.preconditioner.as_str());
-        if s.linear == LinearMode::Direct && matrix_free_choice {
+        if s.linear == LinearMode::Direct && s.names_matrix_free() {
             return Err(format!(
                 "keys `solver.krylov` = \"{}\" and `solver.preconditioner` = \"{}\" choose a matrix-free solve, but `solver.linear` = \"direct\": set solver.linear = \"krylov\"",
                 s.krylov, s.preconditioner

@@ -27,6 +27,7 @@ use crate::output::summary::Summary;
 use crate::output::{plot, vtu, write_atomic};
 use crate::physics::growth::growth_stretch;
 use crate::physics::material::NeoHookean;
+use crate::physics::mechanics::StressForm;
 use crate::physics::transport::TransportCoefficients;
 use crate::physics::velocity::EllipsoidalShell;
 use crate::render::{self, Renderer};
@@ -183,14 +184,43 @@ pub fn select_backend(
     }
 }
 
-/// The linear solver of a case's Newton iterations on a backend: `solver.linear = "auto"` is
-/// the reused factorisation where the backend assembles (CPU) and Krylov elsewhere.
+/// Free dofs from which `solver.linear = "auto"` on the CPU backend runs CG under the
+/// multigrid V-cycle rather than the reused factorisation (the symmetric `consistent` form with
+/// the drag, on a mesh that coarsens). ellipsoid-radial-07, whole scene, 2 cores: direct
+/// against matrix-free 20 s against 45 s at n = 16 (18,840 free dofs), 120 s against 125 s at
+/// n = 20 (34,188), 551 s against 287 s at n = 24 (63,108) (BENCHMARKS.md, "The CPU's linear
+/// solver by mesh size").
+pub const AUTO_KRYLOV_DOFS: usize = 40_000;
+
+/// What `solver.linear = "auto"` means for a case on a backend: Krylov where the backend
+/// assembles nothing (GPU) or the case names a matrix-free method or preconditioner; on the CPU
+/// otherwise the reused factorisation, and multigrid CG from `AUTO_KRYLOV_DOFS` on for the
+/// `consistent` form with the drag. Without the drag a prescribed grown cortex leaves the
+/// tangent indefinite from the first iteration: CG stops at negative curvature after one or two
+/// iterations and Newton crawls (hemisphere-growth at n = 32: after 18 iterations and 66 s
+/// ‖r‖ = 3.6e5 against a target of 1e-3; factored, the whole run takes 4 iterations and 13 s).
+fn auto_linear(case: &Case, backend: &dyn Backend) -> LinearMode {
+    let s = &case.solver;
+    let problem = backend.problem();
+    let large = problem.form == StressForm::Consistent
+        && case.mechanics.damping > 0.0
+        && problem.dofs.n_free() >= AUTO_KRYLOV_DOFS
+        && s.preconditioner == "auto"
+        && build_hierarchy(case).levels.len() >= 2;
+    if backend.name() != "cpu" || s.names_matrix_free() || large {
+        LinearMode::Krylov
+    } else {
+        LinearMode::Direct
+    }
+}
+
+/// The linear solver of a case's Newton iterations on a backend (`auto_linear` for
+/// `solver.linear = "auto"`).
 pub fn select_linear(case: &Case, backend: &dyn Backend) -> Result<LinearSolver, InputError> {
     let s = &case.solver;
-    let mode = match (s.linear, backend.name()) {
-        (LinearMode::Auto, "cpu") => LinearMode::Direct,
-        (LinearMode::Auto, _) => LinearMode::Krylov,
-        (mode, _) => mode,
+    let mode = match s.linear {
+        LinearMode::Auto => auto_linear(case, backend),
+        mode => mode,
     };
     let problem = backend.problem();
     match mode {

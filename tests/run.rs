@@ -380,3 +380,36 @@ fn a_multigrid_run_through_the_folds_keeps_galerkin_coarse_levels_definite() {
     assert!(rediscretised < 3200, "re-discretised: {rediscretised}");
     assert!(2 * galerkin < rediscretised, "Galerkin {galerkin}");
 }
+
+#[test]
+fn auto_on_the_cpu_factors_small_meshes_and_runs_multigrid_cg_on_large_ones() {
+    // The quick start at n = 8 (small), at n = 24 (above sulcus::run::AUTO_KRYLOV_DOFS free
+    // dofs; one short step), and at n = 8 with a matrix-free preconditioner named.
+    let tmp = tempfile::tempdir().unwrap();
+    let cases: [(&str, &[&str], &str); 3] = [
+        ("small", &["mesh.n=8"], "direct"),
+        (
+            "large",
+            &["mesh.n=24", "time.t_end=0.01", "time.dt=0.01"],
+            "krylov (cg, multigrid over 3 levels, galerkin, degree 10 over [λ_max/1022, λ_max])",
+        ),
+        (
+            "named",
+            &["mesh.n=8", "solver.preconditioner=\"jacobi\""],
+            "krylov (cg, jacobi)",
+        ),
+    ];
+    for (name, set, expected) in cases {
+        let out = tmp.path().join(name);
+        let mut args = vec!["run", QUICKSTART, "--backend", "cpu"];
+        for s in set {
+            args.extend(["--set", s]);
+        }
+        args.extend(["--set", "output.render_size=64"]);
+        let (code, stderr) = run(&args, &out);
+        assert_eq!(code, Some(0), "{name}: {stderr}");
+        let s = summary(&out);
+        assert_eq!(s["status"], "completed", "{name}");
+        assert_eq!(s["linear_solver"], expected, "{name}");
+    }
+}
