@@ -196,9 +196,9 @@ pub const AUTO_KRYLOV_DOFS: usize = 40_000;
 /// assembles nothing (GPU) or the case names a matrix-free method or preconditioner; on the CPU
 /// otherwise the reused factorisation, and multigrid CG from `AUTO_KRYLOV_DOFS` on for the
 /// `consistent` form with the drag. Without the drag a prescribed grown cortex leaves the
-/// tangent indefinite from the first iteration: CG stops at negative curvature after one or two
-/// iterations and Newton crawls (hemisphere-growth at n = 32: after 18 iterations and 66 s
-/// ‖r‖ = 3.6e5 against a target of 1e-3; factored, the whole run takes 4 iterations and 13 s).
+/// tangent indefinite from the first iteration, and the factored LBLᵀ takes it in its stride
+/// where CG needs the Levenberg–Marquardt shift of `solve::shifted` (hemisphere-growth at
+/// n = 32: 4 Newton iterations and 13 s factored, 7 and 88 s matrix-free).
 fn auto_linear(case: &Case, backend: &dyn Backend) -> LinearMode {
     let s = &case.solver;
     let problem = backend.problem();

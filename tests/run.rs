@@ -413,3 +413,37 @@ fn auto_on_the_cpu_factors_small_meshes_and_runs_multigrid_cg_on_large_ones() {
         assert_eq!(s["linear_solver"], expected, "{name}");
     }
 }
+
+#[test]
+fn matrix_free_newton_shifts_an_indefinite_tangent_and_finds_the_direct_solution() {
+    // hemisphere-growth: the whole prescribed growth in one step from rest, no drag. The grown
+    // cortex at rest is compressed and the tangent indefinite, so CG stops at negative
+    // curvature; Levenberg–Marquardt (K + σM) δ = −r gives Newton steps of the right length
+    // (to this tolerance: 5 Newton iterations at n = 8 with it, 14 without).
+    let case = concat!(env!("CARGO_MANIFEST_DIR"), "/cases/hemisphere-growth.toml");
+    let tmp = tempfile::tempdir().unwrap();
+    let mut results = Vec::new();
+    for linear in ["direct", "krylov"] {
+        let out = tmp.path().join(linear);
+        let set = [
+            "mesh.n=8".to_string(),
+            "solver.newton_rtol=1e-11".into(),
+            format!("solver.linear=\"{linear}\""),
+            "output.render_size=64".into(),
+        ];
+        let mut args = vec!["run", case, "--backend", "cpu"];
+        for s in &set {
+            args.extend(["--set", s]);
+        }
+        let (code, stderr) = run(&args, &out);
+        assert_eq!(code, Some(0), "{linear}: {stderr}");
+        results.push(summary(&out));
+    }
+    let (direct, krylov) = (&results[0], &results[1]);
+    assert_eq!(krylov["step_cuts"], 0);
+    let newton = krylov["newton_iterations"].as_u64().unwrap();
+    assert!(newton <= 6, "{newton} Newton iterations");
+    let pole = |s: &serde_json::Value| s["u_pole"][0].as_f64().unwrap();
+    let relative = (pole(krylov) - pole(direct)).abs() / pole(direct).abs();
+    assert!(relative < 1e-8, "u_pole differs by {relative:.2e}");
+}

@@ -10,6 +10,8 @@ pub struct KrylovOutcome {
     pub relative_residual: f64,
     /// CG stopped because rᵀM⁻¹r ≤ 0: the preconditioner is not positive definite here.
     pub preconditioner_indefinite: bool,
+    /// CG stopped at a direction p with pᵀKp ≤ 0: K is not positive definite here.
+    pub negative_curvature: bool,
 }
 
 pub fn dot(a: &[f64], b: &[f64]) -> f64 {
@@ -71,6 +73,7 @@ pub fn gmres(
             converged: true,
             relative_residual: 0.0,
             preconditioner_indefinite: false,
+            negative_curvature: false,
         };
     }
     let mut iterations = 0;
@@ -88,6 +91,7 @@ pub fn gmres(
                 converged: rel <= rtol,
                 relative_residual: rel,
                 preconditioner_indefinite: false,
+                negative_curvature: false,
             };
         }
         let m = restart.min(max_iter - iterations);

@@ -24,6 +24,8 @@ const MAX_STALE: usize = 30;
 pub struct LinearOutcome {
     pub iterations: usize,
     pub refactored: bool,
+    /// CG stopped at negative curvature (the tangent is indefinite).
+    pub negative_curvature: bool,
 }
 
 /// The linear solve of a Newton iteration: on the assembled tangent (`solver.linear =
@@ -171,6 +173,7 @@ impl ReusedFactorization {
                 return Ok(LinearOutcome {
                     iterations: outcome.iterations,
                     refactored,
+                    negative_curvature: false,
                 });
             }
             if refactored {

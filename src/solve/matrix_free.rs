@@ -473,20 +473,16 @@ impl MatrixFree {
             let again = fallback.solve(backend, u, b, x, rtol)?;
             return Ok(LinearOutcome {
                 iterations: out.iterations + again.iterations,
-                refactored: false,
+                ..again
             });
         }
-        self.accept(out.iterations, out.converged, out.relative_residual)
+        self.accept(out)
     }
 
     /// An unconverged solve that still reduced the residual is an inexact Newton step.
-    fn accept(
-        &self,
-        iterations: usize,
-        converged: bool,
-        relative: f64,
-    ) -> Result<LinearOutcome, String> {
-        if !converged && (relative.is_nan() || relative >= 0.5) {
+    fn accept(&self, out: KrylovOutcome) -> Result<LinearOutcome, String> {
+        let (iterations, relative) = (out.iterations, out.relative_residual);
+        if !out.converged && (relative.is_nan() || relative >= 0.5) {
             return Err(format!(
                 "{:?} stopped at relative residual {relative:.2e} after {iterations} iterations",
                 self.method
@@ -495,6 +491,7 @@ impl MatrixFree {
         Ok(LinearOutcome {
             iterations,
             refactored: false,
+            negative_curvature: out.negative_curvature,
         })
     }
 }
@@ -516,6 +513,7 @@ fn cg(
         converged,
         relative_residual,
         preconditioner_indefinite: indefinite,
+        negative_curvature: false,
     };
     if b_norm == 0.0 {
         return Ok(end(0, true, 0.0, false));
@@ -537,7 +535,10 @@ fn cg(
                 // The preconditioned gradient: a descent direction, scaled to the first step.
                 x.copy_from_slice(&z);
             }
-            return Ok(end(k + 1, true, norm(&r) / b_norm, false));
+            return Ok(KrylovOutcome {
+                negative_curvature: true,
+                ..end(k + 1, true, norm(&r) / b_norm, false)
+            });
         }
         let alpha = rz / pq;
         for i in 0..n {

@@ -11,4 +11,5 @@ pub mod linear;
 pub mod matrix_free;
 pub mod multigrid;
 pub mod newton;
+pub mod shifted;
 pub mod stepping;

@@ -1,12 +1,14 @@
 //! Newton's method on the backend's residual with a backtracking line search: on the energy for
 //! the variational `consistent` form (Armijo), on the residual norm for the `paper` form. On the
 //! variational form a factored step that needs repeated backtracking is weighed against the truncated-CG
-//! step, which stays out of the near-null modes of a nearly singular tangent.
+//! step, which stays out of the near-null modes of a nearly singular tangent; on the matrix-free
+//! path without the drag, CG at negative curvature is retried on K + σM (Levenberg–Marquardt).
 
 use super::direct::Symmetry;
 use super::krylov::{dot, norm};
 use super::linear::LinearSolver;
 use super::matrix_free::MatrixFree;
+use super::shifted::Shifted;
 use crate::backend::{Backend, StateError};
 use crate::physics::mechanics::StressForm;
 use std::fmt;
@@ -81,6 +83,14 @@ impl fmt::Display for NewtonFailure {
 /// twelve halvings were not enough and the step was cut instead (BENCHMARKS.md, "Snap-through
 /// steps"); a descent direction always passes Armijo once α is small enough.
 const MAX_BACKTRACKS: usize = 30;
+/// Levenberg–Marquardt on the matrix-free path, in units of the tangent's mean diagonal per
+/// unit volume: the first shift where CG meets negative curvature, the factor it grows by while
+/// CG still does (at most `MAX_SHIFTS` times per iteration), and the level below which it is
+/// dropped again (it falls by the same factor after each full step).
+const SHIFT_START: f64 = 1e-2;
+const SHIFT_GROWTH: f64 = 4.0;
+const MAX_SHIFTS: usize = 6;
+const SHIFT_FLOOR: f64 = 1e-4;
 /// An update larger than this fraction of the new state refreshes the factorisation.
 const LARGE_UPDATE: f64 = 0.25;
 /// Armijo's sufficient-decrease constant.
@@ -137,6 +147,14 @@ pub fn solve_to(
     let mut delta = vec![0.0; n];
     let mut previous_norm = r_norm;
     let mut eta: f64 = 1e-2;
+    let mut marquardt = Marquardt::default();
+    // Where the drag already shifts the tangent by ξM/Δt, a snap-through's CG iterations at
+    // negative curvature still make headway, and the shift only slows it (ellipsoid-radial-07 at
+    // n = 24, the first folding step: unfinished after 143 iterations and 317 s with it, 105
+    // iterations and 104 s without).
+    let shifts = variational
+        && matches!(linear, LinearSolver::MatrixFree(_))
+        && backend.tangent_shift().is_none();
     while r_norm > target {
         if stats.iterations == settings.max_iterations {
             return Err(NewtonFailure::NotConverged {
@@ -151,10 +169,23 @@ pub fn solve_to(
         }
         let rtol = eta.max(0.25 * target / r_norm).min(1e-2);
         let minus_r: Vec<f64> = r.iter().map(|v| -v).collect();
-        let outcome = linear
-            .solve(backend, u, &minus_r, &mut delta, rtol)
+        let mut outcome = marquardt
+            .solve(backend, linear, u, &minus_r, &mut delta, rtol)
             .map_err(NewtonFailure::Linear)?;
         stats.krylov_iterations += outcome.iterations;
+        // Negative curvature: CG's direction is a preconditioned gradient of no particular
+        // length; (K + σM) δ = −r with σ raised until CG passes is a step of the right length.
+        let mut tries = 0;
+        while shifts && outcome.negative_curvature && tries < MAX_SHIFTS {
+            marquardt
+                .raise(backend, u)
+                .map_err(NewtonFailure::Inverted)?;
+            outcome = marquardt
+                .solve(backend, linear, u, &minus_r, &mut delta, rtol)
+                .map_err(NewtonFailure::Linear)?;
+            stats.krylov_iterations += outcome.iterations;
+            tries += 1;
+        }
         let current = Point { r_norm, energy };
         let mut step = line_search(backend, u, &r, current, variational, &mut delta);
         // A factored Newton step that needs two or more halvings has left the region where the
@@ -194,6 +225,9 @@ pub fn solve_to(
         if update_norm > LARGE_UPDATE * norm(&step.u) {
             linear.invalidate();
         }
+        if step.alpha == 1.0 {
+            marquardt.lower();
+        }
         u.copy_from_slice(&step.u);
         r = step.r;
         previous_norm = r_norm;
@@ -212,6 +246,72 @@ pub fn solve_to(
     stats.residual_norm = r_norm;
     stats.factorizations = linear.factorizations() - factorizations_before;
     Ok(stats)
+}
+
+/// The shift σ of Levenberg–Marquardt over one Newton solve: none until CG first meets negative
+/// curvature.
+#[derive(Default)]
+struct Marquardt {
+    /// σ as a multiple of `scale`.
+    level: f64,
+    /// The mean diagonal of the tangent per unit volume, Σ Kᵢᵢ / Σ Vᵢ, at the first need.
+    scale: f64,
+    volumes: Vec<f64>,
+    /// σ Vᵢ.
+    shift: Vec<f64>,
+}
+
+impl Marquardt {
+    /// δ with (K + σM) δ = b, or K δ = b while σ = 0.
+    fn solve(
+        &self,
+        backend: &mut dyn Backend,
+        linear: &mut LinearSolver,
+        u: &[f64],
+        b: &[f64],
+        delta: &mut [f64],
+        rtol: f64,
+    ) -> Result<super::linear::LinearOutcome, String> {
+        if self.level == 0.0 {
+            return linear.solve(backend, u, b, delta, rtol);
+        }
+        let mut shifted = Shifted::new(backend, &self.shift);
+        linear.solve(&mut shifted, u, b, delta, rtol)
+    }
+
+    /// Switches σ on, or raises it.
+    fn raise(&mut self, backend: &mut dyn Backend, u: &[f64]) -> Result<(), StateError> {
+        if self.volumes.is_empty() {
+            self.volumes = backend.problem().lumped_volumes();
+            let mut d = vec![0.0; u.len()];
+            backend.diagonal(u, &mut d)?;
+            self.scale = d.iter().sum::<f64>() / self.volumes.iter().sum::<f64>();
+        }
+        self.level = if self.level == 0.0 {
+            SHIFT_START
+        } else {
+            SHIFT_GROWTH * self.level
+        };
+        self.set_shift();
+        Ok(())
+    }
+
+    /// After a full step: σ falls, and goes once it is below `SHIFT_FLOOR`.
+    fn lower(&mut self) {
+        if self.level == 0.0 {
+            return;
+        }
+        self.level /= SHIFT_GROWTH;
+        if self.level < SHIFT_FLOOR {
+            self.level = 0.0;
+        }
+        self.set_shift();
+    }
+
+    fn set_shift(&mut self) {
+        let sigma = self.level * self.scale;
+        self.shift = self.volumes.iter().map(|v| sigma * v).collect();
+    }
 }
 
 /// The residual norm and (variational form) the energy at a state.

@@ -208,6 +208,7 @@ impl DeviceCg {
             converged: false,
             relative_residual: 1.0,
             preconditioner_indefinite: false,
+            negative_curvature: false,
         };
         if rz.is_nan() || rz <= 0.0 {
             outcome.preconditioner_indefinite = true;
@@ -234,6 +235,7 @@ impl DeviceCg {
                     gpu.queue.submit([encoder.finish()]);
                 }
                 outcome.converged = pq <= 0.0;
+                outcome.negative_curvature = pq <= 0.0;
                 break;
             }
             let alpha = rz / pq;
@@ -386,6 +388,7 @@ impl DeviceGmres {
             converged: false,
             relative_residual: 1.0,
             preconditioner_indefinite: false,
+            negative_curvature: false,
         };
         loop {
             let beta = self.residual(gpu, operator);

@@ -379,6 +379,7 @@ impl Backend for GpuBackend {
                 converged: true,
                 relative_residual: 0.0,
                 preconditioner_indefinite: false,
+                negative_curvature: false,
             }));
         }
         let mask = || {

@@ -285,6 +285,7 @@ impl GpuTransport {
                 converged: true,
                 relative_residual: 0.0,
                 preconditioner_indefinite: false,
+                negative_curvature: false,
             }
         } else {
             gmres.solve(&self.gpu, self, b_norm, RTOL, MAX_ITERATIONS, &mut x_full)

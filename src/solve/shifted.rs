@@ -1,0 +1,123 @@
+//! The tangent K + σM for one Newton direction (Levenberg–Marquardt), M the lumped volumes:
+//! where the tangent is indefinite, (K + σM) δ = −r with σ large enough is a descent
+//! direction of the proper length, where CG on K would stop at negative curvature and hand
+//! Newton a preconditioned gradient. The residual and the energy are the inner backend's, so
+//! the line search judges the step on the problem itself.
+
+use crate::backend::{Backend, DeviceSolve, MechanicsProblem, SparseMatrix, StateError};
+use crate::mesh::Mesh;
+use crate::mesh::hierarchy::Transfer;
+use crate::solve::krylov::KrylovOutcome;
+
+/// A backend whose tangent carries σM besides its own.
+pub struct Shifted<'a> {
+    pub inner: &'a mut dyn Backend,
+    /// σ Vₐ at each free dof.
+    pub extra: &'a [f64],
+    /// The inner backend's shift (the drag's) plus `extra`.
+    pub shift: Vec<f64>,
+}
+
+impl<'a> Shifted<'a> {
+    pub fn new(inner: &'a mut dyn Backend, extra: &'a [f64]) -> Self {
+        let shift = match inner.tangent_shift() {
+            Some(s) => s.iter().zip(extra).map(|(a, b)| a + b).collect(),
+            None => extra.to_vec(),
+        };
+        Shifted {
+            inner,
+            extra,
+            shift,
+        }
+    }
+}
+
+impl Backend for Shifted<'_> {
+    fn name(&self) -> &'static str {
+        self.inner.name()
+    }
+
+    fn adapter(&self) -> String {
+        self.inner.adapter()
+    }
+
+    fn problem(&self) -> &MechanicsProblem {
+        self.inner.problem()
+    }
+
+    fn set_growth_stretch(&mut self, g: &[f64]) {
+        self.inner.set_growth_stretch(g);
+    }
+
+    fn growth_stretch(&self) -> &[f64] {
+        self.inner.growth_stretch()
+    }
+
+    fn tangent_shift(&self) -> Option<&[f64]> {
+        Some(&self.shift)
+    }
+
+    fn residual(&mut self, u: &[f64], r: &mut [f64]) -> Result<(), StateError> {
+        self.inner.residual(u, r)
+    }
+
+    fn energy(&mut self, u: &[f64]) -> Result<f64, StateError> {
+        self.inner.energy(u)
+    }
+
+    fn apply_tangent(&mut self, u: &[f64], v: &[f64], y: &mut [f64]) -> Result<(), StateError> {
+        self.inner.apply_tangent(u, v, y)?;
+        for ((yi, vi), s) in y.iter_mut().zip(v).zip(self.extra) {
+            *yi += s * vi;
+        }
+        Ok(())
+    }
+
+    fn diagonal(&mut self, u: &[f64], d: &mut [f64]) -> Result<(), StateError> {
+        self.inner.diagonal(u, d)?;
+        for (di, s) in d.iter_mut().zip(self.extra) {
+            *di += s;
+        }
+        Ok(())
+    }
+
+    fn block_diagonal(&mut self, u: &[f64], blocks: &mut [f64]) -> Result<(), StateError> {
+        self.inner.block_diagonal(u, blocks)?;
+        let dofs = &self.inner.problem().dofs;
+        for (&dof, s) in dofs.dof_of_free().iter().zip(self.extra) {
+            let (node, i) = (dof as usize / 3, dof as usize % 3);
+            blocks[9 * node + 4 * i] += s;
+        }
+        Ok(())
+    }
+
+    fn device_krylov(
+        &mut self,
+        request: &DeviceSolve,
+        x: &mut [f64],
+    ) -> Option<Result<KrylovOutcome, StateError>> {
+        let shift: Vec<f64> = match request.shift {
+            Some(s) => s.iter().zip(self.extra).map(|(a, b)| a + b).collect(),
+            None => self.extra.to_vec(),
+        };
+        let shifted = DeviceSolve {
+            shift: Some(&shift),
+            ..*request
+        };
+        self.inner.device_krylov(&shifted, x)
+    }
+
+    fn assemble_tangent(&mut self, _u: &[f64]) -> Option<Result<&SparseMatrix, StateError>> {
+        // Only the matrix-free path shifts its tangent.
+        None
+    }
+
+    fn galerkin_operator(
+        &mut self,
+        u: &[f64],
+        coarse: &Mesh,
+        transfer: &Transfer,
+    ) -> Option<Result<Vec<f64>, StateError>> {
+        self.inner.galerkin_operator(u, coarse, transfer)
+    }
+}
