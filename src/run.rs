@@ -198,7 +198,7 @@ pub const AUTO_KRYLOV_DOFS: usize = 40_000;
 /// `consistent` form with the drag. Without the drag a prescribed grown cortex leaves the
 /// tangent indefinite from the first iteration, and the factored LBLᵀ takes it in its stride
 /// where CG needs the Levenberg–Marquardt shift of `solve::shifted` (hemisphere-growth at
-/// n = 32: 4 Newton iterations and 13 s factored, 7 and 88 s matrix-free).
+/// n = 32: 4 Newton iterations and 13 s factored, 7 and 73 s matrix-free).
 fn auto_linear(case: &Case, backend: &dyn Backend) -> LinearMode {
     let s = &case.solver;
     let problem = backend.problem();

@@ -173,10 +173,15 @@ pub fn solve_to(
             .solve(backend, linear, u, &minus_r, &mut delta, rtol)
             .map_err(NewtonFailure::Linear)?;
         stats.krylov_iterations += outcome.iterations;
-        // Negative curvature: CG's direction is a preconditioned gradient of no particular
-        // length; (K + σM) δ = −r with σ raised until CG passes is a step of the right length.
+        // Negative curvature on CG's first direction: it returns the preconditioned gradient,
+        // of no particular length, and (K + σM) δ = −r with σ raised until CG gets further is a
+        // step of the right length. After one CG step or more its iterate minimises the model
+        // over a subspace where the model is convex, and is kept (shifting those as well cost
+        // the bench's growth step at n = 32 a third more Krylov iterations, BENCHMARKS.md).
+        let first_direction =
+            |o: &super::linear::LinearOutcome| o.negative_curvature && o.iterations == 1;
         let mut tries = 0;
-        while shifts && outcome.negative_curvature && tries < MAX_SHIFTS {
+        while shifts && first_direction(&outcome) && tries < MAX_SHIFTS {
             marquardt
                 .raise(backend, u)
                 .map_err(NewtonFailure::Inverted)?;
