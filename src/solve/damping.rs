@@ -10,6 +10,7 @@ use crate::mesh::Mesh;
 use crate::mesh::hierarchy::Transfer;
 use crate::solve::coupled::DragAssembly;
 use crate::solve::krylov::KrylovOutcome;
+use crate::solve::shifted::{add_to_blocks, add_to_diagonal, add_to_product, added_shift};
 
 /// A backend with the drag term added.
 pub struct Damped<'a> {
@@ -64,27 +65,19 @@ impl Backend for Damped<'_> {
 
     fn apply_tangent(&mut self, u: &[f64], v: &[f64], y: &mut [f64]) -> Result<(), StateError> {
         self.inner.apply_tangent(u, v, y)?;
-        for i in 0..y.len() {
-            y[i] += self.coefficient[i] * v[i];
-        }
+        add_to_product(y, v, self.coefficient);
         Ok(())
     }
 
     fn diagonal(&mut self, u: &[f64], d: &mut [f64]) -> Result<(), StateError> {
         self.inner.diagonal(u, d)?;
-        for (di, k) in d.iter_mut().zip(self.coefficient) {
-            *di += k;
-        }
+        add_to_diagonal(d, self.coefficient);
         Ok(())
     }
 
     fn block_diagonal(&mut self, u: &[f64], blocks: &mut [f64]) -> Result<(), StateError> {
         self.inner.block_diagonal(u, blocks)?;
-        let dofs = &self.inner.problem().dofs;
-        for (&dof, k) in dofs.dof_of_free().iter().zip(self.coefficient) {
-            let (node, i) = (dof as usize / 3, dof as usize % 3);
-            blocks[9 * node + 4 * i] += k;
-        }
+        add_to_blocks(&self.inner.problem().dofs, blocks, self.coefficient);
         Ok(())
     }
 
@@ -93,10 +86,7 @@ impl Backend for Damped<'_> {
         request: &DeviceSolve,
         x: &mut [f64],
     ) -> Option<Result<KrylovOutcome, StateError>> {
-        let shift: Vec<f64> = match request.shift {
-            Some(s) => s.iter().zip(self.coefficient).map(|(a, b)| a + b).collect(),
-            None => self.coefficient.to_vec(),
-        };
+        let shift = added_shift(request, self.coefficient);
         let damped = DeviceSolve {
             shift: Some(&shift),
             ..*request

@@ -5,6 +5,7 @@
 //! the line search judges the step on the problem itself.
 
 use crate::backend::{Backend, DeviceSolve, MechanicsProblem, SparseMatrix, StateError};
+use crate::fem::dofs::{DIM, DofMap};
 use crate::mesh::Mesh;
 use crate::mesh::hierarchy::Transfer;
 use crate::solve::krylov::KrylovOutcome;
@@ -67,27 +68,19 @@ impl Backend for Shifted<'_> {
 
     fn apply_tangent(&mut self, u: &[f64], v: &[f64], y: &mut [f64]) -> Result<(), StateError> {
         self.inner.apply_tangent(u, v, y)?;
-        for ((yi, vi), s) in y.iter_mut().zip(v).zip(self.extra) {
-            *yi += s * vi;
-        }
+        add_to_product(y, v, self.extra);
         Ok(())
     }
 
     fn diagonal(&mut self, u: &[f64], d: &mut [f64]) -> Result<(), StateError> {
         self.inner.diagonal(u, d)?;
-        for (di, s) in d.iter_mut().zip(self.extra) {
-            *di += s;
-        }
+        add_to_diagonal(d, self.extra);
         Ok(())
     }
 
     fn block_diagonal(&mut self, u: &[f64], blocks: &mut [f64]) -> Result<(), StateError> {
         self.inner.block_diagonal(u, blocks)?;
-        let dofs = &self.inner.problem().dofs;
-        for (&dof, s) in dofs.dof_of_free().iter().zip(self.extra) {
-            let (node, i) = (dof as usize / 3, dof as usize % 3);
-            blocks[9 * node + 4 * i] += s;
-        }
+        add_to_blocks(&self.inner.problem().dofs, blocks, self.extra);
         Ok(())
     }
 
@@ -96,10 +89,7 @@ impl Backend for Shifted<'_> {
         request: &DeviceSolve,
         x: &mut [f64],
     ) -> Option<Result<KrylovOutcome, StateError>> {
-        let shift: Vec<f64> = match request.shift {
-            Some(s) => s.iter().zip(self.extra).map(|(a, b)| a + b).collect(),
-            None => self.extra.to_vec(),
-        };
+        let shift = added_shift(request, self.extra);
         let shifted = DeviceSolve {
             shift: Some(&shift),
             ..*request
@@ -119,5 +109,38 @@ impl Backend for Shifted<'_> {
         transfer: &Transfer,
     ) -> Option<Result<Vec<f64>, StateError>> {
         self.inner.galerkin_operator(u, coarse, transfer)
+    }
+}
+
+// A diagonal shift s (over the free dofs) in each form of the tangent; `solve::damping` adds
+// the drag's the same way.
+
+/// y += s ∘ v, the product.
+pub(crate) fn add_to_product(y: &mut [f64], v: &[f64], s: &[f64]) {
+    for ((yi, vi), si) in y.iter_mut().zip(v).zip(s) {
+        *yi += si * vi;
+    }
+}
+
+/// d += s, the diagonal.
+pub(crate) fn add_to_diagonal(d: &mut [f64], s: &[f64]) {
+    for (di, si) in d.iter_mut().zip(s) {
+        *di += si;
+    }
+}
+
+/// The nodal blocks (`Backend::block_diagonal`) with s on their diagonals at the free dofs.
+pub(crate) fn add_to_blocks(dofs: &DofMap, blocks: &mut [f64], s: &[f64]) {
+    for (&dof, si) in dofs.dof_of_free().iter().zip(s) {
+        let (node, i) = (dof as usize / DIM, dof as usize % DIM);
+        blocks[9 * node + 4 * i] += si;
+    }
+}
+
+/// A device solve's shift with s added.
+pub(crate) fn added_shift(request: &DeviceSolve, s: &[f64]) -> Vec<f64> {
+    match request.shift {
+        Some(r) => r.iter().zip(s).map(|(a, b)| a + b).collect(),
+        None => s.to_vec(),
     }
 }
