@@ -2,7 +2,8 @@
 //! the variational `consistent` form (Armijo), on the residual norm for the `paper` form. On the
 //! variational form a factored step that needs repeated backtracking is weighed against the truncated-CG
 //! step, which stays out of the near-null modes of a nearly singular tangent; on the matrix-free
-//! path without the drag, CG at negative curvature is retried on K + σM (Levenberg–Marquardt).
+//! path without the drag, CG that meets negative curvature on its first direction is retried on
+//! K + σM (Levenberg–Marquardt).
 
 use super::direct::Symmetry;
 use super::krylov::{dot, norm};
@@ -84,9 +85,9 @@ impl fmt::Display for NewtonFailure {
 /// steps"); a descent direction always passes Armijo once α is small enough.
 const MAX_BACKTRACKS: usize = 30;
 /// Levenberg–Marquardt on the matrix-free path, in units of the tangent's mean diagonal per
-/// unit volume: the first shift where CG meets negative curvature, the factor it grows by while
-/// CG still does (at most `MAX_SHIFTS` times per iteration), and the level below which it is
-/// dropped again (it falls by the same factor after each full step).
+/// unit volume: the first shift where CG meets negative curvature on its first direction, the
+/// factor it grows by while CG still does (at most `MAX_SHIFTS` times per iteration), and the
+/// level below which it is dropped again (it falls by the same factor after each full step).
 const SHIFT_START: f64 = 1e-2;
 const SHIFT_GROWTH: f64 = 4.0;
 const MAX_SHIFTS: usize = 6;
@@ -254,7 +255,7 @@ pub fn solve_to(
 }
 
 /// The shift σ of Levenberg–Marquardt over one Newton solve: none until CG first meets negative
-/// curvature.
+/// curvature on its first direction.
 #[derive(Default)]
 struct Marquardt {
     /// σ as a multiple of `scale`.
