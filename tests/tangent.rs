@@ -175,6 +175,65 @@ fn assembled_tangent_matches_central_differences_of_the_global_residual() {
     }
 }
 
+/// The products at a state whose element tangents were kept (by the nodal blocks, as in the
+/// V-cycle's set-up) are the kernels' products up to the order of the sums; at another state,
+/// or after the growth changes, the kernels' own again, bit for bit.
+#[test]
+fn products_from_kept_element_tangents_are_the_kernels_products() {
+    let spec = small_shell(4, 1, 2, [1.0, 0.75, 1.0]);
+    for (form, element) in variants() {
+        let problem = || {
+            let mut p = shell_problem(&spec, form);
+            p.element = element;
+            p
+        };
+        let g = problem().uniform_cortex_stretch(growth_stretch(GrowthLaw::Paper, 1.15));
+        let fresh = |u: &[f64], v: &[f64], g: &[f64]| {
+            let mut b = CpuBackend::new(problem());
+            b.set_growth_stretch(g);
+            let mut y = vec![0.0; v.len()];
+            b.apply_tangent(u, v, &mut y).unwrap();
+            assert!(!b.keeps_tangents());
+            y
+        };
+        let mut backend = CpuBackend::new(problem());
+        backend.set_growth_stretch(&g);
+        let n = backend.problem().dofs.n_free();
+        let mut rng = Lcg(5);
+        let u: Vec<f64> = (0..n).map(|_| 0.05 * rng.next()).collect();
+        let u2: Vec<f64> = u.iter().map(|x| 0.5 * x).collect();
+        let v: Vec<f64> = (0..n).map(|_| rng.next()).collect();
+        let mut blocks = vec![0.0; 3 * backend.problem().dofs.n_dofs()];
+        backend.block_diagonal(&u, &mut blocks).unwrap();
+        assert!(backend.keeps_tangents(), "{form:?} {element:?}");
+        let mut kept = vec![0.0; n];
+        backend.apply_tangent(&u, &v, &mut kept).unwrap();
+        let kernels = fresh(&u, &v, &g);
+        let scale = kernels.iter().fold(0.0f64, |m, x| m.max(x.abs()));
+        let diff = kept
+            .iter()
+            .zip(&kernels)
+            .fold(0.0f64, |m, (a, b)| m.max((a - b).abs()));
+        assert!(diff <= 1e-13 * scale, "{form:?} {element:?}: {diff:.2e}");
+
+        let mut y = vec![0.0; n];
+        backend.apply_tangent(&u2, &v, &mut y).unwrap();
+        assert!(!backend.keeps_tangents());
+        assert_eq!(y, fresh(&u2, &v, &g), "{form:?} {element:?}: another state");
+
+        backend.block_diagonal(&u, &mut blocks).unwrap();
+        let g2: Vec<f64> = g.iter().map(|x| 1.0 + 0.5 * (x - 1.0)).collect();
+        backend.set_growth_stretch(&g2);
+        assert!(!backend.keeps_tangents());
+        backend.apply_tangent(&u, &v, &mut y).unwrap();
+        assert_eq!(
+            y,
+            fresh(&u, &v, &g2),
+            "{form:?} {element:?}: another growth"
+        );
+    }
+}
+
 #[test]
 fn consistent_residual_is_the_energy_gradient() {
     let spec = small_shell(4, 1, 1, [1.0, 0.75, 1.0]);

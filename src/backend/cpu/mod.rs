@@ -31,7 +31,23 @@ pub struct CpuBackend {
     /// A tangent fixed element by element (24 × 24 row-major per element, all dofs), used in
     /// place of the kernels' K(u): a Galerkin coarse operator of `solve::galerkin`.
     frozen: Option<Vec<f64>>,
+    /// K at one state, element by element, kept from the pass that formed it.
+    kept: Option<Linearisation>,
 }
+
+/// The element tangents at the state `u_full` (and the growth when they were formed), in the
+/// layout of `CpuBackend::frozen`. The V-cycle's set-up forms every element tangent at the
+/// Newton iterate (for the smoother's nodal blocks and for the Galerkin product); kept, they
+/// turn each later tangent product at that iterate from a pass through the constitutive law
+/// at 8 points per element into one 24 × 24 product per element.
+struct Linearisation {
+    u_full: Vec<f64>,
+    matrices: Vec<f64>,
+}
+
+/// The most memory the kept element tangents may take (one mesh of 930k hexahedra); on larger
+/// meshes every product goes through the kernels.
+pub const KEPT_TANGENT_BYTES: usize = 4 << 30;
 
 /// A write-only view of a slice that elements of one colour update in parallel: they touch
 /// disjoint nodes, so no entry is written by two threads at once.
@@ -75,6 +91,7 @@ impl CpuBackend {
             v_full: vec![0.0; n],
             tangent,
             frozen: None,
+            kept: None,
         }
     }
 
@@ -92,9 +109,56 @@ impl CpuBackend {
         self.frozen.as_deref()
     }
 
-    /// Element e's tangent: the frozen one, or the kernel's at `u_full`.
+    /// Whether element tangents are kept (`Linearisation`) for the state of the last call.
+    pub fn keeps_tangents(&self) -> bool {
+        self.kept.is_some()
+    }
+
+    /// u_full = u expanded; the kept tangents are dropped unless they are K at u.
+    fn set_state(&mut self, u: &[f64]) {
+        self.problem.dofs.expand(u, &mut self.u_full);
+        if self.kept.as_ref().is_some_and(|k| k.u_full != self.u_full) {
+            self.kept = None;
+        }
+    }
+
+    /// The element matrices that stand for K at `u_full`: the frozen ones, or those kept.
+    fn element_matrices(&self) -> Option<&[f64]> {
+        self.frozen
+            .as_deref()
+            .or(self.kept.as_ref().map(|k| &k.matrices[..]))
+    }
+
+    /// Forms every element tangent at `u_full` and keeps them, where none stand for K there
+    /// yet and they fit in `KEPT_TANGENT_BYTES`.
+    fn keep_tangents(&mut self) -> Result<(), StateError> {
+        let n_elements = self.problem.mesh.n_elements();
+        if self.element_matrices().is_some()
+            || ELEMENT_MATRIX * n_elements * size_of::<f64>() > KEPT_TANGENT_BYTES
+        {
+            return Ok(());
+        }
+        let mut matrices = vec![0.0; ELEMENT_MATRIX * n_elements];
+        let c = self.constitutive();
+        matrices
+            .par_chunks_mut(ELEMENT_MATRIX)
+            .enumerate()
+            .try_for_each(|(e, m)| {
+                let el = Self::element(&self.problem, &self.growth, &self.u_full, e);
+                let k = kernels::element_tangent(c, &el)?;
+                m.copy_from_slice(k.as_flattened());
+                Ok(())
+            })?;
+        self.kept = Some(Linearisation {
+            u_full: self.u_full.clone(),
+            matrices,
+        });
+        Ok(())
+    }
+
+    /// Element e's tangent at `u_full`: from `element_matrices`, or the kernel's.
     fn tangent_of(&self, e: usize) -> Result<Box<[[f64; 24]; 24]>, StateError> {
-        match &self.frozen {
+        match self.element_matrices() {
             Some(k) => {
                 let mut m = Box::new([[0.0; 24]; 24]);
                 m.as_flattened_mut()
@@ -204,6 +268,7 @@ impl Backend for CpuBackend {
         for (q, (gq, &value)) in self.growth.iter_mut().zip(g).enumerate() {
             *gq = self.problem.growth_at(q, value);
         }
+        self.kept = None;
     }
 
     fn growth_stretch(&self) -> &[f64] {
@@ -242,7 +307,7 @@ impl Backend for CpuBackend {
     }
 
     fn apply_tangent(&mut self, u: &[f64], v: &[f64], y: &mut [f64]) -> Result<(), StateError> {
-        self.problem.dofs.expand(u, &mut self.u_full);
+        self.set_state(u);
         // Directions vanish at prescribed dofs.
         self.v_full.fill(0.0);
         for (f, &dof) in self.problem.dofs.dof_of_free().iter().enumerate() {
@@ -252,7 +317,7 @@ impl Backend for CpuBackend {
         let c = self.constitutive();
         let result = self.scatter_nodal(&mut out, |e| {
             let ve = nodal_vectors(&self.v_full, &self.problem.mesh.elements[e]);
-            match &self.frozen {
+            match self.element_matrices() {
                 Some(k) => Ok(frozen_product(&k[ELEMENT_MATRIX * e..], &ve)),
                 None => {
                     let el = Self::element(&self.problem, &self.growth, &self.u_full, e);
@@ -266,7 +331,8 @@ impl Backend for CpuBackend {
     }
 
     fn diagonal(&mut self, u: &[f64], d: &mut [f64]) -> Result<(), StateError> {
-        self.problem.dofs.expand(u, &mut self.u_full);
+        self.set_state(u);
+        self.keep_tangents()?;
         let mut out = std::mem::take(&mut self.work);
         let result = self.scatter_nodal(&mut out, |e| {
             let k = self.tangent_of(e)?;
@@ -284,7 +350,8 @@ impl Backend for CpuBackend {
     }
 
     fn block_diagonal(&mut self, u: &[f64], blocks: &mut [f64]) -> Result<(), StateError> {
-        self.problem.dofs.expand(u, &mut self.u_full);
+        self.set_state(u);
+        self.keep_tangents()?;
         let mut out = vec![0.0; 3 * self.u_full.len()];
         let result = self.scatter::<9, _>(&mut out, |e| {
             let k = self.tangent_of(e)?;
@@ -302,7 +369,10 @@ impl Backend for CpuBackend {
         coarse: &Mesh,
         transfer: &Transfer,
     ) -> Option<Result<Vec<f64>, StateError>> {
-        self.problem.dofs.expand(u, &mut self.u_full);
+        self.set_state(u);
+        if let Err(e) = self.keep_tangents() {
+            return Some(Err(e));
+        }
         let p = &self.problem;
         Some(galerkin::coarsen(
             |e| self.tangent_of(e),
@@ -314,7 +384,7 @@ impl Backend for CpuBackend {
     }
 
     fn assemble_tangent(&mut self, u: &[f64]) -> Option<Result<&SparseMatrix, StateError>> {
-        self.problem.dofs.expand(u, &mut self.u_full);
+        self.set_state(u);
         self.tangent.values.fill(0.0);
         let mut values = std::mem::take(&mut self.tangent.values);
         let target = DisjointWrites::new(&mut values);
