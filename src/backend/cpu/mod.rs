@@ -234,16 +234,23 @@ pub(crate) fn nodal_vectors(full: &[f64], nodes: &[u32; NODES]) -> [DVec3; NODES
     })
 }
 
-/// y = K v for one element's frozen matrix (row-major, from the start of `k`).
+/// y = K v for one element's frozen matrix (row-major, from the start of `k`). Each row in
+/// four partial sums: four independent chains of multiply–adds, which the compiler
+/// vectorises (one chain is bound by the latency of its additions).
 fn frozen_product(k: &[f64], v: &[DVec3; NODES]) -> [DVec3; NODES] {
     let v = v.map(|x| x.to_array());
     let v = v.as_flattened();
-    std::array::from_fn(|a| {
-        DVec3::from_array(std::array::from_fn(|i| {
-            let row = &k[24 * (3 * a + i)..24 * (3 * a + i + 1)];
-            row.iter().zip(v).map(|(kij, vj)| kij * vj).sum()
-        }))
-    })
+    let mut y = [0.0; 24];
+    for (yi, row) in y.iter_mut().zip(k[..ELEMENT_MATRIX].chunks_exact(24)) {
+        let mut lanes = [0.0; 4];
+        for (kc, vc) in row.chunks_exact(4).zip(v.chunks_exact(4)) {
+            for l in 0..4 {
+                lanes[l] += kc[l] * vc[l];
+            }
+        }
+        *yi = (lanes[0] + lanes[1]) + (lanes[2] + lanes[3]);
+    }
+    std::array::from_fn(|a| DVec3::new(y[3 * a], y[3 * a + 1], y[3 * a + 2]))
 }
 
 impl Backend for CpuBackend {
