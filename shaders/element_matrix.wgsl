@@ -1,7 +1,7 @@
 // Fixed symmetric element matrices as an operator: y = Σₑ Kₑ vₑ, the Galerkin coarse levels of
 // multigrid (src/solve/galerkin.rs) under CG. Twin of `frozen_product` in src/backend/cpu/mod.rs:
-// each row's sum over the element's 24 dofs in the same order, so a symmetric Kₑ gives the CPU's
-// bits. One thread per element, one colour at a time (no two elements of a colour share a node),
+// each row's sum over the element's 24 dofs in the same four partial sums, so a symmetric Kₑ gives
+// the CPU's bits. One thread per element, one colour at a time (no two elements of a colour share a node),
 // so the nodal sums need no atomics and are taken in the CPU backend's order.
 
 @group(0) @binding(0) var<storage, read> elements: array<u32>;
@@ -53,11 +53,11 @@ fn frozen_product(@builtin(global_invocation_id) gid: vec3<u32>,
         let n = 3u * elements[8u * e + a];
         for (var i = 0u; i < 3u; i++) {
             let row = 3u * a + i;
-            var sum = 0.0lf;
+            var lanes = array<f64, 4>(0.0lf, 0.0lf, 0.0lf, 0.0lf);
             for (var j = 0u; j < 24u; j++) {
-                sum += entry(k, row, j) * ve[j];
+                lanes[j % 4u] += entry(k, row, j) * ve[j];
             }
-            out[n + i] += sum;
+            out[n + i] += (lanes[0] + lanes[1]) + (lanes[2] + lanes[3]);
         }
     }
 }
