@@ -1,8 +1,9 @@
 // Fixed symmetric element matrices as an operator: y = Σₑ Kₑ vₑ, the Galerkin coarse levels of
-// multigrid (src/solve/galerkin.rs) under CG. Twin of `frozen_product` in src/backend/cpu/mod.rs:
-// each row's sum over the element's 24 dofs in the same four partial sums, so a symmetric Kₑ gives
-// the CPU's bits. One thread per element, one colour at a time (no two elements of a colour share a node),
-// so the nodal sums need no atomics and are taken in the CPU backend's order.
+// multigrid (src/solve/galerkin.rs) under CG. Twin of `full_product` in
+// src/backend/cpu/element_matrix.rs: each row's sum over the element's 24 dofs in the same four
+// partial sums, so a symmetric Kₑ gives the CPU's bits. One thread per element, one colour at a
+// time (no two elements of a colour share a node), so the nodal sums need no atomics and are
+// taken in the CPU backend's order.
 
 @group(0) @binding(0) var<storage, read> elements: array<u32>;
 // The upper triangle of each 24 × 24 matrix in (3a + i, 3b + j), row by row: 300 per element,

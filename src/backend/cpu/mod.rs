@@ -2,9 +2,12 @@
 //! sum is deterministic, and the tangent assembled into a compressed-sparse-column matrix for
 //! the faer factorisations in `solve::direct`.
 
+pub mod element_matrix;
 pub mod fbar;
 pub mod kernels;
 pub mod transport;
+
+pub use element_matrix::ELEMENT_MATRIX;
 
 use super::{Backend, MechanicsProblem, SparseMatrix, StateError};
 use crate::fem::dofs::DIM;
@@ -12,7 +15,9 @@ use crate::fem::hex::{NODES, QPS};
 use crate::mesh::Mesh;
 use crate::mesh::hierarchy::Transfer;
 use crate::physics::growth::TangentialGrowth;
+use crate::physics::mechanics::StressForm;
 use crate::solve::galerkin;
+use element_matrix::{ElementMatrices, PACKED_ELEMENT_MATRIX, upper_triangle};
 use glam::DVec3;
 use kernels::{Constitutive, ElementData};
 use rayon::prelude::*;
@@ -35,18 +40,19 @@ pub struct CpuBackend {
     kept: Option<Linearisation>,
 }
 
-/// The element tangents at the state `u_full` (and the growth when they were formed), in the
-/// layout of `CpuBackend::frozen`. The V-cycle's set-up forms every element tangent at the
+/// The element tangents at the state `u_full` (and the growth when they were formed): their
+/// upper triangles for the symmetric `consistent` tangent, else whole. The V-cycle's set-up forms every element tangent at the
 /// Newton iterate (for the smoother's nodal blocks and for the Galerkin product); kept, they
 /// turn each later tangent product at that iterate from a pass through the constitutive law
 /// at 8 points per element into one 24 × 24 product per element.
 struct Linearisation {
     u_full: Vec<f64>,
     matrices: Vec<f64>,
+    upper: bool,
 }
 
-/// The most memory the kept element tangents may take (one mesh of 930k hexahedra); on larger
-/// meshes every product goes through the kernels.
+/// The most memory the kept element tangents may take (a mesh of 1.79M hexahedra for
+/// `consistent`, 930k for `paper`); on larger meshes every product goes through the kernels.
 pub const KEPT_TANGENT_BYTES: usize = 4 << 30;
 
 /// A write-only view of a slice that elements of one colour update in parallel: they touch
@@ -123,35 +129,51 @@ impl CpuBackend {
     }
 
     /// The element matrices that stand for K at `u_full`: the frozen ones, or those kept.
-    fn element_matrices(&self) -> Option<&[f64]> {
-        self.frozen
-            .as_deref()
-            .or(self.kept.as_ref().map(|k| &k.matrices[..]))
+    fn element_matrices(&self) -> Option<ElementMatrices<'_>> {
+        match (&self.frozen, &self.kept) {
+            (Some(k), _) => Some(ElementMatrices::Full(k)),
+            (None, Some(k)) if k.upper => Some(ElementMatrices::Upper(&k.matrices)),
+            (None, Some(k)) => Some(ElementMatrices::Full(&k.matrices)),
+            (None, None) => None,
+        }
     }
 
     /// Forms every element tangent at `u_full` and keeps them, where none stand for K there
     /// yet and they fit in `KEPT_TANGENT_BYTES`.
     fn keep_tangents(&mut self) -> Result<(), StateError> {
+        let upper = self.problem.form == StressForm::Consistent;
+        let per_element = if upper {
+            PACKED_ELEMENT_MATRIX
+        } else {
+            ELEMENT_MATRIX
+        };
         let n_elements = self.problem.mesh.n_elements();
         if self.element_matrices().is_some()
-            || ELEMENT_MATRIX * n_elements * size_of::<f64>() > KEPT_TANGENT_BYTES
+            || per_element * n_elements * size_of::<f64>() > KEPT_TANGENT_BYTES
         {
             return Ok(());
         }
-        let mut matrices = vec![0.0; ELEMENT_MATRIX * n_elements];
+        let mut matrices = vec![0.0; per_element * n_elements];
         let c = self.constitutive();
         matrices
-            .par_chunks_mut(ELEMENT_MATRIX)
+            .par_chunks_mut(per_element)
             .enumerate()
             .try_for_each(|(e, m)| {
                 let el = Self::element(&self.problem, &self.growth, &self.u_full, e);
                 let k = kernels::element_tangent(c, &el)?;
-                m.copy_from_slice(k.as_flattened());
+                if upper {
+                    m.iter_mut()
+                        .zip(upper_triangle(k.as_flattened()))
+                        .for_each(|(mi, ki)| *mi = ki);
+                } else {
+                    m.copy_from_slice(k.as_flattened());
+                }
                 Ok(())
             })?;
         self.kept = Some(Linearisation {
             u_full: self.u_full.clone(),
             matrices,
+            upper,
         });
         Ok(())
     }
@@ -159,12 +181,7 @@ impl CpuBackend {
     /// Element e's tangent at `u_full`: from `element_matrices`, or the kernel's.
     fn tangent_of(&self, e: usize) -> Result<Box<[[f64; 24]; 24]>, StateError> {
         match self.element_matrices() {
-            Some(k) => {
-                let mut m = Box::new([[0.0; 24]; 24]);
-                m.as_flattened_mut()
-                    .copy_from_slice(&k[ELEMENT_MATRIX * e..ELEMENT_MATRIX * (e + 1)]);
-                Ok(m)
-            }
+            Some(k) => Ok(k.matrix(e)),
             None => kernels::element_tangent(
                 self.constitutive(),
                 &Self::element(&self.problem, &self.growth, &self.u_full, e),
@@ -223,34 +240,12 @@ impl CpuBackend {
     }
 }
 
-/// Values of one element matrix (24 × 24).
-pub const ELEMENT_MATRIX: usize = 24 * 24;
-
 /// The element's nodal vectors of a full-length vector.
 pub(crate) fn nodal_vectors(full: &[f64], nodes: &[u32; NODES]) -> [DVec3; NODES] {
     nodes.map(|n| {
         let i = DIM * n as usize;
         DVec3::new(full[i], full[i + 1], full[i + 2])
     })
-}
-
-/// y = K v for one element's frozen matrix (row-major, from the start of `k`). Each row in
-/// four partial sums: four independent chains of multiply–adds, which the compiler
-/// vectorises (one chain is bound by the latency of its additions).
-fn frozen_product(k: &[f64], v: &[DVec3; NODES]) -> [DVec3; NODES] {
-    let v = v.map(|x| x.to_array());
-    let v = v.as_flattened();
-    let mut y = [0.0; 24];
-    for (yi, row) in y.iter_mut().zip(k[..ELEMENT_MATRIX].chunks_exact(24)) {
-        let mut lanes = [0.0; 4];
-        for (kc, vc) in row.chunks_exact(4).zip(v.chunks_exact(4)) {
-            for l in 0..4 {
-                lanes[l] += kc[l] * vc[l];
-            }
-        }
-        *yi = (lanes[0] + lanes[1]) + (lanes[2] + lanes[3]);
-    }
-    std::array::from_fn(|a| DVec3::new(y[3 * a], y[3 * a + 1], y[3 * a + 2]))
 }
 
 impl Backend for CpuBackend {
@@ -325,7 +320,12 @@ impl Backend for CpuBackend {
         let result = self.scatter_nodal(&mut out, |e| {
             let ve = nodal_vectors(&self.v_full, &self.problem.mesh.elements[e]);
             match self.element_matrices() {
-                Some(k) => Ok(frozen_product(&k[ELEMENT_MATRIX * e..], &ve)),
+                Some(k) => {
+                    let y = k.product(e, &std::array::from_fn(|l| ve[l / DIM][l % DIM]));
+                    Ok(std::array::from_fn(|a| {
+                        DVec3::new(y[DIM * a], y[DIM * a + 1], y[DIM * a + 2])
+                    }))
+                }
                 None => {
                     let el = Self::element(&self.problem, &self.growth, &self.u_full, e);
                     kernels::element_tangent_product(c, &el, &ve)

@@ -8,12 +8,10 @@
 use super::device::{Gpu, GpuUnavailable};
 use super::dispatch::{Scatter, bind_in_order, pipeline, storage_entry};
 use super::krylov::DeviceOperator;
-use crate::backend::cpu::ELEMENT_MATRIX;
+pub use crate::backend::cpu::element_matrix::PACKED_ELEMENT_MATRIX;
+use crate::backend::cpu::element_matrix::{ELEMENT_MATRIX, upper_triangle};
 use crate::fem::dofs::DIM;
 use crate::mesh::Mesh;
-
-/// Values held per element: the upper triangle of a 24 × 24 matrix.
-pub const PACKED_ELEMENT_MATRIX: usize = 24 * 25 / 2;
 
 pub struct DeviceElementMatrices {
     gpu: Gpu,
@@ -116,11 +114,6 @@ impl DeviceElementMatrices {
             .expect("the element-matrix product flags no element");
         y.copy_from_slice(&self.scatter.out_host[..self.n_dofs]);
     }
-}
-
-/// ½ (K + Kᵀ) on and above the diagonal, row by row, for one row-major 24 × 24 matrix K.
-fn upper_triangle(k: &[f64]) -> impl Iterator<Item = f64> + '_ {
-    (0..24).flat_map(move |r| (r..24).map(move |c| 0.5 * (k[24 * r + c] + k[24 * c + r])))
 }
 
 impl DeviceOperator for DeviceElementMatrices {

@@ -1,0 +1,91 @@
+//! Element matrices that stand for the tangent, element by element: the full 24 × 24 matrix
+//! (row-major in (3a + i, 3b + j)), or for a symmetric tangent its upper triangle, row by row
+//! (300 of 576 values: half the memory, and half the traffic of a product, which is what bounds
+//! it). The frozen Galerkin levels of multigrid hold full matrices; the fine tangents kept at a
+//! Newton iterate hold upper triangles for `consistent`. The device's twin is
+//! `shaders/element_matrix.wgsl`.
+
+/// Values of one full element matrix.
+pub const ELEMENT_MATRIX: usize = 24 * 24;
+
+/// Values of one upper triangle.
+pub const PACKED_ELEMENT_MATRIX: usize = 24 * 25 / 2;
+
+/// The matrices of all elements, in one of the two layouts.
+#[derive(Clone, Copy)]
+pub enum ElementMatrices<'a> {
+    Full(&'a [f64]),
+    Upper(&'a [f64]),
+}
+
+impl ElementMatrices<'_> {
+    /// y = Kₑ v.
+    pub fn product(&self, e: usize, v: &[f64; 24]) -> [f64; 24] {
+        match self {
+            ElementMatrices::Full(k) => full_product(&k[ELEMENT_MATRIX * e..], v),
+            ElementMatrices::Upper(k) => upper_product(&k[PACKED_ELEMENT_MATRIX * e..], v),
+        }
+    }
+
+    /// Kₑ as a full matrix.
+    pub fn matrix(&self, e: usize) -> Box<[[f64; 24]; 24]> {
+        let mut m = Box::new([[0.0; 24]; 24]);
+        match self {
+            ElementMatrices::Full(k) => m
+                .as_flattened_mut()
+                .copy_from_slice(&k[ELEMENT_MATRIX * e..ELEMENT_MATRIX * (e + 1)]),
+            ElementMatrices::Upper(k) => {
+                let mut values = k[PACKED_ELEMENT_MATRIX * e..].iter();
+                for r in 0..24 {
+                    for c in r..24 {
+                        let value = *values.next().expect("a whole upper triangle");
+                        m[r][c] = value;
+                        m[c][r] = value;
+                    }
+                }
+            }
+        }
+        m
+    }
+}
+
+/// ½ (K + Kᵀ) on and above the diagonal, row by row, for one row-major 24 × 24 matrix K.
+pub fn upper_triangle(k: &[f64]) -> impl Iterator<Item = f64> + '_ {
+    (0..24).flat_map(move |r| (r..24).map(move |c| 0.5 * (k[24 * r + c] + k[24 * c + r])))
+}
+
+/// y = K v for a full matrix (from the start of `k`). Each row in four partial sums: four
+/// independent chains of multiply–adds, which the compiler vectorises (one chain is bound by
+/// the latency of its additions).
+fn full_product(k: &[f64], v: &[f64; 24]) -> [f64; 24] {
+    let mut y = [0.0; 24];
+    for (yi, row) in y.iter_mut().zip(k[..ELEMENT_MATRIX].chunks_exact(24)) {
+        let mut lanes = [0.0; 4];
+        for (kc, vc) in row.chunks_exact(4).zip(v.chunks_exact(4)) {
+            for l in 0..4 {
+                lanes[l] += kc[l] * vc[l];
+            }
+        }
+        *yi = (lanes[0] + lanes[1]) + (lanes[2] + lanes[3]);
+    }
+    y
+}
+
+/// y = K v for a symmetric K from its upper triangle (from the start of `k`): row r's entries
+/// right of the diagonal act twice, as K_rc v_c on y_r and as K_cr v_r on y_c.
+fn upper_product(k: &[f64], v: &[f64; 24]) -> [f64; 24] {
+    let mut y = [0.0; 24];
+    let mut start = 0;
+    for r in 0..24 {
+        let row = &k[start..start + 24 - r];
+        let (vr, right) = (v[r], &v[r + 1..]);
+        let mut sum = row[0] * vr;
+        for ((kc, vc), yc) in row[1..].iter().zip(right).zip(&mut y[r + 1..]) {
+            sum += kc * vc;
+            *yc += kc * vr;
+        }
+        y[r] += sum;
+        start += 24 - r;
+    }
+    y
+}
