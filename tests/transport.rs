@@ -67,6 +67,12 @@ const PAPER_SHELL: EllipsoidalShell = EllipsoidalShell {
 /// Radial migration (D = 0.1, v_c = 0.1, R = 0, SUPG) on a shell mesh with c = 1 on Γi, and the
 /// paper's initial concentration (1 on Γi, 0.5 elsewhere).
 fn radial_migration(mesh: &Mesh, form: AdvectionForm) -> (CpuTransport, Vec<f64>) {
+    let (problem, c0) = radial_migration_problem(mesh, form);
+    (CpuTransport::new(problem), c0)
+}
+
+/// The problem of `radial_migration` and its initial concentration.
+fn radial_migration_problem(mesh: &Mesh, form: AdvectionForm) -> (TransportProblem, Vec<f64>) {
     let geometry = Arc::new(ReferenceGeometry::new(mesh).unwrap());
     let dofs = DofMap::concentration(mesh, 1.0);
     let velocity = (mesh.nodes.iter())
@@ -87,7 +93,7 @@ fn radial_migration(mesh: &Mesh, form: AdvectionForm) -> (CpuTransport, Vec<f64>
         velocity,
         vec![0.0; mesh.n_nodes()],
     );
-    (CpuTransport::new(problem), c0)
+    (problem, c0)
 }
 
 /// One transport step on the paper's ellipsoidal shell with R = 0, radial migration, on the
@@ -329,4 +335,34 @@ fn a_reused_lu_gives_the_fresh_solution_on_later_steps() {
     }
     assert_eq!(reused.factorizations(), 1, "the first LU served every step");
     assert_eq!(fresh.factorizations(), 4);
+}
+
+/// The large meshes' solver, GMRES with Jacobi, gives the LU's solution on moving meshes, for
+/// both advection forms.
+#[test]
+fn gmres_with_jacobi_gives_the_lu_solution() {
+    let mesh = hemi_ellipsoid_shell(&common::small_shell(6, 1, 3, [1.0, 0.75, 1.0]));
+    for form in [AdvectionForm::Paper, AdvectionForm::Conservative] {
+        let (mut lu, mut c) = radial_migration(&mesh, form);
+        let mut gmres = CpuTransport::iterative(radial_migration_problem(&mesh, form).0);
+        for (k, dt) in [0.5, 2.0, 1.0].into_iter().enumerate() {
+            let s = 0.01 * (k + 1) as f64;
+            let u: Vec<f64> = (mesh.nodes.iter())
+                .flat_map(|x| (*x * s + DVec3::new(0.0, s * x.z, 0.0)).to_array())
+                .collect();
+            let a = lu.step(Some(&u), &c, dt).unwrap();
+            let b = gmres.step(Some(&u), &c, dt).unwrap();
+            let worst = a
+                .iter()
+                .zip(&b)
+                .map(|(x, y)| (x - y).abs())
+                .fold(0.0, f64::max);
+            assert!(worst < 1e-9, "{form:?}, step {k}: {worst:.2e}");
+            c = a;
+        }
+        assert_eq!(gmres.factorizations(), 0);
+        let iterations = gmres.krylov_iterations();
+        eprintln!("{form:?}: {iterations} GMRES iterations in 3 steps");
+        assert!(iterations > 0);
+    }
 }

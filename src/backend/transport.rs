@@ -17,13 +17,20 @@ use glam::{DMat3, DVec3};
 use std::fmt;
 use std::sync::Arc;
 
+/// GMRES with Jacobi on a step (the GPU's solver, and the CPU's on large meshes) stops at this
+/// relative residual (as tight as the CPU's LU-preconditioned reuse test), within this many
+/// iterations, restarted every `GMRES_RESTART`.
+pub const GMRES_RTOL: f64 = 1e-12;
+pub const GMRES_MAX_ITERATIONS: usize = 2000;
+pub const GMRES_RESTART: usize = 60;
+
 #[derive(Debug, Clone, PartialEq)]
 pub enum TransportFailure {
     Inverted(InvertedElement),
     Factor(FactorError),
     /// The solve returned a non-finite concentration.
     NonFinite,
-    /// The matrix-free solve (GPU) did not reach its tolerance.
+    /// GMRES with Jacobi did not reach its tolerance.
     NotConverged {
         iterations: usize,
         relative_residual: f64,
@@ -92,10 +99,10 @@ impl Transport {
         }
     }
 
-    /// Krylov iterations of the transport solves (the GPU's GMRES).
+    /// Krylov iterations of the transport's Jacobi-preconditioned GMRES.
     pub fn krylov_iterations(&self) -> usize {
         match self {
-            Transport::Cpu(_) => 0,
+            Transport::Cpu(t) => t.krylov_iterations(),
             Transport::Gpu(t) => t.krylov_iterations(),
         }
     }

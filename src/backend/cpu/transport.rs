@@ -3,12 +3,15 @@
 //! to the right-hand side), and solved by sparse LU, since SUPG and advection make the operator
 //! nonsymmetric. The LU of one step preconditions GMRES on the next ones (the operator changes
 //! only with Δt and the slowly moving mesh) until GMRES needs more than a few iterations; then it
-//! is refreshed. With D = 0 and v = 0 the step is pointwise, c = cₙ + Δt R, and no system is
-//! built.
+//! is refreshed. From `DIRECT_TRANSPORT_NODES` free nodes on, the step is solved by the device's
+//! solver instead, GMRES with Jacobi. With D = 0 and v = 0 the step is pointwise, c = cₙ + Δt R,
+//! and no system is built.
 
 use crate::backend::SparseMatrix;
 pub use crate::backend::transport::TransportFailure;
-use crate::backend::transport::{InvertedElement, TransportProblem};
+use crate::backend::transport::{
+    GMRES_MAX_ITERATIONS, GMRES_RESTART, GMRES_RTOL, InvertedElement, TransportProblem,
+};
 use crate::fem::hex::NODES;
 use crate::physics::transport::transport_point;
 use crate::solve::direct::{DirectSolver, Symmetry};
@@ -23,26 +26,54 @@ const RTOL: f64 = 1e-12;
 /// …within this many iterations, or the LU is refreshed.
 const MAX_REUSE_ITERATIONS: usize = 10;
 
+/// Free nodes from which a step is solved by GMRES with Jacobi rather than sparse LU, whose fill
+/// grows faster than the mesh: on ellipsoid-radial-07 at n = 64 (255k free nodes) the LU took
+/// 15 GB and two minutes on 2 cores.
+pub const DIRECT_TRANSPORT_NODES: usize = 100_000;
+
+/// How the assembled step is solved.
+enum StepSolver {
+    /// Sparse LU, reused as GMRES's preconditioner on later steps.
+    Lu(DirectSolver),
+    Jacobi,
+}
+
 pub struct CpuTransport {
     pub problem: TransportProblem,
     /// Nothing is allocated for a pointwise problem.
-    system: Option<(SparseMatrix, DirectSolver)>,
+    system: Option<(SparseMatrix, StepSolver)>,
     /// The next step factors afresh instead of reusing the last LU.
     refresh: bool,
+    /// GMRES iterations of the Jacobi solves so far.
+    krylov_iterations: usize,
 }
 
 impl CpuTransport {
+    /// Sparse LU below `DIRECT_TRANSPORT_NODES` free nodes, GMRES with Jacobi from there on.
     pub fn new(problem: TransportProblem) -> Self {
+        let lu = problem.dofs.n_free() < DIRECT_TRANSPORT_NODES;
+        Self::with_solver(problem, lu)
+    }
+
+    /// GMRES with Jacobi at any size.
+    pub fn iterative(problem: TransportProblem) -> Self {
+        Self::with_solver(problem, false)
+    }
+
+    fn with_solver(problem: TransportProblem, lu: bool) -> Self {
         let system = (!problem.is_pointwise()).then(|| {
-            (
-                SparseMatrix::zeros(problem.pattern.clone()),
-                DirectSolver::new(Symmetry::General, None),
-            )
+            let solver = if lu {
+                StepSolver::Lu(DirectSolver::new(Symmetry::General, None))
+            } else {
+                StepSolver::Jacobi
+            };
+            (SparseMatrix::zeros(problem.pattern.clone()), solver)
         });
         CpuTransport {
             problem,
             system,
             refresh: true,
+            krylov_iterations: 0,
         }
     }
 
@@ -53,7 +84,15 @@ impl CpuTransport {
 
     /// LU factorisations so far.
     pub fn factorizations(&self) -> usize {
-        self.system.as_ref().map_or(0, |(_, s)| s.factorizations)
+        match &self.system {
+            Some((_, StepSolver::Lu(lu))) => lu.factorizations,
+            _ => 0,
+        }
+    }
+
+    /// GMRES iterations of the Jacobi-preconditioned steps so far.
+    pub fn krylov_iterations(&self) -> usize {
+        self.krylov_iterations
     }
 
     /// A and b of A c = b on element e.
@@ -140,23 +179,48 @@ impl CpuTransport {
             }
         }
         let mut x = vec![0.0; rhs.len()];
-        let reused = !self.refresh && solver.is_factored() && {
-            let outcome = gmres(
-                |v, y| matrix.mul_vec(v, y),
-                |z| solver.solve_in_place(z),
-                &rhs,
-                &mut x,
-                RTOL,
-                MAX_REUSE_ITERATIONS,
-                MAX_REUSE_ITERATIONS,
-            );
-            outcome.converged && x.iter().all(|v| v.is_finite())
-        };
-        if !reused {
-            solver.factor(matrix).map_err(TransportFailure::Factor)?;
-            x.copy_from_slice(&rhs);
-            solver.solve_in_place(&mut x);
-            self.refresh = false;
+        match solver {
+            StepSolver::Lu(lu) => {
+                let reused = !self.refresh && lu.is_factored() && {
+                    let outcome = gmres(
+                        |v, y| matrix.mul_vec(v, y),
+                        |z| lu.solve_in_place(z),
+                        &rhs,
+                        &mut x,
+                        RTOL,
+                        MAX_REUSE_ITERATIONS,
+                        MAX_REUSE_ITERATIONS,
+                    );
+                    outcome.converged && x.iter().all(|v| v.is_finite())
+                };
+                if !reused {
+                    lu.factor(matrix).map_err(TransportFailure::Factor)?;
+                    x.copy_from_slice(&rhs);
+                    lu.solve_in_place(&mut x);
+                    self.refresh = false;
+                }
+            }
+            StepSolver::Jacobi => {
+                let inverse: Vec<f64> = (0..rhs.len())
+                    .map(|i| 1.0 / matrix.values[p.pattern.position(i, i)])
+                    .collect();
+                let outcome = gmres(
+                    |v, y| matrix.mul_vec(v, y),
+                    |z| z.iter_mut().zip(&inverse).for_each(|(zi, di)| *zi *= di),
+                    &rhs,
+                    &mut x,
+                    GMRES_RTOL,
+                    GMRES_MAX_ITERATIONS,
+                    GMRES_RESTART,
+                );
+                self.krylov_iterations += outcome.iterations;
+                if !outcome.converged {
+                    return Err(TransportFailure::NotConverged {
+                        iterations: outcome.iterations,
+                        relative_residual: outcome.relative_residual,
+                    });
+                }
+            }
         }
         if !x.iter().all(|v| v.is_finite()) {
             return Err(TransportFailure::NonFinite);

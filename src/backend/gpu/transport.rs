@@ -9,16 +9,14 @@ use super::device::{Gpu, GpuUnavailable};
 use super::dispatch::{self, Scatter, bind_in_order, storage_entry, uniform_entry};
 use super::krylov::{DeviceGmres, DeviceOperator};
 use super::shaders::{self, TransportOperation, TransportVariant};
-use crate::backend::transport::{InvertedElement, TransportFailure, TransportProblem};
+use crate::backend::transport::{
+    GMRES_MAX_ITERATIONS, GMRES_RESTART, GMRES_RTOL, InvertedElement, TransportFailure,
+    TransportProblem,
+};
 use crate::fem::dofs::DIM;
 use crate::fem::hex;
 use crate::physics::transport::AdvectionForm;
 use glam::DVec3;
-
-/// GMRES stops at this relative residual (as tight as the CPU path's reuse test).
-const RTOL: f64 = 1e-12;
-const MAX_ITERATIONS: usize = 2000;
-const RESTART: usize = 60;
 
 pub struct GpuTransport {
     pub problem: TransportProblem,
@@ -271,7 +269,14 @@ impl GpuTransport {
                 .iter()
                 .map(|&v| if v != 0.0 { 1.0 } else { 0.0 })
                 .collect();
-            self.gmres = Some(DeviceGmres::new(&self.gpu, self, n, 1, &mask, RESTART));
+            self.gmres = Some(DeviceGmres::new(
+                &self.gpu,
+                self,
+                n,
+                1,
+                &mask,
+                GMRES_RESTART,
+            ));
         }
         let gmres = self.gmres.as_ref().expect("made above");
         let q = &self.gpu.queue;
@@ -288,7 +293,14 @@ impl GpuTransport {
                 negative_curvature: false,
             }
         } else {
-            gmres.solve(&self.gpu, self, b_norm, RTOL, MAX_ITERATIONS, &mut x_full)
+            gmres.solve(
+                &self.gpu,
+                self,
+                b_norm,
+                GMRES_RTOL,
+                GMRES_MAX_ITERATIONS,
+                &mut x_full,
+            )
         };
         self.krylov_iterations += outcome.iterations;
         if !outcome.converged {
