@@ -34,7 +34,7 @@ pub const DIRECT_TRANSPORT_NODES: usize = 100_000;
 /// How the assembled step is solved.
 enum StepSolver {
     /// Sparse LU, reused as GMRES's preconditioner on later steps.
-    Lu(DirectSolver),
+    Lu(Box<DirectSolver>),
     Jacobi,
 }
 
@@ -63,7 +63,7 @@ impl CpuTransport {
     fn with_solver(problem: TransportProblem, lu: bool) -> Self {
         let system = (!problem.is_pointwise()).then(|| {
             let solver = if lu {
-                StepSolver::Lu(DirectSolver::new(Symmetry::General, None))
+                StepSolver::Lu(Box::new(DirectSolver::new(Symmetry::General, None)))
             } else {
                 StepSolver::Jacobi
             };
