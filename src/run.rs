@@ -184,13 +184,12 @@ pub fn select_backend(
     }
 }
 
-/// Free dofs from which `solver.linear = "auto"` on the CPU backend runs CG under the
+/// Free mechanics dofs from which `solver.linear = "auto"` on the CPU backend runs CG under the
 /// multigrid V-cycle rather than the reused factorisation (the symmetric `consistent` form with
-/// the drag, on a mesh that coarsens). ellipsoid-radial-07, whole scene, 2 cores: direct
-/// against matrix-free 20 s against 45 s at n = 16 (18,840 free dofs), 120 s against 125 s at
-/// n = 20 (34,188), 551 s against 287 s at n = 24 (63,108) (BENCHMARKS.md, "The CPU's linear
-/// solver by mesh size").
-pub const AUTO_KRYLOV_DOFS: usize = 40_000;
+/// the drag, on a mesh that coarsens). ellipsoid-radial-07, whole scene, 2 cores, direct against
+/// matrix-free: 19.1 s against 24.9 s at n = 16 (14,034 free mechanics dofs), 57.2 s against
+/// 35.2 s at n = 18 (20,685) (BENCHMARKS.md, "Kept element tangents").
+pub const AUTO_KRYLOV_DOFS: usize = 18_000;
 
 /// What `solver.linear = "auto"` means for a case on a backend: Krylov where the backend
 /// assembles nothing (GPU) or the case names a matrix-free method or preconditioner; on the CPU
