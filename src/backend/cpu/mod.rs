@@ -32,7 +32,9 @@ pub struct CpuBackend {
     /// Full-length scratch vectors.
     work: Vec<f64>,
     v_full: Vec<f64>,
-    tangent: SparseMatrix,
+    /// Assembled at the first `assemble_tangent` (the matrix-free paths never need it: 0.7 GB
+    /// with its pattern at n = 64).
+    tangent: Option<SparseMatrix>,
     /// A tangent fixed element by element (24 × 24 row-major per element, all dofs), used in
     /// place of the kernels' K(u): a Galerkin coarse operator of `solve::galerkin`.
     frozen: Option<Vec<f64>>,
@@ -87,7 +89,6 @@ impl CpuBackend {
             .map(|q| problem.growth_at(q, 1.0))
             .collect();
         let n = problem.dofs.n_dofs();
-        let tangent = SparseMatrix::zeros(problem.pattern().clone());
         CpuBackend {
             g: vec![1.0; growth.len()],
             problem,
@@ -95,7 +96,7 @@ impl CpuBackend {
             u_full: vec![0.0; n],
             work: vec![0.0; n],
             v_full: vec![0.0; n],
-            tangent,
+            tangent: None,
             frozen: None,
             kept: None,
         }
@@ -392,9 +393,10 @@ impl Backend for CpuBackend {
 
     fn assemble_tangent(&mut self, u: &[f64]) -> Option<Result<&SparseMatrix, StateError>> {
         self.set_state(u);
-        self.tangent.values.fill(0.0);
-        let mut values = std::mem::take(&mut self.tangent.values);
-        let target = DisjointWrites::new(&mut values);
+        let mut tangent = (self.tangent.take())
+            .unwrap_or_else(|| SparseMatrix::zeros(self.problem.pattern().clone()));
+        tangent.values.fill(0.0);
+        let target = DisjointWrites::new(&mut tangent.values);
         let problem = &self.problem;
         let result = problem.colours.iter().try_for_each(|colour| {
             colour.par_iter().try_for_each(|&e| {
@@ -415,7 +417,7 @@ impl Backend for CpuBackend {
                 Ok(())
             })
         });
-        self.tangent.values = values;
-        Some(result.map(|()| &self.tangent))
+        let tangent = self.tangent.insert(tangent);
+        Some(result.map(|()| &*tangent))
     }
 }
