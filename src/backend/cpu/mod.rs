@@ -43,10 +43,11 @@ pub struct CpuBackend {
 }
 
 /// The element tangents at the state `u_full` (and the growth when they were formed): their
-/// upper triangles for the symmetric `consistent` tangent, else whole. The V-cycle's set-up forms every element tangent at the
-/// Newton iterate (for the smoother's nodal blocks and for the Galerkin product); kept, they
-/// turn each later tangent product at that iterate from a pass through the constitutive law
-/// at 8 points per element into one 24 × 24 product per element.
+/// upper triangles for the symmetric `consistent` tangent, else whole. The V-cycle's set-up
+/// forms every element tangent at the Newton iterate (for the smoother's nodal blocks and for
+/// the Galerkin product); kept, they turn each later tangent product at that iterate from a
+/// pass through the constitutive law at 8 points per element into one 24 × 24 product per
+/// element.
 struct Linearisation {
     u_full: Vec<f64>,
     matrices: Vec<f64>,

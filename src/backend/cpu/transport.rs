@@ -27,8 +27,8 @@ const RTOL: f64 = 1e-12;
 const MAX_REUSE_ITERATIONS: usize = 10;
 
 /// Free nodes from which a step is solved by GMRES with Jacobi rather than sparse LU, whose fill
-/// grows faster than the mesh: on ellipsoid-radial-07 at n = 64 (255k free nodes) the LU took
-/// 15 GB and two minutes on 2 cores.
+/// grows faster than the mesh: on ellipsoid-radial-07 at n = 64 (255k free nodes) the run with
+/// the LU peaked at 19.7 GB (2.7 GB without it), and the LU took about two minutes on 2 cores.
 pub const DIRECT_TRANSPORT_NODES: usize = 100_000;
 
 /// How the assembled step is solved.
