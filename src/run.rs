@@ -40,6 +40,7 @@ use crate::solve::newton::{NewtonProgress, NewtonSettings};
 use crate::solve::stepping::StepControl;
 use glam::DVec3;
 use indicatif::{ProgressBar, ProgressStyle};
+use std::cell::OnceCell;
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
 use std::time::Instant;
@@ -198,14 +199,15 @@ pub const AUTO_KRYLOV_DOFS: usize = 18_000;
 /// tangent indefinite from the first iteration, and the factored LBLᵀ takes it in its stride
 /// where CG needs the Levenberg–Marquardt shift of `solve::shifted` (hemisphere-growth at
 /// n = 32: 4 Newton iterations and 13 s factored, 7 and 73 s matrix-free).
-fn auto_linear(case: &Case, backend: &dyn Backend) -> LinearMode {
+/// `hierarchy` is built here only where the answer depends on it.
+fn auto_linear(case: &Case, backend: &dyn Backend, hierarchy: &OnceCell<Hierarchy>) -> LinearMode {
     let s = &case.solver;
     let problem = backend.problem();
     let large = problem.form == StressForm::Consistent
         && case.mechanics.damping > 0.0
         && problem.dofs.n_free() >= AUTO_KRYLOV_DOFS
         && s.preconditioner == "auto"
-        && build_hierarchy(case).levels.len() >= 2;
+        && hierarchy.get_or_init(|| build_hierarchy(case)).levels.len() >= 2;
     if backend.name() != "cpu" || s.names_matrix_free() || large {
         LinearMode::Krylov
     } else {
@@ -217,8 +219,9 @@ fn auto_linear(case: &Case, backend: &dyn Backend) -> LinearMode {
 /// `solver.linear = "auto"`).
 pub fn select_linear(case: &Case, backend: &dyn Backend) -> Result<LinearSolver, InputError> {
     let s = &case.solver;
+    let hierarchy = OnceCell::new();
     let mode = match s.linear {
-        LinearMode::Auto => auto_linear(case, backend),
+        LinearMode::Auto => auto_linear(case, backend, &hierarchy),
         mode => mode,
     };
     let problem = backend.problem();
@@ -238,8 +241,8 @@ pub fn select_linear(case: &Case, backend: &dyn Backend) -> Result<LinearSolver,
             // `auto`: the V-cycle wherever the mesh coarsens (on a growth step it needs 3–11
             // CG iterations where block Jacobi needs 18–230, BENCHMARKS.md), else block Jacobi.
             let hierarchy = matches!(s.preconditioner.as_str(), "auto" | "multigrid")
-                .then(|| build_hierarchy(case));
-            let coarsens = hierarchy.as_ref().is_some_and(|h| h.levels.len() >= 2);
+                .then(|| hierarchy.get_or_init(|| build_hierarchy(case)));
+            let coarsens = hierarchy.is_some_and(|h| h.levels.len() >= 2);
             let polynomial = smoother_polynomial(case, &problem.material);
             m.polynomial = Some(polynomial);
             let operator = match s.coarse_operator.as_str() {
@@ -251,7 +254,7 @@ pub fn select_linear(case: &Case, backend: &dyn Backend) -> Result<LinearSolver,
                 "chebyshev" => m.preconditioner = Preconditioner::Chebyshev,
                 "auto" if coarsens => {
                     let hierarchy = hierarchy.expect("built for auto");
-                    let multigrid = Multigrid::new(&hierarchy, problem, operator)
+                    let multigrid = Multigrid::new(hierarchy, problem, operator)
                         .map_err(InputError)?
                         .with_polynomial(polynomial);
                     m = m.multigrid(multigrid);
@@ -264,7 +267,7 @@ pub fn select_linear(case: &Case, backend: &dyn Backend) -> Result<LinearSolver,
                             case.file, case.mesh.n
                         )));
                     }
-                    let multigrid = Multigrid::new(&hierarchy, problem, operator)
+                    let multigrid = Multigrid::new(hierarchy, problem, operator)
                         .map_err(InputError)?
                         .with_polynomial(polynomial);
                     m = m.multigrid(multigrid);

@@ -311,25 +311,32 @@ fn the_volume_form_equals_the_nanson_boundary_form_as_the_mesh_is_refined() {
     assert!(fine < 1e-6, "{fine}");
 }
 
+/// The displacement of step k of a mesh that moves a little from step to step.
+fn moved(mesh: &Mesh, k: usize) -> Vec<f64> {
+    let s = 0.01 * (k + 1) as f64;
+    (mesh.nodes.iter())
+        .flat_map(|x| (*x * s + DVec3::new(0.0, s * x.z, 0.0)).to_array())
+        .collect()
+}
+
+fn max_difference(a: &[f64], b: &[f64]) -> f64 {
+    a.iter()
+        .zip(b)
+        .map(|(x, y)| (x - y).abs())
+        .fold(0.0, f64::max)
+}
+
 #[test]
 fn a_reused_lu_gives_the_fresh_solution_on_later_steps() {
     let mesh = hemi_ellipsoid_shell(&common::small_shell(6, 1, 3, [1.0, 0.75, 1.0]));
     let (mut reused, mut c) = radial_migration(&mesh, AdvectionForm::Paper);
     let (mut fresh, _) = radial_migration(&mesh, AdvectionForm::Paper);
     for (k, dt) in [0.5, 0.75, 1.0, 0.6].into_iter().enumerate() {
-        // A mesh that moves a little from step to step.
-        let s = 0.01 * (k + 1) as f64;
-        let u: Vec<f64> = (mesh.nodes.iter())
-            .flat_map(|x| (*x * s + DVec3::new(0.0, s * x.z, 0.0)).to_array())
-            .collect();
+        let u = moved(&mesh, k);
         fresh.invalidate();
         let a = reused.step(Some(&u), &c, dt).unwrap();
         let b = fresh.step(Some(&u), &c, dt).unwrap();
-        let worst = a
-            .iter()
-            .zip(&b)
-            .map(|(x, y)| (x - y).abs())
-            .fold(0.0, f64::max);
+        let worst = max_difference(&a, &b);
         assert!(worst < 1e-10, "step {k}: {worst}");
         c = a;
     }
@@ -346,17 +353,10 @@ fn gmres_with_jacobi_gives_the_lu_solution() {
         let (mut lu, mut c) = radial_migration(&mesh, form);
         let mut gmres = CpuTransport::iterative(radial_migration_problem(&mesh, form).0);
         for (k, dt) in [0.5, 2.0, 1.0].into_iter().enumerate() {
-            let s = 0.01 * (k + 1) as f64;
-            let u: Vec<f64> = (mesh.nodes.iter())
-                .flat_map(|x| (*x * s + DVec3::new(0.0, s * x.z, 0.0)).to_array())
-                .collect();
+            let u = moved(&mesh, k);
             let a = lu.step(Some(&u), &c, dt).unwrap();
             let b = gmres.step(Some(&u), &c, dt).unwrap();
-            let worst = a
-                .iter()
-                .zip(&b)
-                .map(|(x, y)| (x - y).abs())
-                .fold(0.0, f64::max);
+            let worst = max_difference(&a, &b);
             assert!(worst < 1e-9, "{form:?}, step {k}: {worst:.2e}");
             c = a;
         }
