@@ -234,6 +234,50 @@ fn products_from_kept_element_tangents_are_the_kernels_products() {
     }
 }
 
+/// The smoothers' products use the kept upper triangles rounded to f32 (`consistent`), and
+/// are K v itself where no rounded copy stands for K (`paper`, or no kept tangents).
+#[test]
+fn preconditioner_products_are_the_kept_tangents_rounded_to_f32() {
+    let spec = small_shell(4, 1, 2, [1.0, 0.75, 1.0]);
+    for (form, element) in variants() {
+        let mut problem = shell_problem(&spec, form);
+        problem.element = element;
+        let g = problem.uniform_cortex_stretch(growth_stretch(GrowthLaw::Paper, 1.15));
+        let mut backend = CpuBackend::new(problem);
+        backend.set_growth_stretch(&g);
+        let n = backend.problem().dofs.n_free();
+        let mut rng = Lcg(7);
+        let u: Vec<f64> = (0..n).map(|_| 0.05 * rng.next()).collect();
+        let v: Vec<f64> = (0..n).map(|_| rng.next()).collect();
+        let (mut exact, mut rounded) = (vec![0.0; n], vec![0.0; n]);
+        backend
+            .apply_preconditioner_tangent(&u, &v, &mut rounded)
+            .unwrap();
+        backend.apply_tangent(&u, &v, &mut exact).unwrap();
+        assert!(!backend.keeps_tangents());
+        assert_eq!(rounded, exact, "{form:?} {element:?}: nothing kept");
+        let mut blocks = vec![0.0; 3 * backend.problem().dofs.n_dofs()];
+        backend.block_diagonal(&u, &mut blocks).unwrap();
+        backend.apply_tangent(&u, &v, &mut exact).unwrap();
+        backend
+            .apply_preconditioner_tangent(&u, &v, &mut rounded)
+            .unwrap();
+        let scale = exact.iter().fold(0.0f64, |m, x| m.max(x.abs()));
+        let diff = exact
+            .iter()
+            .zip(&rounded)
+            .fold(0.0f64, |m, (a, b)| m.max((a - b).abs()));
+        match form {
+            StressForm::Consistent => assert!(
+                diff > 1e-12 * scale && diff < 1e-6 * scale,
+                "{element:?}: {:.2e} relative",
+                diff / scale
+            ),
+            StressForm::Paper => assert_eq!(diff, 0.0, "{element:?}: no rounded copy"),
+        }
+    }
+}
+
 #[test]
 fn consistent_residual_is_the_energy_gradient() {
     let spec = small_shell(4, 1, 1, [1.0, 0.75, 1.0]);

@@ -97,6 +97,17 @@ pub trait Backend {
     fn energy(&mut self, u: &[f64]) -> Result<f64, StateError>;
     /// y = K(u) v, the tangent applied without assembling it.
     fn apply_tangent(&mut self, u: &[f64], v: &[f64], y: &mut [f64]) -> Result<(), StateError>;
+    /// y ≈ K(u) v for a preconditioner (the smoothers and their λ_max): K itself, or a cheaper
+    /// near copy of it (the CPU's kept element tangents rounded to f32), never for the
+    /// operator a Krylov method solves.
+    fn apply_preconditioner_tangent(
+        &mut self,
+        u: &[f64],
+        v: &[f64],
+        y: &mut [f64],
+    ) -> Result<(), StateError> {
+        self.apply_tangent(u, v, y)
+    }
     /// The diagonal of K(u).
     fn diagonal(&mut self, u: &[f64], d: &mut [f64]) -> Result<(), StateError>;
     /// The nodal 3 × 3 blocks of K(u) over all nodes (prescribed dofs included), 9 values per
@@ -153,6 +164,14 @@ impl<B: Backend + ?Sized> Backend for &mut B {
     }
     fn apply_tangent(&mut self, u: &[f64], v: &[f64], y: &mut [f64]) -> Result<(), StateError> {
         (**self).apply_tangent(u, v, y)
+    }
+    fn apply_preconditioner_tangent(
+        &mut self,
+        u: &[f64],
+        v: &[f64],
+        y: &mut [f64],
+    ) -> Result<(), StateError> {
+        (**self).apply_preconditioner_tangent(u, v, y)
     }
     fn diagonal(&mut self, u: &[f64], d: &mut [f64]) -> Result<(), StateError> {
         (**self).diagonal(u, d)

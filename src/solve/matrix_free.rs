@@ -167,7 +167,7 @@ impl Preconditioning {
         z.copy_from_slice(&d);
         let (mut kz, mut res, mut scaled) = (vec![0.0; n], vec![0.0; n], vec![0.0; n]);
         for (keep, add) in steps {
-            backend.apply_tangent(u, z, &mut kz)?;
+            backend.apply_preconditioner_tangent(u, z, &mut kz)?;
             for i in 0..n {
                 res[i] = r[i] - kz[i];
             }
@@ -204,7 +204,7 @@ fn largest_eigenvalue(
     for _ in 0..POWER_ITERATIONS {
         let x_norm = norm(&x);
         x.iter_mut().for_each(|v| *v /= x_norm);
-        backend.apply_tangent(u, &x, &mut kx)?;
+        backend.apply_preconditioner_tangent(u, &x, &mut kx)?;
         inner.apply(&kx, &mut y);
         lambda = norm(&y);
         std::mem::swap(&mut x, &mut y);

@@ -460,7 +460,7 @@ fn cycle(
     Ok(())
 }
 
-/// r = b − K x.
+/// r = b − K x, K as preconditioners apply it (`Backend::apply_preconditioner_tangent`).
 fn residual(
     backend: &mut dyn Backend,
     u: &[f64],
@@ -468,7 +468,7 @@ fn residual(
     x: &[f64],
     r: &mut [f64],
 ) -> Result<(), StateError> {
-    backend.apply_tangent(u, x, r)?;
+    backend.apply_preconditioner_tangent(u, x, r)?;
     for (ri, bi) in r.iter_mut().zip(b) {
         *ri = bi - *ri;
     }

@@ -72,6 +72,17 @@ impl Backend for Shifted<'_> {
         Ok(())
     }
 
+    fn apply_preconditioner_tangent(
+        &mut self,
+        u: &[f64],
+        v: &[f64],
+        y: &mut [f64],
+    ) -> Result<(), StateError> {
+        self.inner.apply_preconditioner_tangent(u, v, y)?;
+        add_to_product(y, v, self.extra);
+        Ok(())
+    }
+
     fn diagonal(&mut self, u: &[f64], d: &mut [f64]) -> Result<(), StateError> {
         self.inner.diagonal(u, d)?;
         add_to_diagonal(d, self.extra);

@@ -2,8 +2,9 @@
 //! (row-major in (3a + i, 3b + j)), or for a symmetric tangent its upper triangle, row by row
 //! (300 of 576 values: half the memory, and half the traffic of a product, which is what bounds
 //! it). The frozen Galerkin levels of multigrid hold full matrices; the fine tangents kept at a
-//! Newton iterate hold upper triangles for `consistent`. The device's twin is
-//! `shaders/element_matrix.wgsl`.
+//! Newton iterate hold upper triangles for `consistent`, and beside them the same triangles
+//! rounded to f32 for the smoothers (half the traffic again; a preconditioner needs no more
+//! digits). The device's twin is `shaders/element_matrix.wgsl`.
 
 /// Values of one full element matrix.
 pub const ELEMENT_MATRIX: usize = 24 * 24;
@@ -16,6 +17,8 @@ pub const PACKED_ELEMENT_MATRIX: usize = 24 * 25 / 2;
 pub enum ElementMatrices<'a> {
     Full(&'a [f64]),
     Upper(&'a [f64]),
+    /// Upper triangles rounded to f32, for preconditioner products only.
+    RoundedUpper(&'a [f32]),
 }
 
 impl ElementMatrices<'_> {
@@ -24,6 +27,7 @@ impl ElementMatrices<'_> {
         match self {
             ElementMatrices::Full(k) => full_product(&k[ELEMENT_MATRIX * e..], v),
             ElementMatrices::Upper(k) => upper_product(&k[PACKED_ELEMENT_MATRIX * e..], v),
+            ElementMatrices::RoundedUpper(k) => upper_product(&k[PACKED_ELEMENT_MATRIX * e..], v),
         }
     }
 
@@ -34,18 +38,23 @@ impl ElementMatrices<'_> {
             ElementMatrices::Full(k) => m
                 .as_flattened_mut()
                 .copy_from_slice(&k[ELEMENT_MATRIX * e..ELEMENT_MATRIX * (e + 1)]),
-            ElementMatrices::Upper(k) => {
-                let mut values = k[PACKED_ELEMENT_MATRIX * e..].iter();
-                for r in 0..24 {
-                    for c in r..24 {
-                        let value = *values.next().expect("a whole upper triangle");
-                        m[r][c] = value;
-                        m[c][r] = value;
-                    }
-                }
-            }
+            ElementMatrices::Upper(k) => unpack(&k[PACKED_ELEMENT_MATRIX * e..], &mut m),
+            ElementMatrices::RoundedUpper(k) => unpack(&k[PACKED_ELEMENT_MATRIX * e..], &mut m),
         }
         m
+    }
+}
+
+/// The full matrix of an upper triangle (from the start of `k`).
+fn unpack<T: Copy + Into<f64>>(k: &[T], m: &mut [[f64; 24]; 24]) {
+    let m = m.as_flattened_mut();
+    let mut values = k.iter();
+    for r in 0..24 {
+        for c in r..24 {
+            let value = (*values.next().expect("a whole upper triangle")).into();
+            m[24 * r + c] = value;
+            m[24 * c + r] = value;
+        }
     }
 }
 
@@ -73,14 +82,16 @@ fn full_product(k: &[f64], v: &[f64; 24]) -> [f64; 24] {
 
 /// y = K v for a symmetric K from its upper triangle (from the start of `k`): row r's entries
 /// right of the diagonal act twice, as K_rc v_c on y_r and as K_cr v_r on y_c.
-fn upper_product(k: &[f64], v: &[f64; 24]) -> [f64; 24] {
+/// The sums are in f64 whatever the entries' type.
+fn upper_product<T: Copy + Into<f64>>(k: &[T], v: &[f64; 24]) -> [f64; 24] {
     let mut y = [0.0; 24];
     let mut start = 0;
     for r in 0..24 {
         let row = &k[start..start + 24 - r];
         let (vr, right) = (v[r], &v[r + 1..]);
-        let mut sum = row[0] * vr;
-        for ((kc, vc), yc) in row[1..].iter().zip(right).zip(&mut y[r + 1..]) {
+        let mut sum = row[0].into() * vr;
+        for ((&kc, vc), yc) in row[1..].iter().zip(right).zip(&mut y[r + 1..]) {
+            let kc: f64 = kc.into();
             sum += kc * vc;
             *yc += kc * vr;
         }

@@ -52,10 +52,14 @@ struct Linearisation {
     u_full: Vec<f64>,
     matrices: Vec<f64>,
     upper: bool,
+    /// The upper triangles rounded to f32, for the smoothers' products
+    /// (`apply_preconditioner_tangent`); empty for the full matrices.
+    rounded: Vec<f32>,
 }
 
-/// The most memory the kept element tangents may take (a mesh of 1.79M hexahedra for
-/// `consistent`, 930k for `paper`); on larger meshes every product goes through the kernels.
+/// The most memory the kept element tangents may take (a mesh of 1.19M hexahedra for
+/// `consistent`, with the rounded copy; 930k for `paper`); on larger meshes every product goes
+/// through the kernels.
 pub const KEPT_TANGENT_BYTES: usize = 4 << 30;
 
 /// A write-only view of a slice that elements of one colour update in parallel: they touch
@@ -144,15 +148,14 @@ impl CpuBackend {
     /// yet and they fit in `KEPT_TANGENT_BYTES`.
     fn keep_tangents(&mut self) -> Result<(), StateError> {
         let upper = self.problem.form == StressForm::Consistent;
-        let per_element = if upper {
-            PACKED_ELEMENT_MATRIX
+        let (per_element, bytes) = if upper {
+            let values = PACKED_ELEMENT_MATRIX;
+            (values, values * (size_of::<f64>() + size_of::<f32>()))
         } else {
-            ELEMENT_MATRIX
+            (ELEMENT_MATRIX, ELEMENT_MATRIX * size_of::<f64>())
         };
         let n_elements = self.problem.mesh.n_elements();
-        if self.element_matrices().is_some()
-            || per_element * n_elements * size_of::<f64>() > KEPT_TANGENT_BYTES
-        {
+        if self.element_matrices().is_some() || bytes * n_elements > KEPT_TANGENT_BYTES {
             return Ok(());
         }
         let mut matrices = vec![0.0; per_element * n_elements];
@@ -172,12 +175,54 @@ impl CpuBackend {
                 }
                 Ok(())
             })?;
+        let rounded = if upper {
+            matrices.par_iter().map(|&k| k as f32).collect()
+        } else {
+            Vec::new()
+        };
         self.kept = Some(Linearisation {
             u_full: self.u_full.clone(),
             matrices,
             upper,
+            rounded,
         });
         Ok(())
+    }
+
+    /// y = K v at `u_full`: by the element matrices that stand for K there (the rounded
+    /// upper triangles where `rounded` and there are some), else by the kernels.
+    fn product(&mut self, rounded: bool, v: &[f64], y: &mut [f64]) -> Result<(), StateError> {
+        // Directions vanish at prescribed dofs.
+        self.v_full.fill(0.0);
+        for (f, &dof) in self.problem.dofs.dof_of_free().iter().enumerate() {
+            self.v_full[dof as usize] = v[f];
+        }
+        let mut out = std::mem::take(&mut self.work);
+        let matrices = match (&self.frozen, &self.kept) {
+            (None, Some(k)) if rounded && !k.rounded.is_empty() => {
+                Some(ElementMatrices::RoundedUpper(&k.rounded))
+            }
+            _ => self.element_matrices(),
+        };
+        let c = self.constitutive();
+        let result = self.scatter_nodal(&mut out, |e| {
+            let ve = nodal_vectors(&self.v_full, &self.problem.mesh.elements[e]);
+            match matrices {
+                Some(k) => {
+                    let y = k.product(e, &std::array::from_fn(|l| ve[l / DIM][l % DIM]));
+                    Ok(std::array::from_fn(|a| {
+                        DVec3::new(y[DIM * a], y[DIM * a + 1], y[DIM * a + 2])
+                    }))
+                }
+                None => {
+                    let el = Self::element(&self.problem, &self.growth, &self.u_full, e);
+                    kernels::element_tangent_product(c, &el, &ve)
+                }
+            }
+        });
+        self.problem.dofs.restrict(&out, y);
+        self.work = out;
+        result
     }
 
     /// Element e's tangent at `u_full`: from `element_matrices`, or the kernel's.
@@ -312,31 +357,19 @@ impl Backend for CpuBackend {
 
     fn apply_tangent(&mut self, u: &[f64], v: &[f64], y: &mut [f64]) -> Result<(), StateError> {
         self.set_state(u);
-        // Directions vanish at prescribed dofs.
-        self.v_full.fill(0.0);
-        for (f, &dof) in self.problem.dofs.dof_of_free().iter().enumerate() {
-            self.v_full[dof as usize] = v[f];
-        }
-        let mut out = std::mem::take(&mut self.work);
-        let c = self.constitutive();
-        let result = self.scatter_nodal(&mut out, |e| {
-            let ve = nodal_vectors(&self.v_full, &self.problem.mesh.elements[e]);
-            match self.element_matrices() {
-                Some(k) => {
-                    let y = k.product(e, &std::array::from_fn(|l| ve[l / DIM][l % DIM]));
-                    Ok(std::array::from_fn(|a| {
-                        DVec3::new(y[DIM * a], y[DIM * a + 1], y[DIM * a + 2])
-                    }))
-                }
-                None => {
-                    let el = Self::element(&self.problem, &self.growth, &self.u_full, e);
-                    kernels::element_tangent_product(c, &el, &ve)
-                }
-            }
-        });
-        self.problem.dofs.restrict(&out, y);
-        self.work = out;
-        result
+        self.product(false, v, y)
+    }
+
+    /// With the kept upper triangles rounded to f32 where there are some for u: within 1e-7
+    /// of K v, at half the memory traffic.
+    fn apply_preconditioner_tangent(
+        &mut self,
+        u: &[f64],
+        v: &[f64],
+        y: &mut [f64],
+    ) -> Result<(), StateError> {
+        self.set_state(u);
+        self.product(true, v, y)
     }
 
     fn diagonal(&mut self, u: &[f64], d: &mut [f64]) -> Result<(), StateError> {
