@@ -77,6 +77,10 @@ pub(crate) enum Preconditioning {
         inner: Inverse,
         lambda_max: f64,
         polynomial: ChebyshevPolynomial,
+        /// Its products (and λ_max's) by `Backend::apply_preconditioner_tangent`: the
+        /// multigrid smoothers. The Chebyshev preconditioner alone applies K itself, as its
+        /// device twin does.
+        rounded: bool,
     },
 }
 
@@ -146,7 +150,7 @@ impl Preconditioning {
         r: &[f64],
         z: &mut [f64],
     ) -> Result<(), StateError> {
-        let (inner, theta, steps) = match self {
+        let (inner, theta, steps, rounded) = match self {
             Preconditioning::Plain(m) => {
                 m.apply(r, z);
                 return Ok(());
@@ -155,9 +159,10 @@ impl Preconditioning {
                 inner,
                 lambda_max,
                 polynomial,
+                rounded,
             } => {
                 let (theta, steps) = polynomial.steps(*lambda_max);
-                (inner, theta, steps)
+                (inner, theta, steps, *rounded)
             }
         };
         let n = r.len();
@@ -167,7 +172,11 @@ impl Preconditioning {
         z.copy_from_slice(&d);
         let (mut kz, mut res, mut scaled) = (vec![0.0; n], vec![0.0; n], vec![0.0; n]);
         for (keep, add) in steps {
-            backend.apply_preconditioner_tangent(u, z, &mut kz)?;
+            if rounded {
+                backend.apply_preconditioner_tangent(u, z, &mut kz)?;
+            } else {
+                backend.apply_tangent(u, z, &mut kz)?;
+            }
             for i in 0..n {
                 res[i] = r[i] - kz[i];
             }
@@ -181,12 +190,14 @@ impl Preconditioning {
     }
 }
 
-/// λ_max of D⁻¹K by power iteration from a fixed pseudo-random start, with a margin.
+/// λ_max of D⁻¹K by power iteration from a fixed pseudo-random start, with a margin; K as
+/// preconditioners apply it where `rounded`.
 fn largest_eigenvalue(
     backend: &mut dyn Backend,
     u: &[f64],
     inner: &Inverse,
     n: usize,
+    rounded: bool,
 ) -> Result<f64, StateError> {
     // Every eigenvector in the start, the highest ones included: a smooth start leaves them
     // so faint that twelve iterations stop well short of λ_max (n = 32: 3.04 of 4.02, and the
@@ -204,7 +215,11 @@ fn largest_eigenvalue(
     for _ in 0..POWER_ITERATIONS {
         let x_norm = norm(&x);
         x.iter_mut().for_each(|v| *v /= x_norm);
-        backend.apply_preconditioner_tangent(u, &x, &mut kx)?;
+        if rounded {
+            backend.apply_preconditioner_tangent(u, &x, &mut kx)?;
+        } else {
+            backend.apply_tangent(u, &x, &mut kx)?;
+        }
         inner.apply(&kx, &mut y);
         lambda = norm(&y);
         std::mem::swap(&mut x, &mut y);
@@ -213,14 +228,15 @@ fn largest_eigenvalue(
 }
 
 /// The Chebyshev polynomial in the nodal-block-Jacobi-scaled tangent at u (the multigrid
-/// smoother, and a preconditioner alone).
+/// smoother, `rounded`, and a preconditioner alone).
 pub(crate) fn chebyshev_jacobi(
     backend: &mut dyn Backend,
     u: &[f64],
     polynomial: ChebyshevPolynomial,
+    rounded: bool,
 ) -> Result<Preconditioning, StateError> {
     let inner = MatrixFree::inverse(Preconditioner::BlockJacobi, backend, u)?;
-    chebyshev_over(backend, u, polynomial, inner)
+    chebyshev_over(backend, u, polynomial, inner, rounded)
 }
 
 /// The Chebyshev polynomial in `inner`-scaled tangent at u, λ_max estimated here.
@@ -229,12 +245,14 @@ pub(crate) fn chebyshev_over(
     u: &[f64],
     polynomial: ChebyshevPolynomial,
     inner: Inverse,
+    rounded: bool,
 ) -> Result<Preconditioning, StateError> {
-    let lambda_max = largest_eigenvalue(backend, u, &inner, u.len())?;
+    let lambda_max = largest_eigenvalue(backend, u, &inner, u.len(), rounded)?;
     Ok(Preconditioning::Chebyshev {
         inner,
         lambda_max,
         polynomial,
+        rounded,
     })
 }
 
@@ -381,7 +399,7 @@ impl MatrixFree {
                 let polynomial = self.polynomial.unwrap_or_else(|| {
                     ChebyshevPolynomial::for_material(&backend.problem().material)
                 });
-                Some(chebyshev_jacobi(backend, u, polynomial).map_err(|e| e.to_string())?)
+                Some(chebyshev_jacobi(backend, u, polynomial, false).map_err(|e| e.to_string())?)
             }
             _ => None,
         };

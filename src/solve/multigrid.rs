@@ -330,7 +330,7 @@ impl Multigrid {
     /// The level operators at the finest state u: states restricted, smoothers fitted, the
     /// coarsest tangent factored.
     pub fn setup(&mut self, fine: &mut dyn Backend, u: &[f64]) -> Result<(), SetupError> {
-        self.fine_smoother = Some(chebyshev_jacobi(fine, u, self.polynomial)?);
+        self.fine_smoother = Some(chebyshev_jacobi(fine, u, self.polynomial, true)?);
         let mut finer_u = u.to_vec();
         let mut finer_g = fine.growth_stretch().to_vec();
         let mut finer_shift = fine.tangent_shift().map(<[f64]>::to_vec);
@@ -384,6 +384,7 @@ impl Multigrid {
                     &level.u,
                     self.polynomial,
                     inner,
+                    true,
                 )?);
             }
             finer_u.clone_from(&level.u);
