@@ -14,6 +14,7 @@ use sulcus::backend::cpu::kernels::{
 use sulcus::fem::ElementKind;
 use sulcus::fem::hex::QPS;
 use sulcus::mesh::Region;
+use sulcus::mesh::shell::ShellSpec;
 use sulcus::physics::growth::{GrowthLaw, TangentialGrowth, growth_stretch};
 use sulcus::physics::mechanics::StressForm;
 
@@ -23,6 +24,26 @@ const ELEMENTS: [ElementKind; 2] = [ElementKind::Q1, ElementKind::Fbar];
 /// Every (stress form, element) pair.
 fn variants() -> impl Iterator<Item = (StressForm, ElementKind)> {
     FORMS.into_iter().flat_map(|f| ELEMENTS.map(|e| (f, e)))
+}
+
+/// A CPU backend on `spec` with the cortex grown by the paper's law at f = 1.15, and a random
+/// state u (|u| ≤ 0.025) and direction v from `seed`.
+fn grown_shell(
+    spec: &ShellSpec,
+    form: StressForm,
+    element: ElementKind,
+    seed: u64,
+) -> (CpuBackend, Vec<f64>, Vec<f64>) {
+    let mut problem = shell_problem(spec, form);
+    problem.element = element;
+    let g = problem.uniform_cortex_stretch(growth_stretch(GrowthLaw::Paper, 1.15));
+    let mut backend = CpuBackend::new(problem);
+    backend.set_growth_stretch(&g);
+    let n = backend.problem().dofs.n_free();
+    let mut rng = Lcg(seed);
+    let u: Vec<f64> = (0..n).map(|_| 0.05 * rng.next()).collect();
+    let v: Vec<f64> = (0..n).map(|_| rng.next()).collect();
+    (backend, u, v)
 }
 
 fn flatten(v: &[DVec3; 8]) -> [f64; 24] {
@@ -119,15 +140,8 @@ fn element_tangent_matches_central_differences() {
 fn assembled_tangent_matches_central_differences_of_the_global_residual() {
     let spec = small_shell(4, 1, 2, [1.0, 0.75, 1.0]);
     for (form, element) in variants() {
-        let mut problem = shell_problem(&spec, form);
-        problem.element = element;
-        let g = problem.uniform_cortex_stretch(growth_stretch(GrowthLaw::Paper, 1.15));
-        let mut backend = CpuBackend::new(problem);
-        backend.set_growth_stretch(&g);
-        let n = backend.problem().dofs.n_free();
-        let mut rng = Lcg(11);
-        let u: Vec<f64> = (0..n).map(|_| 0.05 * rng.next()).collect();
-        let v: Vec<f64> = (0..n).map(|_| rng.next()).collect();
+        let (mut backend, u, v) = grown_shell(&spec, form, element, 11);
+        let n = u.len();
         let h = 1e-6;
         let up: Vec<f64> = u.iter().zip(&v).map(|(a, b)| a + h * b).collect();
         let um: Vec<f64> = u.iter().zip(&v).map(|(a, b)| a - h * b).collect();
@@ -240,15 +254,8 @@ fn products_from_kept_element_tangents_are_the_kernels_products() {
 fn preconditioner_products_are_the_kept_tangents_rounded_to_f32() {
     let spec = small_shell(4, 1, 2, [1.0, 0.75, 1.0]);
     for (form, element) in variants() {
-        let mut problem = shell_problem(&spec, form);
-        problem.element = element;
-        let g = problem.uniform_cortex_stretch(growth_stretch(GrowthLaw::Paper, 1.15));
-        let mut backend = CpuBackend::new(problem);
-        backend.set_growth_stretch(&g);
-        let n = backend.problem().dofs.n_free();
-        let mut rng = Lcg(7);
-        let u: Vec<f64> = (0..n).map(|_| 0.05 * rng.next()).collect();
-        let v: Vec<f64> = (0..n).map(|_| rng.next()).collect();
+        let (mut backend, u, v) = grown_shell(&spec, form, element, 7);
+        let n = u.len();
         let (mut exact, mut rounded) = (vec![0.0; n], vec![0.0; n]);
         backend
             .apply_preconditioner_tangent(&u, &v, &mut rounded)

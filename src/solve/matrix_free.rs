@@ -172,11 +172,7 @@ impl Preconditioning {
         z.copy_from_slice(&d);
         let (mut kz, mut res, mut scaled) = (vec![0.0; n], vec![0.0; n], vec![0.0; n]);
         for (keep, add) in steps {
-            if rounded {
-                backend.apply_preconditioner_tangent(u, z, &mut kz)?;
-            } else {
-                backend.apply_tangent(u, z, &mut kz)?;
-            }
+            tangent_product(backend, rounded, u, z, &mut kz)?;
             for i in 0..n {
                 res[i] = r[i] - kz[i];
             }
@@ -187,6 +183,22 @@ impl Preconditioning {
             }
         }
         Ok(())
+    }
+}
+
+/// y = K v as preconditioners apply it where `rounded` (`Backend::apply_preconditioner_tangent`),
+/// else K v itself.
+fn tangent_product(
+    backend: &mut dyn Backend,
+    rounded: bool,
+    u: &[f64],
+    v: &[f64],
+    y: &mut [f64],
+) -> Result<(), StateError> {
+    if rounded {
+        backend.apply_preconditioner_tangent(u, v, y)
+    } else {
+        backend.apply_tangent(u, v, y)
     }
 }
 
@@ -215,11 +227,7 @@ fn largest_eigenvalue(
     for _ in 0..POWER_ITERATIONS {
         let x_norm = norm(&x);
         x.iter_mut().for_each(|v| *v /= x_norm);
-        if rounded {
-            backend.apply_preconditioner_tangent(u, &x, &mut kx)?;
-        } else {
-            backend.apply_tangent(u, &x, &mut kx)?;
-        }
+        tangent_product(backend, rounded, u, &x, &mut kx)?;
         inner.apply(&kx, &mut y);
         lambda = norm(&y);
         std::mem::swap(&mut x, &mut y);
