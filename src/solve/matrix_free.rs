@@ -202,6 +202,17 @@ fn tangent_product(
     }
 }
 
+/// z = D⁻¹ r, D the nodal 3 × 3 blocks of K at u (block Jacobi).
+pub(crate) fn block_jacobi(
+    backend: &mut dyn Backend,
+    u: &[f64],
+    r: &[f64],
+    z: &mut [f64],
+) -> Result<(), StateError> {
+    MatrixFree::inverse(Preconditioner::BlockJacobi, backend, u)?.apply(r, z);
+    Ok(())
+}
+
 /// λ_max of D⁻¹K by power iteration from a fixed pseudo-random start, with a margin; K as
 /// preconditioners apply it where `rounded`.
 fn largest_eigenvalue(

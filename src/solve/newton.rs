@@ -3,12 +3,13 @@
 //! variational form a factored step that needs repeated backtracking is weighed against the truncated-CG
 //! step, which stays out of the near-null modes of a nearly singular tangent; on the matrix-free
 //! path without the drag, CG that meets negative curvature on its first direction is retried on
-//! K + σM (Levenberg–Marquardt).
+//! K + σM (Levenberg–Marquardt); where no halving of its direction is accepted, the
+//! block-Jacobi-scaled gradient is tried before the solve gives up.
 
 use super::direct::Symmetry;
 use super::krylov::{dot, norm};
 use super::linear::LinearSolver;
-use super::matrix_free::MatrixFree;
+use super::matrix_free::{MatrixFree, block_jacobi};
 use super::shifted::Shifted;
 use crate::backend::{Backend, StateError};
 use crate::physics::mechanics::StressForm;
@@ -216,6 +217,19 @@ pub fn solve_to(
                     step = Some(c);
                     delta = cg_delta;
                 }
+            }
+        }
+        // On the matrix-free path a snap-through can hand the line search a direction that no
+        // halving makes acceptable (ellipsoid-radial-07 at n = 64: the first folding step was
+        // thrown away at Newton iteration 41 of one run and 170 of another, and cut). Before
+        // giving up, the step tries D⁻¹(−r), D the tangent's nodal blocks: a descent direction
+        // of local length wherever the blocks are positive definite.
+        if step.is_none() && variational && matches!(linear, LinearSolver::MatrixFree(_)) {
+            let mut descent = vec![0.0; n];
+            block_jacobi(backend, u, &minus_r, &mut descent).map_err(NewtonFailure::Inverted)?;
+            step = line_search(backend, u, &r, current, variational, &mut descent);
+            if step.is_some() {
+                delta = descent;
             }
         }
         stats.iterations += 1;
