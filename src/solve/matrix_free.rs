@@ -32,8 +32,8 @@ pub enum Preconditioner {
     Multigrid,
 }
 
-/// Power iterations of the λ_max estimate, and the margin put on it.
-const POWER_ITERATIONS: usize = 12;
+/// Lanczos steps (tangent products) of the λ_max estimate, and the margin put on it.
+const LANCZOS_STEPS: usize = 8;
 const LAMBDA_MARGIN: f64 = 1.2;
 
 /// Iterations a solve may take (CG; GMRES restarts every `GMRES_RESTART`).
@@ -213,8 +213,13 @@ pub(crate) fn block_jacobi(
     Ok(())
 }
 
-/// λ_max of D⁻¹K by power iteration from a fixed pseudo-random start, with a margin; K as
-/// preconditioners apply it where `rounded`.
+/// λ_max of D⁻¹K, with a margin, by Lanczos on K x = λ D x (the D inner product: D⁻¹K is
+/// self-adjoint in it) from a fixed pseudo-random start; K as preconditioners apply it where
+/// `rounded`. With q₀ = D⁻¹r₀/β₀, β₀² = r₀ᵀD⁻¹r₀, each step is one product:
+/// αⱼ = qⱼᵀKqⱼ, rⱼ₊₁ = Kqⱼ − αⱼDqⱼ − βⱼDqⱼ₋₁, βⱼ₊₁² = rⱼ₊₁ᵀD⁻¹rⱼ₊₁, qⱼ₊₁ = D⁻¹rⱼ₊₁/βⱼ₊₁
+/// (Dqⱼ = rⱼ/βⱼ, so D itself is never applied). The largest eigenvalue of the tridiagonal
+/// (αⱼ; βⱼ) approaches λ_max from below, faster than power iteration over as many products, and
+/// it is the largest eigenvalue, not the largest in modulus, where K is indefinite.
 fn largest_eigenvalue(
     backend: &mut dyn Backend,
     u: &[f64],
@@ -222,10 +227,22 @@ fn largest_eigenvalue(
     n: usize,
     rounded: bool,
 ) -> Result<f64, StateError> {
+    lanczos_largest(backend, u, inner, n, rounded, LANCZOS_STEPS).map(|l| LAMBDA_MARGIN * l)
+}
+
+/// The largest Ritz value of `steps` Lanczos steps of `largest_eigenvalue`.
+fn lanczos_largest(
+    backend: &mut dyn Backend,
+    u: &[f64],
+    inner: &Inverse,
+    n: usize,
+    rounded: bool,
+    steps: usize,
+) -> Result<f64, StateError> {
     // Every eigenvector in the start, the highest ones included: a smooth start leaves them
-    // so faint that twelve iterations stop well short of λ_max (n = 32: 3.04 of 4.02, and the
-    // polynomial then amplifies the modes above its interval).
-    let mut x: Vec<f64> = (0..n as u64)
+    // so faint that a few steps stop well short of λ_max (power iteration at n = 32: 3.04 of
+    // 4.02 after twelve, and the polynomial then amplifies the modes above its interval).
+    let mut r: Vec<f64> = (0..n as u64)
         .map(|i| {
             let mut z = i.wrapping_mul(0x9E37_79B9_7F4A_7C15);
             z = (z ^ (z >> 31)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
@@ -233,17 +250,51 @@ fn largest_eigenvalue(
             (z >> 11) as f64 / (1u64 << 53) as f64 - 0.5
         })
         .collect();
-    let (mut kx, mut y) = (vec![0.0; n], vec![0.0; n]);
-    let mut lambda = 0.0;
-    for _ in 0..POWER_ITERATIONS {
-        let x_norm = norm(&x);
-        x.iter_mut().for_each(|v| *v /= x_norm);
-        tangent_product(backend, rounded, u, &x, &mut kx)?;
-        inner.apply(&kx, &mut y);
-        lambda = norm(&y);
-        std::mem::swap(&mut x, &mut y);
+    let mut z = vec![0.0; n];
+    inner.apply(&r, &mut z);
+    // The modulus: a first step even where D is not positive definite along r₀.
+    let mut beta = dot(&r, &z).abs().sqrt();
+    let (mut q, mut kq) = (vec![0.0; n], vec![0.0; n]);
+    // Dqⱼ and Dqⱼ₋₁.
+    let (mut dq, mut dq_previous) = (vec![0.0; n], vec![0.0; n]);
+    let (mut alphas, mut betas) = (Vec::new(), Vec::new());
+    for _ in 0..steps {
+        if beta.is_nan() || beta <= 0.0 {
+            break;
+        }
+        if !alphas.is_empty() {
+            betas.push(beta);
+        }
+        std::mem::swap(&mut dq, &mut dq_previous);
+        for i in 0..n {
+            q[i] = z[i] / beta;
+            dq[i] = r[i] / beta;
+        }
+        tangent_product(backend, rounded, u, &q, &mut kq)?;
+        let alpha = dot(&q, &kq);
+        let beta_previous = betas.last().copied().unwrap_or(0.0);
+        for i in 0..n {
+            r[i] = kq[i] - alpha * dq[i] - beta_previous * dq_previous[i];
+        }
+        alphas.push(alpha);
+        inner.apply(&r, &mut z);
+        beta = dot(&r, &z).max(0.0).sqrt();
     }
-    Ok(LAMBDA_MARGIN * lambda)
+    Ok(largest_of_tridiagonal(&alphas, &betas))
+}
+
+/// The largest eigenvalue of the symmetric tridiagonal matrix with diagonal `alphas` and
+/// off-diagonal `betas`.
+fn largest_of_tridiagonal(alphas: &[f64], betas: &[f64]) -> f64 {
+    let k = alphas.len();
+    let t = faer::Mat::<f64>::from_fn(k, k, |i, j| match i.abs_diff(j) {
+        0 => alphas[i],
+        1 => betas[i.min(j)],
+        _ => 0.0,
+    });
+    t.self_adjoint_eigenvalues(faer::Side::Lower)
+        .map(|e| e.into_iter().fold(f64::NEG_INFINITY, f64::max))
+        .unwrap_or(f64::NAN)
 }
 
 /// The Chebyshev polynomial in the nodal-block-Jacobi-scaled tangent at u (the multigrid
@@ -598,4 +649,74 @@ fn cg(
         }
     }
     Ok(end(MAX_ITERATIONS, false, norm(&r) / b_norm, false))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::backend::MechanicsProblem;
+    use crate::backend::cpu::CpuBackend;
+    use crate::mesh::shell::{ShellSpec, hemi_ellipsoid_shell};
+    use crate::physics::material::NeoHookean;
+
+    /// λ_max of D⁻¹K at a grown state: the dense matrix's eigenvalues, against eight and
+    /// sixty Lanczos steps.
+    #[test]
+    fn lanczos_estimates_the_largest_eigenvalue_of_the_block_jacobi_scaled_tangent() {
+        let spec = ShellSpec {
+            outer_radius: 20.0,
+            inner_radius: 10.0,
+            axes: [1.0, 0.75, 1.0],
+            cortex_fraction: 0.1,
+            n: 4,
+            cortex_layers: 1,
+            subcortex_layers: 2,
+            grading: 1.0,
+        };
+        let material = NeoHookean {
+            lambda: 8.2e4,
+            mu: 1.67e3,
+        };
+        let problem = MechanicsProblem::with_standard_constraints(
+            hemi_ellipsoid_shell(&spec),
+            material,
+            StressForm::Consistent,
+        )
+        .unwrap();
+        let g = problem.uniform_cortex_stretch(1.1);
+        let mut backend = CpuBackend::new(problem);
+        backend.set_growth_stretch(&g);
+        let n = backend.problem().dofs.n_free();
+        let u: Vec<f64> = (0..n).map(|i| 0.02 * ((i as f64) * 0.7).sin()).collect();
+        let inner = MatrixFree::inverse(Preconditioner::BlockJacobi, &mut backend, &u).unwrap();
+
+        let mut scaled = faer::Mat::<f64>::zeros(n, n);
+        let (mut e, mut ke, mut column) = (vec![0.0; n], vec![0.0; n], vec![0.0; n]);
+        for j in 0..n {
+            e.fill(0.0);
+            e[j] = 1.0;
+            backend.apply_tangent(&u, &e, &mut ke).unwrap();
+            inner.apply(&ke, &mut column);
+            for i in 0..n {
+                scaled[(i, j)] = column[i];
+            }
+        }
+        let exact = scaled
+            .eigenvalues()
+            .unwrap()
+            .iter()
+            .map(|l| l.re)
+            .fold(f64::NEG_INFINITY, f64::max);
+
+        let sixty = lanczos_largest(&mut backend, &u, &inner, n, false, 60).unwrap();
+        assert!(
+            (sixty - exact).abs() < 1e-9 * exact,
+            "{sixty} against {exact}"
+        );
+        let eight = lanczos_largest(&mut backend, &u, &inner, n, false, LANCZOS_STEPS).unwrap();
+        assert!(
+            eight <= exact * (1.0 + 1e-12) && eight > 0.9 * exact,
+            "{eight} against {exact}"
+        );
+    }
 }
