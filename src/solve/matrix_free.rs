@@ -34,7 +34,7 @@ pub enum Preconditioner {
 
 /// Lanczos steps (tangent products) of the λ_max estimate, and the margin put on it.
 const LANCZOS_STEPS: usize = 8;
-const LAMBDA_MARGIN: f64 = 1.2;
+const LAMBDA_MARGIN: f64 = 1.15;
 
 /// Iterations a solve may take (CG; GMRES restarts every `GMRES_RESTART`).
 const MAX_ITERATIONS: usize = 4000;
