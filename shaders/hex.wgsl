@@ -34,3 +34,11 @@ fn displacement_gradient(u: array<Vec3, 8>, grad_n: array<Vec3, 8>) -> Mat3 {
     }
     return h;
 }
+
+// N_b(ξ) = ⅛ (1 + ξ₁ξ₁ᵇ)(1 + ξ₂ξ₂ᵇ)(1 + ξ₃ξ₃ᵇ), corners in VTK order; twin of `fem::hex::shape_values`.
+fn shape_value(xi: Vec3, b: u32) -> f64 {
+    let s = Vec3(select(-1.0lf, 1.0lf, ((b + 1u) & 2u) != 0u),
+                 select(-1.0lf, 1.0lf, (b & 2u) != 0u),
+                 select(-1.0lf, 1.0lf, b >= 4u));
+    return 0.125lf * (1.0lf + xi.x * s.x) * (1.0lf + xi.y * s.y) * (1.0lf + xi.z * s.z);
+}

@@ -67,7 +67,13 @@ fn check_module(source: &str, pipelines: &[(&str, Vec<(&str, f64)>)]) {
 fn every_shader_variant_parses_validates_and_translates() {
     let mechanics: Vec<(&str, Vec<(&str, f64)>)> = MechanicsVariant::all()
         .iter()
-        .flat_map(|v| MECHANICS_ENTRY_POINTS.map(|e| (e, v.constants().to_vec())))
+        .flat_map(|v| {
+            MECHANICS_ENTRY_POINTS
+                .iter()
+                .chain([&shaders::GALERKIN_ENTRY_POINT])
+                .map(|&e| (e, v.constants().to_vec()))
+                .collect::<Vec<_>>()
+        })
         .collect();
     check_module(&shaders::mechanics_source(), &mechanics);
     use shaders::{TransportOperation, TransportVariant};
@@ -897,4 +903,72 @@ fn multigrid_levels_beyond_the_binding_limit_fall_back_to_the_host_cycle() {
     assert!(residual < 1e-8, "{residual:e}");
     assert!(a.iterations.abs_diff(b.iterations) <= 1, "{a:?} {b:?}");
     assert!(d <= 1e-8, "{d:e}");
+}
+
+/// The device's Galerkin pass (`shaders/galerkin.wgsl`) against the host's (`solve::galerkin`)
+/// on a grown, strained hemi-ellipsoid and its once-coarsened level, ν = 0.49: the same coarse
+/// element matrices to 1e-12 of the largest entry; and an inverted fine element is reported.
+#[test]
+fn the_device_galerkin_pass_matches_the_host_pass() {
+    use sulcus::backend::StateError;
+    use sulcus::mesh::hierarchy::Hierarchy;
+    use sulcus::solve::galerkin::corners_in_parents;
+    let Some(gpu) = gpu_or_skip("the_device_galerkin_pass_matches_the_host_pass") else {
+        return;
+    };
+    let spec = small_shell(8, 2, 4, [1.0, 0.75, 1.0]);
+    let hierarchy = Hierarchy::shell(&spec, 2);
+    let transfer = hierarchy.levels[0].from_coarser.as_ref().unwrap();
+    let (fine_mesh, coarse_mesh) = (&hierarchy.levels[0].mesh, &hierarchy.levels[1].mesh);
+    // Every prolongation of the shell hierarchy is trilinear in its parent, so the pass runs on
+    // the device.
+    assert!(corners_in_parents(fine_mesh, coarse_mesh, transfer).is_some());
+    let problem = || {
+        sulcus::backend::MechanicsProblem::with_standard_constraints(
+            fine_mesh.clone(),
+            common::PAPER_MATERIAL,
+            StressForm::Consistent,
+        )
+        .unwrap()
+    };
+    let mut cpu = CpuBackend::new(problem());
+    let mut device = GpuBackend::new_on(gpu, problem()).unwrap();
+    let (u, _, g) = random_state(&cpu, 5);
+    let u: Vec<f64> = u.iter().map(|x| 0.05 * x).collect();
+    cpu.set_growth_stretch(&g);
+    device.set_growth_stretch(&g);
+    let host = cpu
+        .galerkin_operator(&u, coarse_mesh, transfer)
+        .unwrap()
+        .unwrap();
+    let on_device = device
+        .galerkin_operator(&u, coarse_mesh, transfer)
+        .unwrap()
+        .unwrap();
+    let d = relative_difference(&on_device, &host);
+    eprintln!("Galerkin pass: device against host {d:.1e}");
+    assert!(d <= 1e-12, "{d:e}");
+    // In dispatches of 7 coarse elements (the last one short), as where a level's triangles
+    // exceed one storage binding: the same bits.
+    device.set_galerkin_batch(7);
+    assert_ne!(coarse_mesh.n_elements() % 7, 0);
+    let batched = device
+        .galerkin_operator(&u, coarse_mesh, transfer)
+        .unwrap()
+        .unwrap();
+    assert!(
+        batched
+            .iter()
+            .zip(&on_device)
+            .all(|(a, b)| a.to_bits() == b.to_bits())
+    );
+
+    let n = u.len();
+    let mut inverted = u.clone();
+    inverted[n / 2] = -50.0;
+    let result = device.galerkin_operator(&inverted, coarse_mesh, transfer);
+    assert!(
+        matches!(result, Some(Err(StateError::Inverted { je, .. })) if je <= 0.0),
+        "an inverted fine element is reported"
+    );
 }

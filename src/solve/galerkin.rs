@@ -18,9 +18,10 @@
 use crate::backend::StateError;
 use crate::backend::cpu::ELEMENT_MATRIX;
 use crate::fem::dofs::{DIM, DofMap};
-use crate::fem::hex::NODES;
+use crate::fem::hex::{self, NODES};
 use crate::mesh::Mesh;
 use crate::mesh::hierarchy::Transfer;
+use glam::DVec3;
 use rayon::prelude::*;
 
 /// The coarse element matrices of Pᵀ K P (ELEMENT_MATRIX values per coarse element, row-major
@@ -33,10 +34,7 @@ pub fn coarsen(
     coarse_mesh: &Mesh,
     transfer: &Transfer,
 ) -> Result<Vec<f64>, StateError> {
-    let mut children = vec![Vec::new(); coarse_mesh.n_elements()];
-    for (e, &parent) in transfer.parent.iter().enumerate() {
-        children[parent as usize].push(e);
-    }
+    let children = children(transfer, coarse_mesh.n_elements());
     let mut out = vec![0.0; ELEMENT_MATRIX * coarse_mesh.n_elements()];
     out.par_chunks_mut(ELEMENT_MATRIX)
         .zip(&children)
@@ -54,6 +52,43 @@ pub fn coarsen(
             Ok(())
         })?;
     Ok(out)
+}
+
+/// The fine elements inside each of the `n_coarse` coarse elements, in increasing order.
+pub fn children(transfer: &Transfer, n_coarse: usize) -> Vec<Vec<usize>> {
+    let mut children = vec![Vec::new(); n_coarse];
+    for (e, &parent) in transfer.parent.iter().enumerate() {
+        children[parent as usize].push(e);
+    }
+    children
+}
+
+/// ξₐ, fine corner a of each fine element in its parent's reference cube (8 per element), where
+/// every pₑ is trilinear in them: pₑ[a][B] = N_B(ξₐ) to 1e-12. Trilinear interpolation
+/// reproduces the linear functions ξ, so ξₐ = Σ_B pₑ[a][B] ξ_B. None where some pₑ is not of
+/// that form: the device's Galerkin pass (`shaders/galerkin.wgsl`), which evaluates pₑ from
+/// ξₐ, then leaves the product to the host.
+pub fn corners_in_parents(
+    fine_mesh: &Mesh,
+    coarse_mesh: &Mesh,
+    transfer: &Transfer,
+) -> Option<Vec<[f64; 3]>> {
+    let mut out = Vec::with_capacity(NODES * fine_mesh.n_elements());
+    for (e, fine) in fine_mesh.elements.iter().enumerate() {
+        let corners = &coarse_mesh.elements[transfer.parent[e] as usize];
+        let p = local_interpolation(transfer, fine, corners);
+        for p_a in &p {
+            let xi = (0..NODES).fold(DVec3::ZERO, |xi, b| {
+                xi + p_a[b] * DVec3::from_array(hex::NODE_XI[b])
+            });
+            let trilinear = hex::shape_values(xi);
+            if (0..NODES).any(|b| (trilinear[b] - p_a[b]).abs() > 1e-12) {
+                return None;
+            }
+            out.push(xi.to_array());
+        }
+    }
+    Some(out)
 }
 
 /// pₑ[a][B]: the weight of coarse corner B at fine corner a.

@@ -2,13 +2,15 @@
 //! The mesh, the growth normals and the reference shape-function gradients live on the device;
 //! each trait call uploads the state, runs one kernel per element colour and reads back the
 //! result, and `device_krylov` runs a whole CG or GMRES solve there (`krylov`), reading back
-//! only scalars per iteration. Multigrid's Galerkin levels are the one host pass: the finest
-//! element tangents, by the Rust twins of the kernels, once per set-up (`galerkin_operator`).
+//! only scalars per iteration. Multigrid's first Galerkin level is formed on the device too
+//! (`galerkin`) and read back to the host, which forms the coarser ones from it; for the F-bar
+//! element the host forms the first as well, from the Rust twins of the kernels.
 
 pub mod chebyshev;
 pub mod device;
 pub mod dispatch;
 pub mod element_matrix;
+pub mod galerkin;
 pub mod krylov;
 pub mod multigrid;
 pub mod shaders;
@@ -25,12 +27,13 @@ use crate::mesh::Mesh;
 use crate::mesh::hierarchy::Transfer;
 use crate::physics::growth::TangentialGrowth;
 use crate::physics::mechanics::elastic_state;
-use crate::solve::galerkin;
+use crate::solve::galerkin as host_galerkin;
 use crate::solve::krylov::{KrylovOutcome, norm};
 use crate::solve::matrix_free::nodal_inverse_blocks;
 use crate::solve::matrix_free::{GMRES_RESTART, KrylovMethod};
 pub use device::{Gpu, GpuUnavailable};
 use dispatch::{Scatter, bind_in_order, storage_entry, uniform_entry};
+use galerkin::DeviceGalerkin;
 use krylov::{CG_SLOTS, DeviceCg, DeviceGmres, DeviceOperator, DevicePreconditioning};
 use multigrid::DeviceMultigrid;
 use shaders::{MECHANICS_ENTRY_POINTS, MechanicsVariant};
@@ -65,6 +68,15 @@ pub struct GpuBackend {
     /// Whether the device could not hold the multigrid levels: the host runs the V-cycle from
     /// then on (said once).
     multigrid_refused: bool,
+    /// The module and the state bindings the Galerkin pass is made from, and the pass onto the
+    /// last coarse level asked for (made at its first use; None where the host forms it).
+    module: wgpu::ShaderModule,
+    constants: [(&'static str, f64); 3],
+    galerkin_layout: wgpu::BindGroupLayout,
+    galerkin_state: wgpu::BindGroup,
+    galerkin: Option<DeviceGalerkin>,
+    /// The most coarse elements the pass forms per dispatch.
+    galerkin_batch: usize,
 }
 
 impl GpuBackend {
@@ -196,6 +208,38 @@ impl GpuBackend {
             .iter()
             .map(|entry| dispatch::pipeline(&gpu, &layout, &module, entry, &constants))
             .collect();
+        let state_buffers = [
+            &material_buf,
+            &coords_buf,
+            &elements_buf,
+            &normals_buf,
+            &stretch,
+            &u,
+            &v,
+            &scatter.out,
+            &scatter.colour_elements,
+            &scatter.status,
+            &dn_dxi_buf,
+        ];
+        let galerkin_layout =
+            gpu.device
+                .create_bind_group_layout(&wgpu::BindGroupLayoutDescriptor {
+                    label: Some("galerkin state"),
+                    entries: &galerkin::STATE_BINDINGS.map(|b| match b {
+                        0 => uniform_entry(0),
+                        9 => storage_entry(9, false),
+                        b => storage_entry(b, true),
+                    }),
+                });
+        let galerkin_entries = galerkin::STATE_BINDINGS.map(|b| wgpu::BindGroupEntry {
+            binding: b,
+            resource: state_buffers[b as usize].as_entire_binding(),
+        });
+        let galerkin_state = gpu.device.create_bind_group(&wgpu::BindGroupDescriptor {
+            label: Some("galerkin state"),
+            layout: &galerkin_layout,
+            entries: &galerkin_entries,
+        });
         Ok(GpuBackend {
             problem,
             pipelines,
@@ -211,8 +255,21 @@ impl GpuBackend {
             gmres: None,
             multigrid: None,
             multigrid_refused: false,
+            module,
+            constants,
+            galerkin_layout,
+            galerkin_state,
+            galerkin: None,
+            galerkin_batch: usize::MAX,
             gpu,
         })
+    }
+
+    /// Forms the Galerkin coarse level in dispatches of at most `elements` coarse elements
+    /// (by default as many as one storage binding holds; fewer in tests of the batching).
+    pub fn set_galerkin_batch(&mut self, elements: usize) {
+        self.galerkin_batch = elements;
+        self.galerkin = None;
     }
 
     fn upload(&self, buffer: &wgpu::Buffer, values: &[f64]) {
@@ -497,19 +554,56 @@ impl Backend for GpuBackend {
         None
     }
 
-    /// Pᵀ K P from the element tangents of this backend's Rust twins (`backend::cpu::kernels`),
-    /// formed on the host at u: one pass over the elements per multigrid set-up, while the
-    /// finest level's products stay on the device.
+    /// Pᵀ K P on the device for the Q1 element (`galerkin`), else from the element tangents of
+    /// this backend's Rust twins (`backend::cpu::kernels`), formed on the host at u: one pass
+    /// over the elements per multigrid set-up, while the finest level's products stay on the
+    /// device.
     fn galerkin_operator(
         &mut self,
         u: &[f64],
         coarse: &Mesh,
         transfer: &Transfer,
     ) -> Option<Result<Vec<f64>, StateError>> {
-        self.problem.dofs.expand(u, &mut self.u_full);
+        if !self
+            .galerkin
+            .as_ref()
+            .is_some_and(|pass| pass.is_for(coarse, transfer))
+        {
+            let kernels = galerkin::MechanicsModule {
+                module: &self.module,
+                constants: &self.constants,
+                state_layout: &self.galerkin_layout,
+                range_layout: &self.scatter.range_layout,
+            };
+            let made = DeviceGalerkin::new(
+                &self.gpu,
+                &kernels,
+                &self.problem,
+                (coarse, transfer),
+                self.galerkin_batch,
+            );
+            self.galerkin = match made {
+                Some(Ok(pass)) => Some(pass),
+                Some(Err(e)) => {
+                    eprintln!("note: the Galerkin coarse level is formed on the host: {e}");
+                    None
+                }
+                None => None,
+            };
+        }
+        self.set_state(u);
+        if let Some(pass) = &self.galerkin {
+            return Some(
+                pass.run(&self.gpu, &self.galerkin_state, &self.scatter.status)
+                    .map_err(|element| StateError::Inverted {
+                        element,
+                        je: self.smallest_je(element),
+                    }),
+            );
+        }
         let (p, g, u_full) = (&self.problem, &self.g, &self.u_full);
         let c = p.constitutive();
-        Some(galerkin::coarsen(
+        Some(host_galerkin::coarsen(
             |e| {
                 let growth: [TangentialGrowth; QPS] =
                     std::array::from_fn(|q| p.growth_at(QPS * e + q, g[QPS * e + q]));

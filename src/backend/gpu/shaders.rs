@@ -17,7 +17,7 @@ pub const TRANSFER: &str = include_str!("../../../shaders/transfer.wgsl");
 pub const ELEMENT_MATRIX: &str = include_str!("../../../shaders/element_matrix.wgsl");
 
 /// Helpers first, kernels last; the order matters only for reading.
-const MECHANICS_FILES: [(&str, &str); 8] = [
+const MECHANICS_FILES: [(&str, &str); 9] = [
     ("tensor.wgsl", include_str!("../../../shaders/tensor.wgsl")),
     ("log.wgsl", LOG),
     ("growth.wgsl", include_str!("../../../shaders/growth.wgsl")),
@@ -34,6 +34,10 @@ const MECHANICS_FILES: [(&str, &str); 8] = [
     (
         "mechanics_kernels.wgsl",
         include_str!("../../../shaders/mechanics_kernels.wgsl"),
+    ),
+    (
+        "galerkin.wgsl",
+        include_str!("../../../shaders/galerkin.wgsl"),
     ),
 ];
 
@@ -139,6 +143,10 @@ pub const MECHANICS_ENTRY_POINTS: [&str; 4] = [
     "element_block_diagonal",
     "element_energy",
 ];
+
+/// The mechanics module's Galerkin pass (`shaders/galerkin.wgsl`), with its own bindings in
+/// group 2.
+pub const GALERKIN_ENTRY_POINT: &str = "galerkin_columns";
 
 /// One specialisation of the mechanics kernels.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
