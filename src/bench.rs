@@ -48,6 +48,10 @@ pub struct BenchRow {
     pub krylov_iterations: usize,
     pub krylov_per_newton: f64,
     pub newton_seconds: f64,
+    /// Seconds of one Galerkin pass Pᵀ K P onto the once-coarsened mesh (multigrid's set-up of
+    /// its first coarse level): on the host for the CPU, on the device (read-back included)
+    /// for the GPU; none where the mesh has no coarser level.
+    pub galerkin_seconds: Option<f64>,
 }
 
 /// Seconds per call of `f`, repeated until about `budget` seconds have passed (at least 3 calls).
@@ -105,7 +109,22 @@ fn measure(backend: &mut dyn Backend, case: &Case) -> BenchRow {
         krylov_iterations,
         krylov_per_newton: krylov_iterations as f64 / newton_iterations.max(1) as f64,
         newton_seconds,
+        galerkin_seconds: galerkin_seconds(backend, case, &u0),
     }
+}
+
+/// Seconds per Galerkin pass onto the once-coarsened mesh at u.
+fn galerkin_seconds(backend: &mut dyn Backend, case: &Case, u: &[f64]) -> Option<f64> {
+    let hierarchy = crate::run::build_hierarchy(case);
+    let coarse = hierarchy.levels.get(1)?;
+    let transfer = hierarchy.levels[0].from_coarser.as_ref()?;
+    backend.galerkin_operator(u, &coarse.mesh, transfer)?.ok()?;
+    Some(seconds_per_call(1.0, || {
+        backend
+            .galerkin_operator(u, &coarse.mesh, transfer)
+            .expect("formed once")
+            .expect("at an admissible state");
+    }))
 }
 
 /// Which backends to measure.
@@ -156,11 +175,11 @@ pub fn run(
 /// The rows as a Markdown table.
 pub fn table(rows: &[BenchRow]) -> String {
     let mut s = String::from(
-        "| backend | n | free dofs | residual MDoF/s | J·v MDoF/s | J·v kernel MDoF/s | Newton | Krylov | Krylov/Newton | solve s |\n|---|---|---|---|---|---|---|---|---|---|\n",
+        "| backend | n | free dofs | residual MDoF/s | J·v MDoF/s | J·v kernel MDoF/s | Newton | Krylov | Krylov/Newton | solve s | Galerkin pass s |\n|---|---|---|---|---|---|---|---|---|---|---|\n",
     );
     for r in rows {
         s += &format!(
-            "| {} | {} | {} | {:.2} | {:.2} | {} | {} | {} | {:.1} | {:.2} |\n",
+            "| {} | {} | {} | {:.2} | {:.2} | {} | {} | {} | {:.1} | {:.2} | {} |\n",
             r.backend,
             r.mesh_n,
             r.n_free_dofs,
@@ -171,7 +190,8 @@ pub fn table(rows: &[BenchRow]) -> String {
             r.newton_iterations,
             r.krylov_iterations,
             r.krylov_per_newton,
-            r.newton_seconds
+            r.newton_seconds,
+            r.galerkin_seconds.map_or("–".into(), |t| format!("{t:.3}"))
         );
     }
     s

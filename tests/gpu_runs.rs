@@ -183,7 +183,7 @@ fn info_lists_the_adapter_and_bench_measures_both_backends() {
 
     let dir = tempfile::tempdir().unwrap();
     let out = Command::new(env!("CARGO_BIN_EXE_sulcus"))
-        .args(["bench", "--sizes", "4,6", "--out"])
+        .args(["bench", "--sizes", "4,8", "--out"])
         .arg(dir.path())
         .output()
         .unwrap();
@@ -217,6 +217,12 @@ fn info_lists_the_adapter_and_bench_measures_both_backends() {
         assert_eq!(
             r["jv_kernel_dofs_per_s"].is_number(),
             r["backend"] == "gpu",
+            "{r}"
+        );
+        // n = 8 coarsens once (to n = 4, the coarsest), n = 4 not at all.
+        assert_eq!(
+            r["galerkin_seconds"].as_f64().is_some_and(|t| t > 0.0),
+            r["mesh_n"] == 8,
             "{r}"
         );
     }
