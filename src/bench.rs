@@ -49,9 +49,12 @@ pub struct BenchRow {
     pub krylov_per_newton: f64,
     pub newton_seconds: f64,
     /// Seconds of one Galerkin pass Pᵀ K P onto the once-coarsened mesh (multigrid's set-up of
-    /// its first coarse level): on the host for the CPU, on the device (read-back included)
-    /// for the GPU; none where the mesh has no coarser level.
+    /// its first coarse level), at the grown state at rest: for the CPU from its element
+    /// tangents, kept for its products anyway; for the GPU on the device (read-back included).
+    /// None where the mesh has no coarser level.
     pub galerkin_seconds: Option<f64>,
+    /// The GPU backend's host pass instead: each fine tangent formed by the Rust twins.
+    pub galerkin_host_seconds: Option<f64>,
 }
 
 /// Seconds per call of `f`, repeated until about `budget` seconds have passed (at least 3 calls).
@@ -109,7 +112,8 @@ fn measure(backend: &mut dyn Backend, case: &Case) -> BenchRow {
         krylov_iterations,
         krylov_per_newton: krylov_iterations as f64 / newton_iterations.max(1) as f64,
         newton_seconds,
-        galerkin_seconds: galerkin_seconds(backend, case, &u0),
+        galerkin_seconds: galerkin_seconds(backend, case, &vec![0.0; n]),
+        galerkin_host_seconds: None,
     }
 }
 
@@ -161,10 +165,14 @@ pub fn run(
             let problem = crate::run::build_problem(&case)?;
             let mut backend = GpuBackend::new_on(gpu.clone(), problem)
                 .map_err(|e| InputError(format!("bench at mesh.n = {n}: {e}")))?;
+            backend.set_galerkin_on_device(true);
             let mut row = measure(&mut backend, &case);
             // At the state the Newton solve ended on, kernels only.
             let t = backend.time_kernel(Kernel::TangentProduct, 20);
             row.jv_kernel_dofs_per_s = Some(row.n_free_dofs as f64 / t);
+            backend.set_galerkin_on_device(false);
+            let rest = vec![0.0; row.n_free_dofs];
+            row.galerkin_host_seconds = galerkin_seconds(&mut backend, &case, &rest);
             progress(&row);
             rows.push(row);
         }
@@ -175,11 +183,12 @@ pub fn run(
 /// The rows as a Markdown table.
 pub fn table(rows: &[BenchRow]) -> String {
     let mut s = String::from(
-        "| backend | n | free dofs | residual MDoF/s | J·v MDoF/s | J·v kernel MDoF/s | Newton | Krylov | Krylov/Newton | solve s | Galerkin pass s |\n|---|---|---|---|---|---|---|---|---|---|---|\n",
+        "| backend | n | free dofs | residual MDoF/s | J·v MDoF/s | J·v kernel MDoF/s | Newton | Krylov | Krylov/Newton | solve s | Galerkin pass s | host Galerkin pass s |\n|---|---|---|---|---|---|---|---|---|---|---|---|\n",
     );
+    let seconds = |t: Option<f64>| t.map_or("–".into(), |t| format!("{t:.3}"));
     for r in rows {
         s += &format!(
-            "| {} | {} | {} | {:.2} | {:.2} | {} | {} | {} | {:.1} | {:.2} | {} |\n",
+            "| {} | {} | {} | {:.2} | {:.2} | {} | {} | {} | {:.1} | {:.2} | {} | {} |\n",
             r.backend,
             r.mesh_n,
             r.n_free_dofs,
@@ -191,7 +200,8 @@ pub fn table(rows: &[BenchRow]) -> String {
             r.krylov_iterations,
             r.krylov_per_newton,
             r.newton_seconds,
-            r.galerkin_seconds.map_or("–".into(), |t| format!("{t:.3}"))
+            seconds(r.galerkin_seconds),
+            seconds(r.galerkin_host_seconds),
         );
     }
     s

@@ -933,6 +933,8 @@ fn the_device_galerkin_pass_matches_the_host_pass() {
     };
     let mut cpu = CpuBackend::new(problem());
     let mut device = GpuBackend::new_on(gpu, problem()).unwrap();
+    // The software adapter forms the level on the host unless told otherwise.
+    device.set_galerkin_on_device(true);
     let (u, _, g) = random_state(&cpu, 5);
     let u: Vec<f64> = u.iter().map(|x| 0.05 * x).collect();
     cpu.set_growth_stretch(&g);
@@ -962,6 +964,16 @@ fn the_device_galerkin_pass_matches_the_host_pass() {
             .zip(&on_device)
             .all(|(a, b)| a.to_bits() == b.to_bits())
     );
+
+    // The host pass of the same backend (the Rust twins' element tangents).
+    device.set_galerkin_on_device(false);
+    let on_host = device
+        .galerkin_operator(&u, coarse_mesh, transfer)
+        .unwrap()
+        .unwrap();
+    let d = relative_difference(&on_host, &host);
+    assert!(d <= 1e-12, "{d:e}");
+    device.set_galerkin_on_device(true);
 
     let n = u.len();
     let mut inverted = u.clone();

@@ -219,10 +219,16 @@ fn info_lists_the_adapter_and_bench_measures_both_backends() {
             r["backend"] == "gpu",
             "{r}"
         );
-        // n = 8 coarsens once (to n = 4, the coarsest), n = 4 not at all.
+        // n = 8 coarsens once (to n = 4, the coarsest), n = 4 not at all; the GPU forms the
+        // level on the device and on the host.
         assert_eq!(
             r["galerkin_seconds"].as_f64().is_some_and(|t| t > 0.0),
             r["mesh_n"] == 8,
+            "{r}"
+        );
+        assert_eq!(
+            r["galerkin_host_seconds"].as_f64().is_some_and(|t| t > 0.0),
+            r["mesh_n"] == 8 && r["backend"] == "gpu",
             "{r}"
         );
     }

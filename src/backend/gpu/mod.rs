@@ -3,8 +3,9 @@
 //! each trait call uploads the state, runs one kernel per element colour and reads back the
 //! result, and `device_krylov` runs a whole CG or GMRES solve there (`krylov`), reading back
 //! only scalars per iteration. Multigrid's first Galerkin level is formed on the device too
-//! (`galerkin`) and read back to the host, which forms the coarser ones from it; for the F-bar
-//! element the host forms the first as well, from the Rust twins of the kernels.
+//! (`galerkin`; on hardware adapters, for Q1) and read back to the host, which forms the
+//! coarser ones from it; otherwise the host forms the first as well, from the Rust twins of
+//! the kernels.
 
 pub mod chebyshev;
 pub mod device;
@@ -77,6 +78,7 @@ pub struct GpuBackend {
     galerkin: Option<DeviceGalerkin>,
     /// The most coarse elements the pass forms per dispatch.
     galerkin_batch: usize,
+    galerkin_on_device: bool,
 }
 
 impl GpuBackend {
@@ -261,6 +263,7 @@ impl GpuBackend {
             galerkin_state,
             galerkin: None,
             galerkin_batch: usize::MAX,
+            galerkin_on_device: !gpu.summary.is_software(),
             gpu,
         })
     }
@@ -270,6 +273,81 @@ impl GpuBackend {
     pub fn set_galerkin_batch(&mut self, elements: usize) {
         self.galerkin_batch = elements;
         self.galerkin = None;
+    }
+
+    /// Whether the Galerkin coarse level is formed on the device (`galerkin`) or on the host.
+    /// By default on the device, but for a software adapter: there the host's own cores run the
+    /// shader, and the host pass, which forms each fine tangent once rather than once per coarse
+    /// column, is faster (lavapipe, n = 32 on 2 cores: BENCHMARKS.md).
+    pub fn set_galerkin_on_device(&mut self, on: bool) {
+        self.galerkin_on_device = on;
+    }
+
+    /// The device's pass at the state uploaded, where it exists for this element and level.
+    fn device_galerkin(
+        &mut self,
+        coarse: &Mesh,
+        transfer: &Transfer,
+    ) -> Option<Result<Vec<f64>, StateError>> {
+        if !self
+            .galerkin
+            .as_ref()
+            .is_some_and(|pass| pass.is_for(coarse, transfer))
+        {
+            let kernels = galerkin::MechanicsModule {
+                module: &self.module,
+                constants: &self.constants,
+                state_layout: &self.galerkin_layout,
+                range_layout: &self.scatter.range_layout,
+            };
+            let made = DeviceGalerkin::new(
+                &self.gpu,
+                &kernels,
+                &self.problem,
+                (coarse, transfer),
+                self.galerkin_batch,
+            );
+            self.galerkin = match made {
+                Some(Ok(pass)) => Some(pass),
+                Some(Err(e)) => {
+                    eprintln!("note: the Galerkin coarse level is formed on the host: {e}");
+                    None
+                }
+                None => None,
+            };
+        }
+        let pass = self.galerkin.as_ref()?;
+        Some(
+            pass.run(&self.gpu, &self.galerkin_state, &self.scatter.status)
+                .map_err(|element| StateError::Inverted {
+                    element,
+                    je: self.smallest_je(element),
+                }),
+        )
+    }
+
+    /// The host's pass at the state uploaded: each fine element tangent by the Rust twins of
+    /// the kernels (`backend::cpu::kernels`), multiplied out by `solve::galerkin`.
+    fn host_galerkin(&self, coarse: &Mesh, transfer: &Transfer) -> Result<Vec<f64>, StateError> {
+        let (p, g, u_full) = (&self.problem, &self.g, &self.u_full);
+        let c = p.constitutive();
+        host_galerkin::coarsen(
+            |e| {
+                let growth: [TangentialGrowth; QPS] =
+                    std::array::from_fn(|q| p.growth_at(QPS * e + q, g[QPS * e + q]));
+                let el = ElementData {
+                    index: e,
+                    points: p.geometry.element(e),
+                    growth: &growth,
+                    u: nodal_vectors(u_full, &p.mesh.elements[e]),
+                };
+                kernels::element_tangent(c, &el)
+            },
+            &p.mesh,
+            &p.dofs,
+            coarse,
+            transfer,
+        )
     }
 
     fn upload(&self, buffer: &wgpu::Buffer, values: &[f64]) {
@@ -554,71 +632,20 @@ impl Backend for GpuBackend {
         None
     }
 
-    /// Pᵀ K P on the device for the Q1 element (`galerkin`), else from the element tangents of
-    /// this backend's Rust twins (`backend::cpu::kernels`), formed on the host at u: one pass
-    /// over the elements per multigrid set-up, while the finest level's products stay on the
-    /// device.
+    /// Pᵀ K P at u (`galerkin`): on the device where `set_galerkin_on_device` says so (by
+    /// default on hardware adapters) and the pass exists for the element, else on the host.
     fn galerkin_operator(
         &mut self,
         u: &[f64],
         coarse: &Mesh,
         transfer: &Transfer,
     ) -> Option<Result<Vec<f64>, StateError>> {
-        if !self
-            .galerkin
-            .as_ref()
-            .is_some_and(|pass| pass.is_for(coarse, transfer))
-        {
-            let kernels = galerkin::MechanicsModule {
-                module: &self.module,
-                constants: &self.constants,
-                state_layout: &self.galerkin_layout,
-                range_layout: &self.scatter.range_layout,
-            };
-            let made = DeviceGalerkin::new(
-                &self.gpu,
-                &kernels,
-                &self.problem,
-                (coarse, transfer),
-                self.galerkin_batch,
-            );
-            self.galerkin = match made {
-                Some(Ok(pass)) => Some(pass),
-                Some(Err(e)) => {
-                    eprintln!("note: the Galerkin coarse level is formed on the host: {e}");
-                    None
-                }
-                None => None,
-            };
-        }
         self.set_state(u);
-        if let Some(pass) = &self.galerkin {
-            return Some(
-                pass.run(&self.gpu, &self.galerkin_state, &self.scatter.status)
-                    .map_err(|element| StateError::Inverted {
-                        element,
-                        je: self.smallest_je(element),
-                    }),
-            );
+        if self.galerkin_on_device
+            && let Some(result) = self.device_galerkin(coarse, transfer)
+        {
+            return Some(result);
         }
-        let (p, g, u_full) = (&self.problem, &self.g, &self.u_full);
-        let c = p.constitutive();
-        Some(host_galerkin::coarsen(
-            |e| {
-                let growth: [TangentialGrowth; QPS] =
-                    std::array::from_fn(|q| p.growth_at(QPS * e + q, g[QPS * e + q]));
-                let el = ElementData {
-                    index: e,
-                    points: p.geometry.element(e),
-                    growth: &growth,
-                    u: nodal_vectors(u_full, &p.mesh.elements[e]),
-                };
-                kernels::element_tangent(c, &el)
-            },
-            &p.mesh,
-            &p.dofs,
-            coarse,
-            transfer,
-        ))
+        Some(self.host_galerkin(coarse, transfer))
     }
 }
