@@ -839,6 +839,16 @@ pub fn run(case: &Case, options: &RunOptions) -> Result<Summary, RunError> {
                         stats.newton_iterations, stats.krylov_iterations, progress.energy
                     ));
                 }
+                // Said once, at the first step whose outer surface passes through itself.
+                let crossings =
+                    |r: &StepRecord| r.morphometrics.map_or(0, |m| m.self_intersections);
+                let (now, earlier) = progress.records.split_last().expect("pushed above");
+                if crossings(now) > 0 && earlier.iter().all(|r| crossings(r) == 0) {
+                    log(format!(
+                        "warning: step {step}: the outer surface passes through itself ({} crossing triangle pairs): the model has no contact, so from here on the folds' walls overlap and the state is not a physical one",
+                        crossings(now)
+                    ));
+                }
                 control.accepted(stats.newton_iterations);
                 let last = t >= t_end * (1.0 - 1e-12);
                 if last || step % case.output.every as usize == 0 {

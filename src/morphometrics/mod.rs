@@ -12,12 +12,17 @@
 //!   shells) of a point deeper than the sulcus threshold. Folding reaches from there down to the
 //!   basal plane; a surface with no such point is smooth.
 //!
+//! - the surface's self-intersections: pairs of its triangles that pass through each other,
+//!   where the walls of a fold have met and, with no contact in the model, gone on into each
+//!   other (`self_intersection`).
+//!
 //! A point counts as in a sulcus where it lies deeper than `sulcus_depth` below the envelope;
 //! `run::morphometry` sets it to a quarter of the cortical thickness.
 
 pub mod curvature;
 pub mod cut;
 pub mod hull;
+pub mod self_intersection;
 pub mod surface;
 
 use glam::DVec3;
@@ -56,6 +61,10 @@ pub struct Morphometrics {
     pub wavelength_crests: usize,
     /// Largest coordinate along the cut normal of a point in a sulcus; None on a smooth surface.
     pub fold_onset: Option<f64>,
+    /// Pairs of the surface's triangles that pass through each other (`self_intersection`): 0
+    /// for a physical state, since the model has no contact.
+    #[serde(default)]
+    pub self_intersections: usize,
 }
 
 pub fn measure(surface: &OuterSurface, settings: &Settings) -> Result<Morphometrics, HullError> {
@@ -120,5 +129,6 @@ pub fn measure(surface: &OuterSurface, settings: &Settings) -> Result<Morphometr
         wavelength: wavelength.map(|w| w.mean),
         wavelength_crests: wavelength.map_or(0, |w| w.crests),
         fold_onset,
+        self_intersections: self_intersection::self_intersections(surface),
     })
 }

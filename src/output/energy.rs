@@ -24,7 +24,7 @@ pub struct StepRecord {
     pub morphometrics: Option<Morphometrics>,
 }
 
-pub const HEADER: &str = "step,t,dt,energy,dE_dt,d2E_dt2,d2E_dt2_negative,newton_iterations,krylov_iterations,max_f,cell_mass,wall_seconds,gyrification_index,sulcal_depth_mean,sulcal_depth_max,wavelength,wavelength_cut,fold_onset";
+pub const HEADER: &str = "step,t,dt,energy,dE_dt,d2E_dt2,d2E_dt2_negative,newton_iterations,krylov_iterations,max_f,cell_mass,wall_seconds,gyrification_index,sulcal_depth_mean,sulcal_depth_max,wavelength,wavelength_cut,fold_onset,self_intersections";
 
 /// (dE/dt, d²E/dt²) of each record.
 pub fn rates(records: &[StepRecord]) -> Vec<Option<(f64, f64)>> {
@@ -48,7 +48,7 @@ pub fn csv(records: &[StepRecord]) -> String {
         let m = r.morphometrics.as_ref();
         let _ = writeln!(
             s,
-            "{},{:.12e},{:.12e},{:.15e},{d1},{d2},{negative},{},{},{:.12e},{},{:.4},{},{},{},{},{},{}",
+            "{},{:.12e},{:.12e},{:.15e},{d1},{d2},{negative},{},{},{:.12e},{},{:.4},{},{},{},{},{},{},{}",
             r.step,
             r.t,
             r.dt,
@@ -64,6 +64,7 @@ pub fn csv(records: &[StepRecord]) -> String {
             opt(m.and_then(|m| m.wavelength)),
             opt(m.map(|m| m.wavelength_cut)),
             opt(m.and_then(|m| m.fold_onset)),
+            m.map_or(String::new(), |m| m.self_intersections.to_string()),
         );
     }
     s
