@@ -6,7 +6,9 @@
 #
 # Parts, named as arguments (default: both, in this order):
 #   jv     adapters, then `sulcus bench` on the GPU alone at n = 32, 64, 120 (about 5.2M free dofs
-#          at 120, issue 4's J·v target size), and the quick start on the GPU and the CPU;
+#          at 120, issue 4's J·v target size; its last two columns time multigrid's first
+#          Galerkin level formed on the device and on the host), and the quick start on the GPU
+#          and the CPU;
 #   paper  issue 7's scene at the paper's resolution: ellipsoid-radial-07 at n = 64 (260,757 nodes,
 #          about 780k unknowns) on the GPU under multigrid with Galerkin levels (the defaults), capped at
 #          PAPER_CAP seconds (default 420) so that both parts fit the device tool's ten minutes
