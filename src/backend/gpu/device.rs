@@ -60,8 +60,9 @@ impl fmt::Display for GpuUnavailable {
 
 const SOFTWARE_HINT: &str = "for the software Vulkan adapter (lavapipe) on Debian or Ubuntu: apt-get install mesa-vulkan-drivers libvulkan1";
 
-/// Storage buffers a kernel binds at once (the mechanics kernels ten, the Galerkin pass eleven).
-pub const STORAGE_BUFFERS_NEEDED: u32 = 11;
+/// Storage buffers a kernel binds at once (the mechanics kernels bind ten; the Galerkin pass,
+/// which runs only where there are more, eleven).
+pub const STORAGE_BUFFERS_NEEDED: u32 = 10;
 
 /// An open device with its queue (clones share them).
 #[derive(Clone)]

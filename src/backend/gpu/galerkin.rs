@@ -17,8 +17,8 @@ use crate::mesh::hierarchy::Transfer;
 use crate::solve::galerkin::{children, corners_in_parents};
 
 /// The mechanics state the pass reads (group 0 of the mechanics module: only the bindings
-/// `galerkin_columns` uses, so that the pass binds no more storage buffers than an adapter
-/// must offer).
+/// `galerkin_columns` uses, the material's uniform and seven storage buffers; its own group 2
+/// adds four).
 pub const STATE_BINDINGS: [u32; 8] = [0, 1, 2, 3, 4, 5, 9, 10];
 
 pub struct DeviceGalerkin {
@@ -47,7 +47,8 @@ impl DeviceGalerkin {
     /// The pass onto `coarse` for `problem`'s mesh, or None where the host must form it: the
     /// F-bar element, or a prolongation that is not trilinear in each parent.
     /// At most `batch` coarse elements go in one dispatch, fewer where their triangles would
-    /// not fit one storage binding.
+    /// not fit one storage binding. None also where the adapter cannot bind the pass's storage
+    /// buffers at once.
     pub fn new(
         gpu: &Gpu,
         kernels: &MechanicsModule,
@@ -55,7 +56,10 @@ impl DeviceGalerkin {
         (coarse, transfer): (&Mesh, &Transfer),
         batch: usize,
     ) -> Option<Result<Self, GpuUnavailable>> {
-        if problem.element != ElementKind::Q1 {
+        let bound = (STATE_BINDINGS.len() - 1 + 4) as u32;
+        if problem.element != ElementKind::Q1
+            || gpu.limits.max_storage_buffers_per_shader_stage < bound
+        {
             return None;
         }
         let xi = corners_in_parents(&problem.mesh, coarse, transfer)?;
