@@ -779,6 +779,8 @@ fn device_multigrid_cg_matches_host_multigrid_cg() {
     assert_eq!(hierarchy.levels.len(), 3);
     let mut cpu = CpuBackend::new(shell_problem(&spec, StressForm::Consistent));
     let mut gpu = GpuBackend::new_on(gpu, shell_problem(&spec, StressForm::Consistent)).unwrap();
+    // The first Galerkin level formed on the device, as on a hardware adapter.
+    gpu.set_galerkin_on_device(true);
     let (u, v, _) = random_state(&cpu, 5);
     // Growth small enough that the cortex's compression leaves the tangent positive definite
     // (at 2 % the pressure, about 3λ · 0.02, exceeds μ and CG meets negative curvature).
