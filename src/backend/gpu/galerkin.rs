@@ -44,11 +44,10 @@ pub struct MechanicsModule<'a> {
 }
 
 impl DeviceGalerkin {
-    /// The pass onto `coarse` for `problem`'s mesh, or None where the host must form it: the
-    /// F-bar element, or a prolongation that is not trilinear in each parent.
-    /// At most `batch` coarse elements go in one dispatch, fewer where their triangles would
-    /// not fit one storage binding. None also where the adapter cannot bind the pass's storage
-    /// buffers at once.
+    /// The pass onto `coarse` for `problem`'s mesh, at most `batch` coarse elements per
+    /// dispatch (fewer where their triangles would not fit one storage binding); None where the
+    /// host must form the level: the F-bar element, a prolongation that is not trilinear in
+    /// each parent, or an adapter that cannot bind the pass's eleven storage buffers at once.
     pub fn new(
         gpu: &Gpu,
         kernels: &MechanicsModule,
