@@ -3,8 +3,8 @@
 // element E and coarse column c = 3B + j:
 //   K_c(E) e_c = Σ_{e ⊂ E} (pₑ ⊗ I₃)ᵀ Kₑ (pₑ ⊗ I₃) e_c,
 // where (pₑ ⊗ I₃) e_c is the fine element displacement pₑ[a][B] eⱼ at corner a, pₑ[a][B] = N_B(ξₐ)
-// with ξₐ corner a's place in the parent, and Kₑ is applied as `element_tangent_product` applies
-// it. Rows and columns at prescribed fine dofs are left out (`free_dofs`), as on the host. Each
+// with ξₐ corner a's place in the parent, and Kₑ is applied by `q1_tangent_product`, as in
+// `element_tangent_product`. Rows and columns at prescribed fine dofs are left out (`free_dofs`), as on the host. Each
 // thread writes its column's rows r ≤ c: the upper triangle, row by row, 300 values per coarse
 // element, relative to the first element of the batch (`range`).
 
@@ -56,24 +56,14 @@ fn galerkin_columns(@builtin(global_invocation_id) gid: vec3<u32>,
             ue[a] = Vec3(u[i], u[i + 1u], u[i + 2u]);
             ve[a][j] = shape_value(corner_in_parent(e, a), corner) * free_dofs[i + j];
         }
-        var y: array<Vec3, 8>;
-        for (var q = 0u; q < 8u; q++) {
-            let qp = quadrature_point(x, q);
-            let gr = growth_at(e, q);
-            let s = elastic_state(displacement_gradient(ue, qp.grad_n), gr);
-            if is_inverted(s) {
-                flag_inverted(e);
-                return;
-            }
-            let df = displacement_gradient(ve, qp.grad_n);
-            let dp = first_piola_increment(material, s, gr, df) * qp.dv;
-            for (var a = 0u; a < 8u; a++) {
-                y[a] += dp * qp.grad_n[a];
-            }
+        let product = q1_tangent_product(e, x, ue, ve);
+        if product.inverted {
+            flag_inverted(e);
+            return;
         }
         for (var a = 0u; a < 8u; a++) {
             let xi = corner_in_parent(e, a);
-            let ya = y[a] * free_at(elements[8u * e + a]);
+            let ya = product.y[a] * free_at(elements[8u * e + a]);
             for (var b = 0u; b < 8u; b++) {
                 column[b] += shape_value(xi, b) * ya;
             }

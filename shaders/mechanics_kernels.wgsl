@@ -139,22 +139,38 @@ fn element_tangent_product(@builtin(global_invocation_id) gid: vec3<u32>,
         scatter(e, fbar_tangent_product(e, x, ue, d, ve));
         return;
     }
-    var y: array<Vec3, 8>;
+    let product = q1_tangent_product(e, x, ue, ve);
+    if product.inverted {
+        flag_inverted(e);
+        return;
+    }
+    scatter(e, product.y);
+}
+
+struct ElementProduct {
+    y: array<Vec3, 8>,
+    inverted: bool,
+}
+
+// yₐ = Σ_q dP[Σᵦ vᵦ ⊗ Grad Nᵦ] Grad Nₐ dV over Q1 element e at displacement ue (also the
+// Galerkin pass's, `galerkin.wgsl`); inverted where det Fe ≤ 0 at one of its points.
+fn q1_tangent_product(e: u32, x: array<Vec3, 8>, ue: array<Vec3, 8>, ve: array<Vec3, 8>) -> ElementProduct {
+    var out: ElementProduct;
     for (var q = 0u; q < 8u; q++) {
         let qp = quadrature_point(x, q);
         let gr = growth_at(e, q);
         let s = elastic_state(displacement_gradient(ue, qp.grad_n), gr);
         if is_inverted(s) {
-            flag_inverted(e);
-            return;
+            out.inverted = true;
+            return out;
         }
         let df = displacement_gradient(ve, qp.grad_n);
         let dp = first_piola_increment(material, s, gr, df) * qp.dv;
         for (var a = 0u; a < 8u; a++) {
-            y[a] += dp * qp.grad_n[a];
+            out.y[a] += dp * qp.grad_n[a];
         }
     }
-    scatter(e, y);
+    return out;
 }
 
 // Writes the nodal 3 × 3 blocks, 9 values per node, column-major (out[9 n + 3 j + i] = K(ni, nj)).

@@ -174,24 +174,21 @@ impl GpuBackend {
                     storage_entry(10, true),
                 ],
             });
-        let state = bind_in_order(
-            &gpu,
-            "mechanics state",
-            &state_layout,
-            &[
-                &material_buf,
-                &coords_buf,
-                &elements_buf,
-                &normals_buf,
-                &stretch,
-                &u,
-                &v,
-                &scatter.out,
-                &scatter.colour_elements,
-                &scatter.status,
-                &dn_dxi_buf,
-            ],
-        );
+        // Bound at 0, 1, 2, … in this order (the Galerkin pass binds some of them by number).
+        let state_buffers = [
+            &material_buf,
+            &coords_buf,
+            &elements_buf,
+            &normals_buf,
+            &stretch,
+            &u,
+            &v,
+            &scatter.out,
+            &scatter.colour_elements,
+            &scatter.status,
+            &dn_dxi_buf,
+        ];
+        let state = bind_in_order(&gpu, "mechanics state", &state_layout, &state_buffers);
         let module = gpu
             .device
             .create_shader_module(wgpu::ShaderModuleDescriptor {
@@ -210,19 +207,6 @@ impl GpuBackend {
             .iter()
             .map(|entry| dispatch::pipeline(&gpu, &layout, &module, entry, &constants))
             .collect();
-        let state_buffers = [
-            &material_buf,
-            &coords_buf,
-            &elements_buf,
-            &normals_buf,
-            &stretch,
-            &u,
-            &v,
-            &scatter.out,
-            &scatter.colour_elements,
-            &scatter.status,
-            &dn_dxi_buf,
-        ];
         let galerkin_layout =
             gpu.device
                 .create_bind_group_layout(&wgpu::BindGroupLayoutDescriptor {
