@@ -62,7 +62,7 @@ fn solve(
     let k = backend.assemble_tangent(&u).unwrap().unwrap().clone();
     let mut direct = sulcus::solve::linear::ReusedFactorization::new(backend.problem());
     let mut z = vec![0.0; n];
-    direct.solve(&k, &b, &mut z, 1e-12).unwrap();
+    direct.solve(&k, &[], &b, &mut z, 1e-12).unwrap();
     let d: Vec<f64> = x.iter().zip(&z).map(|(a, b)| a - b).collect();
     (with_mg.iterations, with_jacobi, norm(&d) / norm(&z))
 }

@@ -54,7 +54,7 @@ fn direct_and_preconditioned_solves_reach_their_accuracy() {
 
         let mut linear = ReusedFactorization::new(backend.problem());
         let mut x = vec![0.0; n];
-        let outcome = linear.solve(&k, &b, &mut x, 1e-12).unwrap();
+        let outcome = linear.solve(&k, &[], &b, &mut x, 1e-12).unwrap();
         let r = relative_residual(&k, &x, &b);
         println!(
             "{form:?}: f32 factor + GMRES, {} iterations, relative residual {r:.2e}",

@@ -19,6 +19,9 @@ use std::sync::Arc;
 pub enum StateError {
     /// det Fe ≤ 0 at a quadrature point of this element.
     Inverted { element: usize, je: f64 },
+    /// The outer surface passes through itself at more triangle pairs than at the step's start
+    /// (`mechanics.contact`).
+    SurfaceCrossing { pairs: usize },
 }
 
 impl fmt::Display for StateError {
@@ -26,6 +29,9 @@ impl fmt::Display for StateError {
         match self {
             StateError::Inverted { element, je } => {
                 write!(f, "det Fe = {je:.3e} ≤ 0 in element {element}")
+            }
+            StateError::SurfaceCrossing { pairs } => {
+                write!(f, "the outer surface passes through itself ({pairs} triangle pairs)")
             }
         }
     }
@@ -124,6 +130,11 @@ pub trait Backend {
     }
     /// The assembled tangent K(u), where the backend can assemble one.
     fn assemble_tangent(&mut self, u: &[f64]) -> Option<Result<&SparseMatrix, StateError>>;
+    /// The entries of the tangent outside `assemble_tangent`'s sparsity pattern, as (row,
+    /// column, value) over free dofs: contact couples nodes that share no element.
+    fn tangent_off_pattern(&mut self, _u: &[f64]) -> Result<Vec<(u32, u32, f64)>, StateError> {
+        Ok(Vec::new())
+    }
     /// The Galerkin coarse operator Pᵀ K(u) P on `coarse` (`solve::galerkin`), as element
     /// matrices, where the backend forms its element tangents; a wrapper's drag is not in it.
     fn galerkin_operator(
@@ -188,6 +199,9 @@ impl<B: Backend + ?Sized> Backend for &mut B {
     }
     fn assemble_tangent(&mut self, u: &[f64]) -> Option<Result<&SparseMatrix, StateError>> {
         (**self).assemble_tangent(u)
+    }
+    fn tangent_off_pattern(&mut self, u: &[f64]) -> Result<Vec<(u32, u32, f64)>, StateError> {
+        (**self).tangent_off_pattern(u)
     }
     fn galerkin_operator(
         &mut self,

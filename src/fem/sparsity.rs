@@ -64,6 +64,13 @@ impl Pattern {
             .collect()
     }
 
+    /// Position of entry (row, col) in the value array, if it is in the pattern.
+    pub fn find(&self, row: usize, col: usize) -> Option<usize> {
+        let start = self.col_ptr[col] as usize;
+        let rows = &self.row_idx[start..self.col_ptr[col + 1] as usize];
+        rows.binary_search(&(row as u32)).ok().map(|k| start + k)
+    }
+
     /// Position of entry (row, col) in the value array; the entry must be in the pattern.
     pub fn position(&self, row: usize, col: usize) -> usize {
         let start = self.col_ptr[col] as usize;

@@ -123,6 +123,10 @@ impl Backend for Damped<'_> {
         }
     }
 
+    fn tangent_off_pattern(&mut self, u: &[f64]) -> Result<Vec<(u32, u32, f64)>, StateError> {
+        self.inner.tangent_off_pattern(u)
+    }
+
     fn galerkin_operator(
         &mut self,
         u: &[f64],

@@ -79,6 +79,7 @@ impl LinearSolver {
     ) -> Result<LinearOutcome, String> {
         match self {
             LinearSolver::Direct(f) => {
+                let off_pattern = backend.tangent_off_pattern(u).map_err(|e| e.to_string())?;
                 let k = match backend.assemble_tangent(u) {
                     Some(k) => k.map_err(|e| e.to_string())?,
                     None => {
@@ -88,7 +89,8 @@ impl LinearSolver {
                         ));
                     }
                 };
-                f.solve(k, b, x, rtol).map_err(|e| e.to_string())
+                f.solve(k, &off_pattern, b, x, rtol)
+                    .map_err(|e| e.to_string())
             }
             LinearSolver::MatrixFree(m) => m.solve(backend, u, b, x, rtol),
         }
@@ -142,10 +144,12 @@ impl ReusedFactorization {
         self.refresh = true;
     }
 
-    /// x = A⁻¹ b to relative residual `rtol`.
+    /// x = A⁻¹ b to relative residual `rtol`, A the assembled matrix plus the entries
+    /// `off_pattern` outside its pattern (which the factor leaves out).
     pub fn solve(
         &mut self,
         a: &SparseMatrix,
+        off_pattern: &[(u32, u32, f64)],
         b: &[f64],
         x: &mut [f64],
         rtol: f64,
@@ -160,7 +164,12 @@ impl ReusedFactorization {
             let direct = &self.direct;
             let max_iter = if refactored { 4 * MAX_STALE } else { MAX_STALE };
             let outcome = gmres(
-                |v, y| a.mul_vec(v, y),
+                |v, y| {
+                    a.mul_vec(v, y);
+                    for &(row, col, value) in off_pattern {
+                        y[row as usize] += value * v[col as usize];
+                    }
+                },
                 |z| direct.solve_in_place(z),
                 b,
                 x,

@@ -2,6 +2,7 @@
 //! line search, and adaptive time stepping.
 
 pub mod chebyshev;
+pub mod contact;
 pub mod coupled;
 pub mod damping;
 pub mod direct;

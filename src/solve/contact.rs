@@ -1,0 +1,416 @@
+//! The self-contact of `mechanics.contact` (`physics::contact`) as a backend wrapping another,
+//! as `solve::damping` wraps the drag, so that it serves both backends and every linear solver.
+//!
+//! Each outer node is held off the nearest outer triangle that is not its neighbour: one
+//! penalty term per node within d̂ of such a triangle. "Not its neighbour" is decided on the
+//! reference surface: a triangle with a corner within `EXCLUSION` times the node's longest
+//! reference edge of it is part of the same smooth patch, not the opposite wall of a fold.
+//! Taking only the nearest triangle keeps the energy continuous where the closest point moves
+//! from one triangle to the next (the two share the closest corner or edge there, and its gap).
+//!
+//! A penalty alone lets a large Newton step jump a node through a wall, so a trial state whose
+//! outer surface crosses itself at more triangle pairs than the step's start did is not
+//! admissible (`StateError::SurfaceCrossing`): the line search backs off it as it backs off an
+//! inverted element.
+//!
+//! The pairs couple nodes on opposite walls, which share no element: those entries of the
+//! tangent lie outside the assembled sparsity pattern. `assemble_tangent` holds the rest, and
+//! `tangent_off_pattern` hands over these, which the direct solve applies in its GMRES on top of
+//! the factored matrix.
+
+use crate::backend::{Backend, DeviceSolve, MechanicsProblem, SparseMatrix, StateError};
+use crate::fem::dofs::{DIM, DofMap};
+use crate::mesh::Mesh;
+use crate::mesh::hierarchy::Transfer;
+use crate::morphometrics::self_intersection::self_intersections;
+use crate::morphometrics::surface::OuterSurface;
+use crate::physics::contact::{GapPenalty, PAIR_DOFS, PairTerms, gap_penalty};
+use crate::solve::krylov::KrylovOutcome;
+use glam::DVec3;
+use std::collections::HashMap;
+use std::rc::Rc;
+
+/// A triangle with a corner closer to the node than this many of its longest reference edges
+/// (on the reference surface) is its neighbour, not a wall it can touch.
+pub const EXCLUSION: f64 = 2.0;
+
+/// `mechanics.contact`: the stiffness κ (Pa) and the distance d̂ (mm).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct ContactSettings {
+    pub stiffness: f64,
+    pub distance: f64,
+}
+
+/// The outer surface's contact geometry, made once per mesh.
+pub struct SurfaceContact {
+    /// The reference surface.
+    surface: OuterSurface,
+    triangles: Vec<[usize; 3]>,
+    /// The gap penalty of each surface point (its reference area in it).
+    penalties: Vec<GapPenalty>,
+    /// The reference radius within which a triangle is a point's neighbour.
+    exclusion: Vec<f64>,
+    distance: f64,
+}
+
+/// One node–triangle pair in contact: mesh nodes (p, a, b, c) and its penalty terms.
+#[derive(Clone, Debug)]
+pub struct ActivePair {
+    pub nodes: [usize; 4],
+    pub terms: PairTerms,
+}
+
+impl SurfaceContact {
+    pub fn new(mesh: &Mesh, settings: ContactSettings) -> Self {
+        let surface = OuterSurface::deformed(mesh, &vec![0.0; DIM * mesh.n_nodes()]);
+        let triangles: Vec<[usize; 3]> = surface.triangles().collect();
+        let areas = surface.point_areas();
+        let mut longest = vec![0.0f64; surface.points.len()];
+        for q in &surface.quads {
+            for k in 0..4 {
+                let (a, b) = (q[k], q[(k + 1) % 4]);
+                let length = (surface.points[a] - surface.points[b]).length();
+                longest[a] = longest[a].max(length);
+                longest[b] = longest[b].max(length);
+            }
+        }
+        SurfaceContact {
+            penalties: areas
+                .iter()
+                .map(|&a| GapPenalty::new(settings.stiffness, settings.distance, a))
+                .collect(),
+            exclusion: longest.iter().map(|h| EXCLUSION * h).collect(),
+            triangles,
+            surface,
+            distance: settings.distance,
+        }
+    }
+
+    /// The mean edge length of the reference outer surface: the default d̂ is half of it.
+    pub fn mean_edge(mesh: &Mesh) -> f64 {
+        let surface = OuterSurface::deformed(mesh, &vec![0.0; DIM * mesh.n_nodes()]);
+        let (sum, count) = surface.quads.iter().fold((0.0, 0), |(s, n), q| {
+            let edges: f64 = (0..4)
+                .map(|k| (surface.points[q[k]] - surface.points[q[(k + 1) % 4]]).length())
+                .sum();
+            (s + edges, n + 4)
+        });
+        sum / count.max(1) as f64
+    }
+
+    /// The outer surface displaced by `u_full`.
+    fn deformed(&self, mesh: &Mesh, u_full: &[f64]) -> OuterSurface {
+        let mut surface = self.surface.clone();
+        for (point, &n) in surface.points.iter_mut().zip(&surface.nodes) {
+            *point = mesh.nodes[n] + DVec3::from_slice(&u_full[DIM * n..DIM * n + 3]);
+        }
+        surface
+    }
+
+    /// Crossing triangle pairs of the outer surface displaced by `u_full`.
+    pub fn crossings(&self, mesh: &Mesh, u_full: &[f64]) -> usize {
+        self_intersections(&self.deformed(mesh, u_full))
+    }
+
+    /// The pairs within d̂ at `u_full`: each outer node with its nearest triangle that is not
+    /// its neighbour.
+    pub fn pairs(&self, mesh: &Mesh, u_full: &[f64]) -> Vec<ActivePair> {
+        let deformed = self.deformed(mesh, u_full);
+        let x = &deformed.points;
+        let reference = &self.surface.points;
+        // Triangles by the cells their boxes, grown by d̂, touch: a point's cell lists every
+        // triangle within d̂ of it.
+        let boxes: Vec<(DVec3, DVec3)> = self
+            .triangles
+            .iter()
+            .map(|t| {
+                let [a, b, c] = t.map(|i| x[i]);
+                (
+                    a.min(b).min(c) - DVec3::splat(self.distance),
+                    a.max(b).max(c) + DVec3::splat(self.distance),
+                )
+            })
+            .collect();
+        let cell = boxes
+            .iter()
+            .map(|(lo, hi)| (*hi - *lo).max_element())
+            .fold(0.0, f64::max);
+        let index = |p: DVec3| (p / cell).floor().as_i64vec3().to_array();
+        let mut grid: HashMap<[i64; 3], Vec<usize>> = HashMap::new();
+        for (k, (lo, hi)) in boxes.iter().enumerate() {
+            let (l, h) = (index(*lo), index(*hi));
+            for i in l[0]..=h[0] {
+                for j in l[1]..=h[1] {
+                    for m in l[2]..=h[2] {
+                        grid.entry([i, j, m]).or_default().push(k);
+                    }
+                }
+            }
+        }
+        let mut pairs = Vec::new();
+        for (p, &xp) in x.iter().enumerate() {
+            let Some(candidates) = grid.get(&index(xp)) else {
+                continue;
+            };
+            let near = candidates
+                .iter()
+                .map(|&k| self.triangles[k])
+                .filter(|t| {
+                    t.iter()
+                        .all(|&c| (reference[c] - reference[p]).length() >= self.exclusion[p])
+                })
+                .filter_map(|t| {
+                    let corners = [xp, x[t[0]], x[t[1]], x[t[2]]];
+                    gap_penalty(corners, &self.penalties[p]).map(|terms| (t, terms))
+                })
+                .min_by(|a, b| a.1.gap.total_cmp(&b.1.gap));
+            if let Some((t, terms)) = near {
+                let nodes = [p, t[0], t[1], t[2]].map(|i| deformed.nodes[i]);
+                pairs.push(ActivePair { nodes, terms });
+            }
+        }
+        pairs
+    }
+}
+
+/// The free dof of each of a pair's 12 (None where prescribed).
+fn pair_dofs(dofs: &DofMap, nodes: &[usize; 4]) -> [Option<usize>; PAIR_DOFS] {
+    std::array::from_fn(|k| dofs.free(DIM * nodes[k / DIM] + k % DIM))
+}
+
+/// A backend with the contact penalty added.
+pub struct Contacting<'a> {
+    pub inner: &'a mut dyn Backend,
+    pub contact: &'a SurfaceContact,
+    /// Crossing pairs of the step's start; a state with more is not admissible.
+    pub allowed_crossings: usize,
+    /// The pairs at the last state asked about.
+    cache: Option<(Vec<f64>, Rc<Vec<ActivePair>>)>,
+    assembly: Option<SparseMatrix>,
+}
+
+impl<'a> Contacting<'a> {
+    pub fn new(
+        inner: &'a mut dyn Backend,
+        contact: &'a SurfaceContact,
+        allowed_crossings: usize,
+    ) -> Self {
+        Contacting {
+            inner,
+            contact,
+            allowed_crossings,
+            cache: None,
+            assembly: None,
+        }
+    }
+
+    /// The pairs in contact at u, or the crossing that makes u inadmissible.
+    pub fn pairs(&mut self, u: &[f64]) -> Result<Rc<Vec<ActivePair>>, StateError> {
+        if let Some((at, pairs)) = &self.cache
+            && at.as_slice() == u
+        {
+            return Ok(pairs.clone());
+        }
+        let problem = self.inner.problem();
+        let mut full = vec![0.0; problem.dofs.n_dofs()];
+        problem.dofs.expand(u, &mut full);
+        let crossings = self.contact.crossings(&problem.mesh, &full);
+        if crossings > self.allowed_crossings {
+            return Err(StateError::SurfaceCrossing { pairs: crossings });
+        }
+        let pairs = Rc::new(self.contact.pairs(&problem.mesh, &full));
+        self.cache = Some((u.to_vec(), pairs.clone()));
+        Ok(pairs)
+    }
+
+    /// y += H v over the pairs, with `keep(row, col)` choosing the entries (free dofs).
+    fn add_product(
+        &self,
+        pairs: &[ActivePair],
+        v: &[f64],
+        y: &mut [f64],
+        keep: impl Fn(usize, usize) -> bool,
+    ) {
+        let dofs = &self.inner.problem().dofs;
+        for pair in pairs {
+            let free = pair_dofs(dofs, &pair.nodes);
+            for (i, fi) in free.iter().enumerate() {
+                let Some(fi) = *fi else { continue };
+                for (j, fj) in free.iter().enumerate() {
+                    if let Some(fj) = *fj
+                        && keep(fi, fj)
+                    {
+                        y[fi] += pair.terms.hessian[i][j] * v[fj];
+                    }
+                }
+            }
+        }
+    }
+}
+
+impl Backend for Contacting<'_> {
+    fn name(&self) -> &'static str {
+        self.inner.name()
+    }
+
+    fn adapter(&self) -> String {
+        self.inner.adapter()
+    }
+
+    fn problem(&self) -> &MechanicsProblem {
+        self.inner.problem()
+    }
+
+    fn set_growth_stretch(&mut self, g: &[f64]) {
+        self.inner.set_growth_stretch(g);
+    }
+
+    fn growth_stretch(&self) -> &[f64] {
+        self.inner.growth_stretch()
+    }
+
+    fn tangent_shift(&self) -> Option<&[f64]> {
+        self.inner.tangent_shift()
+    }
+
+    fn residual(&mut self, u: &[f64], r: &mut [f64]) -> Result<(), StateError> {
+        let pairs = self.pairs(u)?;
+        self.inner.residual(u, r)?;
+        let dofs = &self.inner.problem().dofs;
+        for pair in pairs.iter() {
+            for (k, f) in pair_dofs(dofs, &pair.nodes).iter().enumerate() {
+                if let Some(f) = *f {
+                    r[f] += pair.terms.gradient[k];
+                }
+            }
+        }
+        Ok(())
+    }
+
+    fn energy(&mut self, u: &[f64]) -> Result<f64, StateError> {
+        let pairs = self.pairs(u)?;
+        let penalty: f64 = pairs.iter().map(|p| p.terms.energy).sum();
+        Ok(self.inner.energy(u)? + penalty)
+    }
+
+    fn apply_tangent(&mut self, u: &[f64], v: &[f64], y: &mut [f64]) -> Result<(), StateError> {
+        let pairs = self.pairs(u)?;
+        self.inner.apply_tangent(u, v, y)?;
+        self.add_product(&pairs, v, y, |_, _| true);
+        Ok(())
+    }
+
+    fn apply_preconditioner_tangent(
+        &mut self,
+        u: &[f64],
+        v: &[f64],
+        y: &mut [f64],
+    ) -> Result<(), StateError> {
+        let pairs = self.pairs(u)?;
+        self.inner.apply_preconditioner_tangent(u, v, y)?;
+        self.add_product(&pairs, v, y, |_, _| true);
+        Ok(())
+    }
+
+    fn diagonal(&mut self, u: &[f64], d: &mut [f64]) -> Result<(), StateError> {
+        let pairs = self.pairs(u)?;
+        self.inner.diagonal(u, d)?;
+        let dofs = &self.inner.problem().dofs;
+        for pair in pairs.iter() {
+            for (k, f) in pair_dofs(dofs, &pair.nodes).iter().enumerate() {
+                if let Some(f) = *f {
+                    d[f] += pair.terms.hessian[k][k];
+                }
+            }
+        }
+        Ok(())
+    }
+
+    fn block_diagonal(&mut self, u: &[f64], blocks: &mut [f64]) -> Result<(), StateError> {
+        let pairs = self.pairs(u)?;
+        self.inner.block_diagonal(u, blocks)?;
+        for pair in pairs.iter() {
+            for (m, &node) in pair.nodes.iter().enumerate() {
+                for j in 0..DIM {
+                    for i in 0..DIM {
+                        blocks[9 * node + 3 * j + i] += pair.terms.hessian[3 * m + i][3 * m + j];
+                    }
+                }
+            }
+        }
+        Ok(())
+    }
+
+    fn device_krylov(
+        &mut self,
+        request: &DeviceSolve,
+        x: &mut [f64],
+    ) -> Option<Result<KrylovOutcome, StateError>> {
+        // The device has no contact terms: with pairs in contact the host runs the Krylov
+        // method on this wrapper's products.
+        match self.pairs(request.u) {
+            Ok(pairs) if pairs.is_empty() => self.inner.device_krylov(request, x),
+            Ok(_) => None,
+            Err(e) => Some(Err(e)),
+        }
+    }
+
+    fn assemble_tangent(&mut self, u: &[f64]) -> Option<Result<&SparseMatrix, StateError>> {
+        let pairs = match self.pairs(u) {
+            Ok(p) => p,
+            Err(e) => return Some(Err(e)),
+        };
+        let k = match self.inner.assemble_tangent(u)? {
+            Ok(k) => k,
+            Err(e) => return Some(Err(e)),
+        };
+        let assembly = self.assembly.get_or_insert_with(|| k.clone());
+        assembly.values.copy_from_slice(&k.values);
+        let problem = self.inner.problem();
+        let pattern = assembly.pattern.clone();
+        for pair in pairs.iter() {
+            let free = pair_dofs(&problem.dofs, &pair.nodes);
+            for (i, fi) in free.iter().enumerate() {
+                for (j, fj) in free.iter().enumerate() {
+                    if let (Some(fi), Some(fj)) = (*fi, *fj)
+                        && let Some(at) = pattern.find(fi, fj)
+                    {
+                        assembly.values[at] += pair.terms.hessian[i][j];
+                    }
+                }
+            }
+        }
+        Some(Ok(assembly))
+    }
+
+    fn tangent_off_pattern(&mut self, u: &[f64]) -> Result<Vec<(u32, u32, f64)>, StateError> {
+        let pairs = self.pairs(u)?;
+        let mut entries = self.inner.tangent_off_pattern(u)?;
+        let problem = self.inner.problem();
+        let pattern = problem.pattern();
+        for pair in pairs.iter() {
+            let free = pair_dofs(&problem.dofs, &pair.nodes);
+            for (i, fi) in free.iter().enumerate() {
+                for (j, fj) in free.iter().enumerate() {
+                    if let (Some(fi), Some(fj)) = (*fi, *fj)
+                        && pattern.find(fi, fj).is_none()
+                    {
+                        entries.push((fi as u32, fj as u32, pair.terms.hessian[i][j]));
+                    }
+                }
+            }
+        }
+        Ok(entries)
+    }
+
+    fn galerkin_operator(
+        &mut self,
+        u: &[f64],
+        coarse: &Mesh,
+        transfer: &Transfer,
+    ) -> Option<Result<Vec<f64>, StateError>> {
+        // The coarse levels see no contact: it is local to the fine surface, and the smoother
+        // (which sees it through the nodal blocks and the products) takes care of it.
+        self.inner.galerkin_operator(u, coarse, transfer)
+    }
+}
