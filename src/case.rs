@@ -129,6 +129,9 @@ pub struct Mechanics {
     /// shell through snap-throughs, where no quasi-static equilibrium lies near the last one;
     /// 0 = quasi-static.
     pub damping: f64,
+    /// Self-contact of the outer surface (not in the paper): the walls of a fold that meet
+    /// press on each other instead of passing through.
+    pub contact: Contact,
 }
 
 impl Default for Mechanics {
@@ -138,8 +141,21 @@ impl Default for Mechanics {
             formulation: StressForm::Consistent,
             element: ElementKind::Q1,
             damping: 0.0,
+            contact: Contact::default(),
         }
     }
+}
+
+/// `mechanics.contact`: a penalty C (d̂ − d)² on each outer node's gap d to the nearest outer
+/// triangle it is not a corner of (`physics::contact`).
+#[derive(Clone, Debug, Default, Serialize, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields, default)]
+pub struct Contact {
+    pub enabled: bool,
+    /// κ in Pa: the walls press on each other with κ (d̂ − d)/d̂. Default: the material's λ.
+    pub stiffness: Option<f64>,
+    /// d̂ in mm. Default: a quarter of the mean edge of the reference outer surface.
+    pub distance: Option<f64>,
 }
 
 #[derive(Clone, Debug, Serialize, Deserialize, PartialEq)]
@@ -616,6 +632,15 @@ impl Case {
             return Err(format!(
                 "key `mechanics.damping` = {damping} must be non-negative"
             ));
+        }
+        let contact = &self.mechanics.contact;
+        for (key, value) in [
+            ("mechanics.contact.stiffness", contact.stiffness),
+            ("mechanics.contact.distance", contact.distance),
+        ] {
+            if let Some(v) = value {
+                pos(key, v)?;
+            }
         }
         if !self.mechanics.enabled && !tr.enabled {
             return Err("key `mechanics.enabled` = false with transport off leaves nothing to solve: enable `transport.enabled`".into());

@@ -215,6 +215,17 @@ fn auto_linear(case: &Case, backend: &dyn Backend, hierarchy: &OnceCell<Hierarch
     }
 }
 
+/// `mechanics.contact`'s κ and d̂, defaults filled: λ, and a quarter of the outer surface's mean edge.
+pub fn contact_settings(case: &Case, mesh: &Mesh) -> crate::solve::contact::ContactSettings {
+    let c = &case.mechanics.contact;
+    crate::solve::contact::ContactSettings {
+        stiffness: c.stiffness.unwrap_or(case.neo_hookean().lambda),
+        distance: c
+            .distance
+            .unwrap_or_else(|| 0.25 * crate::solve::contact::SurfaceContact::mean_edge(mesh)),
+    }
+}
+
 /// The linear solver of a case's Newton iterations on a backend (`auto_linear` for
 /// `solver.linear = "auto"`).
 pub fn select_linear(case: &Case, backend: &dyn Backend) -> Result<LinearSolver, InputError> {
@@ -451,12 +462,17 @@ pub fn run(case: &Case, options: &RunOptions) -> Result<Summary, RunError> {
         };
         let drag = (case.mechanics.damping > 0.0)
             .then(|| crate::solve::coupled::Drag::new(backend.problem(), case.mechanics.damping));
+        let contact = case.mechanics.contact.enabled.then(|| {
+            let settings = contact_settings(case, &mesh);
+            crate::solve::contact::SurfaceContact::new(&mesh, settings)
+        });
         (
             Some(Mechanics {
                 backend,
                 linear,
                 settings,
                 drag,
+                contact,
             }),
             picked,
             gpu,

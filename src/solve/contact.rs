@@ -1,12 +1,14 @@
 //! The self-contact of `mechanics.contact` (`physics::contact`) as a backend wrapping another,
 //! as `solve::damping` wraps the drag, so that it serves both backends and every linear solver.
 //!
-//! Each outer node is held off the nearest outer triangle that is not its neighbour: one
-//! penalty term per node within d̂ of such a triangle. "Not its neighbour" is decided on the
-//! reference surface: a triangle with a corner within `EXCLUSION` times the node's longest
-//! reference edge of it is part of the same smooth patch, not the opposite wall of a fold.
-//! Taking only the nearest triangle keeps the energy continuous where the closest point moves
-//! from one triangle to the next (the two share the closest corner or edge there, and its gap).
+//! Each outer node is held off the nearest outer triangle that it is not a corner of: one
+//! penalty term per node within d̂ of such a triangle. The folds cross themselves mostly where
+//! the surface creases within an element or two (of the crossing pairs of ellipsoid-radial-10
+//! at n = 16 without contact, three in four lie less than two edges apart on the reference
+//! surface), so no wider neighbourhood is left out; d̂ must then stay below the gap between a
+//! node and the triangles beyond its own at rest, about 0.7 of an edge. Taking only the nearest
+//! triangle keeps the energy continuous where the closest point moves from one triangle to the
+//! next (the two share the closest corner or edge there, and its gap).
 //!
 //! A penalty alone lets a large Newton step jump a node through a wall, so a trial state whose
 //! outer surface crosses itself at more triangle pairs than the step's start did is not
@@ -30,10 +32,6 @@ use glam::DVec3;
 use std::collections::HashMap;
 use std::rc::Rc;
 
-/// A triangle with a corner closer to the node than this many of its longest reference edges
-/// (on the reference surface) is its neighbour, not a wall it can touch.
-pub const EXCLUSION: f64 = 2.0;
-
 /// `mechanics.contact`: the stiffness κ (Pa) and the distance d̂ (mm).
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct ContactSettings {
@@ -48,8 +46,6 @@ pub struct SurfaceContact {
     triangles: Vec<[usize; 3]>,
     /// The gap penalty of each surface point (its reference area in it).
     penalties: Vec<GapPenalty>,
-    /// The reference radius within which a triangle is a point's neighbour.
-    exclusion: Vec<f64>,
     distance: f64,
 }
 
@@ -65,28 +61,18 @@ impl SurfaceContact {
         let surface = OuterSurface::deformed(mesh, &vec![0.0; DIM * mesh.n_nodes()]);
         let triangles: Vec<[usize; 3]> = surface.triangles().collect();
         let areas = surface.point_areas();
-        let mut longest = vec![0.0f64; surface.points.len()];
-        for q in &surface.quads {
-            for k in 0..4 {
-                let (a, b) = (q[k], q[(k + 1) % 4]);
-                let length = (surface.points[a] - surface.points[b]).length();
-                longest[a] = longest[a].max(length);
-                longest[b] = longest[b].max(length);
-            }
-        }
         SurfaceContact {
             penalties: areas
                 .iter()
                 .map(|&a| GapPenalty::new(settings.stiffness, settings.distance, a))
                 .collect(),
-            exclusion: longest.iter().map(|h| EXCLUSION * h).collect(),
             triangles,
             surface,
             distance: settings.distance,
         }
     }
 
-    /// The mean edge length of the reference outer surface: the default d̂ is half of it.
+    /// The mean edge length of the reference outer surface: the default d̂ is a quarter of it.
     pub fn mean_edge(mesh: &Mesh) -> f64 {
         let surface = OuterSurface::deformed(mesh, &vec![0.0; DIM * mesh.n_nodes()]);
         let (sum, count) = surface.quads.iter().fold((0.0, 0), |(s, n), q| {
@@ -112,12 +98,11 @@ impl SurfaceContact {
         self_intersections(&self.deformed(mesh, u_full))
     }
 
-    /// The pairs within d̂ at `u_full`: each outer node with its nearest triangle that is not
-    /// its neighbour.
+    /// The pairs within d̂ at `u_full`: each outer node with the nearest triangle it is not a
+    /// corner of.
     pub fn pairs(&self, mesh: &Mesh, u_full: &[f64]) -> Vec<ActivePair> {
         let deformed = self.deformed(mesh, u_full);
         let x = &deformed.points;
-        let reference = &self.surface.points;
         // Triangles by the cells their boxes, grown by d̂, touch: a point's cell lists every
         // triangle within d̂ of it.
         let boxes: Vec<(DVec3, DVec3)> = self
@@ -155,10 +140,7 @@ impl SurfaceContact {
             let near = candidates
                 .iter()
                 .map(|&k| self.triangles[k])
-                .filter(|t| {
-                    t.iter()
-                        .all(|&c| (reference[c] - reference[p]).length() >= self.exclusion[p])
-                })
+                .filter(|t| !t.contains(&p))
                 .filter_map(|t| {
                     let corners = [xp, x[t[0]], x[t[1]], x[t[2]]];
                     gap_penalty(corners, &self.penalties[p]).map(|terms| (t, terms))

@@ -4,6 +4,7 @@
 //! fails, for the stepper to cut, when the transport or Newton fails, when f would pass
 //! `growth.f_max`, or when f would grow by more than the cap on its increment.
 
+use super::contact::{Contacting, SurfaceContact};
 use super::damping::Damped;
 use super::linear::LinearSolver;
 use super::newton::{self, NewtonProgress, NewtonSettings};
@@ -88,6 +89,8 @@ pub struct Mechanics {
     pub settings: NewtonSettings,
     /// The drag of `mechanics.damping`, where it is on.
     pub drag: Option<Drag>,
+    /// The self-contact of `mechanics.contact`, where it is on.
+    pub contact: Option<SurfaceContact>,
 }
 
 /// What the drag term needs besides Δt and uₙ.
@@ -200,17 +203,11 @@ impl Coupled {
         let mut u = s.u.clone();
         if let Some(m) = &mut self.mechanics {
             m.backend.set_growth_stretch(&g);
-            // Newton starts from the linear extrapolation u + Δt du/dt where that state is
-            // admissible; the tolerance stays relative to the residual at u.
-            let mut r = vec![0.0; u.len()];
-            let reference = match m.backend.residual(&u, &mut r) {
-                Ok(()) => Some(crate::solve::krylov::norm(&r)),
-                Err(_) => None,
+            let start = Start {
+                u: &s.u,
+                u_rate: &s.u_rate,
+                dt,
             };
-            let predicted: Vec<f64> = (u.iter().zip(&s.u_rate)).map(|(u, v)| u + dt * v).collect();
-            if m.backend.residual(&predicted, &mut r).is_ok() {
-                u = predicted;
-            }
             let solved = match &mut m.drag {
                 Some(drag) => {
                     let coefficient: Vec<f64> = drag.xi_volume.iter().map(|v| v / dt).collect();
@@ -220,21 +217,16 @@ impl Coupled {
                         start: &s.u,
                         assembly: &mut drag.assembly,
                     };
-                    newton::solve_to(
-                        &mut damped,
-                        &mut m.linear,
-                        &mut u,
-                        &m.settings,
-                        reference,
-                        observe,
-                    )
+                    let contact = m.contact.as_ref();
+                    equilibrium(&mut damped, contact, &mut m.linear, &m.settings, &start, &mut u, observe)
                 }
-                None => newton::solve_to(
+                None => equilibrium(
                     m.backend.as_mut(),
+                    m.contact.as_ref(),
                     &mut m.linear,
-                    &mut u,
                     &m.settings,
-                    reference,
+                    &start,
+                    &mut u,
                     observe,
                 ),
             };
@@ -264,4 +256,56 @@ impl Coupled {
             stats,
         ))
     }
+}
+
+/// Where a step's Newton solve starts from: the last state, its rate and the step.
+struct Start<'a> {
+    u: &'a [f64],
+    u_rate: &'a [f64],
+    dt: f64,
+}
+
+/// The mechanical equilibrium of a step, with contact wrapped around `backend` where it is on.
+fn equilibrium(
+    backend: &mut dyn Backend,
+    contact: Option<&SurfaceContact>,
+    linear: &mut LinearSolver,
+    settings: &NewtonSettings,
+    start: &Start,
+    u: &mut Vec<f64>,
+    observe: &mut dyn FnMut(&NewtonProgress),
+) -> Result<newton::NewtonStats, newton::NewtonFailure> {
+    let Some(contact) = contact else {
+        return predicted_equilibrium(backend, linear, settings, start, u, observe);
+    };
+    let problem = backend.problem();
+    let mut full = vec![0.0; problem.dofs.n_dofs()];
+    problem.dofs.expand(start.u, &mut full);
+    let allowed = contact.crossings(&problem.mesh, &full);
+    let mut contacting = Contacting::new(backend, contact, allowed);
+    predicted_equilibrium(&mut contacting, linear, settings, start, u, observe)
+}
+
+/// Newton from the linear extrapolation u + Δt du/dt where that state is admissible, else from
+/// u; the tolerance stays relative to the residual at u.
+fn predicted_equilibrium(
+    backend: &mut dyn Backend,
+    linear: &mut LinearSolver,
+    settings: &NewtonSettings,
+    start: &Start,
+    u: &mut Vec<f64>,
+    observe: &mut dyn FnMut(&NewtonProgress),
+) -> Result<newton::NewtonStats, newton::NewtonFailure> {
+    let mut r = vec![0.0; u.len()];
+    let reference = match backend.residual(u, &mut r) {
+        Ok(()) => Some(crate::solve::krylov::norm(&r)),
+        Err(_) => None,
+    };
+    let predicted: Vec<f64> = (u.iter().zip(start.u_rate))
+        .map(|(u, v)| u + start.dt * v)
+        .collect();
+    if backend.residual(&predicted, &mut r).is_ok() {
+        *u = predicted;
+    }
+    newton::solve_to(backend, linear, u, settings, reference, observe)
 }
