@@ -574,6 +574,12 @@ pub fn run(case: &Case, options: &RunOptions) -> Result<Summary, RunError> {
             None => zero_u.clone(),
         }
     };
+    // Outer nodes pressing on a triangle (`mechanics.contact`), where contact is on.
+    let contact_pairs = |coupled: &Coupled, u: &[f64]| -> Option<usize> {
+        let m = coupled.mechanics.as_ref()?;
+        let contact = m.contact.as_ref()?;
+        Some(contact.pairs(&m.backend.problem().mesh, &m.full(u)).len())
+    };
     let cell_mass = |coupled: &Coupled, s: &State| -> Result<Option<f64>, RunError> {
         match (&coupled.transport, &s.c) {
             (Some(tr), Some(c)) => {
@@ -739,6 +745,7 @@ pub fn run(case: &Case, options: &RunOptions) -> Result<Summary, RunError> {
             cell_mass: cell_mass(&coupled, &state)?,
             wall_seconds: 0.0,
             morphometrics: measure(&mesh, &full_u(&coupled, &state.u), &settings),
+            contact_pairs: contact_pairs(&coupled, &state.u),
         };
         (
             state,
@@ -841,6 +848,7 @@ pub fn run(case: &Case, options: &RunOptions) -> Result<Summary, RunError> {
                     cell_mass: mass,
                     wall_seconds: step_start.elapsed().as_secs_f64(),
                     morphometrics: measure(&mesh, &full_u(&coupled, &state.u), &settings),
+                    contact_pairs: contact_pairs(&coupled, &state.u),
                 });
                 let t = state.t;
                 bar.set_position((1000.0 * t / t_end) as u64);
@@ -861,7 +869,7 @@ pub fn run(case: &Case, options: &RunOptions) -> Result<Summary, RunError> {
                 let (now, earlier) = progress.records.split_last().expect("pushed above");
                 if crossings(now) > 0 && earlier.iter().all(|r| crossings(r) == 0) {
                     log(format!(
-                        "warning: step {step}: the outer surface passes through itself ({} crossing triangle pairs): the model has no contact, so from here on the folds' walls overlap and the state is not a physical one",
+                        "warning: step {step}: the outer surface passes through itself ({} crossing triangle pairs): with mechanics.contact off the folds' walls go on into each other, and the state is not a physical one",
                         crossings(now)
                     ));
                 }
@@ -982,6 +990,7 @@ pub fn run(case: &Case, options: &RunOptions) -> Result<Summary, RunError> {
         outer_normal_displacement_range: range,
         step_cuts: progress.cuts,
         morphometrics: measure(&mesh, &u_full, &settings),
+        contact_pairs: contact_pairs(&coupled, &state.u),
         renders,
     };
     let csv_path = out.join("energy.csv");

@@ -15,14 +15,19 @@ use sulcus::solve::linear::LinearSolver;
 /// A coarse hemi-ellipsoid with a contact distance longer than its chords beyond the
 /// neighbours, so that every outer node has a pair at rest, and a small random state.
 fn setup() -> (CpuBackend, SurfaceContact, Vec<f64>) {
-    let problem = shell_problem(&small_shell(4, 1, 1, [1.0, 0.75, 1.0]), StressForm::Consistent);
+    let problem = shell_problem(
+        &small_shell(4, 1, 1, [1.0, 0.75, 1.0]),
+        StressForm::Consistent,
+    );
     let settings = ContactSettings {
         stiffness: 1.67e3,
         distance: 30.0,
     };
     let contact = SurfaceContact::new(&problem.mesh, settings);
     let mut rng = Lcg(7);
-    let u: Vec<f64> = (0..problem.dofs.n_free()).map(|_| 0.05 * rng.next()).collect();
+    let u: Vec<f64> = (0..problem.dofs.n_free())
+        .map(|_| 0.05 * rng.next())
+        .collect();
     (CpuBackend::new(problem), contact, u)
 }
 
@@ -42,19 +47,33 @@ fn the_residual_and_the_tangent_are_the_derivatives_of_the_energy() {
     wrapped.residual(&u, &mut r).unwrap();
     let slope = (wrapped.energy(&at(h)).unwrap() - wrapped.energy(&at(-h)).unwrap()) / (2.0 * h);
     let rv = dot(&r, &v);
-    assert!((slope - rv).abs() <= 1e-6 * rv.abs(), "dE/ds = {slope}, r·v = {rv}");
+    assert!(
+        (slope - rv).abs() <= 1e-6 * rv.abs(),
+        "dE/ds = {slope}, r·v = {rv}"
+    );
     let (mut up, mut down, mut kv) = (vec![0.0; n], vec![0.0; n], vec![0.0; n]);
     wrapped.residual(&at(h), &mut up).unwrap();
     wrapped.residual(&at(-h), &mut down).unwrap();
     wrapped.apply_tangent(&u, &v, &mut kv).unwrap();
-    let fd: Vec<f64> = up.iter().zip(&down).map(|(a, b)| (a - b) / (2.0 * h)).collect();
+    let fd: Vec<f64> = up
+        .iter()
+        .zip(&down)
+        .map(|(a, b)| (a - b) / (2.0 * h))
+        .collect();
     let error: Vec<f64> = fd.iter().zip(&kv).map(|(a, b)| a - b).collect();
-    assert!(norm(&error) <= 1e-6 * norm(&kv), "{:e}", norm(&error) / norm(&kv));
+    assert!(
+        norm(&error) <= 1e-6 * norm(&kv),
+        "{:e}",
+        norm(&error) / norm(&kv)
+    );
     // The penalty is part of what the wrapper adds: without it the products differ.
     let mut bare = vec![0.0; n];
     wrapped.inner.apply_tangent(&u, &v, &mut bare).unwrap();
     let added: Vec<f64> = bare.iter().zip(&kv).map(|(a, b)| a - b).collect();
-    assert!(norm(&added) > 1e-3 * norm(&kv), "the contact terms barely register");
+    assert!(
+        norm(&added) > 1e-3 * norm(&kv),
+        "the contact terms barely register"
+    );
     assert!(penalty > 0.0);
     // The diagonal is the tangent's.
     let mut d = vec![0.0; n];
@@ -81,7 +100,11 @@ fn the_direct_solve_inverts_the_whole_tangent() {
     let mut kx = vec![0.0; n];
     wrapped.apply_tangent(&u, &x, &mut kx).unwrap();
     let residual: Vec<f64> = kx.iter().zip(&b).map(|(a, b)| a - b).collect();
-    assert!(norm(&residual) <= 1e-9 * norm(&b), "{:e}", norm(&residual) / norm(&b));
+    assert!(
+        norm(&residual) <= 1e-9 * norm(&b),
+        "{:e}",
+        norm(&residual) / norm(&b)
+    );
 }
 
 #[test]

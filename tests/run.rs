@@ -450,3 +450,45 @@ fn matrix_free_newton_shifts_an_indefinite_tangent_and_finds_the_direct_solution
     let relative = (pole(krylov) - pole(direct)).abs() / pole(direct).abs();
     assert!(relative < 1e-8, "u_pole differs by {relative:.2e}");
 }
+
+#[test]
+fn contact_keeps_the_folds_from_passing_through_each_other() {
+    // hemisphere-radial-10 at n = 12 folds at t ≈ 16.6 s; without contact its outer surface
+    // then crosses itself (83 triangle pairs at step 12, 44 at t_end). With contact the walls
+    // meet and press on each other: no crossing at any step, and nodes in contact at the end.
+    let tmp = tempfile::tempdir().unwrap();
+    let case = concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/cases/hemisphere-radial-10.toml"
+    );
+    let out = tmp.path().join("contact");
+    let mut args = vec!["run", case, "--backend", "cpu"];
+    for s in [
+        "mesh.n=12",
+        "mechanics.contact.enabled=true",
+        "output.render_size=64",
+    ] {
+        args.extend(["--set", s]);
+    }
+    let (code, stderr) = run(&args, &out);
+    assert_eq!(code, Some(0), "{stderr}");
+    let s = summary(&out);
+    assert_eq!(s["status"], "completed");
+    assert_eq!(s["t_final"].as_f64(), Some(20.0));
+    assert!(
+        s["contact_pairs"].as_u64().unwrap() > 0,
+        "no contact at the end"
+    );
+    let csv = std::fs::read_to_string(out.join("energy.csv")).unwrap();
+    let mut lines = csv.lines();
+    let header: Vec<&str> = lines.next().unwrap().split(',').collect();
+    let column = |name: &str| header.iter().position(|h| *h == name).unwrap();
+    let (crossings, pairs) = (column("self_intersections"), column("contact_pairs"));
+    let mut touched = false;
+    for line in lines {
+        let row: Vec<&str> = line.split(',').collect();
+        assert_eq!(row[crossings], "0", "{line}");
+        touched |= row[pairs].parse::<usize>().unwrap() > 0;
+    }
+    assert!(touched);
+}

@@ -31,7 +31,10 @@ impl fmt::Display for StateError {
                 write!(f, "det Fe = {je:.3e} ≤ 0 in element {element}")
             }
             StateError::SurfaceCrossing { pairs } => {
-                write!(f, "the outer surface passes through itself ({pairs} triangle pairs)")
+                write!(
+                    f,
+                    "the outer surface passes through itself ({pairs} triangle pairs)"
+                )
             }
         }
     }

@@ -47,6 +47,9 @@ pub struct Summary {
     /// could not be built.
     #[serde(flatten)]
     pub morphometrics: Option<Morphometrics>,
+    /// Outer nodes pressing on a triangle at the final state (`mechanics.contact`); null with
+    /// contact off.
+    pub contact_pairs: Option<usize>,
     /// The PNGs of the final state, relative to the output folder.
     pub renders: Vec<String>,
 }

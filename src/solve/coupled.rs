@@ -218,7 +218,15 @@ impl Coupled {
                         assembly: &mut drag.assembly,
                     };
                     let contact = m.contact.as_ref();
-                    equilibrium(&mut damped, contact, &mut m.linear, &m.settings, &start, &mut u, observe)
+                    equilibrium(
+                        &mut damped,
+                        contact,
+                        &mut m.linear,
+                        &m.settings,
+                        &start,
+                        &mut u,
+                        observe,
+                    )
                 }
                 None => equilibrium(
                     m.backend.as_mut(),
