@@ -4,23 +4,28 @@
 
 mod common;
 
-use common::{Lcg, shell_problem, small_shell};
+use common::{Lcg, gpu_or_skip, shell_problem, small_shell};
 use sulcus::backend::cpu::CpuBackend;
+use sulcus::backend::gpu::GpuBackend;
 use sulcus::backend::{Backend, StateError};
 use sulcus::physics::mechanics::StressForm;
 use sulcus::solve::contact::{ContactSettings, Contacting, SurfaceContact};
 use sulcus::solve::krylov::{dot, norm};
 use sulcus::solve::linear::LinearSolver;
+use sulcus::solve::matrix_free::MatrixFree;
 
 /// A coarse hemi-ellipsoid with a contact distance longer than its chords beyond the
 /// neighbours, so that every outer node has a pair at rest, and a small random state.
 fn setup() -> (CpuBackend, SurfaceContact, Vec<f64>) {
-    let problem = shell_problem(
-        &small_shell(4, 1, 1, [1.0, 0.75, 1.0]),
-        StressForm::Consistent,
-    );
+    with_stiffness(1.67e3)
+}
+
+/// As `setup`, with contact stiffness κ.
+fn with_stiffness(stiffness: f64) -> (CpuBackend, SurfaceContact, Vec<f64>) {
+    let spec = small_shell(4, 1, 1, [1.0, 0.75, 1.0]);
+    let problem = shell_problem(&spec, StressForm::Consistent);
     let settings = ContactSettings {
-        stiffness: 1.67e3,
+        stiffness,
         distance: 30.0,
     };
     let contact = SurfaceContact::new(&problem.mesh, settings);
@@ -137,4 +142,58 @@ fn a_state_that_passes_through_itself_is_refused() {
         allowing.energy(&u),
         Err(StateError::SurfaceCrossing { .. })
     ));
+}
+
+#[test]
+fn on_the_gpu_contact_gives_the_cpu_residual_and_krylov_solve() {
+    let Some(gpu) = gpu_or_skip("contact on the GPU") else {
+        return;
+    };
+    // Softer than `setup`'s, whose pairs, pushing 20 mm apart against a 30 mm reach, make the
+    // tangent indefinite: CG needs it definite.
+    let (mut cpu, contact, u) = with_stiffness(10.0);
+    let problem = shell_problem(
+        &small_shell(4, 1, 1, [1.0, 0.75, 1.0]),
+        StressForm::Consistent,
+    );
+    let mut gpu = GpuBackend::new_on(gpu, problem).unwrap();
+    let mut on_cpu = Contacting::new(&mut cpu, &contact, 0);
+    let mut on_gpu = Contacting::new(&mut gpu, &contact, 0);
+    let n = u.len();
+    let (mut r_cpu, mut r_gpu) = (vec![0.0; n], vec![0.0; n]);
+    on_cpu.residual(&u, &mut r_cpu).unwrap();
+    on_gpu.residual(&u, &mut r_gpu).unwrap();
+    let gap: Vec<f64> = r_cpu.iter().zip(&r_gpu).map(|(a, b)| a - b).collect();
+    assert!(
+        norm(&gap) <= 1e-12 * norm(&r_cpu),
+        "{:e}",
+        norm(&gap) / norm(&r_cpu)
+    );
+    // CG under block Jacobi: the device has no contact terms, so with pairs in contact the
+    // wrapper hands the solve to the host on the device's products, and it finds the CPU's x.
+    let mut rng = Lcg(5);
+    let b: Vec<f64> = (0..n).map(|_| rng.next()).collect();
+    let (mut x_cpu, mut x_gpu) = (vec![0.0; n], vec![0.0; n]);
+    let mut solver = MatrixFree::for_form(StressForm::Consistent);
+    let outcome = solver
+        .solve(&mut on_cpu, &u, &b, &mut x_cpu, 1e-10)
+        .unwrap();
+    assert!(!outcome.negative_curvature);
+    solver
+        .solve(&mut on_gpu, &u, &b, &mut x_gpu, 1e-10)
+        .unwrap();
+    let gap: Vec<f64> = x_cpu.iter().zip(&x_gpu).map(|(a, b)| a - b).collect();
+    assert!(
+        norm(&gap) <= 1e-7 * norm(&x_cpu),
+        "{:e}",
+        norm(&gap) / norm(&x_cpu)
+    );
+    let mut kx = vec![0.0; n];
+    on_cpu.apply_tangent(&u, &x_gpu, &mut kx).unwrap();
+    let residual: Vec<f64> = kx.iter().zip(&b).map(|(a, b)| a - b).collect();
+    assert!(
+        norm(&residual) <= 1e-9 * norm(&b),
+        "{:e}",
+        norm(&residual) / norm(&b)
+    );
 }
