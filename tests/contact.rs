@@ -9,7 +9,7 @@ use sulcus::backend::cpu::CpuBackend;
 use sulcus::backend::gpu::GpuBackend;
 use sulcus::backend::{Backend, StateError};
 use sulcus::physics::mechanics::StressForm;
-use sulcus::solve::contact::{ContactSettings, Contacting, SurfaceContact};
+use sulcus::solve::contact::{ContactSettings, Contacting, SurfaceContact, pair_dofs};
 use sulcus::solve::krylov::{dot, norm};
 use sulcus::solve::linear::LinearSolver;
 use sulcus::solve::matrix_free::MatrixFree;
@@ -37,7 +37,7 @@ fn with_stiffness(stiffness: f64) -> (CpuBackend, SurfaceContact, Vec<f64>) {
 }
 
 #[test]
-fn the_residual_and_the_tangent_are_the_derivatives_of_the_energy() {
+fn the_residual_is_the_gradient_and_the_tangent_the_positive_part_of_the_hessian() {
     let (mut backend, contact, u) = setup();
     let mut wrapped = Contacting::new(&mut backend, &contact, 0);
     let pairs = wrapped.pairs(&u).unwrap();
@@ -56,24 +56,45 @@ fn the_residual_and_the_tangent_are_the_derivatives_of_the_energy() {
         (slope - rv).abs() <= 1e-6 * rv.abs(),
         "dE/ds = {slope}, r·v = {rv}"
     );
+    // The residual's derivative is the inner tangent plus the pairs' exact Hessians; the
+    // wrapper's tangent carries their positive parts instead.
     let (mut up, mut down, mut kv) = (vec![0.0; n], vec![0.0; n], vec![0.0; n]);
     wrapped.residual(&at(h), &mut up).unwrap();
     wrapped.residual(&at(-h), &mut down).unwrap();
-    wrapped.apply_tangent(&u, &v, &mut kv).unwrap();
+    let mut bare = vec![0.0; n];
+    wrapped.inner.apply_tangent(&u, &v, &mut bare).unwrap();
+    let dofs = &wrapped.problem().dofs;
+    let (mut exact, mut projected) = (bare.clone(), bare.clone());
+    for pair in pairs.iter() {
+        let free = pair_dofs(dofs, &pair.nodes);
+        for (i, fi) in free.iter().enumerate() {
+            for (j, fj) in free.iter().enumerate() {
+                if let (Some(fi), Some(fj)) = (*fi, *fj) {
+                    exact[fi] += pair.terms.hessian[i][j] * v[fj];
+                    projected[fi] += pair.tangent[i][j] * v[fj];
+                }
+            }
+        }
+    }
     let fd: Vec<f64> = up
         .iter()
         .zip(&down)
         .map(|(a, b)| (a - b) / (2.0 * h))
         .collect();
-    let error: Vec<f64> = fd.iter().zip(&kv).map(|(a, b)| a - b).collect();
+    let error: Vec<f64> = fd.iter().zip(&exact).map(|(a, b)| a - b).collect();
     assert!(
-        norm(&error) <= 1e-6 * norm(&kv),
+        norm(&error) <= 1e-6 * norm(&exact),
+        "{:e}",
+        norm(&error) / norm(&exact)
+    );
+    wrapped.apply_tangent(&u, &v, &mut kv).unwrap();
+    let error: Vec<f64> = kv.iter().zip(&projected).map(|(a, b)| a - b).collect();
+    assert!(
+        norm(&error) <= 1e-12 * norm(&kv),
         "{:e}",
         norm(&error) / norm(&kv)
     );
     // The penalty is part of what the wrapper adds: without it the products differ.
-    let mut bare = vec![0.0; n];
-    wrapped.inner.apply_tangent(&u, &v, &mut bare).unwrap();
     let added: Vec<f64> = bare.iter().zip(&kv).map(|(a, b)| a - b).collect();
     assert!(
         norm(&added) > 1e-3 * norm(&kv),

@@ -131,10 +131,41 @@ impl GapPenalty {
 #[derive(Clone, Debug, PartialEq)]
 pub struct PairTerms {
     pub gap: f64,
+    /// ∇d and e″.
+    pub gap_gradient: [f64; PAIR_DOFS],
+    pub curvature: f64,
     pub energy: f64,
     pub gradient: [f64; PAIR_DOFS],
     /// Symmetric, row-major.
     pub hessian: [[f64; PAIR_DOFS]; PAIR_DOFS],
+}
+
+impl PairTerms {
+    /// The Hessian with its negative eigenvalues set to zero, the nearest positive semidefinite
+    /// matrix: the tangent Newton uses. e′ < 0 below d̂, so e′ ∇²d turns the exact Hessian
+    /// indefinite wherever d curves (around a corner, a triangle turning about p), which CG and
+    /// the nodal-block smoothers cannot take; the projection keeps every Newton direction a
+    /// descent direction of the energy (Li et al., Incremental Potential Contact, 2020, project
+    /// theirs the same way). Where the eigensolver fails, the Gauss–Newton part e″ ∇d ∇dᵀ.
+    pub fn projected_hessian(&self) -> [[f64; PAIR_DOFS]; PAIR_DOFS] {
+        let h = faer::Mat::<f64>::from_fn(PAIR_DOFS, PAIR_DOFS, |i, j| self.hessian[i][j]);
+        match h.self_adjoint_eigen(faer::Side::Lower) {
+            Ok(eigen) => {
+                let (u, s) = (eigen.U(), eigen.S().column_vector());
+                std::array::from_fn(|i| {
+                    std::array::from_fn(|j| {
+                        (0..PAIR_DOFS)
+                            .map(|k| s[k].max(0.0) * u[(i, k)] * u[(j, k)])
+                            .sum()
+                    })
+                })
+            }
+            Err(_) => {
+                let g = &self.gap_gradient;
+                std::array::from_fn(|i| std::array::from_fn(|j| self.curvature * g[i] * g[j]))
+            }
+        }
+    }
 }
 
 /// e(d(x)) with its gradient and Hessian for x = (p, a, b, c), where the gap d is below d̂ (and
@@ -230,6 +261,8 @@ pub fn gap_penalty(x: [DVec3; 4], penalty: &GapPenalty) -> Option<PairTerms> {
     }
     Some(PairTerms {
         gap: d,
+        gap_gradient: grad_d,
+        curvature: dde,
         energy,
         gradient: grad_d.map(|g| de * g),
         hessian,
@@ -319,6 +352,43 @@ mod tests {
                 }
             }
         }
+    }
+
+    #[test]
+    fn the_projected_hessian_is_the_positive_part_of_the_hessian() {
+        let penalty = GapPenalty::new(3.0, 0.5, 0.7);
+        let eigenvalues = |h: &[[f64; PAIR_DOFS]; PAIR_DOFS]| {
+            faer::Mat::<f64>::from_fn(PAIR_DOFS, PAIR_DOFS, |i, j| h[i][j])
+                .self_adjoint_eigenvalues(faer::Side::Lower)
+                .unwrap()
+        };
+        let mut indefinite = 0;
+        for (p, feature) in cases() {
+            let terms = gap_penalty(pair(p), &penalty).expect("within d̂");
+            let exact = eigenvalues(&terms.hessian);
+            let projected = terms.projected_hessian();
+            let scale = exact.iter().fold(0.0, |m: f64, e| m.max(e.abs()));
+            // The same positive eigenvalues, the negative ones gone.
+            let mut kept: Vec<f64> = exact.iter().map(|e| e.max(0.0)).collect();
+            kept.sort_by(f64::total_cmp);
+            for (a, b) in eigenvalues(&projected).iter().zip(&kept) {
+                assert!(
+                    (a - b).abs() <= 1e-10 * scale,
+                    "{feature:?}: {a} against {b}"
+                );
+            }
+            indefinite += usize::from(exact[0] < -1e-10 * scale);
+            // H − P(H) is negative semidefinite.
+            let mut difference = terms.hessian;
+            for (row, prow) in difference.iter_mut().zip(&projected) {
+                for (d, p) in row.iter_mut().zip(prow) {
+                    *d -= p;
+                }
+            }
+            assert!(eigenvalues(&difference).iter().all(|e| *e <= 1e-10 * scale));
+        }
+        // The edge and corner cases curve: their exact Hessians are indefinite.
+        assert!(indefinite >= 2, "{indefinite}");
     }
 
     #[test]

@@ -15,6 +15,9 @@
 //! admissible (`StateError::SurfaceCrossing`): the line search backs off it as it backs off an
 //! inverted element.
 //!
+//! The tangent of each pair is its Hessian's positive part (`PairTerms::projected_hessian`), so
+//! Newton is inexact where pairs press, and its directions stay descent directions.
+//!
 //! The pairs couple nodes on opposite walls, which share no element: those entries of the
 //! tangent lie outside the assembled sparsity pattern. `assemble_tangent` holds the rest, and
 //! `tangent_off_pattern` hands over these, which the direct solve applies in its GMRES on top of
@@ -49,11 +52,13 @@ pub struct SurfaceContact {
     distance: f64,
 }
 
-/// One node–triangle pair in contact: mesh nodes (p, a, b, c) and its penalty terms.
+/// One node–triangle pair in contact: mesh nodes (p, a, b, c), its penalty terms and the
+/// tangent it adds (`PairTerms::projected_hessian`).
 #[derive(Clone, Debug)]
 pub struct ActivePair {
     pub nodes: [usize; 4],
     pub terms: PairTerms,
+    pub tangent: [[f64; PAIR_DOFS]; PAIR_DOFS],
 }
 
 impl SurfaceContact {
@@ -148,7 +153,12 @@ impl SurfaceContact {
                 .min_by(|a, b| a.1.gap.total_cmp(&b.1.gap));
             if let Some((t, terms)) = near {
                 let nodes = [p, t[0], t[1], t[2]].map(|i| deformed.nodes[i]);
-                pairs.push(ActivePair { nodes, terms });
+                let tangent = terms.projected_hessian();
+                pairs.push(ActivePair {
+                    nodes,
+                    terms,
+                    tangent,
+                });
             }
         }
         pairs
@@ -156,7 +166,7 @@ impl SurfaceContact {
 }
 
 /// The free dof of each of a pair's 12 (None where prescribed).
-fn pair_dofs(dofs: &DofMap, nodes: &[usize; 4]) -> [Option<usize>; PAIR_DOFS] {
+pub fn pair_dofs(dofs: &DofMap, nodes: &[usize; 4]) -> [Option<usize>; PAIR_DOFS] {
     std::array::from_fn(|k| dofs.free(DIM * nodes[k / DIM] + k % DIM))
 }
 
@@ -205,7 +215,7 @@ impl<'a> Contacting<'a> {
         Ok(pairs)
     }
 
-    /// y += H v over the pairs, with `keep(row, col)` choosing the entries (free dofs).
+    /// y += T v over the pairs (T their tangents), with `keep(row, col)` choosing the entries (free dofs).
     fn add_product(
         &self,
         pairs: &[ActivePair],
@@ -222,7 +232,7 @@ impl<'a> Contacting<'a> {
                     if let Some(fj) = *fj
                         && keep(fi, fj)
                     {
-                        y[fi] += pair.terms.hessian[i][j] * v[fj];
+                        y[fi] += pair.tangent[i][j] * v[fj];
                     }
                 }
             }
@@ -301,7 +311,7 @@ impl Backend for Contacting<'_> {
         for pair in pairs.iter() {
             for (k, f) in pair_dofs(dofs, &pair.nodes).iter().enumerate() {
                 if let Some(f) = *f {
-                    d[f] += pair.terms.hessian[k][k];
+                    d[f] += pair.tangent[k][k];
                 }
             }
         }
@@ -315,7 +325,7 @@ impl Backend for Contacting<'_> {
             for (m, &node) in pair.nodes.iter().enumerate() {
                 for j in 0..DIM {
                     for i in 0..DIM {
-                        blocks[9 * node + 3 * j + i] += pair.terms.hessian[3 * m + i][3 * m + j];
+                        blocks[9 * node + 3 * j + i] += pair.tangent[3 * m + i][3 * m + j];
                     }
                 }
             }
@@ -357,7 +367,7 @@ impl Backend for Contacting<'_> {
                     if let (Some(fi), Some(fj)) = (*fi, *fj)
                         && let Some(at) = pattern.find(fi, fj)
                     {
-                        assembly.values[at] += pair.terms.hessian[i][j];
+                        assembly.values[at] += pair.tangent[i][j];
                     }
                 }
             }
@@ -377,7 +387,7 @@ impl Backend for Contacting<'_> {
                     if let (Some(fi), Some(fj)) = (*fi, *fj)
                         && pattern.find(fi, fj).is_none()
                     {
-                        entries.push((fi as u32, fj as u32, pair.terms.hessian[i][j]));
+                        entries.push((fi as u32, fj as u32, pair.tangent[i][j]));
                     }
                 }
             }
