@@ -146,8 +146,8 @@ impl Default for Mechanics {
     }
 }
 
-/// `mechanics.contact`: a penalty C (d̂ − d)² on each outer node's gap d to the nearest outer
-/// triangle it is not a corner of (`physics::contact`).
+/// `mechanics.contact`: a penalty C (d̂ − d)² on each outer node's gap d to each outer triangle
+/// within d̂ that it is not a corner of (`physics::contact`).
 #[derive(Clone, Debug, Default, Serialize, Deserialize, PartialEq)]
 #[serde(deny_unknown_fields, default)]
 pub struct Contact {

@@ -574,7 +574,7 @@ pub fn run(case: &Case, options: &RunOptions) -> Result<Summary, RunError> {
             None => zero_u.clone(),
         }
     };
-    // Outer nodes pressing on a triangle (`mechanics.contact`), where contact is on.
+    // Node–triangle pairs within d̂ (`mechanics.contact`), where contact is on.
     let contact_pairs = |coupled: &Coupled, u: &[f64]| -> Option<usize> {
         let m = coupled.mechanics.as_ref()?;
         let contact = m.contact.as_ref()?;

@@ -116,7 +116,7 @@ fn the_residual_is_the_gradient_and_the_tangent_the_positive_part_of_the_hessian
 fn the_direct_solve_inverts_the_whole_tangent() {
     let (mut backend, contact, u) = setup();
     let mut wrapped = Contacting::new(&mut backend, &contact, 0);
-    assert!(!wrapped.tangent_off_pattern(&u).unwrap().is_empty());
+    assert!(!wrapped.tangent_beyond_assembly(&u).unwrap().is_empty());
     let n = u.len();
     let mut rng = Lcg(3);
     let b: Vec<f64> = (0..n).map(|_| rng.next()).collect();

@@ -133,9 +133,10 @@ pub trait Backend {
     }
     /// The assembled tangent K(u), where the backend can assemble one.
     fn assemble_tangent(&mut self, u: &[f64]) -> Option<Result<&SparseMatrix, StateError>>;
-    /// The entries of the tangent outside `assemble_tangent`'s sparsity pattern, as (row,
-    /// column, value) over free dofs: contact couples nodes that share no element.
-    fn tangent_off_pattern(&mut self, _u: &[f64]) -> Result<Vec<(u32, u32, f64)>, StateError> {
+    /// The tangent less `assemble_tangent`'s matrix, as (row, column, value) entries over free
+    /// dofs: contact couples nodes that share no element, outside the element pattern, so the
+    /// assembled matrix holds an approximation of its part (`solve::contact`).
+    fn tangent_beyond_assembly(&mut self, _u: &[f64]) -> Result<Vec<(u32, u32, f64)>, StateError> {
         Ok(Vec::new())
     }
     /// The Galerkin coarse operator Pᵀ K(u) P on `coarse` (`solve::galerkin`), as element
@@ -203,8 +204,8 @@ impl<B: Backend + ?Sized> Backend for &mut B {
     fn assemble_tangent(&mut self, u: &[f64]) -> Option<Result<&SparseMatrix, StateError>> {
         (**self).assemble_tangent(u)
     }
-    fn tangent_off_pattern(&mut self, u: &[f64]) -> Result<Vec<(u32, u32, f64)>, StateError> {
-        (**self).tangent_off_pattern(u)
+    fn tangent_beyond_assembly(&mut self, u: &[f64]) -> Result<Vec<(u32, u32, f64)>, StateError> {
+        (**self).tangent_beyond_assembly(u)
     }
     fn galerkin_operator(
         &mut self,

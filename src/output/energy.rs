@@ -22,7 +22,7 @@ pub struct StepRecord {
     /// The outer surface's measures (`morphometrics`); none where the hull could not be built.
     #[serde(default)]
     pub morphometrics: Option<Morphometrics>,
-    /// Outer nodes pressing on a triangle (`mechanics.contact`); none with contact off.
+    /// Node–triangle pairs within d̂ (`mechanics.contact`); none with contact off.
     #[serde(default)]
     pub contact_pairs: Option<usize>,
 }

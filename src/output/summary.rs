@@ -47,7 +47,7 @@ pub struct Summary {
     /// could not be built.
     #[serde(flatten)]
     pub morphometrics: Option<Morphometrics>,
-    /// Outer nodes pressing on a triangle at the final state (`mechanics.contact`); null with
+    /// Node–triangle pairs within d̂ at the final state (`mechanics.contact`); null with
     /// contact off.
     pub contact_pairs: Option<usize>,
     /// The PNGs of the final state, relative to the output folder.

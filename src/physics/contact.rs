@@ -1,6 +1,6 @@
-//! Self-contact of the outer surface: a penalty on the gap between an outer node and the nearest
-//! outer triangle that is not its neighbour. The reference paper has no contact; its folds at
-//! the paper's resolution pass through each other (`morphometrics::self_intersection`), and
+//! Self-contact of the outer surface: a penalty on the gap between an outer node and an outer
+//! triangle it is not a corner of. The reference paper has no contact; without it our folds
+//! pass through each other from n = 24 on (`morphometrics::self_intersection`), and
 //! Tallinen et al. (Nature Physics 2016) keep the walls of their sulci apart by penalising the
 //! same gap. Host-side only: it acts on the surface's few hundred close pairs, not per
 //! quadrature point, so it has no WGSL twin.

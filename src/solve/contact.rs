@@ -1,14 +1,15 @@
 //! The self-contact of `mechanics.contact` (`physics::contact`) as a backend wrapping another,
 //! as `solve::damping` wraps the drag, so that it serves both backends and every linear solver.
 //!
-//! Each outer node is held off the nearest outer triangle that it is not a corner of: one
-//! penalty term per node within d̂ of such a triangle. The folds cross themselves mostly where
-//! the surface creases within an element or two (of the crossing pairs of ellipsoid-radial-10
-//! at n = 16 without contact, three in four lie less than two edges apart on the reference
+//! Each outer node is held off every outer triangle it is not a corner of: one penalty term per
+//! node and triangle within d̂ of each other. The folds cross themselves mostly where the
+//! surface creases within an element or two (of the crossing pairs of ellipsoid-radial-10 at
+//! n = 16 without contact, three in four lie less than two edges apart on the reference
 //! surface), so no wider neighbourhood is left out; d̂ must then stay below the gap between a
-//! node and the triangles beyond its own at rest, about 0.7 of an edge. Taking only the nearest
-//! triangle keeps the energy continuous where the closest point moves from one triangle to the
-//! next (the two share the closest corner or edge there, and its gap).
+//! node and the triangles beyond its own at rest, about 0.7 of an edge. The distance to a
+//! triangle is continuously differentiable away from it, and each term vanishes with its slope
+//! at d̂, so the sum is too (taking only each node's nearest triangle instead left a kink
+//! wherever the nearest one changed, and Newton stalled on it at n = 24).
 //!
 //! A penalty alone lets a large Newton step jump a node through a wall, so a trial state whose
 //! outer surface crosses itself at more triangle pairs than the step's start did is not
@@ -19,9 +20,10 @@
 //! Newton is inexact where pairs press, and its directions stay descent directions.
 //!
 //! The pairs couple nodes on opposite walls, which share no element: those entries of the
-//! tangent lie outside the assembled sparsity pattern. `assemble_tangent` holds the rest, and
-//! `tangent_off_pattern` hands over these, which the direct solve applies in its GMRES on top of
-//! the factored matrix.
+//! tangent lie outside the assembled sparsity pattern. The matrix `assemble_tangent` returns,
+//! which the direct solve factors, holds each pair's tangent block-diagonally instead
+//! (`assembled_share`), and `tangent_beyond_assembly` hands over the difference, which the
+//! direct solve's GMRES applies on top of it.
 
 use crate::backend::{Backend, DeviceSolve, MechanicsProblem, SparseMatrix, StateError};
 use crate::fem::dofs::{DIM, DofMap};
@@ -103,8 +105,8 @@ impl SurfaceContact {
         self_intersections(&self.deformed(mesh, u_full))
     }
 
-    /// The pairs within d̂ at `u_full`: each outer node with the nearest triangle it is not a
-    /// corner of.
+    /// The pairs within d̂ at `u_full`: each outer node with every triangle it is not a corner
+    /// of.
     pub fn pairs(&self, mesh: &Mesh, u_full: &[f64]) -> Vec<ActivePair> {
         let deformed = self.deformed(mesh, u_full);
         let x = &deformed.points;
@@ -142,27 +144,33 @@ impl SurfaceContact {
             let Some(candidates) = grid.get(&index(xp)) else {
                 continue;
             };
-            let near = candidates
-                .iter()
-                .map(|&k| self.triangles[k])
-                .filter(|t| !t.contains(&p))
-                .filter_map(|t| {
-                    let corners = [xp, x[t[0]], x[t[1]], x[t[2]]];
-                    gap_penalty(corners, &self.penalties[p]).map(|terms| (t, terms))
-                })
-                .min_by(|a, b| a.1.gap.total_cmp(&b.1.gap));
-            if let Some((t, terms)) = near {
-                let nodes = [p, t[0], t[1], t[2]].map(|i| deformed.nodes[i]);
-                let tangent = terms.projected_hessian();
-                pairs.push(ActivePair {
-                    nodes,
-                    terms,
-                    tangent,
-                });
+            for t in candidates.iter().map(|&k| self.triangles[k]) {
+                if t.contains(&p) {
+                    continue;
+                }
+                let corners = [xp, x[t[0]], x[t[1]], x[t[2]]];
+                if let Some(terms) = gap_penalty(corners, &self.penalties[p]) {
+                    let nodes = [p, t[0], t[1], t[2]].map(|i| deformed.nodes[i]);
+                    let tangent = terms.projected_hessian();
+                    pairs.push(ActivePair {
+                        nodes,
+                        terms,
+                        tangent,
+                    });
+                }
             }
         }
         pairs
     }
+}
+
+/// How much of a pair tangent's entry (i, j) the assembled matrix holds: twice the node's block
+/// and twice the triangle's, none of the blocks between them. For the positive semidefinite
+/// T = [[A, B], [Bᵀ, C]], 2 diag(A, C) − T = S T S with S = diag(I, −I) is positive semidefinite
+/// too, so the factored matrix bounds the tangent it preconditions within a factor 2 on the
+/// contact's part, and needs no entries outside the element pattern.
+fn assembled_share(i: usize, j: usize) -> f64 {
+    if (i < DIM) == (j < DIM) { 2.0 } else { 0.0 }
 }
 
 /// The free dof of each of a pair's 12 (None where prescribed).
@@ -367,7 +375,7 @@ impl Backend for Contacting<'_> {
                     if let (Some(fi), Some(fj)) = (*fi, *fj)
                         && let Some(at) = pattern.find(fi, fj)
                     {
-                        assembly.values[at] += pair.tangent[i][j];
+                        assembly.values[at] += assembled_share(i, j) * pair.tangent[i][j];
                     }
                 }
             }
@@ -375,19 +383,24 @@ impl Backend for Contacting<'_> {
         Some(Ok(assembly))
     }
 
-    fn tangent_off_pattern(&mut self, u: &[f64]) -> Result<Vec<(u32, u32, f64)>, StateError> {
+    fn tangent_beyond_assembly(&mut self, u: &[f64]) -> Result<Vec<(u32, u32, f64)>, StateError> {
         let pairs = self.pairs(u)?;
-        let mut entries = self.inner.tangent_off_pattern(u)?;
+        let mut entries = self.inner.tangent_beyond_assembly(u)?;
         let problem = self.inner.problem();
         let pattern = problem.pattern();
         for pair in pairs.iter() {
             let free = pair_dofs(&problem.dofs, &pair.nodes);
             for (i, fi) in free.iter().enumerate() {
                 for (j, fj) in free.iter().enumerate() {
-                    if let (Some(fi), Some(fj)) = (*fi, *fj)
-                        && pattern.find(fi, fj).is_none()
-                    {
-                        entries.push((fi as u32, fj as u32, pair.tangent[i][j]));
+                    if let (Some(fi), Some(fj)) = (*fi, *fj) {
+                        let assembled = match pattern.find(fi, fj) {
+                            Some(_) => assembled_share(i, j),
+                            None => 0.0,
+                        };
+                        if assembled != 1.0 {
+                            let value = (1.0 - assembled) * pair.tangent[i][j];
+                            entries.push((fi as u32, fj as u32, value));
+                        }
                     }
                 }
             }

@@ -123,8 +123,8 @@ impl Backend for Damped<'_> {
         }
     }
 
-    fn tangent_off_pattern(&mut self, u: &[f64]) -> Result<Vec<(u32, u32, f64)>, StateError> {
-        self.inner.tangent_off_pattern(u)
+    fn tangent_beyond_assembly(&mut self, u: &[f64]) -> Result<Vec<(u32, u32, f64)>, StateError> {
+        self.inner.tangent_beyond_assembly(u)
     }
 
     fn galerkin_operator(

@@ -79,7 +79,9 @@ impl LinearSolver {
     ) -> Result<LinearOutcome, String> {
         match self {
             LinearSolver::Direct(f) => {
-                let off_pattern = backend.tangent_off_pattern(u).map_err(|e| e.to_string())?;
+                let beyond = backend
+                    .tangent_beyond_assembly(u)
+                    .map_err(|e| e.to_string())?;
                 let k = match backend.assemble_tangent(u) {
                     Some(k) => k.map_err(|e| e.to_string())?,
                     None => {
@@ -89,8 +91,7 @@ impl LinearSolver {
                         ));
                     }
                 };
-                f.solve(k, &off_pattern, b, x, rtol)
-                    .map_err(|e| e.to_string())
+                f.solve(k, &beyond, b, x, rtol).map_err(|e| e.to_string())
             }
             LinearSolver::MatrixFree(m) => m.solve(backend, u, b, x, rtol),
         }
@@ -145,11 +146,11 @@ impl ReusedFactorization {
     }
 
     /// x = A⁻¹ b to relative residual `rtol`, A the assembled matrix plus the entries
-    /// `off_pattern` outside its pattern (which the factor leaves out).
+    /// `beyond` (which the factor leaves out).
     pub fn solve(
         &mut self,
         a: &SparseMatrix,
-        off_pattern: &[(u32, u32, f64)],
+        beyond: &[(u32, u32, f64)],
         b: &[f64],
         x: &mut [f64],
         rtol: f64,
@@ -166,7 +167,7 @@ impl ReusedFactorization {
             let outcome = gmres(
                 |v, y| {
                     a.mul_vec(v, y);
-                    for &(row, col, value) in off_pattern {
+                    for &(row, col, value) in beyond {
                         y[row as usize] += value * v[col as usize];
                     }
                 },
