@@ -869,7 +869,7 @@ pub fn run(case: &Case, options: &RunOptions) -> Result<Summary, RunError> {
                 let (now, earlier) = progress.records.split_last().expect("pushed above");
                 if crossings(now) > 0 && earlier.iter().all(|r| crossings(r) == 0) {
                     log(format!(
-                        "warning: step {step}: the outer surface passes through itself ({} crossing triangle pairs): with mechanics.contact off the folds' walls go on into each other, and the state is not a physical one",
+                        "warning: step {step}: the outer surface passes through itself ({} crossing triangle pairs): with mechanics.contact off the folds' walls go on into each other, and the state is not a physical one (--set mechanics.contact.enabled=true holds them apart)",
                         crossings(now)
                     ));
                 }

@@ -1,8 +1,9 @@
-//! Where the deformed outer surface passes through itself. The model has no contact: the walls
-//! of a fold that meet go on into each other, no element inverts, and the energy keeps falling
-//! as they do (ellipsoid-radial-07 at n = 24: none through step 10, 361 crossing triangle pairs
-//! after the first fold, step 11). A state with crossings is not a physical one, so each step
-//! counts them.
+//! Where the deformed outer surface passes through itself. The paper's model has no contact
+//! (`mechanics.contact` off): the walls of a fold that meet go on into each other, no element
+//! inverts, and the energy keeps falling as they do (ellipsoid-radial-07 at n = 24: none
+//! through step 10, 361 crossing triangle pairs after the first fold, step 11). A state with
+//! crossings is not a physical one, so each step counts them; with contact on, a Newton trial
+//! state with more of them than the step's start is refused (`solve::contact`).
 //!
 //! The count is of pairs of the surface's triangles (`OuterSurface::triangles`) that share no
 //! corner and of which one has an edge through the other's interior. Candidates come from a
