@@ -226,6 +226,26 @@ pub fn contact_settings(case: &Case, mesh: &Mesh) -> crate::solve::contact::Cont
     }
 }
 
+/// The contact geometry of a case, refused where d̂ is so long that the surface at rest already
+/// presses on itself (a node on triangles beside its own).
+fn surface_contact(
+    case: &Case,
+    mesh: &Mesh,
+) -> Result<crate::solve::contact::SurfaceContact, InputError> {
+    let settings = contact_settings(case, mesh);
+    let contact = crate::solve::contact::SurfaceContact::new(mesh, settings);
+    let at_rest = contact.pairs(mesh, &vec![0.0; 3 * mesh.n_nodes()]);
+    match at_rest.iter().map(|p| p.terms.gap).reduce(f64::min) {
+        None => Ok(contact),
+        Some(gap) => Err(InputError(format!(
+            "{}: key `mechanics.contact.distance` = {:.4} mm: {} node–triangle pairs lie closer than that on the undeformed surface, a node and a triangle beside its own (the nearest at {gap:.4} mm); take it below that",
+            case.file,
+            settings.distance,
+            at_rest.len()
+        ))),
+    }
+}
+
 /// The linear solver of a case's Newton iterations on a backend (`auto_linear` for
 /// `solver.linear = "auto"`).
 pub fn select_linear(case: &Case, backend: &dyn Backend) -> Result<LinearSolver, InputError> {
@@ -451,6 +471,11 @@ pub fn run(case: &Case, options: &RunOptions) -> Result<Summary, RunError> {
     let out = &options.out;
     let fields_dir = out.join("fields");
 
+    // Checked before a backend starts: a bad contact distance is an input error.
+    let contact = match case.mechanics.enabled && case.mechanics.contact.enabled {
+        true => Some(surface_contact(case, &mesh)?),
+        false => None,
+    };
     let (mechanics, picked, gpu) = if case.mechanics.enabled {
         let problem = build_problem_on(case, mesh.clone())?;
         let (backend, picked, gpu) = select_backend(options.backend, problem)?;
@@ -462,10 +487,6 @@ pub fn run(case: &Case, options: &RunOptions) -> Result<Summary, RunError> {
         };
         let drag = (case.mechanics.damping > 0.0)
             .then(|| crate::solve::coupled::Drag::new(backend.problem(), case.mechanics.damping));
-        let contact = case.mechanics.contact.enabled.then(|| {
-            let settings = contact_settings(case, &mesh);
-            crate::solve::contact::SurfaceContact::new(&mesh, settings)
-        });
         (
             Some(Mechanics {
                 backend,
