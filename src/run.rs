@@ -227,7 +227,7 @@ pub fn contact_settings(case: &Case, mesh: &Mesh) -> crate::solve::contact::Cont
 }
 
 /// The contact geometry of a case, refused where d̂ is so long that the surface at rest already
-/// presses on itself (a node on triangles beside its own).
+/// presses on itself (a node on triangles beside its own, an edge on edges beside it).
 fn surface_contact(
     case: &Case,
     mesh: &Mesh,
@@ -238,7 +238,7 @@ fn surface_contact(
     match at_rest.iter().map(|p| p.terms.gap).reduce(f64::min) {
         None => Ok(contact),
         Some(gap) => Err(InputError(format!(
-            "{}: key `mechanics.contact.distance` = {:.4} mm: {} node–triangle pairs lie closer than that on the undeformed surface, a node and a triangle beside its own (the nearest at {gap:.4} mm); take it below that",
+            "{}: key `mechanics.contact.distance` = {:.4} mm: {} pairs lie closer than that on the undeformed surface, a node and a triangle beside its own or two edges beside each other (the nearest at {gap:.4} mm); take it below that",
             case.file,
             settings.distance,
             at_rest.len()
@@ -595,7 +595,7 @@ pub fn run(case: &Case, options: &RunOptions) -> Result<Summary, RunError> {
             None => zero_u.clone(),
         }
     };
-    // Node–triangle pairs within d̂ (`mechanics.contact`), where contact is on.
+    // Node–triangle and edge–edge pairs within d̂ (`mechanics.contact`), where contact is on.
     let contact_pairs = |coupled: &Coupled, u: &[f64]| -> Option<usize> {
         let m = coupled.mechanics.as_ref()?;
         let contact = m.contact.as_ref()?;

@@ -1,5 +1,6 @@
 //! Self-contact of the outer surface: a penalty on the gap between an outer node and an outer
-//! triangle it is not a corner of. The reference paper has no contact; without it our folds
+//! triangle it is not a corner of, and between two outer edges that share no node. The
+//! reference paper has no contact; without it our folds
 //! pass through each other from n = 24 on (`morphometrics::self_intersection`), and
 //! Tallinen et al. (Nature Physics 2016) keep the walls of their sulci apart by penalising the
 //! same gap. Host-side only: it acts on the surface's few hundred close pairs, not per
@@ -22,10 +23,20 @@
 //!
 //! the Schur complement that accounts for q sliding along the feature as x moves. Then
 //! ∇d = ∇V / (2d), ∇²d = ∇²V / (2d) − ∇V ∇Vᵀ / (4d³), ∇e = e′ ∇d, ∇²e = e″ ∇d ∇dᵀ + e′ ∇²d.
+//!
+//! Two walls can also cross edge over edge with every node far from the other wall's
+//! triangles (two creases meeting crosswise, at gaps well below an edge's length), which no
+//! node–triangle term resists. For edges (p₁, q₁) and (p₂, q₂) the gap is the distance between
+//! the segments, r = x₁(s) − x₂(t) at their closest points, with the same penalty (A the mean
+//! of the two edges' shares of the surface) and the same derivatives, θ the parameters s, t
+//! not at an end. Where the edges turn parallel the closest points stop being unique and
+//! V_θθ singular, so that term is multiplied by the mollifier of Li et al. (Incremental
+//! Potential Contact, 2020): m(c) = (2 − c/ε×) c/ε× for c = |e₁ × e₂|² < ε× = 10⁻³ |e₁|²|e₂|²
+//! at rest, 1 beyond; m e stays continuously differentiable as the edges pass parallel.
 
 use glam::DVec3;
 
-/// The dofs of a node–triangle pair: (p, a, b, c), three each.
+/// The dofs of a pair, node–triangle (p, a, b, c) or edge–edge (p₁, q₁, p₂, q₂): three each.
 pub const PAIR_DOFS: usize = 12;
 
 /// Where on a triangle its closest point to p lies.
@@ -168,20 +179,16 @@ impl PairTerms {
     }
 }
 
-/// e(d(x)) with its gradient and Hessian for x = (p, a, b, c), where the gap d is below d̂ (and
-/// positive): None beyond d̂.
-pub fn gap_penalty(x: [DVec3; 4], penalty: &GapPenalty) -> Option<PairTerms> {
-    let [p, a, b, c] = x;
-    let closest = closest_point(p, [a, b, c]);
-    let w = closest.weights;
-    let q = w[0] * a + w[1] * b + w[2] * c;
-    let r = p - q;
-    let d = r.length();
-    if d >= penalty.distance || d <= 0.0 {
-        return None;
-    }
-    // r = A x with A's node coefficients (1, −w₀, −w₁, −w₂).
-    let coefficients = [1.0, -w[0], -w[1], -w[2]];
+/// The squared gap V = |r|², r = Σₘ cₘ xₘ, with its gradient and Hessian in x at the closest
+/// points (`coefficients` c), where those points slide along the feature's free parameters θ,
+/// ∂c/∂θ_k the `directions` (so ∂r/∂θ_k = R_k = Σₘ ∂cₘ/∂θ_k xₘ, V_θθ = 2 RᵀR).
+fn squared_gap(
+    x: [DVec3; 4],
+    coefficients: [f64; 4],
+    directions: &[[f64; 4]],
+) -> (DVec3, [f64; PAIR_DOFS], [[f64; PAIR_DOFS]; PAIR_DOFS]) {
+    let combine = |c: &[f64; 4]| (0..4).fold(DVec3::ZERO, |s, m| s + c[m] * x[m]);
+    let r = combine(&coefficients);
     let mut grad_v = [0.0; PAIR_DOFS];
     for (m, cm) in coefficients.iter().enumerate() {
         for i in 0..3 {
@@ -196,59 +203,55 @@ pub fn gap_penalty(x: [DVec3; 4], penalty: &GapPenalty) -> Option<PairTerms> {
             }
         }
     }
-    // The feature's free parameters θ: each moves the weights by ∂w/∂θ.
-    let directions: Vec<[f64; 3]> = match closest.feature {
-        Feature::Vertex(_) => vec![],
-        Feature::Edge(i, j) => {
-            let mut dw = [0.0; 3];
-            dw[i] = -1.0;
-            dw[j] = 1.0;
-            vec![dw]
-        }
-        Feature::Face => vec![[-1.0, 1.0, 0.0], [-1.0, 0.0, 1.0]],
-    };
-    if !directions.is_empty() {
-        let corners = [a, b, c];
-        // E_k = Σ (∂wₘ/∂θ_k) xₘ, so ∂r/∂θ_k = −E_k and V_θθ = 2 EᵀE.
-        let e: Vec<DVec3> = directions
-            .iter()
-            .map(|dw| dw[0] * corners[0] + dw[1] * corners[1] + dw[2] * corners[2])
-            .collect();
-        // V_xθ_k = 2 (∂A/∂θ_k)ᵀ r + 2 Aᵀ ∂r/∂θ_k.
-        let v_xtheta: Vec<[f64; PAIR_DOFS]> = directions
-            .iter()
-            .zip(&e)
-            .map(|(dw, ek)| {
-                let dc = [0.0, -dw[0], -dw[1], -dw[2]];
-                let mut col = [0.0; PAIR_DOFS];
-                for m in 0..4 {
-                    for i in 0..3 {
-                        col[3 * m + i] = 2.0 * (dc[m] * r[i] - coefficients[m] * ek[i]);
-                    }
+    if directions.is_empty() {
+        return (r, grad_v, hess_v);
+    }
+    let slides: Vec<DVec3> = directions.iter().map(combine).collect();
+    // V_xθ_k = 2 (∂A/∂θ_k)ᵀ r + 2 Aᵀ R_k.
+    let v_xtheta: Vec<[f64; PAIR_DOFS]> = directions
+        .iter()
+        .zip(&slides)
+        .map(|(dc, rk)| {
+            let mut col = [0.0; PAIR_DOFS];
+            for m in 0..4 {
+                for i in 0..3 {
+                    col[3 * m + i] = 2.0 * (dc[m] * r[i] + coefficients[m] * rk[i]);
                 }
-                col
-            })
-            .collect();
-        let g = |k: usize, l: usize| 2.0 * e[k].dot(e[l]);
-        // V_θθ⁻¹ for one or two parameters.
-        let inverse: Vec<Vec<f64>> = if e.len() == 1 {
-            vec![vec![1.0 / g(0, 0)]]
-        } else {
-            let det = g(0, 0) * g(1, 1) - g(0, 1) * g(1, 0);
-            vec![
-                vec![g(1, 1) / det, -g(0, 1) / det],
-                vec![-g(1, 0) / det, g(0, 0) / det],
-            ]
-        };
-        for (i, row) in hess_v.iter_mut().enumerate() {
-            for (j, h) in row.iter_mut().enumerate() {
-                for k in 0..e.len() {
-                    for l in 0..e.len() {
-                        *h -= v_xtheta[k][i] * inverse[k][l] * v_xtheta[l][j];
-                    }
+            }
+            col
+        })
+        .collect();
+    let g = |k: usize, l: usize| 2.0 * slides[k].dot(slides[l]);
+    // V_θθ⁻¹ for one or two parameters.
+    let inverse: Vec<Vec<f64>> = if slides.len() == 1 {
+        vec![vec![1.0 / g(0, 0)]]
+    } else {
+        let det = g(0, 0) * g(1, 1) - g(0, 1) * g(1, 0);
+        vec![
+            vec![g(1, 1) / det, -g(0, 1) / det],
+            vec![-g(1, 0) / det, g(0, 0) / det],
+        ]
+    };
+    for (i, row) in hess_v.iter_mut().enumerate() {
+        for (j, h) in row.iter_mut().enumerate() {
+            for k in 0..slides.len() {
+                for l in 0..slides.len() {
+                    *h -= v_xtheta[k][i] * inverse[k][l] * v_xtheta[l][j];
                 }
             }
         }
+    }
+    (r, grad_v, hess_v)
+}
+
+/// e(d) from V = d² and its derivatives: None beyond d̂ (or at d = 0, where the walls touch).
+fn penalty_terms(
+    (r, grad_v, hess_v): (DVec3, [f64; PAIR_DOFS], [[f64; PAIR_DOFS]; PAIR_DOFS]),
+    penalty: &GapPenalty,
+) -> Option<PairTerms> {
+    let d = r.length();
+    if d >= penalty.distance || d <= 0.0 {
+        return None;
     }
     let (energy, de, dde) = penalty.at(d);
     let grad_d = grad_v.map(|g| g / (2.0 * d));
@@ -266,6 +269,150 @@ pub fn gap_penalty(x: [DVec3; 4], penalty: &GapPenalty) -> Option<PairTerms> {
         energy,
         gradient: grad_d.map(|g| de * g),
         hessian,
+    })
+}
+
+/// e(d(x)) with its gradient and Hessian for x = (p, a, b, c), where the gap d is below d̂ (and
+/// positive): None beyond d̂.
+pub fn gap_penalty(x: [DVec3; 4], penalty: &GapPenalty) -> Option<PairTerms> {
+    let [p, a, b, c] = x;
+    let closest = closest_point(p, [a, b, c]);
+    let w = closest.weights;
+    // r = p − q = A x with A's node coefficients (1, −w₀, −w₁, −w₂); the feature's free
+    // parameters θ move the weights by ∂w/∂θ.
+    let coefficients = [1.0, -w[0], -w[1], -w[2]];
+    let directions: Vec<[f64; 4]> = match closest.feature {
+        Feature::Vertex(_) => vec![],
+        Feature::Edge(i, j) => {
+            let mut dc = [0.0; 4];
+            dc[1 + i] = 1.0;
+            dc[1 + j] = -1.0;
+            vec![dc]
+        }
+        Feature::Face => vec![[0.0, 1.0, -1.0, 0.0], [0.0, 1.0, 0.0, -1.0]],
+    };
+    penalty_terms(squared_gap(x, coefficients, &directions), penalty)
+}
+
+/// The closest points of segments p₁q₁ and p₂q₂, x₁(s) = p₁ + s (q₁ − p₁) and
+/// x₂(t) = p₂ + t (q₂ − p₂), s and t in [0, 1] (Ericson, Real-Time Collision Detection, §5.1.9):
+/// (s, t). Parallel segments take s = 0.
+pub fn closest_points_of_segments([p1, q1, p2, q2]: [DVec3; 4]) -> (f64, f64) {
+    let (d1, d2, r) = (q1 - p1, q2 - p2, p1 - p2);
+    let (a, e, f) = (d1.dot(d1), d2.dot(d2), d2.dot(r));
+    let (b, c) = (d1.dot(d2), d1.dot(r));
+    let denominator = a * e - b * b;
+    let mut s = match denominator > 0.0 {
+        true => ((b * f - c * e) / denominator).clamp(0.0, 1.0),
+        false => 0.0,
+    };
+    let mut t = (b * s + f) / e;
+    if t < 0.0 {
+        t = 0.0;
+        s = (-c / a).clamp(0.0, 1.0);
+    } else if t > 1.0 {
+        t = 1.0;
+        s = ((b - c) / a).clamp(0.0, 1.0);
+    }
+    (s, t)
+}
+
+/// The penalty of two edges: the gap penalty of their distance, times a mollifier that takes
+/// it to zero as the edges turn parallel.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct EdgePenalty {
+    pub gap: GapPenalty,
+    /// ε× = 10⁻³ |e₁|² |e₂|² at rest: below it, c = |e₁ × e₂|² mollifies.
+    pub parallel: f64,
+}
+
+impl EdgePenalty {
+    /// For the edges' reference lengths.
+    pub fn new(gap: GapPenalty, lengths: [f64; 2]) -> Self {
+        EdgePenalty {
+            gap,
+            parallel: 1e-3 * (lengths[0] * lengths[1]).powi(2),
+        }
+    }
+}
+
+/// The mollifier m(c) = (2 − c/ε×) c/ε× below ε×, 1 beyond (Li et al., IPC, 2020, eq. 14), with
+/// c = |e₁ × e₂|² = |e₁|²|e₂|² − (e₁·e₂)² of x = (p₁, q₁, p₂, q₂): (m, ∇m, ∇²m), or None at 1.
+#[allow(clippy::type_complexity)]
+fn parallel_mollifier(
+    x: [DVec3; 4],
+    epsilon: f64,
+) -> Option<(f64, [f64; PAIR_DOFS], [[f64; PAIR_DOFS]; PAIR_DOFS])> {
+    let (u, v) = (x[1] - x[0], x[3] - x[2]);
+    let (uu, vv, uv) = (u.dot(u), v.dot(v), u.dot(v));
+    let c = uu * vv - uv * uv;
+    if c >= epsilon {
+        return None;
+    }
+    let (m, dm, ddm) = (
+        (2.0 - c / epsilon) * c / epsilon,
+        2.0 / epsilon - 2.0 * c / (epsilon * epsilon),
+        -2.0 / (epsilon * epsilon),
+    );
+    // ∂c/∂u, ∂c/∂v and the blocks of ∇²c in (u, v).
+    let (cu, cv) = (2.0 * vv * u - 2.0 * uv * v, 2.0 * uu * v - 2.0 * uv * u);
+    let huu = |i: usize, j: usize| 2.0 * vv * f64::from(u8::from(i == j)) - 2.0 * v[i] * v[j];
+    let hvv = |i: usize, j: usize| 2.0 * uu * f64::from(u8::from(i == j)) - 2.0 * u[i] * u[j];
+    let huv = |i: usize, j: usize| {
+        4.0 * u[i] * v[j] - 2.0 * v[i] * u[j] - 2.0 * uv * f64::from(u8::from(i == j))
+    };
+    // u = q₁ − p₁ and v = q₂ − p₂: each node's sign in each.
+    let su = [-1.0, 1.0, 0.0, 0.0];
+    let sv = [0.0, 0.0, -1.0, 1.0];
+    let grad_c: [f64; PAIR_DOFS] =
+        std::array::from_fn(|k| su[k / 3] * cu[k % 3] + sv[k / 3] * cv[k % 3]);
+    let hessian = std::array::from_fn(|k| {
+        std::array::from_fn(|l| {
+            let (m1, i, m2, j) = (k / 3, k % 3, l / 3, l % 3);
+            let hcc = su[m1] * su[m2] * huu(i, j)
+                + su[m1] * sv[m2] * huv(i, j)
+                + sv[m1] * su[m2] * huv(j, i)
+                + sv[m1] * sv[m2] * hvv(i, j);
+            ddm * grad_c[k] * grad_c[l] + dm * hcc
+        })
+    });
+    Some((m, grad_c.map(|g| dm * g), hessian))
+}
+
+/// The penalty of edges (p₁, q₁) and (p₂, q₂) that share no node, x = (p₁, q₁, p₂, q₂): m(x) e(d(x))
+/// with its gradient and Hessian, d the distance between the segments. It holds off two walls
+/// crossing edge over edge, which no node–triangle pair sees while the nodes stay apart.
+/// None beyond d̂.
+pub fn edge_gap_penalty(x: [DVec3; 4], penalty: &EdgePenalty) -> Option<PairTerms> {
+    let (s, t) = closest_points_of_segments(x);
+    // r = x₁(s) − x₂(t); the parameters not at an end slide.
+    let coefficients = [1.0 - s, s, t - 1.0, -t];
+    let mut directions = Vec::new();
+    if s > 0.0 && s < 1.0 {
+        directions.push([-1.0, 1.0, 0.0, 0.0]);
+    }
+    if t > 0.0 && t < 1.0 {
+        directions.push([0.0, 0.0, 1.0, -1.0]);
+    }
+    let terms = penalty_terms(squared_gap(x, coefficients, &directions), &penalty.gap)?;
+    let Some((m, grad_m, hess_m)) = parallel_mollifier(x, penalty.parallel) else {
+        return Some(terms);
+    };
+    // ∇(m e) = m ∇e + e ∇m, ∇²(m e) = m ∇²e + ∇e ∇mᵀ + ∇m ∇eᵀ + e ∇²m.
+    let (e, ge) = (terms.energy, terms.gradient);
+    Some(PairTerms {
+        energy: m * e,
+        gradient: std::array::from_fn(|k| m * ge[k] + e * grad_m[k]),
+        hessian: std::array::from_fn(|k| {
+            std::array::from_fn(|l| {
+                m * terms.hessian[k][l]
+                    + ge[k] * grad_m[l]
+                    + grad_m[k] * ge[l]
+                    + e * hess_m[k][l]
+            })
+        }),
+        curvature: m * terms.curvature,
+        ..terms
     })
 }
 
@@ -287,10 +434,6 @@ mod tests {
         let mut y = x;
         y[k / 3][k % 3] += h;
         y
-    }
-
-    fn energy(x: [DVec3; 4], penalty: &GapPenalty) -> f64 {
-        gap_penalty(x, penalty).map_or(0.0, |t| t.energy)
     }
 
     /// Points above the face, beside an edge and beyond a corner, each within d̂ = 0.5.
@@ -319,39 +462,121 @@ mod tests {
         }
     }
 
+    /// The gradient and the Hessian of `terms` at x against central differences.
+    fn check_derivatives(
+        terms: impl Fn([DVec3; 4]) -> Option<PairTerms>,
+        x: [DVec3; 4],
+        label: &str,
+    ) {
+        let h = 1e-6;
+        let at = terms(x).expect("within d̂");
+        let energy = |y| terms(y).map_or(0.0, |t: PairTerms| t.energy);
+        let scale = at.gradient.iter().fold(0.0, |m: f64, g| m.max(g.abs()));
+        let hscale = at
+            .hessian
+            .iter()
+            .flatten()
+            .fold(0.0, |m: f64, g| m.max(g.abs()));
+        for k in 0..PAIR_DOFS {
+            let fd = (energy(moved(x, k, h)) - energy(moved(x, k, -h))) / (2.0 * h);
+            assert!(
+                (at.gradient[k] - fd).abs() <= 1e-7 * scale,
+                "{label} ∂e/∂x{k}: {} against {fd}",
+                at.gradient[k]
+            );
+            let up = terms(moved(x, k, h)).expect("within d̂");
+            let down = terms(moved(x, k, -h)).expect("within d̂");
+            for i in 0..PAIR_DOFS {
+                let fd = (up.gradient[i] - down.gradient[i]) / (2.0 * h);
+                assert!(
+                    (at.hessian[i][k] - fd).abs() <= 1e-6 * hscale,
+                    "{label} ∂²e/∂x{i}∂x{k}: {} against {fd}",
+                    at.hessian[i][k]
+                );
+            }
+        }
+    }
+
     #[test]
     fn the_gradient_and_the_hessian_match_finite_differences_on_each_feature() {
         let penalty = GapPenalty::new(3.0, 0.5, 0.7);
-        let h = 1e-6;
         for (p, feature) in cases() {
-            let x = pair(p);
-            let terms = gap_penalty(x, &penalty).expect("within d̂");
-            for k in 0..PAIR_DOFS {
-                let fd = (energy(moved(x, k, h), &penalty) - energy(moved(x, k, -h), &penalty))
-                    / (2.0 * h);
-                let scale = terms.gradient.iter().fold(0.0, |m: f64, g| m.max(g.abs()));
-                assert!(
-                    (terms.gradient[k] - fd).abs() <= 1e-7 * scale,
-                    "{feature:?} ∂e/∂x{k}: {} against {fd}",
-                    terms.gradient[k]
-                );
-                let up = gap_penalty(moved(x, k, h), &penalty).expect("within d̂");
-                let down = gap_penalty(moved(x, k, -h), &penalty).expect("within d̂");
-                let hscale = terms
-                    .hessian
-                    .iter()
-                    .flatten()
-                    .fold(0.0, |m: f64, g| m.max(g.abs()));
-                for i in 0..PAIR_DOFS {
-                    let fd = (up.gradient[i] - down.gradient[i]) / (2.0 * h);
-                    assert!(
-                        (terms.hessian[i][k] - fd).abs() <= 1e-6 * hscale,
-                        "{feature:?} ∂²e/∂x{i}∂x{k}: {} against {fd}",
-                        terms.hessian[i][k]
-                    );
+            check_derivatives(|x| gap_penalty(x, &penalty), pair(p), &format!("{feature:?}"));
+        }
+    }
+
+    /// Edge pairs (p₁, q₁, p₂, q₂) within d̂ = 0.5 of each other: crossing (both closest points
+    /// inside), beyond one's end, end to end, and nearly parallel (mollified).
+    fn edge_cases() -> [(&'static str, [DVec3; 4]); 4] {
+        let (p1, q1) = (DVec3::ZERO, DVec3::new(1.0, 0.05, -0.02));
+        [
+            ("crossing", [p1, q1, DVec3::new(0.5, -0.5, 0.2), DVec3::new(0.4, 0.5, 0.25)]),
+            ("beyond an end", [p1, q1, DVec3::new(1.2, -0.5, 0.1), DVec3::new(1.25, 0.5, 0.15)]),
+            ("end to end", [p1, q1, DVec3::new(1.2, 0.1, 0.1), DVec3::new(2.0, 0.5, 0.3)]),
+            ("nearly parallel", [p1, q1, DVec3::new(0.1, 0.02, 0.2), DVec3::new(0.9, 0.06, 0.195)]),
+        ]
+    }
+
+    fn edge_penalty(x: [DVec3; 4]) -> EdgePenalty {
+        EdgePenalty::new(
+            GapPenalty::new(3.0, 0.5, 0.7),
+            [(x[1] - x[0]).length(), (x[3] - x[2]).length()],
+        )
+    }
+
+    #[test]
+    fn the_closest_points_of_two_segments_are_closer_than_any_others() {
+        for (label, x) in edge_cases() {
+            let (s, t) = closest_points_of_segments(x);
+            let at = |s: f64, t: f64| (x[0].lerp(x[1], s) - x[2].lerp(x[3], t)).length();
+            for i in 0..=40 {
+                for j in 0..=40 {
+                    let (si, tj) = (i as f64 / 40.0, j as f64 / 40.0);
+                    assert!(at(s, t) <= at(si, tj) + 1e-12, "{label}");
                 }
             }
         }
+        let (s, t) = closest_points_of_segments(edge_cases()[0].1);
+        assert!(s > 0.0 && s < 1.0 && t > 0.0 && t < 1.0, "{s} {t}");
+    }
+
+    #[test]
+    fn the_edge_penalty_matches_finite_differences_on_each_feature() {
+        for (label, x) in edge_cases() {
+            let penalty = edge_penalty(x);
+            let (u, v) = (x[1] - x[0], x[3] - x[2]);
+            let mollified = u.cross(v).length_squared() < penalty.parallel;
+            assert_eq!(mollified, label == "nearly parallel", "{label}");
+            check_derivatives(|y| edge_gap_penalty(y, &penalty), x, label);
+        }
+    }
+
+    #[test]
+    fn the_edge_penalty_pushes_crossing_edges_apart_and_fades_as_they_turn_parallel() {
+        let x = edge_cases()[0].1;
+        let penalty = edge_penalty(x);
+        let terms = edge_gap_penalty(x, &penalty).expect("within d̂");
+        // The upper edge is pushed up, the lower one down, and the forces balance.
+        assert!(-(terms.gradient[8] + terms.gradient[11]) > 0.0);
+        assert!(-(terms.gradient[2] + terms.gradient[5]) < 0.0);
+        for i in 0..3 {
+            let sum: f64 = (0..4).map(|m| terms.gradient[3 * m + i]).sum();
+            assert!(sum.abs() <= 1e-12 * terms.gradient[8].abs(), "{sum}");
+        }
+        // Parallel edges 0.2 apart: no penalty, and it grows from zero as they turn.
+        let (p1, q1) = (DVec3::ZERO, DVec3::X);
+        let turned = |angle: f64| {
+            let v = 0.8 * DVec3::new(angle.cos(), angle.sin(), 0.0);
+            let p2 = DVec3::new(0.5, 0.0, 0.2) - 0.5 * v;
+            [p1, q1, p2, p2 + v]
+        };
+        let penalty = edge_penalty(turned(0.0));
+        let energy = |angle| edge_gap_penalty(turned(angle), &penalty).map_or(0.0, |t| t.energy);
+        assert_eq!(energy(0.0), 0.0);
+        let full = penalty.gap.coefficient * 0.3 * 0.3;
+        let (small, beyond) = (energy(0.005), energy(0.1));
+        assert!(small > 0.0 && small < 0.1 * full, "{small} against {full}");
+        assert!((beyond - full).abs() <= 1e-12 * full, "{beyond} against {full}");
     }
 
     #[test]

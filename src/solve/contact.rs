@@ -2,7 +2,9 @@
 //! as `solve::damping` wraps the drag, so that it serves both backends and every linear solver.
 //!
 //! Each outer node is held off every outer triangle it is not a corner of: one penalty term per
-//! node and triangle within d̂ of each other. The folds cross themselves mostly where the
+//! node and triangle within d̂ of each other; and each outer edge off every edge it shares no
+//! node with, so that two creases meeting crosswise do not pass through each other between the
+//! nodes. The folds cross themselves mostly where the
 //! surface creases within an element or two (of the crossing pairs of ellipsoid-radial-10 at
 //! n = 16 without contact, three in four lie less than two edges apart on the reference
 //! surface), so no wider neighbourhood is left out; d̂ must then stay below the gap between a
@@ -31,7 +33,9 @@ use crate::mesh::Mesh;
 use crate::mesh::hierarchy::Transfer;
 use crate::morphometrics::self_intersection::self_intersections;
 use crate::morphometrics::surface::OuterSurface;
-use crate::physics::contact::{GapPenalty, PAIR_DOFS, PairTerms, gap_penalty};
+use crate::physics::contact::{
+    EdgePenalty, GapPenalty, PAIR_DOFS, PairTerms, edge_gap_penalty, gap_penalty,
+};
 use crate::solve::krylov::KrylovOutcome;
 use glam::DVec3;
 use std::collections::HashMap;
@@ -51,16 +55,87 @@ pub struct SurfaceContact {
     triangles: Vec<[usize; 3]>,
     /// The gap penalty of each surface point (its reference area in it).
     penalties: Vec<GapPenalty>,
-    distance: f64,
+    /// The surface's edges (surface points), each once.
+    edges: Vec<[usize; 2]>,
+    /// The reference length and the share of the reference surface of each edge.
+    edge_lengths: Vec<f64>,
+    edge_areas: Vec<f64>,
+    settings: ContactSettings,
 }
 
-/// One node–triangle pair in contact: mesh nodes (p, a, b, c), its penalty terms and the
-/// tangent it adds (`PairTerms::projected_hessian`).
+/// One pair in contact: mesh nodes (p, a, b, c) of a node and a triangle or (p₁, q₁, p₂, q₂) of
+/// two edges, its penalty terms and the tangent it adds (`PairTerms::projected_hessian`).
 #[derive(Clone, Debug)]
 pub struct ActivePair {
     pub nodes: [usize; 4],
+    /// How many of the nodes are on the first side: 1 (a node) or 2 (an edge).
+    pub first: usize,
     pub terms: PairTerms,
     pub tangent: [[f64; PAIR_DOFS]; PAIR_DOFS],
+}
+
+/// A uniform grid of boxes: each cell lists every box that overlaps it.
+struct BoxGrid {
+    cell: f64,
+    cells: HashMap<[i64; 3], Vec<usize>>,
+}
+
+impl BoxGrid {
+    /// Cells as wide as the widest box, so that a box overlaps at most two cells each way.
+    fn new(boxes: &[(DVec3, DVec3)]) -> Self {
+        let cell = boxes
+            .iter()
+            .map(|(lo, hi)| (*hi - *lo).max_element())
+            .fold(0.0, f64::max);
+        let mut grid = BoxGrid {
+            cell,
+            cells: HashMap::new(),
+        };
+        for (k, &(lo, hi)) in boxes.iter().enumerate() {
+            for at in grid.cells_of(lo, hi) {
+                grid.cells.entry(at).or_default().push(k);
+            }
+        }
+        grid
+    }
+
+    fn index(&self, p: DVec3) -> [i64; 3] {
+        (p / self.cell).floor().as_i64vec3().to_array()
+    }
+
+    fn cells_of(&self, lo: DVec3, hi: DVec3) -> Vec<[i64; 3]> {
+        let (l, h) = (self.index(lo), self.index(hi));
+        let mut cells = Vec::new();
+        for i in l[0]..=h[0] {
+            for j in l[1]..=h[1] {
+                for m in l[2]..=h[2] {
+                    cells.push([i, j, m]);
+                }
+            }
+        }
+        cells
+    }
+
+    /// The boxes that may overlap the box (lo, hi), each once.
+    fn near(&self, lo: DVec3, hi: DVec3) -> Vec<usize> {
+        let mut found: Vec<usize> = self
+            .cells_of(lo, hi)
+            .iter()
+            .filter_map(|at| self.cells.get(at))
+            .flatten()
+            .copied()
+            .collect();
+        found.sort_unstable();
+        found.dedup();
+        found
+    }
+}
+
+/// Each box grown by d.
+fn grown(boxes: impl Iterator<Item = (DVec3, DVec3)>, d: f64) -> Vec<(DVec3, DVec3)> {
+    boxes
+        .map(|(lo, hi)| (lo - DVec3::splat(d), hi + DVec3::splat(d)))
+        .collect()
 }
 
 impl SurfaceContact {
@@ -68,14 +143,32 @@ impl SurfaceContact {
         let surface = OuterSurface::deformed(mesh, &vec![0.0; DIM * mesh.n_nodes()]);
         let triangles: Vec<[usize; 3]> = surface.triangles().collect();
         let areas = surface.point_areas();
+        // Each triangle gives a third of its area to each of its edges.
+        let mut shares: HashMap<[usize; 2], f64> = HashMap::new();
+        for t in &triangles {
+            let [a, b, c] = t.map(|i| surface.points[i]);
+            let third = (b - a).cross(c - a).length() / 6.0;
+            for k in 0..3 {
+                let (i, j) = (t[k], t[(k + 1) % 3]);
+                *shares.entry([i.min(j), i.max(j)]).or_default() += third;
+            }
+        }
+        let mut edges: Vec<[usize; 2]> = shares.keys().copied().collect();
+        edges.sort_unstable();
         SurfaceContact {
             penalties: areas
                 .iter()
                 .map(|&a| GapPenalty::new(settings.stiffness, settings.distance, a))
                 .collect(),
+            edge_lengths: edges
+                .iter()
+                .map(|e| (surface.points[e[0]] - surface.points[e[1]]).length())
+                .collect(),
+            edge_areas: edges.iter().map(|e| shares[e]).collect(),
+            edges,
             triangles,
             surface,
-            distance: settings.distance,
+            settings,
         }
     }
 
@@ -106,57 +199,56 @@ impl SurfaceContact {
     }
 
     /// The pairs within d̂ at `u_full`: each outer node with every triangle it is not a corner
-    /// of.
+    /// of, and each outer edge with every edge it shares no node with.
     pub fn pairs(&self, mesh: &Mesh, u_full: &[f64]) -> Vec<ActivePair> {
         let deformed = self.deformed(mesh, u_full);
         let x = &deformed.points;
-        // Triangles by the cells their boxes, grown by d̂, touch: a point's cell lists every
-        // triangle within d̂ of it.
-        let boxes: Vec<(DVec3, DVec3)> = self
-            .triangles
-            .iter()
-            .map(|t| {
-                let [a, b, c] = t.map(|i| x[i]);
-                (
-                    a.min(b).min(c) - DVec3::splat(self.distance),
-                    a.max(b).max(c) + DVec3::splat(self.distance),
-                )
-            })
-            .collect();
-        let cell = boxes
-            .iter()
-            .map(|(lo, hi)| (*hi - *lo).max_element())
-            .fold(0.0, f64::max);
-        let index = |p: DVec3| (p / cell).floor().as_i64vec3().to_array();
-        let mut grid: HashMap<[i64; 3], Vec<usize>> = HashMap::new();
-        for (k, (lo, hi)) in boxes.iter().enumerate() {
-            let (l, h) = (index(*lo), index(*hi));
-            for i in l[0]..=h[0] {
-                for j in l[1]..=h[1] {
-                    for m in l[2]..=h[2] {
-                        grid.entry([i, j, m]).or_default().push(k);
-                    }
-                }
-            }
-        }
+        let distance = self.settings.distance;
+        let active = |points: [usize; 4], first: usize, terms: PairTerms| ActivePair {
+            nodes: points.map(|i| deformed.nodes[i]),
+            first,
+            tangent: terms.projected_hessian(),
+            terms,
+        };
         let mut pairs = Vec::new();
+        // A point within d̂ of a triangle lies in the triangle's box grown by d̂.
+        let triangle_boxes = grown(
+            self.triangles.iter().map(|t| {
+                let [a, b, c] = t.map(|i| x[i]);
+                (a.min(b).min(c), a.max(b).max(c))
+            }),
+            distance,
+        );
+        let grid = BoxGrid::new(&triangle_boxes);
         for (p, &xp) in x.iter().enumerate() {
-            let Some(candidates) = grid.get(&index(xp)) else {
-                continue;
-            };
-            for t in candidates.iter().map(|&k| self.triangles[k]) {
+            for k in grid.near(xp, xp) {
+                let t = self.triangles[k];
                 if t.contains(&p) {
                     continue;
                 }
                 let corners = [xp, x[t[0]], x[t[1]], x[t[2]]];
                 if let Some(terms) = gap_penalty(corners, &self.penalties[p]) {
-                    let nodes = [p, t[0], t[1], t[2]].map(|i| deformed.nodes[i]);
-                    let tangent = terms.projected_hessian();
-                    pairs.push(ActivePair {
-                        nodes,
-                        terms,
-                        tangent,
-                    });
+                    pairs.push(active([p, t[0], t[1], t[2]], 1, terms));
+                }
+            }
+        }
+        let edge_box = |e: &[usize; 2]| (x[e[0]].min(x[e[1]]), x[e[0]].max(x[e[1]]));
+        let grid = BoxGrid::new(&grown(self.edges.iter().map(edge_box), distance));
+        for (k, e) in self.edges.iter().enumerate() {
+            let (lo, hi) = edge_box(e);
+            for l in grid.near(lo, hi).into_iter().filter(|&l| l > k) {
+                let f = self.edges[l];
+                if f.contains(&e[0]) || f.contains(&e[1]) {
+                    continue;
+                }
+                let area = 0.5 * (self.edge_areas[k] + self.edge_areas[l]);
+                let penalty = EdgePenalty::new(
+                    GapPenalty::new(self.settings.stiffness, distance, area),
+                    [self.edge_lengths[k], self.edge_lengths[l]],
+                );
+                let ends = [x[e[0]], x[e[1]], x[f[0]], x[f[1]]];
+                if let Some(terms) = edge_gap_penalty(ends, &penalty) {
+                    pairs.push(active([e[0], e[1], f[0], f[1]], 2, terms));
                 }
             }
         }
@@ -164,13 +256,15 @@ impl SurfaceContact {
     }
 }
 
-/// How much of a pair tangent's entry (i, j) the assembled matrix holds: twice the node's block
-/// and twice the triangle's, none of the blocks between them. For the positive semidefinite
+/// How much of a pair tangent's entry (i, j) the assembled matrix holds: twice the blocks of
+/// each side (the node's or the first edge's, the triangle's or the second edge's: nodes of one
+/// element each), none of the blocks between them. For the positive semidefinite
 /// T = [[A, B], [Bᵀ, C]], 2 diag(A, C) − T = S T S with S = diag(I, −I) is positive semidefinite
 /// too, so the factored matrix bounds the tangent it preconditions within a factor 2 on the
 /// contact's part, and needs no entries outside the element pattern.
-fn assembled_share(i: usize, j: usize) -> f64 {
-    if (i < DIM) == (j < DIM) { 2.0 } else { 0.0 }
+fn assembled_share(pair: &ActivePair, i: usize, j: usize) -> f64 {
+    let side = DIM * pair.first;
+    if (i < side) == (j < side) { 2.0 } else { 0.0 }
 }
 
 /// The free dof of each of a pair's 12 (None where prescribed).
@@ -375,7 +469,7 @@ impl Backend for Contacting<'_> {
                     if let (Some(fi), Some(fj)) = (*fi, *fj)
                         && let Some(at) = pattern.find(fi, fj)
                     {
-                        assembly.values[at] += assembled_share(i, j) * pair.tangent[i][j];
+                        assembly.values[at] += assembled_share(pair, i, j) * pair.tangent[i][j];
                     }
                 }
             }
@@ -394,7 +488,7 @@ impl Backend for Contacting<'_> {
                 for (j, fj) in free.iter().enumerate() {
                     if let (Some(fi), Some(fj)) = (*fi, *fj) {
                         let assembled = match pattern.find(fi, fj) {
-                            Some(_) => assembled_share(i, j),
+                            Some(_) => assembled_share(pair, i, j),
                             None => 0.0,
                         };
                         if assembled != 1.0 {
