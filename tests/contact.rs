@@ -14,8 +14,9 @@ use sulcus::solve::krylov::{dot, norm};
 use sulcus::solve::linear::LinearSolver;
 use sulcus::solve::matrix_free::MatrixFree;
 
-/// A coarse hemi-ellipsoid with a contact distance longer than its chords beyond the
-/// neighbours, so that every outer node has a pair at rest, and a small random state.
+/// A coarse hemi-ellipsoid (outer edges 5–8 mm) with a contact distance longer than its chords
+/// beyond the neighbours, so that outer nodes and edges have pairs at rest, and a small random
+/// state.
 fn setup() -> (CpuBackend, SurfaceContact, Vec<f64>) {
     with_stiffness(1.67e3)
 }
@@ -26,7 +27,7 @@ fn with_stiffness(stiffness: f64) -> (CpuBackend, SurfaceContact, Vec<f64>) {
     let problem = shell_problem(&spec, StressForm::Consistent);
     let settings = ContactSettings {
         stiffness,
-        distance: 30.0,
+        distance: 8.0,
     };
     let contact = SurfaceContact::new(&problem.mesh, settings);
     let mut rng = Lcg(7);
@@ -41,7 +42,12 @@ fn the_residual_is_the_gradient_and_the_tangent_the_positive_part_of_the_hessian
     let (mut backend, contact, u) = setup();
     let mut wrapped = Contacting::new(&mut backend, &contact, 0);
     let pairs = wrapped.pairs(&u).unwrap();
-    assert!(pairs.len() > 20, "{} pairs", pairs.len());
+    let edge_pairs = pairs.iter().filter(|p| p.first == 2).count();
+    assert!(
+        edge_pairs > 20 && pairs.len() - edge_pairs > 20,
+        "{} pairs, {edge_pairs} of edges",
+        pairs.len()
+    );
     let penalty: f64 = pairs.iter().map(|p| p.terms.energy).sum();
     let n = u.len();
     let mut rng = Lcg(11);
@@ -170,8 +176,8 @@ fn on_the_gpu_contact_gives_the_cpu_residual_and_krylov_solve() {
     let Some(gpu) = gpu_or_skip("contact on the GPU") else {
         return;
     };
-    // Softer than `setup`'s, whose pairs, pushing 20 mm apart against a 30 mm reach, make the
-    // tangent indefinite: CG needs it definite.
+    // Softer than `setup`'s, whose pairs, pushing nodes and edges apart against a reach longer
+    // than their chords, can make the tangent indefinite: CG needs it definite.
     let (mut cpu, contact, u) = with_stiffness(10.0);
     let problem = shell_problem(
         &small_shell(4, 1, 1, [1.0, 0.75, 1.0]),

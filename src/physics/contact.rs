@@ -405,10 +405,7 @@ pub fn edge_gap_penalty(x: [DVec3; 4], penalty: &EdgePenalty) -> Option<PairTerm
         gradient: std::array::from_fn(|k| m * ge[k] + e * grad_m[k]),
         hessian: std::array::from_fn(|k| {
             std::array::from_fn(|l| {
-                m * terms.hessian[k][l]
-                    + ge[k] * grad_m[l]
-                    + grad_m[k] * ge[l]
-                    + e * hess_m[k][l]
+                m * terms.hessian[k][l] + ge[k] * grad_m[l] + grad_m[k] * ge[l] + e * hess_m[k][l]
             })
         }),
         curvature: m * terms.curvature,
@@ -501,7 +498,11 @@ mod tests {
     fn the_gradient_and_the_hessian_match_finite_differences_on_each_feature() {
         let penalty = GapPenalty::new(3.0, 0.5, 0.7);
         for (p, feature) in cases() {
-            check_derivatives(|x| gap_penalty(x, &penalty), pair(p), &format!("{feature:?}"));
+            check_derivatives(
+                |x| gap_penalty(x, &penalty),
+                pair(p),
+                &format!("{feature:?}"),
+            );
         }
     }
 
@@ -509,11 +510,15 @@ mod tests {
     /// inside), beyond one's end, end to end, and nearly parallel (mollified).
     fn edge_cases() -> [(&'static str, [DVec3; 4]); 4] {
         let (p1, q1) = (DVec3::ZERO, DVec3::new(1.0, 0.05, -0.02));
+        let with = |p2: [f64; 3], q2: [f64; 3]| [p1, q1, DVec3::from(p2), DVec3::from(q2)];
         [
-            ("crossing", [p1, q1, DVec3::new(0.5, -0.5, 0.2), DVec3::new(0.4, 0.5, 0.25)]),
-            ("beyond an end", [p1, q1, DVec3::new(1.2, -0.5, 0.1), DVec3::new(1.25, 0.5, 0.15)]),
-            ("end to end", [p1, q1, DVec3::new(1.2, 0.1, 0.1), DVec3::new(2.0, 0.5, 0.3)]),
-            ("nearly parallel", [p1, q1, DVec3::new(0.1, 0.02, 0.2), DVec3::new(0.9, 0.06, 0.195)]),
+            ("crossing", with([0.5, -0.5, 0.2], [0.4, 0.5, 0.25])),
+            ("beyond an end", with([1.2, -0.5, 0.1], [1.25, 0.5, 0.15])),
+            ("end to end", with([1.2, 0.1, 0.1], [2.0, 0.5, 0.3])),
+            (
+                "nearly parallel",
+                with([0.1, 0.02, 0.2], [0.9, 0.06, 0.195]),
+            ),
         ]
     }
 
@@ -576,7 +581,10 @@ mod tests {
         let full = penalty.gap.coefficient * 0.3 * 0.3;
         let (small, beyond) = (energy(0.005), energy(0.1));
         assert!(small > 0.0 && small < 0.1 * full, "{small} against {full}");
-        assert!((beyond - full).abs() <= 1e-12 * full, "{beyond} against {full}");
+        assert!(
+            (beyond - full).abs() <= 1e-12 * full,
+            "{beyond} against {full}"
+        );
     }
 
     #[test]
