@@ -4,13 +4,12 @@
 //! Each outer node is held off every outer triangle it is not a corner of: one penalty term per
 //! node and triangle within d̂ of each other; and each outer edge off every edge it shares no
 //! node with, so that two creases meeting crosswise do not pass through each other between the
-//! nodes. The folds cross themselves mostly where the
-//! surface creases within an element or two (of the crossing pairs of ellipsoid-radial-10 at
-//! n = 16 without contact, three in four lie less than two edges apart on the reference
-//! surface), so no wider neighbourhood is left out; d̂ must then stay below the gap between a
-//! node and the triangles beyond its own at rest, about 0.7 of an edge. The distance to a
-//! triangle is continuously differentiable away from it, and each term vanishes with its slope
-//! at d̂, so the sum is too (taking only each node's nearest triangle instead left a kink
+//! nodes. The folds cross themselves mostly where the surface creases within an element or two
+//! (of the crossing pairs of ellipsoid-radial-10 at n = 16 without contact, three in four lie
+//! less than two edges apart on the reference surface), so no wider neighbourhood is left out;
+//! d̂ must then stay below the gap between a node and the triangles beyond its own at rest,
+//! about 0.7 of an edge. The distance to a triangle is continuously differentiable away from
+//! it, and each term vanishes with its slope at d̂, so the sum is too (taking only each node's nearest triangle instead left a kink
 //! wherever the nearest one changed, and Newton stalled on it at n = 24).
 //!
 //! A penalty alone lets a large Newton step jump a node through a wall, so a trial state whose
