@@ -9,8 +9,9 @@
 //! less than two edges apart on the reference surface), so no wider neighbourhood is left out;
 //! d̂ must then stay below the gap between a node and the triangles beyond its own at rest,
 //! about 0.7 of an edge. The distance to a triangle is continuously differentiable away from
-//! it, and each term vanishes with its slope at d̂, so the sum is too (taking only each node's nearest triangle instead left a kink
-//! wherever the nearest one changed, and Newton stalled on it at n = 24).
+//! it, and each term vanishes with its slope at d̂, so the sum is too (taking only each node's
+//! nearest triangle instead left a kink wherever the nearest one changed, and Newton stalled on
+//! it at n = 24).
 //!
 //! A penalty alone lets a large Newton step jump a node through a wall, so a trial state whose
 //! outer surface crosses itself at more triangle pairs than the step's start did is not
