@@ -19,6 +19,7 @@
 //! A point counts as in a sulcus where it lies deeper than `sulcus_depth` below the envelope;
 //! `run::morphometry` sets it to a quarter of the cortical thickness.
 
+pub mod cell_grid;
 pub mod curvature;
 pub mod cut;
 pub mod hull;

@@ -6,13 +6,13 @@
 //! state with more of them than the step's start is refused (`solve::contact`).
 //!
 //! The count is of pairs of the surface's triangles (`OuterSurface::triangles`) that share no
-//! corner and of which one has an edge through the other's interior. Candidates come from a
-//! uniform grid of cells as large as the longest edge; a pair is tested once, in the cell that
-//! holds the low corner of the overlap of their bounding boxes.
+//! corner and of which one has an edge through the other's interior. Candidates are the pairs
+//! whose bounding boxes share a cell of a `CellGrid`; a pair is tested once, in the cell that
+//! holds the low corner of the overlap of their boxes.
 
+use super::cell_grid::CellGrid;
 use super::surface::OuterSurface;
 use glam::DVec3;
-use std::collections::HashMap;
 
 /// Crossing pairs of triangles of `surface`.
 pub fn self_intersections(surface: &OuterSurface) -> usize {
@@ -25,30 +25,9 @@ pub fn self_intersections(surface: &OuterSurface) -> usize {
             (a.min(b).min(c), a.max(b).max(c))
         })
         .collect();
-    let cell = triangles
-        .iter()
-        .flat_map(|t| {
-            let [a, b, c] = corners(t);
-            [(a - b).length(), (b - c).length(), (c - a).length()]
-        })
-        .fold(0.0, f64::max);
-    if cell <= 0.0 {
-        return 0;
-    }
-    let index = |x: DVec3| (x / cell).floor().as_i64vec3().to_array();
-    let mut grid: HashMap<[i64; 3], Vec<usize>> = HashMap::new();
-    for (k, (lo, hi)) in boxes.iter().enumerate() {
-        let (l, h) = (index(*lo), index(*hi));
-        for i in l[0]..=h[0] {
-            for j in l[1]..=h[1] {
-                for m in l[2]..=h[2] {
-                    grid.entry([i, j, m]).or_default().push(k);
-                }
-            }
-        }
-    }
+    let grid = CellGrid::new(&boxes);
     let mut count = 0;
-    for (key, members) in &grid {
+    for (key, members) in grid.cells() {
         for (n, &a) in members.iter().enumerate() {
             for &b in &members[n + 1..] {
                 let (ta, tb) = (&triangles[a], &triangles[b]);
@@ -57,7 +36,7 @@ pub fn self_intersections(surface: &OuterSurface) -> usize {
                 }
                 let ((lo_a, hi_a), (lo_b, hi_b)) = (boxes[a], boxes[b]);
                 let (lo, hi) = (lo_a.max(lo_b), hi_a.min(hi_b));
-                if lo.cmpgt(hi).any() || index(lo) != *key {
+                if lo.cmpgt(hi).any() || grid.index(lo) != *key {
                     continue;
                 }
                 if crosses(corners(ta), corners(tb)) || crosses(corners(tb), corners(ta)) {

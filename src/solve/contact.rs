@@ -31,6 +31,7 @@ use crate::backend::{Backend, DeviceSolve, MechanicsProblem, SparseMatrix, State
 use crate::fem::dofs::{DIM, DofMap};
 use crate::mesh::Mesh;
 use crate::mesh::hierarchy::Transfer;
+use crate::morphometrics::cell_grid::CellGrid;
 use crate::morphometrics::self_intersection::self_intersections;
 use crate::morphometrics::surface::OuterSurface;
 use crate::physics::contact::{
@@ -72,63 +73,6 @@ pub struct ActivePair {
     pub first: usize,
     pub terms: PairTerms,
     pub tangent: [[f64; PAIR_DOFS]; PAIR_DOFS],
-}
-
-/// A uniform grid of boxes: each cell lists every box that overlaps it.
-struct BoxGrid {
-    cell: f64,
-    cells: HashMap<[i64; 3], Vec<usize>>,
-}
-
-impl BoxGrid {
-    /// Cells as wide as the widest box, so that a box overlaps at most two cells each way.
-    fn new(boxes: &[(DVec3, DVec3)]) -> Self {
-        let cell = boxes
-            .iter()
-            .map(|(lo, hi)| (*hi - *lo).max_element())
-            .fold(0.0, f64::max);
-        let mut grid = BoxGrid {
-            cell,
-            cells: HashMap::new(),
-        };
-        for (k, &(lo, hi)) in boxes.iter().enumerate() {
-            for at in grid.cells_of(lo, hi) {
-                grid.cells.entry(at).or_default().push(k);
-            }
-        }
-        grid
-    }
-
-    fn index(&self, p: DVec3) -> [i64; 3] {
-        (p / self.cell).floor().as_i64vec3().to_array()
-    }
-
-    fn cells_of(&self, lo: DVec3, hi: DVec3) -> Vec<[i64; 3]> {
-        let (l, h) = (self.index(lo), self.index(hi));
-        let mut cells = Vec::new();
-        for i in l[0]..=h[0] {
-            for j in l[1]..=h[1] {
-                for m in l[2]..=h[2] {
-                    cells.push([i, j, m]);
-                }
-            }
-        }
-        cells
-    }
-
-    /// The boxes that may overlap the box (lo, hi), each once.
-    fn near(&self, lo: DVec3, hi: DVec3) -> Vec<usize> {
-        let mut found: Vec<usize> = self
-            .cells_of(lo, hi)
-            .iter()
-            .filter_map(|at| self.cells.get(at))
-            .flatten()
-            .copied()
-            .collect();
-        found.sort_unstable();
-        found.dedup();
-        found
-    }
 }
 
 /// Each box grown by d.
@@ -219,7 +163,7 @@ impl SurfaceContact {
             }),
             distance,
         );
-        let grid = BoxGrid::new(&triangle_boxes);
+        let grid = CellGrid::new(&triangle_boxes);
         for (p, &xp) in x.iter().enumerate() {
             for k in grid.near(xp, xp) {
                 let t = self.triangles[k];
@@ -233,7 +177,7 @@ impl SurfaceContact {
             }
         }
         let edge_box = |e: &[usize; 2]| (x[e[0]].min(x[e[1]]), x[e[0]].max(x[e[1]]));
-        let grid = BoxGrid::new(&grown(self.edges.iter().map(edge_box), distance));
+        let grid = CellGrid::new(&grown(self.edges.iter().map(edge_box), distance));
         for (k, e) in self.edges.iter().enumerate() {
             let (lo, hi) = edge_box(e);
             for l in grid.near(lo, hi).into_iter().filter(|&l| l > k) {
