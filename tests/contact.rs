@@ -38,7 +38,7 @@ fn with_stiffness(stiffness: f64) -> (CpuBackend, SurfaceContact, Vec<f64>) {
 }
 
 #[test]
-fn the_residual_is_the_gradient_and_the_tangent_the_positive_part_of_the_hessian() {
+fn the_residual_is_the_gradient_and_the_tangent_the_hessian_or_its_positive_part() {
     let (mut backend, contact, u) = setup();
     let mut wrapped = Contacting::new(&mut backend, &contact, 0);
     let pairs = wrapped.pairs(&u).unwrap();
@@ -62,8 +62,8 @@ fn the_residual_is_the_gradient_and_the_tangent_the_positive_part_of_the_hessian
         (slope - rv).abs() <= 1e-6 * rv.abs(),
         "dE/ds = {slope}, r·v = {rv}"
     );
-    // The residual's derivative is the inner tangent plus the pairs' exact Hessians; the
-    // wrapper's tangent carries their positive parts instead.
+    // The residual's derivative is the inner tangent plus the pairs' exact Hessians; at the
+    // step's first state the wrapper's tangent carries their positive parts instead.
     let (mut up, mut down, mut kv) = (vec![0.0; n], vec![0.0; n], vec![0.0; n]);
     wrapped.residual(&at(h), &mut up).unwrap();
     wrapped.residual(&at(-h), &mut down).unwrap();
@@ -116,27 +116,49 @@ fn the_residual_is_the_gradient_and_the_tangent_the_positive_part_of_the_hessian
         wrapped.apply_tangent(&u, &e, &mut kv).unwrap();
         assert!((kv[i] - d[i]).abs() <= 1e-12 * d[i].abs(), "K[{i}][{i}]");
     }
+    // At a state whose residual is below `exact_below` times the first one, the exact ones.
+    wrapped.exact_below = f64::INFINITY;
+    wrapped.residual(&u, &mut r).unwrap();
+    wrapped.apply_tangent(&u, &v, &mut kv).unwrap();
+    let error: Vec<f64> = kv.iter().zip(&exact).map(|(a, b)| a - b).collect();
+    assert!(
+        norm(&error) <= 1e-12 * norm(&kv),
+        "{:e}",
+        norm(&error) / norm(&kv)
+    );
+    let gap: Vec<f64> = exact.iter().zip(&projected).map(|(a, b)| a - b).collect();
+    assert!(
+        norm(&gap) > 1e-6 * norm(&kv),
+        "the projection changes nothing"
+    );
 }
 
 #[test]
 fn the_direct_solve_inverts_the_whole_tangent() {
-    let (mut backend, contact, u) = setup();
-    let mut wrapped = Contacting::new(&mut backend, &contact, 0);
-    assert!(!wrapped.tangent_beyond_assembly(&u).unwrap().is_empty());
-    let n = u.len();
-    let mut rng = Lcg(3);
-    let b: Vec<f64> = (0..n).map(|_| rng.next()).collect();
-    let mut x = vec![0.0; n];
-    let mut linear = LinearSolver::direct(wrapped.problem());
-    linear.solve(&mut wrapped, &u, &b, &mut x, 1e-10).unwrap();
-    let mut kx = vec![0.0; n];
-    wrapped.apply_tangent(&u, &x, &mut kx).unwrap();
-    let residual: Vec<f64> = kx.iter().zip(&b).map(|(a, b)| a - b).collect();
-    assert!(
-        norm(&residual) <= 1e-9 * norm(&b),
-        "{:e}",
-        norm(&residual) / norm(&b)
-    );
+    // With the pairs' positive parts, and with their exact Hessians (`exact_below`): softer,
+    // as the factor of the positive parts preconditions the exact Hessians of `setup`'s
+    // stiff pairs, pushing against a reach longer than the chords, too poorly for GMRES.
+    for (stiffness, exact_below) in [(1.67e3, 0.0), (10.0, f64::INFINITY)] {
+        let (mut backend, contact, u) = with_stiffness(stiffness);
+        let n = u.len();
+        let mut rng = Lcg(3);
+        let b: Vec<f64> = (0..n).map(|_| rng.next()).collect();
+        let mut wrapped = Contacting::new(&mut backend, &contact, 0);
+        wrapped.exact_below = exact_below;
+        wrapped.residual(&u, &mut vec![0.0; n]).unwrap();
+        assert!(!wrapped.tangent_beyond_assembly(&u).unwrap().is_empty());
+        let mut x = vec![0.0; n];
+        let mut linear = LinearSolver::direct(wrapped.problem());
+        linear.solve(&mut wrapped, &u, &b, &mut x, 1e-10).unwrap();
+        let mut kx = vec![0.0; n];
+        wrapped.apply_tangent(&u, &x, &mut kx).unwrap();
+        let residual: Vec<f64> = kx.iter().zip(&b).map(|(a, b)| a - b).collect();
+        assert!(
+            norm(&residual) <= 1e-9 * norm(&b),
+            "exact below {exact_below}: {:e}",
+            norm(&residual) / norm(&b)
+        );
+    }
 }
 
 #[test]

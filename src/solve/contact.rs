@@ -19,7 +19,10 @@
 //! inverted element.
 //!
 //! The tangent of each pair is its Hessian's positive part (`PairTerms::projected_hessian`), so
-//! Newton is inexact where pairs press, and its directions stay descent directions.
+//! that Newton's directions stay descent directions, until the residual has fallen below
+//! `EXACT_BELOW` of the step's first: from there on the Krylov method's operator holds the exact
+//! Hessians, and Newton converges quadratically again (the preconditioners and the factored
+//! matrix keep the positive parts).
 //!
 //! The pairs couple nodes on opposite walls, which share no element: those entries of the
 //! tangent lie outside the assembled sparsity pattern. The matrix `assemble_tangent` returns,
@@ -216,14 +219,35 @@ pub fn pair_dofs(dofs: &DofMap, nodes: &[usize; 4]) -> [Option<usize>; PAIR_DOFS
     std::array::from_fn(|k| dofs.free(DIM * nodes[k / DIM] + k % DIM))
 }
 
+/// Below this fraction of the step's first residual the tangent carries the pairs' exact
+/// Hessians. Far from the solution their projections keep the Newton directions descent
+/// directions (the exact Hessians from the first iteration on cost hemisphere-radial-10 at
+/// n = 16 334 Newton iterations against 259, on another branch); near it they are not the
+/// Hessian, and Newton converges only linearly (ellipsoid-radial-07 at n = 24, the first
+/// folding step: |r| falling a third per iteration over its last 30 of 71; with the switch,
+/// 1.2 → 5e-4 → 5e-6 and done in 44; BENCHMARKS.md, "Exact pair Hessians near convergence").
+pub const EXACT_BELOW: f64 = 1e-3;
+
+/// The pairs at a state, and its residual's norm once it has been evaluated.
+struct AtState {
+    u: Vec<f64>,
+    pairs: Rc<Vec<ActivePair>>,
+    residual_norm: Option<f64>,
+}
+
 /// A backend with the contact penalty added.
 pub struct Contacting<'a> {
     pub inner: &'a mut dyn Backend,
     pub contact: &'a SurfaceContact,
     /// Crossing pairs of the step's start; a state with more is not admissible.
     pub allowed_crossings: usize,
-    /// The pairs at the last state asked about.
-    cache: Option<(Vec<f64>, Rc<Vec<ActivePair>>)>,
+    /// The tangent at a state whose residual is below `exact_below` times the first residual
+    /// evaluated holds the pairs' Hessians, elsewhere their positive parts (`EXACT_BELOW`).
+    pub exact_below: f64,
+    /// The first residual's norm: the step's start.
+    reference_norm: Option<f64>,
+    /// The last state asked about.
+    cache: Option<AtState>,
     assembly: Option<SparseMatrix>,
 }
 
@@ -237,6 +261,8 @@ impl<'a> Contacting<'a> {
             inner,
             contact,
             allowed_crossings,
+            exact_below: EXACT_BELOW,
+            reference_norm: None,
             cache: None,
             assembly: None,
         }
@@ -244,10 +270,10 @@ impl<'a> Contacting<'a> {
 
     /// The pairs in contact at u, or the crossing that makes u inadmissible.
     pub fn pairs(&mut self, u: &[f64]) -> Result<Rc<Vec<ActivePair>>, StateError> {
-        if let Some((at, pairs)) = &self.cache
-            && at.as_slice() == u
+        if let Some(at) = &self.cache
+            && at.u == u
         {
-            return Ok(pairs.clone());
+            return Ok(at.pairs.clone());
         }
         let problem = self.inner.problem();
         let mut full = vec![0.0; problem.dofs.n_dofs()];
@@ -257,28 +283,49 @@ impl<'a> Contacting<'a> {
             return Err(StateError::SurfaceCrossing { pairs: crossings });
         }
         let pairs = Rc::new(self.contact.pairs(&problem.mesh, &full));
-        self.cache = Some((u.to_vec(), pairs.clone()));
+        self.cache = Some(AtState {
+            u: u.to_vec(),
+            pairs: pairs.clone(),
+            residual_norm: None,
+        });
         Ok(pairs)
     }
 
-    /// y += T v over the pairs (T their tangents), with `keep(row, col)` choosing the entries (free dofs).
+    /// Whether the tangent at u holds the pairs' exact Hessians (`exact_below`).
+    fn exact_at(&self, u: &[f64]) -> bool {
+        match (&self.cache, self.reference_norm) {
+            (Some(at), Some(reference)) if at.u == u => at
+                .residual_norm
+                .is_some_and(|norm| norm < self.exact_below * reference),
+            _ => false,
+        }
+    }
+
+    /// Each pair's block of the tangent at u: its Hessian or its positive part (`exact_at`).
+    fn tangent_of(&self, u: &[f64]) -> fn(&ActivePair) -> &[[f64; PAIR_DOFS]; PAIR_DOFS] {
+        if self.exact_at(u) {
+            |p| &p.terms.hessian
+        } else {
+            |p| &p.tangent
+        }
+    }
+
+    /// y += T v over the pairs, T each pair's `matrix` (its Hessian or its tangent).
     fn add_product(
         &self,
         pairs: &[ActivePair],
+        matrix: impl Fn(&ActivePair) -> &[[f64; PAIR_DOFS]; PAIR_DOFS],
         v: &[f64],
         y: &mut [f64],
-        keep: impl Fn(usize, usize) -> bool,
     ) {
         let dofs = &self.inner.problem().dofs;
         for pair in pairs {
-            let free = pair_dofs(dofs, &pair.nodes);
+            let (free, t) = (pair_dofs(dofs, &pair.nodes), matrix(pair));
             for (i, fi) in free.iter().enumerate() {
                 let Some(fi) = *fi else { continue };
                 for (j, fj) in free.iter().enumerate() {
-                    if let Some(fj) = *fj
-                        && keep(fi, fj)
-                    {
-                        y[fi] += pair.tangent[i][j] * v[fj];
+                    if let Some(fj) = *fj {
+                        y[fi] += t[i][j] * v[fj];
                     }
                 }
             }
@@ -322,6 +369,11 @@ impl Backend for Contacting<'_> {
                 }
             }
         }
+        let norm = crate::solve::krylov::norm(r);
+        self.reference_norm.get_or_insert(norm);
+        if let Some(at) = self.cache.as_mut() {
+            at.residual_norm = Some(norm);
+        }
         Ok(())
     }
 
@@ -334,7 +386,7 @@ impl Backend for Contacting<'_> {
     fn apply_tangent(&mut self, u: &[f64], v: &[f64], y: &mut [f64]) -> Result<(), StateError> {
         let pairs = self.pairs(u)?;
         self.inner.apply_tangent(u, v, y)?;
-        self.add_product(&pairs, v, y, |_, _| true);
+        self.add_product(&pairs, self.tangent_of(u), v, y);
         Ok(())
     }
 
@@ -346,7 +398,7 @@ impl Backend for Contacting<'_> {
     ) -> Result<(), StateError> {
         let pairs = self.pairs(u)?;
         self.inner.apply_preconditioner_tangent(u, v, y)?;
-        self.add_product(&pairs, v, y, |_, _| true);
+        self.add_product(&pairs, |p| &p.tangent, v, y);
         Ok(())
     }
 
@@ -424,10 +476,11 @@ impl Backend for Contacting<'_> {
     fn tangent_beyond_assembly(&mut self, u: &[f64]) -> Result<Vec<(u32, u32, f64)>, StateError> {
         let pairs = self.pairs(u)?;
         let mut entries = self.inner.tangent_beyond_assembly(u)?;
+        let tangent = self.tangent_of(u);
         let problem = self.inner.problem();
         let pattern = problem.pattern();
         for pair in pairs.iter() {
-            let free = pair_dofs(&problem.dofs, &pair.nodes);
+            let (free, t) = (pair_dofs(&problem.dofs, &pair.nodes), tangent(pair));
             for (i, fi) in free.iter().enumerate() {
                 for (j, fj) in free.iter().enumerate() {
                     if let (Some(fi), Some(fj)) = (*fi, *fj) {
@@ -435,8 +488,8 @@ impl Backend for Contacting<'_> {
                             Some(_) => assembled_share(pair, i, j),
                             None => 0.0,
                         };
-                        if assembled != 1.0 {
-                            let value = (1.0 - assembled) * pair.tangent[i][j];
+                        let value = t[i][j] - assembled * pair.tangent[i][j];
+                        if value != 0.0 {
                             entries.push((fi as u32, fj as u32, value));
                         }
                     }
