@@ -4,13 +4,16 @@
 
 mod common;
 
-use common::{Lcg, gpu_or_skip, shell_problem, small_shell};
+use common::{
+    Lcg, PAPER_MATERIAL, assert_close, gpu_or_skip, relative_error, shell_problem, small_shell,
+};
 use sulcus::backend::cpu::CpuBackend;
 use sulcus::backend::gpu::GpuBackend;
-use sulcus::backend::{Backend, StateError};
+use sulcus::backend::{Backend, MechanicsProblem, StateError};
+use sulcus::mesh::hierarchy::Hierarchy;
 use sulcus::physics::mechanics::StressForm;
 use sulcus::solve::contact::{ContactSettings, Contacting, SurfaceContact, pair_dofs};
-use sulcus::solve::krylov::{dot, norm};
+use sulcus::solve::krylov::dot;
 use sulcus::solve::linear::LinearSolver;
 use sulcus::solve::matrix_free::MatrixFree;
 
@@ -87,23 +90,12 @@ fn the_residual_is_the_gradient_and_the_tangent_the_hessian_or_its_positive_part
         .zip(&down)
         .map(|(a, b)| (a - b) / (2.0 * h))
         .collect();
-    let error: Vec<f64> = fd.iter().zip(&exact).map(|(a, b)| a - b).collect();
-    assert!(
-        norm(&error) <= 1e-6 * norm(&exact),
-        "{:e}",
-        norm(&error) / norm(&exact)
-    );
+    assert_close(&fd, &exact, 1e-6, "the residual's derivative");
     wrapped.apply_tangent(&u, &v, &mut kv).unwrap();
-    let error: Vec<f64> = kv.iter().zip(&projected).map(|(a, b)| a - b).collect();
-    assert!(
-        norm(&error) <= 1e-12 * norm(&kv),
-        "{:e}",
-        norm(&error) / norm(&kv)
-    );
+    assert_close(&kv, &projected, 1e-12, "the tangent at the first state");
     // The penalty is part of what the wrapper adds: without it the products differ.
-    let added: Vec<f64> = bare.iter().zip(&kv).map(|(a, b)| a - b).collect();
     assert!(
-        norm(&added) > 1e-3 * norm(&kv),
+        relative_error(&bare, &kv) > 1e-3,
         "the contact terms barely register"
     );
     assert!(penalty > 0.0);
@@ -120,15 +112,9 @@ fn the_residual_is_the_gradient_and_the_tangent_the_hessian_or_its_positive_part
     wrapped.exact_below = f64::INFINITY;
     wrapped.residual(&u, &mut r).unwrap();
     wrapped.apply_tangent(&u, &v, &mut kv).unwrap();
-    let error: Vec<f64> = kv.iter().zip(&exact).map(|(a, b)| a - b).collect();
+    assert_close(&kv, &exact, 1e-12, "the tangent below `exact_below`");
     assert!(
-        norm(&error) <= 1e-12 * norm(&kv),
-        "{:e}",
-        norm(&error) / norm(&kv)
-    );
-    let gap: Vec<f64> = exact.iter().zip(&projected).map(|(a, b)| a - b).collect();
-    assert!(
-        norm(&gap) > 1e-6 * norm(&kv),
+        relative_error(&projected, &exact) > 1e-6,
         "the projection changes nothing"
     );
 }
@@ -152,11 +138,11 @@ fn the_direct_solve_inverts_the_whole_tangent() {
         linear.solve(&mut wrapped, &u, &b, &mut x, 1e-10).unwrap();
         let mut kx = vec![0.0; n];
         wrapped.apply_tangent(&u, &x, &mut kx).unwrap();
-        let residual: Vec<f64> = kx.iter().zip(&b).map(|(a, b)| a - b).collect();
-        assert!(
-            norm(&residual) <= 1e-9 * norm(&b),
-            "exact below {exact_below}: {:e}",
-            norm(&residual) / norm(&b)
+        assert_close(
+            &kx,
+            &b,
+            1e-9,
+            &format!("K x = b, exact below {exact_below}"),
         );
     }
 }
@@ -212,12 +198,7 @@ fn on_the_gpu_contact_gives_the_cpu_residual_and_krylov_solve() {
     let (mut r_cpu, mut r_gpu) = (vec![0.0; n], vec![0.0; n]);
     on_cpu.residual(&u, &mut r_cpu).unwrap();
     on_gpu.residual(&u, &mut r_gpu).unwrap();
-    let gap: Vec<f64> = r_cpu.iter().zip(&r_gpu).map(|(a, b)| a - b).collect();
-    assert!(
-        norm(&gap) <= 1e-12 * norm(&r_cpu),
-        "{:e}",
-        norm(&gap) / norm(&r_cpu)
-    );
+    assert_close(&r_gpu, &r_cpu, 1e-12, "the GPU residual");
     // CG under block Jacobi: the device has no contact terms, so with pairs in contact the
     // wrapper hands the solve to the host on the device's products, and it finds the CPU's x.
     let mut rng = Lcg(5);
@@ -231,18 +212,78 @@ fn on_the_gpu_contact_gives_the_cpu_residual_and_krylov_solve() {
     solver
         .solve(&mut on_gpu, &u, &b, &mut x_gpu, 1e-10)
         .unwrap();
-    let gap: Vec<f64> = x_cpu.iter().zip(&x_gpu).map(|(a, b)| a - b).collect();
-    assert!(
-        norm(&gap) <= 1e-7 * norm(&x_cpu),
-        "{:e}",
-        norm(&gap) / norm(&x_cpu)
-    );
+    assert_close(&x_gpu, &x_cpu, 1e-7, "the GPU solve");
     let mut kx = vec![0.0; n];
     on_cpu.apply_tangent(&u, &x_gpu, &mut kx).unwrap();
-    let residual: Vec<f64> = kx.iter().zip(&b).map(|(a, b)| a - b).collect();
+    assert_close(&kx, &b, 1e-9, "K x = b on the GPU");
+}
+
+#[test]
+fn the_galerkin_coarse_level_holds_the_pairs_share_of_the_factored_matrix() {
+    // K_c = Pᵀ A P, A the matrix the direct solve factors: the inner tangent and each side of
+    // each pair its doubled block, which lies in one fine element and so restricts into its
+    // parent's coarse element matrix. Applied to a coarse vector against P, A and Pᵀ.
+    let spec = small_shell(4, 1, 1, [1.0, 0.75, 1.0]);
+    let hierarchy = Hierarchy::shell(&spec, 2);
+    let transfer = hierarchy.levels[0].from_coarser.as_ref().unwrap();
+    let coarse_mesh = hierarchy.levels[1].mesh.clone();
+    let (mut backend, contact, u) = setup();
+    assert_eq!(backend.problem().mesh.nodes, hierarchy.levels[0].mesh.nodes);
+    assert_eq!(
+        backend.problem().mesh.elements,
+        hierarchy.levels[0].mesh.elements
+    );
+    let mut wrapped = Contacting::new(&mut backend, &contact, 0);
+    assert!(wrapped.pairs(&u).unwrap().len() > 40);
+    let with_pairs = wrapped
+        .galerkin_operator(&u, &coarse_mesh, transfer)
+        .unwrap()
+        .unwrap();
+    let without = wrapped
+        .inner
+        .galerkin_operator(&u, &coarse_mesh, transfer)
+        .unwrap()
+        .unwrap();
+    let a = wrapped.assemble_tangent(&u).unwrap().unwrap().clone();
+
+    let mut coarse = CpuBackend::new(
+        MechanicsProblem::with_standard_constraints(
+            coarse_mesh,
+            PAPER_MATERIAL,
+            StressForm::Consistent,
+        )
+        .unwrap(),
+    );
+    let n_c = coarse.problem().dofs.n_free();
+    let mut rng = Lcg(13);
+    let xc: Vec<f64> = (0..n_c).map(|_| rng.next()).collect();
+    let mut frozen = |k: Vec<f64>| {
+        coarse.freeze_tangent(Some(k));
+        let mut y = vec![0.0; n_c];
+        coarse.apply_tangent(&vec![0.0; n_c], &xc, &mut y).unwrap();
+        y
+    };
+    let (k_c, k_c_inner) = (frozen(with_pairs), frozen(without));
+
+    let (fine_dofs, coarse_dofs) = (&wrapped.problem().dofs, &coarse.problem().dofs);
+    let mut xc_full = vec![0.0; coarse_dofs.n_dofs()];
+    coarse_dofs.expand(&xc, &mut xc_full);
+    let mut x_full = vec![0.0; fine_dofs.n_dofs()];
+    transfer.prolong(&xc_full, &mut x_full, 3);
+    let mut x = vec![0.0; fine_dofs.n_free()];
+    fine_dofs.restrict(&x_full, &mut x);
+    let mut y = vec![0.0; x.len()];
+    a.mul_vec(&x, &mut y);
+    let mut y_full = vec![0.0; fine_dofs.n_dofs()];
+    fine_dofs.expand(&y, &mut y_full);
+    let mut yc_full = vec![0.0; coarse_dofs.n_dofs()];
+    transfer.restrict(&y_full, &mut yc_full, 3);
+    let mut pt_a_p = vec![0.0; n_c];
+    coarse_dofs.restrict(&yc_full, &mut pt_a_p);
+
+    assert_close(&k_c, &pt_a_p, 1e-12, "K_c against Pᵀ A P");
     assert!(
-        norm(&residual) <= 1e-9 * norm(&b),
-        "{:e}",
-        norm(&residual) / norm(&b)
+        relative_error(&k_c_inner, &pt_a_p) > 1e-3,
+        "the pairs barely register on the coarse level"
     );
 }

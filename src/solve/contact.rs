@@ -28,10 +28,14 @@
 //! tangent lie outside the assembled sparsity pattern. The matrix `assemble_tangent` returns,
 //! which the direct solve factors, holds each pair's tangent block-diagonally instead
 //! (`assembled_share`), and `tangent_beyond_assembly` hands over the difference, which the
-//! direct solve's GMRES applies on top of it.
+//! direct solve's GMRES applies on top of it. The Galerkin coarse levels of the multigrid
+//! V-cycle hold the same share, Pᵀ restricted: each side lies in one fine element, and so in
+//! its parent coarse element.
 
+use crate::backend::cpu::ELEMENT_MATRIX;
 use crate::backend::{Backend, DeviceSolve, MechanicsProblem, SparseMatrix, StateError};
 use crate::fem::dofs::{DIM, DofMap};
+use crate::fem::hex::NODES;
 use crate::mesh::Mesh;
 use crate::mesh::hierarchy::Transfer;
 use crate::morphometrics::cell_grid::CellGrid;
@@ -40,6 +44,7 @@ use crate::morphometrics::surface::OuterSurface;
 use crate::physics::contact::{
     EdgePenalty, GapPenalty, PAIR_DOFS, PairTerms, edge_gap_penalty, gap_penalty,
 };
+use crate::solve::galerkin;
 use crate::solve::krylov::KrylovOutcome;
 use glam::DVec3;
 use std::collections::HashMap;
@@ -65,6 +70,8 @@ pub struct SurfaceContact {
     edge_lengths: Vec<f64>,
     edge_areas: Vec<f64>,
     settings: ContactSettings,
+    /// The elements around each outer node.
+    elements_at: HashMap<usize, Vec<usize>>,
 }
 
 /// One pair in contact: mesh nodes (p, a, b, c) of a node and a triangle or (p₁, q₁, p₂, q₂) of
@@ -102,7 +109,17 @@ impl SurfaceContact {
         }
         let mut edges: Vec<[usize; 2]> = shares.keys().copied().collect();
         edges.sort_unstable();
+        let mut elements_at: HashMap<usize, Vec<usize>> =
+            surface.nodes.iter().map(|&n| (n, Vec::new())).collect();
+        for (e, element) in mesh.elements.iter().enumerate() {
+            for &n in element {
+                if let Some(around) = elements_at.get_mut(&(n as usize)) {
+                    around.push(e);
+                }
+            }
+        }
         SurfaceContact {
+            elements_at,
             penalties: areas
                 .iter()
                 .map(|&a| GapPenalty::new(settings.stiffness, settings.distance, a))
@@ -129,6 +146,17 @@ impl SurfaceContact {
             (s + edges, n + 4)
         });
         sum / count.max(1) as f64
+    }
+
+    /// An element with all of `nodes` (outer nodes of one side of a pair) among its corners.
+    fn element_holding(&self, mesh: &Mesh, nodes: &[usize]) -> usize {
+        *self.elements_at[&nodes[0]]
+            .iter()
+            .find(|&&e| {
+                let corners = &mesh.elements[e];
+                nodes.iter().all(|&n| corners.contains(&(n as u32)))
+            })
+            .expect("a node, an edge or a triangle of the outer surface lies in one element")
     }
 
     /// The outer surface displaced by `u_full`.
@@ -212,6 +240,35 @@ impl SurfaceContact {
 fn assembled_share(pair: &ActivePair, i: usize, j: usize) -> f64 {
     let side = DIM * pair.first;
     if (i < side) == (j < side) { 2.0 } else { 0.0 }
+}
+
+/// The share of the assembled matrix (`assembled_share`) in the block of the pair's nodes
+/// `side` (the first side or the second), as a 24 × 24 matrix on `corners`, an element's,
+/// which holds them.
+fn side_on_element(
+    pair: &ActivePair,
+    side: std::ops::Range<usize>,
+    corners: &[u32; NODES],
+) -> Box<[[f64; 24]; 24]> {
+    let corner = |m: usize| {
+        (corners.iter())
+            .position(|&c| c as usize == pair.nodes[m])
+            .expect("the element holds the side")
+    };
+    let mut k = Box::new([[0.0; 24]; 24]);
+    for m in side.clone() {
+        for l in side.clone() {
+            let (a, b) = (corner(m), corner(l));
+            for i in 0..DIM {
+                for j in 0..DIM {
+                    let (pi, pj) = (DIM * m + i, DIM * l + j);
+                    k[DIM * a + i][DIM * b + j] +=
+                        assembled_share(pair, pi, pj) * pair.tangent[pi][pj];
+                }
+            }
+        }
+    }
+    k
 }
 
 /// The free dof of each of a pair's 12 (None where prescribed).
@@ -505,8 +562,35 @@ impl Backend for Contacting<'_> {
         coarse: &Mesh,
         transfer: &Transfer,
     ) -> Option<Result<Vec<f64>, StateError>> {
-        // The coarse levels see no contact: it is local to the fine surface, and the smoother
-        // (which sees it through the nodal blocks and the products) takes care of it.
-        self.inner.galerkin_operator(u, coarse, transfer)
+        let pairs = match self.pairs(u) {
+            Ok(p) => p,
+            Err(e) => return Some(Err(e)),
+        };
+        let mut k_c = match self.inner.galerkin_operator(u, coarse, transfer)? {
+            Ok(k) => k,
+            Err(e) => return Some(Err(e)),
+        };
+        // Each side's doubled block (`assembled_share`) lies in one fine element, so in that
+        // element's parent; the blocks between the sides stay out, as in the factored matrix.
+        let problem = self.inner.problem();
+        for pair in pairs.iter() {
+            for side in [0..pair.first, pair.first..4] {
+                let e = self
+                    .contact
+                    .element_holding(&problem.mesh, &pair.nodes[side.clone()]);
+                let k = side_on_element(pair, side, &problem.mesh.elements[e]);
+                let parent = transfer.parent[e] as usize;
+                galerkin::add_restricted(
+                    &k,
+                    e,
+                    &problem.mesh,
+                    &problem.dofs,
+                    coarse,
+                    transfer,
+                    &mut k_c[ELEMENT_MATRIX * parent..ELEMENT_MATRIX * (parent + 1)],
+                );
+            }
+        }
+        Some(Ok(k_c))
     }
 }

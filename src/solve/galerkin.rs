@@ -38,20 +38,42 @@ pub fn coarsen(
     let mut out = vec![0.0; ELEMENT_MATRIX * coarse_mesh.n_elements()];
     out.par_chunks_mut(ELEMENT_MATRIX)
         .zip(&children)
-        .enumerate()
-        .try_for_each(|(parent, (a_c, children))| {
-            let corners = &coarse_mesh.elements[parent];
+        .try_for_each(|(a_c, children)| {
             for &e in children {
-                let p = local_interpolation(transfer, &fine_mesh.elements[e], corners);
-                let free: [bool; 24] = std::array::from_fn(|l| {
-                    let node = fine_mesh.elements[e][l / DIM] as usize;
-                    fine_dofs.free(DIM * node + l % DIM).is_some()
-                });
-                add_triple_product(&*tangent(e)?, &free, &p, a_c);
+                add_restricted(
+                    &*tangent(e)?,
+                    e,
+                    fine_mesh,
+                    fine_dofs,
+                    coarse_mesh,
+                    transfer,
+                    a_c,
+                );
             }
             Ok(())
         })?;
     Ok(out)
+}
+
+/// a_c += (pₑ ⊗ I₃)ᵀ k (pₑ ⊗ I₃): a 24 × 24 matrix `k` on fine element e's corners, masked to
+/// the fine free dofs, restricted into its parent's coarse element matrix a_c.
+pub fn add_restricted(
+    k: &[[f64; 24]; 24],
+    e: usize,
+    fine_mesh: &Mesh,
+    fine_dofs: &DofMap,
+    coarse_mesh: &Mesh,
+    transfer: &Transfer,
+    a_c: &mut [f64],
+) {
+    let fine = &fine_mesh.elements[e];
+    let corners = &coarse_mesh.elements[transfer.parent[e] as usize];
+    let p = local_interpolation(transfer, fine, corners);
+    let free: [bool; 24] = std::array::from_fn(|l| {
+        let node = fine[l / DIM] as usize;
+        fine_dofs.free(DIM * node + l % DIM).is_some()
+    });
+    add_triple_product(k, &free, &p, a_c);
 }
 
 /// The fine elements inside each of the `n_coarse` coarse elements, in increasing order.

@@ -63,3 +63,15 @@ pub fn gpu_or_skip(test: &str) -> Option<sulcus::backend::gpu::Gpu> {
         }
     }
 }
+
+/// |a − b| / |b|.
+pub fn relative_error(a: &[f64], b: &[f64]) -> f64 {
+    let gap: Vec<f64> = a.iter().zip(b).map(|(x, y)| x - y).collect();
+    sulcus::solve::krylov::norm(&gap) / sulcus::solve::krylov::norm(b)
+}
+
+/// Asserts |a − b| ≤ tol |b|, naming `what` and the ratio where it fails.
+pub fn assert_close(a: &[f64], b: &[f64], tol: f64, what: &str) {
+    let relative = relative_error(a, b);
+    assert!(relative <= tol, "{what}: |a − b| / |b| = {relative:.2e}");
+}
