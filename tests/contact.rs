@@ -1,6 +1,8 @@
 //! The self-contact wrapper (`solve::contact`) on a real shell: its residual and tangent are the
 //! derivatives of its energy, the direct solve applies the tangent's entries outside the
-//! element pattern, and a state whose surface passes through itself is refused.
+//! element pattern (and the Galerkin coarse levels its factored share), a solve that fails on
+//! the exact Hessians is redone on their positive parts, and a state whose surface passes
+//! through itself is refused.
 
 mod common;
 
@@ -16,6 +18,7 @@ use sulcus::solve::contact::{ContactSettings, Contacting, SurfaceContact, pair_d
 use sulcus::solve::krylov::dot;
 use sulcus::solve::linear::LinearSolver;
 use sulcus::solve::matrix_free::MatrixFree;
+use sulcus::solve::newton::{self, NewtonFailure, NewtonSettings};
 
 /// A coarse hemi-ellipsoid (outer edges 5–8 mm) with a contact distance longer than its chords
 /// beyond the neighbours, so that outer nodes and edges have pairs at rest, and a small random
@@ -286,4 +289,56 @@ fn the_galerkin_coarse_level_holds_the_pairs_share_of_the_factored_matrix() {
         relative_error(&k_c_inner, &pt_a_p) > 1e-3,
         "the pairs barely register on the coarse level"
     );
+}
+
+#[test]
+fn a_solve_that_fails_on_the_exact_hessians_is_redone_on_their_positive_parts() {
+    // `setup`'s stiff pairs, pushing against a reach longer than the chords: with their exact
+    // Hessians the direct solve's GMRES, preconditioned by the factor of the positive parts,
+    // does not converge.
+    let (mut backend, contact, u) = setup();
+    let n = u.len();
+    let mut wrapped = Contacting::new(&mut backend, &contact, 0);
+    wrapped.exact_below = f64::INFINITY;
+    let mut r = vec![0.0; n];
+    wrapped.residual(&u, &mut r).unwrap();
+    let minus_r: Vec<f64> = r.iter().map(|v| -v).collect();
+    let mut linear = LinearSolver::direct(wrapped.problem());
+    let mut x = vec![0.0; n];
+    assert!(
+        linear
+            .solve(&mut wrapped, &u, &minus_r, &mut x, 1e-8)
+            .is_err()
+    );
+    assert!(wrapped.convexify_tangent());
+    assert!(!wrapped.convexify_tangent(), "nothing left to convexify");
+    linear
+        .solve(&mut wrapped, &u, &minus_r, &mut x, 1e-8)
+        .unwrap();
+    let mut kx = vec![0.0; n];
+    wrapped.apply_tangent(&u, &x, &mut kx).unwrap();
+    assert_close(&kx, &minus_r, 1e-7, "K x = −r on the positive parts");
+
+    // Newton does the same on its own, where it would otherwise fail at its first iteration
+    // (it descends from there; this state, pairs pushing across whole elements, is no
+    // equilibrium it reaches in a few iterations).
+    let mut wrapped = Contacting::new(&mut backend, &contact, 0);
+    wrapped.exact_below = f64::INFINITY;
+    let mut linear = LinearSolver::direct(wrapped.problem());
+    let mut v = u.clone();
+    let settings = NewtonSettings {
+        rtol: 1e-8,
+        atol: 1e-9,
+        max_iterations: 3,
+    };
+    let outcome = newton::solve(&mut wrapped, &mut linear, &mut v, &settings);
+    assert!(
+        matches!(
+            outcome,
+            Err(NewtonFailure::NotConverged { iterations: 3, .. })
+        ),
+        "{outcome:?}"
+    );
+    let (start, end) = (wrapped.energy(&u).unwrap(), wrapped.energy(&v).unwrap());
+    assert!(end < start, "E {start} → {end}");
 }

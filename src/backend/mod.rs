@@ -139,6 +139,12 @@ pub trait Backend {
     fn tangent_beyond_assembly(&mut self, _u: &[f64]) -> Result<Vec<(u32, u32, f64)>, StateError> {
         Ok(Vec::new())
     }
+    /// Replaces the terms of the tangent that a linear solve may not get past (the contact
+    /// pairs' exact Hessians, `solve::contact`) by positive semidefinite ones, for the rest of
+    /// this Newton solve; whether the last tangent asked for held any.
+    fn convexify_tangent(&mut self) -> bool {
+        false
+    }
     /// The Galerkin coarse operator Pᵀ K(u) P on `coarse` (`solve::galerkin`), as element
     /// matrices, where the backend forms its element tangents; a wrapper's drag is not in it.
     fn galerkin_operator(
@@ -206,6 +212,9 @@ impl<B: Backend + ?Sized> Backend for &mut B {
     }
     fn tangent_beyond_assembly(&mut self, u: &[f64]) -> Result<Vec<(u32, u32, f64)>, StateError> {
         (**self).tangent_beyond_assembly(u)
+    }
+    fn convexify_tangent(&mut self) -> bool {
+        (**self).convexify_tangent()
     }
     fn galerkin_operator(
         &mut self,

@@ -22,7 +22,8 @@
 //! that Newton's directions stay descent directions, until the residual has fallen below
 //! `EXACT_BELOW` of the step's first: from there on the Krylov method's operator holds the exact
 //! Hessians, and Newton converges quadratically again (the preconditioners and the factored
-//! matrix keep the positive parts).
+//! matrix keep the positive parts). Where a linear solve fails on the exact Hessians, Newton
+//! has the rest of the step solved on the positive parts (`Backend::convexify_tangent`).
 //!
 //! The pairs couple nodes on opposite walls, which share no element: those entries of the
 //! tangent lie outside the assembled sparsity pattern. The matrix `assemble_tangent` returns,
@@ -554,6 +555,12 @@ impl Backend for Contacting<'_> {
             }
         }
         Ok(entries)
+    }
+
+    fn convexify_tangent(&mut self) -> bool {
+        let was_exact = (self.cache.as_ref()).is_some_and(|at| self.exact_at(&at.u));
+        self.exact_below = 0.0;
+        self.inner.convexify_tangent() || was_exact
     }
 
     fn galerkin_operator(

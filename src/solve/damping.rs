@@ -127,6 +127,10 @@ impl Backend for Damped<'_> {
         self.inner.tangent_beyond_assembly(u)
     }
 
+    fn convexify_tangent(&mut self) -> bool {
+        self.inner.convexify_tangent()
+    }
+
     fn galerkin_operator(
         &mut self,
         u: &[f64],

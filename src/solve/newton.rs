@@ -171,9 +171,16 @@ pub fn solve_to(
         }
         let rtol = eta.max(0.25 * target / r_norm).min(1e-2);
         let minus_r: Vec<f64> = r.iter().map(|v| -v).collect();
-        let mut outcome = marquardt
-            .solve(backend, linear, u, &minus_r, &mut delta, rtol)
-            .map_err(NewtonFailure::Linear)?;
+        let mut outcome = match marquardt.solve(backend, linear, u, &minus_r, &mut delta, rtol) {
+            Ok(o) => o,
+            // The direct solve's GMRES can stall on the contact pairs' exact Hessians where the
+            // factored positive parts precondition them poorly: the step is then solved on
+            // the positive parts rather than cut.
+            Err(_) if backend.convexify_tangent() => marquardt
+                .solve(backend, linear, u, &minus_r, &mut delta, rtol)
+                .map_err(NewtonFailure::Linear)?,
+            Err(e) => return Err(NewtonFailure::Linear(e)),
+        };
         stats.krylov_iterations += outcome.iterations;
         // Negative curvature on CG's first direction: it returns the preconditioned gradient,
         // of no particular length, and (K + σM) δ = −r with σ raised until CG gets further is a

@@ -113,6 +113,10 @@ impl Backend for Shifted<'_> {
         None
     }
 
+    fn convexify_tangent(&mut self) -> bool {
+        self.inner.convexify_tangent()
+    }
+
     fn galerkin_operator(
         &mut self,
         u: &[f64],
