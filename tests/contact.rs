@@ -18,6 +18,7 @@ use sulcus::solve::contact::{ContactSettings, Contacting, SurfaceContact, pair_d
 use sulcus::solve::krylov::dot;
 use sulcus::solve::linear::LinearSolver;
 use sulcus::solve::matrix_free::MatrixFree;
+use sulcus::solve::multigrid::{CoarseOperator, Multigrid};
 use sulcus::solve::newton::{self, NewtonFailure, NewtonSettings};
 
 /// A coarse hemi-ellipsoid (outer edges 5–8 mm) with a contact distance longer than its chords
@@ -341,4 +342,39 @@ fn a_solve_that_fails_on_the_exact_hessians_is_redone_on_their_positive_parts() 
     );
     let (start, end) = (wrapped.energy(&u).unwrap(), wrapped.energy(&v).unwrap());
     assert!(end < start, "E {start} → {end}");
+}
+
+#[test]
+fn multigrid_cg_with_contact_solves_the_whole_tangent_on_both_backends() {
+    // The V-cycle over n = 4 and 2 with the pairs in its Galerkin level (soft pairs, so that
+    // the tangent is definite for CG): on the CPU and on the GPU, whose V-cycle runs on the
+    // host while pairs are in contact, the solution of the wrapper's tangent, the same on both.
+    let spec = small_shell(4, 1, 1, [1.0, 0.75, 1.0]);
+    let hierarchy = Hierarchy::shell(&spec, 2);
+    let (mut cpu, contact, u) = with_stiffness(10.0);
+    let n = u.len();
+    let mut rng = Lcg(17);
+    let b: Vec<f64> = (0..n).map(|_| rng.next()).collect();
+    let solve = |backend: &mut dyn Backend| {
+        let multigrid =
+            Multigrid::new(&hierarchy, backend.problem(), CoarseOperator::Galerkin).unwrap();
+        let mut solver = MatrixFree::for_form(StressForm::Consistent).multigrid(multigrid);
+        let mut wrapped = Contacting::new(backend, &contact, 0);
+        assert!(!wrapped.pairs(&u).unwrap().is_empty());
+        let mut x = vec![0.0; n];
+        let outcome = solver.solve(&mut wrapped, &u, &b, &mut x, 1e-10).unwrap();
+        assert!(!outcome.negative_curvature);
+        let mut kx = vec![0.0; n];
+        wrapped.apply_tangent(&u, &x, &mut kx).unwrap();
+        assert_close(&kx, &b, 1e-9, "K x = b under the V-cycle");
+        println!("{}: {} CG iterations", wrapped.name(), outcome.iterations);
+        x
+    };
+    let x_cpu = solve(&mut cpu);
+    let Some(gpu) = gpu_or_skip("multigrid with contact on the GPU") else {
+        return;
+    };
+    let mut gpu = GpuBackend::new_on(gpu, shell_problem(&spec, StressForm::Consistent)).unwrap();
+    let x_gpu = solve(&mut gpu);
+    assert_close(&x_gpu, &x_cpu, 1e-7, "the GPU solve");
 }
