@@ -252,7 +252,8 @@ fn side_on_element(
     corners: &[u32; NODES],
 ) -> Box<[[f64; 24]; 24]> {
     let corner = |m: usize| {
-        (corners.iter())
+        corners
+            .iter()
             .position(|&c| c as usize == pair.nodes[m])
             .expect("the element holds the side")
     };
@@ -558,7 +559,7 @@ impl Backend for Contacting<'_> {
     }
 
     fn convexify_tangent(&mut self) -> bool {
-        let was_exact = (self.cache.as_ref()).is_some_and(|at| self.exact_at(&at.u));
+        let was_exact = self.cache.as_ref().is_some_and(|at| self.exact_at(&at.u));
         self.exact_below = 0.0;
         self.inner.convexify_tangent() || was_exact
     }
