@@ -7,7 +7,8 @@
 mod common;
 
 use common::{
-    Lcg, PAPER_MATERIAL, assert_close, gpu_or_skip, relative_error, shell_problem, small_shell,
+    Lcg, PAPER_MATERIAL, assert_close, galerkin_product, gpu_or_skip, relative_error,
+    shell_problem, small_shell,
 };
 use sulcus::backend::cpu::CpuBackend;
 use sulcus::backend::gpu::GpuBackend;
@@ -270,20 +271,9 @@ fn the_galerkin_coarse_level_holds_the_pairs_share_of_the_factored_matrix() {
     let (k_c, k_c_inner) = (frozen(with_pairs), frozen(without));
 
     let (fine_dofs, coarse_dofs) = (&wrapped.problem().dofs, &coarse.problem().dofs);
-    let mut xc_full = vec![0.0; coarse_dofs.n_dofs()];
-    coarse_dofs.expand(&xc, &mut xc_full);
-    let mut x_full = vec![0.0; fine_dofs.n_dofs()];
-    transfer.prolong(&xc_full, &mut x_full, 3);
-    let mut x = vec![0.0; fine_dofs.n_free()];
-    fine_dofs.restrict(&x_full, &mut x);
-    let mut y = vec![0.0; x.len()];
-    a.mul_vec(&x, &mut y);
-    let mut y_full = vec![0.0; fine_dofs.n_dofs()];
-    fine_dofs.expand(&y, &mut y_full);
-    let mut yc_full = vec![0.0; coarse_dofs.n_dofs()];
-    transfer.restrict(&y_full, &mut yc_full, 3);
-    let mut pt_a_p = vec![0.0; n_c];
-    coarse_dofs.restrict(&yc_full, &mut pt_a_p);
+    let pt_a_p = galerkin_product(transfer, fine_dofs, coarse_dofs, &xc, |x, y| {
+        a.mul_vec(x, y)
+    });
 
     assert_close(&k_c, &pt_a_p, 1e-12, "K_c against Pᵀ A P");
     assert!(

@@ -4,7 +4,7 @@
 
 mod common;
 
-use common::{Lcg, PAPER_MATERIAL, small_shell};
+use common::{Lcg, PAPER_MATERIAL, galerkin_product, small_shell};
 use sulcus::backend::cpu::CpuBackend;
 use sulcus::backend::{Backend, MechanicsProblem};
 use sulcus::fem::ElementKind;
@@ -194,24 +194,9 @@ fn the_galerkin_coarse_operator_is_pt_k_p() {
             .unwrap();
 
         let (fine_dofs, coarse_dofs) = (&fine.problem().dofs.clone(), &coarse.problem().dofs);
-        let mut xc_full = vec![0.0; coarse_dofs.n_dofs()];
-        for (f, &dof) in coarse_dofs.dof_of_free().iter().enumerate() {
-            xc_full[dof as usize] = xc[f];
-        }
-        let mut x_full = vec![0.0; fine_dofs.n_dofs()];
-        transfer.prolong(&xc_full, &mut x_full, 3);
-        let mut x = vec![0.0; fine_dofs.n_free()];
-        fine_dofs.restrict(&x_full, &mut x);
-        let mut y = vec![0.0; x.len()];
-        fine.apply_tangent(&u, &x, &mut y).unwrap();
-        let mut y_full = vec![0.0; fine_dofs.n_dofs()];
-        for (f, &dof) in fine_dofs.dof_of_free().iter().enumerate() {
-            y_full[dof as usize] = y[f];
-        }
-        let mut yc_full = vec![0.0; coarse_dofs.n_dofs()];
-        transfer.restrict(&y_full, &mut yc_full, 3);
-        let mut product = vec![0.0; n_c];
-        coarse_dofs.restrict(&yc_full, &mut product);
+        let product = galerkin_product(transfer, fine_dofs, coarse_dofs, &xc, |x, y| {
+            fine.apply_tangent(&u, x, y).unwrap()
+        });
 
         let d: Vec<f64> = frozen.iter().zip(&product).map(|(a, b)| a - b).collect();
         let relative = norm(&d) / norm(&product);

@@ -75,3 +75,29 @@ pub fn assert_close(a: &[f64], b: &[f64], tol: f64, what: &str) {
     let relative = relative_error(a, b);
     assert!(relative <= tol, "{what}: |a − b| / |b| = {relative:.2e}");
 }
+
+/// Pᵀ K P x_c over free dofs: the coarse vector x_c prolonged by `transfer`, `apply` (y = K x
+/// on the fine free dofs) and restricted back, for holding a Galerkin coarse operator to it.
+pub fn galerkin_product(
+    transfer: &sulcus::mesh::hierarchy::Transfer,
+    fine_dofs: &sulcus::fem::dofs::DofMap,
+    coarse_dofs: &sulcus::fem::dofs::DofMap,
+    xc: &[f64],
+    apply: impl FnOnce(&[f64], &mut [f64]),
+) -> Vec<f64> {
+    let mut xc_full = vec![0.0; coarse_dofs.n_dofs()];
+    coarse_dofs.expand(xc, &mut xc_full);
+    let mut x_full = vec![0.0; fine_dofs.n_dofs()];
+    transfer.prolong(&xc_full, &mut x_full, 3);
+    let mut x = vec![0.0; fine_dofs.n_free()];
+    fine_dofs.restrict(&x_full, &mut x);
+    let mut y = vec![0.0; x.len()];
+    apply(&x, &mut y);
+    let mut y_full = vec![0.0; fine_dofs.n_dofs()];
+    fine_dofs.expand(&y, &mut y_full);
+    let mut yc_full = vec![0.0; coarse_dofs.n_dofs()];
+    transfer.restrict(&y_full, &mut yc_full, 3);
+    let mut product = vec![0.0; xc.len()];
+    coarse_dofs.restrict(&yc_full, &mut product);
+    product
+}
