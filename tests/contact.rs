@@ -18,7 +18,7 @@ use sulcus::physics::mechanics::StressForm;
 use sulcus::solve::contact::{ContactSettings, Contacting, SurfaceContact, pair_dofs};
 use sulcus::solve::krylov::dot;
 use sulcus::solve::linear::LinearSolver;
-use sulcus::solve::matrix_free::MatrixFree;
+use sulcus::solve::matrix_free::{MatrixFree, nodal_inverse_blocks};
 use sulcus::solve::multigrid::{CoarseOperator, Multigrid};
 use sulcus::solve::newton::{self, NewtonFailure, NewtonSettings};
 
@@ -204,8 +204,7 @@ fn on_the_gpu_contact_gives_the_cpu_residual_and_krylov_solve() {
     on_cpu.residual(&u, &mut r_cpu).unwrap();
     on_gpu.residual(&u, &mut r_gpu).unwrap();
     assert_close(&r_gpu, &r_cpu, 1e-12, "the GPU residual");
-    // CG under block Jacobi: the device has no contact terms, so with pairs in contact the
-    // wrapper hands the solve to the host on the device's products, and it finds the CPU's x.
+    // CG under block Jacobi, on the device with the pairs' entries added there: the CPU's x.
     let mut rng = Lcg(5);
     let b: Vec<f64> = (0..n).map(|_| rng.next()).collect();
     let (mut x_cpu, mut x_gpu) = (vec![0.0; n], vec![0.0; n]);
@@ -338,7 +337,8 @@ fn a_solve_that_fails_on_the_exact_hessians_is_redone_on_their_positive_parts() 
 fn multigrid_cg_with_contact_solves_the_whole_tangent_on_both_backends() {
     // The V-cycle over n = 4 and 2 with the pairs in its Galerkin level (soft pairs, so that
     // the tangent is definite for CG): on the CPU and on the GPU, whose V-cycle runs on the
-    // host while pairs are in contact, the solution of the wrapper's tangent, the same on both.
+    // device with the pairs' entries in its finest products and blocks, the solution of the
+    // wrapper's tangent, the same on both, after as many CG iterations.
     let spec = small_shell(4, 1, 1, [1.0, 0.75, 1.0]);
     let hierarchy = Hierarchy::shell(&spec, 2);
     let (mut cpu, contact, u) = with_stiffness(10.0);
@@ -358,13 +358,116 @@ fn multigrid_cg_with_contact_solves_the_whole_tangent_on_both_backends() {
         wrapped.apply_tangent(&u, &x, &mut kx).unwrap();
         assert_close(&kx, &b, 1e-9, "K x = b under the V-cycle");
         println!("{}: {} CG iterations", wrapped.name(), outcome.iterations);
-        x
+        (x, outcome.iterations)
     };
-    let x_cpu = solve(&mut cpu);
+    let (x_cpu, iterations_cpu) = solve(&mut cpu);
     let Some(gpu) = gpu_or_skip("multigrid with contact on the GPU") else {
         return;
     };
     let mut gpu = GpuBackend::new_on(gpu, shell_problem(&spec, StressForm::Consistent)).unwrap();
-    let x_gpu = solve(&mut gpu);
+    let (x_gpu, iterations_gpu) = solve(&mut gpu);
     assert_close(&x_gpu, &x_cpu, 1e-7, "the GPU solve");
+    assert_eq!(iterations_gpu, iterations_cpu);
+}
+
+#[test]
+fn device_cg_applies_the_pairs_positive_parts_and_near_convergence_their_hessians() {
+    use sulcus::backend::DeviceSolve;
+    use sulcus::solve::matrix_free::KrylovMethod;
+    let Some(gpu) = gpu_or_skip("device CG with contact") else {
+        return;
+    };
+    let spec = small_shell(4, 1, 1, [1.0, 0.75, 1.0]);
+    let hierarchy = Hierarchy::shell(&spec, 2);
+    let (mut cpu, contact, u) = with_stiffness(10.0);
+    let mut gpu = GpuBackend::new_on(gpu, shell_problem(&spec, StressForm::Consistent)).unwrap();
+    let n = u.len();
+    let mut rng = Lcg(23);
+    let b: Vec<f64> = (0..n).map(|_| rng.next()).collect();
+    let mut solutions = Vec::new();
+    // Block Jacobi on the pairs' positive parts, then on their Hessians (past `exact_below`),
+    // then the device V-cycle: each solve runs on the device (the GPU backend answers rather
+    // than handing it to the host) and solves the CPU wrapper's tangent in the same mode.
+    for (exact, with_multigrid) in [(false, false), (true, false), (false, true)] {
+        let mut on_cpu = Contacting::new(&mut cpu, &contact, 0);
+        let mut on_gpu = Contacting::new(&mut gpu, &contact, 0);
+        let mut r = vec![0.0; n];
+        for wrapped in [&mut on_cpu, &mut on_gpu] {
+            if exact {
+                wrapped.exact_below = f64::INFINITY;
+            }
+            wrapped.residual(&u, &mut r).unwrap();
+        }
+        let mut multigrid =
+            Multigrid::new(&hierarchy, on_gpu.problem(), CoarseOperator::Galerkin).unwrap();
+        multigrid.setup(&mut on_gpu, &u).unwrap();
+        let request = DeviceSolve {
+            method: KrylovMethod::Cg,
+            u: &u,
+            shift: None,
+            b: &b,
+            rtol: 1e-10,
+            max_iterations: 1000,
+            block_jacobi: true,
+            chebyshev: None,
+            multigrid: with_multigrid.then_some(&multigrid),
+            extra: None,
+        };
+        let mut x = vec![0.0; n];
+        let outcome = on_gpu
+            .device_krylov(&request, &mut x)
+            .expect("the GPU solves with the pairs on the device")
+            .unwrap();
+        assert!(
+            outcome.converged && !outcome.negative_curvature,
+            "{outcome:?}"
+        );
+        let mut kx = vec![0.0; n];
+        on_cpu.apply_tangent(&u, &x, &mut kx).unwrap();
+        let what = format!("K x = b (exact Hessians {exact}, multigrid {with_multigrid})");
+        assert_close(&kx, &b, 1e-9, &what);
+        println!("{what}: {} CG iterations", outcome.iterations);
+        solutions.push(x);
+        if !with_multigrid {
+            // The first iterate is α M⁻¹ b with M the CPU wrapper's nodal blocks: the device's
+            // blocks hold the pairs' too.
+            let one = DeviceSolve {
+                max_iterations: 1,
+                ..request
+            };
+            let mut x = vec![0.0; n];
+            on_gpu.device_krylov(&one, &mut x).unwrap().unwrap();
+            let expected = first_block_jacobi_iterate(&mut on_cpu, &u, &b);
+            assert_close(&x, &expected, 1e-10, "the first device CG iterate");
+        }
+    }
+    // The Hessians' part changes the solution: a device that left it out would fail above.
+    assert!(relative_error(&solutions[1], &solutions[0]) > 1e-4);
+}
+
+/// CG's first iterate under block Jacobi, α M⁻¹ b: M the nodal blocks of `backend`'s tangent at
+/// u (`Backend::block_diagonal`), α = b·z / z·K z for z = M⁻¹ b.
+fn first_block_jacobi_iterate(backend: &mut dyn Backend, u: &[f64], b: &[f64]) -> Vec<f64> {
+    let dofs = &backend.problem().dofs;
+    let n_dofs = dofs.n_dofs();
+    let mut blocks = vec![0.0; 3 * n_dofs];
+    backend.block_diagonal(u, &mut blocks).unwrap();
+    let dofs = &backend.problem().dofs;
+    let inverse = nodal_inverse_blocks(dofs, &blocks, None, true);
+    let mut b_full = vec![0.0; n_dofs];
+    dofs.expand(b, &mut b_full);
+    let z_full: Vec<f64> = (0..n_dofs)
+        .map(|d| {
+            let (node, i) = (d / 3, d % 3);
+            (0..3)
+                .map(|j| inverse[9 * node + 3 * j + i] * b_full[3 * node + j])
+                .sum()
+        })
+        .collect();
+    let mut z = vec![0.0; b.len()];
+    dofs.restrict(&z_full, &mut z);
+    let mut kz = vec![0.0; b.len()];
+    backend.apply_tangent(u, &z, &mut kz).unwrap();
+    let alpha = dot(b, &z) / dot(&z, &kz);
+    z.iter().map(|v| alpha * v).collect()
 }

@@ -615,6 +615,7 @@ fn device_cg_matches_host_cg_on_the_same_tangent() {
             2.0,
         )),
         multigrid: None,
+        extra: None,
     };
     assert!(gpu.device_krylov(&request, &mut vec![0.0; n]).is_some());
     // The material's polynomial (degree 10 here), then one of another degree on the same
@@ -807,6 +808,7 @@ fn device_multigrid_cg_matches_host_multigrid_cg() {
             block_jacobi: true,
             chebyshev: None,
             multigrid: Some(&mg),
+            extra: None,
         };
         assert!(gpu.device_krylov(&request, &mut vec![0.0; n]).is_some());
 
@@ -885,6 +887,7 @@ fn multigrid_levels_beyond_the_binding_limit_fall_back_to_the_host_cycle() {
         block_jacobi: true,
         chebyshev: None,
         multigrid: Some(&mg),
+        extra: None,
     };
     // Refused, and refused again without another try.
     assert!(gpu.device_krylov(&request, &mut vec![0.0; n]).is_none());

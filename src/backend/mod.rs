@@ -83,6 +83,20 @@ pub struct DeviceSolve<'a> {
     /// The V-cycle of this multigrid (set up at u) instead (CG only; a backend without it
     /// returns None).
     pub multigrid: Option<&'a crate::solve::multigrid::Multigrid>,
+    /// Terms of the tangent that no element holds (the contact pairs'; a backend without them
+    /// returns None).
+    pub extra: Option<&'a ExtraTangent>,
+}
+
+/// Tangent entries beyond the elements', as (row, column, value) over free dofs; an entry
+/// whose row and column lie at one node belongs to that node's block as well.
+#[derive(Clone, Debug, Default)]
+pub struct ExtraTangent {
+    /// What the preconditioners' tangent adds (`Backend::apply_preconditioner_tangent`), and
+    /// with it the Krylov operator's.
+    pub preconditioner: Vec<(u32, u32, f64)>,
+    /// What the Krylov operator (`Backend::apply_tangent`) adds beyond that.
+    pub krylov: Vec<(u32, u32, f64)>,
 }
 
 /// What a backend evaluates for the growth mechanics. Vectors are over free dofs.

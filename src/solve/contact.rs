@@ -31,10 +31,14 @@
 //! (`assembled_share`), and `tangent_beyond_assembly` hands over the difference, which the
 //! direct solve's GMRES applies on top of it. The Galerkin coarse levels of the multigrid
 //! V-cycle hold the same share, Pᵀ restricted: each side lies in one fine element, and so in
-//! its parent coarse element.
+//! its parent coarse element. A device solve gets the pairs' entries with it (`ExtraTangent`):
+//! the GPU backend adds them to its products and nodal blocks there, so that CG and the V-cycle
+//! stay on the device while pairs are in contact.
 
 use crate::backend::cpu::ELEMENT_MATRIX;
-use crate::backend::{Backend, DeviceSolve, MechanicsProblem, SparseMatrix, StateError};
+use crate::backend::{
+    Backend, DeviceSolve, ExtraTangent, MechanicsProblem, SparseMatrix, StateError,
+};
 use crate::fem::dofs::{DIM, DofMap};
 use crate::fem::hex::NODES;
 use crate::mesh::Mesh;
@@ -369,6 +373,35 @@ impl<'a> Contacting<'a> {
         }
     }
 
+    /// The pairs' entries over free dofs for a device solve at u: their positive parts, and
+    /// where the tangent at u holds the Hessians (`exact_at`), the Hessians' differences from
+    /// them.
+    fn extra_tangent(&self, u: &[f64], pairs: &[ActivePair]) -> ExtraTangent {
+        let exact = self.exact_at(u);
+        let dofs = &self.inner.problem().dofs;
+        let mut extra = ExtraTangent::default();
+        for pair in pairs {
+            let free = pair_dofs(dofs, &pair.nodes);
+            for (i, fi) in free.iter().enumerate() {
+                for (j, fj) in free.iter().enumerate() {
+                    let (Some(fi), Some(fj)) = (*fi, *fj) else {
+                        continue;
+                    };
+                    let (row, column) = (fi as u32, fj as u32);
+                    let positive = pair.tangent[i][j];
+                    if positive != 0.0 {
+                        extra.preconditioner.push((row, column, positive));
+                    }
+                    let beyond = pair.terms.hessian[i][j] - positive;
+                    if exact && beyond != 0.0 {
+                        extra.krylov.push((row, column, beyond));
+                    }
+                }
+            }
+        }
+        extra
+    }
+
     /// y += T v over the pairs, T each pair's `matrix` (its Hessian or its tangent).
     fn add_product(
         &self,
@@ -495,13 +528,21 @@ impl Backend for Contacting<'_> {
         request: &DeviceSolve,
         x: &mut [f64],
     ) -> Option<Result<KrylovOutcome, StateError>> {
-        // The device has no contact terms: with pairs in contact the host runs the Krylov
-        // method on this wrapper's products.
-        match self.pairs(request.u) {
-            Ok(pairs) if pairs.is_empty() => self.inner.device_krylov(request, x),
-            Ok(_) => None,
-            Err(e) => Some(Err(e)),
+        let pairs = match self.pairs(request.u) {
+            Ok(pairs) => pairs,
+            Err(e) => return Some(Err(e)),
+        };
+        if pairs.is_empty() {
+            return self.inner.device_krylov(request, x);
         }
+        // A backend that cannot add the pairs' entries on the device returns None, and the host
+        // runs the Krylov method on this wrapper's products.
+        let extra = self.extra_tangent(request.u, &pairs);
+        let with_pairs = DeviceSolve {
+            extra: Some(&extra),
+            ..*request
+        };
+        self.inner.device_krylov(&with_pairs, x)
     }
 
     fn assemble_tangent(&mut self, u: &[f64]) -> Option<Result<&SparseMatrix, StateError>> {

@@ -486,6 +486,7 @@ impl MatrixFree {
             block_jacobi: self.preconditioner != Preconditioner::Jacobi,
             chebyshev: chebyshev.as_ref().and_then(Preconditioning::chebyshev),
             multigrid: self.multigrid.as_deref(),
+            extra: None,
         };
         if let Some(outcome) = backend.device_krylov(&request, x) {
             let out = outcome.map_err(|e| e.to_string())?;

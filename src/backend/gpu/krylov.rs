@@ -151,11 +151,13 @@ impl DeviceCg {
     }
 
     /// z ← M⁻¹ r; Chebyshev and the V-cycle overwrite p (the operator's input), which is kept.
+    /// Chebyshev applies the Krylov operator, the V-cycle's smoothers `smoothing` (as their
+    /// host twins do: `Backend::apply_preconditioner_tangent`).
     fn record_precondition(
         &self,
         gpu: &Gpu,
         encoder: &mut wgpu::CommandEncoder,
-        operator: &dyn DeviceOperator,
+        (operator, smoothing): (&dyn DeviceOperator, &dyn DeviceOperator),
         preconditioning: &DevicePreconditioning,
     ) {
         let n = self.vectors.n;
@@ -172,7 +174,7 @@ impl DeviceCg {
             }
             DevicePreconditioning::Multigrid(device, host) => {
                 copy(encoder, &self.p, &self.p_saved, n);
-                device.record(gpu, encoder, host, &self.vectors, operator);
+                device.record(gpu, encoder, host, &self.vectors, smoothing);
             }
         }
         copy(encoder, &self.p_saved, &self.p, n);
@@ -180,12 +182,13 @@ impl DeviceCg {
 
     /// Solves A x = b, A = mask (K + diag shift) mask, with b already in `r` (masked) and the
     /// (block) Jacobi inverse in `vectors.inverse` (the smoother's, under multigrid); the
-    /// solution is read into `x_full`.
+    /// solution is read into `x_full`. `operators` are K and the K the V-cycle smooths with
+    /// (the same but where the contact pairs' exact Hessians are in K).
     #[allow(clippy::too_many_arguments)]
     pub fn solve(
         &self,
         gpu: &Gpu,
-        operator: &dyn DeviceOperator,
+        operators: (&dyn DeviceOperator, &dyn DeviceOperator),
         b_norm: f64,
         rtol: f64,
         max_iterations: usize,
@@ -193,13 +196,14 @@ impl DeviceCg {
         x_full: &mut [f64],
     ) -> KrylovOutcome {
         let (v, g, n) = (&self.vectors, &self.groups, self.vectors.n);
+        let operator = operators.0;
         if let DevicePreconditioning::Chebyshev(polynomial, lambda_max) = preconditioning {
             self.chebyshev
                 .set_lambda_max(gpu, v, *polynomial, *lambda_max);
         }
         let mut encoder = VectorKernels::encoder(gpu);
         encoder.clear_buffer(&self.x, 0, None);
-        self.record_precondition(gpu, &mut encoder, operator, preconditioning);
+        self.record_precondition(gpu, &mut encoder, operators, preconditioning);
         copy(&mut encoder, &self.z, &self.p, n);
         v.record_dot(&mut encoder, &g.dot_rz);
         let mut rz = v.submit_and_read(gpu, encoder)[2];
@@ -243,7 +247,7 @@ impl DeviceCg {
             let mut encoder = VectorKernels::encoder(gpu);
             v.record(&mut encoder, VectorKernel::Axpy, &g.x_plus_alpha_p);
             v.record(&mut encoder, VectorKernel::Axpy, &g.r_minus_alpha_q);
-            self.record_precondition(gpu, &mut encoder, operator, preconditioning);
+            self.record_precondition(gpu, &mut encoder, operators, preconditioning);
             v.record_dot(&mut encoder, &g.dot_rr);
             v.record_dot(&mut encoder, &g.dot_rz);
             let results = v.submit_and_read(gpu, encoder);

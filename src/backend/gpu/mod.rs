@@ -15,13 +15,14 @@ pub mod galerkin;
 pub mod krylov;
 pub mod multigrid;
 pub mod shaders;
+pub mod sparse_rows;
 pub mod transfer;
 pub mod transport;
 pub mod vectors;
 
 use super::cpu::kernels::{self, ElementData};
 use super::cpu::nodal_vectors;
-use super::{Backend, DeviceSolve, MechanicsProblem, SparseMatrix, StateError};
+use super::{Backend, DeviceSolve, ExtraTangent, MechanicsProblem, SparseMatrix, StateError};
 use crate::fem::dofs::DIM;
 use crate::fem::hex::{self, NODES, QPS};
 use crate::mesh::Mesh;
@@ -38,6 +39,7 @@ use galerkin::DeviceGalerkin;
 use krylov::{CG_SLOTS, DeviceCg, DeviceGmres, DeviceOperator, DevicePreconditioning};
 use multigrid::DeviceMultigrid;
 use shaders::{MECHANICS_ENTRY_POINTS, MechanicsVariant};
+use sparse_rows::{SparseRows, SparseRowsKernel, WithTerms};
 
 /// The mechanics kernels, in the order of `MECHANICS_ENTRY_POINTS`.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -79,6 +81,8 @@ pub struct GpuBackend {
     /// The most coarse elements the pass forms per dispatch.
     galerkin_batch: usize,
     galerkin_on_device: bool,
+    /// The kernel of the tangent's terms beyond the elements, made at their first solve.
+    sparse_rows: Option<SparseRowsKernel>,
 }
 
 impl GpuBackend {
@@ -247,9 +251,40 @@ impl GpuBackend {
             galerkin_state,
             galerkin: None,
             galerkin_batch: usize::MAX,
+            sparse_rows: None,
             galerkin_on_device: !gpu.summary.is_software(),
             gpu,
         })
+    }
+
+    /// `extra`'s preconditioner and Krylov parts on the device over full-length vectors, bound
+    /// to the tangent product's input and output; the preconditioner part's entries within one
+    /// node are added to that node's block in `blocks` too.
+    fn extra_terms(
+        &mut self,
+        extra: &ExtraTangent,
+        blocks: &mut [f64],
+    ) -> Result<(Option<SparseRows>, Option<SparseRows>), GpuUnavailable> {
+        let kernel: &SparseRowsKernel = self
+            .sparse_rows
+            .get_or_insert_with(|| SparseRowsKernel::new(&self.gpu));
+        let dof_of_free = self.problem.dofs.dof_of_free();
+        let full = |entries: &[(u32, u32, f64)]| -> Vec<(u32, u32, f64)> {
+            (entries.iter())
+                .map(|&(r, c, v)| (dof_of_free[r as usize], dof_of_free[c as usize], v))
+                .collect()
+        };
+        let preconditioner = full(&extra.preconditioner);
+        for &(r, c, v) in &preconditioner {
+            let (r, c) = (r as usize, c as usize);
+            if r / DIM == c / DIM {
+                blocks[9 * (r / DIM) + 3 * (c % DIM) + r % DIM] += v;
+            }
+        }
+        let term = |entries: &[(u32, u32, f64)]| {
+            SparseRows::new(&self.gpu, kernel, entries, &self.v, &self.scatter.out)
+        };
+        Ok((term(&preconditioner)?, term(&full(&extra.krylov))?))
     }
 
     /// Forms the Galerkin coarse level in dispatches of at most `elements` coarse elements
@@ -532,6 +567,18 @@ impl Backend for GpuBackend {
         if let Err(e) = self.block_diagonal(request.u, &mut blocks) {
             return Some(Err(e));
         }
+        self.sparse_rows
+            .get_or_insert_with(|| SparseRowsKernel::new(&self.gpu));
+        let (preconditioner_term, krylov_term) = match request.extra {
+            Some(extra) => match self.extra_terms(extra, &mut blocks) {
+                Ok(terms) => terms,
+                Err(e) => {
+                    eprintln!("gpu: {e}; the host runs this solve over the device's products");
+                    return None;
+                }
+            },
+            None => (None, None),
+        };
         let dofs = &self.problem.dofs;
         let inverse = nodal_inverse_blocks(dofs, &blocks, request.shift, request.block_jacobi);
         let expand = |v: &[f64]| {
@@ -578,6 +625,17 @@ impl Backend for GpuBackend {
             let device = self.multigrid.as_mut().expect("made above");
             device.update(&self.gpu, host, &cg.vectors);
         }
+        let kernel = self.sparse_rows.as_ref().expect("made above");
+        let smoothing = WithTerms {
+            base: self,
+            kernel,
+            terms: preconditioner_term.iter().collect(),
+        };
+        let operator = WithTerms {
+            base: self,
+            kernel,
+            terms: preconditioner_term.iter().chain(&krylov_term).collect(),
+        };
         let mut full = vec![0.0; n];
         let (rtol, max) = (request.rtol, request.max_iterations);
         let outcome = match request.method {
@@ -595,7 +653,7 @@ impl Backend for GpuBackend {
                 };
                 cg.solve(
                     &self.gpu,
-                    self,
+                    (&operator, &smoothing),
                     b_norm,
                     rtol,
                     max,
@@ -605,7 +663,7 @@ impl Backend for GpuBackend {
             }
             KrylovMethod::Gmres => {
                 let gmres = self.gmres.as_ref().expect("made above");
-                gmres.solve(&self.gpu, self, b_norm, rtol, max, &mut full)
+                gmres.solve(&self.gpu, &operator, b_norm, rtol, max, &mut full)
             }
         };
         dofs.restrict(&full, x);

@@ -13,6 +13,9 @@ pub const VECTOR: &str = include_str!("../../../shaders/vector.wgsl");
 /// The multigrid grid transfers (self-contained).
 pub const TRANSFER: &str = include_str!("../../../shaders/transfer.wgsl");
 
+/// y ← y + A x for a sparse A by rows, the tangent's terms beyond the elements (self-contained).
+pub const SPARSE_ROWS: &str = include_str!("../../../shaders/sparse_rows.wgsl");
+
 /// The product of fixed element matrices, multigrid's Galerkin levels (self-contained).
 pub const ELEMENT_MATRIX: &str = include_str!("../../../shaders/element_matrix.wgsl");
 
