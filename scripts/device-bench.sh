@@ -10,9 +10,12 @@
 #          Galerkin level formed on the device and on the host), and the quick start on the GPU
 #          and the CPU;
 #   paper  issue 7's scene at the paper's resolution: ellipsoid-radial-07 at n = 64 (260,757 nodes,
-#          about 780k unknowns) on the GPU under multigrid with Galerkin levels (the defaults), capped at
-#          PAPER_CAP seconds (default 420) so that both parts fit the device tool's ten minutes
-#          per call; its progress lines show how far it got.
+#          about 780k unknowns) on the GPU under multigrid with Galerkin levels (the defaults) and
+#          self-contact on (without it the first fold's walls pass through each other from n = 24
+#          on and the folding step does not converge), capped at PAPER_CAP seconds (default 420)
+#          so that both parts fit the device tool's ten minutes per call; its progress lines
+#          show how far it got. Device CG and its V-cycle hold the contact pairs, so the solves
+#          stay on the device through the folds.
 set -euo pipefail
 OUT=${OUT:-runs/device}
 mkdir -p "$OUT"
@@ -30,7 +33,7 @@ for part in "${parts[@]}"; do
         ;;
     paper)
         timeout "${PAPER_CAP:-420}" "$sulcus" run cases/ellipsoid-radial-07.toml --backend gpu \
-            --set mesh.n=64 --out "$OUT/ellipsoid-radial-07-n64" > "$OUT/ellipsoid-radial-07-n64.log" 2>&1 ||
+            --set mesh.n=64 --set mechanics.contact.enabled=true --out "$OUT/ellipsoid-radial-07-n64" > "$OUT/ellipsoid-radial-07-n64.log" 2>&1 ||
             echo "ellipsoid-radial-07 n = 64: stopped at the ${PAPER_CAP:-420} s cap"
         tail -3 "$OUT/ellipsoid-radial-07-n64.log"
         ;;
