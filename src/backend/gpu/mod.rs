@@ -261,13 +261,11 @@ impl GpuBackend {
     /// to the tangent product's input and output; the preconditioner part's entries within one
     /// node are added to that node's block in `blocks` too.
     fn extra_terms(
-        &mut self,
+        &self,
+        kernel: &SparseRowsKernel,
         extra: &ExtraTangent,
         blocks: &mut [f64],
     ) -> Result<(Option<SparseRows>, Option<SparseRows>), GpuUnavailable> {
-        let kernel: &SparseRowsKernel = self
-            .sparse_rows
-            .get_or_insert_with(|| SparseRowsKernel::new(&self.gpu));
         let dof_of_free = self.problem.dofs.dof_of_free();
         let full = |entries: &[(u32, u32, f64)]| -> Vec<(u32, u32, f64)> {
             (entries.iter())
@@ -569,8 +567,9 @@ impl Backend for GpuBackend {
         }
         self.sparse_rows
             .get_or_insert_with(|| SparseRowsKernel::new(&self.gpu));
+        let kernel = self.sparse_rows.as_ref().expect("made above");
         let (preconditioner_term, krylov_term) = match request.extra {
-            Some(extra) => match self.extra_terms(extra, &mut blocks) {
+            Some(extra) => match self.extra_terms(kernel, extra, &mut blocks) {
                 Ok(terms) => terms,
                 Err(e) => {
                     eprintln!("gpu: {e}; the host runs this solve over the device's products");
