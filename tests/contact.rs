@@ -371,7 +371,7 @@ fn multigrid_cg_with_contact_solves_the_whole_tangent_on_both_backends() {
 }
 
 #[test]
-fn device_cg_applies_the_pairs_positive_parts_and_near_convergence_their_hessians() {
+fn device_krylov_applies_the_pairs_positive_parts_and_near_convergence_their_hessians() {
     use sulcus::backend::DeviceSolve;
     use sulcus::solve::matrix_free::KrylovMethod;
     let Some(gpu) = gpu_or_skip("device CG with contact") else {
@@ -385,10 +385,18 @@ fn device_cg_applies_the_pairs_positive_parts_and_near_convergence_their_hessian
     let mut rng = Lcg(23);
     let b: Vec<f64> = (0..n).map(|_| rng.next()).collect();
     let mut solutions = Vec::new();
-    // Block Jacobi on the pairs' positive parts, then on their Hessians (past `exact_below`),
-    // then the device V-cycle: each solve runs on the device (the GPU backend answers rather
-    // than handing it to the host) and solves the CPU wrapper's tangent in the same mode.
-    for (exact, with_multigrid) in [(false, false), (true, false), (false, true)] {
+    // CG under block Jacobi on the pairs' positive parts, then on their Hessians (past
+    // `exact_below`), then under the device V-cycle, and GMRES on the Hessians: each solve runs
+    // on the device (the GPU backend answers rather than handing it to the host) and solves the
+    // CPU wrapper's tangent in the same mode.
+    let (cg, gmres) = (KrylovMethod::Cg, KrylovMethod::Gmres);
+    let cases = [
+        (cg, false, false),
+        (cg, true, false),
+        (cg, false, true),
+        (gmres, true, false),
+    ];
+    for (method, exact, with_multigrid) in cases {
         let mut on_cpu = Contacting::new(&mut cpu, &contact, 0);
         let mut on_gpu = Contacting::new(&mut gpu, &contact, 0);
         let mut r = vec![0.0; n];
@@ -402,7 +410,7 @@ fn device_cg_applies_the_pairs_positive_parts_and_near_convergence_their_hessian
             Multigrid::new(&hierarchy, on_gpu.problem(), CoarseOperator::Galerkin).unwrap();
         multigrid.setup(&mut on_gpu, &u).unwrap();
         let request = DeviceSolve {
-            method: KrylovMethod::Cg,
+            method,
             u: &u,
             shift: None,
             b: &b,
@@ -424,11 +432,12 @@ fn device_cg_applies_the_pairs_positive_parts_and_near_convergence_their_hessian
         );
         let mut kx = vec![0.0; n];
         on_cpu.apply_tangent(&u, &x, &mut kx).unwrap();
-        let what = format!("K x = b (exact Hessians {exact}, multigrid {with_multigrid})");
+        let what =
+            format!("{method:?}: K x = b (exact Hessians {exact}, multigrid {with_multigrid})");
         assert_close(&kx, &b, 1e-9, &what);
-        println!("{what}: {} CG iterations", outcome.iterations);
+        println!("{what}: {} iterations", outcome.iterations);
         solutions.push(x);
-        if !with_multigrid {
+        if method == cg && !with_multigrid {
             // The first iterate is α M⁻¹ b with M the CPU wrapper's nodal blocks: the device's
             // blocks hold the pairs' too.
             let one = DeviceSolve {
