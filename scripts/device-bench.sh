@@ -4,7 +4,7 @@
 # the binary under the carry limit (`cargo build --release && mkdir -p target/device && strip -o
 # target/device/sulcus target/release/sulcus`, about 13 MB) and carry `target/device/sulcus`.
 #
-# Parts, named as arguments (default: both, in this order):
+# Parts, named as arguments (default: jv and paper, in this order):
 #   jv     adapters, then `sulcus bench` on the GPU alone at n = 32, 64, 120 (about 5.2M free dofs
 #          at 120, issue 4's J·v target size; its last two columns time multigrid's first
 #          Galerkin level formed on the device and on the host), and the quick start on the GPU
@@ -16,6 +16,9 @@
 #          so that both parts fit the device tool's ten minutes per call; its progress lines
 #          show how far it got. Device CG and its V-cycle hold the contact pairs, so the solves
 #          stay on the device through the folds.
+#   contact32  the same scene with contact at n = 32, whole, capped at CONTACT_CAP seconds
+#          (default 300): 740 s on this project's 2-core CPU machine (BENCHMARKS.md), so a
+#          complete scene to set against it. Not in the default parts; give it its own call.
 set -euo pipefail
 OUT=${OUT:-runs/device}
 mkdir -p "$OUT"
@@ -37,8 +40,15 @@ for part in "${parts[@]}"; do
             echo "ellipsoid-radial-07 n = 64: stopped at the ${PAPER_CAP:-420} s cap"
         tail -3 "$OUT/ellipsoid-radial-07-n64.log"
         ;;
+    contact32)
+        timeout "${CONTACT_CAP:-300}" "$sulcus" run cases/ellipsoid-radial-07.toml --backend gpu \
+            --set mesh.n=32 --set mechanics.contact.enabled=true --out "$OUT/ellipsoid-radial-07-n32" \
+            > "$OUT/ellipsoid-radial-07-n32.log" 2>&1 ||
+            echo "ellipsoid-radial-07 n = 32 with contact: stopped at the ${CONTACT_CAP:-300} s cap"
+        tail -3 "$OUT/ellipsoid-radial-07-n32.log"
+        ;;
     *)
-        echo "device-bench.sh: unknown part '$part' (jv, paper)" >&2
+        echo "device-bench.sh: unknown part '$part' (jv, paper, contact32)" >&2
         exit 2
         ;;
     esac
