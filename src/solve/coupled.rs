@@ -7,11 +7,13 @@
 use super::contact::{Contacting, SurfaceContact};
 use super::damping::Damped;
 use super::linear::LinearSolver;
+use super::nested::CoarsePredictor;
 use super::newton::{self, NewtonProgress, NewtonSettings};
 use crate::backend::transport::Transport;
 use crate::backend::{Backend, SparseMatrix};
 use crate::fem::geometry::interpolate_to_points;
 use crate::physics::growth::{GrowthLaw, growth_factor, growth_stretch};
+use crate::physics::mechanics::StressForm;
 
 /// The state of a run at one time.
 #[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
@@ -91,6 +93,8 @@ pub struct Mechanics {
     pub drag: Option<Drag>,
     /// The self-contact of `mechanics.contact`, where it is on.
     pub contact: Option<SurfaceContact>,
+    /// The coarse predictor of `solver.coarse_predictor`, where it is on.
+    pub coarse: Option<Box<CoarsePredictor>>,
 }
 
 /// What the drag term needs besides Δt and uₙ.
@@ -129,6 +133,59 @@ impl Drag {
 }
 
 impl Mechanics {
+    /// The equilibrium u of the step from `start` under the growth stretch g (left set on the
+    /// backend), from the better of the extrapolation and the coarse predictor's state.
+    pub fn equilibrate(
+        &mut self,
+        start: &Start,
+        g: &[f64],
+        u: &mut Vec<f64>,
+        observe: &mut dyn FnMut(&NewtonProgress),
+    ) -> Result<newton::NewtonStats, newton::NewtonFailure> {
+        let coarse = self.coarse.as_mut().and_then(|c| c.predict(start, g));
+        self.backend.set_growth_stretch(g);
+        let guesses = Guesses {
+            start,
+            coarse: coarse.as_deref(),
+        };
+        match &mut self.drag {
+            Some(drag) => {
+                let coefficient: Vec<f64> = drag.xi_volume.iter().map(|v| v / start.dt).collect();
+                let mut damped = Damped {
+                    inner: self.backend.as_mut(),
+                    coefficient: &coefficient,
+                    start: start.u,
+                    assembly: &mut drag.assembly,
+                };
+                equilibrium(
+                    &mut damped,
+                    self.contact.as_ref(),
+                    &mut self.linear,
+                    &self.settings,
+                    &guesses,
+                    u,
+                    observe,
+                )
+            }
+            None => equilibrium(
+                self.backend.as_mut(),
+                self.contact.as_ref(),
+                &mut self.linear,
+                &self.settings,
+                &guesses,
+                u,
+                observe,
+            ),
+        }
+    }
+
+    /// The Newton iterations of the coarse predictors so far, every coarser level's.
+    pub fn coarse_newton_iterations(&self) -> usize {
+        self.coarse.as_ref().map_or(0, |c| {
+            c.newton_iterations + c.mechanics.coarse_newton_iterations()
+        })
+    }
+
     /// The displacement at every dof.
     pub fn full(&self, u: &[f64]) -> Vec<f64> {
         let dofs = &self.backend.problem().dofs;
@@ -141,6 +198,8 @@ impl Mechanics {
 #[derive(Clone, Copy, Debug, Default, PartialEq)]
 pub struct StepStats {
     pub newton_iterations: usize,
+    /// The coarse predictors' Newton iterations, on every coarser level.
+    pub coarse_newton_iterations: usize,
     pub krylov_iterations: usize,
     pub residual_norm: f64,
 }
@@ -202,42 +261,14 @@ impl Coupled {
         let mut stats = StepStats::default();
         let mut u = s.u.clone();
         if let Some(m) = &mut self.mechanics {
-            m.backend.set_growth_stretch(&g);
             let start = Start {
                 u: &s.u,
                 u_rate: &s.u_rate,
                 dt,
             };
-            let solved = match &mut m.drag {
-                Some(drag) => {
-                    let coefficient: Vec<f64> = drag.xi_volume.iter().map(|v| v / dt).collect();
-                    let mut damped = Damped {
-                        inner: m.backend.as_mut(),
-                        coefficient: &coefficient,
-                        start: &s.u,
-                        assembly: &mut drag.assembly,
-                    };
-                    let contact = m.contact.as_ref();
-                    equilibrium(
-                        &mut damped,
-                        contact,
-                        &mut m.linear,
-                        &m.settings,
-                        &start,
-                        &mut u,
-                        observe,
-                    )
-                }
-                None => equilibrium(
-                    m.backend.as_mut(),
-                    m.contact.as_ref(),
-                    &mut m.linear,
-                    &m.settings,
-                    &start,
-                    &mut u,
-                    observe,
-                ),
-            };
+            let coarse_before = m.coarse_newton_iterations();
+            let solved = m.equilibrate(&start, &g, &mut u, observe);
+            stats.coarse_newton_iterations = m.coarse_newton_iterations() - coarse_before;
             match solved {
                 Ok(n) => {
                     stats.newton_iterations = n.iterations;
@@ -267,10 +298,17 @@ impl Coupled {
 }
 
 /// Where a step's Newton solve starts from: the last state, its rate and the step.
-struct Start<'a> {
-    u: &'a [f64],
-    u_rate: &'a [f64],
-    dt: f64,
+pub struct Start<'a> {
+    pub u: &'a [f64],
+    pub u_rate: &'a [f64],
+    pub dt: f64,
+}
+
+/// The starting points of a step's Newton solve: the last state, its extrapolation, and the
+/// coarse predictor's state where there is one.
+struct Guesses<'a> {
+    start: &'a Start<'a>,
+    coarse: Option<&'a [f64]>,
 }
 
 /// The mechanical equilibrium of a step, with contact wrapped around `backend` where it is on.
@@ -279,31 +317,34 @@ fn equilibrium(
     contact: Option<&SurfaceContact>,
     linear: &mut LinearSolver,
     settings: &NewtonSettings,
-    start: &Start,
+    guesses: &Guesses,
     u: &mut Vec<f64>,
     observe: &mut dyn FnMut(&NewtonProgress),
 ) -> Result<newton::NewtonStats, newton::NewtonFailure> {
     let Some(contact) = contact else {
-        return predicted_equilibrium(backend, linear, settings, start, u, observe);
+        return predicted_equilibrium(backend, linear, settings, guesses, u, observe);
     };
+    let start = guesses.start;
     let problem = backend.problem();
     let mut full = vec![0.0; problem.dofs.n_dofs()];
     problem.dofs.expand(start.u, &mut full);
     let allowed = contact.crossings(&problem.mesh, &full);
     let mut contacting = Contacting::new(backend, contact, allowed);
-    predicted_equilibrium(&mut contacting, linear, settings, start, u, observe)
+    predicted_equilibrium(&mut contacting, linear, settings, guesses, u, observe)
 }
 
 /// Newton from the linear extrapolation u + Δt du/dt where that state is admissible, else from
-/// u; the tolerance stays relative to the residual at u.
+/// u, or from the coarse predictor's state where it is better (`better_start`); the tolerance
+/// stays relative to the residual at u.
 fn predicted_equilibrium(
     backend: &mut dyn Backend,
     linear: &mut LinearSolver,
     settings: &NewtonSettings,
-    start: &Start,
+    guesses: &Guesses,
     u: &mut Vec<f64>,
     observe: &mut dyn FnMut(&NewtonProgress),
 ) -> Result<newton::NewtonStats, newton::NewtonFailure> {
+    let start = guesses.start;
     let mut r = vec![0.0; u.len()];
     let reference = match backend.residual(u, &mut r) {
         Ok(()) => Some(crate::solve::krylov::norm(&r)),
@@ -315,5 +356,32 @@ fn predicted_equilibrium(
     if backend.residual(&predicted, &mut r).is_ok() {
         *u = predicted;
     }
+    if let Some(coarse) = guesses.coarse
+        && better_start(backend, coarse, u)
+    {
+        u.copy_from_slice(coarse);
+    }
     newton::solve_to(backend, linear, u, settings, reference, observe)
+}
+
+/// Whether Newton should start from `candidate` rather than `current`: an admissible state
+/// with the lower incremental potential (`consistent`) or residual norm (`paper`).
+fn better_start(backend: &mut dyn Backend, candidate: &[f64], current: &[f64]) -> bool {
+    let mut r = vec![0.0; candidate.len()];
+    if backend.residual(candidate, &mut r).is_err() {
+        return false;
+    }
+    if backend.problem().form == StressForm::Consistent {
+        match (backend.energy(candidate), backend.energy(current)) {
+            (Ok(a), Ok(b)) => a < b,
+            (Ok(_), Err(_)) => true,
+            _ => false,
+        }
+    } else {
+        let candidate_norm = crate::solve::krylov::norm(&r);
+        match backend.residual(current, &mut r) {
+            Ok(()) => candidate_norm < crate::solve::krylov::norm(&r),
+            Err(_) => true,
+        }
+    }
 }
