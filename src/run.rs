@@ -32,7 +32,7 @@ use crate::physics::transport::TransportCoefficients;
 use crate::physics::velocity::EllipsoidalShell;
 use crate::render::{self, Renderer};
 use crate::solve::chebyshev::ChebyshevPolynomial;
-use crate::solve::coupled::{Coupled, GrowthModel, GrowthSource, Mechanics, State};
+use crate::solve::coupled::{Coupled, GrowthModel, GrowthSource, Mechanics, Origin, State};
 use crate::solve::level_maps::LevelMaps;
 use crate::solve::linear::LinearSolver;
 use crate::solve::matrix_free::{KrylovMethod, MatrixFree, Preconditioner};
@@ -971,9 +971,19 @@ pub fn run(case: &Case, options: &RunOptions) -> Result<Summary, RunError> {
                 ));
                 if !options.progress {
                     let mass = mass.map_or(String::new(), |m| format!(", ∫c dv = {m:.6e}"));
-                    let coarse = match stats.coarse_newton_iterations {
-                        0 => String::new(),
-                        n => format!(" (coarse predictor {n})"),
+                    let n = stats.coarse_newton_iterations;
+                    let coarse = match (stats.coarse_converged, stats.origin) {
+                        (None, _) => String::new(),
+                        (Some(true), Some(Origin::Coarse)) => {
+                            format!(" from the coarse prediction (coarse Newton {n})")
+                        }
+                        (Some(true), _) => format!(" (coarse Newton {n}, its state not taken)"),
+                        (Some(false), _) => {
+                            let why = (coupled.mechanics.as_ref())
+                                .and_then(|m| m.coarse.as_ref()?.failure.clone())
+                                .unwrap_or_default();
+                            format!(" (coarse Newton {n}, not converged: {why})")
+                        }
                     };
                     log(format!(
                         "step {step}: t = {t:.6e}, Δt = {dt:.3e}, max f = {max_f:.6}, Newton {}{coarse}, Krylov {}, E = {:.9e}{mass}",

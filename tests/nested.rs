@@ -5,13 +5,14 @@
 mod common;
 
 use common::{Lcg, PAPER_MATERIAL, relative_error, small_shell};
-use sulcus::backend::MechanicsProblem;
 use sulcus::backend::cpu::CpuBackend;
+use sulcus::backend::{Backend, MechanicsProblem};
 use sulcus::fem::hex::QPS;
 use sulcus::mesh::hierarchy::Hierarchy;
 use sulcus::physics::growth::{GrowthLaw, growth_stretch};
 use sulcus::physics::mechanics::StressForm;
-use sulcus::solve::coupled::{Drag, Mechanics, Start};
+use sulcus::solve::coupled::{Drag, Mechanics, Origin, Start};
+use sulcus::solve::damping::Damped;
 use sulcus::solve::level_maps::LevelMaps;
 use sulcus::solve::linear::LinearSolver;
 use sulcus::solve::nested::CoarsePredictor;
@@ -123,17 +124,62 @@ fn a_growth_step_from_the_coarse_prediction_reaches_the_same_equilibrium_in_fewe
 
     eprintln!(
         "Newton: {} from the prediction (and {} on the coarse mesh), {} without",
-        predicted_stats.iterations,
+        predicted_stats.newton.iterations,
         predicted.coarse_newton_iterations(),
-        plain_stats.iterations
+        plain_stats.newton.iterations
     );
     assert!(predicted.coarse_newton_iterations() > 0);
+    assert_eq!(predicted_stats.origin, Origin::Coarse);
+    assert_eq!(plain_stats.origin, Origin::Extrapolated);
     let distance = relative_error(&u_predicted, &u_plain);
     assert!(distance < 1e-8, "the equilibria differ by {distance:.3e}");
     assert!(
-        predicted_stats.iterations < plain_stats.iterations,
+        predicted_stats.newton.iterations < plain_stats.newton.iterations,
         "Newton took {} iterations from the prediction, {} without",
-        predicted_stats.iterations,
-        plain_stats.iterations
+        predicted_stats.newton.iterations,
+        plain_stats.newton.iterations
     );
+}
+
+#[test]
+fn the_coarse_correction_descends_the_finer_incremental_potential() {
+    let hierarchy = Hierarchy::shell(&small_shell(8, 2, 2, [1.0, 0.75, 1.0]), 2);
+    let (fine, coarse) = problems(&hierarchy);
+    let maps = maps(&hierarchy, &fine, &coarse);
+    let g = fine.uniform_cortex_stretch(growth_stretch(GrowthLaw::Sqrt, 1.8));
+    let (xi, dt) = (10.0, 1.0);
+    let coefficient: Vec<f64> = Drag::new(&fine, xi)
+        .xi_volume
+        .iter()
+        .map(|v| v / dt)
+        .collect();
+    let mut backend = CpuBackend::new(fine);
+    backend.set_growth_stretch(&g);
+    let n = backend.problem().dofs.n_free();
+    let zeros = vec![0.0; n];
+    let mut assembly = None;
+    let mut damped = Damped {
+        inner: &mut backend,
+        coefficient: &coefficient,
+        start: &zeros,
+        assembly: &mut assembly,
+    };
+    // A finer state off equilibrium: a small random displacement from rest.
+    let mut rng = Lcg(11);
+    let u: Vec<f64> = (0..n).map(|_| 1e-3 * rng.next()).collect();
+    let mut r = vec![0.0; n];
+    damped.residual(&u, &mut r).unwrap();
+    let e0 = damped.energy(&u).unwrap();
+
+    let mut predictor = CoarsePredictor::new(mechanics(coarse, xi), maps);
+    let d = predictor.correct(dt, &g, &u, &r).expect("a correction");
+    let slope = r.iter().zip(&d).map(|(a, b)| a * b).sum::<f64>();
+    let corrected: Vec<f64> = u.iter().zip(&d).map(|(a, b)| a + b).collect();
+    let e1 = damped.energy(&corrected).unwrap();
+    eprintln!(
+        "slope {slope:.3e}, E {e0:.6e} → {e1:.6e} by the full correction ({} coarse Newton iterations)",
+        predictor.newton_iterations
+    );
+    assert!(slope < 0.0, "not a descent direction: slope {slope:e}");
+    assert!(e1 < e0, "the full correction raises E: {e0} → {e1}");
 }

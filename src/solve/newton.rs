@@ -95,6 +95,11 @@ const MAX_SHIFTS: usize = 6;
 const SHIFT_FLOOR: f64 = 1e-4;
 /// An update larger than this fraction of the new state refreshes the factorisation.
 const LARGE_UPDATE: f64 = 0.25;
+/// A Newton step the line search cuts below this is followed by a correction
+/// (`solve_corrected`), and one that does not descend pauses them for `CORRECTION_PAUSE`
+/// iterations.
+const CORRECT_BELOW: f64 = 0.5;
+const CORRECTION_PAUSE: usize = 5;
 /// Armijo's sufficient-decrease constant.
 const ARMIJO: f64 = 1e-4;
 
@@ -125,6 +130,30 @@ pub fn solve_to(
     settings: &NewtonSettings,
     reference_norm: Option<f64>,
     observe: &mut dyn FnMut(&NewtonProgress),
+) -> Result<NewtonStats, NewtonFailure> {
+    solve_corrected(
+        backend,
+        linear,
+        u,
+        settings,
+        reference_norm,
+        observe,
+        &mut |_, _| None,
+    )
+}
+
+/// As `solve_to`, with a correction direction from `correct(u, r)` tried on the variational
+/// form after each Newton step the line search cut below `CORRECT_BELOW` (the coarse
+/// correction of `solve::nested`). A correction counts as an iteration; one that does not
+/// descend pauses them for `CORRECTION_PAUSE` iterations.
+pub fn solve_corrected(
+    backend: &mut dyn Backend,
+    linear: &mut LinearSolver,
+    u: &mut [f64],
+    settings: &NewtonSettings,
+    reference_norm: Option<f64>,
+    observe: &mut dyn FnMut(&NewtonProgress),
+    correct: &mut dyn FnMut(&[f64], &[f64]) -> Option<Vec<f64>>,
 ) -> Result<NewtonStats, NewtonFailure> {
     let n = u.len();
     let variational = backend.problem().form == StressForm::Consistent;
@@ -157,12 +186,50 @@ pub fn solve_to(
     let shifts = variational
         && matches!(linear, LinearSolver::MatrixFree(_))
         && backend.tangent_shift().is_none();
+    let mut last_alpha = 1.0;
+    let mut corrections_from = 0;
     while r_norm > target {
         if stats.iterations == settings.max_iterations {
             return Err(NewtonFailure::NotConverged {
                 iterations: stats.iterations,
                 residual_norm: r_norm,
             });
+        }
+        if variational && last_alpha < CORRECT_BELOW && stats.iterations >= corrections_from {
+            let current = Point { r_norm, energy };
+            let step = correct(u, &r).and_then(|mut d| {
+                let descends = dot(&r, &d) < 0.0;
+                descends
+                    .then(|| line_search(backend, u, &r, current, variational, &mut d))
+                    .flatten()
+                    .map(|step| (step, d))
+            });
+            let Some((step, d)) = step else {
+                corrections_from = stats.iterations + CORRECTION_PAUSE;
+                last_alpha = 1.0;
+                continue;
+            };
+            stats.iterations += 1;
+            let update_norm = step.alpha * norm(&d);
+            if update_norm > LARGE_UPDATE * norm(&step.u) {
+                linear.invalidate();
+            }
+            u.copy_from_slice(&step.u);
+            r = step.r;
+            previous_norm = r_norm;
+            r_norm = step.point.r_norm;
+            energy = step.point.energy;
+            last_alpha = 1.0;
+            observe(&NewtonProgress {
+                iteration: stats.iterations,
+                residual_norm: r_norm,
+                target,
+                alpha: step.alpha,
+                update_norm,
+                energy: Some(energy),
+                krylov_iterations: stats.krylov_iterations,
+            });
+            continue;
         }
         // Eisenstat–Walker forcing (choice 2, γ = 0.9, α = 2), safeguarded so that the last
         // step still reaches the tolerance.
@@ -260,6 +327,7 @@ pub fn solve_to(
         previous_norm = r_norm;
         r_norm = step.point.r_norm;
         energy = step.point.energy;
+        last_alpha = step.alpha;
         observe(&NewtonProgress {
             iteration: stats.iterations,
             residual_norm: r_norm,
