@@ -1,4 +1,5 @@
-//! The coarse predictor of `solver.coarse_predictor`: grid sequencing, one time step at a time.
+//! The coarse predictor of `solver.coarse_predictor`: grid sequencing for each time step, and
+//! MG/OPT's coarse corrections inside its Newton solve.
 //!
 //! Before Newton solves a step on the case's mesh, the same step is solved on the next coarser
 //! mesh of the multigrid hierarchy: uₙ and its rate injected (coarse nodes are fine nodes), the
@@ -6,10 +7,15 @@
 //! ξ M_c/Δt and self-contact. The coarse increment, prolonged, gives a second starting point
 //!   u₀ = uₙ + P (u_c − I uₙ)
 //! beside the extrapolation uₙ + Δt u̇ₙ, and the finer Newton starts from the one with the lower
-//! incremental potential (the lower residual on the `paper` form). Where a fold snaps through,
-//! the long descent of the incremental potential is taken on the coarse mesh, at an eighth of
-//! the cost per iteration, and the finer solve starts near the folded state. The coarse solve
-//! may have a coarse predictor of its own (`solver.coarse_predictor` > 1).
+//! incremental potential (the lower residual on the `paper` form).
+//!
+//! Where a Newton step of the finer solve falls short (a snap-through: the line search keeps a
+//! fraction of the step), the next iteration is a coarse correction (Nash's MG/OPT): the coarse
+//! problem tilted so that its gradient at the injected iterate is the restricted finer one,
+//! minimised from there, and its increment prolonged as a search direction for the finer line
+//! search. The long descent of a snap is then taken on the coarse mesh, at an eighth of the
+//! cost per iteration. The coarse solves may have a coarse predictor of their own
+//! (`solver.coarse_predictor` > 1).
 
 use super::coupled::{Guesses, Mechanics, Start};
 use super::level_maps::LevelMaps;
