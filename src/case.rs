@@ -308,11 +308,6 @@ pub struct Solver {
     /// V-cycle usable; on the GPU backend formed on the host, applied on the device),
     /// `rediscretised` (each level's own element kernels at the injected state; matrix-free).
     pub coarse_operator: String,
-    /// Coarser meshes of the hierarchy on which each time step is solved first, nested, so
-    /// that the case's mesh starts Newton from the coarse solution prolonged where that is the
-    /// better start (`solve::nested`); 0 = off. Each coarse solve uses the case's solver keys
-    /// and Newton to a relative 1e-6.
-    pub coarse_predictor: u32,
     /// The Chebyshev polynomial of `chebyshev` and of the multigrid smoother: its degree (it
     /// applies the tangent degree − 1 times) and the interval [λ_max / range, λ_max] of the
     /// block-Jacobi-scaled tangent it damps. 0: from the material, range 20 (λ + 2μ)/μ (70 at
@@ -342,7 +337,6 @@ impl Default for Solver {
             preconditioner: "auto".into(),
             multigrid_levels: 0,
             coarse_operator: "auto".into(),
-            coarse_predictor: 0,
             smoother_degree: 0,
             smoother_range: 0.0,
             precision: Precision::F64,
@@ -729,12 +723,6 @@ impl Case {
             return Err(format!(
                 "key `solver.smoother_degree` = {} must lie in 1..={MAX_DEGREE} (0: from the material)",
                 s.smoother_degree
-            ));
-        }
-        if s.coarse_predictor > 0 && !self.mechanics.enabled {
-            return Err(format!(
-                "key `solver.coarse_predictor` = {} predicts the mechanics, and `mechanics.enabled` = false",
-                s.coarse_predictor
             ));
         }
         if s.multigrid_levels == 1 {

@@ -32,12 +32,10 @@ use crate::physics::transport::TransportCoefficients;
 use crate::physics::velocity::EllipsoidalShell;
 use crate::render::{self, Renderer};
 use crate::solve::chebyshev::ChebyshevPolynomial;
-use crate::solve::coupled::{Coupled, GrowthModel, GrowthSource, Mechanics, Origin, State};
-use crate::solve::level_maps::LevelMaps;
+use crate::solve::coupled::{Coupled, GrowthModel, GrowthSource, Mechanics, State};
 use crate::solve::linear::LinearSolver;
 use crate::solve::matrix_free::{KrylovMethod, MatrixFree, Preconditioner};
 use crate::solve::multigrid::{CoarseOperator, Multigrid};
-use crate::solve::nested::{CoarsePredictor, PREDICTOR_RTOL};
 use crate::solve::newton::{NewtonProgress, NewtonSettings};
 use crate::solve::stepping::StepControl;
 use glam::DVec3;
@@ -251,19 +249,10 @@ fn surface_contact(
 /// The linear solver of a case's Newton iterations on a backend (`auto_linear` for
 /// `solver.linear = "auto"`).
 pub fn select_linear(case: &Case, backend: &dyn Backend) -> Result<LinearSolver, InputError> {
-    select_linear_in(case, backend, &OnceCell::new())
-}
-
-/// As `select_linear`, with the multigrid levels of the backend's mesh in `hierarchy` (built
-/// from the case where it is empty and needed).
-fn select_linear_in(
-    case: &Case,
-    backend: &dyn Backend,
-    hierarchy: &OnceCell<Hierarchy>,
-) -> Result<LinearSolver, InputError> {
     let s = &case.solver;
+    let hierarchy = OnceCell::new();
     let mode = match s.linear {
-        LinearMode::Auto => auto_linear(case, backend, hierarchy),
+        LinearMode::Auto => auto_linear(case, backend, &hierarchy),
         mode => mode,
     };
     let problem = backend.problem();
@@ -319,93 +308,6 @@ fn select_linear_in(
             Ok(LinearSolver::MatrixFree(m))
         }
     }
-}
-
-/// A case's mechanics with `backend` and `linear`: Newton settings, drag and contact; no coarse
-/// predictor.
-fn mechanics_with(
-    case: &Case,
-    backend: Box<dyn Backend>,
-    linear: LinearSolver,
-    contact: Option<crate::solve::contact::SurfaceContact>,
-) -> Mechanics {
-    let settings = NewtonSettings {
-        rtol: case.solver.newton_rtol,
-        atol: case.solver.newton_atol,
-        max_iterations: case.solver.max_newton as usize,
-    };
-    let drag = (case.mechanics.damping > 0.0)
-        .then(|| crate::solve::coupled::Drag::new(backend.problem(), case.mechanics.damping));
-    Mechanics {
-        backend,
-        linear,
-        settings,
-        drag,
-        contact,
-        coarse: None,
-    }
-}
-
-/// The coarse predictors of `solver.coarse_predictor` below the case's mesh `mesh`, nested:
-/// each on the next coarser mesh of the hierarchy, on the fine mechanics' device where it has
-/// one, with the case's solver choices (multigrid over the levels below it), drag and contact
-/// (d̂ from that mesh where the case leaves it to the default) and Newton to
-/// `nested::PREDICTOR_RTOL`.
-fn coarse_predictor(
-    case: &Case,
-    mesh: &Arc<Mesh>,
-    gpu: Option<&Gpu>,
-) -> Result<Option<Box<CoarsePredictor>>, InputError> {
-    let wanted = case.solver.coarse_predictor as usize;
-    if wanted == 0 {
-        return Ok(None);
-    }
-    let mut spec = case.clone();
-    spec.solver.multigrid_levels = 0;
-    let all = build_hierarchy(&spec).levels;
-    if all.len() <= wanted {
-        return Err(InputError(format!(
-            "{}: key `solver.coarse_predictor` = {wanted}: the mesh (mesh.n = {}) coarsens to {} coarser level(s) only; the shells halve where n is divisible by 4, down to 4 cells along a cube-face edge",
-            case.file,
-            case.mesh.n,
-            all.len() - 1
-        )));
-    }
-    let mut finer = (mesh.clone(), build_problem_on(case, mesh.clone())?.dofs);
-    let mut chain: Vec<(Mechanics, LevelMaps)> = Vec::new();
-    for k in 1..=wanted {
-        let level_mesh = all[k].mesh.clone();
-        let problem = build_problem_on(case, level_mesh.clone())?;
-        let transfer = all[k - 1].from_coarser.as_ref().expect("a coarser level");
-        let maps = LevelMaps::new(transfer, (&finer.0, &finer.1), (&level_mesh, &problem.dofs));
-        finer = (level_mesh.clone(), problem.dofs.clone());
-        let backend: Box<dyn Backend> = match gpu {
-            Some(gpu) => Box::new(
-                GpuBackend::new_on(gpu.clone(), problem)
-                    .map_err(|e| InputError(format!("a coarse predictor level: {e}")))?,
-            ),
-            None => Box::new(CpuBackend::new(problem)),
-        };
-        let mut levels: Vec<_> = all[k..].to_vec();
-        if case.solver.multigrid_levels > 0 {
-            levels.truncate(case.solver.multigrid_levels as usize);
-        }
-        let hierarchy = OnceCell::from(Hierarchy { levels });
-        let linear = select_linear_in(case, backend.as_ref(), &hierarchy)?;
-        let contact = match case.mechanics.contact.enabled {
-            true => Some(surface_contact(case, &level_mesh)?),
-            false => None,
-        };
-        let mut mechanics = mechanics_with(case, backend, linear, contact);
-        mechanics.settings.rtol = mechanics.settings.rtol.max(PREDICTOR_RTOL);
-        chain.push((mechanics, maps));
-    }
-    let mut coarse = None;
-    while let Some((mut mechanics, maps)) = chain.pop() {
-        mechanics.coarse = coarse;
-        coarse = Some(Box::new(CoarsePredictor::new(mechanics, maps)));
-    }
-    Ok(coarse)
 }
 
 /// The smoothers' Chebyshev polynomial: `solver.smoother_range` and `solver.smoother_degree`,
@@ -577,13 +479,21 @@ pub fn run(case: &Case, options: &RunOptions) -> Result<Summary, RunError> {
     let (mechanics, picked, gpu) = if case.mechanics.enabled {
         let problem = build_problem_on(case, mesh.clone())?;
         let (backend, picked, gpu) = select_backend(options.backend, problem)?;
-        let hierarchy = OnceCell::new();
-        let linear = select_linear_in(case, backend.as_ref(), &hierarchy)?;
-        let coarse = coarse_predictor(case, &mesh, gpu.as_ref())?;
+        let linear = select_linear(case, backend.as_ref())?;
+        let settings = NewtonSettings {
+            rtol: case.solver.newton_rtol,
+            atol: case.solver.newton_atol,
+            max_iterations: case.solver.max_newton as usize,
+        };
+        let drag = (case.mechanics.damping > 0.0)
+            .then(|| crate::solve::coupled::Drag::new(backend.problem(), case.mechanics.damping));
         (
             Some(Mechanics {
-                coarse,
-                ..mechanics_with(case, backend, linear, contact)
+                backend,
+                linear,
+                settings,
+                drag,
+                contact,
             }),
             picked,
             gpu,
@@ -857,7 +767,6 @@ pub fn run(case: &Case, options: &RunOptions) -> Result<Summary, RunError> {
             wall_seconds: 0.0,
             morphometrics: measure(&mesh, &full_u(&coupled, &state.u), &settings),
             contact_pairs: contact_pairs(&coupled, &state.u),
-            coarse_newton_iterations: 0,
         };
         (
             state,
@@ -961,7 +870,6 @@ pub fn run(case: &Case, options: &RunOptions) -> Result<Summary, RunError> {
                     wall_seconds: step_start.elapsed().as_secs_f64(),
                     morphometrics: measure(&mesh, &full_u(&coupled, &state.u), &settings),
                     contact_pairs: contact_pairs(&coupled, &state.u),
-                    coarse_newton_iterations: stats.coarse_newton_iterations,
                 });
                 let t = state.t;
                 bar.set_position((1000.0 * t / t_end) as u64);
@@ -971,22 +879,8 @@ pub fn run(case: &Case, options: &RunOptions) -> Result<Summary, RunError> {
                 ));
                 if !options.progress {
                     let mass = mass.map_or(String::new(), |m| format!(", ∫c dv = {m:.6e}"));
-                    let n = stats.coarse_newton_iterations;
-                    let coarse = match (stats.coarse_converged, stats.origin) {
-                        (None, _) => String::new(),
-                        (Some(true), Some(Origin::Coarse)) => {
-                            format!(" from the coarse prediction (coarse Newton {n})")
-                        }
-                        (Some(true), _) => format!(" (coarse Newton {n}, its state not taken)"),
-                        (Some(false), _) => {
-                            let why = (coupled.mechanics.as_ref())
-                                .and_then(|m| m.coarse.as_ref()?.failure.clone())
-                                .unwrap_or_default();
-                            format!(" (coarse Newton {n}, not converged: {why})")
-                        }
-                    };
                     log(format!(
-                        "step {step}: t = {t:.6e}, Δt = {dt:.3e}, max f = {max_f:.6}, Newton {}{coarse}, Krylov {}, E = {:.9e}{mass}",
+                        "step {step}: t = {t:.6e}, Δt = {dt:.3e}, max f = {max_f:.6}, Newton {}, Krylov {}, E = {:.9e}{mass}",
                         stats.newton_iterations, stats.krylov_iterations, progress.energy
                     ));
                 }
@@ -1103,11 +997,6 @@ pub fn run(case: &Case, options: &RunOptions) -> Result<Summary, RunError> {
         wall_seconds: start.elapsed().as_secs_f64(),
         newton_iterations: progress.newton,
         krylov_iterations: progress.krylov,
-        coarse_newton_iterations: progress
-            .records
-            .iter()
-            .map(|r| r.coarse_newton_iterations)
-            .sum(),
         linear_solver: linear_solver.clone(),
         factorizations: progress.factorizations + factorizations(&coupled)
             - factorizations_at_start,

@@ -167,40 +167,6 @@ fn multigrid_over_the_gpu_fine_level_matches_the_cpu_run() {
 }
 
 #[test]
-fn the_coarse_predictor_on_the_gpu_matches_the_cpu_run() {
-    // Each step solved first on the n = 4 mesh, by the device too, and prolonged.
-    if common::gpu_or_skip("the coarse predictor on the GPU").is_none() {
-        return;
-    }
-    let dir = tempfile::tempdir().unwrap();
-    let args = [
-        "--set",
-        "mesh.n=8",
-        "--set",
-        "time.t_end=4",
-        "--set",
-        "solver.linear=\"krylov\"",
-        "--set",
-        "solver.newton_rtol=1e-12",
-        "--set",
-        "solver.coarse_predictor=1",
-        "--set",
-        "output.render_size=64",
-    ];
-    let with = |backend: &'static str| {
-        let a = [&args[..], &["--backend", backend]].concat();
-        run(QUICKSTART, &a, &dir.path().join(backend))
-    };
-    let (gpu, cpu) = (with("gpu"), with("cpu"));
-    assert_agree(&gpu, &cpu, 1e-8, 1e-10);
-    assert!(cpu["coarse_newton_iterations"].as_u64().unwrap() > 0);
-    assert_eq!(
-        gpu["coarse_newton_iterations"],
-        cpu["coarse_newton_iterations"]
-    );
-}
-
-#[test]
 fn info_lists_the_adapter_and_bench_measures_both_backends() {
     let gpu = common::gpu_or_skip("info and bench").is_some();
     let info = Command::new(env!("CARGO_BIN_EXE_sulcus"))

@@ -25,13 +25,9 @@ pub struct StepRecord {
     /// Node–triangle pairs within d̂ (`mechanics.contact`); none with contact off.
     #[serde(default)]
     pub contact_pairs: Option<usize>,
-    /// The coarse predictors' Newton iterations (`solver.coarse_predictor`), every coarser
-    /// level's; 0 without one.
-    #[serde(default)]
-    pub coarse_newton_iterations: usize,
 }
 
-pub const HEADER: &str = "step,t,dt,energy,dE_dt,d2E_dt2,d2E_dt2_negative,newton_iterations,krylov_iterations,max_f,cell_mass,wall_seconds,gyrification_index,sulcal_depth_mean,sulcal_depth_max,wavelength,wavelength_cut,fold_onset,self_intersections,contact_pairs,coarse_newton_iterations";
+pub const HEADER: &str = "step,t,dt,energy,dE_dt,d2E_dt2,d2E_dt2_negative,newton_iterations,krylov_iterations,max_f,cell_mass,wall_seconds,gyrification_index,sulcal_depth_mean,sulcal_depth_max,wavelength,wavelength_cut,fold_onset,self_intersections,contact_pairs";
 
 /// (dE/dt, d²E/dt²) of each record.
 pub fn rates(records: &[StepRecord]) -> Vec<Option<(f64, f64)>> {
@@ -55,7 +51,7 @@ pub fn csv(records: &[StepRecord]) -> String {
         let m = r.morphometrics.as_ref();
         let _ = writeln!(
             s,
-            "{},{:.12e},{:.12e},{:.15e},{d1},{d2},{negative},{},{},{:.12e},{},{:.4},{},{},{},{},{},{},{},{},{}",
+            "{},{:.12e},{:.12e},{:.15e},{d1},{d2},{negative},{},{},{:.12e},{},{:.4},{},{},{},{},{},{},{},{}",
             r.step,
             r.t,
             r.dt,
@@ -73,7 +69,6 @@ pub fn csv(records: &[StepRecord]) -> String {
             opt(m.and_then(|m| m.fold_onset)),
             m.map_or(String::new(), |m| m.self_intersections.to_string()),
             r.contact_pairs.map_or(String::new(), |n| n.to_string()),
-            r.coarse_newton_iterations,
         );
     }
     s

@@ -22,9 +22,6 @@ pub struct Summary {
     pub wall_seconds: f64,
     pub newton_iterations: usize,
     pub krylov_iterations: usize,
-    /// The coarse predictors' Newton iterations over the accepted steps
-    /// (`solver.coarse_predictor`), every coarser level's; 0 without one.
-    pub coarse_newton_iterations: usize,
     /// The mechanics' linear solver: "direct", "krylov (cg, multigrid over 3 levels, galerkin,
     /// degree 10 over [λ_max/1022, λ_max])", …; "none" without mechanics.
     pub linear_solver: String,

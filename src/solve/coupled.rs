@@ -7,13 +7,11 @@
 use super::contact::{Contacting, SurfaceContact};
 use super::damping::Damped;
 use super::linear::LinearSolver;
-use super::nested::CoarsePredictor;
 use super::newton::{self, NewtonProgress, NewtonSettings};
 use crate::backend::transport::Transport;
 use crate::backend::{Backend, SparseMatrix};
 use crate::fem::geometry::interpolate_to_points;
 use crate::physics::growth::{GrowthLaw, growth_factor, growth_stretch};
-use crate::physics::mechanics::StressForm;
 
 /// The state of a run at one time.
 #[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
@@ -93,8 +91,6 @@ pub struct Mechanics {
     pub drag: Option<Drag>,
     /// The self-contact of `mechanics.contact`, where it is on.
     pub contact: Option<SurfaceContact>,
-    /// The coarse predictor of `solver.coarse_predictor`, where it is on.
-    pub coarse: Option<Box<CoarsePredictor>>,
 }
 
 /// What the drag term needs besides Δt and uₙ.
@@ -133,92 +129,6 @@ impl Drag {
 }
 
 impl Mechanics {
-    /// The equilibrium u of the step from `start` under the growth stretch g (left set on the
-    /// backend), from the better of the extrapolation and the coarse predictor's state, with the
-    /// coarse predictor's corrections where Newton's steps fall short (`solve::nested`).
-    pub fn equilibrate(
-        &mut self,
-        start: &Start,
-        g: &[f64],
-        u: &mut Vec<f64>,
-        observe: &mut dyn FnMut(&NewtonProgress),
-    ) -> Result<Equilibrium, newton::NewtonFailure> {
-        let coarse = self.coarse.as_mut().map(|c| c.predict(start, g));
-        let guesses = Guesses {
-            start,
-            coarse: coarse.as_ref().and_then(|c| c.as_deref()),
-        };
-        let solved = self.solve(&guesses, start.u, g, u, observe)?;
-        Ok(Equilibrium {
-            coarse_converged: coarse.as_ref().map(Option::is_some),
-            ..solved
-        })
-    }
-
-    /// Newton on the step's incremental potential with the drag anchored at `anchor` (uₙ, or
-    /// the tilted anchor of a coarse correction) from the better of `guesses`.
-    pub(crate) fn solve(
-        &mut self,
-        guesses: &Guesses,
-        anchor: &[f64],
-        g: &[f64],
-        u: &mut Vec<f64>,
-        observe: &mut dyn FnMut(&NewtonProgress),
-    ) -> Result<Equilibrium, newton::NewtonFailure> {
-        let Mechanics {
-            backend,
-            linear,
-            settings,
-            drag,
-            contact,
-            coarse,
-        } = self;
-        backend.set_growth_stretch(g);
-        let dt = guesses.start.dt;
-        let mut correct = |u: &[f64], r: &[f64]| coarse.as_mut()?.correct(dt, g, u, r);
-        let newton = Newton {
-            linear,
-            settings,
-            correct: &mut correct,
-            observe,
-        };
-        match drag {
-            Some(drag) => {
-                let coefficient: Vec<f64> = drag.xi_volume.iter().map(|v| v / dt).collect();
-                let mut damped = Damped {
-                    inner: backend.as_mut(),
-                    coefficient: &coefficient,
-                    start: anchor,
-                    assembly: &mut drag.assembly,
-                };
-                equilibrium(&mut damped, contact.as_ref(), newton, guesses, u)
-            }
-            None => equilibrium(backend.as_mut(), contact.as_ref(), newton, guesses, u),
-        }
-    }
-
-    /// r(u) without the drag (self-contact included), under the growth stretch set last.
-    pub(crate) fn residual_without_drag(&mut self, u: &[f64]) -> Option<Vec<f64>> {
-        let mut r = vec![0.0; u.len()];
-        match &self.contact {
-            Some(contact) => {
-                let full = self.full(u);
-                let allowed = contact.crossings(&self.backend.problem().mesh, &full);
-                let mut contacting = Contacting::new(self.backend.as_mut(), contact, allowed);
-                contacting.residual(u, &mut r).ok()?;
-            }
-            None => self.backend.residual(u, &mut r).ok()?,
-        }
-        Some(r)
-    }
-
-    /// The Newton iterations of the coarse predictors so far, every coarser level's.
-    pub fn coarse_newton_iterations(&self) -> usize {
-        self.coarse.as_ref().map_or(0, |c| {
-            c.newton_iterations + c.mechanics.coarse_newton_iterations()
-        })
-    }
-
     /// The displacement at every dof.
     pub fn full(&self, u: &[f64]) -> Vec<f64> {
         let dofs = &self.backend.problem().dofs;
@@ -230,13 +140,7 @@ impl Mechanics {
 
 #[derive(Clone, Copy, Debug, Default, PartialEq)]
 pub struct StepStats {
-    /// Where the mechanics' Newton solve started; none without mechanics.
-    pub origin: Option<Origin>,
-    /// Whether the coarse predictor converged; none without one.
-    pub coarse_converged: Option<bool>,
     pub newton_iterations: usize,
-    /// The coarse predictors' Newton iterations, on every coarser level.
-    pub coarse_newton_iterations: usize,
     pub krylov_iterations: usize,
     pub residual_norm: f64,
 }
@@ -298,21 +202,47 @@ impl Coupled {
         let mut stats = StepStats::default();
         let mut u = s.u.clone();
         if let Some(m) = &mut self.mechanics {
+            m.backend.set_growth_stretch(&g);
             let start = Start {
                 u: &s.u,
                 u_rate: &s.u_rate,
                 dt,
             };
-            let coarse_before = m.coarse_newton_iterations();
-            let solved = m.equilibrate(&start, &g, &mut u, observe);
-            stats.coarse_newton_iterations = m.coarse_newton_iterations() - coarse_before;
+            let solved = match &mut m.drag {
+                Some(drag) => {
+                    let coefficient: Vec<f64> = drag.xi_volume.iter().map(|v| v / dt).collect();
+                    let mut damped = Damped {
+                        inner: m.backend.as_mut(),
+                        coefficient: &coefficient,
+                        start: &s.u,
+                        assembly: &mut drag.assembly,
+                    };
+                    let contact = m.contact.as_ref();
+                    equilibrium(
+                        &mut damped,
+                        contact,
+                        &mut m.linear,
+                        &m.settings,
+                        &start,
+                        &mut u,
+                        observe,
+                    )
+                }
+                None => equilibrium(
+                    m.backend.as_mut(),
+                    m.contact.as_ref(),
+                    &mut m.linear,
+                    &m.settings,
+                    &start,
+                    &mut u,
+                    observe,
+                ),
+            };
             match solved {
-                Ok(e) => {
-                    stats.newton_iterations = e.newton.iterations;
-                    stats.krylov_iterations = e.newton.krylov_iterations;
-                    stats.residual_norm = e.newton.residual_norm;
-                    stats.origin = Some(e.origin);
-                    stats.coarse_converged = e.coarse_converged;
+                Ok(n) => {
+                    stats.newton_iterations = n.iterations;
+                    stats.krylov_iterations = n.krylov_iterations;
+                    stats.residual_norm = n.residual_norm;
                 }
                 Err(e) => {
                     m.linear.invalidate();
@@ -336,79 +266,44 @@ impl Coupled {
     }
 }
 
-/// The state a step's Newton solve started from.
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
-pub enum Origin {
-    /// uₙ, where its extrapolation is inadmissible.
-    Last,
-    /// uₙ + Δt u̇ₙ.
-    Extrapolated,
-    /// The coarse predictor's state.
-    Coarse,
-}
-
-/// A step's Newton solve, and where it started.
-#[derive(Clone, Copy, Debug, PartialEq)]
-pub struct Equilibrium {
-    pub newton: newton::NewtonStats,
-    pub origin: Origin,
-    /// Whether the coarse predictor's solve converged; none without one.
-    pub coarse_converged: Option<bool>,
-}
-
 /// Where a step's Newton solve starts from: the last state, its rate and the step.
-pub struct Start<'a> {
-    pub u: &'a [f64],
-    pub u_rate: &'a [f64],
-    pub dt: f64,
-}
-
-/// The starting points of a step's Newton solve: the last state, its extrapolation, and the
-/// coarse predictor's state where there is one.
-pub(crate) struct Guesses<'a> {
-    pub start: &'a Start<'a>,
-    pub coarse: Option<&'a [f64]>,
-}
-
-/// What a step's Newton solve runs with besides the backend.
-struct Newton<'a> {
-    linear: &'a mut LinearSolver,
-    settings: &'a NewtonSettings,
-    /// The coarse correction at (u, r), where there is one (`newton::solve_corrected`).
-    correct: &'a mut dyn FnMut(&[f64], &[f64]) -> Option<Vec<f64>>,
-    observe: &'a mut dyn FnMut(&NewtonProgress),
+struct Start<'a> {
+    u: &'a [f64],
+    u_rate: &'a [f64],
+    dt: f64,
 }
 
 /// The mechanical equilibrium of a step, with contact wrapped around `backend` where it is on.
 fn equilibrium(
     backend: &mut dyn Backend,
     contact: Option<&SurfaceContact>,
-    newton: Newton,
-    guesses: &Guesses,
+    linear: &mut LinearSolver,
+    settings: &NewtonSettings,
+    start: &Start,
     u: &mut Vec<f64>,
-) -> Result<Equilibrium, newton::NewtonFailure> {
+    observe: &mut dyn FnMut(&NewtonProgress),
+) -> Result<newton::NewtonStats, newton::NewtonFailure> {
     let Some(contact) = contact else {
-        return predicted_equilibrium(backend, newton, guesses, u);
+        return predicted_equilibrium(backend, linear, settings, start, u, observe);
     };
-    let start = guesses.start;
     let problem = backend.problem();
     let mut full = vec![0.0; problem.dofs.n_dofs()];
     problem.dofs.expand(start.u, &mut full);
     let allowed = contact.crossings(&problem.mesh, &full);
     let mut contacting = Contacting::new(backend, contact, allowed);
-    predicted_equilibrium(&mut contacting, newton, guesses, u)
+    predicted_equilibrium(&mut contacting, linear, settings, start, u, observe)
 }
 
 /// Newton from the linear extrapolation u + Δt du/dt where that state is admissible, else from
-/// u, or from the coarse predictor's state where it is better (`better_start`); the tolerance
-/// stays relative to the residual at u.
+/// u; the tolerance stays relative to the residual at u.
 fn predicted_equilibrium(
     backend: &mut dyn Backend,
-    newton: Newton,
-    guesses: &Guesses,
+    linear: &mut LinearSolver,
+    settings: &NewtonSettings,
+    start: &Start,
     u: &mut Vec<f64>,
-) -> Result<Equilibrium, newton::NewtonFailure> {
-    let start = guesses.start;
+    observe: &mut dyn FnMut(&NewtonProgress),
+) -> Result<newton::NewtonStats, newton::NewtonFailure> {
     let mut r = vec![0.0; u.len()];
     let reference = match backend.residual(u, &mut r) {
         Ok(()) => Some(crate::solve::krylov::norm(&r)),
@@ -417,50 +312,8 @@ fn predicted_equilibrium(
     let predicted: Vec<f64> = (u.iter().zip(start.u_rate))
         .map(|(u, v)| u + start.dt * v)
         .collect();
-    let mut origin = Origin::Last;
     if backend.residual(&predicted, &mut r).is_ok() {
         *u = predicted;
-        origin = Origin::Extrapolated;
     }
-    if let Some(coarse) = guesses.coarse
-        && better_start(backend, coarse, u)
-    {
-        u.copy_from_slice(coarse);
-        origin = Origin::Coarse;
-    }
-    let stats = newton::solve_corrected(
-        backend,
-        newton.linear,
-        u,
-        newton.settings,
-        reference,
-        newton.observe,
-        newton.correct,
-    )?;
-    Ok(Equilibrium {
-        newton: stats,
-        origin,
-        coarse_converged: None,
-    })
-}
-/// Whether Newton should start from `candidate` rather than `current`: an admissible state
-/// with the lower incremental potential (`consistent`) or residual norm (`paper`).
-fn better_start(backend: &mut dyn Backend, candidate: &[f64], current: &[f64]) -> bool {
-    let mut r = vec![0.0; candidate.len()];
-    if backend.residual(candidate, &mut r).is_err() {
-        return false;
-    }
-    if backend.problem().form == StressForm::Consistent {
-        match (backend.energy(candidate), backend.energy(current)) {
-            (Ok(a), Ok(b)) => a < b,
-            (Ok(_), Err(_)) => true,
-            _ => false,
-        }
-    } else {
-        let candidate_norm = crate::solve::krylov::norm(&r);
-        match backend.residual(current, &mut r) {
-            Ok(()) => candidate_norm < crate::solve::krylov::norm(&r),
-            Err(_) => true,
-        }
-    }
+    newton::solve_to(backend, linear, u, settings, reference, observe)
 }

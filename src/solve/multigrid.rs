@@ -25,23 +25,83 @@
 use super::chebyshev::ChebyshevPolynomial;
 use super::damping::Damped;
 use super::direct::{DirectSolver, FactorError, Symmetry};
-use super::level_maps::LevelMaps;
 use super::matrix_free::{Inverse, Preconditioning, chebyshev_jacobi, chebyshev_over};
 use crate::backend::cpu::CpuBackend;
 use crate::backend::{Backend, MechanicsProblem, StateError};
-use crate::fem::dofs::DofMap;
+use crate::fem::dofs::{DIM, DofMap};
+use crate::fem::hex::{NODES, QPS};
 use crate::fem::ordering::nested_dissection;
 use crate::mesh::hierarchy::{Hierarchy, Transfer};
 use crate::physics::mechanics::StressForm;
 use crate::solve::coupled::DragAssembly;
 
+/// P between the free dofs of two levels: one row per finer free dof.
+struct DofTransfer {
+    offsets: Vec<u32>,
+    coarse: Vec<u32>,
+    weights: Vec<f64>,
+}
+
+impl DofTransfer {
+    /// The nodal P of `t` per displacement component, over the free dofs (a prescribed coarse
+    /// dof is zero in every correction, so it drops out).
+    fn new(t: &Transfer, fine: &DofMap, coarse: &DofMap) -> Self {
+        let mut offsets = vec![0];
+        let (mut cols, mut weights) = (Vec::new(), Vec::new());
+        for &dof in fine.dof_of_free() {
+            let (node, c) = (dof as usize / DIM, dof as usize % DIM);
+            for (j, w) in t.row(node) {
+                if let Some(f) = coarse.free(DIM * j + c) {
+                    cols.push(f as u32);
+                    weights.push(w);
+                }
+            }
+            offsets.push(cols.len() as u32);
+        }
+        DofTransfer {
+            offsets,
+            coarse: cols,
+            weights,
+        }
+    }
+
+    fn row(&self, i: usize) -> impl Iterator<Item = (usize, f64)> + '_ {
+        let range = self.offsets[i] as usize..self.offsets[i + 1] as usize;
+        self.coarse[range.clone()]
+            .iter()
+            .zip(&self.weights[range])
+            .map(|(&c, &w)| (c as usize, w))
+    }
+
+    /// fine += P coarse.
+    fn prolong_add(&self, coarse: &[f64], fine: &mut [f64]) {
+        for (i, f) in fine.iter_mut().enumerate() {
+            *f += self.row(i).map(|(j, w)| w * coarse[j]).sum::<f64>();
+        }
+    }
+
+    /// coarse = Pᵀ fine.
+    fn restrict(&self, fine: &[f64], coarse: &mut [f64]) {
+        coarse.fill(0.0);
+        for (i, &f) in fine.iter().enumerate() {
+            for (j, w) in self.row(i) {
+                coarse[j] += w * f;
+            }
+        }
+    }
+}
+
 /// A coarser level: its own problem on the CPU, and what restricts the finer state to it.
 struct CoarseLevel {
     backend: CpuBackend,
-    /// From the next finer level to this one, over free dofs …
-    maps: LevelMaps,
-    /// … and P over nodes (the device's twin uses this one).
+    /// From this level to the next finer one, over free dofs …
+    transfer: DofTransfer,
+    /// … and over nodes (the device's twin uses this one).
     nodal_transfer: Transfer,
+    /// The finer free dof at each of this level's free dofs (same node, same component).
+    injection: Vec<usize>,
+    /// Per element, the finer element at each corner (the one holding quadrature point a).
+    corner_child: Vec<[usize; NODES]>,
     u: Vec<f64>,
     g: Vec<f64>,
     /// The drag's diagonal, restricted.
@@ -161,12 +221,33 @@ impl Multigrid {
             let mut problem = MechanicsProblem::new(mesh.clone(), dofs, fine.material, fine.form)
                 .map_err(|e| format!("a coarse multigrid level: {e}"))?;
             problem.element = fine.element;
-            let maps = LevelMaps::new(transfer, (&finer_mesh, &finer_dofs), (&mesh, &problem.dofs));
+            let fine_node = transfer.injection();
+            let injection = problem
+                .dofs
+                .dof_of_free()
+                .iter()
+                .map(|&d| {
+                    let (node, c) = (d as usize / DIM, d as usize % DIM);
+                    finer_dofs
+                        .free(DIM * fine_node[node] + c)
+                        .expect("the same constraints on the same point")
+                })
+                .collect();
+            let mut corner_child = vec![[usize::MAX; NODES]; mesh.n_elements()];
+            for (e, &parent) in transfer.parent.iter().enumerate() {
+                for (a, &corner) in mesh.elements[parent as usize].iter().enumerate() {
+                    if finer_mesh.elements[e][a] as usize == fine_node[corner as usize] {
+                        corner_child[parent as usize][a] = e;
+                    }
+                }
+            }
             let n = problem.dofs.n_free();
             let n_qps = problem.n_qps();
             coarse.push(CoarseLevel {
-                maps,
+                transfer: DofTransfer::new(transfer, &finer_dofs, &problem.dofs),
                 nodal_transfer: transfer.clone(),
+                injection,
+                corner_child,
                 u: vec![0.0; n],
                 g: vec![1.0; n_qps],
                 shift: None,
@@ -257,8 +338,13 @@ impl Multigrid {
         for l in 0..self.coarse.len() {
             let (finer, rest) = self.coarse.split_at_mut(l);
             let level = &mut rest[0];
-            level.u = level.maps.inject(&finer_u);
-            level.maps.restrict_growth(&finer_g, &mut level.g);
+            level.u = level.injection.iter().map(|&f| finer_u[f]).collect();
+            for (e, children) in level.corner_child.iter().enumerate() {
+                for (q, &child) in children.iter().enumerate() {
+                    let g = &finer_g[QPS * child..QPS * (child + 1)];
+                    level.g[QPS * e + q] = g.iter().sum::<f64>() / QPS as f64;
+                }
+            }
             level.backend.set_growth_stretch(&level.g);
             if self.operator == CoarseOperator::Galerkin {
                 let mesh = level.backend.problem().mesh.clone();
@@ -275,7 +361,7 @@ impl Multigrid {
             }
             level.shift = finer_shift.as_ref().map(|s| {
                 let mut c = vec![0.0; level.u.len()];
-                level.maps.transfer.restrict(s, &mut c);
+                level.transfer.restrict(s, &mut c);
                 c
             });
             if l < last {
@@ -349,7 +435,7 @@ fn cycle(
     let mut r = vec![0.0; n];
     residual(backend, u, b, x, &mut r)?;
     let mut bc = vec![0.0; next.u.len()];
-    next.maps.transfer.restrict(&r, &mut bc);
+    next.transfer.restrict(&r, &mut bc);
     let mut xc = vec![0.0; bc.len()];
     if rest.is_empty() {
         xc.copy_from_slice(&bc);
@@ -365,7 +451,7 @@ fn cycle(
             .expect("smoothers above the coarsest");
         cycle(op.as_mut(), &next.u, s, rest, direct, &bc, &mut xc)?;
     }
-    next.maps.transfer.prolong_add(&xc, x);
+    next.transfer.prolong_add(&xc, x);
     residual(backend, u, b, x, &mut r)?;
     let mut dx = vec![0.0; n];
     smoother.apply(backend, u, &r, &mut dx)?;

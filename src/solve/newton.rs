@@ -95,11 +95,6 @@ const MAX_SHIFTS: usize = 6;
 const SHIFT_FLOOR: f64 = 1e-4;
 /// An update larger than this fraction of the new state refreshes the factorisation.
 const LARGE_UPDATE: f64 = 0.25;
-/// A Newton step the line search cuts below this is followed by a correction
-/// (`solve_corrected`), and one that does not descend pauses them for `CORRECTION_PAUSE`
-/// iterations.
-const CORRECT_BELOW: f64 = 0.5;
-const CORRECTION_PAUSE: usize = 5;
 /// Armijo's sufficient-decrease constant.
 const ARMIJO: f64 = 1e-4;
 
@@ -130,30 +125,6 @@ pub fn solve_to(
     settings: &NewtonSettings,
     reference_norm: Option<f64>,
     observe: &mut dyn FnMut(&NewtonProgress),
-) -> Result<NewtonStats, NewtonFailure> {
-    solve_corrected(
-        backend,
-        linear,
-        u,
-        settings,
-        reference_norm,
-        observe,
-        &mut |_, _| None,
-    )
-}
-
-/// As `solve_to`, with a correction direction from `correct(u, r)` tried on the variational
-/// form after each Newton step the line search cut below `CORRECT_BELOW` (the coarse
-/// correction of `solve::nested`). A correction counts as an iteration; one that does not
-/// descend pauses them for `CORRECTION_PAUSE` iterations.
-pub fn solve_corrected(
-    backend: &mut dyn Backend,
-    linear: &mut LinearSolver,
-    u: &mut [f64],
-    settings: &NewtonSettings,
-    reference_norm: Option<f64>,
-    observe: &mut dyn FnMut(&NewtonProgress),
-    correct: &mut dyn FnMut(&[f64], &[f64]) -> Option<Vec<f64>>,
 ) -> Result<NewtonStats, NewtonFailure> {
     let n = u.len();
     let variational = backend.problem().form == StressForm::Consistent;
@@ -186,8 +157,6 @@ pub fn solve_corrected(
     let shifts = variational
         && matches!(linear, LinearSolver::MatrixFree(_))
         && backend.tangent_shift().is_none();
-    let mut last_alpha = 1.0;
-    let mut corrections_from = 0;
     while r_norm > target {
         if stats.iterations == settings.max_iterations {
             return Err(NewtonFailure::NotConverged {
@@ -195,130 +164,102 @@ pub fn solve_corrected(
                 residual_norm: r_norm,
             });
         }
-        let mut correction = None;
-        if variational && last_alpha < CORRECT_BELOW && stats.iterations >= corrections_from {
-            let current = Point { r_norm, energy };
-            correction = correct(u, &r).and_then(|mut d| {
-                let descends = dot(&r, &d) < 0.0;
-                descends
-                    .then(|| line_search(backend, u, &r, current, variational, &mut d))
-                    .flatten()
-                    .map(|step| (step, norm(&d)))
-            });
-            if correction.is_none() {
-                corrections_from = stats.iterations + CORRECTION_PAUSE;
+        // Eisenstat–Walker forcing (choice 2, γ = 0.9, α = 2), safeguarded so that the last
+        // step still reaches the tolerance.
+        if stats.iterations > 0 {
+            eta = (0.9 * (r_norm / previous_norm).powi(2)).min(1e-2);
+        }
+        let rtol = eta.max(0.25 * target / r_norm).min(1e-2);
+        let minus_r: Vec<f64> = r.iter().map(|v| -v).collect();
+        let mut outcome = match marquardt.solve(backend, linear, u, &minus_r, &mut delta, rtol) {
+            Ok(o) => o,
+            // The direct solve's GMRES can stall on the contact pairs' exact Hessians where the
+            // factored positive parts precondition them poorly: the step is then solved on
+            // the positive parts rather than cut.
+            Err(_) if backend.convexify_tangent() => marquardt
+                .solve(backend, linear, u, &minus_r, &mut delta, rtol)
+                .map_err(NewtonFailure::Linear)?,
+            Err(e) => return Err(NewtonFailure::Linear(e)),
+        };
+        stats.krylov_iterations += outcome.iterations;
+        // Negative curvature on CG's first direction: it returns the preconditioned gradient,
+        // of no particular length, and (K + σM) δ = −r with σ raised until CG gets further is a
+        // step of the right length. After one CG step or more its iterate minimises the model
+        // over a subspace where the model is convex, and is kept (shifting those as well cost
+        // the bench's growth step at n = 32 a third more Krylov iterations, BENCHMARKS.md).
+        let first_direction =
+            |o: &super::linear::LinearOutcome| o.negative_curvature && o.iterations == 1;
+        let mut tries = 0;
+        while shifts && first_direction(&outcome) && tries < MAX_SHIFTS {
+            marquardt
+                .raise(backend, u)
+                .map_err(NewtonFailure::Inverted)?;
+            outcome = marquardt
+                .solve(backend, linear, u, &minus_r, &mut delta, rtol)
+                .map_err(NewtonFailure::Linear)?;
+            stats.krylov_iterations += outcome.iterations;
+            tries += 1;
+        }
+        let current = Point { r_norm, energy };
+        let mut step = line_search(backend, u, &r, current, variational, &mut delta);
+        // A factored Newton step that needs two or more halvings has left the region where the
+        // quadratic model holds: near a singular tangent (the grown cortex at rest, say) it can
+        // be many times too long. CG stopped at the forcing tolerance or at negative
+        // curvature does not resolve the near-null modes; where its step ends lower, it is taken.
+        // (One halving is common on hard time steps and not worth a CG solve.)
+        if variational
+            && matches!(linear, LinearSolver::Direct(_))
+            && step.as_ref().is_none_or(|s| s.alpha < 0.5)
+        {
+            let mut truncated = MatrixFree::for_form(StressForm::Consistent);
+            let mut cg_delta = vec![0.0; n];
+            if let Ok(o) = truncated.solve(backend, u, &minus_r, &mut cg_delta, rtol) {
+                stats.krylov_iterations += o.iterations;
+                let cg_step = line_search(backend, u, &r, current, variational, &mut cg_delta);
+                if let Some(c) = cg_step
+                    && step
+                        .as_ref()
+                        .is_none_or(|s| c.point.energy < s.point.energy)
+                {
+                    step = Some(c);
+                    delta = cg_delta;
+                }
             }
         }
-        let corrected = correction.is_some();
-        let (step, direction_norm) = match correction {
-            Some(c) => c,
-            None => {
-                // Eisenstat–Walker forcing (choice 2, γ = 0.9, α = 2), safeguarded so that the last
-                // step still reaches the tolerance.
-                if stats.iterations > 0 {
-                    eta = (0.9 * (r_norm / previous_norm).powi(2)).min(1e-2);
-                }
-                let rtol = eta.max(0.25 * target / r_norm).min(1e-2);
-                let minus_r: Vec<f64> = r.iter().map(|v| -v).collect();
-                let mut outcome =
-                    match marquardt.solve(backend, linear, u, &minus_r, &mut delta, rtol) {
-                        Ok(o) => o,
-                        // The direct solve's GMRES can stall on the contact pairs' exact Hessians
-                        // where the factored positive parts precondition them poorly: the step is
-                        // then solved on the positive parts rather than cut.
-                        Err(_) if backend.convexify_tangent() => marquardt
-                            .solve(backend, linear, u, &minus_r, &mut delta, rtol)
-                            .map_err(NewtonFailure::Linear)?,
-                        Err(e) => return Err(NewtonFailure::Linear(e)),
-                    };
-                stats.krylov_iterations += outcome.iterations;
-                // Negative curvature on CG's first direction: it returns the preconditioned
-                // gradient, of no particular length, and (K + σM) δ = −r with σ raised until CG
-                // gets further is a step of the right length. After one CG step or more its iterate
-                // minimises the model over a subspace where the model is convex, and is kept
-                // (shifting those as well cost the bench's growth step at n = 32 a third more
-                // Krylov iterations, BENCHMARKS.md).
-                let first_direction =
-                    |o: &super::linear::LinearOutcome| o.negative_curvature && o.iterations == 1;
-                let mut tries = 0;
-                while shifts && first_direction(&outcome) && tries < MAX_SHIFTS {
-                    marquardt
-                        .raise(backend, u)
-                        .map_err(NewtonFailure::Inverted)?;
-                    outcome = marquardt
-                        .solve(backend, linear, u, &minus_r, &mut delta, rtol)
-                        .map_err(NewtonFailure::Linear)?;
-                    stats.krylov_iterations += outcome.iterations;
-                    tries += 1;
-                }
-                let current = Point { r_norm, energy };
-                let mut step = line_search(backend, u, &r, current, variational, &mut delta);
-                // A factored Newton step that needs two or more halvings has left the region where
-                // the quadratic model holds: near a singular tangent (the grown cortex at rest,
-                // say) it can be many times too long. CG stopped at the forcing tolerance or at
-                // negative curvature does not resolve the near-null modes; where its step ends
-                // lower, it is taken. (One halving is common on hard time steps and not worth a CG
-                // solve.)
-                if variational
-                    && matches!(linear, LinearSolver::Direct(_))
-                    && step.as_ref().is_none_or(|s| s.alpha < 0.5)
-                {
-                    let mut truncated = MatrixFree::for_form(StressForm::Consistent);
-                    let mut cg_delta = vec![0.0; n];
-                    if let Ok(o) = truncated.solve(backend, u, &minus_r, &mut cg_delta, rtol) {
-                        stats.krylov_iterations += o.iterations;
-                        let cg_step =
-                            line_search(backend, u, &r, current, variational, &mut cg_delta);
-                        if let Some(c) = cg_step
-                            && step
-                                .as_ref()
-                                .is_none_or(|s| c.point.energy < s.point.energy)
-                        {
-                            step = Some(c);
-                            delta = cg_delta;
-                        }
-                    }
-                }
-                // On the matrix-free path a snap-through can hand the line search a direction that
-                // no halving makes acceptable (ellipsoid-radial-07 at n = 64: the first folding
-                // step was thrown away at Newton iteration 41 of one run and 170 of another, and
-                // cut). Before giving up, the step tries D⁻¹(−r), D the tangent's nodal blocks: a
-                // descent direction of local length wherever the blocks are positive definite.
-                if step.is_none() && variational && matches!(linear, LinearSolver::MatrixFree(_)) {
-                    let mut descent = vec![0.0; n];
-                    block_jacobi(backend, u, &minus_r, &mut descent)
-                        .map_err(NewtonFailure::Inverted)?;
-                    step = line_search(backend, u, &r, current, variational, &mut descent);
-                    if step.is_some() {
-                        delta = descent;
-                    }
-                }
-                let Some(step) = step else {
-                    linear.invalidate();
-                    return Err(NewtonFailure::LineSearch {
-                        iteration: stats.iterations + 1,
-                    });
-                };
-                if step.alpha == 1.0 {
-                    marquardt.lower();
-                }
-                (step, norm(&delta))
+        // On the matrix-free path a snap-through can hand the line search a direction that no
+        // halving makes acceptable (ellipsoid-radial-07 at n = 64: the first folding step was
+        // thrown away at Newton iteration 41 of one run and 170 of another, and cut). Before
+        // giving up, the step tries D⁻¹(−r), D the tangent's nodal blocks: a descent direction
+        // of local length wherever the blocks are positive definite.
+        if step.is_none() && variational && matches!(linear, LinearSolver::MatrixFree(_)) {
+            let mut descent = vec![0.0; n];
+            block_jacobi(backend, u, &minus_r, &mut descent).map_err(NewtonFailure::Inverted)?;
+            step = line_search(backend, u, &r, current, variational, &mut descent);
+            if step.is_some() {
+                delta = descent;
             }
-        };
+        }
         stats.iterations += 1;
+        let Some(step) = step else {
+            linear.invalidate();
+            return Err(NewtonFailure::LineSearch {
+                iteration: stats.iterations,
+            });
+        };
         // After a large update (the first step from rest, say) the tangent has changed too
         // much for the old factorisation to precondition it well.
-        let update_norm = step.alpha * direction_norm;
+        let update_norm = step.alpha * norm(&delta);
         if update_norm > LARGE_UPDATE * norm(&step.u) {
             linear.invalidate();
+        }
+        if step.alpha == 1.0 {
+            marquardt.lower();
         }
         u.copy_from_slice(&step.u);
         r = step.r;
         previous_norm = r_norm;
         r_norm = step.point.r_norm;
         energy = step.point.energy;
-        // After a correction, a Newton step on the finer level comes next.
-        last_alpha = if corrected { 1.0 } else { step.alpha };
         observe(&NewtonProgress {
             iteration: stats.iterations,
             residual_norm: r_norm,
