@@ -52,6 +52,43 @@ pub fn uniform_entry(binding: u32) -> wgpu::BindGroupLayoutEntry {
     }
 }
 
+/// A bind-group layout of `entries`.
+pub fn group_layout(
+    gpu: &Gpu,
+    label: &str,
+    entries: &[wgpu::BindGroupLayoutEntry],
+) -> wgpu::BindGroupLayout {
+    gpu.device
+        .create_bind_group_layout(&wgpu::BindGroupLayoutDescriptor {
+            label: Some(label),
+            entries,
+        })
+}
+
+/// The shader module of the WGSL `source`.
+pub fn shader_module(gpu: &Gpu, label: &str, source: &str) -> wgpu::ShaderModule {
+    gpu.device
+        .create_shader_module(wgpu::ShaderModuleDescriptor {
+            label: Some(label),
+            source: wgpu::ShaderSource::Wgsl(source.into()),
+        })
+}
+
+/// A pipeline layout of the bind groups `groups` at 0, 1, 2, … (no immediates).
+pub fn pipeline_layout(
+    gpu: &Gpu,
+    label: &str,
+    groups: &[&wgpu::BindGroupLayout],
+) -> wgpu::PipelineLayout {
+    let groups: Vec<Option<&wgpu::BindGroupLayout>> = groups.iter().copied().map(Some).collect();
+    gpu.device
+        .create_pipeline_layout(&wgpu::PipelineLayoutDescriptor {
+            label: Some(label),
+            bind_group_layouts: &groups,
+            immediate_size: 0,
+        })
+}
+
 /// A bind group over `buffers`, bound at 0, 1, 2, … in order.
 pub fn bind_in_order(
     gpu: &Gpu,
@@ -82,12 +119,7 @@ impl Scatter {
         n_elements: usize,
         out_len: usize,
     ) -> Result<Self, GpuUnavailable> {
-        let range_layout = gpu
-            .device
-            .create_bind_group_layout(&wgpu::BindGroupLayoutDescriptor {
-                label: Some("element range"),
-                entries: &[uniform_entry(0)],
-            });
+        let range_layout = group_layout(gpu, "element range", &[uniform_entry(0)]);
         let range_group = |start: u32, count: u32| {
             let buffer = gpu.uniform("element range", &[start, count, 0, 0]);
             bind_in_order(gpu, "element range", &range_layout, &[&buffer])

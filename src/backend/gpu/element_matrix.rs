@@ -6,7 +6,9 @@
 //! not (ellipsoid-radial-07 at n = 64: 70 MiB against lavapipe's 128 MiB binding, not 135).
 
 use super::device::{Gpu, GpuUnavailable};
-use super::dispatch::{Scatter, bind_in_order, pipeline, storage_entry};
+use super::dispatch::{
+    Scatter, bind_in_order, group_layout, pipeline, pipeline_layout, shader_module, storage_entry,
+};
 use super::krylov::DeviceOperator;
 pub use crate::backend::cpu::element_matrix::PACKED_ELEMENT_MATRIX;
 use crate::backend::cpu::element_matrix::{ELEMENT_MATRIX, upper_triangle};
@@ -39,18 +41,17 @@ impl DeviceElementMatrices {
         )?;
         // Copied from as well: device CG saves p (this buffer) around a preconditioner.
         let v = gpu.storage("element matrix v", &vec![0.0f64; n_dofs], true)?;
-        let layout = gpu
-            .device
-            .create_bind_group_layout(&wgpu::BindGroupLayoutDescriptor {
-                label: Some("element matrices"),
-                entries: &[
-                    storage_entry(0, true),
-                    storage_entry(1, true),
-                    storage_entry(2, true),
-                    storage_entry(3, false),
-                    storage_entry(4, true),
-                ],
-            });
+        let layout = group_layout(
+            gpu,
+            "element matrices",
+            &[
+                storage_entry(0, true),
+                storage_entry(1, true),
+                storage_entry(2, true),
+                storage_entry(3, false),
+                storage_entry(4, true),
+            ],
+        );
         let state = bind_in_order(
             gpu,
             "element matrices",
@@ -63,19 +64,9 @@ impl DeviceElementMatrices {
                 &scatter.colour_elements,
             ],
         );
-        let module = gpu
-            .device
-            .create_shader_module(wgpu::ShaderModuleDescriptor {
-                label: Some("element matrices"),
-                source: wgpu::ShaderSource::Wgsl(super::shaders::ELEMENT_MATRIX.into()),
-            });
-        let pipeline_layout = gpu
-            .device
-            .create_pipeline_layout(&wgpu::PipelineLayoutDescriptor {
-                label: Some("element matrices"),
-                bind_group_layouts: &[Some(&layout), Some(&scatter.range_layout)],
-                immediate_size: 0,
-            });
+        let module = shader_module(gpu, "element matrices", super::shaders::ELEMENT_MATRIX);
+        let pipeline_layout =
+            pipeline_layout(gpu, "element matrices", &[&layout, &scatter.range_layout]);
         Ok(DeviceElementMatrices {
             pipeline: pipeline(gpu, &pipeline_layout, &module, "frozen_product", &[]),
             gpu: gpu.clone(),

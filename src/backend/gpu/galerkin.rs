@@ -7,7 +7,9 @@
 //! (`solve::multigrid`), in batches that fit one storage binding.
 
 use super::device::{Gpu, GpuUnavailable};
-use super::dispatch::{NO_ELEMENT, WORKGROUP, bind_in_order, pipeline, storage_entry};
+use super::dispatch::{
+    NO_ELEMENT, WORKGROUP, bind_in_order, group_layout, pipeline, pipeline_layout, storage_entry,
+};
 use crate::backend::MechanicsProblem;
 use crate::backend::cpu::ELEMENT_MATRIX;
 use crate::backend::cpu::element_matrix::{ElementMatrices, PACKED_ELEMENT_MATRIX};
@@ -104,17 +106,16 @@ impl DeviceGalerkin {
             .max(1);
         let out_len = PACKED_ELEMENT_MATRIX * batch;
         let out = gpu.storage("galerkin out", &vec![0.0f64; out_len], true)?;
-        let layout = gpu
-            .device
-            .create_bind_group_layout(&wgpu::BindGroupLayoutDescriptor {
-                label: Some("galerkin lists"),
-                entries: &[
-                    storage_entry(0, true),
-                    storage_entry(1, true),
-                    storage_entry(2, true),
-                    storage_entry(3, false),
-                ],
-            });
+        let layout = group_layout(
+            gpu,
+            "galerkin lists",
+            &[
+                storage_entry(0, true),
+                storage_entry(1, true),
+                storage_entry(2, true),
+                storage_entry(3, false),
+            ],
+        );
         let lists = bind_in_order(
             gpu,
             "galerkin lists",
@@ -135,17 +136,11 @@ impl DeviceGalerkin {
                 (group, start as u32, count)
             })
             .collect();
-        let pipeline_layout = gpu
-            .device
-            .create_pipeline_layout(&wgpu::PipelineLayoutDescriptor {
-                label: Some("galerkin"),
-                bind_group_layouts: &[
-                    Some(kernels.state_layout),
-                    Some(kernels.range_layout),
-                    Some(&layout),
-                ],
-                immediate_size: 0,
-            });
+        let pipeline_layout = pipeline_layout(
+            gpu,
+            "galerkin",
+            &[kernels.state_layout, kernels.range_layout, &layout],
+        );
         Ok(DeviceGalerkin {
             pipeline: pipeline(
                 gpu,

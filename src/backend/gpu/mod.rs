@@ -34,7 +34,10 @@ use crate::solve::krylov::{KrylovOutcome, norm};
 use crate::solve::matrix_free::nodal_inverse_blocks;
 use crate::solve::matrix_free::{GMRES_RESTART, KrylovMethod};
 pub use device::{Gpu, GpuUnavailable};
-use dispatch::{Scatter, bind_in_order, storage_entry, uniform_entry};
+use dispatch::{
+    Scatter, bind_in_order, group_layout, pipeline_layout, shader_module, storage_entry,
+    uniform_entry,
+};
 use galerkin::DeviceGalerkin;
 use krylov::{CG_SLOTS, DeviceCg, DeviceGmres, DeviceOperator, DevicePreconditioning};
 use multigrid::DeviceMultigrid;
@@ -160,24 +163,23 @@ impl GpuBackend {
         let v = gpu.storage("v", &vec![0.0f64; DIM * n_nodes], true)?;
         let dn_dxi_buf = gpu.storage("dn_dxi", &dn_dxi, false)?;
 
-        let state_layout = gpu
-            .device
-            .create_bind_group_layout(&wgpu::BindGroupLayoutDescriptor {
-                label: Some("mechanics state"),
-                entries: &[
-                    uniform_entry(0),
-                    storage_entry(1, true),
-                    storage_entry(2, true),
-                    storage_entry(3, true),
-                    storage_entry(4, true),
-                    storage_entry(5, true),
-                    storage_entry(6, true),
-                    storage_entry(7, false),
-                    storage_entry(8, true),
-                    storage_entry(9, false),
-                    storage_entry(10, true),
-                ],
-            });
+        let state_layout = group_layout(
+            &gpu,
+            "mechanics state",
+            &[
+                uniform_entry(0),
+                storage_entry(1, true),
+                storage_entry(2, true),
+                storage_entry(3, true),
+                storage_entry(4, true),
+                storage_entry(5, true),
+                storage_entry(6, true),
+                storage_entry(7, false),
+                storage_entry(8, true),
+                storage_entry(9, false),
+                storage_entry(10, true),
+            ],
+        );
         // Bound at 0, 1, 2, … in this order (the Galerkin pass binds some of them by number).
         let state_buffers = [
             &material_buf,
@@ -193,34 +195,19 @@ impl GpuBackend {
             &dn_dxi_buf,
         ];
         let state = bind_in_order(&gpu, "mechanics state", &state_layout, &state_buffers);
-        let module = gpu
-            .device
-            .create_shader_module(wgpu::ShaderModuleDescriptor {
-                label: Some("mechanics kernels"),
-                source: wgpu::ShaderSource::Wgsl(shaders::mechanics_source().into()),
-            });
-        let layout = gpu
-            .device
-            .create_pipeline_layout(&wgpu::PipelineLayoutDescriptor {
-                label: Some("mechanics"),
-                bind_group_layouts: &[Some(&state_layout), Some(&scatter.range_layout)],
-                immediate_size: 0,
-            });
+        let module = shader_module(&gpu, "mechanics kernels", &shaders::mechanics_source());
+        let layout = pipeline_layout(&gpu, "mechanics", &[&state_layout, &scatter.range_layout]);
         let constants = variant.constants();
         let pipelines = MECHANICS_ENTRY_POINTS
             .iter()
             .map(|entry| dispatch::pipeline(&gpu, &layout, &module, entry, &constants))
             .collect();
-        let galerkin_layout =
-            gpu.device
-                .create_bind_group_layout(&wgpu::BindGroupLayoutDescriptor {
-                    label: Some("galerkin state"),
-                    entries: &galerkin::STATE_BINDINGS.map(|b| match b {
-                        0 => uniform_entry(0),
-                        9 => storage_entry(9, false),
-                        b => storage_entry(b, true),
-                    }),
-                });
+        let galerkin_bindings = galerkin::STATE_BINDINGS.map(|b| match b {
+            0 => uniform_entry(0),
+            9 => storage_entry(9, false),
+            b => storage_entry(b, true),
+        });
+        let galerkin_layout = group_layout(&gpu, "galerkin state", &galerkin_bindings);
         let galerkin_entries = galerkin::STATE_BINDINGS.map(|b| wgpu::BindGroupEntry {
             binding: b,
             resource: state_buffers[b as usize].as_entire_binding(),

@@ -4,7 +4,10 @@
 //! smoothers apply the whole tangent without a round trip to the host.
 
 use super::device::{Gpu, GpuUnavailable};
-use super::dispatch::{bind_in_order, pipeline, storage_entry, uniform_entry};
+use super::dispatch::{
+    bind_in_order, group_layout, pipeline, pipeline_layout, shader_module, storage_entry,
+    uniform_entry,
+};
 use super::krylov::DeviceOperator;
 
 const BLOCK: u32 = 256;
@@ -20,25 +23,9 @@ impl SparseRowsKernel {
         let mut entries: Vec<wgpu::BindGroupLayoutEntry> =
             (0..=5).map(|b| storage_entry(b, b != 5)).collect();
         entries.push(uniform_entry(6));
-        let layout = gpu
-            .device
-            .create_bind_group_layout(&wgpu::BindGroupLayoutDescriptor {
-                label: Some("sparse rows"),
-                entries: &entries,
-            });
-        let module = gpu
-            .device
-            .create_shader_module(wgpu::ShaderModuleDescriptor {
-                label: Some("sparse rows"),
-                source: wgpu::ShaderSource::Wgsl(super::shaders::SPARSE_ROWS.into()),
-            });
-        let pipeline_layout = gpu
-            .device
-            .create_pipeline_layout(&wgpu::PipelineLayoutDescriptor {
-                label: Some("sparse rows"),
-                bind_group_layouts: &[Some(&layout)],
-                immediate_size: 0,
-            });
+        let layout = group_layout(gpu, "sparse rows", &entries);
+        let module = shader_module(gpu, "sparse rows", super::shaders::SPARSE_ROWS);
+        let pipeline_layout = pipeline_layout(gpu, "sparse rows", &[&layout]);
         SparseRowsKernel {
             pipeline: pipeline(gpu, &pipeline_layout, &module, "add_product", &[]),
             layout,

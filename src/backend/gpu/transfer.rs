@@ -4,7 +4,10 @@
 //! `Transfer::restrict`) add up.
 
 use super::device::{Gpu, GpuUnavailable};
-use super::dispatch::{bind_in_order, pipeline, storage_entry, uniform_entry};
+use super::dispatch::{
+    bind_in_order, group_layout, pipeline, pipeline_layout, shader_module, storage_entry,
+    uniform_entry,
+};
 use crate::mesh::hierarchy::Transfer;
 
 const BLOCK: u32 = 256;
@@ -50,25 +53,9 @@ impl DeviceTransfer {
         let mut entries: Vec<wgpu::BindGroupLayoutEntry> =
             (0..=5).map(|b| storage_entry(b, b != 4)).collect();
         entries.push(uniform_entry(6));
-        let layout = gpu
-            .device
-            .create_bind_group_layout(&wgpu::BindGroupLayoutDescriptor {
-                label: Some("grid transfer"),
-                entries: &entries,
-            });
-        let module = gpu
-            .device
-            .create_shader_module(wgpu::ShaderModuleDescriptor {
-                label: Some("grid transfer"),
-                source: wgpu::ShaderSource::Wgsl(super::shaders::TRANSFER.into()),
-            });
-        let pipeline_layout = gpu
-            .device
-            .create_pipeline_layout(&wgpu::PipelineLayoutDescriptor {
-                label: Some("grid transfer"),
-                bind_group_layouts: &[Some(&layout)],
-                immediate_size: 0,
-            });
+        let layout = group_layout(gpu, "grid transfer", &entries);
+        let module = shader_module(gpu, "grid transfer", super::shaders::TRANSFER);
+        let pipeline_layout = pipeline_layout(gpu, "grid transfer", &[&layout]);
         let (offsets, fine, weights) = t.transposed_rows();
         Ok(DeviceTransfer {
             prolong: Rows::new(gpu, t.rows(), components)?,

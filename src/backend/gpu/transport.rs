@@ -6,7 +6,10 @@
 //! scene has (diffusion, advection, reaction, SUPG, the advection form).
 
 use super::device::{Gpu, GpuUnavailable};
-use super::dispatch::{self, Scatter, bind_in_order, storage_entry, uniform_entry};
+use super::dispatch::{
+    self, Scatter, bind_in_order, group_layout, pipeline_layout, shader_module, storage_entry,
+    uniform_entry,
+};
 use super::krylov::{DeviceGmres, DeviceOperator};
 use super::shaders::{self, TransportOperation, TransportVariant};
 use crate::backend::transport::{
@@ -91,12 +94,7 @@ impl GpuTransport {
         let shape_buf = gpu.storage("shape_n", &shape_n, false)?;
         let mut entries = vec![uniform_entry(0)];
         entries.extend((1..=12).map(|b| storage_entry(b, b != 8 && b != 10)));
-        let state_layout = gpu
-            .device
-            .create_bind_group_layout(&wgpu::BindGroupLayoutDescriptor {
-                label: Some("transport state"),
-                entries: &entries,
-            });
+        let state_layout = group_layout(&gpu, "transport state", &entries);
         let state = bind_in_order(
             &gpu,
             "transport state",
@@ -117,19 +115,8 @@ impl GpuTransport {
                 &shape_buf,
             ],
         );
-        let module = gpu
-            .device
-            .create_shader_module(wgpu::ShaderModuleDescriptor {
-                label: Some("transport kernels"),
-                source: wgpu::ShaderSource::Wgsl(shaders::transport_source().into()),
-            });
-        let layout = gpu
-            .device
-            .create_pipeline_layout(&wgpu::PipelineLayoutDescriptor {
-                label: Some("transport"),
-                bind_group_layouts: &[Some(&state_layout), Some(&scatter.range_layout)],
-                immediate_size: 0,
-            });
+        let module = shader_module(&gpu, "transport kernels", &shaders::transport_source());
+        let layout = pipeline_layout(&gpu, "transport", &[&state_layout, &scatter.range_layout]);
         let variant = Self::variant(&problem);
         let pipelines = [
             TransportOperation::Residual,

@@ -4,7 +4,10 @@
 //! reads back (results). A kernel application binds (a, b, c) and a coefficient and result slot.
 
 use super::device::Gpu;
-use super::dispatch::{bind_in_order, pipeline, storage_entry, uniform_entry};
+use super::dispatch::{
+    bind_in_order, group_layout, pipeline, pipeline_layout, shader_module, storage_entry,
+    uniform_entry,
+};
 
 const BLOCK: u32 = 256;
 /// Partial sums of the first reduction pass, at most.
@@ -60,25 +63,9 @@ impl VectorKernels {
             .map(|b| storage_entry(b, !matches!(b, 1 | 3 | 4)))
             .collect();
         entries[5] = uniform_entry(5);
-        let layout = gpu
-            .device
-            .create_bind_group_layout(&wgpu::BindGroupLayoutDescriptor {
-                label: Some("vector kernels"),
-                entries: &entries,
-            });
-        let module = gpu
-            .device
-            .create_shader_module(wgpu::ShaderModuleDescriptor {
-                label: Some("vector kernels"),
-                source: wgpu::ShaderSource::Wgsl(super::shaders::VECTOR.into()),
-            });
-        let pipeline_layout = gpu
-            .device
-            .create_pipeline_layout(&wgpu::PipelineLayoutDescriptor {
-                label: Some("vector kernels"),
-                bind_group_layouts: &[Some(&layout)],
-                immediate_size: 0,
-            });
+        let layout = group_layout(gpu, "vector kernels", &entries);
+        let module = shader_module(gpu, "vector kernels", super::shaders::VECTOR);
+        let pipeline_layout = pipeline_layout(gpu, "vector kernels", &[&layout]);
         let make = |entry: &str| pipeline(gpu, &pipeline_layout, &module, entry, &[]);
         let pipelines = [
             "axpy",
