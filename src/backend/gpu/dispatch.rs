@@ -1,8 +1,9 @@
 //! Colour-by-colour dispatch of element kernels: one thread per element, elements of one colour
 //! share no node, so each kernel adds its element's result straight into the nodal output and
 //! the sums are taken in colour order — no atomics, the same result on every run. Also the
-//! `status` word in which a kernel reports the lowest-numbered inverted element, and the
-//! read-back of the output.
+//! `status` word in which a kernel reports the lowest-numbered inverted element, the
+//! read-back of the output, and the wgpu set-up every kernel shares (bind-group and pipeline
+//! layouts, shader modules, pipelines).
 
 use super::device::{Gpu, GpuUnavailable};
 
