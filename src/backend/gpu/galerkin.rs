@@ -136,7 +136,7 @@ impl DeviceGalerkin {
                 (group, start as u32, count)
             })
             .collect();
-        let pipeline_layout = pipeline_layout(
+        let compute_layout = pipeline_layout(
             gpu,
             "galerkin",
             &[kernels.state_layout, kernels.range_layout, &layout],
@@ -144,7 +144,7 @@ impl DeviceGalerkin {
         Ok(DeviceGalerkin {
             pipeline: pipeline(
                 gpu,
-                &pipeline_layout,
+                &compute_layout,
                 kernels.module,
                 super::shaders::GALERKIN_ENTRY_POINT,
                 kernels.constants,

@@ -25,9 +25,9 @@ impl SparseRowsKernel {
         entries.push(uniform_entry(6));
         let layout = group_layout(gpu, "sparse rows", &entries);
         let module = shader_module(gpu, "sparse rows", super::shaders::SPARSE_ROWS);
-        let pipeline_layout = pipeline_layout(gpu, "sparse rows", &[&layout]);
+        let compute_layout = pipeline_layout(gpu, "sparse rows", &[&layout]);
         SparseRowsKernel {
-            pipeline: pipeline(gpu, &pipeline_layout, &module, "add_product", &[]),
+            pipeline: pipeline(gpu, &compute_layout, &module, "add_product", &[]),
             layout,
         }
     }

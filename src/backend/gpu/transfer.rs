@@ -55,13 +55,13 @@ impl DeviceTransfer {
         entries.push(uniform_entry(6));
         let layout = group_layout(gpu, "grid transfer", &entries);
         let module = shader_module(gpu, "grid transfer", super::shaders::TRANSFER);
-        let pipeline_layout = pipeline_layout(gpu, "grid transfer", &[&layout]);
+        let compute_layout = pipeline_layout(gpu, "grid transfer", &[&layout]);
         let (offsets, fine, weights) = t.transposed_rows();
         Ok(DeviceTransfer {
             prolong: Rows::new(gpu, t.rows(), components)?,
             restrict: Rows::new(gpu, (&offsets, &fine, &weights), components)?,
-            prolong_add_pipeline: pipeline(gpu, &pipeline_layout, &module, "prolong_add", &[]),
-            restrict_pipeline: pipeline(gpu, &pipeline_layout, &module, "restrict_residual", &[]),
+            prolong_add_pipeline: pipeline(gpu, &compute_layout, &module, "prolong_add", &[]),
+            restrict_pipeline: pipeline(gpu, &compute_layout, &module, "restrict_residual", &[]),
             layout,
         })
     }

@@ -65,8 +65,8 @@ impl VectorKernels {
         entries[5] = uniform_entry(5);
         let layout = group_layout(gpu, "vector kernels", &entries);
         let module = shader_module(gpu, "vector kernels", super::shaders::VECTOR);
-        let pipeline_layout = pipeline_layout(gpu, "vector kernels", &[&layout]);
-        let make = |entry: &str| pipeline(gpu, &pipeline_layout, &module, entry, &[]);
+        let compute_layout = pipeline_layout(gpu, "vector kernels", &[&layout]);
+        let make = |entry: &str| pipeline(gpu, &compute_layout, &module, entry, &[]);
         let pipelines = [
             "axpy",
             "xpay",
