@@ -185,6 +185,48 @@ fn a_state_that_passes_through_itself_is_refused() {
 }
 
 #[test]
+fn the_pairs_and_the_crossings_do_not_depend_on_the_number_of_threads() {
+    let (backend, contact, u) = setup();
+    let problem = backend.problem();
+    let mut full = vec![0.0; problem.dofs.n_dofs()];
+    problem.dofs.expand(&u, &mut full);
+    fn on<T: Send>(threads: usize, f: impl FnOnce() -> T + Send) -> T {
+        rayon::ThreadPoolBuilder::new()
+            .num_threads(threads)
+            .build()
+            .unwrap()
+            .install(f)
+    }
+    let listed = |threads| {
+        on(threads, || {
+            contact
+                .pairs(&problem.mesh, &full)
+                .into_iter()
+                .map(|p| (p.nodes, p.first, p.terms, p.tangent))
+                .collect::<Vec<_>>()
+        })
+    };
+    let one = listed(1);
+    assert!(one.len() > 20, "{} pairs", one.len());
+    assert!(one.iter().any(|p| p.1 == 2), "no edge pairs");
+    // The same pairs in the same order, to the bit: the energy and residual sums over them
+    // repeat on any machine.
+    assert!(one == listed(4));
+    // The folded cap of `a_state_that_passes_through_itself_is_refused`.
+    let fold = 0.6 * 20.0;
+    for (k, x) in problem.mesh.nodes.iter().enumerate() {
+        if x.x > fold {
+            full[3 * k] = 2.0 * (fold - x.x);
+            full[3 * k + 1] = 0.5 * x.y;
+            full[3 * k + 2] = 0.5 * x.z;
+        }
+    }
+    let crossings = |threads| on(threads, || contact.crossings(&problem.mesh, &full));
+    assert!(crossings(1) > 0);
+    assert_eq!(crossings(1), crossings(4));
+}
+
+#[test]
 fn on_the_gpu_contact_gives_the_cpu_residual_and_krylov_solve() {
     let Some(gpu) = gpu_or_skip("contact on the GPU") else {
         return;

@@ -13,6 +13,7 @@
 use super::cell_grid::CellGrid;
 use super::surface::OuterSurface;
 use glam::DVec3;
+use rayon::prelude::*;
 
 /// Crossing pairs of triangles of `surface`.
 pub fn self_intersections(surface: &OuterSurface) -> usize {
@@ -26,26 +27,31 @@ pub fn self_intersections(surface: &OuterSurface) -> usize {
         })
         .collect();
     let grid = CellGrid::new(&boxes);
-    let mut count = 0;
-    for (key, members) in grid.cells() {
-        for (n, &a) in members.iter().enumerate() {
-            for &b in &members[n + 1..] {
-                let (ta, tb) = (&triangles[a], &triangles[b]);
-                if ta.iter().any(|i| tb.contains(i)) {
-                    continue;
-                }
-                let ((lo_a, hi_a), (lo_b, hi_b)) = (boxes[a], boxes[b]);
-                let (lo, hi) = (lo_a.max(lo_b), hi_a.min(hi_b));
-                if lo.cmpgt(hi).any() || grid.index(lo) != *key {
-                    continue;
-                }
-                if crosses(corners(ta), corners(tb)) || crosses(corners(tb), corners(ta)) {
-                    count += 1;
+    // Cell by cell in parallel: with contact on, every trial state of a line search is tested.
+    let cells: Vec<_> = grid.cells().collect();
+    cells
+        .par_iter()
+        .map(|&(key, members)| {
+            let mut count = 0;
+            for (n, &a) in members.iter().enumerate() {
+                for &b in &members[n + 1..] {
+                    let (ta, tb) = (&triangles[a], &triangles[b]);
+                    if ta.iter().any(|i| tb.contains(i)) {
+                        continue;
+                    }
+                    let ((lo_a, hi_a), (lo_b, hi_b)) = (boxes[a], boxes[b]);
+                    let (lo, hi) = (lo_a.max(lo_b), hi_a.min(hi_b));
+                    if lo.cmpgt(hi).any() || grid.index(lo) != *key {
+                        continue;
+                    }
+                    if crosses(corners(ta), corners(tb)) || crosses(corners(tb), corners(ta)) {
+                        count += 1;
+                    }
                 }
             }
-        }
-    }
-    count
+            count
+        })
+        .sum()
 }
 
 /// Whether an edge of triangle `a` passes through the interior of triangle `b`.

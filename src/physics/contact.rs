@@ -187,7 +187,7 @@ fn squared_gap(
     coefficients: [f64; 4],
     directions: &[[f64; 4]],
 ) -> (DVec3, [f64; PAIR_DOFS], [[f64; PAIR_DOFS]; PAIR_DOFS]) {
-    let combine = |c: &[f64; 4]| (0..4).fold(DVec3::ZERO, |s, m| s + c[m] * x[m]);
+    let combine = |c: &[f64; 4]| gap_vector(x, c);
     let r = combine(&coefficients);
     let mut grad_v = [0.0; PAIR_DOFS];
     for (m, cm) in coefficients.iter().enumerate() {
@@ -244,15 +244,27 @@ fn squared_gap(
     (r, grad_v, hess_v)
 }
 
+/// r = Σₘ cₘ xₘ for the closest points' node coefficients c.
+fn gap_vector(x: [DVec3; 4], coefficients: &[f64; 4]) -> DVec3 {
+    (0..4).fold(DVec3::ZERO, |s, m| s + coefficients[m] * x[m])
+}
+
+/// Whether the gap |r| is below d̂ (and positive: at d = 0 the walls touch). Checked before any
+/// derivative is formed: nearly all candidate pairs of the broad phase lie beyond d̂.
+fn within(r: DVec3, penalty: &GapPenalty) -> bool {
+    let d = r.length();
+    d < penalty.distance && d > 0.0
+}
+
 /// e(d) from V = d² and its derivatives: None beyond d̂ (or at d = 0, where the walls touch).
 fn penalty_terms(
     (r, grad_v, hess_v): (DVec3, [f64; PAIR_DOFS], [[f64; PAIR_DOFS]; PAIR_DOFS]),
     penalty: &GapPenalty,
 ) -> Option<PairTerms> {
-    let d = r.length();
-    if d >= penalty.distance || d <= 0.0 {
+    if !within(r, penalty) {
         return None;
     }
+    let d = r.length();
     let (energy, de, dde) = penalty.at(d);
     let grad_d = grad_v.map(|g| g / (2.0 * d));
     let mut hessian = [[0.0; PAIR_DOFS]; PAIR_DOFS];
@@ -281,6 +293,9 @@ pub fn gap_penalty(x: [DVec3; 4], penalty: &GapPenalty) -> Option<PairTerms> {
     // r = p − q = A x with A's node coefficients (1, −w₀, −w₁, −w₂); the feature's free
     // parameters θ move the weights by ∂w/∂θ.
     let coefficients = [1.0, -w[0], -w[1], -w[2]];
+    if !within(gap_vector(x, &coefficients), penalty) {
+        return None;
+    }
     let directions: Vec<[f64; 4]> = match closest.feature {
         Feature::Vertex(_) => vec![],
         Feature::Edge(i, j) => {
@@ -387,6 +402,9 @@ pub fn edge_gap_penalty(x: [DVec3; 4], penalty: &EdgePenalty) -> Option<PairTerm
     let (s, t) = closest_points_of_segments(x);
     // r = x₁(s) − x₂(t); the parameters not at an end slide.
     let coefficients = [1.0 - s, s, t - 1.0, -t];
+    if !within(gap_vector(x, &coefficients), &penalty.gap) {
+        return None;
+    }
     let mut directions = Vec::new();
     if s > 0.0 && s < 1.0 {
         directions.push([-1.0, 1.0, 0.0, 0.0]);

@@ -52,6 +52,7 @@ use crate::physics::contact::{
 use crate::solve::galerkin;
 use crate::solve::krylov::KrylovOutcome;
 use glam::DVec3;
+use rayon::prelude::*;
 use std::collections::HashMap;
 use std::rc::Rc;
 
@@ -179,7 +180,11 @@ impl SurfaceContact {
     }
 
     /// The pairs within d̂ at `u_full`: each outer node with every triangle it is not a corner
-    /// of, and each outer edge with every edge it shares no node with.
+    /// of, and each outer edge with every edge it shares no node with. The nodes and the edges
+    /// are searched in parallel, the pairs listed in the same order on any number of threads
+    /// (node by node, then edge by edge), so that their sums repeat bit for bit. Every trial
+    /// state of a line search comes here: serial, the search took a third of a snap-through's
+    /// wall time at n = 64 on 2 cores.
     pub fn pairs(&self, mesh: &Mesh, u_full: &[f64]) -> Vec<ActivePair> {
         let deformed = self.deformed(mesh, u_full);
         let x = &deformed.points;
@@ -190,7 +195,6 @@ impl SurfaceContact {
             tangent: terms.projected_hessian(),
             terms,
         };
-        let mut pairs = Vec::new();
         // A point within d̂ of a triangle lies in the triangle's box grown by d̂.
         let triangle_boxes = grown(
             self.triangles.iter().map(|t| {
@@ -200,38 +204,48 @@ impl SurfaceContact {
             distance,
         );
         let grid = CellGrid::new(&triangle_boxes);
-        for (p, &xp) in x.iter().enumerate() {
-            for k in grid.near(xp, xp) {
-                let t = self.triangles[k];
-                if t.contains(&p) {
-                    continue;
-                }
-                let corners = [xp, x[t[0]], x[t[1]], x[t[2]]];
-                if let Some(terms) = gap_penalty(corners, &self.penalties[p]) {
-                    pairs.push(active([p, t[0], t[1], t[2]], 1, terms));
-                }
-            }
-        }
+        let mut pairs: Vec<ActivePair> = x
+            .par_iter()
+            .enumerate()
+            .flat_map_iter(|(p, &xp)| {
+                let (grid, active) = (&grid, &active);
+                grid.near(xp, xp).into_iter().filter_map(move |k| {
+                    let t = self.triangles[k];
+                    if t.contains(&p) {
+                        return None;
+                    }
+                    let corners = [xp, x[t[0]], x[t[1]], x[t[2]]];
+                    gap_penalty(corners, &self.penalties[p])
+                        .map(|terms| active([p, t[0], t[1], t[2]], 1, terms))
+                })
+            })
+            .collect();
         let edge_box = |e: &[usize; 2]| (x[e[0]].min(x[e[1]]), x[e[0]].max(x[e[1]]));
         let grid = CellGrid::new(&grown(self.edges.iter().map(edge_box), distance));
-        for (k, e) in self.edges.iter().enumerate() {
-            let (lo, hi) = edge_box(e);
-            for l in grid.near(lo, hi).into_iter().filter(|&l| l > k) {
-                let f = self.edges[l];
-                if f.contains(&e[0]) || f.contains(&e[1]) {
-                    continue;
-                }
-                let area = 0.5 * (self.edge_areas[k] + self.edge_areas[l]);
-                let penalty = EdgePenalty::new(
-                    GapPenalty::new(self.settings.stiffness, distance, area),
-                    [self.edge_lengths[k], self.edge_lengths[l]],
-                );
-                let ends = [x[e[0]], x[e[1]], x[f[0]], x[f[1]]];
-                if let Some(terms) = edge_gap_penalty(ends, &penalty) {
-                    pairs.push(active([e[0], e[1], f[0], f[1]], 2, terms));
-                }
-            }
-        }
+        let edge_pairs: Vec<ActivePair> = self
+            .edges
+            .par_iter()
+            .enumerate()
+            .flat_map_iter(|(k, e)| {
+                let (grid, active) = (&grid, &active);
+                let (lo, hi) = edge_box(e);
+                grid.near(lo, hi).into_iter().filter_map(move |l| {
+                    let f = self.edges[l];
+                    if l <= k || f.contains(&e[0]) || f.contains(&e[1]) {
+                        return None;
+                    }
+                    let area = 0.5 * (self.edge_areas[k] + self.edge_areas[l]);
+                    let penalty = EdgePenalty::new(
+                        GapPenalty::new(self.settings.stiffness, distance, area),
+                        [self.edge_lengths[k], self.edge_lengths[l]],
+                    );
+                    let ends = [x[e[0]], x[e[1]], x[f[0]], x[f[1]]];
+                    edge_gap_penalty(ends, &penalty)
+                        .map(|terms| active([e[0], e[1], f[0], f[1]], 2, terms))
+                })
+            })
+            .collect();
+        pairs.extend(edge_pairs);
         pairs
     }
 }
