@@ -171,15 +171,19 @@ fn a_state_that_passes_through_itself_is_refused() {
     problem.dofs.restrict(&full, &mut u);
     let crossings = contact.crossings(&problem.mesh, &full);
     assert!(crossings > 0);
+    let mut r = vec![0.0; u.len()];
     let mut wrapped = Contacting::new(&mut backend, &contact, 0);
     assert!(matches!(
-        wrapped.energy(&u),
+        wrapped.residual(&u, &mut r),
         Err(StateError::SurfaceCrossing { pairs }) if pairs == crossings
     ));
+    // The energy refuses it too (here for the elements the fold inverts: it looks at the bulk
+    // first).
+    assert!(wrapped.energy(&u).is_err());
     // Crossings already there at the step's start are allowed.
     let mut allowing = Contacting::new(&mut backend, &contact, crossings);
     assert!(!matches!(
-        allowing.energy(&u),
+        allowing.residual(&u, &mut r),
         Err(StateError::SurfaceCrossing { .. })
     ));
 }

@@ -484,9 +484,13 @@ impl Backend for Contacting<'_> {
     }
 
     fn energy(&mut self, u: &[f64]) -> Result<f64, StateError> {
+        // The bulk first: most trial states a snap-through's line search refuses invert an
+        // element (BENCHMARKS.md, "What limits a snap-through's Newton steps"), and those need
+        // no search of the surface.
+        let bulk = self.inner.energy(u)?;
         let pairs = self.pairs(u)?;
         let penalty: f64 = pairs.iter().map(|p| p.terms.energy).sum();
-        Ok(self.inner.energy(u)? + penalty)
+        Ok(bulk + penalty)
     }
 
     fn apply_tangent(&mut self, u: &[f64], v: &[f64], y: &mut [f64]) -> Result<(), StateError> {
