@@ -183,8 +183,9 @@ impl SurfaceContact {
     /// of, and each outer edge with every edge it shares no node with. The nodes and the edges
     /// are searched in parallel, the pairs listed in the same order on any number of threads
     /// (node by node, then edge by edge), so that their sums repeat bit for bit. Every trial
-    /// state of a line search comes here: serial, the search took a third of a snap-through's
-    /// wall time at n = 64 on 2 cores.
+    /// state of a line search comes here: serial, the search held a fifth of the CPU samples in
+    /// one phase of a snap-through at n = 64 on 2 cores (BENCHMARKS.md, "The contact search in
+    /// parallel").
     pub fn pairs(&self, mesh: &Mesh, u_full: &[f64]) -> Vec<ActivePair> {
         let deformed = self.deformed(mesh, u_full);
         let x = &deformed.points;
