@@ -90,6 +90,7 @@ fn measure(backend: &mut dyn Backend, case: &Case) -> BenchRow {
         rtol: case.solver.newton_rtol,
         atol: case.solver.newton_atol,
         max_iterations: case.solver.max_newton as usize,
+        restart_every: 0,
     };
     let mut u0 = vec![0.0; n];
     let start = Instant::now();
@@ -283,6 +284,7 @@ pub fn solvers(
                     rtol: case.solver.newton_rtol,
                     atol: case.solver.newton_atol,
                     max_iterations: case.solver.max_newton as usize,
+                    restart_every: 0,
                 };
                 let grown = |backend: &CpuBackend, case: &Case, f: f64| {
                     backend

@@ -355,6 +355,9 @@ pub struct Output {
     pub fields: Vec<String>,
     /// Write `checkpoint.json` every this many steps, for `sulcus run --resume`; 0: never.
     pub checkpoint_every: u32,
+    /// Within a step, write `checkpoint.json` every this many Newton iterations as well (the
+    /// iterate, to go on from): a snap-through at paper resolution runs for hours; 0: never.
+    pub checkpoint_newton_every: u32,
     /// Render PNGs of the outer surface every this many steps; 0: the final state only (which
     /// is always rendered).
     pub render_every: u32,
@@ -374,6 +377,7 @@ impl Default for Output {
             every: 1,
             fields: FIELD_NAMES.iter().map(|s| s.to_string()).collect(),
             checkpoint_every: 0,
+            checkpoint_newton_every: 0,
             render_every: 0,
             render_field: RenderField::Auto,
             render_views: View::ALL.to_vec(),

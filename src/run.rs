@@ -20,7 +20,7 @@ use crate::mesh::{Mesh, Region, tags};
 use crate::morphometrics::hull::Opening;
 use crate::morphometrics::surface::{self, OuterSurface};
 use crate::morphometrics::{self, CutAt, Morphometrics};
-use crate::output::checkpoint::{self, Checkpoint};
+use crate::output::checkpoint::{self, Checkpoint, WithinStep};
 use crate::output::energy::{self, StepRecord};
 use crate::output::fields::Snapshot;
 use crate::output::summary::Summary;
@@ -32,7 +32,9 @@ use crate::physics::transport::TransportCoefficients;
 use crate::physics::velocity::EllipsoidalShell;
 use crate::render::{self, Renderer};
 use crate::solve::chebyshev::ChebyshevPolynomial;
-use crate::solve::coupled::{Coupled, GrowthModel, GrowthSource, Mechanics, State};
+use crate::solve::coupled::{
+    BeforeNewton, Coupled, GrowthModel, GrowthSource, Mechanics, Partway, State,
+};
 use crate::solve::linear::LinearSolver;
 use crate::solve::matrix_free::{KrylovMethod, MatrixFree, Preconditioner};
 use crate::solve::multigrid::{CoarseOperator, Multigrid};
@@ -484,6 +486,7 @@ pub fn run(case: &Case, options: &RunOptions) -> Result<Summary, RunError> {
             rtol: case.solver.newton_rtol,
             atol: case.solver.newton_atol,
             max_iterations: case.solver.max_newton as usize,
+            restart_every: case.output.checkpoint_newton_every as usize,
         };
         let drag = (case.mechanics.damping > 0.0)
             .then(|| crate::solve::coupled::Drag::new(backend.problem(), case.mechanics.damping));
@@ -717,12 +720,23 @@ pub fn run(case: &Case, options: &RunOptions) -> Result<Summary, RunError> {
         std::fs::remove_file(&stale).map_err(io_err(&stale))?;
     }
 
+    // A step a checkpoint caught part-way through its Newton solve.
+    let mut within_step: Option<WithinStep> = None;
     let (mut state, mut progress) = if let Some(cp) = resumed {
         control.dt = cp.dt;
         if let Some(m) = &mut coupled.mechanics {
             m.backend.set_growth_stretch(&cp.state.g);
         }
         eprintln!("resuming at step {}, t = {:.6e}", cp.step, cp.state.t);
+        if let Some(w) = &cp.within_step {
+            eprintln!(
+                "  step {} (Δt = {:.3e}) goes on from its Newton iteration {}",
+                cp.step + 1,
+                w.dt,
+                w.newton.iterations
+            );
+        }
+        within_step = cp.within_step;
         (
             cp.state,
             Progress {
@@ -823,12 +837,63 @@ pub fn run(case: &Case, options: &RunOptions) -> Result<Summary, RunError> {
     };
     let factorizations_at_start = factorizations(&coupled);
     let mut status = String::from("completed");
+    let case_fingerprint = fingerprint(case);
     while state.t < t_end * (1.0 - 1e-12) {
         let dt = control.next_dt(state.t, t_end);
+        // A changed `time.t_end` can change the step the checkpoint caught; it then starts over.
+        let within = within_step.take().filter(|w| {
+            let same = w.dt == dt;
+            if !same {
+                eprintln!(
+                    "  the checkpoint's step had Δt = {:.3e}, this one {dt:.3e}: it starts over",
+                    w.dt
+                );
+            }
+            same
+        });
+        let earlier_seconds = within.as_ref().map_or(0.0, |w| w.wall_seconds);
         let step_start = Instant::now();
         let (t0, next) = (state.t, progress.step + 1);
         let mut heartbeat = step_start;
-        let mut observe = |p: &NewtonProgress| {
+        let factorizations_before_step = factorizations(&coupled);
+        let mut save_error: Option<RunError> = None;
+        let mut saved_within = false;
+        let mut observe = |p: &NewtonProgress, before: &BeforeNewton| {
+            if let Some(restart) = &p.restart {
+                saved_within = true;
+                let cp = Checkpoint {
+                    case: case_fingerprint.clone(),
+                    step: progress.step,
+                    dt: control.dt,
+                    state: state.clone(),
+                    records: progress.records.clone(),
+                    series: progress.series.clone(),
+                    newton_iterations: progress.newton,
+                    krylov_iterations: progress.krylov,
+                    factorizations: progress.factorizations + factorizations_before_step
+                        - factorizations_at_start
+                        + before.factorizations
+                        + p.factorizations,
+                    step_cuts: progress.cuts,
+                    energy: progress.energy,
+                    within_step: Some(WithinStep {
+                        dt,
+                        wall_seconds: earlier_seconds + step_start.elapsed().as_secs_f64(),
+                        c: before.c.map(<[f64]>::to_vec),
+                        newton: restart.clone(),
+                    }),
+                };
+                let text = serde_json::to_string(&cp).expect("a checkpoint serialises");
+                match write_atomic(&checkpoint_path, text.as_bytes()) {
+                    Ok(()) => log(format!(
+                        "  step {next}: Newton iteration {} written to checkpoint.json",
+                        p.iteration
+                    )),
+                    Err(e) => {
+                        save_error.get_or_insert(io_err(&checkpoint_path)(e));
+                    }
+                }
+            }
             bar.set_message(format!(
                 "t = {t0:.4e} + Δt {dt:.3e}: Newton {}  |r| {:.2e} → {:.2e}  Krylov {}",
                 p.iteration, p.residual_norm, p.target, p.krylov_iterations
@@ -844,11 +909,24 @@ pub fn run(case: &Case, options: &RunOptions) -> Result<Summary, RunError> {
                     p.alpha,
                     p.update_norm,
                     p.krylov_iterations,
-                    step_start.elapsed().as_secs_f64()
+                    earlier_seconds + step_start.elapsed().as_secs_f64()
                 ));
             }
         };
-        match coupled.attempt(&state, dt, &mut observe) {
+        let partway = within.as_ref().map(|w| Partway {
+            c: w.c.as_deref(),
+            newton: &w.newton,
+        });
+        let attempt = coupled.attempt(&state, dt, partway, &mut observe);
+        if let Some(e) = save_error {
+            return Err(e);
+        }
+        // A run resumed from a save within this step has no transport factorisation to reuse
+        // at the next step; neither has this one.
+        if saved_within && let Some(tr) = &mut coupled.transport {
+            tr.invalidate();
+        }
+        match attempt {
             Ok((new, stats)) => {
                 progress.step += 1;
                 let step = progress.step;
@@ -867,7 +945,7 @@ pub fn run(case: &Case, options: &RunOptions) -> Result<Summary, RunError> {
                     krylov_iterations: stats.krylov_iterations,
                     max_f,
                     cell_mass: mass,
-                    wall_seconds: step_start.elapsed().as_secs_f64(),
+                    wall_seconds: earlier_seconds + step_start.elapsed().as_secs_f64(),
                     morphometrics: measure(&mesh, &full_u(&coupled, &state.u), &settings),
                     contact_pairs: contact_pairs(&coupled, &state.u),
                 });
@@ -914,7 +992,7 @@ pub fn run(case: &Case, options: &RunOptions) -> Result<Summary, RunError> {
                         tr.invalidate();
                     }
                     let cp = Checkpoint {
-                        case: fingerprint(case),
+                        case: case_fingerprint.clone(),
                         step,
                         dt: control.dt,
                         state: state.clone(),
@@ -926,6 +1004,7 @@ pub fn run(case: &Case, options: &RunOptions) -> Result<Summary, RunError> {
                             - factorizations_at_start,
                         step_cuts: progress.cuts,
                         energy: progress.energy,
+                        within_step: None,
                     };
                     let text = serde_json::to_string(&cp).expect("a checkpoint serialises");
                     write_atomic(&checkpoint_path, text.as_bytes())

@@ -366,6 +366,7 @@ fn a_solve_that_fails_on_the_exact_hessians_is_redone_on_their_positive_parts() 
         rtol: 1e-8,
         atol: 1e-9,
         max_iterations: 3,
+        restart_every: 0,
     };
     let outcome = newton::solve(&mut wrapped, &mut linear, &mut v, &settings);
     assert!(

@@ -1,7 +1,7 @@
 //! Coupled runs end to end (`sulcus run` on the paper's scenes at reduced meshes): quick
 //! versions of two scenes complete with every output; the f_max guard ends a run with the failed
-//! status and its reason, never NaN; a run resumed from a checkpoint reproduces the
-//! uninterrupted one to round-off; the transport runs alone with mechanics off.
+//! status and its reason, never NaN; a run resumed from a checkpoint, written at a step's end
+//! or part-way through its Newton solve, reproduces the uninterrupted one; the transport runs alone with mechanics off.
 
 use std::path::Path;
 use std::process::Command;
@@ -152,34 +152,27 @@ fn results(s: &serde_json::Value) -> Vec<String> {
     .collect()
 }
 
-#[test]
-fn a_resumed_run_reproduces_the_uninterrupted_one() {
+/// Runs ellipsoid-radial-07 (n = 6, to t = 8 s) with `sets`, then resumes it from the
+/// checkpoint it wrote last, in a folder as the first run's stood when that was written, and
+/// checks that the resumed run's results and energy.csv are the uninterrupted run's. Returns
+/// the checkpoint and the resumed run's log.
+fn resume_from_the_last_checkpoint(sets: &[&str]) -> (serde_json::Value, String) {
     let tmp = tempfile::tempdir().unwrap();
     let whole = tmp.path().join("whole");
     let args = |out: &Path| -> Vec<String> {
-        [
-            "run",
-            &case("ellipsoid-radial-07"),
-            "--set",
-            "mesh.n=6",
-            "--set",
-            "time.t_end=8.0",
-            "--set",
-            "output.checkpoint_every=4",
-        ]
-        .iter()
-        .map(|s| s.to_string())
-        .chain(["--out".to_string(), out.to_str().unwrap().to_string()])
-        .collect()
+        let mut args = vec!["run".to_string(), case("ellipsoid-radial-07")];
+        for s in ["mesh.n=6", "time.t_end=8.0"].iter().chain(sets) {
+            args.extend(["--set".to_string(), s.to_string()]);
+        }
+        args.extend(["--out".to_string(), out.to_str().unwrap().to_string()]);
+        args
     };
     let a = args(&whole);
     let (code, stderr) = sulcus(&a.iter().map(String::as_str).collect::<Vec<_>>());
     assert_eq!(code, Some(0), "{stderr}");
     let reference = summary(&whole);
     let steps = reference["steps"].as_u64().unwrap();
-    assert!(steps > 4, "the run has steps after its first checkpoint");
 
-    // An interrupted run: its folder as it stood when the last checkpoint was written.
     let resumed = tmp.path().join("resumed");
     std::fs::create_dir_all(resumed.join("fields")).unwrap();
     let checkpoint: serde_json::Value =
@@ -226,6 +219,42 @@ fn a_resumed_run_reproduces_the_uninterrupted_one() {
     };
     assert_eq!(rows(&resumed), rows(&whole));
     assert_complete_outputs(&resumed);
+    (checkpoint, stderr)
+}
+
+#[test]
+fn a_resumed_run_reproduces_the_uninterrupted_one() {
+    let (checkpoint, _) = resume_from_the_last_checkpoint(&["output.checkpoint_every=4"]);
+    assert!(checkpoint["within_step"].is_null());
+}
+
+#[test]
+fn a_run_resumed_within_a_step_reproduces_the_uninterrupted_one() {
+    // Saved only within steps, so the last checkpoint is part-way through the last step with
+    // two Newton iterations or more: on the direct path, and matrix-free with contact.
+    for linear in [
+        &["solver.linear=\"direct\""][..],
+        &["solver.linear=\"krylov\"", "mechanics.contact.enabled=true"],
+    ] {
+        let mut sets = vec!["output.checkpoint_newton_every=2"];
+        sets.extend(linear);
+        let (checkpoint, log) = resume_from_the_last_checkpoint(&sets);
+        let within = &checkpoint["within_step"];
+        let iteration = within["newton"]["iterations"].as_u64();
+        assert!(
+            iteration.is_some_and(|i| i > 0 && i % 2 == 0),
+            "{linear:?}: {within}"
+        );
+        assert!(
+            log.contains(&format!(
+                "step {} (Δt = {:.3e}) goes on from its Newton iteration {}",
+                checkpoint["step"].as_u64().unwrap() + 1,
+                within["dt"].as_f64().unwrap(),
+                iteration.unwrap()
+            )),
+            "{linear:?}: {log}"
+        );
+    }
 }
 
 #[test]

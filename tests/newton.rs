@@ -1,6 +1,7 @@
 //! Newton's globalisation on the matrix-free path: a direction that no halving of the line
 //! search makes acceptable does not end the solve while the block-Jacobi-scaled gradient
-//! still descends.
+//! still descends. A solve begun afresh from a restart point takes the same iterates as the
+//! solve that handed it out.
 
 mod common;
 
@@ -10,7 +11,7 @@ use sulcus::backend::{Backend, MechanicsProblem, SparseMatrix, StateError};
 use sulcus::physics::growth::{GrowthLaw, growth_stretch};
 use sulcus::physics::mechanics::StressForm;
 use sulcus::solve::linear::LinearSolver;
-use sulcus::solve::newton::{self, NewtonFailure, NewtonSettings};
+use sulcus::solve::newton::{self, NewtonFailure, NewtonSettings, NewtonStats, Origin, Restart};
 
 /// A backend whose tangent products are K v scaled by `SOFTNESS`: CG's directions come out
 /// 1/`SOFTNESS` times too long, beyond what 30 halvings can bring back. Its residual, energy
@@ -75,6 +76,7 @@ fn a_direction_no_halving_rescues_gives_way_to_block_jacobi_descent() {
         rtol: 1e-10,
         atol: 0.0,
         max_iterations: 3,
+        restart_every: 0,
     };
     let mut energies = Vec::new();
     let result = newton::solve_to(
@@ -82,7 +84,9 @@ fn a_direction_no_halving_rescues_gives_way_to_block_jacobi_descent() {
         &mut linear,
         &mut u,
         &settings,
-        None,
+        newton::Origin::Start {
+            reference_norm: None,
+        },
         &mut |p| energies.push(p.energy.expect("the consistent form has an energy")),
     );
     // Without the fallback: "line search failed at Newton iteration 1".
@@ -99,4 +103,124 @@ fn a_direction_no_halving_rescues_gives_way_to_block_jacobi_descent() {
         energies.windows(2).all(|w| w[1] < w[0]),
         "the energy falls at every step: {energies:?}"
     );
+}
+
+/// A backend whose tangent products are (K − s D) v, D the tangent's diagonal and s =
+/// `DESTABILISATION`: CG under block Jacobi meets negative curvature on its first direction,
+/// and Newton shifts the tangent.
+struct Destabilised(CpuBackend);
+
+/// Large enough for negative curvature at the first direction from Newton's second iteration
+/// on (the Rayleigh quotients of D⁻¹K on the shell reach about 4).
+const DESTABILISATION: f64 = 5.0;
+
+impl Backend for Destabilised {
+    fn name(&self) -> &'static str {
+        self.0.name()
+    }
+    fn adapter(&self) -> String {
+        self.0.adapter()
+    }
+    fn problem(&self) -> &MechanicsProblem {
+        self.0.problem()
+    }
+    fn set_growth_stretch(&mut self, g: &[f64]) {
+        self.0.set_growth_stretch(g);
+    }
+    fn growth_stretch(&self) -> &[f64] {
+        self.0.growth_stretch()
+    }
+    fn residual(&mut self, u: &[f64], r: &mut [f64]) -> Result<(), StateError> {
+        self.0.residual(u, r)
+    }
+    fn energy(&mut self, u: &[f64]) -> Result<f64, StateError> {
+        self.0.energy(u)
+    }
+    fn apply_tangent(&mut self, u: &[f64], v: &[f64], y: &mut [f64]) -> Result<(), StateError> {
+        self.0.apply_tangent(u, v, y)?;
+        let mut d = vec![0.0; v.len()];
+        self.0.diagonal(u, &mut d)?;
+        (y.iter_mut().zip(d.iter().zip(v))).for_each(|(y, (d, v))| *y -= DESTABILISATION * d * v);
+        Ok(())
+    }
+    fn diagonal(&mut self, u: &[f64], d: &mut [f64]) -> Result<(), StateError> {
+        self.0.diagonal(u, d)
+    }
+    fn block_diagonal(&mut self, u: &[f64], blocks: &mut [f64]) -> Result<(), StateError> {
+        self.0.block_diagonal(u, blocks)
+    }
+    fn assemble_tangent(&mut self, _u: &[f64]) -> Option<Result<&SparseMatrix, StateError>> {
+        None
+    }
+}
+
+#[test]
+fn a_solve_from_a_restart_point_goes_on_as_the_solve_that_handed_it_out() {
+    // A grown shell, matrix-free with the shift switched on (so that the restart points carry
+    // a shift as well as the iterate and the counts), and direct. Each solve has its own
+    // backend and linear solver, as a resumed run in a new process does.
+    let spec = small_shell(4, 1, 2, [1.0, 0.75, 1.0]);
+    let g = shell_problem(&spec, StressForm::Consistent)
+        .uniform_cortex_stretch(growth_stretch(GrowthLaw::Sqrt, 1.5));
+    let settings = NewtonSettings {
+        rtol: 1e-10,
+        atol: 0.0,
+        max_iterations: 12,
+        restart_every: 1,
+    };
+    // Ends converged or at the iteration cap (the shifted steps descend slowly).
+    type Outcome = Result<NewtonStats, NewtonFailure>;
+    let solve = |matrix_free: bool, origin: Origin| -> (Vec<f64>, Outcome, Vec<Restart>) {
+        let mut cpu = CpuBackend::new(shell_problem(&spec, StressForm::Consistent));
+        cpu.set_growth_stretch(&g);
+        let (mut destabilised, mut plain);
+        let (backend, mut linear): (&mut dyn Backend, _) = if matrix_free {
+            destabilised = Destabilised(cpu);
+            let linear = LinearSolver::matrix_free(destabilised.problem());
+            (&mut destabilised, linear)
+        } else {
+            plain = cpu;
+            let linear = LinearSolver::direct(plain.problem());
+            (&mut plain, linear)
+        };
+        let mut u = vec![0.0; backend.problem().dofs.n_free()];
+        let mut restarts = Vec::new();
+        let outcome = newton::solve_to(backend, &mut linear, &mut u, &settings, origin, &mut |p| {
+            restarts.push(
+                p.restart
+                    .clone()
+                    .expect("a restart point at every iteration"),
+            )
+        });
+        (u, outcome, restarts)
+    };
+    for matrix_free in [true, false] {
+        let fresh = Origin::Start {
+            reference_norm: None,
+        };
+        let (u, outcome, restarts) = solve(matrix_free, fresh);
+        assert!(restarts.len() >= 4, "{outcome:?}");
+        if matrix_free {
+            assert!(
+                restarts.iter().any(|r| r.shift_level > 0.0),
+                "the shift was never on"
+            );
+        }
+        for restart in [&restarts[0], &restarts[restarts.len() / 2]] {
+            let (v, resumed, later) = solve(matrix_free, Origin::Restart(restart));
+            let from = restart.iterations;
+            assert_eq!(v, u, "matrix-free {matrix_free}, from iteration {from}");
+            // Every later restart point, counts and shift included, is the first solve's.
+            assert!(
+                later == restarts[from..],
+                "matrix-free {matrix_free}, from iteration {from}"
+            );
+            // The factorisation count is the call's own.
+            let counts = |o: &Outcome| {
+                o.clone()
+                    .map(|s| (s.iterations, s.krylov_iterations, s.residual_norm))
+            };
+            assert_eq!(counts(&resumed), counts(&outcome));
+        }
+    }
 }

@@ -70,6 +70,7 @@ fn homogeneous_deformation_is_reproduced_on_a_distorted_mesh() {
             rtol: 1e-14,
             atol: 1e-10,
             max_iterations: 20,
+            restart_every: 0,
         };
         let mut seen = Vec::new();
         let stats = newton::solve_to(
@@ -77,8 +78,10 @@ fn homogeneous_deformation_is_reproduced_on_a_distorted_mesh() {
             &mut linear,
             &mut u,
             &settings,
-            None,
-            &mut |p| seen.push(*p),
+            newton::Origin::Start {
+                reference_norm: None,
+            },
+            &mut |p| seen.push(p.clone()),
         )
         .unwrap();
         // The observer hears of every accepted iteration, the last at the converged residual.

@@ -57,6 +57,7 @@ fn pole_displacement(
         rtol: 1e-11,
         atol: 1e-9,
         max_iterations: 30,
+        restart_every: 0,
     };
     newton::solve(&mut backend, &mut linear, &mut u, &settings).expect("Newton converges");
     let dof = backend

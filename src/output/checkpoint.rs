@@ -1,9 +1,11 @@
 //! checkpoint.json: everything a run needs to continue from an accepted step as if it had
-//! never stopped — the state, the step size, the energy records and the snapshot series so far.
+//! never stopped — the state, the step size, the energy records and the snapshot series so far,
+//! and, where it was written within a step, that step's Newton iterate.
 //! Floats are written in shortest round-trip form, so a resumed run starts from the same bits.
 
 use super::energy::StepRecord;
 use crate::solve::coupled::State;
+use crate::solve::newton::Restart;
 use serde::{Deserialize, Serialize};
 
 pub const FILE: &str = "checkpoint.json";
@@ -24,4 +26,19 @@ pub struct Checkpoint {
     pub factorizations: usize,
     pub step_cuts: usize,
     pub energy: f64,
+    /// The step after `step`, part-way through its Newton solve
+    /// (`output.checkpoint_newton_every`).
+    #[serde(default)]
+    pub within_step: Option<WithinStep>,
+}
+
+/// A step part-way through its Newton solve.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct WithinStep {
+    pub dt: f64,
+    /// Wall time the step had taken.
+    pub wall_seconds: f64,
+    /// The cells the step had moved to, where transport runs (before its Newton solve).
+    pub c: Option<Vec<f64>>,
+    pub newton: Restart,
 }

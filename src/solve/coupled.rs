@@ -7,7 +7,7 @@
 use super::contact::{Contacting, SurfaceContact};
 use super::damping::Damped;
 use super::linear::LinearSolver;
-use super::newton::{self, NewtonProgress, NewtonSettings};
+use super::newton::{self, NewtonProgress, NewtonSettings, Origin, Restart};
 use crate::backend::transport::Transport;
 use crate::backend::{Backend, SparseMatrix};
 use crate::fem::geometry::interpolate_to_points;
@@ -154,22 +154,37 @@ pub struct Coupled {
 
 impl Coupled {
     /// The state after a step Δt from `s`, or why the step failed; `observe` is told of each
-    /// accepted Newton iteration.
+    /// accepted Newton iteration, and of what the step did before its Newton solve. From
+    /// `partway`, the step goes on where an earlier attempt of it handed out a Newton restart
+    /// point.
     pub fn attempt(
         &mut self,
         s: &State,
         dt: f64,
-        observe: &mut dyn FnMut(&NewtonProgress),
+        partway: Option<Partway>,
+        observe: &mut dyn FnMut(&NewtonProgress, &BeforeNewton),
     ) -> Result<(State, StepStats), String> {
         let t = s.t + dt;
         let u_full = self.mechanics.as_ref().map(|m| m.full(&s.u));
-        let c = match (&mut self.transport, &s.c) {
-            (Some(tr), Some(c_old)) => Some(
-                tr.step(u_full.as_deref(), c_old, dt)
-                    .map_err(|e| e.to_string())?,
-            ),
+        let mut factorizations = 0;
+        let c = match (&mut self.transport, &s.c, partway.and_then(|p| p.c)) {
+            (Some(_), Some(_), Some(moved)) => Some(moved.to_vec()),
+            (Some(tr), Some(c_old), None) => {
+                let before = tr.factorizations();
+                let moved = tr
+                    .step(u_full.as_deref(), c_old, dt)
+                    .map_err(|e| e.to_string())?;
+                factorizations = tr.factorizations() - before;
+                Some(moved)
+            }
             _ => None,
         };
+        let restart = partway.map(|p| p.newton);
+        let mut observe = |p: &NewtonProgress| {
+            let c = c.as_deref();
+            observe(p, &BeforeNewton { c, factorizations })
+        };
+        let observe = &mut observe;
         let f = self.growth.f(t, c.as_deref(), &self.mesh);
         let (q_max, f_peak) = f
             .iter()
@@ -207,6 +222,7 @@ impl Coupled {
                 u: &s.u,
                 u_rate: &s.u_rate,
                 dt,
+                restart,
             };
             let solved = match &mut m.drag {
                 Some(drag) => {
@@ -266,11 +282,28 @@ impl Coupled {
     }
 }
 
-/// Where a step's Newton solve starts from: the last state, its rate and the step.
+/// What a step did before its Newton solve: the cells it moved to (where transport runs) and
+/// the factorisations that took.
+pub struct BeforeNewton<'a> {
+    pub c: Option<&'a [f64]>,
+    pub factorizations: usize,
+}
+
+/// Where a step caught part-way goes on from: the cells it had moved to (where transport
+/// runs) and its Newton solve's restart point.
+#[derive(Clone, Copy, Debug)]
+pub struct Partway<'a> {
+    pub c: Option<&'a [f64]>,
+    pub newton: &'a Restart,
+}
+
+/// Where a step's Newton solve starts from: the last state, its rate and the step, or a
+/// restart point of the same step.
 struct Start<'a> {
     u: &'a [f64],
     u_rate: &'a [f64],
     dt: f64,
+    restart: Option<&'a Restart>,
 }
 
 /// The mechanical equilibrium of a step, with contact wrapped around `backend` where it is on.
@@ -295,7 +328,7 @@ fn equilibrium(
 }
 
 /// Newton from the linear extrapolation u + Δt du/dt where that state is admissible, else from
-/// u; the tolerance stays relative to the residual at u.
+/// u; the tolerance stays relative to the residual at u. From a restart point where given.
 fn predicted_equilibrium(
     backend: &mut dyn Backend,
     linear: &mut LinearSolver,
@@ -304,6 +337,10 @@ fn predicted_equilibrium(
     u: &mut Vec<f64>,
     observe: &mut dyn FnMut(&NewtonProgress),
 ) -> Result<newton::NewtonStats, newton::NewtonFailure> {
+    if let Some(restart) = start.restart {
+        let origin = Origin::Restart(restart);
+        return newton::solve_to(backend, linear, u, settings, origin, observe);
+    }
     let mut r = vec![0.0; u.len()];
     let reference = match backend.residual(u, &mut r) {
         Ok(()) => Some(crate::solve::krylov::norm(&r)),
@@ -315,5 +352,8 @@ fn predicted_equilibrium(
     if backend.residual(&predicted, &mut r).is_ok() {
         *u = predicted;
     }
-    newton::solve_to(backend, linear, u, settings, reference, observe)
+    let origin = Origin::Start {
+        reference_norm: reference,
+    };
+    newton::solve_to(backend, linear, u, settings, origin, observe)
 }

@@ -20,6 +20,9 @@ pub struct NewtonSettings {
     pub rtol: f64,
     pub atol: f64,
     pub max_iterations: usize,
+    /// Every this many accepted iterations (0: never) the solve hands its observer a `Restart`
+    /// to go on from (`output.checkpoint_newton_every`).
+    pub restart_every: usize,
 }
 
 #[derive(Clone, Copy, Debug, Default, PartialEq)]
@@ -32,7 +35,7 @@ pub struct NewtonStats {
 
 /// Where a Newton solve stands after an accepted iteration: for progress reports on long
 /// steps (a snap-through at paper resolution can take a hundred iterations of minutes each).
-#[derive(Clone, Copy, Debug, PartialEq)]
+#[derive(Clone, Debug, PartialEq)]
 pub struct NewtonProgress {
     pub iteration: usize,
     pub residual_norm: f64,
@@ -44,6 +47,40 @@ pub struct NewtonProgress {
     /// The incremental potential, on the variational `consistent` form.
     pub energy: Option<f64>,
     pub krylov_iterations: usize,
+    /// Factorisations formed by this call so far.
+    pub factorizations: usize,
+    /// At every `restart_every`-th iteration: the solve's state, to go on from.
+    pub restart: Option<Restart>,
+}
+
+/// All that a Newton solve carries from one accepted iteration to the next, so that a solve
+/// begun afresh from it (another process, after a checkpoint) takes the same iterates: the
+/// iterate, the counts, the forcing term's last residual norm, the stopping target and the
+/// Levenberg–Marquardt shift. The residual and energy are evaluated again at u. The matrix-free
+/// path keeps nothing else between iterations; a reused factorisation is dropped where a
+/// restart point is handed out, so the direct path goes on from a fresh one on both sides.
+#[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct Restart {
+    pub u: Vec<f64>,
+    pub iterations: usize,
+    pub krylov_iterations: usize,
+    /// ‖r‖ before the last accepted iteration (Eisenstat–Walker's ratio).
+    pub previous_norm: f64,
+    pub target: f64,
+    /// The shift σ's level and scale (zero while it was never switched on).
+    pub shift_level: f64,
+    pub shift_scale: f64,
+}
+
+/// Where a Newton solve begins.
+#[derive(Clone, Copy, Debug)]
+pub enum Origin<'a> {
+    /// From the u given, with the relative tolerance taken against `reference_norm` where
+    /// given (the residual before a predictor moved u, so that a good start is not held to a
+    /// tighter target).
+    Start { reference_norm: Option<f64> },
+    /// From a restart point of an earlier solve of the same problem (u is set from it).
+    Restart(&'a Restart),
 }
 
 #[derive(Clone, Debug, PartialEq)]
@@ -112,20 +149,24 @@ pub fn solve(
     u: &mut [f64],
     settings: &NewtonSettings,
 ) -> Result<NewtonStats, NewtonFailure> {
-    solve_to(backend, linear, u, settings, None, &mut |_| {})
+    let origin = Origin::Start {
+        reference_norm: None,
+    };
+    solve_to(backend, linear, u, settings, origin, &mut |_| {})
 }
 
-/// As `solve`, with the relative tolerance taken against `reference_norm` where given (the
-/// residual before a predictor moved u, so that a good start is not held to a tighter target),
-/// and `observe` told of each accepted iteration.
+/// As `solve`, from `origin`, with `observe` told of each accepted iteration.
 pub fn solve_to(
     backend: &mut dyn Backend,
     linear: &mut LinearSolver,
     u: &mut [f64],
     settings: &NewtonSettings,
-    reference_norm: Option<f64>,
+    origin: Origin,
     observe: &mut dyn FnMut(&NewtonProgress),
 ) -> Result<NewtonStats, NewtonFailure> {
+    if let Origin::Restart(restart) = origin {
+        u.copy_from_slice(&restart.u);
+    }
     let n = u.len();
     let variational = backend.problem().form == StressForm::Consistent;
     let factorizations_before = linear.factorizations();
@@ -143,13 +184,23 @@ pub fn solve_to(
         residual_norm: r_norm,
         ..Default::default()
     };
-    let target = settings
-        .atol
-        .max(settings.rtol * reference_norm.unwrap_or(r_norm));
+    let (target, mut previous_norm, mut marquardt) = match origin {
+        Origin::Start { reference_norm } => (
+            settings
+                .atol
+                .max(settings.rtol * reference_norm.unwrap_or(r_norm)),
+            r_norm,
+            Marquardt::default(),
+        ),
+        Origin::Restart(restart) => {
+            stats.iterations = restart.iterations;
+            stats.krylov_iterations = restart.krylov_iterations;
+            let marquardt = Marquardt::resumed(backend, restart);
+            (restart.target, restart.previous_norm, marquardt)
+        }
+    };
     let mut delta = vec![0.0; n];
-    let mut previous_norm = r_norm;
     let mut eta: f64 = 1e-2;
-    let mut marquardt = Marquardt::default();
     // Where the drag already shifts the tangent by ξM/Δt, a snap-through's CG iterations at
     // negative curvature still make headway, and the shift only slows it (ellipsoid-radial-07 at
     // n = 24, the first folding step: unfinished after 143 iterations and 317 s with it, 105
@@ -260,6 +311,20 @@ pub fn solve_to(
         previous_norm = r_norm;
         r_norm = step.point.r_norm;
         energy = step.point.energy;
+        let restart = (settings.restart_every > 0
+            && stats.iterations.is_multiple_of(settings.restart_every))
+        .then(|| {
+            linear.invalidate();
+            Restart {
+                u: u.to_vec(),
+                iterations: stats.iterations,
+                krylov_iterations: stats.krylov_iterations,
+                previous_norm,
+                target,
+                shift_level: marquardt.level,
+                shift_scale: marquardt.scale,
+            }
+        });
         observe(&NewtonProgress {
             iteration: stats.iterations,
             residual_norm: r_norm,
@@ -268,6 +333,8 @@ pub fn solve_to(
             update_norm,
             energy: variational.then_some(energy),
             krylov_iterations: stats.krylov_iterations,
+            factorizations: linear.factorizations() - factorizations_before,
+            restart,
         });
     }
     stats.residual_norm = r_norm;
@@ -304,6 +371,18 @@ impl Marquardt {
         }
         let mut shifted = Shifted::new(backend, &self.shift);
         linear.solve(&mut shifted, u, b, delta, rtol)
+    }
+
+    /// The shift where a restart point left it.
+    fn resumed(backend: &dyn Backend, restart: &Restart) -> Self {
+        let mut m = Marquardt::default();
+        if restart.shift_scale > 0.0 {
+            m.volumes = backend.problem().lumped_volumes();
+            m.scale = restart.shift_scale;
+            m.level = restart.shift_level;
+            m.set_shift();
+        }
+        m
     }
 
     /// Switches σ on, or raises it.

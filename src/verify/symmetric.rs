@@ -135,6 +135,7 @@ pub fn solve(
         rtol: setup.newton_rtol,
         atol: 0.0,
         max_iterations: 40,
+        restart_every: 0,
     };
     let stats = newton::solve(backend.as_mut(), &mut linear, &mut u, &settings)
         .map_err(|e| e.to_string())?;
