@@ -3,6 +3,8 @@
 //! status and its reason, never NaN; a run resumed from a checkpoint, written at a step's end
 //! or part-way through its Newton solve, reproduces the uninterrupted one; the transport runs alone with mechanics off.
 
+mod common;
+
 use std::path::Path;
 use std::process::Command;
 
@@ -23,8 +25,17 @@ fn case(name: &str) -> String {
 
 /// `sulcus run cases/<name>.toml --backend cpu --out <out> --set <each override>`.
 fn run_scene(name: &str, out: &Path, sets: &[&str]) -> (Option<i32>, String) {
+    run_scene_in(name, "--out", out, sets)
+}
+
+/// As `run_scene`, resuming the run in `out`.
+fn run_scene_resumed(name: &str, out: &Path, sets: &[&str]) -> (Option<i32>, String) {
+    run_scene_in(name, "--resume", out, sets)
+}
+
+fn run_scene_in(name: &str, flag: &str, out: &Path, sets: &[&str]) -> (Option<i32>, String) {
     let mut args = vec!["run".to_string(), case(name), "--backend".to_string()];
-    args.extend(["cpu".to_string(), "--out".to_string()]);
+    args.extend(["cpu".to_string(), flag.to_string()]);
     args.push(out.to_str().unwrap().to_string());
     for s in sets {
         args.extend(["--set".to_string(), s.to_string()]);
@@ -152,15 +163,16 @@ fn results(s: &serde_json::Value) -> Vec<String> {
     .collect()
 }
 
-/// Runs ellipsoid-radial-07 (n = 6, to t = 8 s) with `sets`, then resumes it from the
-/// checkpoint it wrote last, in a folder as the first run's stood when that was written, and
-/// checks that the resumed run's results and energy.csv are the uninterrupted run's. Returns
-/// the checkpoint and the resumed run's log.
-fn resume_from_the_last_checkpoint(sets: &[&str]) -> (serde_json::Value, String) {
+/// Runs ellipsoid-radial-07 (n = 6, to t = 8 s) on `backend` with `sets`, then resumes it from
+/// the checkpoint it wrote last, in a folder as the first run's stood when that was written,
+/// and checks that the resumed run's results and energy.csv are the uninterrupted run's.
+/// Returns the checkpoint and the resumed run's log.
+fn resume_from_the_last_checkpoint(backend: &str, sets: &[&str]) -> (serde_json::Value, String) {
     let tmp = tempfile::tempdir().unwrap();
     let whole = tmp.path().join("whole");
     let args = |out: &Path| -> Vec<String> {
         let mut args = vec!["run".to_string(), case("ellipsoid-radial-07")];
+        args.extend(["--backend".to_string(), backend.to_string()]);
         for s in ["mesh.n=6", "time.t_end=8.0"].iter().chain(sets) {
             args.extend(["--set".to_string(), s.to_string()]);
         }
@@ -224,37 +236,65 @@ fn resume_from_the_last_checkpoint(sets: &[&str]) -> (serde_json::Value, String)
 
 #[test]
 fn a_resumed_run_reproduces_the_uninterrupted_one() {
-    let (checkpoint, _) = resume_from_the_last_checkpoint(&["output.checkpoint_every=4"]);
+    let (checkpoint, _) = resume_from_the_last_checkpoint("auto", &["output.checkpoint_every=4"]);
     assert!(checkpoint["within_step"].is_null());
+}
+
+/// Resumes from a checkpoint written part-way through the last step with two Newton
+/// iterations or more (saved only within steps) and checks the log says so.
+fn resume_within_a_step(backend: &str, linear: &[&str]) {
+    let mut sets = vec!["output.checkpoint_newton_every=2"];
+    sets.extend(linear);
+    let (checkpoint, log) = resume_from_the_last_checkpoint(backend, &sets);
+    let within = &checkpoint["within_step"];
+    let iteration = within["newton"]["iterations"].as_u64();
+    assert!(
+        iteration.is_some_and(|i| i > 0 && i % 2 == 0),
+        "{backend} {linear:?}: {within}"
+    );
+    assert!(
+        log.contains(&format!(
+            "step {} (Δt = {:.3e}) goes on from its Newton iteration {}",
+            checkpoint["step"].as_u64().unwrap() + 1,
+            within["dt"].as_f64().unwrap(),
+            iteration.unwrap()
+        )),
+        "{backend} {linear:?}: {log}"
+    );
 }
 
 #[test]
 fn a_run_resumed_within_a_step_reproduces_the_uninterrupted_one() {
-    // Saved only within steps, so the last checkpoint is part-way through the last step with
-    // two Newton iterations or more: on the direct path, and matrix-free with contact.
-    for linear in [
-        &["solver.linear=\"direct\""][..],
-        &["solver.linear=\"krylov\"", "mechanics.contact.enabled=true"],
-    ] {
-        let mut sets = vec!["output.checkpoint_newton_every=2"];
-        sets.extend(linear);
-        let (checkpoint, log) = resume_from_the_last_checkpoint(&sets);
-        let within = &checkpoint["within_step"];
-        let iteration = within["newton"]["iterations"].as_u64();
-        assert!(
-            iteration.is_some_and(|i| i > 0 && i % 2 == 0),
-            "{linear:?}: {within}"
-        );
-        assert!(
-            log.contains(&format!(
-                "step {} (Δt = {:.3e}) goes on from its Newton iteration {}",
-                checkpoint["step"].as_u64().unwrap() + 1,
-                within["dt"].as_f64().unwrap(),
-                iteration.unwrap()
-            )),
-            "{linear:?}: {log}"
-        );
+    resume_within_a_step("cpu", &["solver.linear=\"direct\""]);
+    let krylov = ["solver.linear=\"krylov\"", "mechanics.contact.enabled=true"];
+    resume_within_a_step("cpu", &krylov);
+    if common::gpu_or_skip("a run resumed within a step on the GPU").is_some() {
+        resume_within_a_step("gpu", &krylov);
     }
+}
+
+#[test]
+fn a_step_caught_part_way_starts_over_where_a_new_t_end_changes_it() {
+    // The checkpoint holds step k + 1 part-way; a t_end inside that step shortens it, and the
+    // resumed run begins it afresh and ends at the new t_end.
+    let tmp = tempfile::tempdir().unwrap();
+    let out = tmp.path().join("r");
+    let sets = [
+        "mesh.n=6",
+        "time.t_end=8.0",
+        "output.checkpoint_newton_every=2",
+    ];
+    assert_eq!(run_scene("ellipsoid-radial-07", &out, &sets).0, Some(0));
+    let checkpoint: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("checkpoint.json")).unwrap())
+            .unwrap();
+    let t = checkpoint["state"]["t"].as_f64().unwrap();
+    let dt = checkpoint["within_step"]["dt"].as_f64().unwrap();
+    let t_end = format!("time.t_end={}", t + 0.5 * dt);
+    let resumed = run_scene_resumed("ellipsoid-radial-07", &out, &[sets[0], &t_end, sets[2]]);
+    assert_eq!(resumed.0, Some(0), "{}", resumed.1);
+    assert!(resumed.1.contains("it starts over"), "{}", resumed.1);
+    assert_eq!(summary(&out)["t_final"].as_f64(), Some(t + 0.5 * dt));
 }
 
 #[test]
