@@ -152,12 +152,10 @@ fn the_direct_solve_inverts_the_whole_tangent() {
     }
 }
 
-#[test]
-fn a_state_that_passes_through_itself_is_refused() {
-    let (mut backend, contact, _) = setup();
-    let problem = backend.problem();
-    // The cap beyond x₁ = 0.6 Ro pushed back through the plane and widened 1.5× passes through
-    // the rest of the surface (as in morphometrics::self_intersection's test).
+/// The displacement at every dof that pushes `setup`'s cap beyond x₁ = 0.6 Ro back through
+/// the plane and widens it 1.5×: it passes through the rest of the surface (as in
+/// morphometrics::self_intersection's test).
+fn folded_cap(problem: &MechanicsProblem) -> Vec<f64> {
     let fold = 0.6 * 20.0;
     let mut full = vec![0.0; problem.dofs.n_dofs()];
     for (k, x) in problem.mesh.nodes.iter().enumerate() {
@@ -167,6 +165,14 @@ fn a_state_that_passes_through_itself_is_refused() {
             full[3 * k + 2] = 0.5 * x.z;
         }
     }
+    full
+}
+
+#[test]
+fn a_state_that_passes_through_itself_is_refused() {
+    let (mut backend, contact, _) = setup();
+    let problem = backend.problem();
+    let full = folded_cap(problem);
     let mut u = vec![0.0; problem.dofs.n_free()];
     problem.dofs.restrict(&full, &mut u);
     let crossings = contact.crossings(&problem.mesh, &full);
@@ -216,15 +222,7 @@ fn the_pairs_and_the_crossings_do_not_depend_on_the_number_of_threads() {
     // The same pairs in the same order, to the bit: the energy and residual sums over them
     // repeat on any machine.
     assert!(one == listed(4));
-    // The folded cap of `a_state_that_passes_through_itself_is_refused`.
-    let fold = 0.6 * 20.0;
-    for (k, x) in problem.mesh.nodes.iter().enumerate() {
-        if x.x > fold {
-            full[3 * k] = 2.0 * (fold - x.x);
-            full[3 * k + 1] = 0.5 * x.y;
-            full[3 * k + 2] = 0.5 * x.z;
-        }
-    }
+    let full = folded_cap(problem);
     let crossings = |threads| on(threads, || contact.crossings(&problem.mesh, &full));
     assert!(crossings(1) > 0);
     assert_eq!(crossings(1), crossings(4));
