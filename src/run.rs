@@ -694,7 +694,10 @@ pub fn run(case: &Case, options: &RunOptions) -> Result<Summary, RunError> {
                 checkpoint_path.display()
             )))
         })?;
-        if cp.case != fingerprint(case) {
+        // Read back as a case, so that keys a later version added (at their defaults) and the
+        // [output] it wrote do not count as a difference.
+        let recorded = toml::from_str::<Case>(&cp.case).map(|c| fingerprint(&c));
+        if recorded.as_ref() != Ok(&fingerprint(case)) {
             return Err(RunError::Input(InputError(format!(
                 "--resume: {} was written for a different case (only `time.t_end` and `[output]` may change)",
                 checkpoint_path.display()

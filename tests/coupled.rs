@@ -298,6 +298,33 @@ fn a_step_caught_part_way_starts_over_where_a_new_t_end_changes_it() {
 }
 
 #[test]
+fn a_checkpoint_from_before_a_key_was_added_resumes() {
+    // A checkpoint records the case as TOML; one written before `[output]
+    // checkpoint_newton_every` and `[solver] precision` existed lacks them, and their defaults
+    // are what it ran with.
+    let tmp = tempfile::tempdir().unwrap();
+    let out = tmp.path().join("r");
+    let sets = ["mesh.n=6", "time.t_end=2.0", "output.checkpoint_every=1"];
+    assert_eq!(run_scene("ellipsoid-radial-07", &out, &sets).0, Some(0));
+    let path = out.join("checkpoint.json");
+    let mut checkpoint: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&path).unwrap()).unwrap();
+    let case = checkpoint["case"].as_str().unwrap().to_string();
+    let older: String = case
+        .lines()
+        .filter(|l| !l.starts_with("checkpoint_newton_every") && !l.starts_with("precision"))
+        .map(|l| format!("{l}\n"))
+        .collect();
+    assert_eq!(older.lines().count() + 2, case.lines().count(), "{case}");
+    checkpoint["case"] = older.into();
+    std::fs::write(&path, checkpoint.to_string()).unwrap();
+    let (code, stderr) =
+        run_scene_resumed("ellipsoid-radial-07", &out, &[sets[0], "time.t_end=3.0"]);
+    assert_eq!(code, Some(0), "{stderr}");
+    assert!(stderr.contains("resuming at step"), "{stderr}");
+}
+
+#[test]
 fn a_resume_of_another_case_is_refused() {
     let tmp = tempfile::tempdir().unwrap();
     let out = tmp.path().join("r");
