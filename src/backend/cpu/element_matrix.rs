@@ -22,7 +22,7 @@ pub enum ElementMatrices<'a> {
 }
 
 impl ElementMatrices<'_> {
-    /// y = Kₑ v.
+    /// y = Kₑ v, Kₑ the e-th matrix held.
     pub fn product(&self, e: usize, v: &[f64; 24]) -> [f64; 24] {
         match self {
             ElementMatrices::Full(k) => full_product(&k[ELEMENT_MATRIX * e..], v),
@@ -31,7 +31,7 @@ impl ElementMatrices<'_> {
         }
     }
 
-    /// Kₑ as a full matrix.
+    /// The e-th matrix held, in full.
     pub fn matrix(&self, e: usize) -> Box<[[f64; 24]; 24]> {
         let mut m = Box::new([[0.0; 24]; 24]);
         match self {

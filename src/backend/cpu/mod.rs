@@ -40,10 +40,15 @@ pub struct CpuBackend {
     frozen: Option<Vec<f64>>,
     /// K at one state, element by element, kept from the pass that formed it.
     kept: Option<Linearisation>,
+    /// Each element's place among the kept matrices: the order of the colour-by-colour passes,
+    /// so that a product streams through them rather than striding (at n = 32 the products ran
+    /// at half the speed in element order).
+    slot: Vec<u32>,
 }
 
 /// The element tangents at the state `u_full` (and the growth when they were formed): their
-/// upper triangles for the symmetric `consistent` tangent, else whole. The V-cycle's set-up
+/// upper triangles for the symmetric `consistent` tangent, else whole, in the passes' order
+/// (`CpuBackend::slot`). The V-cycle's set-up
 /// forms every element tangent at the Newton iterate (for the smoother's nodal blocks and for
 /// the Galerkin product); kept, they turn each later tangent product at that iterate from a
 /// pass through the constitutive law at 8 points per element into one 24 × 24 product per
@@ -55,6 +60,29 @@ struct Linearisation {
     /// The upper triangles rounded to f32, for the smoothers' products
     /// (`apply_preconditioner_tangent`); empty for the full matrices.
     rounded: Vec<f32>,
+}
+
+/// Element matrices, and where each element's sits among them (in element order without).
+#[derive(Clone, Copy)]
+struct Stored<'a> {
+    matrices: ElementMatrices<'a>,
+    slot: Option<&'a [u32]>,
+}
+
+impl Stored<'_> {
+    fn index(&self, e: usize) -> usize {
+        self.slot.map_or(e, |slot| slot[e] as usize)
+    }
+
+    /// y = Kₑ v.
+    fn product(&self, e: usize, v: &[f64; 24]) -> [f64; 24] {
+        self.matrices.product(self.index(e), v)
+    }
+
+    /// Kₑ as a full matrix.
+    fn matrix(&self, e: usize) -> Box<[[f64; 24]; 24]> {
+        self.matrices.matrix(self.index(e))
+    }
 }
 
 /// The most memory the kept element tangents may take (a mesh of 1.19M hexahedra for
@@ -94,7 +122,12 @@ impl CpuBackend {
             .map(|q| problem.growth_at(q, 1.0))
             .collect();
         let n = problem.dofs.n_dofs();
+        let mut slot = vec![0; problem.mesh.n_elements()];
+        for (s, &e) in problem.colours.iter().flatten().enumerate() {
+            slot[e as usize] = s as u32;
+        }
         CpuBackend {
+            slot,
             g: vec![1.0; growth.len()],
             problem,
             growth,
@@ -135,11 +168,18 @@ impl CpuBackend {
     }
 
     /// The element matrices that stand for K at `u_full`: the frozen ones, or those kept.
-    fn element_matrices(&self) -> Option<ElementMatrices<'_>> {
+    fn element_matrices(&self) -> Option<Stored<'_>> {
+        let kept = |matrices| Stored {
+            matrices,
+            slot: Some(&self.slot),
+        };
         match (&self.frozen, &self.kept) {
-            (Some(k), _) => Some(ElementMatrices::Full(k)),
-            (None, Some(k)) if k.upper => Some(ElementMatrices::Upper(&k.matrices)),
-            (None, Some(k)) => Some(ElementMatrices::Full(&k.matrices)),
+            (Some(k), _) => Some(Stored {
+                matrices: ElementMatrices::Full(k),
+                slot: None,
+            }),
+            (None, Some(k)) if k.upper => Some(kept(ElementMatrices::Upper(&k.matrices))),
+            (None, Some(k)) => Some(kept(ElementMatrices::Full(&k.matrices))),
             (None, None) => None,
         }
     }
@@ -160,10 +200,12 @@ impl CpuBackend {
         }
         let mut matrices = vec![0.0; per_element * n_elements];
         let c = self.constitutive();
+        let order: Vec<u32> = self.problem.colours.iter().flatten().copied().collect();
         matrices
             .par_chunks_mut(per_element)
-            .enumerate()
-            .try_for_each(|(e, m)| {
+            .zip(&order)
+            .try_for_each(|(m, &e)| {
+                let e = e as usize;
                 let el = Self::element(&self.problem, &self.growth, &self.u_full, e);
                 let k = kernels::element_tangent(c, &el)?;
                 if upper {
@@ -199,9 +241,10 @@ impl CpuBackend {
         }
         let mut out = std::mem::take(&mut self.work);
         let matrices = match (&self.frozen, &self.kept) {
-            (None, Some(k)) if rounded && !k.rounded.is_empty() => {
-                Some(ElementMatrices::RoundedUpper(&k.rounded))
-            }
+            (None, Some(k)) if rounded && !k.rounded.is_empty() => Some(Stored {
+                matrices: ElementMatrices::RoundedUpper(&k.rounded),
+                slot: Some(&self.slot),
+            }),
             _ => self.element_matrices(),
         };
         let c = self.constitutive();
