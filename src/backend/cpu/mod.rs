@@ -41,8 +41,8 @@ pub struct CpuBackend {
     /// K at one state, element by element, kept from the pass that formed it.
     kept: Option<Linearisation>,
     /// Each element's place among the kept matrices: the order of the colour-by-colour passes,
-    /// so that a product streams through them rather than striding (at n = 32 the products ran
-    /// at half the speed in element order).
+    /// so that a product streams through them rather than striding (at n = 32, one thread:
+    /// 565–620 ns per element against 660–930 in element order).
     slot: Vec<u32>,
 }
 
