@@ -466,6 +466,33 @@ struct Progress {
     energy: f64,
 }
 
+impl Progress {
+    /// The checkpoint of the run at the end of step `self.step` in `state`, with the
+    /// run's factorisations so far.
+    fn checkpoint(
+        &self,
+        case: &str,
+        control: &StepControl,
+        state: &State,
+        factorizations: usize,
+    ) -> Checkpoint {
+        Checkpoint {
+            case: case.to_string(),
+            step: self.step,
+            dt: control.dt,
+            state: state.clone(),
+            records: self.records.clone(),
+            series: self.series.clone(),
+            newton_iterations: self.newton,
+            krylov_iterations: self.krylov,
+            factorizations,
+            step_cuts: self.cuts,
+            energy: self.energy,
+            within_step: None,
+        }
+    }
+}
+
 /// Runs a validated case to its end (or to a numerical failure, which the summary records).
 pub fn run(case: &Case, options: &RunOptions) -> Result<Summary, RunError> {
     let start = Instant::now();
@@ -864,28 +891,19 @@ pub fn run(case: &Case, options: &RunOptions) -> Result<Summary, RunError> {
         let mut observe = |p: &NewtonProgress, before: &BeforeNewton| {
             if let Some(restart) = &p.restart {
                 saved_within = true;
-                let cp = Checkpoint {
-                    case: case_fingerprint.clone(),
-                    step: progress.step,
-                    dt: control.dt,
-                    state: state.clone(),
-                    records: progress.records.clone(),
-                    series: progress.series.clone(),
-                    newton_iterations: progress.newton,
-                    krylov_iterations: progress.krylov,
-                    factorizations: progress.factorizations + factorizations_before_step
-                        - factorizations_at_start
-                        + before.factorizations
-                        + p.factorizations,
-                    step_cuts: progress.cuts,
-                    energy: progress.energy,
-                    within_step: Some(WithinStep {
-                        dt,
-                        wall_seconds: earlier_seconds + step_start.elapsed().as_secs_f64(),
-                        c: before.c.map(<[f64]>::to_vec),
-                        newton: restart.clone(),
-                    }),
+                let factorizations = progress.factorizations + factorizations_before_step
+                    - factorizations_at_start
+                    + before.factorizations
+                    + p.factorizations;
+                let within = WithinStep {
+                    dt,
+                    wall_seconds: earlier_seconds + step_start.elapsed().as_secs_f64(),
+                    c: before.c.map(<[f64]>::to_vec),
+                    newton: restart.clone(),
                 };
+                let cp = progress
+                    .checkpoint(&case_fingerprint, &control, &state, factorizations)
+                    .within(within);
                 let text = serde_json::to_string(&cp).expect("a checkpoint serialises");
                 match write_atomic(&checkpoint_path, text.as_bytes()) {
                     Ok(()) => log(format!(
@@ -994,21 +1012,10 @@ pub fn run(case: &Case, options: &RunOptions) -> Result<Summary, RunError> {
                     if let Some(tr) = &mut coupled.transport {
                         tr.invalidate();
                     }
-                    let cp = Checkpoint {
-                        case: case_fingerprint.clone(),
-                        step,
-                        dt: control.dt,
-                        state: state.clone(),
-                        records: progress.records.clone(),
-                        series: progress.series.clone(),
-                        newton_iterations: progress.newton,
-                        krylov_iterations: progress.krylov,
-                        factorizations: progress.factorizations + factorizations(&coupled)
-                            - factorizations_at_start,
-                        step_cuts: progress.cuts,
-                        energy: progress.energy,
-                        within_step: None,
-                    };
+                    let factorizations = progress.factorizations + factorizations(&coupled)
+                        - factorizations_at_start;
+                    let cp =
+                        progress.checkpoint(&case_fingerprint, &control, &state, factorizations);
                     let text = serde_json::to_string(&cp).expect("a checkpoint serialises");
                     write_atomic(&checkpoint_path, text.as_bytes())
                         .map_err(io_err(&checkpoint_path))?;

@@ -32,6 +32,16 @@ pub struct Checkpoint {
     pub within_step: Option<WithinStep>,
 }
 
+impl Checkpoint {
+    /// This checkpoint with the next step part-way through.
+    pub fn within(self, step: WithinStep) -> Self {
+        Checkpoint {
+            within_step: Some(step),
+            ..self
+        }
+    }
+}
+
 /// A step part-way through its Newton solve.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct WithinStep {
