@@ -4,7 +4,9 @@
 //! step, which stays out of the near-null modes of a nearly singular tangent; on the matrix-free
 //! path without the drag, CG that meets negative curvature on its first direction is retried on
 //! K + σM (Levenberg–Marquardt); where no halving of its direction is accepted, the
-//! block-Jacobi-scaled gradient is tried before the solve gives up.
+//! block-Jacobi-scaled gradient is tried before the solve gives up. Every so many iterations
+//! the solve can hand out a restart point, from which a later solve (in another process, after
+//! a checkpoint) takes the same iterates.
 
 use super::direct::Symmetry;
 use super::krylov::{dot, norm};
