@@ -40,6 +40,10 @@ pub struct CpuBackend {
     frozen: Option<Vec<f64>>,
     /// K at one state, element by element, kept from the pass that formed it.
     kept: Option<Linearisation>,
+    /// The last kept tangents' storage, once they no longer stand for K: the next ones are
+    /// written into it (at n = 64 it is 0.9 GB, which a fresh allocation maps and zeroes at
+    /// every Newton iteration).
+    spare: Option<Linearisation>,
     /// Each element's place among the kept matrices: the order of the colour-by-colour passes,
     /// so that a product streams through them rather than striding (at n = 32, one thread:
     /// 565–620 ns per element against 660–930 in element order).
@@ -137,6 +141,7 @@ impl CpuBackend {
             tangent: None,
             frozen: None,
             kept: None,
+            spare: None,
         }
     }
 
@@ -163,7 +168,7 @@ impl CpuBackend {
     fn set_state(&mut self, u: &[f64]) {
         self.problem.dofs.expand(u, &mut self.u_full);
         if self.kept.as_ref().is_some_and(|k| k.u_full != self.u_full) {
-            self.kept = None;
+            self.spare = self.kept.take();
         }
     }
 
@@ -198,7 +203,14 @@ impl CpuBackend {
         if self.element_matrices().is_some() || bytes * n_elements > KEPT_TANGENT_BYTES {
             return Ok(());
         }
-        let mut matrices = vec![0.0; per_element * n_elements];
+        // Every value is written below.
+        let spare = self.spare.take();
+        let (mut matrices, mut rounded, mut u_full) = match spare {
+            Some(s) if s.upper == upper => (s.matrices, s.rounded, s.u_full),
+            _ => (Vec::new(), Vec::new(), Vec::new()),
+        };
+        matrices.resize(per_element * n_elements, 0.0);
+        u_full.clone_from(&self.u_full);
         let c = self.constitutive();
         let order: Vec<u32> = self.problem.colours.iter().flatten().copied().collect();
         matrices
@@ -217,13 +229,12 @@ impl CpuBackend {
                 }
                 Ok(())
             })?;
-        let rounded = if upper {
-            matrices.par_iter().map(|&k| k as f32).collect()
-        } else {
-            Vec::new()
-        };
+        if upper {
+            rounded.resize(matrices.len(), 0.0);
+            (rounded.par_iter_mut().zip(&matrices)).for_each(|(r, &k)| *r = k as f32);
+        }
         self.kept = Some(Linearisation {
-            u_full: self.u_full.clone(),
+            u_full,
             matrices,
             upper,
             rounded,
@@ -360,7 +371,9 @@ impl Backend for CpuBackend {
         for (q, (gq, &value)) in self.growth.iter_mut().zip(g).enumerate() {
             *gq = self.problem.growth_at(q, value);
         }
-        self.kept = None;
+        if self.kept.is_some() {
+            self.spare = self.kept.take();
+        }
     }
 
     fn growth_stretch(&self) -> &[f64] {
