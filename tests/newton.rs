@@ -13,50 +13,63 @@ use sulcus::physics::mechanics::StressForm;
 use sulcus::solve::linear::LinearSolver;
 use sulcus::solve::newton::{self, NewtonFailure, NewtonSettings, NewtonStats, Origin, Restart};
 
-/// A backend whose tangent products are K v scaled by `SOFTNESS`: CG's directions come out
-/// 1/`SOFTNESS` times too long, beyond what 30 halvings can bring back. Its residual, energy
-/// and nodal blocks are the inner backend's.
-struct TooSoft(CpuBackend);
+/// A CPU backend whose tangent products are altered by `alter(inner, u, v, y)`, which writes
+/// y; its residual, energy and nodal blocks are the inner backend's, and it assembles nothing.
+struct AlteredTangent {
+    inner: CpuBackend,
+    alter: fn(&mut CpuBackend, &[f64], &[f64], &mut [f64]) -> Result<(), StateError>,
+}
 
-const SOFTNESS: f64 = 1e-12;
-
-impl Backend for TooSoft {
+impl Backend for AlteredTangent {
     fn name(&self) -> &'static str {
-        self.0.name()
+        self.inner.name()
     }
     fn adapter(&self) -> String {
-        self.0.adapter()
+        self.inner.adapter()
     }
     fn problem(&self) -> &MechanicsProblem {
-        self.0.problem()
+        self.inner.problem()
     }
     fn set_growth_stretch(&mut self, g: &[f64]) {
-        self.0.set_growth_stretch(g);
+        self.inner.set_growth_stretch(g);
     }
     fn growth_stretch(&self) -> &[f64] {
-        self.0.growth_stretch()
+        self.inner.growth_stretch()
     }
     fn residual(&mut self, u: &[f64], r: &mut [f64]) -> Result<(), StateError> {
-        self.0.residual(u, r)
+        self.inner.residual(u, r)
     }
     fn energy(&mut self, u: &[f64]) -> Result<f64, StateError> {
-        self.0.energy(u)
+        self.inner.energy(u)
     }
     fn apply_tangent(&mut self, u: &[f64], v: &[f64], y: &mut [f64]) -> Result<(), StateError> {
-        self.0.apply_tangent(u, v, y)?;
-        y.iter_mut().for_each(|yi| *yi *= SOFTNESS);
-        Ok(())
+        (self.alter)(&mut self.inner, u, v, y)
     }
     fn diagonal(&mut self, u: &[f64], d: &mut [f64]) -> Result<(), StateError> {
-        self.0.diagonal(u, d)
+        self.inner.diagonal(u, d)
     }
     fn block_diagonal(&mut self, u: &[f64], blocks: &mut [f64]) -> Result<(), StateError> {
-        self.0.block_diagonal(u, blocks)
+        self.inner.block_diagonal(u, blocks)
     }
     fn assemble_tangent(&mut self, _u: &[f64]) -> Option<Result<&SparseMatrix, StateError>> {
         None
     }
 }
+
+/// Tangent products K v scaled by `SOFTNESS`: CG's directions come out 1/`SOFTNESS` times too
+/// long, beyond what 30 halvings can bring back.
+fn too_soft(inner: CpuBackend) -> AlteredTangent {
+    AlteredTangent {
+        inner,
+        alter: |inner, u, v, y| {
+            inner.apply_tangent(u, v, y)?;
+            y.iter_mut().for_each(|yi| *yi *= SOFTNESS);
+            Ok(())
+        },
+    }
+}
+
+const SOFTNESS: f64 = 1e-12;
 
 #[test]
 fn a_direction_no_halving_rescues_gives_way_to_block_jacobi_descent() {
@@ -67,7 +80,7 @@ fn a_direction_no_halving_rescues_gives_way_to_block_jacobi_descent() {
     let g = problem.uniform_cortex_stretch(growth_stretch(GrowthLaw::Sqrt, 1.2));
     let mut inner = CpuBackend::new(problem);
     inner.set_growth_stretch(&g);
-    let mut backend = TooSoft(inner);
+    let mut backend = too_soft(inner);
     let n = backend.problem().dofs.n_free();
     let mut linear = LinearSolver::matrix_free(backend.problem());
     let mut u = vec![0.0; n];
@@ -84,7 +97,7 @@ fn a_direction_no_halving_rescues_gives_way_to_block_jacobi_descent() {
         &mut linear,
         &mut u,
         &settings,
-        newton::Origin::Start {
+        Origin::Start {
             reference_norm: None,
         },
         &mut |p| energies.push(p.energy.expect("the consistent form has an energy")),
@@ -105,54 +118,25 @@ fn a_direction_no_halving_rescues_gives_way_to_block_jacobi_descent() {
     );
 }
 
-/// A backend whose tangent products are (K − s D) v, D the tangent's diagonal and s =
-/// `DESTABILISATION`: CG under block Jacobi meets negative curvature on its first direction,
-/// and Newton shifts the tangent.
-struct Destabilised(CpuBackend);
+/// Tangent products (K − s D) v, D the tangent's diagonal and s = `DESTABILISATION`: CG under
+/// block Jacobi meets negative curvature on its first direction, and Newton shifts the tangent.
+fn destabilised(inner: CpuBackend) -> AlteredTangent {
+    AlteredTangent {
+        inner,
+        alter: |inner, u, v, y| {
+            inner.apply_tangent(u, v, y)?;
+            let mut d = vec![0.0; v.len()];
+            inner.diagonal(u, &mut d)?;
+            (y.iter_mut().zip(d.iter().zip(v)))
+                .for_each(|(y, (d, v))| *y -= DESTABILISATION * d * v);
+            Ok(())
+        },
+    }
+}
 
 /// Large enough for negative curvature at the first direction from Newton's second iteration
 /// on (the Rayleigh quotients of D⁻¹K on the shell reach about 4).
 const DESTABILISATION: f64 = 5.0;
-
-impl Backend for Destabilised {
-    fn name(&self) -> &'static str {
-        self.0.name()
-    }
-    fn adapter(&self) -> String {
-        self.0.adapter()
-    }
-    fn problem(&self) -> &MechanicsProblem {
-        self.0.problem()
-    }
-    fn set_growth_stretch(&mut self, g: &[f64]) {
-        self.0.set_growth_stretch(g);
-    }
-    fn growth_stretch(&self) -> &[f64] {
-        self.0.growth_stretch()
-    }
-    fn residual(&mut self, u: &[f64], r: &mut [f64]) -> Result<(), StateError> {
-        self.0.residual(u, r)
-    }
-    fn energy(&mut self, u: &[f64]) -> Result<f64, StateError> {
-        self.0.energy(u)
-    }
-    fn apply_tangent(&mut self, u: &[f64], v: &[f64], y: &mut [f64]) -> Result<(), StateError> {
-        self.0.apply_tangent(u, v, y)?;
-        let mut d = vec![0.0; v.len()];
-        self.0.diagonal(u, &mut d)?;
-        (y.iter_mut().zip(d.iter().zip(v))).for_each(|(y, (d, v))| *y -= DESTABILISATION * d * v);
-        Ok(())
-    }
-    fn diagonal(&mut self, u: &[f64], d: &mut [f64]) -> Result<(), StateError> {
-        self.0.diagonal(u, d)
-    }
-    fn block_diagonal(&mut self, u: &[f64], blocks: &mut [f64]) -> Result<(), StateError> {
-        self.0.block_diagonal(u, blocks)
-    }
-    fn assemble_tangent(&mut self, _u: &[f64]) -> Option<Result<&SparseMatrix, StateError>> {
-        None
-    }
-}
 
 #[test]
 fn a_solve_from_a_restart_point_goes_on_as_the_solve_that_handed_it_out() {
@@ -173,11 +157,11 @@ fn a_solve_from_a_restart_point_goes_on_as_the_solve_that_handed_it_out() {
     let solve = |matrix_free: bool, origin: Origin| -> (Vec<f64>, Outcome, Vec<Restart>) {
         let mut cpu = CpuBackend::new(shell_problem(&spec, StressForm::Consistent));
         cpu.set_growth_stretch(&g);
-        let (mut destabilised, mut plain);
+        let (mut altered, mut plain);
         let (backend, mut linear): (&mut dyn Backend, _) = if matrix_free {
-            destabilised = Destabilised(cpu);
-            let linear = LinearSolver::matrix_free(destabilised.problem());
-            (&mut destabilised, linear)
+            altered = destabilised(cpu);
+            let linear = LinearSolver::matrix_free(altered.problem());
+            (&mut altered, linear)
         } else {
             plain = cpu;
             let linear = LinearSolver::direct(plain.problem());
