@@ -17,8 +17,11 @@ use sulcus::solve::newton::{self, NewtonFailure, NewtonSettings, NewtonStats, Or
 /// y; its residual, energy and nodal blocks are the inner backend's, and it assembles nothing.
 struct AlteredTangent {
     inner: CpuBackend,
-    alter: fn(&mut CpuBackend, &[f64], &[f64], &mut [f64]) -> Result<(), StateError>,
+    alter: Alter,
 }
+
+/// y = the altered K(u) v, from the inner backend.
+type Alter = fn(&mut CpuBackend, &[f64], &[f64], &mut [f64]) -> Result<(), StateError>;
 
 impl Backend for AlteredTangent {
     fn name(&self) -> &'static str {
