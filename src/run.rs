@@ -263,53 +263,70 @@ pub fn select_linear(case: &Case, backend: &dyn Backend) -> Result<LinearSolver,
             "key `solver.linear` = \"direct\" needs the CPU backend (the {} backend assembles no matrix): use solver.linear = \"krylov\" or --backend cpu",
             backend.name()
         ))),
-        LinearMode::Direct => Ok(LinearSolver::direct(problem)),
-        _ => {
-            let mut m = MatrixFree::for_form(problem.form);
-            match s.krylov.as_str() {
-                "cg" => m.method = KrylovMethod::Cg,
-                "gmres" => m.method = KrylovMethod::Gmres,
-                _ => {}
-            }
-            // `auto`: the V-cycle wherever the mesh coarsens (on a growth step it needs 3–11
-            // CG iterations where block Jacobi needs 18–230, BENCHMARKS.md), else block Jacobi.
-            let hierarchy = matches!(s.preconditioner.as_str(), "auto" | "multigrid")
-                .then(|| hierarchy.get_or_init(|| build_hierarchy(case)));
-            let coarsens = hierarchy.is_some_and(|h| h.levels.len() >= 2);
-            let polynomial = smoother_polynomial(case, &problem.material);
-            m.polynomial = Some(polynomial);
-            let operator = match s.coarse_operator.as_str() {
-                "rediscretised" => CoarseOperator::Rediscretised,
-                _ => CoarseOperator::Galerkin,
-            };
-            match s.preconditioner.as_str() {
-                "jacobi" => m.preconditioner = Preconditioner::Jacobi,
-                "chebyshev" => m.preconditioner = Preconditioner::Chebyshev,
-                "auto" if coarsens => {
-                    let hierarchy = hierarchy.expect("built for auto");
-                    let multigrid = Multigrid::new(hierarchy, problem, operator)
-                        .map_err(InputError)?
-                        .with_polynomial(polynomial);
-                    m = m.multigrid(multigrid);
-                }
-                "multigrid" => {
-                    let hierarchy = hierarchy.expect("built for multigrid");
-                    if hierarchy.levels.len() < 2 {
-                        return Err(InputError(format!(
-                            "{}: key `solver.preconditioner` = \"multigrid\": the mesh (mesh.n = {}) does not coarsen; the shells halve where n is divisible by 4 (and the coarse n stays at least 4 with solver.multigrid_levels = 0), the slab where its x and y cell counts are even",
-                            case.file, case.mesh.n
-                        )));
-                    }
-                    let multigrid = Multigrid::new(hierarchy, problem, operator)
-                        .map_err(InputError)?
-                        .with_polynomial(polynomial);
-                    m = m.multigrid(multigrid);
-                }
-                _ => {}
-            }
-            Ok(LinearSolver::MatrixFree(m))
-        }
+        LinearMode::Direct => match LinearSolver::analysed_direct(problem) {
+            Ok(direct) => Ok(direct),
+            // `auto` goes matrix-free where the factor would not fit.
+            Err(_) if s.linear == LinearMode::Auto => matrix_free(case, problem, &hierarchy),
+            Err(e) => Err(InputError(format!(
+                "{}: key `solver.linear` = \"direct\" at {} free dofs: {e}; use solver.linear = \"krylov\"",
+                case.file,
+                problem.dofs.n_free()
+            ))),
+        },
+        _ => matrix_free(case, problem, &hierarchy),
     }
+}
+
+/// The matrix-free solver of `solver.krylov` and `solver.preconditioner`.
+fn matrix_free(
+    case: &Case,
+    problem: &MechanicsProblem,
+    hierarchy: &OnceCell<Hierarchy>,
+) -> Result<LinearSolver, InputError> {
+    let s = &case.solver;
+    let mut m = MatrixFree::for_form(problem.form);
+    match s.krylov.as_str() {
+        "cg" => m.method = KrylovMethod::Cg,
+        "gmres" => m.method = KrylovMethod::Gmres,
+        _ => {}
+    }
+    // `auto`: the V-cycle wherever the mesh coarsens (on a growth step it needs 3–11
+    // CG iterations where block Jacobi needs 18–230, BENCHMARKS.md), else block Jacobi.
+    let hierarchy = matches!(s.preconditioner.as_str(), "auto" | "multigrid")
+        .then(|| hierarchy.get_or_init(|| build_hierarchy(case)));
+    let coarsens = hierarchy.is_some_and(|h| h.levels.len() >= 2);
+    let polynomial = smoother_polynomial(case, &problem.material);
+    m.polynomial = Some(polynomial);
+    let operator = match s.coarse_operator.as_str() {
+        "rediscretised" => CoarseOperator::Rediscretised,
+        _ => CoarseOperator::Galerkin,
+    };
+    match s.preconditioner.as_str() {
+        "jacobi" => m.preconditioner = Preconditioner::Jacobi,
+        "chebyshev" => m.preconditioner = Preconditioner::Chebyshev,
+        "auto" if coarsens => {
+            let hierarchy = hierarchy.expect("built for auto");
+            let multigrid = Multigrid::new(hierarchy, problem, operator)
+                .map_err(InputError)?
+                .with_polynomial(polynomial);
+            m = m.multigrid(multigrid);
+        }
+        "multigrid" => {
+            let hierarchy = hierarchy.expect("built for multigrid");
+            if hierarchy.levels.len() < 2 {
+                return Err(InputError(format!(
+                    "{}: key `solver.preconditioner` = \"multigrid\": the mesh (mesh.n = {}) does not coarsen; the shells halve where n is divisible by 4 (and the coarse n stays at least 4 with solver.multigrid_levels = 0), the slab where its x and y cell counts are even",
+                    case.file, case.mesh.n
+                )));
+            }
+            let multigrid = Multigrid::new(hierarchy, problem, operator)
+                .map_err(InputError)?
+                .with_polynomial(polynomial);
+            m = m.multigrid(multigrid);
+        }
+        _ => {}
+    }
+    Ok(LinearSolver::MatrixFree(m))
 }
 
 /// The smoothers' Chebyshev polynomial: `solver.smoother_range` and `solver.smoother_degree`,

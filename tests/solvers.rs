@@ -105,3 +105,40 @@ fn matrix_free_solves_converge_with_every_preconditioner() {
         );
     }
 }
+
+/// ellipsoid-radial-07 at n = 64 (739,900 free dofs): its LBLᵀ factor would hold more than 2³¹
+/// entries, past faer's 32-bit indices. Without the drag `auto` would pick the direct solve;
+/// it goes matrix-free instead, and an explicit "direct" is refused, naming the key, before a
+/// run starts (exit status 2, nothing written).
+#[test]
+fn a_factor_past_32_bit_indices_goes_matrix_free_or_is_refused() {
+    let file =
+        std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("cases/ellipsoid-radial-07.toml");
+    let load = |sets: &[&str]| {
+        let sets: Vec<String> = sets.iter().map(|s| s.to_string()).collect();
+        sulcus::case::Case::load(&file, &sets).unwrap()
+    };
+    let auto = load(&["mesh.n=64", "mechanics.damping=0"]);
+    let backend = CpuBackend::new(sulcus::run::build_problem(&auto).unwrap());
+    let linear = sulcus::run::select_linear(&auto, &backend).unwrap();
+    assert!(
+        linear.describe().starts_with("krylov"),
+        "{}",
+        linear.describe()
+    );
+    let direct = load(&["mesh.n=64", "mechanics.damping=0", "solver.linear=direct"]);
+    let refused = sulcus::run::select_linear(&direct, &backend)
+        .err()
+        .expect("refused");
+    assert!(
+        refused.0.contains("`solver.linear` = \"direct\""),
+        "{}",
+        refused.0
+    );
+    assert!(refused.0.contains("2³¹"), "{}", refused.0);
+    // Below the limit the analysis passes: at n = 8 `auto` keeps the direct solve.
+    let small = load(&["mesh.n=8", "mechanics.damping=0"]);
+    let backend = CpuBackend::new(sulcus::run::build_problem(&small).unwrap());
+    let linear = sulcus::run::select_linear(&small, &backend).unwrap();
+    assert_eq!(linear.describe(), "direct");
+}

@@ -85,31 +85,58 @@ impl DirectSolver {
         !matches!(self.numeric, Numeric::None)
     }
 
+    /// The symbolic analysis of the pattern that every later `factor` shares (done by the first
+    /// `factor` where not called before): where the factor would not fit faer's 32-bit
+    /// indices, it fails here, before any numeric work.
+    pub fn analyse(&mut self, pattern: &Pattern) -> Result<(), FactorError> {
+        let sym = symbolic_ref(pattern);
+        let n = pattern.n;
+        let failed = |e: faer::sparse::FaerError| {
+            FactorError(match e {
+                faer::sparse::FaerError::IndexOverflow => format!(
+                    "the factor of the {n} × {n} matrix would hold more than 2³¹ entries (the limit of faer's 32-bit indices): too many to factor here"
+                ),
+                faer::sparse::FaerError::OutOfMemory => {
+                    format!("out of memory in the symbolic analysis of the {n} × {n} matrix")
+                }
+                e => format!("{e:?}"),
+            })
+        };
+        match self.symmetry {
+            Symmetry::Symmetric if self.symbolic_cholesky.is_none() => {
+                let ordering = match &self.ordering {
+                    // Safety: `new` built inv as the inverse of fwd.
+                    Some((fwd, inv)) => {
+                        SymmetricOrdering::Custom(unsafe { PermRef::new_unchecked(fwd, inv, n) })
+                    }
+                    None => SymmetricOrdering::Amd,
+                };
+                let s = cholesky::factorize_symbolic_cholesky(
+                    sym,
+                    Side::Lower,
+                    ordering,
+                    Default::default(),
+                )
+                .map_err(failed)?;
+                self.symbolic_cholesky = Some(s);
+            }
+            Symmetry::General if self.symbolic_lu.is_none() => {
+                self.symbolic_lu = Some(SymbolicLu::try_new(sym).map_err(failed)?);
+            }
+            _ => {}
+        }
+        Ok(())
+    }
+
     /// Factors `a` (numeric phase only, after the first call).
     pub fn factor(&mut self, a: &SparseMatrix) -> Result<(), FactorError> {
+        self.analyse(&a.pattern)?;
         let sym = symbolic_ref(&a.pattern);
         let mat = SparseColMatRef::new(sym, &a.values);
         let n = a.pattern.n;
         self.numeric = Numeric::None;
         match self.symmetry {
             Symmetry::Symmetric => {
-                if self.symbolic_cholesky.is_none() {
-                    let ordering = match &self.ordering {
-                        // Safety: `new` built inv as the inverse of fwd.
-                        Some((fwd, inv)) => SymmetricOrdering::Custom(unsafe {
-                            PermRef::new_unchecked(fwd, inv, n)
-                        }),
-                        None => SymmetricOrdering::Amd,
-                    };
-                    let s = cholesky::factorize_symbolic_cholesky(
-                        sym,
-                        Side::Lower,
-                        ordering,
-                        Default::default(),
-                    )
-                    .map_err(|e| FactorError(format!("{e:?}")))?;
-                    self.symbolic_cholesky = Some(s);
-                }
                 let symbolic = self.symbolic_cholesky.as_ref().unwrap();
                 let values32: Vec<f32> = a.values.iter().map(|&v| v as f32).collect();
                 let mat = SparseColMatRef::new(sym, &values32);
@@ -142,10 +169,6 @@ impl DirectSolver {
                 };
             }
             Symmetry::General => {
-                if self.symbolic_lu.is_none() {
-                    self.symbolic_lu =
-                        Some(SymbolicLu::try_new(sym).map_err(|e| FactorError(format!("{e:?}")))?);
-                }
                 let lu = Lu::try_new_with_symbolic(self.symbolic_lu.clone().unwrap(), mat)
                     .map_err(|e| FactorError(format!("{e:?}")))?;
                 self.numeric = Numeric::Lu(Box::new(lu));

@@ -41,6 +41,14 @@ impl LinearSolver {
         LinearSolver::Direct(Box::new(ReusedFactorization::new(problem)))
     }
 
+    /// The reused factorisation, its symbolic analysis done: fails where the factor would not
+    /// fit (`DirectSolver::analyse`).
+    pub fn analysed_direct(problem: &MechanicsProblem) -> Result<Self, FactorError> {
+        let mut f = ReusedFactorization::new(problem);
+        f.direct.analyse(problem.pattern())?;
+        Ok(LinearSolver::Direct(Box::new(f)))
+    }
+
     /// Krylov on tangent products, the method and preconditioner chosen for the stress form.
     pub fn matrix_free(problem: &MechanicsProblem) -> Self {
         LinearSolver::MatrixFree(MatrixFree::for_form(problem.form))
