@@ -471,6 +471,53 @@ fn fingerprint(case: &Case) -> String {
     toml::to_string(&c).expect("a case serialises")
 }
 
+/// The keys whose values differ between the fingerprints of a recorded case and this one, as
+/// "`key` = recorded there, this here" (`unset` where a side lacks the key).
+fn differences(recorded: &Case, case: &Case) -> Vec<String> {
+    fn flatten(
+        key: String,
+        value: toml::Value,
+        out: &mut std::collections::BTreeMap<String, String>,
+    ) {
+        match value {
+            toml::Value::Table(table) => {
+                for (k, v) in table {
+                    let inner = if key.is_empty() {
+                        k
+                    } else {
+                        format!("{key}.{k}")
+                    };
+                    flatten(inner, v, out);
+                }
+            }
+            v => {
+                out.insert(key, v.to_string());
+            }
+        }
+    }
+    let keys = |c: &Case| {
+        let value = toml::from_str(&fingerprint(c)).expect("a fingerprint reads back");
+        let mut out = std::collections::BTreeMap::new();
+        flatten(String::new(), value, &mut out);
+        out
+    };
+    let (there, here) = (keys(recorded), keys(case));
+    let unset = String::from("unset");
+    let mut all: Vec<&String> = there.keys().chain(here.keys()).collect();
+    all.sort();
+    all.dedup();
+    all.into_iter()
+        .filter(|k| there.get(*k) != here.get(*k))
+        .map(|k| {
+            let (a, b) = (
+                there.get(k).unwrap_or(&unset),
+                here.get(k).unwrap_or(&unset),
+            );
+            format!("`{k}` = {a} there, {b} here")
+        })
+        .collect()
+}
+
 /// The per-run bookkeeping a checkpoint carries.
 struct Progress {
     step: usize,
@@ -740,11 +787,19 @@ pub fn run(case: &Case, options: &RunOptions) -> Result<Summary, RunError> {
         })?;
         // Read back as a case, so that keys a later version added (at their defaults) and the
         // [output] it wrote do not count as a difference.
-        let recorded = toml::from_str::<Case>(&cp.case).map(|c| fingerprint(&c));
-        if recorded.as_ref() != Ok(&fingerprint(case)) {
+        let recorded = toml::from_str::<Case>(&cp.case).map_err(|e| {
+            RunError::Input(InputError(format!(
+                "--resume: {}: the case it records no longer reads as a case ({}); it was written by another version of sulcus",
+                checkpoint_path.display(),
+                e.message()
+            )))
+        })?;
+        let differ = differences(&recorded, case);
+        if !differ.is_empty() {
             return Err(RunError::Input(InputError(format!(
-                "--resume: {} was written for a different case (only `time.t_end` and `[output]` may change)",
-                checkpoint_path.display()
+                "--resume: {} was written for a different case: {} (only `time.t_end` and `[output]` may change)",
+                checkpoint_path.display(),
+                differ.join(", ")
             ))));
         }
         Some(cp)

@@ -47,6 +47,10 @@ fn summary(out: &Path) -> serde_json::Value {
     serde_json::from_str(&std::fs::read_to_string(out.join("summary.json")).unwrap()).unwrap()
 }
 
+fn checkpoint(out: &Path) -> serde_json::Value {
+    serde_json::from_str(&std::fs::read_to_string(out.join("checkpoint.json")).unwrap()).unwrap()
+}
+
 /// The coupled summary keys of the issue, on top of design.md's.
 const COUPLED_KEYS: [&str; 6] = [
     "c_pole",
@@ -187,9 +191,7 @@ fn resume_from_the_last_checkpoint(backend: &str, sets: &[&str]) -> (serde_json:
 
     let resumed = tmp.path().join("resumed");
     std::fs::create_dir_all(resumed.join("fields")).unwrap();
-    let checkpoint: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(whole.join("checkpoint.json")).unwrap())
-            .unwrap();
+    let checkpoint = checkpoint(&whole);
     let at = checkpoint["step"].as_u64().unwrap();
     assert!(at < steps, "checkpoint at step {at} of {steps}");
     std::fs::copy(
@@ -285,9 +287,7 @@ fn a_step_caught_part_way_starts_over_where_a_new_t_end_changes_it() {
         "output.checkpoint_newton_every=2",
     ];
     assert_eq!(run_scene("ellipsoid-radial-07", &out, &sets).0, Some(0));
-    let checkpoint: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(out.join("checkpoint.json")).unwrap())
-            .unwrap();
+    let checkpoint = checkpoint(&out);
     let t = checkpoint["state"]["t"].as_f64().unwrap();
     let dt = checkpoint["within_step"]["dt"].as_f64().unwrap();
     let t_end = format!("time.t_end={}", t + 0.5 * dt);
@@ -306,9 +306,7 @@ fn a_checkpoint_from_before_a_key_was_added_resumes() {
     let out = tmp.path().join("r");
     let sets = ["mesh.n=6", "time.t_end=2.0", "output.checkpoint_every=1"];
     assert_eq!(run_scene("ellipsoid-radial-07", &out, &sets).0, Some(0));
-    let path = out.join("checkpoint.json");
-    let mut checkpoint: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(&path).unwrap()).unwrap();
+    let mut checkpoint = checkpoint(&out);
     let case = checkpoint["case"].as_str().unwrap().to_string();
     let older: String = case
         .lines()
@@ -317,7 +315,7 @@ fn a_checkpoint_from_before_a_key_was_added_resumes() {
         .collect();
     assert_eq!(older.lines().count() + 2, case.lines().count(), "{case}");
     checkpoint["case"] = older.into();
-    std::fs::write(&path, checkpoint.to_string()).unwrap();
+    std::fs::write(out.join("checkpoint.json"), checkpoint.to_string()).unwrap();
     let (code, stderr) =
         run_scene_resumed("ellipsoid-radial-07", &out, &[sets[0], "time.t_end=3.0"]);
     assert_eq!(code, Some(0), "{stderr}");
@@ -351,6 +349,16 @@ fn a_resume_of_another_case_is_refused() {
     let (code, stderr) = sulcus(&b);
     assert_eq!(code, Some(2), "{stderr}");
     assert!(stderr.contains("different case"), "{stderr}");
+    // The message names the key that differs and both values.
+    assert!(stderr.contains("`transport.R` = "), "{stderr}");
+    assert!(stderr.contains("0.2 here"), "{stderr}");
+    // A recorded case that no longer reads as one (another version's keys) is refused as such.
+    let mut cp = checkpoint(&out);
+    cp["case"] = "name = 3\n".into();
+    std::fs::write(out.join("checkpoint.json"), cp.to_string()).unwrap();
+    let (code, stderr) = sulcus(&b);
+    assert_eq!(code, Some(2), "{stderr}");
+    assert!(stderr.contains("no longer reads as a case"), "{stderr}");
 }
 
 #[test]
