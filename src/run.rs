@@ -518,6 +518,96 @@ fn differences(recorded: &Case, case: &Case) -> Vec<String> {
         .collect()
 }
 
+/// What a step's Newton iterations are watched for: the progress bar's message, without the
+/// bar a line every `HEARTBEAT`, and the restart points Newton hands out, saved as checkpoints
+/// within the step.
+struct StepWatch<'a> {
+    /// The step's number, its start t and Δt.
+    next: usize,
+    t0: f64,
+    dt: f64,
+    start: Instant,
+    /// The step's time in earlier runs (a run resumed within it).
+    earlier_seconds: f64,
+    heartbeat: Instant,
+    bar: &'a ProgressBar,
+    bar_shown: bool,
+    save: WithinSave<'a>,
+    /// Whether a checkpoint was written within the step, and the first write that failed.
+    saved: bool,
+    error: Option<RunError>,
+}
+
+/// What a checkpoint within a step holds beside Newton's restart point.
+struct WithinSave<'a> {
+    progress: &'a Progress,
+    control: &'a StepControl,
+    state: &'a State,
+    fingerprint: &'a str,
+    path: &'a Path,
+    /// The run's factorisations before the step.
+    factorizations: usize,
+}
+
+impl StepWatch<'_> {
+    fn log(&self, line: String) {
+        self.bar.suspend(|| eprintln!("{line}"));
+    }
+
+    fn seconds(&self) -> f64 {
+        self.earlier_seconds + self.start.elapsed().as_secs_f64()
+    }
+
+    /// Newton accepted iteration `p`, after what the step did before Newton.
+    fn seen(&mut self, p: &NewtonProgress, before: &BeforeNewton) {
+        let (next, t0, dt) = (self.next, self.t0, self.dt);
+        if let Some(restart) = &p.restart {
+            self.saved = true;
+            let s = &self.save;
+            let within = WithinStep {
+                dt,
+                wall_seconds: self.seconds(),
+                c: before.c.map(<[f64]>::to_vec),
+                newton: restart.clone(),
+            };
+            let factorizations = s.factorizations + before.factorizations + p.factorizations;
+            let cp = s
+                .progress
+                .checkpoint(s.fingerprint, s.control, s.state, factorizations)
+                .within(within);
+            let text = serde_json::to_string(&cp).expect("a checkpoint serialises");
+            match write_atomic(s.path, text.as_bytes()) {
+                Ok(()) => self.log(format!(
+                    "  step {next}: Newton iteration {} written to checkpoint.json",
+                    p.iteration
+                )),
+                Err(e) => {
+                    let error = io_err(s.path)(e);
+                    self.error.get_or_insert(error);
+                }
+            }
+        }
+        self.bar.set_message(format!(
+            "t = {t0:.4e} + Δt {dt:.3e}: Newton {}  |r| {:.2e} → {:.2e}  Krylov {}",
+            p.iteration, p.residual_norm, p.target, p.krylov_iterations
+        ));
+        if !self.bar_shown && self.heartbeat.elapsed() >= HEARTBEAT {
+            self.heartbeat = Instant::now();
+            let energy = p.energy.map_or(String::new(), |e| format!(", E = {e:.9e}"));
+            self.log(format!(
+                "  step {next} (t = {t0:.6e} + {dt:.3e}): Newton {}, |r| = {:.3e} (stops at {:.3e}), α = {}, |α δ| = {:.3e}{energy}, Krylov {}, {:.0} s so far",
+                p.iteration,
+                p.residual_norm,
+                p.target,
+                p.alpha,
+                p.update_norm,
+                p.krylov_iterations,
+                self.seconds()
+            ));
+        }
+    }
+}
+
 /// The per-run bookkeeping a checkpoint carries.
 struct Progress {
     step: usize,
@@ -953,65 +1043,37 @@ pub fn run(case: &Case, options: &RunOptions) -> Result<Summary, RunError> {
             }
             same
         });
-        let earlier_seconds = within.as_ref().map_or(0.0, |w| w.wall_seconds);
-        let step_start = Instant::now();
-        let (t0, next) = (state.t, progress.step + 1);
-        let mut heartbeat = step_start;
-        let factorizations_before_step = factorizations(&coupled);
-        let mut save_error: Option<RunError> = None;
-        let mut saved_within = false;
-        let mut observe = |p: &NewtonProgress, before: &BeforeNewton| {
-            if let Some(restart) = &p.restart {
-                saved_within = true;
-                let factorizations = progress.factorizations + factorizations_before_step
-                    - factorizations_at_start
-                    + before.factorizations
-                    + p.factorizations;
-                let within = WithinStep {
-                    dt,
-                    wall_seconds: earlier_seconds + step_start.elapsed().as_secs_f64(),
-                    c: before.c.map(<[f64]>::to_vec),
-                    newton: restart.clone(),
-                };
-                let cp = progress
-                    .checkpoint(&case_fingerprint, &control, &state, factorizations)
-                    .within(within);
-                let text = serde_json::to_string(&cp).expect("a checkpoint serialises");
-                match write_atomic(&checkpoint_path, text.as_bytes()) {
-                    Ok(()) => log(format!(
-                        "  step {next}: Newton iteration {} written to checkpoint.json",
-                        p.iteration
-                    )),
-                    Err(e) => {
-                        save_error.get_or_insert(io_err(&checkpoint_path)(e));
-                    }
-                }
-            }
-            bar.set_message(format!(
-                "t = {t0:.4e} + Δt {dt:.3e}: Newton {}  |r| {:.2e} → {:.2e}  Krylov {}",
-                p.iteration, p.residual_norm, p.target, p.krylov_iterations
-            ));
-            if !options.progress && heartbeat.elapsed() >= HEARTBEAT {
-                heartbeat = Instant::now();
-                let energy = p.energy.map_or(String::new(), |e| format!(", E = {e:.9e}"));
-                log(format!(
-                    "  step {next} (t = {t0:.6e} + {dt:.3e}): Newton {}, |r| = {:.3e} (stops at {:.3e}), α = {}, |α δ| = {:.3e}{energy}, Krylov {}, {:.0} s so far",
-                    p.iteration,
-                    p.residual_norm,
-                    p.target,
-                    p.alpha,
-                    p.update_norm,
-                    p.krylov_iterations,
-                    earlier_seconds + step_start.elapsed().as_secs_f64()
-                ));
-            }
+        let start = Instant::now();
+        let mut watch = StepWatch {
+            next: progress.step + 1,
+            t0: state.t,
+            dt,
+            start,
+            earlier_seconds: within.as_ref().map_or(0.0, |w| w.wall_seconds),
+            heartbeat: start,
+            bar: &bar,
+            bar_shown: options.progress,
+            save: WithinSave {
+                progress: &progress,
+                control: &control,
+                state: &state,
+                fingerprint: &case_fingerprint,
+                path: &checkpoint_path,
+                factorizations: progress.factorizations + factorizations(&coupled)
+                    - factorizations_at_start,
+            },
+            saved: false,
+            error: None,
         };
+        let mut observe = |p: &NewtonProgress, before: &BeforeNewton| watch.seen(p, before);
         let partway = within.as_ref().map(|w| Partway {
             c: w.c.as_deref(),
             newton: &w.newton,
         });
         let attempt = coupled.attempt(&state, dt, partway, &mut observe);
-        if let Some(e) = save_error {
+        let (saved_within, earlier_seconds, step_start) =
+            (watch.saved, watch.earlier_seconds, watch.start);
+        if let Some(e) = watch.error {
             return Err(e);
         }
         // A run resumed from a save within this step has no transport factorisation to reuse
