@@ -303,6 +303,12 @@ pub struct Solver {
     /// Levels of `multigrid`, the case's mesh included; 0 = coarsen down to 4 cells along a
     /// cube-face edge (the slab's x).
     pub multigrid_levels: u32,
+    /// `multigrid`'s V-cycle is set up (the coarse levels' states or Galerkin matrices, the
+    /// smoothers' blocks and λ_max, the coarsest factor) at every this many linear solves, and
+    /// reused between; after a rejected step and at a checkpoint it is set up afresh. 1: at
+    /// every Newton iteration. Larger values trade Krylov iterations for set-ups (on the GPU
+    /// backend the Galerkin pass runs on the host).
+    pub multigrid_setup_every: u32,
     /// The coarser levels' tangents of `multigrid`: `auto` (= `galerkin`), `galerkin` (Pᵀ K P,
     /// element by element: positive definite wherever the finest tangent is, so folds keep the
     /// V-cycle usable; on the GPU backend formed on the host, applied on the device),
@@ -336,6 +342,7 @@ impl Default for Solver {
             krylov: "auto".into(),
             preconditioner: "auto".into(),
             multigrid_levels: 0,
+            multigrid_setup_every: 1,
             coarse_operator: "auto".into(),
             smoother_degree: 0,
             smoother_range: 0.0,
@@ -729,6 +736,11 @@ impl Case {
                 s.smoother_degree
             ));
         }
+        if s.multigrid_setup_every == 0 {
+            return Err(
+                "key `solver.multigrid_setup_every` = 0 must be at least 1 (1: a set-up at every Newton iteration)".into(),
+            );
+        }
         if s.multigrid_levels == 1 {
             return Err("key `solver.multigrid_levels` = 1: a V-cycle needs at least 2 levels (0 = as many as the mesh allows)".into());
         }
@@ -844,5 +856,8 @@ mod tests {
         );
         let e = Case::from_toml("", "case.toml", "c", &["solver.max_newton=0".into()]).unwrap_err();
         assert!(e.0.contains("solver.max_newton"), "{e}");
+        let every = ["solver.multigrid_setup_every=0".into()];
+        let e = Case::from_toml("", "case.toml", "c", &every).unwrap_err();
+        assert!(e.0.contains("solver.multigrid_setup_every"), "{e}");
     }
 }

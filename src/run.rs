@@ -308,7 +308,8 @@ fn matrix_free(
             let hierarchy = hierarchy.expect("built for auto");
             let multigrid = Multigrid::new(hierarchy, problem, operator)
                 .map_err(InputError)?
-                .with_polynomial(polynomial);
+                .with_polynomial(polynomial)
+                .with_setup_every(s.multigrid_setup_every as usize);
             m = m.multigrid(multigrid);
         }
         "multigrid" => {
@@ -321,7 +322,8 @@ fn matrix_free(
             }
             let multigrid = Multigrid::new(hierarchy, problem, operator)
                 .map_err(InputError)?
-                .with_polynomial(polynomial);
+                .with_polynomial(polynomial)
+                .with_setup_every(s.multigrid_setup_every as usize);
             m = m.multigrid(multigrid);
         }
         _ => {}

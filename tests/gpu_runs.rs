@@ -29,6 +29,20 @@ fn run(case: &str, args: &[&str], out: &Path) -> Value {
     serde_json::from_str(&std::fs::read_to_string(out.join("summary.json")).unwrap()).unwrap()
 }
 
+/// energy.csv's `krylov_iterations`, step by step.
+fn krylov_by_step(out: &Path) -> Vec<String> {
+    let csv = std::fs::read_to_string(out.join("energy.csv")).unwrap();
+    let mut lines = csv.lines();
+    let header: Vec<&str> = lines.next().unwrap().split(',').collect();
+    let column = header
+        .iter()
+        .position(|h| *h == "krylov_iterations")
+        .unwrap();
+    lines
+        .map(|l| l.split(',').nth(column).unwrap().to_string())
+        .collect()
+}
+
 fn relative(a: &Value, b: &Value) -> f64 {
     let (a, b) = (a.as_f64().unwrap(), b.as_f64().unwrap());
     (a - b).abs() / b.abs()
@@ -138,22 +152,27 @@ fn multigrid_over_the_gpu_fine_level_matches_the_cpu_run() {
     args.extend(["--set", "solver.multigrid_levels=3"]);
     args.extend(["--set", "output.render_size=64"]);
     // Re-discretised levels (the device's element kernels) and Galerkin ones (element matrices
-    // formed on the host, applied on the device).
-    for operator in [
-        "solver.coarse_operator=\"rediscretised\"",
-        "solver.coarse_operator=\"galerkin\"",
+    // formed on the host, applied on the device), and the Galerkin V-cycle set up at every
+    // third solve only (reused on the device between).
+    let mut every_solve = None;
+    for (operator, setup_every) in [
+        ("solver.coarse_operator=\"rediscretised\"", 1),
+        ("solver.coarse_operator=\"galerkin\"", 1),
+        ("solver.coarse_operator=\"galerkin\"", 3),
     ] {
+        let every = format!("solver.multigrid_setup_every={setup_every}");
         let with = |backend: &'static str| {
             let mut a = args.clone();
-            a.extend(["--set", operator, "--backend", backend]);
+            a.extend(["--set", operator, "--set", &every, "--backend", backend]);
             run(QUICKSTART, &a, &dir.path().join(backend))
         };
         let (gpu, cpu) = (with("gpu"), with("cpu"));
         assert_agree(&gpu, &cpu, 1e-8, 1e-10);
         assert_eq!(
             gpu["krylov_iterations"], cpu["krylov_iterations"],
-            "{operator}"
+            "{operator} {every}"
         );
+        let krylov_by_step = krylov_by_step(&dir.path().join("cpu"));
         let solver = gpu["linear_solver"].as_str().unwrap();
         assert!(
             solver.contains(if operator.contains("galerkin") {
@@ -163,6 +182,17 @@ fn multigrid_over_the_gpu_fine_level_matches_the_cpu_run() {
             }),
             "{solver}"
         );
+        match setup_every {
+            1 if operator.contains("galerkin") => every_solve = Some((cpu, krylov_by_step)),
+            1 => {}
+            _ => {
+                assert!(solver.contains("set up every 3 solves"), "{solver}");
+                // The same state to Newton's tolerance, by other Krylov iterations.
+                let (reference, reference_krylov) = every_solve.as_ref().expect("run before");
+                assert_agree(&gpu, reference, 1e-8, 1e-10);
+                assert_ne!(&krylov_by_step, reference_krylov);
+            }
+        }
     }
 }
 

@@ -204,3 +204,51 @@ fn the_galerkin_coarse_operator_is_pt_k_p() {
         assert!(relative < 1e-12, "{element:?}: {relative:.2e}");
     }
 }
+
+#[test]
+fn a_v_cycle_set_up_every_third_solve_is_reused_between_and_renewed_after_a_rejection() {
+    let spec = small_shell(8, 2, 6, [1.0, 0.75, 1.0]);
+    let hierarchy = Hierarchy::shell(&spec, 2);
+    let problem = MechanicsProblem::with_standard_constraints(
+        hierarchy.levels[0].mesh.clone(),
+        PAPER_MATERIAL,
+        StressForm::Consistent,
+    )
+    .unwrap();
+    let multigrid = Multigrid::new(&hierarchy, &problem, CoarseOperator::Galerkin)
+        .unwrap()
+        .with_setup_every(3);
+    let mut backend = CpuBackend::new(problem);
+    let n = backend.problem().dofs.n_free();
+    let mut rng = Lcg(3);
+    let b: Vec<f64> = (0..n).map(|_| rng.next()).collect();
+    let mut mg = MatrixFree::for_form(StressForm::Consistent).multigrid(multigrid);
+    assert!(
+        mg.describe().contains("set up every 3 solves"),
+        "{}",
+        mg.describe()
+    );
+    let mut setups = Vec::new();
+    for solve in 0..5 {
+        // Another state at each solve, as at successive Newton iterations.
+        let u: Vec<f64> = (0..n)
+            .map(|i| 1e-3 * solve as f64 * ((i % 7) as f64 - 3.0))
+            .collect();
+        let mut x = vec![0.0; n];
+        mg.solve(&mut backend, &u, &b, &mut x, 1e-8).unwrap();
+        let mut kx = vec![0.0; n];
+        backend.apply_tangent(&u, &x, &mut kx).unwrap();
+        let r: Vec<f64> = kx.iter().zip(&b).map(|(a, b)| a - b).collect();
+        assert!(
+            norm(&r) <= 1e-7 * norm(&b),
+            "solve {solve}: {:.2e}",
+            norm(&r) / norm(&b)
+        );
+        setups.push(mg.multigrid_setups());
+        if solve == 3 {
+            mg.invalidate();
+        }
+    }
+    // Set up at solves 0 and 3, and again at 4 after the invalidation.
+    assert_eq!(setups, [1, 1, 1, 2, 3]);
+}

@@ -69,10 +69,12 @@ impl LinearSolver {
         }
     }
 
-    /// After a rejected step: the next direct solve refactors.
+    /// After a rejected step: the next direct solve refactors, the next multigrid-preconditioned
+    /// one sets its V-cycle up afresh.
     pub fn invalidate(&mut self) {
-        if let LinearSolver::Direct(f) = self {
-            f.invalidate();
+        match self {
+            LinearSolver::Direct(f) => f.invalidate(),
+            LinearSolver::MatrixFree(m) => m.invalidate(),
         }
     }
 

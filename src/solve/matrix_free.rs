@@ -128,6 +128,20 @@ impl Inverse {
 }
 
 impl Preconditioning {
+    /// The same Chebyshev polynomial and λ_max over the nodal-block-Jacobi inverse at u (a
+    /// V-cycle reused at another state: its finest smoother scales by the blocks there, as
+    /// the device's does).
+    pub(crate) fn rescaled_at(
+        &mut self,
+        backend: &mut dyn Backend,
+        u: &[f64],
+    ) -> Result<(), StateError> {
+        if let Preconditioning::Chebyshev { inner, .. } = self {
+            *inner = MatrixFree::inverse(Preconditioner::BlockJacobi, backend, u)?;
+        }
+        Ok(())
+    }
+
     /// The Chebyshev polynomial and its λ_max of D⁻¹K, where this is one.
     pub(crate) fn chebyshev(&self) -> Option<(ChebyshevPolynomial, f64)> {
         match self {
@@ -409,10 +423,26 @@ impl MatrixFree {
                 };
                 let levels = mg.levels();
                 let smoother = mg.polynomial().describe();
-                format!("multigrid over {levels} levels, {operator}, {smoother}")
+                let reuse = match mg.setup_every() {
+                    1 => String::new(),
+                    k => format!(", set up every {k} solves"),
+                };
+                format!("multigrid over {levels} levels, {operator}, {smoother}{reuse}")
             }
         };
         format!("krylov ({method}, {preconditioner})")
+    }
+
+    /// After a rejected step: the next solve sets its V-cycle up afresh.
+    pub fn invalidate(&mut self) {
+        if let Some(mg) = self.multigrid.as_deref_mut() {
+            mg.renew();
+        }
+    }
+
+    /// The V-cycle's set-ups so far (0 without multigrid).
+    pub fn multigrid_setups(&self) -> usize {
+        self.multigrid.as_ref().map_or(0, |m| m.setups)
     }
 
     /// The multigrid levels (1 without multigrid).
@@ -474,7 +504,7 @@ impl MatrixFree {
             _ => None,
         };
         if let Some(mg) = self.multigrid.as_deref_mut() {
-            mg.setup(backend, u).map_err(|e| e.to_string())?;
+            mg.prepare(backend, u).map_err(|e| e.to_string())?;
         }
         let request = DeviceSolve {
             method: self.method,

@@ -186,6 +186,12 @@ pub struct Multigrid {
     operator: CoarseOperator,
     /// Every smoother's polynomial.
     polynomial: ChebyshevPolynomial,
+    /// `prepare` sets up at every `setup_every`-th call; `uses` counts the calls since the
+    /// last set-up (none: no set-up yet, or `renew` called).
+    setup_every: usize,
+    uses: Option<usize>,
+    /// Set-ups so far.
+    pub setups: usize,
 }
 
 /// How a coarser level's tangent is made from the next finer level.
@@ -275,6 +281,9 @@ impl Multigrid {
         Ok(Multigrid {
             coarse,
             fine_smoother: None,
+            setup_every: 1,
+            uses: None,
+            setups: 0,
             direct,
             drag_assembly: None,
             operator,
@@ -283,6 +292,38 @@ impl Multigrid {
     }
 
     /// The same levels, smoothed by `polynomial`.
+    /// Set up at every `every`-th `prepare` only (at least 1).
+    pub fn with_setup_every(mut self, every: usize) -> Self {
+        self.setup_every = every.max(1);
+        self
+    }
+
+    /// At every how many solves the V-cycle is set up.
+    pub fn setup_every(&self) -> usize {
+        self.setup_every
+    }
+
+    /// The V-cycle for a solve at u: set up there, or the last one where it is to be reused.
+    pub fn prepare(&mut self, fine: &mut dyn Backend, u: &[f64]) -> Result<(), SetupError> {
+        match self.uses {
+            Some(uses) if uses < self.setup_every => {
+                self.uses = Some(uses + 1);
+                let smoother = self.fine_smoother.as_mut().expect("set up");
+                Ok(smoother.rescaled_at(fine, u)?)
+            }
+            _ => {
+                self.setup(fine, u)?;
+                self.uses = Some(1);
+                Ok(())
+            }
+        }
+    }
+
+    /// The next `prepare` sets up afresh.
+    pub fn renew(&mut self) {
+        self.uses = None;
+    }
+
     pub fn with_polynomial(mut self, polynomial: ChebyshevPolynomial) -> Self {
         self.polynomial = polynomial;
         self
@@ -330,6 +371,7 @@ impl Multigrid {
     /// The level operators at the finest state u: states restricted, smoothers fitted, the
     /// coarsest tangent factored.
     pub fn setup(&mut self, fine: &mut dyn Backend, u: &[f64]) -> Result<(), SetupError> {
+        self.setups += 1;
         self.fine_smoother = Some(chebyshev_jacobi(fine, u, self.polynomial, true)?);
         let mut finer_u = u.to_vec();
         let mut finer_g = fine.growth_stretch().to_vec();
