@@ -291,7 +291,6 @@ impl Multigrid {
         })
     }
 
-    /// The same levels, smoothed by `polynomial`.
     /// Set up at every `every`-th `prepare` only (at least 1).
     pub fn with_setup_every(mut self, every: usize) -> Self {
         self.setup_every = every.max(1);
@@ -324,6 +323,7 @@ impl Multigrid {
         self.uses = None;
     }
 
+    /// The same levels, smoothed by `polynomial`.
     pub fn with_polynomial(mut self, polynomial: ChebyshevPolynomial) -> Self {
         self.polynomial = polynomial;
         self
