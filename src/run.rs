@@ -43,6 +43,7 @@ use crate::solve::stepping::StepControl;
 use glam::DVec3;
 use indicatif::{ProgressBar, ProgressStyle};
 use std::cell::OnceCell;
+use std::collections::{BTreeMap, BTreeSet};
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
 use std::time::Instant;
@@ -265,8 +266,12 @@ pub fn select_linear(case: &Case, backend: &dyn Backend) -> Result<LinearSolver,
         ))),
         LinearMode::Direct => match LinearSolver::analysed_direct(problem) {
             Ok(direct) => Ok(direct),
-            // `auto` goes matrix-free where the factor would not fit.
-            Err(_) if s.linear == LinearMode::Auto => matrix_free(case, problem, &hierarchy),
+            // `auto` goes matrix-free where the factor would not fit, and says so: the
+            // choice changes the run's time by an order of magnitude.
+            Err(e) if s.linear == LinearMode::Auto => {
+                eprintln!("solver.linear = \"auto\": no direct solve ({e}); solving matrix-free");
+                matrix_free(case, problem, &hierarchy)
+            }
             Err(e) => Err(InputError(format!(
                 "{}: key `solver.linear` = \"direct\" at {} free dofs: {e}; use solver.linear = \"krylov\"",
                 case.file,
@@ -301,16 +306,17 @@ fn matrix_free(
         "rediscretised" => CoarseOperator::Rediscretised,
         _ => CoarseOperator::Galerkin,
     };
+    let multigrid = |hierarchy: &Hierarchy| -> Result<Multigrid, InputError> {
+        Ok(Multigrid::new(hierarchy, problem, operator)
+            .map_err(InputError)?
+            .with_polynomial(polynomial)
+            .with_setup_every(s.multigrid_setup_every as usize))
+    };
     match s.preconditioner.as_str() {
         "jacobi" => m.preconditioner = Preconditioner::Jacobi,
         "chebyshev" => m.preconditioner = Preconditioner::Chebyshev,
         "auto" if coarsens => {
-            let hierarchy = hierarchy.expect("built for auto");
-            let multigrid = Multigrid::new(hierarchy, problem, operator)
-                .map_err(InputError)?
-                .with_polynomial(polynomial)
-                .with_setup_every(s.multigrid_setup_every as usize);
-            m = m.multigrid(multigrid);
+            m = m.multigrid(multigrid(hierarchy.expect("built for auto"))?);
         }
         "multigrid" => {
             let hierarchy = hierarchy.expect("built for multigrid");
@@ -320,11 +326,7 @@ fn matrix_free(
                     case.file, case.mesh.n
                 )));
             }
-            let multigrid = Multigrid::new(hierarchy, problem, operator)
-                .map_err(InputError)?
-                .with_polynomial(polynomial)
-                .with_setup_every(s.multigrid_setup_every as usize);
-            m = m.multigrid(multigrid);
+            m = m.multigrid(multigrid(hierarchy)?);
         }
         _ => {}
     }
@@ -467,20 +469,21 @@ pub struct RunOptions {
 /// The case as a checkpoint records it: everything but `time.t_end` and `[output]`, which a
 /// resumed run may change.
 fn fingerprint(case: &Case) -> String {
+    toml::to_string(&fingerprinted(case)).expect("a case serialises")
+}
+
+/// The case less what a resumed run may change (its end time and its outputs).
+fn fingerprinted(case: &Case) -> Case {
     let mut c = case.clone();
     c.time.t_end = 0.0;
     c.output = Default::default();
-    toml::to_string(&c).expect("a case serialises")
+    c
 }
 
 /// The keys whose values differ between the fingerprints of a recorded case and this one, as
 /// "`key` = recorded there, this here" (`unset` where a side lacks the key).
 fn differences(recorded: &Case, case: &Case) -> Vec<String> {
-    fn flatten(
-        key: String,
-        value: toml::Value,
-        out: &mut std::collections::BTreeMap<String, String>,
-    ) {
+    fn flatten(key: String, value: toml::Value, out: &mut BTreeMap<String, String>) {
         match value {
             toml::Value::Table(table) => {
                 for (k, v) in table {
@@ -498,16 +501,14 @@ fn differences(recorded: &Case, case: &Case) -> Vec<String> {
         }
     }
     let keys = |c: &Case| {
-        let value = toml::from_str(&fingerprint(c)).expect("a fingerprint reads back");
-        let mut out = std::collections::BTreeMap::new();
+        let value = toml::Value::try_from(fingerprinted(c)).expect("a case serialises");
+        let mut out = BTreeMap::new();
         flatten(String::new(), value, &mut out);
         out
     };
     let (there, here) = (keys(recorded), keys(case));
     let unset = String::from("unset");
-    let mut all: Vec<&String> = there.keys().chain(here.keys()).collect();
-    all.sort();
-    all.dedup();
+    let all: BTreeSet<&String> = there.keys().chain(here.keys()).collect();
     all.into_iter()
         .filter(|k| there.get(*k) != here.get(*k))
         .map(|k| {

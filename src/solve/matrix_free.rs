@@ -442,7 +442,7 @@ impl MatrixFree {
 
     /// The V-cycle's set-ups so far (0 without multigrid).
     pub fn multigrid_setups(&self) -> usize {
-        self.multigrid.as_ref().map_or(0, |m| m.setups)
+        self.multigrid.as_ref().map_or(0, |m| m.setups())
     }
 
     /// The multigrid levels (1 without multigrid).

@@ -190,8 +190,7 @@ pub struct Multigrid {
     /// last set-up (none: no set-up yet, or `renew` called).
     setup_every: usize,
     uses: Option<usize>,
-    /// Set-ups so far.
-    pub setups: usize,
+    setups: usize,
 }
 
 /// How a coarser level's tangent is made from the next finer level.
@@ -300,6 +299,11 @@ impl Multigrid {
     /// At every how many solves the V-cycle is set up.
     pub fn setup_every(&self) -> usize {
         self.setup_every
+    }
+
+    /// Set-ups so far.
+    pub fn setups(&self) -> usize {
+        self.setups
     }
 
     /// The V-cycle for a solve at u: set up there, or the last one where it is to be reused.
