@@ -1,6 +1,8 @@
 //! CPU throughput of the growth mechanics on hemisphere-growth at its default mesh (n = 32, about
-//! 100k dofs), for both elements: residual and tangent assembly (elements per second), and one
-//! Newton step (assembly + factorisation + solve). `cargo bench --bench cpu_mechanics`.
+//! 100k dofs), for both elements: residual and tangent assembly (elements per second), the
+//! matrix-free products from the kept element tangents (the Krylov operator's in f64, the
+//! smoothers' rounded to f32), and one Newton step (assembly + factorisation + solve).
+//! `cargo bench --bench cpu_mechanics`.
 
 use std::sync::{LazyLock, Mutex};
 use sulcus::backend::Backend;
@@ -82,6 +84,38 @@ fn tangent_assembly(bencher: divan::Bencher, element: ElementKind) {
             let Setup { backend, u, .. } = &mut *s;
             backend.assemble_tangent(u).unwrap().unwrap().values[0]
         });
+}
+
+/// y = K v from the element tangents kept at u (formed once, before the samples): the Krylov
+/// operator's product (`apply_tangent`) or the smoothers' (`apply_preconditioner_tangent`).
+fn kept_product(bencher: divan::Bencher, element: ElementKind, rounded: bool) {
+    let mut s = setup_for(element);
+    let elements = s.n_elements as u64;
+    let Setup { backend, u, .. } = &mut *s;
+    let v: Vec<f64> = (0..u.len()).map(|i| ((i as f64) * 0.11).cos()).collect();
+    let mut y = vec![0.0; u.len()];
+    let mut d = vec![0.0; u.len()];
+    backend.diagonal(u, &mut d).unwrap();
+    bencher
+        .counter(divan::counter::ItemsCount::new(elements))
+        .bench_local(|| {
+            if rounded {
+                backend.apply_preconditioner_tangent(u, &v, &mut y).unwrap();
+            } else {
+                backend.apply_tangent(u, &v, &mut y).unwrap();
+            }
+            y[0]
+        });
+}
+
+#[divan::bench(args = ELEMENTS, sample_count = 20)]
+fn kept_tangent_product(bencher: divan::Bencher, element: ElementKind) {
+    kept_product(bencher, element, false);
+}
+
+#[divan::bench(args = ELEMENTS, sample_count = 20)]
+fn kept_smoother_product(bencher: divan::Bencher, element: ElementKind) {
+    kept_product(bencher, element, true);
 }
 
 /// Residual + assembly + numeric factorisation (the symbolic analysis is reused, as in a run) +

@@ -1,10 +1,13 @@
 //! Element matrices that stand for the tangent, element by element: the full 24 × 24 matrix
 //! (row-major in (3a + i, 3b + j)), or for a symmetric tangent its upper triangle, row by row
-//! (300 of 576 values: half the memory, and half the traffic of a product, which is what bounds
-//! it). The frozen Galerkin levels of multigrid hold full matrices; the fine tangents kept at a
-//! Newton iterate hold upper triangles for `consistent`, and beside them the same triangles
-//! rounded to f32 for the smoothers (half the traffic again; a preconditioner needs no more
-//! digits). The device's twin is `shaders/element_matrix.wgsl`.
+//! (300 of 576 values: half the memory). The frozen Galerkin levels of multigrid hold full
+//! matrices; the fine tangents kept at a Newton iterate hold upper triangles for `consistent`,
+//! and beside them the whole symmetric matrices rounded to f32 for the smoothers, which make
+//! most of the products (a preconditioner needs no more digits). Those are full rather than
+//! triangles because the triangle's rows of 24, 23, …, 1 entries do not vectorise: 24 sums of
+//! whole rows take a third to a half of the triangle's time per element, and the smoothers'
+//! product two thirds of its time (BENCHMARKS.md, twenty-second cut). The device's twin is
+//! `shaders/element_matrix.wgsl`.
 
 /// Values of one full element matrix.
 pub const ELEMENT_MATRIX: usize = 24 * 24;
@@ -17,8 +20,8 @@ pub const PACKED_ELEMENT_MATRIX: usize = 24 * 25 / 2;
 pub enum ElementMatrices<'a> {
     Full(&'a [f64]),
     Upper(&'a [f64]),
-    /// Upper triangles rounded to f32, for preconditioner products only.
-    RoundedUpper(&'a [f32]),
+    /// Whole symmetric matrices rounded to f32, for preconditioner products only.
+    RoundedSymmetric(&'a [f32]),
 }
 
 impl ElementMatrices<'_> {
@@ -27,7 +30,7 @@ impl ElementMatrices<'_> {
         match self {
             ElementMatrices::Full(k) => full_product(&k[ELEMENT_MATRIX * e..], v),
             ElementMatrices::Upper(k) => upper_product(&k[PACKED_ELEMENT_MATRIX * e..], v),
-            ElementMatrices::RoundedUpper(k) => upper_product(&k[PACKED_ELEMENT_MATRIX * e..], v),
+            ElementMatrices::RoundedSymmetric(k) => symmetric_product(&k[ELEMENT_MATRIX * e..], v),
         }
     }
 
@@ -39,7 +42,10 @@ impl ElementMatrices<'_> {
                 .as_flattened_mut()
                 .copy_from_slice(&k[ELEMENT_MATRIX * e..ELEMENT_MATRIX * (e + 1)]),
             ElementMatrices::Upper(k) => unpack(&k[PACKED_ELEMENT_MATRIX * e..], &mut m),
-            ElementMatrices::RoundedUpper(k) => unpack(&k[PACKED_ELEMENT_MATRIX * e..], &mut m),
+            ElementMatrices::RoundedSymmetric(k) => {
+                let k = &k[ELEMENT_MATRIX * e..ELEMENT_MATRIX * (e + 1)];
+                (m.as_flattened_mut().iter_mut().zip(k)).for_each(|(mi, &ki)| *mi = ki.into());
+            }
         }
         m
     }
@@ -54,6 +60,18 @@ fn unpack<T: Copy + Into<f64>>(k: &[T], m: &mut [[f64; 24]; 24]) {
             let value = (*values.next().expect("a whole upper triangle")).into();
             m[24 * r + c] = value;
             m[24 * c + r] = value;
+        }
+    }
+}
+
+/// The whole symmetric matrix of an upper triangle, rounded to f32.
+pub fn rounded_whole(upper: &[f64], whole: &mut [f32]) {
+    let mut values = upper.iter();
+    for r in 0..24 {
+        for c in r..24 {
+            let value = *values.next().expect("a whole upper triangle") as f32;
+            whole[24 * r + c] = value;
+            whole[24 * c + r] = value;
         }
     }
 }
@@ -76,6 +94,19 @@ fn full_product(k: &[f64], v: &[f64; 24]) -> [f64; 24] {
             }
         }
         *yi = (lanes[0] + lanes[1]) + (lanes[2] + lanes[3]);
+    }
+    y
+}
+
+/// y = K v for a symmetric K held whole (from the start of `k`), as Σ_r v_r K_r,: rows of
+/// fixed length, which the compiler unrolls and vectorises, and no sums across a row. The sums
+/// are in f64 whatever the entries' type.
+fn symmetric_product<T: Copy + Into<f64>>(k: &[T], v: &[f64; 24]) -> [f64; 24] {
+    let mut y = [0.0; 24];
+    for (row, &vr) in k[..ELEMENT_MATRIX].chunks_exact(24).zip(v) {
+        for (yc, &kc) in y.iter_mut().zip(row) {
+            *yc += kc.into() * vr;
+        }
     }
     y
 }

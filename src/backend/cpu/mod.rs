@@ -17,7 +17,7 @@ use crate::mesh::hierarchy::Transfer;
 use crate::physics::growth::TangentialGrowth;
 use crate::physics::mechanics::StressForm;
 use crate::solve::galerkin;
-use element_matrix::{ElementMatrices, PACKED_ELEMENT_MATRIX, upper_triangle};
+use element_matrix::{ElementMatrices, PACKED_ELEMENT_MATRIX, rounded_whole, upper_triangle};
 use glam::DVec3;
 use kernels::{Constitutive, ElementData};
 use rayon::prelude::*;
@@ -61,7 +61,7 @@ struct Linearisation {
     u_full: Vec<f64>,
     matrices: Vec<f64>,
     upper: bool,
-    /// The upper triangles rounded to f32, for the smoothers' products
+    /// The whole symmetric matrices rounded to f32, for the smoothers' products
     /// (`apply_preconditioner_tangent`); empty for the full matrices.
     rounded: Vec<f32>,
 }
@@ -89,7 +89,7 @@ impl Stored<'_> {
     }
 }
 
-/// The most memory the kept element tangents may take (a mesh of 1.19M hexahedra for
+/// The most memory the kept element tangents may take (a mesh of 913k hexahedra for
 /// `consistent`, with the rounded copy; 930k for `paper`); on larger meshes every product goes
 /// through the kernels.
 pub const KEPT_TANGENT_BYTES: usize = 4 << 30;
@@ -195,7 +195,8 @@ impl CpuBackend {
         let upper = self.problem.form == StressForm::Consistent;
         let (per_element, bytes) = if upper {
             let values = PACKED_ELEMENT_MATRIX;
-            (values, values * (size_of::<f64>() + size_of::<f32>()))
+            let rounded = ELEMENT_MATRIX * size_of::<f32>();
+            (values, values * size_of::<f64>() + rounded)
         } else {
             (ELEMENT_MATRIX, ELEMENT_MATRIX * size_of::<f64>())
         };
@@ -230,8 +231,11 @@ impl CpuBackend {
                 Ok(())
             })?;
         if upper {
-            rounded.resize(matrices.len(), 0.0);
-            (rounded.par_iter_mut().zip(&matrices)).for_each(|(r, &k)| *r = k as f32);
+            rounded.resize(ELEMENT_MATRIX * n_elements, 0.0);
+            (rounded
+                .par_chunks_mut(ELEMENT_MATRIX)
+                .zip(matrices.par_chunks(per_element)))
+            .for_each(|(r, k)| rounded_whole(k, r));
         }
         self.kept = Some(Linearisation {
             u_full,
@@ -243,7 +247,7 @@ impl CpuBackend {
     }
 
     /// y = K v at `u_full`: by the element matrices that stand for K there (the rounded
-    /// upper triangles where `rounded` and there are some), else by the kernels.
+    /// copies where `rounded` and there are some), else by the kernels.
     fn product(&mut self, rounded: bool, v: &[f64], y: &mut [f64]) -> Result<(), StateError> {
         // Directions vanish at prescribed dofs.
         self.v_full.fill(0.0);
@@ -253,7 +257,7 @@ impl CpuBackend {
         let mut out = std::mem::take(&mut self.work);
         let matrices = match (&self.frozen, &self.kept) {
             (None, Some(k)) if rounded && !k.rounded.is_empty() => Some(Stored {
-                matrices: ElementMatrices::RoundedUpper(&k.rounded),
+                matrices: ElementMatrices::RoundedSymmetric(&k.rounded),
                 slot: Some(&self.slot),
             }),
             _ => self.element_matrices(),
@@ -416,8 +420,8 @@ impl Backend for CpuBackend {
         self.product(false, v, y)
     }
 
-    /// With the kept upper triangles rounded to f32 where there are some for u: within 1e-7
-    /// of K v, at half the memory traffic.
+    /// With the kept tangents rounded to f32 where there are some for u: within 1e-7 of K v,
+    /// in a third of the time (`element_matrix`).
     fn apply_preconditioner_tangent(
         &mut self,
         u: &[f64],
