@@ -41,7 +41,9 @@ impl ElementMatrices<'_> {
             ElementMatrices::Full(k) => m
                 .as_flattened_mut()
                 .copy_from_slice(&k[ELEMENT_MATRIX * e..ELEMENT_MATRIX * (e + 1)]),
-            ElementMatrices::Upper(k) => unpack(&k[PACKED_ELEMENT_MATRIX * e..], &mut m),
+            ElementMatrices::Upper(k) => {
+                unpack(&k[PACKED_ELEMENT_MATRIX * e..], m.as_flattened_mut(), |v| v)
+            }
             ElementMatrices::RoundedSymmetric(k) => {
                 let k = &k[ELEMENT_MATRIX * e..ELEMENT_MATRIX * (e + 1)];
                 (m.as_flattened_mut().iter_mut().zip(k)).for_each(|(mi, &ki)| *mi = ki.into());
@@ -51,13 +53,13 @@ impl ElementMatrices<'_> {
     }
 }
 
-/// The full matrix of an upper triangle (from the start of `k`).
-fn unpack<T: Copy + Into<f64>>(k: &[T], m: &mut [[f64; 24]; 24]) {
-    let m = m.as_flattened_mut();
+/// The whole matrix (row-major, 576 values) of an upper triangle (from the start of `k`), each
+/// entry passed through `convert`.
+fn unpack<T: Copy, U: Copy>(k: &[T], m: &mut [U], convert: impl Fn(T) -> U) {
     let mut values = k.iter();
     for r in 0..24 {
         for c in r..24 {
-            let value = (*values.next().expect("a whole upper triangle")).into();
+            let value = convert(*values.next().expect("a whole upper triangle"));
             m[24 * r + c] = value;
             m[24 * c + r] = value;
         }
@@ -66,14 +68,7 @@ fn unpack<T: Copy + Into<f64>>(k: &[T], m: &mut [[f64; 24]; 24]) {
 
 /// The whole symmetric matrix of an upper triangle, rounded to f32.
 pub fn rounded_whole(upper: &[f64], whole: &mut [f32]) {
-    let mut values = upper.iter();
-    for r in 0..24 {
-        for c in r..24 {
-            let value = *values.next().expect("a whole upper triangle") as f32;
-            whole[24 * r + c] = value;
-            whole[24 * c + r] = value;
-        }
-    }
+    unpack(upper, whole, |v| v as f32);
 }
 
 /// ½ (K + Kᵀ) on and above the diagonal, row by row, for one row-major 24 × 24 matrix K.
