@@ -91,6 +91,7 @@ fn measure(backend: &mut dyn Backend, case: &Case) -> BenchRow {
         atol: case.solver.newton_atol,
         max_iterations: case.solver.max_newton as usize,
         restart_every: 0,
+        relax_cortex: case.solver.relax_cortex,
     };
     let mut u0 = vec![0.0; n];
     let start = Instant::now();
@@ -285,6 +286,7 @@ pub fn solvers(
                     atol: case.solver.newton_atol,
                     max_iterations: case.solver.max_newton as usize,
                     restart_every: 0,
+                    relax_cortex: case.solver.relax_cortex,
                 };
                 let grown = |backend: &CpuBackend, case: &Case, f: f64| {
                     backend

@@ -321,6 +321,11 @@ pub struct Solver {
     pub smoother_degree: u32,
     pub smoother_range: f64,
     pub precision: Precision,
+    /// On the `consistent` form, a line-search trial with α ≥ ½ that is rejected is retried with
+    /// the cortex's nodes relaxed (their energy minimised with the other nodes held at the
+    /// trial) before α halves: nonlinear elimination of the cortex, for snap-throughs
+    /// (`solve::relaxation`). Off: each rejected trial only halves α.
+    pub relax_cortex: bool,
 }
 
 impl Solver {
@@ -347,6 +352,7 @@ impl Default for Solver {
             smoother_degree: 0,
             smoother_range: 0.0,
             precision: Precision::F64,
+            relax_cortex: false,
         }
     }
 }

@@ -597,8 +597,13 @@ impl StepWatch<'_> {
         if !self.bar_shown && self.heartbeat.elapsed() >= HEARTBEAT {
             self.heartbeat = Instant::now();
             let energy = p.energy.map_or(String::new(), |e| format!(", E = {e:.9e}"));
+            let relaxed = if p.relaxed {
+                " with the cortex relaxed"
+            } else {
+                ""
+            };
             self.log(format!(
-                "  step {next} (t = {t0:.6e} + {dt:.3e}): Newton {}, |r| = {:.3e} (stops at {:.3e}), α = {}, |α δ| = {:.3e}{energy}, Krylov {}, {:.0} s so far",
+                "  step {next} (t = {t0:.6e} + {dt:.3e}): Newton {}, |r| = {:.3e} (stops at {:.3e}), α = {}{relaxed}, |Δu| = {:.3e}{energy}, Krylov {}, {:.0} s so far",
                 p.iteration,
                 p.residual_norm,
                 p.target,
@@ -671,6 +676,7 @@ pub fn run(case: &Case, options: &RunOptions) -> Result<Summary, RunError> {
             atol: case.solver.newton_atol,
             max_iterations: case.solver.max_newton as usize,
             restart_every: case.output.checkpoint_newton_every as usize,
+            relax_cortex: case.solver.relax_cortex,
         };
         let drag = (case.mechanics.damping > 0.0)
             .then(|| crate::solve::coupled::Drag::new(backend.problem(), case.mechanics.damping));

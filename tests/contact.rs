@@ -365,6 +365,7 @@ fn a_solve_that_fails_on_the_exact_hessians_is_redone_on_their_positive_parts() 
         atol: 1e-9,
         max_iterations: 3,
         restart_every: 0,
+        relax_cortex: false,
     };
     let outcome = newton::solve(&mut wrapped, &mut linear, &mut v, &settings);
     assert!(

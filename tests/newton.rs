@@ -93,6 +93,7 @@ fn a_direction_no_halving_rescues_gives_way_to_block_jacobi_descent() {
         atol: 0.0,
         max_iterations: 3,
         restart_every: 0,
+        relax_cortex: false,
     };
     let mut energies = Vec::new();
     let result = newton::solve_to(
@@ -154,6 +155,7 @@ fn a_solve_from_a_restart_point_goes_on_as_the_solve_that_handed_it_out() {
         atol: 0.0,
         max_iterations: 12,
         restart_every: 1,
+        relax_cortex: false,
     };
     // Ends converged or at the iteration cap (the shifted steps descend slowly).
     type Outcome = Result<NewtonStats, NewtonFailure>;

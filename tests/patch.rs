@@ -71,6 +71,7 @@ fn homogeneous_deformation_is_reproduced_on_a_distorted_mesh() {
             atol: 1e-10,
             max_iterations: 20,
             restart_every: 0,
+            relax_cortex: false,
         };
         let mut seen = Vec::new();
         let stats = newton::solve_to(

@@ -58,6 +58,7 @@ fn pole_displacement(
         atol: 1e-9,
         max_iterations: 30,
         restart_every: 0,
+        relax_cortex: false,
     };
     newton::solve(&mut backend, &mut linear, &mut u, &settings).expect("Newton converges");
     let dof = backend

@@ -131,6 +131,12 @@ pub trait Backend {
     ) -> Result<(), StateError> {
         self.apply_tangent(u, v, y)
     }
+    /// Narrows the element sums of `residual`, `energy`, `apply_tangent`, `diagonal` and
+    /// `block_diagonal` to `elements` until called with None, where the backend can (others
+    /// keep summing over all, which gives the same entries): the entries at nodes all of whose
+    /// elements are among them stay exact, and the energy is theirs (with a wrapper's terms).
+    /// For a relaxation that moves those nodes only (`solve::relaxation`).
+    fn focus(&mut self, _elements: Option<&[u32]>) {}
     /// The diagonal of K(u).
     fn diagonal(&mut self, u: &[f64], d: &mut [f64]) -> Result<(), StateError>;
     /// The nodal 3 × 3 blocks of K(u) over all nodes (prescribed dofs included), 9 values per
@@ -207,6 +213,9 @@ impl<B: Backend + ?Sized> Backend for &mut B {
         y: &mut [f64],
     ) -> Result<(), StateError> {
         (**self).apply_preconditioner_tangent(u, v, y)
+    }
+    fn focus(&mut self, elements: Option<&[u32]>) {
+        (**self).focus(elements)
     }
     fn diagonal(&mut self, u: &[f64], d: &mut [f64]) -> Result<(), StateError> {
         (**self).diagonal(u, d)

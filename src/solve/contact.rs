@@ -513,6 +513,10 @@ impl Backend for Contacting<'_> {
         Ok(())
     }
 
+    fn focus(&mut self, elements: Option<&[u32]>) {
+        self.inner.focus(elements)
+    }
+
     fn diagonal(&mut self, u: &[f64], d: &mut [f64]) -> Result<(), StateError> {
         let pairs = self.pairs(u)?;
         self.inner.diagonal(u, d)?;

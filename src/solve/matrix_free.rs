@@ -111,7 +111,7 @@ impl Inverse {
         Inverse::Blocks(rows)
     }
 
-    fn apply(&self, r: &[f64], z: &mut [f64]) {
+    pub(crate) fn apply(&self, r: &[f64], z: &mut [f64]) {
         match self {
             Inverse::Diagonal(d) => {
                 for ((zi, ri), di) in z.iter_mut().zip(r).zip(d) {
@@ -457,7 +457,7 @@ impl MatrixFree {
         self
     }
 
-    fn inverse(
+    pub(crate) fn inverse(
         kind: Preconditioner,
         backend: &mut dyn Backend,
         u: &[f64],

@@ -12,5 +12,6 @@ pub mod linear;
 pub mod matrix_free;
 pub mod multigrid;
 pub mod newton;
+pub mod relaxation;
 pub mod shifted;
 pub mod stepping;

@@ -12,6 +12,7 @@ use super::direct::Symmetry;
 use super::krylov::{dot, norm};
 use super::linear::LinearSolver;
 use super::matrix_free::{MatrixFree, block_jacobi};
+use super::relaxation::CortexRelaxation;
 use super::shifted::Shifted;
 use crate::backend::{Backend, StateError};
 use crate::physics::mechanics::StressForm;
@@ -25,6 +26,9 @@ pub struct NewtonSettings {
     /// Every this many accepted iterations (0: never) the solve hands its observer a `Restart`
     /// to go on from (`output.checkpoint_newton_every`).
     pub restart_every: usize,
+    /// On the variational form, rejected trials with α ≥ ½ are retried with the cortex relaxed
+    /// (`solve::relaxation`, `solver.relax_cortex`).
+    pub relax_cortex: bool,
 }
 
 #[derive(Clone, Copy, Debug, Default, PartialEq)]
@@ -33,6 +37,8 @@ pub struct NewtonStats {
     pub krylov_iterations: usize,
     pub factorizations: usize,
     pub residual_norm: f64,
+    /// Steps taken with the cortex relaxed (`NewtonSettings::relax_cortex`).
+    pub relaxed_steps: usize,
 }
 
 /// Where a Newton solve stands after an accepted iteration: for progress reports on long
@@ -43,9 +49,11 @@ pub struct NewtonProgress {
     pub residual_norm: f64,
     /// The ‖r‖ at which the solve stops.
     pub target: f64,
-    /// The line search's step length α, and the update's length α ‖δ‖.
+    /// The line search's step length α, and the update's length (α ‖δ‖ unless relaxed).
     pub alpha: f64,
     pub update_norm: f64,
+    /// Whether the step was taken with the cortex relaxed.
+    pub relaxed: bool,
     /// The incremental potential, on the variational `consistent` form.
     pub energy: Option<f64>,
     pub krylov_iterations: usize,
@@ -210,6 +218,13 @@ pub fn solve_to(
     let shifts = variational
         && matches!(linear, LinearSolver::MatrixFree(_))
         && backend.tangent_shift().is_none();
+    let mut relaxation = (settings.relax_cortex && variational)
+        .then(|| CortexRelaxation::new(backend.problem()))
+        .flatten()
+        .map(|cortex| Relaxation {
+            cortex,
+            krylov_iterations: 0,
+        });
     while r_norm > target {
         if stats.iterations == settings.max_iterations {
             return Err(NewtonFailure::NotConverged {
@@ -254,7 +269,15 @@ pub fn solve_to(
             tries += 1;
         }
         let current = Point { r_norm, energy };
-        let mut step = line_search(backend, u, &r, current, variational, &mut delta);
+        let mut step = line_search(
+            backend,
+            u,
+            &r,
+            current,
+            variational,
+            &mut delta,
+            relaxation.as_mut(),
+        );
         // A factored Newton step that needs two or more halvings has left the region where the
         // quadratic model holds: near a singular tangent (the grown cortex at rest, say) it can
         // be many times too long. CG stopped at the forcing tolerance or at negative
@@ -268,7 +291,15 @@ pub fn solve_to(
             let mut cg_delta = vec![0.0; n];
             if let Ok(o) = truncated.solve(backend, u, &minus_r, &mut cg_delta, rtol) {
                 stats.krylov_iterations += o.iterations;
-                let cg_step = line_search(backend, u, &r, current, variational, &mut cg_delta);
+                let cg_step = line_search(
+                    backend,
+                    u,
+                    &r,
+                    current,
+                    variational,
+                    &mut cg_delta,
+                    relaxation.as_mut(),
+                );
                 if let Some(c) = cg_step
                     && step
                         .as_ref()
@@ -287,10 +318,21 @@ pub fn solve_to(
         if step.is_none() && variational && matches!(linear, LinearSolver::MatrixFree(_)) {
             let mut descent = vec![0.0; n];
             block_jacobi(backend, u, &minus_r, &mut descent).map_err(NewtonFailure::Inverted)?;
-            step = line_search(backend, u, &r, current, variational, &mut descent);
+            step = line_search(
+                backend,
+                u,
+                &r,
+                current,
+                variational,
+                &mut descent,
+                relaxation.as_mut(),
+            );
             if step.is_some() {
                 delta = descent;
             }
+        }
+        if let Some(relaxation) = relaxation.as_mut() {
+            stats.krylov_iterations += std::mem::take(&mut relaxation.krylov_iterations);
         }
         stats.iterations += 1;
         let Some(step) = step else {
@@ -301,7 +343,18 @@ pub fn solve_to(
         };
         // After a large update (the first step from rest, say) the tangent has changed too
         // much for the old factorisation to precondition it well.
-        let update_norm = step.alpha * norm(&delta);
+        let update_norm = match step.relaxed {
+            false => step.alpha * norm(&delta),
+            true => {
+                stats.relaxed_steps += 1;
+                step.u
+                    .iter()
+                    .zip(u.iter())
+                    .map(|(a, b)| (a - b) * (a - b))
+                    .sum::<f64>()
+                    .sqrt()
+            }
+        };
         if update_norm > LARGE_UPDATE * norm(&step.u) {
             linear.invalidate();
         }
@@ -333,6 +386,7 @@ pub fn solve_to(
             target,
             alpha: step.alpha,
             update_norm,
+            relaxed: step.relaxed,
             energy: variational.then_some(energy),
             krylov_iterations: stats.krylov_iterations,
             factorizations: linear.factorizations() - factorizations_before,
@@ -429,16 +483,29 @@ struct Point {
     energy: f64,
 }
 
-/// An accepted step u + α δ with its residual.
+/// An accepted step u + α δ (or that trial with the cortex relaxed) with its residual.
 struct Step {
     alpha: f64,
     u: Vec<f64>,
     r: Vec<f64>,
     point: Point,
+    relaxed: bool,
 }
 
+/// The cortex relaxation of a Newton solve and the Krylov iterations its masked solves took.
+struct Relaxation {
+    cortex: CortexRelaxation,
+    krylov_iterations: usize,
+}
+
+/// Trials at least this long that the line search rejects are retried with the cortex relaxed:
+/// two relaxations per line search at most (α = 1 and ½), each as dear as a few Newton
+/// iterations.
+const RELAX_FROM_ALPHA: f64 = 0.5;
+
 /// Backtracking along δ from u (α = 1, ½, ¼, …): Armijo on the energy for the variational
-/// form, on the residual norm otherwise. δ is reversed first where it climbs the energy.
+/// form, on the residual norm otherwise. δ is reversed first where it climbs the energy. With
+/// a cortex relaxation, a rejected trial with α ≥ ½ is retried relaxed before α halves.
 fn line_search(
     backend: &mut dyn Backend,
     u: &[f64],
@@ -446,6 +513,7 @@ fn line_search(
     current: Point,
     variational: bool,
     delta: &mut [f64],
+    mut relaxation: Option<&mut Relaxation>,
 ) -> Option<Step> {
     let mut slope = dot(r, delta);
     // With an indefinite tangent (past a bifurcation) the Newton direction can climb the
@@ -494,7 +562,30 @@ fn line_search(
                 u: trial,
                 r: r_trial,
                 point: Point { r_norm, energy },
+                relaxed: false,
             });
+        }
+        if let Some(relaxation) = relaxation.as_deref_mut()
+            && variational
+            && slope < 0.0
+            && alpha >= RELAX_FROM_ALPHA
+            && let Some(relaxed) = relaxation.cortex.relaxed(backend, u, delta, alpha)
+        {
+            relaxation.krylov_iterations += relaxed.krylov_iterations;
+            if relaxed.energy <= current.energy + ARMIJO * alpha * slope
+                && backend.residual(&relaxed.u, &mut r_trial).is_ok()
+            {
+                return Some(Step {
+                    alpha,
+                    u: relaxed.u,
+                    point: Point {
+                        r_norm: norm(&r_trial),
+                        energy: relaxed.energy,
+                    },
+                    r: r_trial,
+                    relaxed: true,
+                });
+            }
         }
         alpha *= 0.5;
     }

@@ -83,6 +83,10 @@ impl Backend for Shifted<'_> {
         Ok(())
     }
 
+    fn focus(&mut self, elements: Option<&[u32]>) {
+        self.inner.focus(elements)
+    }
+
     fn diagonal(&mut self, u: &[f64], d: &mut [f64]) -> Result<(), StateError> {
         self.inner.diagonal(u, d)?;
         add_to_diagonal(d, self.extra);

@@ -136,6 +136,7 @@ pub fn solve(
         atol: 0.0,
         max_iterations: 40,
         restart_every: 0,
+        relax_cortex: false,
     };
     let stats = newton::solve(backend.as_mut(), &mut linear, &mut u, &settings)
         .map_err(|e| e.to_string())?;

@@ -48,6 +48,16 @@ pub struct CpuBackend {
     /// so that a product streams through them rather than striding (at n = 32, one thread:
     /// 565–620 ns per element against 660–930 in element order).
     slot: Vec<u32>,
+    /// The elements the sums run over while focused (`Backend::focus`).
+    focus: Option<Focus>,
+}
+
+/// A part of the mesh: its elements by colour and in order, and each one's place among the
+/// kept matrices formed while focused (`u32::MAX` outside).
+struct Focus {
+    colours: Vec<Vec<u32>>,
+    elements: Vec<u32>,
+    slot: Vec<u32>,
 }
 
 /// The element tangents at the state `u_full` (and the growth when they were formed): their
@@ -132,6 +142,7 @@ impl CpuBackend {
         }
         CpuBackend {
             slot,
+            focus: None,
             g: vec![1.0; growth.len()],
             problem,
             growth,
@@ -164,6 +175,18 @@ impl CpuBackend {
         self.kept.is_some()
     }
 
+    /// The colours the element sums run over: the focus's, else the mesh's.
+    fn colours(&self) -> &[Vec<u32>] {
+        self.focus
+            .as_ref()
+            .map_or(&self.problem.colours, |f| &f.colours)
+    }
+
+    /// Each element's place among the kept matrices.
+    fn slot(&self) -> &[u32] {
+        self.focus.as_ref().map_or(&self.slot, |f| &f.slot)
+    }
+
     /// u_full = u expanded; the kept tangents are dropped unless they are K at u.
     fn set_state(&mut self, u: &[f64]) {
         self.problem.dofs.expand(u, &mut self.u_full);
@@ -176,7 +199,7 @@ impl CpuBackend {
     fn element_matrices(&self) -> Option<Stored<'_>> {
         let kept = |matrices| Stored {
             matrices,
-            slot: Some(&self.slot),
+            slot: Some(self.slot()),
         };
         match (&self.frozen, &self.kept) {
             (Some(k), _) => Some(Stored {
@@ -200,7 +223,8 @@ impl CpuBackend {
         } else {
             (ELEMENT_MATRIX, ELEMENT_MATRIX * size_of::<f64>())
         };
-        let n_elements = self.problem.mesh.n_elements();
+        let order: Vec<u32> = self.colours().iter().flatten().copied().collect();
+        let n_elements = order.len();
         if self.element_matrices().is_some() || bytes * n_elements > KEPT_TANGENT_BYTES {
             return Ok(());
         }
@@ -213,7 +237,6 @@ impl CpuBackend {
         matrices.resize(per_element * n_elements, 0.0);
         u_full.clone_from(&self.u_full);
         let c = self.constitutive();
-        let order: Vec<u32> = self.problem.colours.iter().flatten().copied().collect();
         matrices
             .par_chunks_mut(per_element)
             .zip(&order)
@@ -258,7 +281,7 @@ impl CpuBackend {
         let matrices = match (&self.frozen, &self.kept) {
             (None, Some(k)) if rounded && !k.rounded.is_empty() => Some(Stored {
                 matrices: ElementMatrices::RoundedSymmetric(&k.rounded),
-                slot: Some(&self.slot),
+                slot: Some(self.slot()),
             }),
             _ => self.element_matrices(),
         };
@@ -321,7 +344,7 @@ impl CpuBackend {
         out.fill(0.0);
         let target = DisjointWrites::new(out);
         let elements = &self.problem.mesh.elements;
-        for colour in &self.problem.colours {
+        for colour in self.colours() {
             colour.par_iter().try_for_each(|&e| {
                 let y = kernel(e as usize)?;
                 for (a, &node) in elements[e as usize].iter().enumerate() {
@@ -402,15 +425,19 @@ impl Backend for CpuBackend {
     fn energy(&mut self, u: &[f64]) -> Result<f64, StateError> {
         self.problem.dofs.expand(u, &mut self.u_full);
         let c = self.constitutive();
-        let per_element: Result<Vec<f64>, StateError> = (0..self.problem.mesh.n_elements())
-            .into_par_iter()
-            .map(|e| {
-                kernels::element_energy(
-                    c,
-                    &Self::element(&self.problem, &self.growth, &self.u_full, e),
-                )
-            })
-            .collect();
+        let energy = |e: usize| {
+            kernels::element_energy(
+                c,
+                &Self::element(&self.problem, &self.growth, &self.u_full, e),
+            )
+        };
+        let per_element: Result<Vec<f64>, StateError> = match &self.focus {
+            Some(f) => f.elements.par_iter().map(|&e| energy(e as usize)).collect(),
+            None => (0..self.problem.mesh.n_elements())
+                .into_par_iter()
+                .map(energy)
+                .collect(),
+        };
         // Summed in element order, so the result does not depend on the thread count.
         Ok(per_element?.iter().sum())
     }
@@ -418,6 +445,28 @@ impl Backend for CpuBackend {
     fn apply_tangent(&mut self, u: &[f64], v: &[f64], y: &mut [f64]) -> Result<(), StateError> {
         self.set_state(u);
         self.product(false, v, y)
+    }
+
+    fn focus(&mut self, elements: Option<&[u32]>) {
+        self.spare = self.kept.take().or(self.spare.take());
+        self.focus = elements.map(|elements| {
+            let mut inside = vec![false; self.problem.mesh.n_elements()];
+            elements.iter().for_each(|&e| inside[e as usize] = true);
+            let colours: Vec<Vec<u32>> = (self.problem.colours.iter())
+                .map(|c| c.iter().copied().filter(|&e| inside[e as usize]).collect())
+                .collect();
+            let mut slot = vec![u32::MAX; inside.len()];
+            for (s, &e) in colours.iter().flatten().enumerate() {
+                slot[e as usize] = s as u32;
+            }
+            let mut elements = elements.to_vec();
+            elements.sort_unstable();
+            Focus {
+                colours,
+                elements,
+                slot,
+            }
+        });
     }
 
     /// With the kept tangents rounded to f32 where there are some for u: within 1e-7 of K v,

@@ -1,0 +1,194 @@
+//! The cortex relaxation of Newton's line search (`solve::relaxation`): a focused CPU backend
+//! sums the cortex's elements exactly where the relaxation reads them, a relaxed trial moves
+//! the cortex's nodes only and lowers the energy, and Newton with it ends at an equilibrium.
+
+mod common;
+
+use common::{Lcg, relative_error, shell_problem, small_shell};
+use sulcus::backend::cpu::CpuBackend;
+use sulcus::backend::{Backend, MechanicsProblem};
+use sulcus::fem::dofs::DIM;
+use sulcus::mesh::Region;
+use sulcus::physics::growth::{GrowthLaw, growth_stretch};
+use sulcus::physics::mechanics::StressForm;
+use sulcus::solve::krylov::norm;
+use sulcus::solve::linear::LinearSolver;
+use sulcus::solve::newton::{self, NewtonSettings};
+use sulcus::solve::relaxation::CortexRelaxation;
+
+/// A hemi-ellipsoid with a two-layer cortex grown by `stretch` in-plane.
+fn grown_shell(stretch: f64) -> CpuBackend {
+    let problem = shell_problem(
+        &small_shell(4, 2, 3, [1.0, 0.75, 1.0]),
+        StressForm::Consistent,
+    );
+    let g = problem.uniform_cortex_stretch(growth_stretch(GrowthLaw::Sqrt, stretch));
+    let mut backend = CpuBackend::new(problem);
+    backend.set_growth_stretch(&g);
+    backend
+}
+
+/// The nodes of cortex elements, and the elements with one of them.
+fn cortex(problem: &MechanicsProblem) -> (Vec<bool>, Vec<u32>) {
+    let mesh = &problem.mesh;
+    let mut nodes = vec![false; mesh.n_nodes()];
+    for (element, &region) in mesh.elements.iter().zip(&mesh.regions) {
+        if region == Region::Cortex {
+            element.iter().for_each(|&a| nodes[a as usize] = true);
+        }
+    }
+    let elements = (0..mesh.n_elements() as u32)
+        .filter(|&e| mesh.elements[e as usize].iter().any(|&a| nodes[a as usize]))
+        .collect();
+    (nodes, elements)
+}
+
+/// Whether each free dof is a cortex node's.
+fn cortical_dofs(problem: &MechanicsProblem, nodes: &[bool]) -> Vec<bool> {
+    (problem.dofs.dof_of_free().iter())
+        .map(|&dof| nodes[dof as usize / DIM])
+        .collect()
+}
+
+fn masked(v: &[f64], mask: &[bool]) -> Vec<f64> {
+    v.iter()
+        .zip(mask)
+        .map(|(&x, &m)| if m { x } else { 0.0 })
+        .collect()
+}
+
+#[test]
+fn a_focused_backend_sums_the_cortex_exactly_at_its_nodes() {
+    let mut backend = grown_shell(1.3);
+    let (nodes, elements) = cortex(backend.problem());
+    let mask = cortical_dofs(backend.problem(), &nodes);
+    let n = mask.len();
+    assert!(elements.len() < backend.problem().mesh.n_elements());
+    let mut rng = Lcg(11);
+    let u: Vec<f64> = (0..n).map(|_| 0.02 * rng.next()).collect();
+    let v = masked(&(0..n).map(|_| rng.next()).collect::<Vec<_>>(), &mask);
+    let moved: Vec<f64> = u.iter().zip(&v).map(|(a, b)| a + 0.01 * b).collect();
+
+    let evaluate = |backend: &mut CpuBackend| {
+        let mut r = vec![0.0; n];
+        backend.residual(&u, &mut r).unwrap();
+        let mut kv = vec![0.0; n];
+        backend.apply_tangent(&u, &v, &mut kv).unwrap();
+        let mut d = vec![0.0; n];
+        backend.diagonal(&u, &mut d).unwrap();
+        let rise = backend.energy(&moved).unwrap() - backend.energy(&u).unwrap();
+        (
+            masked(&r, &mask),
+            masked(&kv, &mask),
+            masked(&d, &mask),
+            rise,
+        )
+    };
+    let whole = evaluate(&mut backend);
+    backend.focus(Some(&elements));
+    let focused = evaluate(&mut backend);
+    // Away from the cortex's nodes the focused sums are partial: somewhere they differ.
+    let mut r = vec![0.0; n];
+    backend.residual(&u, &mut r).unwrap();
+    backend.focus(None);
+    let mut r_whole = vec![0.0; n];
+    backend.residual(&u, &mut r_whole).unwrap();
+    assert!(relative_error(&r, &r_whole) > 1e-3);
+
+    assert!(relative_error(&focused.0, &whole.0) < 1e-12, "residual");
+    assert!(
+        relative_error(&focused.1, &whole.1) < 1e-12,
+        "tangent product"
+    );
+    assert!(relative_error(&focused.2, &whole.2) < 1e-12, "diagonal");
+    assert!(
+        (focused.3 - whole.3).abs() < 1e-9 * whole.3.abs(),
+        "energy rise {} against {}",
+        focused.3,
+        whole.3
+    );
+    // Unfocused again, the sums are the whole mesh's.
+    let again = evaluate(&mut backend);
+    assert_eq!(again.0, whole.0);
+    assert_eq!(again.3, whole.3);
+}
+
+#[test]
+fn a_relaxed_trial_moves_the_cortex_only_and_lowers_its_energy() {
+    let mut backend = grown_shell(1.4);
+    let (nodes, _) = cortex(backend.problem());
+    let mask = cortical_dofs(backend.problem(), &nodes);
+    let n = mask.len();
+    let u = vec![0.0; n];
+    // A long step along the residual's descent direction: its trial climbs the energy.
+    let mut r = vec![0.0; n];
+    backend.residual(&u, &mut r).unwrap();
+    let mut d = vec![0.0; n];
+    backend.diagonal(&u, &mut d).unwrap();
+    let delta: Vec<f64> = r.iter().zip(&d).map(|(r, d)| -2.0 * r / d).collect();
+    let alpha = 1.0;
+    let start: Vec<f64> = (0..n)
+        .map(|i| u[i] + if mask[i] { 0.5 } else { 1.0 } * alpha * delta[i])
+        .collect();
+    let start_energy = backend.energy(&start).unwrap();
+
+    let relaxation = CortexRelaxation::new(backend.problem()).expect("the shell has a cortex");
+    let relaxed = relaxation
+        .relaxed(&mut backend, &u, &delta, alpha)
+        .expect("an admissible start");
+    for i in 0..n {
+        if !mask[i] {
+            assert_eq!(relaxed.u[i], u[i] + alpha * delta[i], "held dof {i}");
+        }
+    }
+    assert!(relaxed.iterations > 0 && relaxed.krylov_iterations >= relaxed.iterations);
+    assert!(
+        relaxed.energy < start_energy,
+        "{} against {start_energy} at the start",
+        relaxed.energy
+    );
+    assert_eq!(relaxed.energy, backend.energy(&relaxed.u).unwrap());
+    // The cortex's residual has fallen far below its start.
+    let cortex_residual = |backend: &mut CpuBackend, x: &[f64]| {
+        let mut r = vec![0.0; n];
+        backend.residual(x, &mut r).unwrap();
+        norm(&masked(&r, &mask))
+    };
+    let before = cortex_residual(&mut backend, &start);
+    let after = cortex_residual(&mut backend, &relaxed.u);
+    assert!(after < 0.1 * before, "|r_B| {after:.3e} from {before:.3e}");
+}
+
+#[test]
+fn newton_with_the_cortex_relaxed_ends_at_an_equilibrium() {
+    // From rest with a cortex grown by 1.6 the first steps are too long for the line search.
+    const RTOL: f64 = 1e-9;
+    let settings = |relax_cortex| NewtonSettings {
+        rtol: RTOL,
+        atol: 0.0,
+        max_iterations: 60,
+        restart_every: 0,
+        relax_cortex,
+    };
+    let solve = |relax_cortex| {
+        let mut backend = grown_shell(1.6);
+        let mut linear = LinearSolver::matrix_free(backend.problem());
+        let mut u = vec![0.0; backend.problem().dofs.n_free()];
+        let mut r = vec![0.0; u.len()];
+        backend.residual(&u, &mut r).unwrap();
+        let start = norm(&r);
+        let stats = newton::solve(&mut backend, &mut linear, &mut u, &settings(relax_cortex))
+            .expect("Newton converges");
+        backend.residual(&u, &mut r).unwrap();
+        assert!(norm(&r) <= RTOL * start, "{} from {start}", norm(&r));
+        (stats, backend.energy(&u).unwrap())
+    };
+    let (plain, plain_energy) = solve(false);
+    let (relaxed, relaxed_energy) = solve(true);
+    assert_eq!(plain.relaxed_steps, 0);
+    assert!(relaxed.relaxed_steps > 0, "{relaxed:?}");
+    assert!(
+        (relaxed_energy - plain_energy).abs() < 1e-9 * plain_energy.abs(),
+        "{relaxed_energy} against {plain_energy}: the same equilibrium on this shell"
+    );
+}
