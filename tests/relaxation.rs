@@ -1,11 +1,13 @@
 //! The cortex relaxation of Newton's line search (`solve::relaxation`): a focused CPU backend
 //! sums the cortex's elements exactly where the relaxation reads them, a relaxed trial moves
-//! the cortex's nodes only and lowers the energy, and Newton with it ends at an equilibrium.
+//! the cortex's nodes only and lowers the energy, and Newton with it ends at an equilibrium,
+//! the same on the GPU backend (which sums over every element) as on the CPU.
 
 mod common;
 
-use common::{Lcg, relative_error, shell_problem, small_shell};
+use common::{Lcg, gpu_or_skip, relative_error, shell_problem, small_shell};
 use sulcus::backend::cpu::CpuBackend;
+use sulcus::backend::gpu::GpuBackend;
 use sulcus::backend::{Backend, MechanicsProblem};
 use sulcus::fem::dofs::DIM;
 use sulcus::mesh::Region;
@@ -16,13 +18,19 @@ use sulcus::solve::linear::LinearSolver;
 use sulcus::solve::newton::{self, NewtonSettings};
 use sulcus::solve::relaxation::CortexRelaxation;
 
-/// A hemi-ellipsoid with a two-layer cortex grown by `stretch` in-plane.
-fn grown_shell(stretch: f64) -> CpuBackend {
+/// A hemi-ellipsoid with a two-layer cortex, and the growth stretch that grows the cortex by
+/// `stretch` in-plane.
+fn grown_problem(stretch: f64) -> (MechanicsProblem, Vec<f64>) {
     let problem = shell_problem(
         &small_shell(4, 2, 3, [1.0, 0.75, 1.0]),
         StressForm::Consistent,
     );
     let g = problem.uniform_cortex_stretch(growth_stretch(GrowthLaw::Sqrt, stretch));
+    (problem, g)
+}
+
+fn grown_shell(stretch: f64) -> CpuBackend {
+    let (problem, g) = grown_problem(stretch);
     let mut backend = CpuBackend::new(problem);
     backend.set_growth_stretch(&g);
     backend
@@ -159,36 +167,59 @@ fn a_relaxed_trial_moves_the_cortex_only_and_lowers_its_energy() {
     assert!(after < 0.1 * before, "|r_B| {after:.3e} from {before:.3e}");
 }
 
-#[test]
-fn newton_with_the_cortex_relaxed_ends_at_an_equilibrium() {
-    // From rest with a cortex grown by 1.6 the first steps are too long for the line search.
+/// Newton from rest on `grown_shell(1.6)`'s problem (a cortex grown so far that the first
+/// steps are too long for the line search), matrix-free: its statistics and the final energy,
+/// after checking that ‖r‖ fell by `RTOL`.
+fn solve_grown(backend: &mut dyn Backend, relax_cortex: bool) -> (newton::NewtonStats, f64) {
     const RTOL: f64 = 1e-9;
-    let settings = |relax_cortex| NewtonSettings {
+    let settings = NewtonSettings {
         rtol: RTOL,
         atol: 0.0,
         max_iterations: 60,
         restart_every: 0,
         relax_cortex,
     };
-    let solve = |relax_cortex| {
-        let mut backend = grown_shell(1.6);
-        let mut linear = LinearSolver::matrix_free(backend.problem());
-        let mut u = vec![0.0; backend.problem().dofs.n_free()];
-        let mut r = vec![0.0; u.len()];
-        backend.residual(&u, &mut r).unwrap();
-        let start = norm(&r);
-        let stats = newton::solve(&mut backend, &mut linear, &mut u, &settings(relax_cortex))
-            .expect("Newton converges");
-        backend.residual(&u, &mut r).unwrap();
-        assert!(norm(&r) <= RTOL * start, "{} from {start}", norm(&r));
-        (stats, backend.energy(&u).unwrap())
-    };
-    let (plain, plain_energy) = solve(false);
-    let (relaxed, relaxed_energy) = solve(true);
+    let mut linear = LinearSolver::matrix_free(backend.problem());
+    let mut u = vec![0.0; backend.problem().dofs.n_free()];
+    let mut r = vec![0.0; u.len()];
+    backend.residual(&u, &mut r).unwrap();
+    let start = norm(&r);
+    let stats = newton::solve(backend, &mut linear, &mut u, &settings).expect("Newton converges");
+    backend.residual(&u, &mut r).unwrap();
+    assert!(norm(&r) <= RTOL * start, "{} from {start}", norm(&r));
+    (stats, backend.energy(&u).unwrap())
+}
+
+#[test]
+fn newton_with_the_cortex_relaxed_ends_at_an_equilibrium() {
+    let (plain, plain_energy) = solve_grown(&mut grown_shell(1.6), false);
+    let (relaxed, relaxed_energy) = solve_grown(&mut grown_shell(1.6), true);
     assert_eq!(plain.relaxed_steps, 0);
     assert!(relaxed.relaxed_steps > 0, "{relaxed:?}");
     assert!(
         (relaxed_energy - plain_energy).abs() < 1e-9 * plain_energy.abs(),
         "{relaxed_energy} against {plain_energy}: the same equilibrium on this shell"
+    );
+}
+
+#[test]
+fn the_gpu_backend_relaxes_the_cortex_to_the_cpu_backends_equilibrium() {
+    let Some(gpu) = gpu_or_skip("the cortex relaxation on the GPU") else {
+        return;
+    };
+    let (problem, g) = grown_problem(1.6);
+    let mut device = GpuBackend::new_on(gpu, problem).unwrap();
+    device.set_growth_stretch(&g);
+    let (on_gpu, gpu_energy) = solve_grown(&mut device, true);
+    let (on_cpu, cpu_energy) = solve_grown(&mut grown_shell(1.6), true);
+    // The two sum in other orders, and a relaxation's path amplifies that: the counts of
+    // relaxed steps may differ (2 and 1 on lavapipe), not the equilibrium.
+    assert!(
+        on_gpu.relaxed_steps > 0 && on_cpu.relaxed_steps > 0,
+        "{on_gpu:?} {on_cpu:?}"
+    );
+    assert!(
+        (gpu_energy - cpu_energy).abs() < 1e-9 * cpu_energy.abs(),
+        "{gpu_energy} against {cpu_energy}"
     );
 }

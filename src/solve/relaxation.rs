@@ -31,8 +31,9 @@ const MAX_ITERATIONS: usize = 40;
 /// buys nothing: the next Newton step moves every dof again) or of its own start.
 const HELD_FRACTION: f64 = 0.1;
 const RELATIVE_TOLERANCE: f64 = 1e-3;
-/// The masked CG's relative tolerance and iteration cap.
-const CG_TOLERANCE: f64 = 1e-3;
+/// The masked CG's relative tolerance and iteration cap. An inexact Newton step does: at n = 24
+/// the snap took 14 Newton iterations with 1e-2 as with 1e-3, and 2.5× less time.
+const CG_TOLERANCE: f64 = 1e-2;
 const CG_MAX_ITERATIONS: usize = 300;
 /// The cortex's share s of the trial's step at the start, halved while the start inverts an
 /// element or makes the surface cross itself, down to `MIN_SHARE`.
