@@ -756,6 +756,9 @@ impl Case {
         if s.krylov == "cg" && self.mechanics.formulation == StressForm::Paper {
             return Err("key `solver.krylov` = \"cg\" needs a symmetric tangent, and `mechanics.formulation` = \"paper\" is not: use \"gmres\"".into());
         }
+        if s.relax_cortex && self.mechanics.formulation == StressForm::Paper {
+            return Err("key `solver.relax_cortex` = true minimises the energy over the cortex, and `mechanics.formulation` = \"paper\" has none: use \"consistent\" or relax_cortex = false".into());
+        }
 
         let o = &self.output;
         if o.every == 0 {
@@ -865,5 +868,11 @@ mod tests {
         let every = ["solver.multigrid_setup_every=0".into()];
         let e = Case::from_toml("", "case.toml", "c", &every).unwrap_err();
         assert!(e.0.contains("solver.multigrid_setup_every"), "{e}");
+        let relaxed = [
+            "solver.relax_cortex=true".into(),
+            "mechanics.formulation=\"paper\"".into(),
+        ];
+        let e = Case::from_toml("", "case.toml", "c", &relaxed).unwrap_err();
+        assert!(e.0.contains("solver.relax_cortex"), "{e}");
     }
 }
