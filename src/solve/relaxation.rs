@@ -24,15 +24,15 @@ use crate::backend::problem::MechanicsProblem;
 use crate::fem::dofs::DIM;
 use crate::mesh::Region;
 
-/// Newton iterations of one relaxation. The first relaxations of a snap take 15–40 before
-/// the cortex's residual falls below the held dofs' (n = 24, BENCHMARKS.md).
+/// Newton iterations of one relaxation (the snap's first relaxations take 15–40 at n = 24;
+/// capped at 10 or 20, the snap took more Newton iterations and more time, BENCHMARKS.md).
 const MAX_ITERATIONS: usize = 40;
 /// The relaxation stops once ‖r_B‖ is this fraction of the held dofs' ‖r_R‖ (relaxing further
 /// buys nothing: the next Newton step moves every dof again) or of its own start.
 const HELD_FRACTION: f64 = 0.1;
 const RELATIVE_TOLERANCE: f64 = 1e-3;
-/// The masked CG's relative tolerance and iteration cap. An inexact Newton step does: at n = 24
-/// the snap took 14 Newton iterations with 1e-2 as with 1e-3, and 2.5× less time.
+/// The masked CG's relative tolerance (loose, as in inexact Newton: at n = 24 the snap took 14
+/// Newton iterations with 1e-2 as with 1e-3, in 2.5× less time) and iteration cap.
 const CG_TOLERANCE: f64 = 1e-2;
 const CG_MAX_ITERATIONS: usize = 300;
 /// The cortex's share s of the trial's step at the start, halved while the start inverts an
