@@ -1121,8 +1121,12 @@ pub fn run(case: &Case, options: &RunOptions) -> Result<Summary, RunError> {
                 ));
                 if !options.progress {
                     let mass = mass.map_or(String::new(), |m| format!(", ∫c dv = {m:.6e}"));
+                    let relaxed = match stats.relaxed_steps {
+                        0 => String::new(),
+                        k => format!(" ({k} with the cortex relaxed)"),
+                    };
                     log(format!(
-                        "step {step}: t = {t:.6e}, Δt = {dt:.3e}, max f = {max_f:.6}, Newton {}, Krylov {}, E = {:.9e}{mass}",
+                        "step {step}: t = {t:.6e}, Δt = {dt:.3e}, max f = {max_f:.6}, Newton {}{relaxed}, Krylov {}, E = {:.9e}{mass}",
                         stats.newton_iterations, stats.krylov_iterations, progress.energy
                     ));
                 }

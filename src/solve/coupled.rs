@@ -143,6 +143,9 @@ pub struct StepStats {
     pub newton_iterations: usize,
     pub krylov_iterations: usize,
     pub residual_norm: f64,
+    /// Newton iterations taken with the cortex relaxed (`solver.relax_cortex`; since the
+    /// restart point, in a step resumed within).
+    pub relaxed_steps: usize,
 }
 
 pub struct Coupled {
@@ -259,6 +262,7 @@ impl Coupled {
                     stats.newton_iterations = n.iterations;
                     stats.krylov_iterations = n.krylov_iterations;
                     stats.residual_norm = n.residual_norm;
+                    stats.relaxed_steps = n.relaxed_steps;
                 }
                 Err(e) => {
                     m.linear.invalidate();
