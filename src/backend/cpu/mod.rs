@@ -223,8 +223,7 @@ impl CpuBackend {
         } else {
             (ELEMENT_MATRIX, ELEMENT_MATRIX * size_of::<f64>())
         };
-        let order: Vec<u32> = self.colours().iter().flatten().copied().collect();
-        let n_elements = order.len();
+        let n_elements: usize = self.colours().iter().map(Vec::len).sum();
         if self.element_matrices().is_some() || bytes * n_elements > KEPT_TANGENT_BYTES {
             return Ok(());
         }
@@ -237,6 +236,7 @@ impl CpuBackend {
         matrices.resize(per_element * n_elements, 0.0);
         u_full.clone_from(&self.u_full);
         let c = self.constitutive();
+        let order: Vec<u32> = self.colours().iter().flatten().copied().collect();
         matrices
             .par_chunks_mut(per_element)
             .zip(&order)
