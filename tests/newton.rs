@@ -1,7 +1,7 @@
 //! Newton's globalisation on the matrix-free path: a direction that no halving of the line
 //! search makes acceptable does not end the solve while the block-Jacobi-scaled gradient
 //! still descends. A solve begun afresh from a restart point takes the same iterates as the
-//! solve that handed it out.
+//! solve that handed it out. A line search that accepts nothing says why.
 
 mod common;
 
@@ -11,17 +11,23 @@ use sulcus::backend::{Backend, MechanicsProblem, SparseMatrix, StateError};
 use sulcus::physics::growth::{GrowthLaw, growth_stretch};
 use sulcus::physics::mechanics::StressForm;
 use sulcus::solve::linear::LinearSolver;
-use sulcus::solve::newton::{self, NewtonFailure, NewtonSettings, NewtonStats, Origin, Restart};
+use sulcus::solve::newton::{
+    self, NewtonFailure, NewtonSettings, NewtonStats, Origin, Refusal, Restart,
+};
 
 /// A CPU backend whose tangent products are altered by `alter(inner, u, v, y)`, which writes
-/// y; its residual, energy and nodal blocks are the inner backend's, and it assembles nothing.
+/// y, and its energy by `energy(inner, u)`; its residual and nodal blocks are the inner
+/// backend's, and it assembles nothing.
 struct AlteredTangent {
     inner: CpuBackend,
     alter: Alter,
+    energy: EnergyOf,
 }
 
 /// y = the altered K(u) v, from the inner backend.
 type Alter = fn(&mut CpuBackend, &[f64], &[f64], &mut [f64]) -> Result<(), StateError>;
+/// The altered energy at u, from the inner backend.
+type EnergyOf = fn(&mut CpuBackend, &[f64]) -> Result<f64, StateError>;
 
 impl Backend for AlteredTangent {
     fn name(&self) -> &'static str {
@@ -43,7 +49,7 @@ impl Backend for AlteredTangent {
         self.inner.residual(u, r)
     }
     fn energy(&mut self, u: &[f64]) -> Result<f64, StateError> {
-        self.inner.energy(u)
+        (self.energy)(&mut self.inner, u)
     }
     fn apply_tangent(&mut self, u: &[f64], v: &[f64], y: &mut [f64]) -> Result<(), StateError> {
         (self.alter)(&mut self.inner, u, v, y)
@@ -69,6 +75,7 @@ fn too_soft(inner: CpuBackend) -> AlteredTangent {
             y.iter_mut().for_each(|yi| *yi *= SOFTNESS);
             Ok(())
         },
+        energy: |inner, u| inner.energy(u),
     }
 }
 
@@ -135,6 +142,7 @@ fn destabilised(inner: CpuBackend) -> AlteredTangent {
                 .for_each(|(y, (d, v))| *y -= DESTABILISATION * d * v);
             Ok(())
         },
+        energy: |inner, u| inner.energy(u),
     }
 }
 
@@ -211,5 +219,92 @@ fn a_solve_from_a_restart_point_goes_on_as_the_solve_that_handed_it_out() {
             };
             assert_eq!(counts(&resumed), counts(&outcome));
         }
+    }
+}
+
+/// The inner backend, except that every state but the undeformed one is inadmissible
+/// (`INADMISSIBLE`) or, with `inadmissible` false, has `EXCESS` more energy (more than any
+/// step descends).
+fn only_rest(inner: CpuBackend, inadmissible: bool) -> AlteredTangent {
+    let energy: EnergyOf = match inadmissible {
+        true => |inner, u| match u.iter().all(|&v| v == 0.0) {
+            true => inner.energy(u),
+            false => Err(INADMISSIBLE),
+        },
+        false => |inner, u| {
+            let e = inner.energy(u)?;
+            Ok(if u.iter().all(|&v| v == 0.0) {
+                e
+            } else {
+                e + EXCESS
+            })
+        },
+    };
+    AlteredTangent {
+        inner,
+        alter: |inner, u, v, y| inner.apply_tangent(u, v, y),
+        energy,
+    }
+}
+
+const INADMISSIBLE: StateError = StateError::Inverted {
+    element: 7,
+    je: -0.25,
+};
+const EXCESS: f64 = 1e12;
+
+#[test]
+fn a_failed_line_search_says_why_along_each_direction() {
+    let spec = small_shell(4, 1, 2, [1.0, 0.75, 1.0]);
+    let g = shell_problem(&spec, StressForm::Consistent)
+        .uniform_cortex_stretch(growth_stretch(GrowthLaw::Sqrt, 1.2));
+    let settings = NewtonSettings {
+        rtol: 1e-10,
+        atol: 0.0,
+        max_iterations: 3,
+        restart_every: 0,
+        relax_cortex: false,
+    };
+    for inadmissible in [true, false] {
+        let mut inner = CpuBackend::new(shell_problem(&spec, StressForm::Consistent));
+        inner.set_growth_stretch(&g);
+        let mut backend = only_rest(inner, inadmissible);
+        let mut linear = LinearSolver::matrix_free(backend.problem());
+        let mut u = vec![0.0; backend.problem().dofs.n_free()];
+        let result = newton::solve(&mut backend, &mut linear, &mut u, &settings);
+        let Err(NewtonFailure::LineSearch { iteration, refused }) = &result else {
+            panic!("inadmissible {inadmissible}: {result:?}");
+        };
+        assert_eq!(*iteration, 1);
+        // The Newton direction, then the block-Jacobi-scaled gradient.
+        let directions: Vec<_> = refused.iter().map(|r| r.direction).collect();
+        assert_eq!(directions, ["the Newton direction", "D⁻¹(−r)"]);
+        for r in refused {
+            assert_eq!(r.trials, 30, "{r}");
+            assert_eq!(r.smallest_alpha, 0.5f64.powi(29), "{r}");
+            match inadmissible {
+                true => {
+                    assert_eq!(r.inadmissible, 30, "{r}");
+                    assert_eq!(r.last, Refusal::Inadmissible(INADMISSIBLE));
+                }
+                false => {
+                    assert_eq!(r.inadmissible, 0, "{r}");
+                    // The excess over Armijo's bound at the shortest trial is the added
+                    // energy less the tiny step's own descent.
+                    let Refusal::Insufficient { quantity, excess } = r.last else {
+                        panic!("{r}");
+                    };
+                    assert_eq!(quantity, "energy");
+                    assert!((excess - EXCESS).abs() < 1e-6 * EXCESS, "{r}");
+                }
+            }
+        }
+        let message = result.unwrap_err().to_string();
+        let expected = match inadmissible {
+            true => "the shortest: det Fe = -2.500e-1 ≤ 0 in element 7)",
+            false => "the shortest: energy 1.000e12 above Armijo's bound)",
+        };
+        assert!(message.contains(expected), "{message}");
+        assert!(message.contains("; along D⁻¹(−r), 30 trials"), "{message}");
     }
 }

@@ -99,8 +99,10 @@ pub enum NewtonFailure {
         iterations: usize,
         residual_norm: f64,
     },
+    /// No trial along any direction tried was accepted; `refused` says why, per direction.
     LineSearch {
         iteration: usize,
+        refused: Vec<Refusals>,
     },
     Inverted(StateError),
     Linear(String),
@@ -118,11 +120,56 @@ impl fmt::Display for NewtonFailure {
                     "Newton did not converge in {iterations} iterations (|r| = {residual_norm:.3e})"
                 )
             }
-            NewtonFailure::LineSearch { iteration } => {
-                write!(f, "line search failed at Newton iteration {iteration}")
+            NewtonFailure::LineSearch { iteration, refused } => {
+                write!(f, "line search failed at Newton iteration {iteration}")?;
+                for (i, r) in refused.iter().enumerate() {
+                    write!(f, "{} {r}", if i == 0 { ":" } else { ";" })?;
+                }
+                Ok(())
             }
             NewtonFailure::Inverted(e) => write!(f, "{e}"),
             NewtonFailure::Linear(m) => write!(f, "{m}"),
+        }
+    }
+}
+
+/// Why a line search along one direction accepted none of its trials.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Refusals {
+    /// The direction: "the Newton direction", "the CG direction", "D⁻¹(−r)".
+    pub direction: &'static str,
+    pub trials: usize,
+    /// The shortest trial's α.
+    pub smallest_alpha: f64,
+    /// Trials at which an element inverted or the surface crossed itself.
+    pub inadmissible: usize,
+    /// The shortest trial's refusal.
+    pub last: Refusal,
+}
+
+/// Why the line search refused one trial state.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum Refusal {
+    Inadmissible(StateError),
+    /// The energy (variational form) or the residual norm ended this far above Armijo's bound.
+    Insufficient {
+        quantity: &'static str,
+        excess: f64,
+    },
+}
+
+impl fmt::Display for Refusals {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        write!(
+            f,
+            "along {}, {} trials down to α = {:.3e} ({} inadmissible, the shortest: ",
+            self.direction, self.trials, self.smallest_alpha, self.inadmissible
+        )?;
+        match self.last {
+            Refusal::Inadmissible(e) => write!(f, "{e})"),
+            Refusal::Insufficient { quantity, excess } => {
+                write!(f, "{quantity} {excess:.3e} above Armijo's bound)")
+            }
         }
     }
 }
@@ -269,15 +316,18 @@ pub fn solve_to(
             tries += 1;
         }
         let current = Point { r_norm, energy };
+        let mut refused = Vec::new();
         let mut step = line_search(
             backend,
             u,
             &r,
             current,
             variational,
-            &mut delta,
+            ("the Newton direction", &mut delta),
             relaxation.as_mut(),
-        );
+        )
+        .map_err(|r| refused.push(r))
+        .ok();
         // A factored Newton step that needs two or more halvings has left the region where the
         // quadratic model holds: near a singular tangent (the grown cortex at rest, say) it can
         // be many times too long. CG stopped at the forcing tolerance or at negative
@@ -297,9 +347,11 @@ pub fn solve_to(
                     &r,
                     current,
                     variational,
-                    &mut cg_delta,
+                    ("the CG direction", &mut cg_delta),
                     relaxation.as_mut(),
-                );
+                )
+                .map_err(|r| refused.push(r))
+                .ok();
                 if let Some(c) = cg_step
                     && step
                         .as_ref()
@@ -324,9 +376,11 @@ pub fn solve_to(
                 &r,
                 current,
                 variational,
-                &mut descent,
+                ("D⁻¹(−r)", &mut descent),
                 relaxation.as_mut(),
-            );
+            )
+            .map_err(|r| refused.push(r))
+            .ok();
             if step.is_some() {
                 delta = descent;
             }
@@ -339,6 +393,7 @@ pub fn solve_to(
             linear.invalidate();
             return Err(NewtonFailure::LineSearch {
                 iteration: stats.iterations,
+                refused,
             });
         };
         // After a large update (the first step from rest, say) the tangent has changed too
@@ -512,9 +567,9 @@ fn line_search(
     r: &[f64],
     current: Point,
     variational: bool,
-    delta: &mut [f64],
+    (direction, delta): (&'static str, &mut [f64]),
     mut relaxation: Option<&mut Relaxation>,
-) -> Option<Step> {
+) -> Result<Step, Refusals> {
     let mut slope = dot(r, delta);
     // With an indefinite tangent (past a bifurcation) the Newton direction can climb the
     // energy towards a saddle; its reverse descends towards a stable state.
@@ -526,6 +581,17 @@ fn line_search(
     let mut trial = vec![0.0; n];
     let mut r_trial = vec![0.0; n];
     let mut alpha = 1.0;
+    let mut refusals = Refusals {
+        direction,
+        trials: 0,
+        smallest_alpha: alpha,
+        inadmissible: 0,
+        last: Refusal::Insufficient {
+            quantity: "energy",
+            excess: 0.0,
+        },
+    };
+    let insufficient = |quantity, excess| Refusal::Insufficient { quantity, excess };
     for _ in 0..MAX_BACKTRACKS {
         for i in 0..n {
             trial[i] = u[i] + alpha * delta[i];
@@ -534,36 +600,61 @@ fn line_search(
             // The energy judges first; the residual, which costs more, is evaluated only for a
             // step the energy accepts or cannot judge (most trials near a snap-through are
             // rejected: the line search halves 2–11 times).
-            backend.energy(&trial).ok().and_then(|e| {
-                let armijo = slope < 0.0 && e <= current.energy + ARMIJO * alpha * slope;
-                // Near convergence energy differences drown in round-off; then the residual
-                // decides.
-                let flat = (e - current.energy).abs() <= 1e-12 * current.energy.abs().max(1e-300);
-                if !(armijo || flat || slope >= 0.0) {
-                    return None;
-                }
-                backend.residual(&trial, &mut r_trial).ok()?;
-                let trial_norm = norm(&r_trial);
-                // A direction orthogonal to the gradient: the residual norm judges the step.
-                let orthogonal =
-                    slope >= 0.0 && trial_norm <= (1.0 - ARMIJO * alpha) * current.r_norm;
-                (armijo || orthogonal || (flat && trial_norm < current.r_norm))
-                    .then_some((trial_norm, e))
-            })
+            backend
+                .energy(&trial)
+                .map_err(Refusal::Inadmissible)
+                .and_then(|e| {
+                    let bound = current.energy + ARMIJO * alpha * slope;
+                    let armijo = slope < 0.0 && e <= bound;
+                    // Near convergence energy differences drown in round-off; then the residual
+                    // decides.
+                    let flat =
+                        (e - current.energy).abs() <= 1e-12 * current.energy.abs().max(1e-300);
+                    if !(armijo || flat || slope >= 0.0) {
+                        return Err(insufficient("energy", e - bound));
+                    }
+                    backend
+                        .residual(&trial, &mut r_trial)
+                        .map_err(Refusal::Inadmissible)?;
+                    let trial_norm = norm(&r_trial);
+                    // A direction orthogonal to the gradient: the residual norm judges the step.
+                    let residual_bound = match slope >= 0.0 {
+                        true => (1.0 - ARMIJO * alpha) * current.r_norm,
+                        false => current.r_norm,
+                    };
+                    let orthogonal = slope >= 0.0 && trial_norm <= residual_bound;
+                    (armijo || orthogonal || (flat && trial_norm < current.r_norm))
+                        .then_some((trial_norm, e))
+                        .ok_or(insufficient("residual norm", trial_norm - residual_bound))
+                })
         } else {
-            backend.residual(&trial, &mut r_trial).ok().and_then(|()| {
-                let trial_norm = norm(&r_trial);
-                (trial_norm <= (1.0 - ARMIJO * alpha) * current.r_norm).then_some((trial_norm, 0.0))
-            })
+            backend
+                .residual(&trial, &mut r_trial)
+                .map_err(Refusal::Inadmissible)
+                .and_then(|()| {
+                    let trial_norm = norm(&r_trial);
+                    let bound = (1.0 - ARMIJO * alpha) * current.r_norm;
+                    (trial_norm <= bound)
+                        .then_some((trial_norm, 0.0))
+                        .ok_or(insufficient("residual norm", trial_norm - bound))
+                })
         };
-        if let Some((r_norm, energy)) = accepted {
-            return Some(Step {
-                alpha,
-                u: trial,
-                r: r_trial,
-                point: Point { r_norm, energy },
-                relaxed: false,
-            });
+        match accepted {
+            Ok((r_norm, energy)) => {
+                return Ok(Step {
+                    alpha,
+                    u: trial,
+                    r: r_trial,
+                    point: Point { r_norm, energy },
+                    relaxed: false,
+                });
+            }
+            Err(refusal) => {
+                refusals.trials += 1;
+                refusals.smallest_alpha = alpha;
+                refusals.inadmissible += matches!(refusal, Refusal::Inadmissible(_)) as usize;
+                refusals.last = refusal;
+            }
         }
         if let Some(relaxation) = relaxation.as_deref_mut()
             && variational
@@ -575,7 +666,7 @@ fn line_search(
             if relaxed.energy <= current.energy + ARMIJO * alpha * slope
                 && backend.residual(&relaxed.u, &mut r_trial).is_ok()
             {
-                return Some(Step {
+                return Ok(Step {
                     alpha,
                     u: relaxed.u,
                     point: Point {
@@ -589,5 +680,5 @@ fn line_search(
         }
         alpha *= 0.5;
     }
-    None
+    Err(refusals)
 }
