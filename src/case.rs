@@ -3,6 +3,7 @@
 //! and the key; the command line turns it into exit status 2 before any output is written.
 
 use crate::fem::ElementKind;
+use crate::physics::contact::ContactLaw;
 use crate::physics::growth::GrowthLaw;
 use crate::physics::material::NeoHookean;
 use crate::physics::mechanics::StressForm;
@@ -146,8 +147,8 @@ impl Default for Mechanics {
     }
 }
 
-/// `mechanics.contact`: a penalty C (d̂ − d)² on each outer node's gap d to each outer triangle
-/// within d̂ that it is not a corner of (`physics::contact`).
+/// `mechanics.contact`: a penalty C (d̂ − d)² (or the barrier of `law`) on each outer node's gap
+/// d to each outer triangle within d̂ that it is not a corner of (`physics::contact`).
 #[derive(Clone, Debug, Default, Serialize, Deserialize, PartialEq)]
 #[serde(deny_unknown_fields, default)]
 pub struct Contact {
@@ -156,6 +157,8 @@ pub struct Contact {
     pub stiffness: Option<f64>,
     /// d̂ in mm. Default: a quarter of the mean edge of the reference outer surface.
     pub distance: Option<f64>,
+    /// "penalty" (the default) or "barrier": −C_b (d − d̂)² ln(d/d̂), unbounded as d → 0.
+    pub law: ContactLaw,
 }
 
 #[derive(Clone, Debug, Serialize, Deserialize, PartialEq)]
@@ -874,5 +877,16 @@ mod tests {
         ];
         let e = Case::from_toml("", "case.toml", "c", &relaxed).unwrap_err();
         assert!(e.0.contains("solver.relax_cortex"), "{e}");
+        let law = ["mechanics.contact.law=\"wall\"".into()];
+        let e = Case::from_toml("", "case.toml", "c", &law).unwrap_err();
+        assert!(
+            e.0.contains("mechanics.contact.law") && e.0.contains("barrier"),
+            "{e}"
+        );
+        let law = ["mechanics.contact.law=\"barrier\"".into()];
+        let case = Case::from_toml("", "case.toml", "c", &law).unwrap();
+        assert_eq!(case.mechanics.contact.law, ContactLaw::Barrier);
+        let case = Case::from_toml("", "case.toml", "c", &[]).unwrap();
+        assert_eq!(case.mechanics.contact.law, ContactLaw::Penalty);
     }
 }

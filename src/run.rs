@@ -218,7 +218,8 @@ fn auto_linear(case: &Case, backend: &dyn Backend, hierarchy: &OnceCell<Hierarch
     }
 }
 
-/// `mechanics.contact`'s κ and d̂, defaults filled: λ, and a quarter of the outer surface's mean edge.
+/// `mechanics.contact`'s κ, d̂ and law, defaults filled: λ, and a quarter of the outer surface's
+/// mean edge.
 pub fn contact_settings(case: &Case, mesh: &Mesh) -> crate::solve::contact::ContactSettings {
     let c = &case.mechanics.contact;
     crate::solve::contact::ContactSettings {
@@ -226,6 +227,7 @@ pub fn contact_settings(case: &Case, mesh: &Mesh) -> crate::solve::contact::Cont
         distance: c
             .distance
             .unwrap_or_else(|| 0.25 * crate::solve::contact::SurfaceContact::mean_edge(mesh)),
+        law: c.law,
     }
 }
 

@@ -14,6 +14,7 @@ use sulcus::backend::cpu::CpuBackend;
 use sulcus::backend::gpu::GpuBackend;
 use sulcus::backend::{Backend, MechanicsProblem, StateError};
 use sulcus::mesh::hierarchy::Hierarchy;
+use sulcus::physics::contact::ContactLaw;
 use sulcus::physics::mechanics::StressForm;
 use sulcus::solve::contact::{ContactSettings, Contacting, SurfaceContact, pair_dofs};
 use sulcus::solve::krylov::dot;
@@ -26,16 +27,22 @@ use sulcus::solve::newton::{self, NewtonFailure, NewtonSettings};
 /// beyond the neighbours, so that outer nodes and edges have pairs at rest, and a small random
 /// state.
 fn setup() -> (CpuBackend, SurfaceContact, Vec<f64>) {
-    with_stiffness(1.67e3)
+    with_law(1.67e3, ContactLaw::Penalty)
 }
 
 /// As `setup`, with contact stiffness κ.
 fn with_stiffness(stiffness: f64) -> (CpuBackend, SurfaceContact, Vec<f64>) {
+    with_law(stiffness, ContactLaw::Penalty)
+}
+
+/// As `setup`, with contact stiffness κ and the gap's energy `law`.
+fn with_law(stiffness: f64, law: ContactLaw) -> (CpuBackend, SurfaceContact, Vec<f64>) {
     let spec = small_shell(4, 1, 1, [1.0, 0.75, 1.0]);
     let problem = shell_problem(&spec, StressForm::Consistent);
     let settings = ContactSettings {
         stiffness,
         distance: 8.0,
+        law,
     };
     let contact = SurfaceContact::new(&problem.mesh, settings);
     let mut rng = Lcg(7);
@@ -47,7 +54,13 @@ fn with_stiffness(stiffness: f64) -> (CpuBackend, SurfaceContact, Vec<f64>) {
 
 #[test]
 fn the_residual_is_the_gradient_and_the_tangent_the_hessian_or_its_positive_part() {
-    let (mut backend, contact, u) = setup();
+    for law in [ContactLaw::Penalty, ContactLaw::Barrier] {
+        the_residual_is_the_gradient_and_the_tangent_the_hessian_under(law);
+    }
+}
+
+fn the_residual_is_the_gradient_and_the_tangent_the_hessian_under(law: ContactLaw) {
+    let (mut backend, contact, u) = with_law(1.67e3, law);
     let mut wrapped = Contacting::new(&mut backend, &contact, 0);
     let pairs = wrapped.pairs(&u).unwrap();
     let edge_pairs = pairs.iter().filter(|p| p.first == 2).count();

@@ -12,7 +12,16 @@
 //!   e(d) = C (d̂ − d)²  for d < d̂, 0 beyond,   C = κ A_p / (2 d̂),
 //!
 //! with d̂ the contact distance, κ the contact stiffness (a pressure: the walls press on each
-//! other with κ (d̂ − d)/d̂) and A_p the node's share of the reference surface.
+//! other with κ (d̂ − d)/d̂) and A_p the node's share of the reference surface. That force is
+//! bounded (κ A_p at d = 0), so a fold that presses harder is stopped only by the line search's
+//! crossing test, and Newton, whose equilibrium then lies beyond it, stalls against the wall
+//! (BENCHMARKS.md, twenty-fourth cut). The barrier law of Incremental Potential Contact (Li et
+//! al. 2020) grows without bound instead:
+//!
+//!   b(d) = −C_b (d − d̂)² ln(d / d̂)  for d < d̂,   C_b = C / (ln 2 + ½),
+//!
+//! twice continuously differentiable at d̂ (b = b′ = b″ = 0 there), scaled so that the walls
+//! press with κ/2 at d = d̂/2, as under the penalty.
 //!
 //! Derivatives, with x = (p, a, b, c) and V = d² = min over the closest feature's weights of
 //! |p − Σ wᵢ xᵢ|²: at fixed weights r = p − q = A x with A = [I, −w₀I, −w₁I, −w₂I], so by the
@@ -35,6 +44,7 @@
 //! at rest, 1 beyond; m e stays continuously differentiable as the edges pass parallel.
 
 use glam::DVec3;
+use serde::{Deserialize, Serialize};
 
 /// The dofs of a pair, node–triangle (p, a, b, c) or edge–edge (p₁, q₁, p₂, q₂): three each.
 pub const PAIR_DOFS: usize = 12;
@@ -112,29 +122,55 @@ pub fn closest_point(p: DVec3, [a, b, c]: [DVec3; 3]) -> Closest {
     }
 }
 
-/// The gap penalty e(d) = C (d̂ − d)² for d < d̂.
+/// `mechanics.contact.law`: the energy of a gap d < d̂ (module doc).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum ContactLaw {
+    /// e(d) = C (d̂ − d)².
+    #[default]
+    Penalty,
+    /// b(d) = −C_b (d − d̂)² ln(d / d̂), unbounded as d → 0.
+    Barrier,
+}
+
+/// The energy of a gap d < d̂: the penalty C (d̂ − d)² or the barrier.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct GapPenalty {
     /// d̂.
     pub distance: f64,
     /// C = κ A_p / (2 d̂).
     pub coefficient: f64,
+    pub law: ContactLaw,
 }
 
 impl GapPenalty {
     /// For contact stiffness κ, distance d̂ and the node's reference area A_p.
-    pub fn new(stiffness: f64, distance: f64, area: f64) -> Self {
+    pub fn new(stiffness: f64, distance: f64, area: f64, law: ContactLaw) -> Self {
         GapPenalty {
             distance,
             coefficient: stiffness * area / (2.0 * distance),
+            law,
         }
     }
 
-    /// (e, e′, e″) at gap d < d̂.
+    /// (e, e′, e″) at gap d < d̂; the barrier is +∞ at d = 0.
     fn at(&self, d: f64) -> (f64, f64, f64) {
-        let gap = self.distance - d;
         let c = self.coefficient;
-        (c * gap * gap, -2.0 * c * gap, 2.0 * c)
+        match self.law {
+            ContactLaw::Penalty => {
+                let gap = self.distance - d;
+                (c * gap * gap, -2.0 * c * gap, 2.0 * c)
+            }
+            ContactLaw::Barrier => {
+                let c = c / (std::f64::consts::LN_2 + 0.5);
+                let (s, log) = (d - self.distance, (d / self.distance).ln());
+                (
+                    -c * s * s * log,
+                    -c * (2.0 * s * log + s * s / d),
+                    -c * (2.0 * log + 4.0 * s / d - s * s / (d * d)),
+                )
+            }
+        }
     }
 }
 
@@ -514,14 +550,34 @@ mod tests {
 
     #[test]
     fn the_gradient_and_the_hessian_match_finite_differences_on_each_feature() {
-        let penalty = GapPenalty::new(3.0, 0.5, 0.7);
-        for (p, feature) in cases() {
-            check_derivatives(
-                |x| gap_penalty(x, &penalty),
-                pair(p),
-                &format!("{feature:?}"),
-            );
+        for law in [ContactLaw::Penalty, ContactLaw::Barrier] {
+            let penalty = GapPenalty::new(3.0, 0.5, 0.7, law);
+            for (p, feature) in cases() {
+                check_derivatives(
+                    |x| gap_penalty(x, &penalty),
+                    pair(p),
+                    &format!("{law:?} {feature:?}"),
+                );
+            }
         }
+    }
+
+    #[test]
+    fn the_barrier_presses_as_the_penalty_at_half_the_distance_and_grows_without_bound() {
+        let [penalty, barrier] = [ContactLaw::Penalty, ContactLaw::Barrier]
+            .map(|law| GapPenalty::new(3.0, 0.5, 0.7, law));
+        let (_, p, _) = penalty.at(0.25);
+        let (_, b, _) = barrier.at(0.25);
+        assert!((b - p).abs() <= 1e-14 * p.abs(), "{b} against {p}");
+        // Twice continuously differentiable at d̂, where the penalty is once.
+        let (e, de, dde) = barrier.at(0.5);
+        assert!(e == 0.0 && de == 0.0 && dde == 0.0, "{e} {de} {dde}");
+        assert!(penalty.at(0.5).2 > 0.0);
+        // The penalty's force is bounded by 2 C d̂; the barrier's passes any bound as d → 0.
+        let bound = 2.0 * penalty.coefficient * 0.5;
+        assert!(-penalty.at(1e-9).1 <= bound);
+        assert!(-barrier.at(1e-6).1 > 1e4 * bound && barrier.at(1e-6).0 > barrier.at(1e-3).0);
+        assert_eq!(barrier.at(0.0).0, f64::INFINITY);
     }
 
     /// Edge pairs (p₁, q₁, p₂, q₂) within d̂ = 0.5 of each other: crossing (both closest points
@@ -540,9 +596,9 @@ mod tests {
         ]
     }
 
-    fn edge_penalty(x: [DVec3; 4]) -> EdgePenalty {
+    fn edge_penalty(x: [DVec3; 4], law: ContactLaw) -> EdgePenalty {
         EdgePenalty::new(
-            GapPenalty::new(3.0, 0.5, 0.7),
+            GapPenalty::new(3.0, 0.5, 0.7, law),
             [(x[1] - x[0]).length(), (x[3] - x[2]).length()],
         )
     }
@@ -565,19 +621,22 @@ mod tests {
 
     #[test]
     fn the_edge_penalty_matches_finite_differences_on_each_feature() {
-        for (label, x) in edge_cases() {
-            let penalty = edge_penalty(x);
-            let (u, v) = (x[1] - x[0], x[3] - x[2]);
-            let mollified = u.cross(v).length_squared() < penalty.parallel;
-            assert_eq!(mollified, label == "nearly parallel", "{label}");
-            check_derivatives(|y| edge_gap_penalty(y, &penalty), x, label);
+        for law in [ContactLaw::Penalty, ContactLaw::Barrier] {
+            for (label, x) in edge_cases() {
+                let penalty = edge_penalty(x, law);
+                let (u, v) = (x[1] - x[0], x[3] - x[2]);
+                let mollified = u.cross(v).length_squared() < penalty.parallel;
+                assert_eq!(mollified, label == "nearly parallel", "{label}");
+                let label = format!("{law:?} {label}");
+                check_derivatives(|y| edge_gap_penalty(y, &penalty), x, &label);
+            }
         }
     }
 
     #[test]
     fn the_edge_penalty_pushes_crossing_edges_apart_and_fades_as_they_turn_parallel() {
         let x = edge_cases()[0].1;
-        let penalty = edge_penalty(x);
+        let penalty = edge_penalty(x, ContactLaw::Penalty);
         let terms = edge_gap_penalty(x, &penalty).expect("within d̂");
         // The upper edge is pushed up, the lower one down, and the forces balance.
         assert!(-(terms.gradient[8] + terms.gradient[11]) > 0.0);
@@ -593,7 +652,7 @@ mod tests {
             let p2 = DVec3::new(0.5, 0.0, 0.2) - 0.5 * v;
             [p1, q1, p2, p2 + v]
         };
-        let penalty = edge_penalty(turned(0.0));
+        let penalty = edge_penalty(turned(0.0), ContactLaw::Penalty);
         let energy = |angle| edge_gap_penalty(turned(angle), &penalty).map_or(0.0, |t| t.energy);
         assert_eq!(energy(0.0), 0.0);
         let full = penalty.gap.coefficient * 0.3 * 0.3;
@@ -607,7 +666,7 @@ mod tests {
 
     #[test]
     fn the_projected_hessian_is_the_positive_part_of_the_hessian() {
-        let penalty = GapPenalty::new(3.0, 0.5, 0.7);
+        let penalty = GapPenalty::new(3.0, 0.5, 0.7, ContactLaw::Penalty);
         let eigenvalues = |h: &[[f64; PAIR_DOFS]; PAIR_DOFS]| {
             faer::Mat::<f64>::from_fn(PAIR_DOFS, PAIR_DOFS, |i, j| h[i][j])
                 .self_adjoint_eigenvalues(faer::Side::Lower)
@@ -644,7 +703,7 @@ mod tests {
 
     #[test]
     fn the_penalty_vanishes_beyond_the_contact_distance_and_pushes_the_node_off() {
-        let penalty = GapPenalty::new(3.0, 0.5, 0.7);
+        let penalty = GapPenalty::new(3.0, 0.5, 0.7, ContactLaw::Penalty);
         assert!(gap_penalty(pair(DVec3::new(0.4, 0.3, 0.6)), &penalty).is_none());
         let terms = gap_penalty(pair(DVec3::new(0.4, 0.3, 0.3)), &penalty).expect("within d̂");
         // The force on p, −∂e/∂p, points away from the face (up its normal, here roughly +z),

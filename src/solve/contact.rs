@@ -47,7 +47,7 @@ use crate::morphometrics::cell_grid::CellGrid;
 use crate::morphometrics::self_intersection::self_intersections;
 use crate::morphometrics::surface::OuterSurface;
 use crate::physics::contact::{
-    EdgePenalty, GapPenalty, PAIR_DOFS, PairTerms, edge_gap_penalty, gap_penalty,
+    ContactLaw, EdgePenalty, GapPenalty, PAIR_DOFS, PairTerms, edge_gap_penalty, gap_penalty,
 };
 use crate::solve::galerkin;
 use crate::solve::krylov::KrylovOutcome;
@@ -61,6 +61,7 @@ use std::rc::Rc;
 pub struct ContactSettings {
     pub stiffness: f64,
     pub distance: f64,
+    pub law: ContactLaw,
 }
 
 /// The outer surface's contact geometry, made once per mesh.
@@ -128,7 +129,7 @@ impl SurfaceContact {
             elements_at,
             penalties: areas
                 .iter()
-                .map(|&a| GapPenalty::new(settings.stiffness, settings.distance, a))
+                .map(|&a| GapPenalty::new(settings.stiffness, settings.distance, a, settings.law))
                 .collect(),
             edge_lengths: edges
                 .iter()
@@ -237,7 +238,7 @@ impl SurfaceContact {
                     }
                     let area = 0.5 * (self.edge_areas[k] + self.edge_areas[l]);
                     let penalty = EdgePenalty::new(
-                        GapPenalty::new(self.settings.stiffness, distance, area),
+                        GapPenalty::new(self.settings.stiffness, distance, area, self.settings.law),
                         [self.edge_lengths[k], self.edge_lengths[l]],
                     );
                     let ends = [x[e[0]], x[e[1]], x[f[0]], x[f[1]]];
