@@ -979,6 +979,7 @@ pub fn run(case: &Case, options: &RunOptions) -> Result<Summary, RunError> {
             energy,
             newton_iterations: 0,
             krylov_iterations: 0,
+            relaxed_newton_iterations: 0,
             max_f: state.f.iter().copied().fold(1.0, f64::max),
             cell_mass: cell_mass(&coupled, &state)?,
             wall_seconds: 0.0,
@@ -1109,6 +1110,7 @@ pub fn run(case: &Case, options: &RunOptions) -> Result<Summary, RunError> {
                     energy: progress.energy,
                     newton_iterations: stats.newton_iterations,
                     krylov_iterations: stats.krylov_iterations,
+                    relaxed_newton_iterations: stats.relaxed_steps,
                     max_f,
                     cell_mass: mass,
                     wall_seconds: earlier_seconds + step_start.elapsed().as_secs_f64(),
@@ -1235,6 +1237,11 @@ pub fn run(case: &Case, options: &RunOptions) -> Result<Summary, RunError> {
         wall_seconds: start.elapsed().as_secs_f64(),
         newton_iterations: progress.newton,
         krylov_iterations: progress.krylov,
+        relaxed_newton_iterations: progress
+            .records
+            .iter()
+            .map(|r| r.relaxed_newton_iterations)
+            .sum(),
         linear_solver: linear_solver.clone(),
         factorizations: progress.factorizations + factorizations(&coupled)
             - factorizations_at_start,

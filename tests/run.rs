@@ -492,3 +492,51 @@ fn contact_keeps_the_folds_from_passing_through_each_other() {
     }
     assert!(touched);
 }
+
+#[test]
+fn summary_and_energy_csv_count_the_newton_iterations_taken_with_the_cortex_relaxed() {
+    // hemisphere-growth on a coarse hemi-ellipsoid with the cortex grown to f = 1.6 in one step
+    // from rest: the first Newton steps are too long for the line search, so with
+    // `solver.relax_cortex` some are taken with the cortex relaxed (1 of 25 when written).
+    let case = concat!(env!("CARGO_MANIFEST_DIR"), "/cases/hemisphere-growth.toml");
+    let tmp = tempfile::tempdir().unwrap();
+    let relaxed = |relax: bool| {
+        let out = tmp.path().join(relax.to_string());
+        let relax = format!("solver.relax_cortex={relax}");
+        let mut args = vec!["run", case, "--backend", "cpu"];
+        for s in [
+            "geometry.kind=\"hemi_ellipsoid\"",
+            "geometry.axes=[1.0, 0.75, 1.0]",
+            "mesh.n=4",
+            "mesh.cortex_layers=2",
+            "mesh.subcortex_layers=3",
+            "growth.law=\"sqrt\"",
+            "growth.prescribed_f=1.6",
+            "solver.linear=\"krylov\"",
+            &relax,
+            "output.render_size=64",
+        ] {
+            args.extend(["--set", s]);
+        }
+        let (code, stderr) = run(&args, &out);
+        assert_eq!(code, Some(0), "{relax}: {stderr}");
+        let s = summary(&out);
+        assert_eq!(s["status"], "completed", "{relax}");
+        let csv = std::fs::read_to_string(out.join("energy.csv")).unwrap();
+        let mut lines = csv.lines();
+        let header: Vec<&str> = lines.next().unwrap().split(',').collect();
+        let column = header
+            .iter()
+            .position(|h| *h == "relaxed_newton_iterations")
+            .unwrap();
+        let in_csv: u64 = lines
+            .map(|l| l.split(',').nth(column).unwrap().parse::<u64>().unwrap())
+            .sum();
+        let in_summary = s["relaxed_newton_iterations"].as_u64().unwrap();
+        assert_eq!(in_csv, in_summary, "{relax}");
+        assert!(in_summary < s["newton_iterations"].as_u64().unwrap());
+        in_summary
+    };
+    assert_eq!(relaxed(false), 0);
+    assert!(relaxed(true) > 0);
+}

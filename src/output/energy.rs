@@ -15,6 +15,9 @@ pub struct StepRecord {
     pub energy: f64,
     pub newton_iterations: usize,
     pub krylov_iterations: usize,
+    /// Of the Newton iterations, those taken with the cortex relaxed (`solver.relax_cortex`).
+    #[serde(default)]
+    pub relaxed_newton_iterations: usize,
     pub max_f: f64,
     /// ∫ c dv over the deformed shell; empty in the csv where transport does not run.
     pub cell_mass: Option<f64>,
@@ -27,7 +30,7 @@ pub struct StepRecord {
     pub contact_pairs: Option<usize>,
 }
 
-pub const HEADER: &str = "step,t,dt,energy,dE_dt,d2E_dt2,d2E_dt2_negative,newton_iterations,krylov_iterations,max_f,cell_mass,wall_seconds,gyrification_index,sulcal_depth_mean,sulcal_depth_max,wavelength,wavelength_cut,fold_onset,self_intersections,contact_pairs";
+pub const HEADER: &str = "step,t,dt,energy,dE_dt,d2E_dt2,d2E_dt2_negative,newton_iterations,krylov_iterations,max_f,cell_mass,wall_seconds,gyrification_index,sulcal_depth_mean,sulcal_depth_max,wavelength,wavelength_cut,fold_onset,self_intersections,contact_pairs,relaxed_newton_iterations";
 
 /// (dE/dt, d²E/dt²) of each record.
 pub fn rates(records: &[StepRecord]) -> Vec<Option<(f64, f64)>> {
@@ -51,7 +54,7 @@ pub fn csv(records: &[StepRecord]) -> String {
         let m = r.morphometrics.as_ref();
         let _ = writeln!(
             s,
-            "{},{:.12e},{:.12e},{:.15e},{d1},{d2},{negative},{},{},{:.12e},{},{:.4},{},{},{},{},{},{},{},{}",
+            "{},{:.12e},{:.12e},{:.15e},{d1},{d2},{negative},{},{},{:.12e},{},{:.4},{},{},{},{},{},{},{},{},{}",
             r.step,
             r.t,
             r.dt,
@@ -69,6 +72,7 @@ pub fn csv(records: &[StepRecord]) -> String {
             opt(m.and_then(|m| m.fold_onset)),
             m.map_or(String::new(), |m| m.self_intersections.to_string()),
             r.contact_pairs.map_or(String::new(), |n| n.to_string()),
+            r.relaxed_newton_iterations,
         );
     }
     s

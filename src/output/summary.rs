@@ -22,6 +22,9 @@ pub struct Summary {
     pub wall_seconds: f64,
     pub newton_iterations: usize,
     pub krylov_iterations: usize,
+    /// Of `newton_iterations`, those taken with the cortex relaxed (`solver.relax_cortex`;
+    /// 0 with it off). A step resumed within counts those since its restart point.
+    pub relaxed_newton_iterations: usize,
     /// The mechanics' linear solver: "direct", "krylov (cg, multigrid over 3 levels, galerkin,
     /// degree 10 over [λ_max/1022, λ_max])", …; "none" without mechanics.
     pub linear_solver: String,
