@@ -147,8 +147,8 @@ impl Default for Mechanics {
     }
 }
 
-/// `mechanics.contact`: a penalty C (d̂ − d)² (or the barrier of `law`) on each outer node's gap
-/// d to each outer triangle within d̂ that it is not a corner of (`physics::contact`).
+/// `mechanics.contact`: a barrier (or the penalty, by `law`) on each outer node's gap d to each
+/// outer triangle within d̂ that it is not a corner of (`physics::contact`).
 #[derive(Clone, Debug, Default, Serialize, Deserialize, PartialEq)]
 #[serde(deny_unknown_fields, default)]
 pub struct Contact {
@@ -157,7 +157,7 @@ pub struct Contact {
     pub stiffness: Option<f64>,
     /// d̂ in mm. Default: a quarter of the mean edge of the reference outer surface.
     pub distance: Option<f64>,
-    /// "penalty" (the default) or "barrier": −C_b (d − d̂)² ln(d/d̂), unbounded as d → 0.
+    /// "barrier" (the default): −C_b (d − d̂)² ln(d/d̂), unbounded as d → 0; or "penalty".
     pub law: ContactLaw,
 }
 
@@ -883,10 +883,10 @@ mod tests {
             e.0.contains("mechanics.contact.law") && e.0.contains("barrier"),
             "{e}"
         );
-        let law = ["mechanics.contact.law=\"barrier\"".into()];
+        let law = ["mechanics.contact.law=\"penalty\"".into()];
         let case = Case::from_toml("", "case.toml", "c", &law).unwrap();
-        assert_eq!(case.mechanics.contact.law, ContactLaw::Barrier);
-        let case = Case::from_toml("", "case.toml", "c", &[]).unwrap();
         assert_eq!(case.mechanics.contact.law, ContactLaw::Penalty);
+        let case = Case::from_toml("", "case.toml", "c", &[]).unwrap();
+        assert_eq!(case.mechanics.contact.law, ContactLaw::Barrier);
     }
 }

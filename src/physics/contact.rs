@@ -21,7 +21,9 @@
 //!   b(d) = −C_b (d − d̂)² ln(d / d̂)  for d < d̂,   C_b = C / (ln 2 + ½),
 //!
 //! twice continuously differentiable at d̂ (b = b′ = b″ = 0 there), scaled so that the walls
-//! press with κ/2 at d = d̂/2, as under the penalty.
+//! press with κ/2 at d = d̂/2, as under the penalty. The barrier is the default: over the folding
+//! scenes it takes as many Newton iterations as the penalty or fewer, to the same folds, and at
+//! n = 64 it carries the snap-through past the penalty's stall (BENCHMARKS.md, twenty-fifth cut).
 //!
 //! Derivatives, with x = (p, a, b, c) and V = d² = min over the closest feature's weights of
 //! |p − Σ wᵢ xᵢ|²: at fixed weights r = p − q = A x with A = [I, −w₀I, −w₁I, −w₂I], so by the
@@ -127,9 +129,9 @@ pub fn closest_point(p: DVec3, [a, b, c]: [DVec3; 3]) -> Closest {
 #[serde(rename_all = "snake_case")]
 pub enum ContactLaw {
     /// e(d) = C (d̂ − d)².
-    #[default]
     Penalty,
     /// b(d) = −C_b (d − d̂)² ln(d / d̂), unbounded as d → 0.
+    #[default]
     Barrier,
 }
 
