@@ -59,6 +59,7 @@ fn a_smooth_hemisphere_has_a_gyrification_index_of_one_within_mesh_error() {
         assert!(m.sulcal_depth_max < 0.25, "n = {n}: {m:?}");
         assert_eq!(m.fold_onset, None, "n = {n}");
         assert_eq!(m.wavelength, None, "n = {n}");
+        assert_eq!(m.beyond_basal_plane, Some(0), "n = {n}");
     }
     // Without leaving the basal facets out the index would be 2/3.
     assert!(errors[1] < 5e-3, "{errors:?}");
@@ -90,6 +91,13 @@ fn a_smooth_hemisphere_has_a_gyrification_index_of_one_within_mesh_error() {
     let surface = OuterSurface::deformed(&mesh, &dipped);
     let m = measure(&surface, &shell_settings(CutAt::DeepestSulcus, 0.25)).unwrap();
     assert!(m.gyrification_index > 0.99, "{m:?}");
+    // Every one of them lies beyond the basal plane, and no other point does.
+    let dipped_points = (0..mesh.n_nodes())
+        .filter(|&n| mesh.node_tags[n] & tags::OUTER != 0)
+        .filter(|&n| dipped[3 * n] < 0.0)
+        .count();
+    assert!(dipped_points > 0);
+    assert_eq!(m.beyond_basal_plane, Some(dipped_points));
 }
 
 /// A film of [0, 3λ] × [0, W] whose top is displaced by A cos(2πx/λ).
@@ -122,6 +130,7 @@ fn a_corrugated_film_has_the_analytic_area_ratio_as_its_gyrification_index() {
     let (mesh, u) = corrugated_film(a, lambda, 600);
     let surface = OuterSurface::deformed(&mesh, &u);
     let m = measure(&surface, &film_settings(CutAt::At(2.0), 0.5)).unwrap();
+    assert_eq!(m.beyond_basal_plane, None, "a film has no basal plane");
     // Area ratio (1/λ) ∫₀^λ √(1 + (A k sin kx)²) dx, by Simpson's rule on 2000 intervals.
     let k = 2.0 * PI / lambda;
     let h = lambda / 2000.0;

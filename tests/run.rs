@@ -126,6 +126,7 @@ fn quickstart_writes_every_output_with_the_auto_backend() {
     assert!(s["fold_onset"].as_f64().unwrap() > 0.0, "{s}");
     // The quick start's folds stay apart: its walls do not meet.
     assert_eq!(s["self_intersections"], 0, "{s}");
+    assert_eq!(s["beyond_basal_plane"], 0, "{s}");
     assert!(!stderr.contains("passes through itself"), "{stderr}");
     // `sulcus render` pictures a saved step from the run's case.toml and snapshot.
     let rendered = Command::new(env!("CARGO_BIN_EXE_sulcus"))

@@ -14,7 +14,10 @@
 //!
 //! - the surface's self-intersections: pairs of its triangles that pass through each other,
 //!   where the walls of a fold have met and, with no contact in the model, gone on into each
-//!   other (`self_intersection`).
+//!   other (`self_intersection`);
+//! - on a shell, the points beyond its basal plane: the plane is a mirror plane (u₁ = 0), so a
+//!   point folded past it overlaps the shell's mirror image, which the self-contact does not
+//!   see.
 //!
 //! A point counts as in a sulcus where it lies deeper than `sulcus_depth` below the envelope;
 //! `run::morphometry` sets it to a quarter of the cortical thickness.
@@ -66,10 +69,15 @@ pub struct Morphometrics {
     /// for a physical state, since the model has no contact.
     #[serde(default)]
     pub self_intersections: usize,
+    /// On a shell (`Opening::Rim`), the surface points beyond the plane of its rim, along
+    /// `base`; None on a film.
+    #[serde(default)]
+    pub beyond_basal_plane: Option<usize>,
 }
 
 pub fn measure(surface: &OuterSurface, settings: &Settings) -> Result<Morphometrics, HullError> {
-    let envelope = Envelope::of(&surface.points, &surface.rim(), settings.opening)?;
+    let rim = surface.rim();
+    let envelope = Envelope::of(&surface.points, &rim, settings.opening)?;
     // Depths at round-off (a point of a smooth convex surface lies on its hull) are zero, so
     // that a smooth surface has no deepest point to cut through.
     let (corner_lo, corner_hi) = surface.points.iter().fold(
@@ -131,5 +139,29 @@ pub fn measure(surface: &OuterSurface, settings: &Settings) -> Result<Morphometr
         wavelength_crests: wavelength.map_or(0, |w| w.crests),
         fold_onset,
         self_intersections: self_intersection::self_intersections(surface),
+        beyond_basal_plane: beyond_basal_plane(surface, &rim, settings.opening, round_off),
     })
+}
+
+/// The points of a shell's surface farther along `base` than the farthest of its rim by more
+/// than `round_off` (the rim lies in the basal plane, held there by u₁ = 0); None on a film.
+fn beyond_basal_plane(
+    surface: &OuterSurface,
+    rim: &[bool],
+    opening: Opening,
+    round_off: f64,
+) -> Option<usize> {
+    let Opening::Rim { base } = opening else {
+        return None;
+    };
+    let along = |p: &DVec3| p.dot(base);
+    let plane = (surface.points.iter().zip(rim))
+        .filter(|&(_, &on_rim)| on_rim)
+        .map(|(p, _)| along(p))
+        .reduce(f64::max)?;
+    Some(
+        (surface.points.iter())
+            .filter(|p| along(p) > plane + round_off)
+            .count(),
+    )
 }

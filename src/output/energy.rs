@@ -30,7 +30,7 @@ pub struct StepRecord {
     pub contact_pairs: Option<usize>,
 }
 
-pub const HEADER: &str = "step,t,dt,energy,dE_dt,d2E_dt2,d2E_dt2_negative,newton_iterations,krylov_iterations,max_f,cell_mass,wall_seconds,gyrification_index,sulcal_depth_mean,sulcal_depth_max,wavelength,wavelength_cut,fold_onset,self_intersections,contact_pairs,relaxed_newton_iterations";
+pub const HEADER: &str = "step,t,dt,energy,dE_dt,d2E_dt2,d2E_dt2_negative,newton_iterations,krylov_iterations,max_f,cell_mass,wall_seconds,gyrification_index,sulcal_depth_mean,sulcal_depth_max,wavelength,wavelength_cut,fold_onset,self_intersections,contact_pairs,relaxed_newton_iterations,beyond_basal_plane";
 
 /// (dE/dt, d²E/dt²) of each record.
 pub fn rates(records: &[StepRecord]) -> Vec<Option<(f64, f64)>> {
@@ -54,7 +54,7 @@ pub fn csv(records: &[StepRecord]) -> String {
         let m = r.morphometrics.as_ref();
         let _ = writeln!(
             s,
-            "{},{:.12e},{:.12e},{:.15e},{d1},{d2},{negative},{},{},{:.12e},{},{:.4},{},{},{},{},{},{},{},{},{}",
+            "{},{:.12e},{:.12e},{:.15e},{d1},{d2},{negative},{},{},{:.12e},{},{:.4},{},{},{},{},{},{},{},{},{},{}",
             r.step,
             r.t,
             r.dt,
@@ -73,6 +73,8 @@ pub fn csv(records: &[StepRecord]) -> String {
             m.map_or(String::new(), |m| m.self_intersections.to_string()),
             r.contact_pairs.map_or(String::new(), |n| n.to_string()),
             r.relaxed_newton_iterations,
+            m.and_then(|m| m.beyond_basal_plane)
+                .map_or(String::new(), |n| n.to_string()),
         );
     }
     s
