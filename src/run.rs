@@ -1144,6 +1144,18 @@ pub fn run(case: &Case, options: &RunOptions) -> Result<Summary, RunError> {
                         crossings(now)
                     ));
                 }
+                // Likewise at the first step with points folded past the mirror plane.
+                let beyond = |r: &StepRecord| {
+                    r.morphometrics
+                        .and_then(|m| m.beyond_basal_plane)
+                        .unwrap_or(0)
+                };
+                if beyond(now) > 0 && earlier.iter().all(|r| beyond(r) == 0) {
+                    log(format!(
+                        "warning: step {step}: {} outer nodes lie beyond the basal plane X₁ = 0, a mirror plane: there the shell overlaps its mirror image, which mechanics.contact does not see (summary.json's beyond_basal_plane)",
+                        beyond(now)
+                    ));
+                }
                 control.accepted(stats.newton_iterations);
                 let last = t >= t_end * (1.0 - 1e-12);
                 if last || step % case.output.every as usize == 0 {
