@@ -482,6 +482,22 @@ fn fingerprinted(case: &Case) -> Case {
     c
 }
 
+/// A checkpoint's case. A key added later reads at its default, except where the default has
+/// changed since: a checkpoint written before `mechanics.contact.law` existed ran under the
+/// penalty, the default then.
+fn recorded_case(text: &str) -> Result<Case, toml::de::Error> {
+    let mut case: toml::Table = toml::from_str(text)?;
+    let contact = (case.get_mut("mechanics"))
+        .and_then(|m| m.get_mut("contact"))
+        .and_then(toml::Value::as_table_mut);
+    if let Some(contact) = contact {
+        contact
+            .entry("law")
+            .or_insert_with(|| toml::Value::from("penalty"));
+    }
+    case.try_into()
+}
+
 /// The keys whose values differ between the fingerprints of a recorded case and this one, as
 /// "`key` = recorded there, this here" (`unset` where a side lacks the key).
 fn differences(recorded: &Case, case: &Case) -> Vec<String> {
@@ -888,7 +904,7 @@ pub fn run(case: &Case, options: &RunOptions) -> Result<Summary, RunError> {
         })?;
         // Read back as a case, so that keys a later version added (at their defaults) and the
         // [output] it wrote do not count as a difference.
-        let recorded = toml::from_str::<Case>(&cp.case).map_err(|e| {
+        let recorded = recorded_case(&cp.case).map_err(|e| {
             RunError::Input(InputError(format!(
                 "--resume: {}: the case it records no longer reads as a case ({}); it was written by another version of sulcus",
                 checkpoint_path.display(),

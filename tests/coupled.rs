@@ -323,6 +323,46 @@ fn a_checkpoint_from_before_a_key_was_added_resumes() {
 }
 
 #[test]
+fn a_checkpoint_from_before_the_contact_law_existed_resumes_under_the_penalty() {
+    // `mechanics.contact.law` came with the barrier, whose default it became later: a
+    // checkpoint without the key ran under the penalty, and resuming it under the barrier would
+    // change the run's physics part-way.
+    let tmp = tempfile::tempdir().unwrap();
+    let out = tmp.path().join("r");
+    let sets = [
+        "mesh.n=6",
+        "time.t_end=2.0",
+        "output.checkpoint_every=1",
+        "mechanics.contact.enabled=true",
+    ];
+    assert_eq!(run_scene("ellipsoid-radial-07", &out, &sets).0, Some(0));
+    let mut checkpoint = checkpoint(&out);
+    let case = checkpoint["case"].as_str().unwrap().to_string();
+    let older: String = case
+        .lines()
+        .filter(|l| !l.starts_with("law = \"barrier\""))
+        .map(|l| format!("{l}\n"))
+        .collect();
+    assert_eq!(older.lines().count() + 1, case.lines().count(), "{case}");
+    checkpoint["case"] = older.into();
+    std::fs::write(out.join("checkpoint.json"), checkpoint.to_string()).unwrap();
+    let resumed = |law: Option<&str>| {
+        let mut sets = vec![sets[0], sets[3], "time.t_end=3.0"];
+        sets.extend(law);
+        run_scene_resumed("ellipsoid-radial-07", &out, &sets)
+    };
+    let (code, stderr) = resumed(None);
+    assert_eq!(code, Some(2), "{stderr}");
+    assert!(
+        stderr.contains("`mechanics.contact.law` = \"penalty\" there, \"barrier\" here"),
+        "{stderr}"
+    );
+    let (code, stderr) = resumed(Some("mechanics.contact.law=\"penalty\""));
+    assert_eq!(code, Some(0), "{stderr}");
+    assert!(stderr.contains("resuming at step"), "{stderr}");
+}
+
+#[test]
 fn a_resume_of_another_case_is_refused() {
     let tmp = tempfile::tempdir().unwrap();
     let out = tmp.path().join("r");
