@@ -474,11 +474,16 @@ fn fingerprint(case: &Case) -> String {
     toml::to_string(&fingerprinted(case)).expect("a case serialises")
 }
 
-/// The case less what a resumed run may change (its end time and its outputs).
+/// The case less what a resumed run may change (its end time and its outputs) and what has no
+/// effect.
 fn fingerprinted(case: &Case) -> Case {
     let mut c = case.clone();
     c.time.t_end = 0.0;
     c.output = Default::default();
+    // Without contact its settings change nothing.
+    if !c.mechanics.contact.enabled {
+        c.mechanics.contact = Default::default();
+    }
     c
 }
 

@@ -300,20 +300,22 @@ fn a_step_caught_part_way_starts_over_where_a_new_t_end_changes_it() {
 #[test]
 fn a_checkpoint_from_before_a_key_was_added_resumes() {
     // A checkpoint records the case as TOML; one written before `[output]
-    // checkpoint_newton_every` and `[solver] precision` existed lacks them, and their defaults
-    // are what it ran with.
+    // checkpoint_newton_every`, `[solver] precision` and `[mechanics.contact] law` existed
+    // lacks them, and their defaults are what it ran with (the contact law's, the penalty,
+    // counts for nothing with contact off).
     let tmp = tempfile::tempdir().unwrap();
     let out = tmp.path().join("r");
     let sets = ["mesh.n=6", "time.t_end=2.0", "output.checkpoint_every=1"];
     assert_eq!(run_scene("ellipsoid-radial-07", &out, &sets).0, Some(0));
     let mut checkpoint = checkpoint(&out);
     let case = checkpoint["case"].as_str().unwrap().to_string();
+    let added = ["checkpoint_newton_every", "precision", "law = \"barrier\""];
     let older: String = case
         .lines()
-        .filter(|l| !l.starts_with("checkpoint_newton_every") && !l.starts_with("precision"))
+        .filter(|l| !added.iter().any(|key| l.starts_with(key)))
         .map(|l| format!("{l}\n"))
         .collect();
-    assert_eq!(older.lines().count() + 2, case.lines().count(), "{case}");
+    assert_eq!(older.lines().count() + 3, case.lines().count(), "{case}");
     checkpoint["case"] = older.into();
     std::fs::write(out.join("checkpoint.json"), checkpoint.to_string()).unwrap();
     let (code, stderr) =
