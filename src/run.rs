@@ -228,6 +228,11 @@ pub fn contact_settings(case: &Case, mesh: &Mesh) -> crate::solve::contact::Cont
             .distance
             .unwrap_or_else(|| 0.25 * crate::solve::contact::SurfaceContact::mean_edge(mesh)),
         law: c.law,
+        // The shells' basal plane X₁ = 0 carries u₁ = 0: a mirror plane.
+        mirror: match case.geometry.kind {
+            GeometryKind::Hemisphere | GeometryKind::HemiEllipsoid => Some(glam::DVec3::X),
+            GeometryKind::Slab => None,
+        },
     }
 }
 
@@ -1173,7 +1178,7 @@ pub fn run(case: &Case, options: &RunOptions) -> Result<Summary, RunError> {
                 };
                 if beyond(now) > 0 && earlier.iter().all(|r| beyond(r) == 0) {
                     log(format!(
-                        "warning: step {step}: {} outer nodes lie beyond the basal plane X₁ = 0, a mirror plane: there the shell overlaps its mirror image, which mechanics.contact does not see (summary.json's beyond_basal_plane)",
+                        "warning: step {step}: {} outer nodes lie beyond the basal plane X₁ = 0, a mirror plane: there the shell overlaps its mirror image (summary.json's beyond_basal_plane; --set mechanics.contact.enabled=true holds the surface off it)",
                         beyond(now)
                     ));
                 }

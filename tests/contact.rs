@@ -37,12 +37,23 @@ fn with_stiffness(stiffness: f64) -> (CpuBackend, SurfaceContact, Vec<f64>) {
 
 /// As `setup`, with contact stiffness κ and the gap's energy `law`.
 fn with_law(stiffness: f64, law: ContactLaw) -> (CpuBackend, SurfaceContact, Vec<f64>) {
+    with_mirror(stiffness, law, None)
+}
+
+/// As `with_law`, the surface held off its reflection in the plane through the origin with
+/// normal `mirror` too.
+fn with_mirror(
+    stiffness: f64,
+    law: ContactLaw,
+    mirror: Option<glam::DVec3>,
+) -> (CpuBackend, SurfaceContact, Vec<f64>) {
     let spec = small_shell(4, 1, 1, [1.0, 0.75, 1.0]);
     let problem = shell_problem(&spec, StressForm::Consistent);
     let settings = ContactSettings {
         stiffness,
         distance: 8.0,
         law,
+        mirror,
     };
     let contact = SurfaceContact::new(&problem.mesh, settings);
     let mut rng = Lcg(7);
@@ -55,14 +66,31 @@ fn with_law(stiffness: f64, law: ContactLaw) -> (CpuBackend, SurfaceContact, Vec
 #[test]
 fn the_residual_is_the_gradient_and_the_tangent_the_hessian_or_its_positive_part() {
     for law in [ContactLaw::Penalty, ContactLaw::Barrier] {
-        the_residual_is_the_gradient_and_the_tangent_the_hessian_under(law);
+        for mirror in [None, Some(glam::DVec3::X)] {
+            the_residual_is_the_gradient_and_the_tangent_the_hessian_under(law, mirror);
+        }
     }
 }
 
-fn the_residual_is_the_gradient_and_the_tangent_the_hessian_under(law: ContactLaw) {
-    let (mut backend, contact, u) = with_law(1.67e3, law);
+fn the_residual_is_the_gradient_and_the_tangent_the_hessian_under(
+    law: ContactLaw,
+    mirror: Option<glam::DVec3>,
+) {
+    let (mut backend, contact, u) = with_mirror(1.67e3, law, mirror);
+    let unmirrored = with_law(1.67e3, law).1;
     let mut wrapped = Contacting::new(&mut backend, &contact, 0);
     let pairs = wrapped.pairs(&u).unwrap();
+    let problem = wrapped.problem();
+    let mut full = vec![0.0; problem.dofs.n_dofs()];
+    problem.dofs.expand(&u, &mut full);
+    let own = unmirrored.pairs(&problem.mesh, &full).len();
+    // With the mirror the nodes near the basal plane press on the reflected surface too.
+    assert_eq!(
+        mirror.is_some(),
+        pairs.len() > own + 20,
+        "{} against {own}",
+        pairs.len()
+    );
     let edge_pairs = pairs.iter().filter(|p| p.first == 2).count();
     assert!(
         edge_pairs > 20 && pairs.len() - edge_pairs > 20,

@@ -456,7 +456,10 @@ fn matrix_free_newton_shifts_an_indefinite_tangent_and_finds_the_direct_solution
 fn contact_keeps_the_folds_from_passing_through_each_other() {
     // hemisphere-radial-10 at n = 12 folds at t ≈ 16.6 s; without contact its outer surface
     // then crosses itself (83 triangle pairs at step 12, 44 at t_end). With contact the walls
-    // meet and press on each other: no crossing at any step, and nodes in contact at the end.
+    // meet and press on each other: no crossing at any step, and pairs in contact at some. Nor
+    // does any node pass the basal mirror plane (3 did at t_end, down to x₁ = −2.0 mm, before
+    // the contact held the surface off its reflection; that run also ended with pairs in
+    // contact, this one's folds move apart again).
     let tmp = tempfile::tempdir().unwrap();
     let case = concat!(
         env!("CARGO_MANIFEST_DIR"),
@@ -476,19 +479,18 @@ fn contact_keeps_the_folds_from_passing_through_each_other() {
     let s = summary(&out);
     assert_eq!(s["status"], "completed");
     assert_eq!(s["t_final"].as_f64(), Some(20.0));
-    assert!(
-        s["contact_pairs"].as_u64().unwrap() > 0,
-        "no contact at the end"
-    );
+    assert!(s["contact_pairs"].is_u64(), "{s}");
     let csv = std::fs::read_to_string(out.join("energy.csv")).unwrap();
     let mut lines = csv.lines();
     let header: Vec<&str> = lines.next().unwrap().split(',').collect();
     let column = |name: &str| header.iter().position(|h| *h == name).unwrap();
     let (crossings, pairs) = (column("self_intersections"), column("contact_pairs"));
+    let beyond = column("beyond_basal_plane");
     let mut touched = false;
     for line in lines {
         let row: Vec<&str> = line.split(',').collect();
         assert_eq!(row[crossings], "0", "{line}");
+        assert_eq!(row[beyond], "0", "{line}");
         touched |= row[pairs].parse::<usize>().unwrap() > 0;
     }
     assert!(touched);

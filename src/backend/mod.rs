@@ -19,8 +19,8 @@ use std::sync::Arc;
 pub enum StateError {
     /// det Fe ≤ 0 at a quadrature point of this element.
     Inverted { element: usize, je: f64 },
-    /// The outer surface passes through itself at more triangle pairs than at the step's start
-    /// (`mechanics.contact`).
+    /// The outer surface passes through itself at more triangle pairs, plus points beyond the
+    /// mirror plane, than at the step's start (`mechanics.contact`).
     SurfaceCrossing { pairs: usize },
 }
 
@@ -33,7 +33,7 @@ impl fmt::Display for StateError {
             StateError::SurfaceCrossing { pairs } => {
                 write!(
                     f,
-                    "the outer surface passes through itself ({pairs} triangle pairs)"
+                    "the outer surface passes through itself ({pairs} triangle pairs and points beyond the mirror plane)"
                 )
             }
         }

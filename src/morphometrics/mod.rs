@@ -16,8 +16,8 @@
 //!   where the walls of a fold have met and, with no contact in the model, gone on into each
 //!   other (`self_intersection`);
 //! - on a shell, the points beyond its basal plane: the plane is a mirror plane (u₁ = 0), so a
-//!   point folded past it overlaps the shell's mirror image, which the self-contact does not
-//!   see.
+//!   point folded past it overlaps the shell's mirror image (the model allows it; its
+//!   self-contact holds the surface off its reflection).
 //!
 //! A point counts as in a sulcus where it lies deeper than `sulcus_depth` below the envelope;
 //! `run::morphometry` sets it to a quarter of the cortical thickness.

@@ -190,6 +190,38 @@ pub struct PairTerms {
 }
 
 impl PairTerms {
+    /// The terms of a pair whose triangle (or second edge) was reflected in the plane through
+    /// the origin with unit normal m before they were formed: with R = I − 2 m mᵀ applied to
+    /// those corners, the derivatives in the unreflected coordinates are S g and S H S,
+    /// S = diag(I, R, R, R) (R is orthogonal and symmetric), the first `first` corners the
+    /// unreflected side.
+    pub fn reflected_back(mut self, m: DVec3, first: usize) -> PairTerms {
+        let r = |i: usize, j: usize| f64::from(u8::from(i == j)) - 2.0 * m[i] * m[j];
+        let side = |block: usize| block >= first;
+        let map = |v: &mut [f64; PAIR_DOFS]| {
+            for block in (0..4).filter(|&b| side(b)) {
+                let w: [f64; 3] = std::array::from_fn(|i| v[3 * block + i]);
+                for i in 0..3 {
+                    v[3 * block + i] = (0..3).map(|j| r(i, j) * w[j]).sum();
+                }
+            }
+        };
+        map(&mut self.gap_gradient);
+        map(&mut self.gradient);
+        // S H S: the columns' blocks, then the rows'.
+        for row in self.hessian.iter_mut() {
+            map(row);
+        }
+        for j in 0..PAIR_DOFS {
+            let mut column: [f64; PAIR_DOFS] = std::array::from_fn(|i| self.hessian[i][j]);
+            map(&mut column);
+            for (i, c) in column.into_iter().enumerate() {
+                self.hessian[i][j] = c;
+            }
+        }
+        self
+    }
+
     /// The Hessian with its negative eigenvalues set to zero, the nearest positive semidefinite
     /// matrix: the tangent Newton uses. e′ < 0 below d̂, so e′ ∇²d turns the exact Hessian
     /// indefinite wherever d curves (around a corner, a triangle turning about p), which CG and

@@ -13,9 +13,15 @@
 //! nearest triangle instead left a kink wherever the nearest one changed, and Newton stalled on
 //! it at n = 24).
 //!
+//! The shells are half of a whole, mirrored in the basal plane X₁ = 0 (u₁ = 0 there): with
+//! `ContactSettings::mirror` each outer node is also held off every triangle of the surface's
+//! reflection, its pairs with the other half (`SurfaceContact::mirror_pairs`). Without them the
+//! rim's first rings fold down through the plane (ellipsoid-radial-07 at n = 32: 115 nodes, to
+//! x₁ = −2.2 mm).
+//!
 //! A penalty alone lets a large Newton step jump a node through a wall, so a trial state whose
-//! outer surface crosses itself at more triangle pairs than the step's start did is not
-//! admissible (`StateError::SurfaceCrossing`): the line search backs off it as it backs off an
+//! outer surface crosses itself at more triangle pairs, or has more points beyond the mirror
+//! plane, than the step's start did is not admissible (`StateError::SurfaceCrossing`): the line search backs off it as it backs off an
 //! inverted element.
 //!
 //! The tangent of each pair is its Hessian's positive part (`PairTerms::projected_hessian`), so
@@ -62,6 +68,9 @@ pub struct ContactSettings {
     pub stiffness: f64,
     pub distance: f64,
     pub law: ContactLaw,
+    /// The unit normal of a mirror plane through the origin (e₁ for the shells' basal plane,
+    /// where u₁ = 0): the surface is held off its reflection in it too.
+    pub mirror: Option<DVec3>,
 }
 
 /// The outer surface's contact geometry, made once per mesh.
@@ -77,6 +86,8 @@ pub struct SurfaceContact {
     edge_lengths: Vec<f64>,
     edge_areas: Vec<f64>,
     settings: ContactSettings,
+    /// Whether each surface point lies on the mirror plane at rest (and stays there).
+    on_mirror: Vec<bool>,
     /// The elements around each outer node.
     elements_at: HashMap<usize, Vec<usize>>,
 }
@@ -125,7 +136,11 @@ impl SurfaceContact {
                 }
             }
         }
+        let on_mirror = (surface.points.iter())
+            .map(|p| settings.mirror.is_some_and(|m| p.dot(m) == 0.0))
+            .collect();
         SurfaceContact {
+            on_mirror,
             elements_at,
             penalties: areas
                 .iter()
@@ -175,9 +190,14 @@ impl SurfaceContact {
         surface
     }
 
-    /// Crossing triangle pairs of the outer surface displaced by `u_full`.
+    /// Crossing triangle pairs of the outer surface displaced by `u_full`, and with a mirror
+    /// plane the surface points beyond it (each overlaps the surface's mirror image).
     pub fn crossings(&self, mesh: &Mesh, u_full: &[f64]) -> usize {
-        self_intersections(&self.deformed(mesh, u_full))
+        let deformed = self.deformed(mesh, u_full);
+        let beyond = self.settings.mirror.map_or(0, |m| {
+            deformed.points.iter().filter(|p| p.dot(m) < 0.0).count()
+        });
+        self_intersections(&deformed) + beyond
     }
 
     /// The pairs within d̂ at `u_full`: each outer node with every triangle it is not a corner
@@ -248,7 +268,48 @@ impl SurfaceContact {
             })
             .collect();
         pairs.extend(edge_pairs);
+        if let Some(m) = self.settings.mirror {
+            pairs.extend(self.mirror_pairs(x, m, &active));
+        }
         pairs
+    }
+
+    /// Each outer node with every triangle of the surface's reflection in the mirror plane
+    /// within d̂: in the whole shell, of which the mesh is half, those are its pairs with the
+    /// other half. A node on the plane is its own image, so its own reflected triangles are
+    /// left out; any other node keeps them (as it nears the plane its gap to them is 2 x · m).
+    fn mirror_pairs(
+        &self,
+        x: &[DVec3],
+        m: DVec3,
+        active: &(impl Fn([usize; 4], usize, PairTerms) -> ActivePair + Sync),
+    ) -> Vec<ActivePair> {
+        let reflect = |p: DVec3| p - 2.0 * p.dot(m) * m;
+        let reflected: Vec<[DVec3; 3]> = (self.triangles.iter())
+            .map(|t| t.map(|i| reflect(x[i])))
+            .collect();
+        let boxes = grown(
+            reflected
+                .iter()
+                .map(|&[a, b, c]| (a.min(b).min(c), a.max(b).max(c))),
+            self.settings.distance,
+        );
+        let grid = CellGrid::new(&boxes);
+        x.par_iter()
+            .enumerate()
+            .flat_map_iter(|(p, &xp)| {
+                let (grid, reflected) = (&grid, &reflected);
+                grid.near(xp, xp).into_iter().filter_map(move |k| {
+                    let t = self.triangles[k];
+                    if self.on_mirror[p] && t.contains(&p) {
+                        return None;
+                    }
+                    let [a, b, c] = reflected[k];
+                    gap_penalty([xp, a, b, c], &self.penalties[p])
+                        .map(|terms| active([p, t[0], t[1], t[2]], 1, terms.reflected_back(m, 1)))
+                })
+            })
+            .collect()
     }
 }
 
