@@ -149,7 +149,7 @@ impl Default for Mechanics {
 
 /// `mechanics.contact`: a barrier (or the penalty, by `law`) on each outer node's gap d to each
 /// outer triangle within d̂ that it is not a corner of (`physics::contact`).
-#[derive(Clone, Debug, Default, Serialize, Deserialize, PartialEq)]
+#[derive(Clone, Debug, Serialize, Deserialize, PartialEq)]
 #[serde(deny_unknown_fields, default)]
 pub struct Contact {
     pub enabled: bool,
@@ -159,6 +159,22 @@ pub struct Contact {
     pub distance: Option<f64>,
     /// "barrier" (the default): −C_b (d − d̂)² ln(d/d̂), unbounded as d → 0; or "penalty".
     pub law: ContactLaw,
+    /// On the shells, each outer node is also held off the surface's reflection in the basal
+    /// plane X₁ = 0, a mirror plane (u₁ = 0): the other half of the whole. Default true; the
+    /// slab has no mirror plane.
+    pub mirror: bool,
+}
+
+impl Default for Contact {
+    fn default() -> Self {
+        Contact {
+            enabled: false,
+            stiffness: None,
+            distance: None,
+            law: ContactLaw::default(),
+            mirror: true,
+        }
+    }
 }
 
 #[derive(Clone, Debug, Serialize, Deserialize, PartialEq)]
@@ -888,5 +904,9 @@ mod tests {
         assert_eq!(case.mechanics.contact.law, ContactLaw::Penalty);
         let case = Case::from_toml("", "case.toml", "c", &[]).unwrap();
         assert_eq!(case.mechanics.contact.law, ContactLaw::Barrier);
+        assert!(case.mechanics.contact.mirror);
+        let mirror = ["mechanics.contact.mirror=false".into()];
+        let case = Case::from_toml("", "case.toml", "c", &mirror).unwrap();
+        assert!(!case.mechanics.contact.mirror);
     }
 }

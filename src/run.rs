@@ -230,8 +230,10 @@ pub fn contact_settings(case: &Case, mesh: &Mesh) -> crate::solve::contact::Cont
         law: c.law,
         // The shells' basal plane X₁ = 0 carries u₁ = 0: a mirror plane.
         mirror: match case.geometry.kind {
-            GeometryKind::Hemisphere | GeometryKind::HemiEllipsoid => Some(glam::DVec3::X),
-            GeometryKind::Slab => None,
+            GeometryKind::Hemisphere | GeometryKind::HemiEllipsoid if c.mirror => {
+                Some(glam::DVec3::X)
+            }
+            _ => None,
         },
     }
 }
@@ -492,18 +494,25 @@ fn fingerprinted(case: &Case) -> Case {
     c
 }
 
-/// A checkpoint's case. A key added later reads at its default, except where the default has
-/// changed since: a checkpoint written before `mechanics.contact.law` existed ran under the
-/// penalty, the default then.
+/// A checkpoint's case. A key added later reads at its default, except where the key came in
+/// with behaviour that was not the old one: a checkpoint written before
+/// `mechanics.contact.law` existed ran under the penalty, and one written before
+/// `mechanics.contact.mirror` existed is read without the mirror (all but the last build before
+/// the key ran without it).
 fn recorded_case(text: &str) -> Result<Case, toml::de::Error> {
+    /// The keys of `mechanics.contact` a checkpoint may lack, with the values it ran under.
+    const FORMER: [(&str, fn() -> toml::Value); 2] = [
+        ("law", || toml::Value::from("penalty")),
+        ("mirror", || toml::Value::from(false)),
+    ];
     let mut case: toml::Table = toml::from_str(text)?;
     let contact = (case.get_mut("mechanics"))
         .and_then(|m| m.get_mut("contact"))
         .and_then(toml::Value::as_table_mut);
     if let Some(contact) = contact {
-        contact
-            .entry("law")
-            .or_insert_with(|| toml::Value::from("penalty"));
+        for (key, former) in FORMER {
+            contact.entry(key).or_insert_with(former);
+        }
     }
     case.try_into()
 }

@@ -300,22 +300,27 @@ fn a_step_caught_part_way_starts_over_where_a_new_t_end_changes_it() {
 #[test]
 fn a_checkpoint_from_before_a_key_was_added_resumes() {
     // A checkpoint records the case as TOML; one written before `[output]
-    // checkpoint_newton_every`, `[solver] precision` and `[mechanics.contact] law` existed
-    // lacks them, and their defaults are what it ran with (the contact law's, the penalty,
-    // counts for nothing with contact off).
+    // checkpoint_newton_every`, `[solver] precision` and `[mechanics.contact] law` and `mirror`
+    // existed lacks them, and their defaults are what it ran with (the contact keys' former
+    // values, the penalty and no mirror, count for nothing with contact off).
     let tmp = tempfile::tempdir().unwrap();
     let out = tmp.path().join("r");
     let sets = ["mesh.n=6", "time.t_end=2.0", "output.checkpoint_every=1"];
     assert_eq!(run_scene("ellipsoid-radial-07", &out, &sets).0, Some(0));
     let mut checkpoint = checkpoint(&out);
     let case = checkpoint["case"].as_str().unwrap().to_string();
-    let added = ["checkpoint_newton_every", "precision", "law = \"barrier\""];
+    let added = [
+        "checkpoint_newton_every",
+        "precision",
+        "law = \"barrier\"",
+        "mirror = true",
+    ];
     let older: String = case
         .lines()
         .filter(|l| !added.iter().any(|key| l.starts_with(key)))
         .map(|l| format!("{l}\n"))
         .collect();
-    assert_eq!(older.lines().count() + 3, case.lines().count(), "{case}");
+    assert_eq!(older.lines().count() + 4, case.lines().count(), "{case}");
     checkpoint["case"] = older.into();
     std::fs::write(out.join("checkpoint.json"), checkpoint.to_string()).unwrap();
     let (code, stderr) =
@@ -324,11 +329,9 @@ fn a_checkpoint_from_before_a_key_was_added_resumes() {
     assert!(stderr.contains("resuming at step"), "{stderr}");
 }
 
-#[test]
-fn a_checkpoint_from_before_the_contact_law_existed_resumes_under_the_penalty() {
-    // `mechanics.contact.law` came with the barrier, whose default it became later: a
-    // checkpoint without the key ran under the penalty, and resuming it under the barrier would
-    // change the run's physics part-way.
+/// Drops `line` from the case of a contact run's checkpoint, then resumes it: refused as it
+/// stands, the message naming `difference`, and accepted with `former` set.
+fn a_checkpoint_without(line: &str, difference: &str, former: &str) {
     let tmp = tempfile::tempdir().unwrap();
     let out = tmp.path().join("r");
     let sets = [
@@ -342,26 +345,45 @@ fn a_checkpoint_from_before_the_contact_law_existed_resumes_under_the_penalty() 
     let case = checkpoint["case"].as_str().unwrap().to_string();
     let older: String = case
         .lines()
-        .filter(|l| !l.starts_with("law = \"barrier\""))
+        .filter(|l| !l.starts_with(line))
         .map(|l| format!("{l}\n"))
         .collect();
     assert_eq!(older.lines().count() + 1, case.lines().count(), "{case}");
     checkpoint["case"] = older.into();
     std::fs::write(out.join("checkpoint.json"), checkpoint.to_string()).unwrap();
-    let resumed = |law: Option<&str>| {
+    let resumed = |set: Option<&str>| {
         let mut sets = vec![sets[0], sets[3], "time.t_end=3.0"];
-        sets.extend(law);
+        sets.extend(set);
         run_scene_resumed("ellipsoid-radial-07", &out, &sets)
     };
     let (code, stderr) = resumed(None);
     assert_eq!(code, Some(2), "{stderr}");
-    assert!(
-        stderr.contains("`mechanics.contact.law` = \"penalty\" there, \"barrier\" here"),
-        "{stderr}"
-    );
-    let (code, stderr) = resumed(Some("mechanics.contact.law=\"penalty\""));
+    assert!(stderr.contains(difference), "{stderr}");
+    let (code, stderr) = resumed(Some(former));
     assert_eq!(code, Some(0), "{stderr}");
     assert!(stderr.contains("resuming at step"), "{stderr}");
+}
+
+#[test]
+fn a_checkpoint_from_before_the_contact_law_existed_resumes_under_the_penalty() {
+    // `mechanics.contact.law` came with the barrier, whose default it became later: a
+    // checkpoint without the key ran under the penalty, and resuming it under the barrier would
+    // change the run's physics part-way.
+    a_checkpoint_without(
+        "law = \"barrier\"",
+        "`mechanics.contact.law` = \"penalty\" there, \"barrier\" here",
+        "mechanics.contact.law=\"penalty\"",
+    );
+}
+
+#[test]
+fn a_checkpoint_from_before_the_mirror_key_existed_resumes_without_the_mirror() {
+    // Likewise `mechanics.contact.mirror`, on by default: before the key, contact ran without it.
+    a_checkpoint_without(
+        "mirror = true",
+        "`mechanics.contact.mirror` = false there, true here",
+        "mechanics.contact.mirror=false",
+    );
 }
 
 #[test]

@@ -457,25 +457,36 @@ fn contact_keeps_the_folds_from_passing_through_each_other() {
     // hemisphere-radial-10 at n = 12 folds at t ≈ 16.6 s; without contact its outer surface
     // then crosses itself (83 triangle pairs at step 12, 44 at t_end). With contact the walls
     // meet and press on each other: no crossing at any step, and pairs in contact at some. Nor
-    // does any node pass the basal mirror plane (3 did at t_end, down to x₁ = −2.0 mm, before
-    // the contact held the surface off its reflection; that run also ended with pairs in
-    // contact, this one's folds move apart again).
+    // does any node pass the basal mirror plane; with `mechanics.contact.mirror` false, the
+    // surface held off itself but not off its reflection, 3 do at t_end, down to x₁ = −2.0 mm
+    // (that run also ends with pairs in contact, this one's folds move apart again).
     let tmp = tempfile::tempdir().unwrap();
     let case = concat!(
         env!("CARGO_MANIFEST_DIR"),
         "/cases/hemisphere-radial-10.toml"
     );
-    let out = tmp.path().join("contact");
-    let mut args = vec!["run", case, "--backend", "cpu"];
-    for s in [
-        "mesh.n=12",
-        "mechanics.contact.enabled=true",
-        "output.render_size=64",
-    ] {
-        args.extend(["--set", s]);
-    }
-    let (code, stderr) = run(&args, &out);
-    assert_eq!(code, Some(0), "{stderr}");
+    let contact = |mirror: bool| {
+        let out = tmp.path().join(format!("mirror-{mirror}"));
+        let mirror = format!("mechanics.contact.mirror={mirror}");
+        let mut args = vec!["run", case, "--backend", "cpu"];
+        for s in [
+            "mesh.n=12",
+            "mechanics.contact.enabled=true",
+            &mirror,
+            "output.render_size=64",
+        ] {
+            args.extend(["--set", s]);
+        }
+        let (code, stderr) = run(&args, &out);
+        assert_eq!(code, Some(0), "{stderr}");
+        out
+    };
+    let unmirrored = summary(&contact(false));
+    assert!(
+        unmirrored["beyond_basal_plane"].as_u64() > Some(0),
+        "{unmirrored}"
+    );
+    let out = contact(true);
     let s = summary(&out);
     assert_eq!(s["status"], "completed");
     assert_eq!(s["t_final"].as_f64(), Some(20.0));
