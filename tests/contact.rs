@@ -16,7 +16,7 @@ use sulcus::backend::{Backend, MechanicsProblem, StateError};
 use sulcus::mesh::hierarchy::Hierarchy;
 use sulcus::physics::contact::ContactLaw;
 use sulcus::physics::mechanics::StressForm;
-use sulcus::solve::contact::{ContactSettings, Contacting, SurfaceContact, pair_dofs};
+use sulcus::solve::contact::{ActivePair, ContactSettings, Contacting, SurfaceContact, pair_dofs};
 use sulcus::solve::krylov::dot;
 use sulcus::solve::linear::LinearSolver;
 use sulcus::solve::matrix_free::{MatrixFree, nodal_inverse_blocks};
@@ -83,15 +83,19 @@ fn the_residual_is_the_gradient_and_the_tangent_the_hessian_under(
     let problem = wrapped.problem();
     let mut full = vec![0.0; problem.dofs.n_dofs()];
     problem.dofs.expand(&u, &mut full);
-    let own = unmirrored.pairs(&problem.mesh, &full).len();
-    // With the mirror the nodes near the basal plane press on the reflected surface too.
+    let own = unmirrored.pairs(&problem.mesh, &full);
+    let edges_of = |pairs: &[ActivePair]| pairs.iter().filter(|p| p.first == 2).count();
+    let edge_pairs = edges_of(&pairs);
+    // With the mirror the nodes and edges near the basal plane press on the reflected surface
+    // too.
     assert_eq!(
         mirror.is_some(),
-        pairs.len() > own + 20,
-        "{} against {own}",
-        pairs.len()
+        pairs.len() > own.len() + 20 && edge_pairs > edges_of(&own) + 10,
+        "{} against {} ({edge_pairs} of edges against {})",
+        pairs.len(),
+        own.len(),
+        edges_of(&own)
     );
-    let edge_pairs = pairs.iter().filter(|p| p.first == 2).count();
     assert!(
         edge_pairs > 20 && pairs.len() - edge_pairs > 20,
         "{} pairs, {edge_pairs} of edges",

@@ -15,7 +15,8 @@
 //!
 //! The shells are half of a whole, mirrored in the basal plane X₁ = 0 (u₁ = 0 there): with
 //! `ContactSettings::mirror` each outer node is also held off every triangle of the surface's
-//! reflection, its pairs with the other half (`SurfaceContact::mirror_pairs`). Without them the
+//! reflection, and each outer edge off every reflected edge, its pairs with the other half
+//! (`SurfaceContact::mirror_pairs`). Without them the
 //! rim's first rings fold down through the plane (ellipsoid-radial-07 at n = 32: 115 nodes, to
 //! x₁ = −2.2 mm).
 //!
@@ -275,41 +276,93 @@ impl SurfaceContact {
     }
 
     /// Each outer node with every triangle of the surface's reflection in the mirror plane
-    /// within d̂: in the whole shell, of which the mesh is half, those are its pairs with the
-    /// other half. A node on the plane is its own image, so its own reflected triangles are
-    /// left out; any other node keeps them (as it nears the plane its gap to them is 2 x · m).
+    /// within d̂, and each outer edge with every reflected edge: in the whole shell, of which
+    /// the mesh is half, those are its pairs with the other half. A node on the plane is its
+    /// own image, so its own reflected triangles are left out, and the reflected edges at it;
+    /// any other node keeps them (as it nears the plane its gap to them is 2 x · m).
+    ///
+    /// The half's contact energy is half the whole's. A node and a reflected triangle (p, T′)
+    /// and its image (p′, T) are two pairs of the whole, each half holding one; but the edge
+    /// pairs (e, f′) and (f, e′) are each other's images, one pair of the half for both, and an
+    /// edge with its own image (e, e′) holds half its pair's energy.
     fn mirror_pairs(
         &self,
         x: &[DVec3],
         m: DVec3,
         active: &(impl Fn([usize; 4], usize, PairTerms) -> ActivePair + Sync),
     ) -> Vec<ActivePair> {
+        let distance = self.settings.distance;
         let reflect = |p: DVec3| p - 2.0 * p.dot(m) * m;
-        let reflected: Vec<[DVec3; 3]> = (self.triangles.iter())
-            .map(|t| t.map(|i| reflect(x[i])))
+        // A point q′ of the reflection has q′ · m ≤ −s, s the least x · m (or 0), so only points
+        // with x · m < d̂ − s have pairs with it, and only triangles and edges with such a corner.
+        let reach = distance - x.iter().map(|p| p.dot(m)).fold(0.0, f64::min);
+        let near = |i: usize| x[i].dot(m) < reach;
+        let triangles: Vec<usize> = (0..self.triangles.len())
+            .filter(|&k| self.triangles[k].iter().any(|&i| near(i)))
+            .collect();
+        let reflected: Vec<[DVec3; 3]> = (triangles.iter())
+            .map(|&k| self.triangles[k].map(|i| reflect(x[i])))
             .collect();
         let boxes = grown(
             reflected
                 .iter()
                 .map(|&[a, b, c]| (a.min(b).min(c), a.max(b).max(c))),
-            self.settings.distance,
+            distance,
         );
         let grid = CellGrid::new(&boxes);
-        x.par_iter()
-            .enumerate()
-            .flat_map_iter(|(p, &xp)| {
-                let (grid, reflected) = (&grid, &reflected);
-                grid.near(xp, xp).into_iter().filter_map(move |k| {
-                    let t = self.triangles[k];
+        let mut pairs: Vec<ActivePair> = (0..x.len())
+            .into_par_iter()
+            .filter(|&p| near(p))
+            .flat_map_iter(|p| {
+                let (grid, reflected, triangles) = (&grid, &reflected, &triangles);
+                grid.near(x[p], x[p]).into_iter().filter_map(move |j| {
+                    let t = self.triangles[triangles[j]];
                     if self.on_mirror[p] && t.contains(&p) {
                         return None;
                     }
-                    let [a, b, c] = reflected[k];
-                    gap_penalty([xp, a, b, c], &self.penalties[p])
+                    let [a, b, c] = reflected[j];
+                    gap_penalty([x[p], a, b, c], &self.penalties[p])
                         .map(|terms| active([p, t[0], t[1], t[2]], 1, terms.reflected_back(m, 1)))
                 })
             })
-            .collect()
+            .collect();
+        let edges: Vec<usize> = (0..self.edges.len())
+            .filter(|&k| self.edges[k].iter().any(|&i| near(i)))
+            .collect();
+        let reflected: Vec<[DVec3; 2]> = (edges.iter())
+            .map(|&k| self.edges[k].map(|i| reflect(x[i])))
+            .collect();
+        let grid = CellGrid::new(&grown(
+            reflected.iter().map(|&[a, b]| (a.min(b), a.max(b))),
+            distance,
+        ));
+        let edge_pairs: Vec<ActivePair> = (0..edges.len())
+            .into_par_iter()
+            .flat_map_iter(|i| {
+                let (grid, reflected, edges) = (&grid, &reflected, &edges);
+                let (k, e) = (edges[i], self.edges[edges[i]]);
+                let (lo, hi) = (x[e[0]].min(x[e[1]]), x[e[0]].max(x[e[1]]));
+                grid.near(lo, hi).into_iter().filter_map(move |j| {
+                    let (l, f) = (edges[j], self.edges[edges[j]]);
+                    let at_plane = |n: usize| self.on_mirror[n] && f.contains(&n);
+                    if l < k || at_plane(e[0]) || at_plane(e[1]) {
+                        return None;
+                    }
+                    let share = if l == k { 0.5 } else { 1.0 };
+                    let area = share * 0.5 * (self.edge_areas[k] + self.edge_areas[l]);
+                    let penalty = EdgePenalty::new(
+                        GapPenalty::new(self.settings.stiffness, distance, area, self.settings.law),
+                        [self.edge_lengths[k], self.edge_lengths[l]],
+                    );
+                    let [a, b] = reflected[j];
+                    edge_gap_penalty([x[e[0]], x[e[1]], a, b], &penalty).map(|terms| {
+                        active([e[0], e[1], f[0], f[1]], 2, terms.reflected_back(m, 2))
+                    })
+                })
+            })
+            .collect();
+        pairs.extend(edge_pairs);
+        pairs
     }
 }
 
