@@ -500,18 +500,18 @@ fn fingerprinted(case: &Case) -> Case {
 /// `mechanics.contact.mirror` existed is read without the mirror (all but the last build before
 /// the key ran without it).
 fn recorded_case(text: &str) -> Result<Case, toml::de::Error> {
-    /// The keys of `mechanics.contact` a checkpoint may lack, with the values it ran under.
-    const FORMER: [(&str, fn() -> toml::Value); 2] = [
-        ("law", || toml::Value::from("penalty")),
-        ("mirror", || toml::Value::from(false)),
-    ];
     let mut case: toml::Table = toml::from_str(text)?;
     let contact = (case.get_mut("mechanics"))
         .and_then(|m| m.get_mut("contact"))
         .and_then(toml::Value::as_table_mut);
     if let Some(contact) = contact {
-        for (key, former) in FORMER {
-            contact.entry(key).or_insert_with(former);
+        // The keys a checkpoint may lack, with the values it ran under.
+        let former = [
+            ("law", toml::Value::from("penalty")),
+            ("mirror", toml::Value::from(false)),
+        ];
+        for (key, value) in former {
+            contact.entry(key).or_insert(value);
         }
     }
     case.try_into()
