@@ -5,6 +5,7 @@
 
 mod common;
 
+use common::energy_column;
 use std::path::Path;
 use std::process::Command;
 
@@ -502,13 +503,8 @@ fn the_growth_increment_cap_cuts_steps_and_holds_every_step_below_it() {
         "the first step (Δf = 0.1) is cut: {stderr}"
     );
     // f = 1 + 0.2 t in the cortex: no accepted step raises max f by more than the cap.
-    let csv = std::fs::read_to_string(out.join("energy.csv")).unwrap();
-    let header: Vec<&str> = csv.lines().next().unwrap().split(',').collect();
-    let col = header.iter().position(|h| *h == "max_f").unwrap();
-    let f: Vec<f64> = csv
-        .lines()
-        .skip(1)
-        .map(|l| l.split(',').nth(col).unwrap().parse().unwrap())
+    let f: Vec<f64> = (energy_column(&out, "max_f").iter())
+        .map(|v| v.parse().unwrap())
         .collect();
     assert!(f.len() > 3);
     for w in f.windows(2) {

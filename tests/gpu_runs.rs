@@ -4,6 +4,7 @@
 
 mod common;
 
+use common::energy_column;
 use serde_json::Value;
 use std::path::Path;
 use std::process::Command;
@@ -31,16 +32,7 @@ fn run(case: &str, args: &[&str], out: &Path) -> Value {
 
 /// energy.csv's `krylov_iterations`, step by step.
 fn krylov_by_step(out: &Path) -> Vec<String> {
-    let csv = std::fs::read_to_string(out.join("energy.csv")).unwrap();
-    let mut lines = csv.lines();
-    let header: Vec<&str> = lines.next().unwrap().split(',').collect();
-    let column = header
-        .iter()
-        .position(|h| *h == "krylov_iterations")
-        .unwrap();
-    lines
-        .map(|l| l.split(',').nth(column).unwrap().to_string())
-        .collect()
+    energy_column(out, "krylov_iterations")
 }
 
 fn relative(a: &Value, b: &Value) -> f64 {

@@ -1,6 +1,9 @@
 //! `sulcus run` end to end: the README's quick start, the summary.json contract, complete
 //! outputs, and a numerically failed run that stops with its reason and exit status 1.
 
+mod common;
+
+use common::energy_column;
 use std::path::Path;
 use std::process::Command;
 
@@ -491,20 +494,12 @@ fn contact_keeps_the_folds_from_passing_through_each_other() {
     assert_eq!(s["status"], "completed");
     assert_eq!(s["t_final"].as_f64(), Some(20.0));
     assert!(s["contact_pairs"].is_u64(), "{s}");
-    let csv = std::fs::read_to_string(out.join("energy.csv")).unwrap();
-    let mut lines = csv.lines();
-    let header: Vec<&str> = lines.next().unwrap().split(',').collect();
-    let column = |name: &str| header.iter().position(|h| *h == name).unwrap();
-    let (crossings, pairs) = (column("self_intersections"), column("contact_pairs"));
-    let beyond = column("beyond_basal_plane");
-    let mut touched = false;
-    for line in lines {
-        let row: Vec<&str> = line.split(',').collect();
-        assert_eq!(row[crossings], "0", "{line}");
-        assert_eq!(row[beyond], "0", "{line}");
-        touched |= row[pairs].parse::<usize>().unwrap() > 0;
+    for column in ["self_intersections", "beyond_basal_plane"] {
+        let by_step = energy_column(&out, column);
+        assert!(by_step.iter().all(|v| v == "0"), "{column}: {by_step:?}");
     }
-    assert!(touched);
+    let pairs = energy_column(&out, "contact_pairs");
+    assert!(pairs.iter().any(|v| v.parse::<usize>().unwrap() > 0));
 }
 
 #[test]
@@ -536,15 +531,8 @@ fn summary_and_energy_csv_count_the_newton_iterations_taken_with_the_cortex_rela
         assert_eq!(code, Some(0), "{relax}: {stderr}");
         let s = summary(&out);
         assert_eq!(s["status"], "completed", "{relax}");
-        let csv = std::fs::read_to_string(out.join("energy.csv")).unwrap();
-        let mut lines = csv.lines();
-        let header: Vec<&str> = lines.next().unwrap().split(',').collect();
-        let column = header
-            .iter()
-            .position(|h| *h == "relaxed_newton_iterations")
-            .unwrap();
-        let in_csv: u64 = lines
-            .map(|l| l.split(',').nth(column).unwrap().parse::<u64>().unwrap())
+        let in_csv: u64 = (energy_column(&out, "relaxed_newton_iterations").iter())
+            .map(|v| v.parse::<u64>().unwrap())
             .sum();
         let in_summary = s["relaxed_newton_iterations"].as_u64().unwrap();
         assert_eq!(in_csv, in_summary, "{relax}");

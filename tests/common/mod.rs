@@ -101,3 +101,15 @@ pub fn galerkin_product(
     coarse_dofs.restrict(&yc_full, &mut product);
     product
 }
+
+/// The column `name` of the run folder `out`'s energy.csv, one value per step, as written.
+pub fn energy_column(out: &std::path::Path, name: &str) -> Vec<String> {
+    let csv = std::fs::read_to_string(out.join("energy.csv")).unwrap();
+    let mut lines = csv.lines();
+    let header: Vec<&str> = lines.next().unwrap().split(',').collect();
+    let column = (header.iter().position(|h| *h == name))
+        .unwrap_or_else(|| panic!("energy.csv has no column {name}: {header:?}"));
+    lines
+        .map(|l| l.split(',').nth(column).unwrap().to_string())
+        .collect()
+}
