@@ -15,7 +15,9 @@
 #          on and the folding step does not converge), capped at PAPER_CAP seconds (default 420)
 #          so that both parts fit the device tool's ten minutes per call; its progress lines
 #          show how far it got. Device CG and its V-cycle hold the contact pairs, so the solves
-#          stay on the device through the folds.
+#          stay on the device through the folds. With the cortex relaxed on rejected trials
+#          (`solver.relax_cortex`), as the CPU run that first got through the snap-through at
+#          this resolution (BENCHMARKS.md, twenty-fifth cut).
 #   contact32  the same scene with contact at n = 32, whole, capped at CONTACT_CAP seconds
 #          (default 300): 740 s on this project's 2-core CPU machine (BENCHMARKS.md), so a
 #          complete scene to set against it. Not in the default parts; give it its own call.
@@ -36,7 +38,7 @@ for part in "${parts[@]}"; do
         ;;
     paper)
         timeout "${PAPER_CAP:-420}" "$sulcus" run cases/ellipsoid-radial-07.toml --backend gpu \
-            --set mesh.n=64 --set mechanics.contact.enabled=true --out "$OUT/ellipsoid-radial-07-n64" > "$OUT/ellipsoid-radial-07-n64.log" 2>&1 ||
+            --set mesh.n=64 --set mechanics.contact.enabled=true --set solver.relax_cortex=true --out "$OUT/ellipsoid-radial-07-n64" > "$OUT/ellipsoid-radial-07-n64.log" 2>&1 ||
             echo "ellipsoid-radial-07 n = 64: stopped at the ${PAPER_CAP:-420} s cap"
         tail -3 "$OUT/ellipsoid-radial-07-n64.log"
         ;;
