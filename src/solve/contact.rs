@@ -16,9 +16,8 @@
 //! The shells are half of a whole, mirrored in the basal plane X₁ = 0 (u₁ = 0 there): with
 //! `ContactSettings::mirror` each outer node is also held off every triangle of the surface's
 //! reflection, and each outer edge off every reflected edge, its pairs with the other half
-//! (`SurfaceContact::mirror_pairs`). Without them the
-//! rim's first rings fold down through the plane (ellipsoid-radial-07 at n = 32: 115 nodes, to
-//! x₁ = −2.2 mm).
+//! (`SurfaceContact::mirror_pairs`). Without them the rim's first rings fold down through the
+//! plane (ellipsoid-radial-07 at n = 32: 115 nodes, to x₁ = −2.2 mm).
 //!
 //! A penalty alone lets a large Newton step jump a node through a wall, so a trial state whose
 //! outer surface crosses itself at more triangle pairs, or has more points beyond the mirror
@@ -278,8 +277,8 @@ impl SurfaceContact {
     /// Each outer node with every triangle of the surface's reflection in the mirror plane
     /// within d̂, and each outer edge with every reflected edge: in the whole shell, of which
     /// the mesh is half, those are its pairs with the other half. A node on the plane is its
-    /// own image, so its own reflected triangles are left out, and the reflected edges at it;
-    /// any other node keeps them (as it nears the plane its gap to them is 2 x · m).
+    /// own image, so its own reflected triangles are left out, and the reflected edges at it
+    /// (and two edges on the plane, a pair of the surface itself); any other node keeps them (as it nears the plane its gap to them is 2 x · m).
     ///
     /// The half's contact energy is half the whole's. A node and a reflected triangle (p, T′)
     /// and its image (p′, T) are two pairs of the whole, each half holding one; but the edge
@@ -345,7 +344,9 @@ impl SurfaceContact {
                 grid.near(lo, hi).into_iter().filter_map(move |j| {
                     let (l, f) = (edges[j], self.edges[edges[j]]);
                     let at_plane = |n: usize| self.on_mirror[n] && f.contains(&n);
-                    if l < k || at_plane(e[0]) || at_plane(e[1]) {
+                    // An edge on the plane is its own image: that pair is one of the surface's.
+                    let on_plane = |g: [usize; 2]| g.iter().all(|&n| self.on_mirror[n]);
+                    if l < k || at_plane(e[0]) || at_plane(e[1]) || (on_plane(e) && on_plane(f)) {
                         return None;
                     }
                     let share = if l == k { 0.5 } else { 1.0 };
