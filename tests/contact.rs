@@ -279,8 +279,10 @@ fn on_the_gpu_contact_gives_the_cpu_residual_and_krylov_solve() {
         return;
     };
     // Softer than `setup`'s, whose pairs, pushing nodes and edges apart against a reach longer
-    // than their chords, can make the tangent indefinite: CG needs it definite.
-    let (mut cpu, contact, u) = with_stiffness(10.0);
+    // than their chords, can make the tangent indefinite: CG needs it definite. With the
+    // mirror, as the shells run: its pairs repeat nodes ([p, p, b, c] where p is a corner of the
+    // reflected triangle), whose entries the device sums.
+    let (mut cpu, contact, u) = with_mirror(10.0, ContactLaw::Penalty, Some(glam::DVec3::X));
     let problem = shell_problem(
         &small_shell(4, 1, 1, [1.0, 0.75, 1.0]),
         StressForm::Consistent,
@@ -470,7 +472,7 @@ fn device_krylov_applies_the_pairs_positive_parts_and_near_convergence_their_hes
     };
     let spec = small_shell(4, 1, 1, [1.0, 0.75, 1.0]);
     let hierarchy = Hierarchy::shell(&spec, 2);
-    let (mut cpu, contact, u) = with_stiffness(10.0);
+    let (mut cpu, contact, u) = with_mirror(10.0, ContactLaw::Penalty, Some(glam::DVec3::X));
     let mut gpu = GpuBackend::new_on(gpu, shell_problem(&spec, StressForm::Consistent)).unwrap();
     let n = u.len();
     let mut rng = Lcg(23);
