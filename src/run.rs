@@ -1186,8 +1186,18 @@ pub fn run(case: &Case, options: &RunOptions) -> Result<Summary, RunError> {
                         .unwrap_or(0)
                 };
                 if beyond(now) > 0 && earlier.iter().all(|r| beyond(r) == 0) {
+                    let contact = &case.mechanics.contact;
+                    let remedy = match (contact.enabled, contact.mirror) {
+                        (false, _) => {
+                            "--set mechanics.contact.enabled=true holds the surface off it"
+                        }
+                        (true, false) => {
+                            "--set mechanics.contact.mirror=true holds the surface off it"
+                        }
+                        (true, true) => "the contact keeps any more from passing it",
+                    };
                     log(format!(
-                        "warning: step {step}: {} outer nodes lie beyond the basal plane X₁ = 0, a mirror plane: there the shell overlaps its mirror image (summary.json's beyond_basal_plane; --set mechanics.contact.enabled=true holds the surface off it)",
+                        "warning: step {step}: {} outer nodes lie beyond the basal plane X₁ = 0, a mirror plane: there the shell overlaps its mirror image (summary.json's beyond_basal_plane; {remedy})",
                         beyond(now)
                     ));
                 }

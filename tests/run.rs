@@ -482,14 +482,20 @@ fn contact_keeps_the_folds_from_passing_through_each_other() {
         }
         let (code, stderr) = run(&args, &out);
         assert_eq!(code, Some(0), "{stderr}");
-        out
+        (out, stderr)
     };
-    let unmirrored = summary(&contact(false));
+    let (out, stderr) = contact(false);
+    let unmirrored = summary(&out);
     assert!(
         unmirrored["beyond_basal_plane"].as_u64() > Some(0),
         "{unmirrored}"
     );
-    let out = contact(true);
+    assert!(
+        stderr.contains("beyond the basal plane")
+            && stderr.contains("mechanics.contact.mirror=true"),
+        "{stderr}"
+    );
+    let (out, _) = contact(true);
     let s = summary(&out);
     assert_eq!(s["status"], "completed");
     assert_eq!(s["t_final"].as_f64(), Some(20.0));
