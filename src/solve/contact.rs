@@ -291,17 +291,12 @@ impl SurfaceContact {
         active: &(impl Fn([usize; 4], usize, PairTerms) -> ActivePair + Sync),
     ) -> Vec<ActivePair> {
         let distance = self.settings.distance;
-        let reflect = |p: DVec3| p - 2.0 * p.dot(m) * m;
+        let reflect_at = |i: usize| x[i] - 2.0 * x[i].dot(m) * m;
         // A point q′ of the reflection has q′ · m ≤ −s, s the least x · m (or 0), so only points
         // with x · m < d̂ − s have pairs with it, and only triangles and edges with such a corner.
         let reach = distance - x.iter().map(|p| p.dot(m)).fold(0.0, f64::min);
         let near = |i: usize| x[i].dot(m) < reach;
-        let triangles: Vec<usize> = (0..self.triangles.len())
-            .filter(|&k| self.triangles[k].iter().any(|&i| near(i)))
-            .collect();
-        let reflected: Vec<[DVec3; 3]> = (triangles.iter())
-            .map(|&k| self.triangles[k].map(|i| reflect(x[i])))
-            .collect();
+        let (triangles, reflected) = reflected_near(&self.triangles, near, reflect_at);
         let boxes = grown(
             reflected
                 .iter()
@@ -325,12 +320,7 @@ impl SurfaceContact {
                 })
             })
             .collect();
-        let edges: Vec<usize> = (0..self.edges.len())
-            .filter(|&k| self.edges[k].iter().any(|&i| near(i)))
-            .collect();
-        let reflected: Vec<[DVec3; 2]> = (edges.iter())
-            .map(|&k| self.edges[k].map(|i| reflect(x[i])))
-            .collect();
+        let (edges, reflected) = reflected_near(&self.edges, near, reflect_at);
         let grid = CellGrid::new(&grown(
             reflected.iter().map(|&[a, b]| (a.min(b), a.max(b))),
             distance,
@@ -365,6 +355,18 @@ impl SurfaceContact {
         pairs.extend(edge_pairs);
         pairs
     }
+}
+
+/// The triangles or edges with a corner that is `near`, by index, and their corners reflected.
+fn reflected_near<const N: usize>(
+    simplices: &[[usize; N]],
+    near: impl Fn(usize) -> bool,
+    reflect_at: impl Fn(usize) -> DVec3,
+) -> (Vec<usize>, Vec<[DVec3; N]>) {
+    (0..simplices.len())
+        .filter(|&k| simplices[k].iter().any(|&i| near(i)))
+        .map(|k| (k, simplices[k].map(&reflect_at)))
+        .unzip()
 }
 
 /// How much of a pair tangent's entry (i, j) the assembled matrix holds: twice the blocks of
