@@ -1015,6 +1015,7 @@ pub fn run(case: &Case, options: &RunOptions) -> Result<Summary, RunError> {
             newton_iterations: 0,
             krylov_iterations: 0,
             relaxed_newton_iterations: 0,
+            relaxation_krylov_iterations: 0,
             max_f: state.f.iter().copied().fold(1.0, f64::max),
             cell_mass: cell_mass(&coupled, &state)?,
             wall_seconds: 0.0,
@@ -1146,6 +1147,7 @@ pub fn run(case: &Case, options: &RunOptions) -> Result<Summary, RunError> {
                     newton_iterations: stats.newton_iterations,
                     krylov_iterations: stats.krylov_iterations,
                     relaxed_newton_iterations: stats.relaxed_steps,
+                    relaxation_krylov_iterations: stats.relaxation_krylov_iterations,
                     max_f,
                     cell_mass: mass,
                     wall_seconds: earlier_seconds + step_start.elapsed().as_secs_f64(),
@@ -1160,12 +1162,18 @@ pub fn run(case: &Case, options: &RunOptions) -> Result<Summary, RunError> {
                 ));
                 if !options.progress {
                     let mass = mass.map_or(String::new(), |m| format!(", ∫c dv = {m:.6e}"));
-                    let relaxed = match stats.relaxed_steps {
-                        0 => String::new(),
-                        k => format!(" ({k} with the cortex relaxed)"),
+                    let (relaxed, masked) = match stats.relaxed_steps {
+                        0 => (String::new(), String::new()),
+                        k => (
+                            format!(" ({k} with the cortex relaxed)"),
+                            format!(
+                                " ({} in the relaxation)",
+                                stats.relaxation_krylov_iterations
+                            ),
+                        ),
                     };
                     log(format!(
-                        "step {step}: t = {t:.6e}, Δt = {dt:.3e}, max f = {max_f:.6}, Newton {}{relaxed}, Krylov {}, E = {:.9e}{mass}",
+                        "step {step}: t = {t:.6e}, Δt = {dt:.3e}, max f = {max_f:.6}, Newton {}{relaxed}, Krylov {}{masked}, E = {:.9e}{mass}",
                         stats.newton_iterations, stats.krylov_iterations, progress.energy
                     ));
                 }
@@ -1298,6 +1306,11 @@ pub fn run(case: &Case, options: &RunOptions) -> Result<Summary, RunError> {
             .records
             .iter()
             .map(|r| r.relaxed_newton_iterations)
+            .sum(),
+        relaxation_krylov_iterations: progress
+            .records
+            .iter()
+            .map(|r| r.relaxation_krylov_iterations)
             .sum(),
         linear_solver: linear_solver.clone(),
         factorizations: progress.factorizations + factorizations(&coupled)

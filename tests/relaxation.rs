@@ -15,7 +15,7 @@ use sulcus::physics::growth::{GrowthLaw, growth_stretch};
 use sulcus::physics::mechanics::StressForm;
 use sulcus::solve::krylov::norm;
 use sulcus::solve::linear::LinearSolver;
-use sulcus::solve::newton::{self, NewtonSettings};
+use sulcus::solve::newton::{self, NewtonSettings, NewtonStats};
 use sulcus::solve::relaxation::CortexRelaxation;
 
 /// A hemi-ellipsoid with a two-layer cortex, and the growth stretch that grows the cortex by
@@ -221,5 +221,52 @@ fn the_gpu_backend_relaxes_the_cortex_to_the_cpu_backends_equilibrium() {
     assert!(
         (gpu_energy - cpu_energy).abs() < 1e-9 * cpu_energy.abs(),
         "{gpu_energy} against {cpu_energy}"
+    );
+}
+
+#[test]
+fn a_newton_solve_restarted_past_a_relaxed_step_counts_it() {
+    let settings = NewtonSettings {
+        rtol: 1e-9,
+        atol: 0.0,
+        max_iterations: 60,
+        restart_every: 1,
+        relax_cortex: true,
+    };
+    let solve = |origin: newton::Origin| {
+        let mut backend = grown_shell(1.6);
+        let mut linear = LinearSolver::matrix_free(backend.problem());
+        let mut u = vec![0.0; backend.problem().dofs.n_free()];
+        let mut restarts = Vec::new();
+        let stats = newton::solve_to(
+            &mut backend,
+            &mut linear,
+            &mut u,
+            &settings,
+            origin,
+            &mut |p| restarts.extend(p.restart.clone()),
+        )
+        .expect("Newton converges");
+        (stats, restarts)
+    };
+    let (whole, restarts) = solve(newton::Origin::Start {
+        reference_norm: None,
+    });
+    assert!(
+        whole.relaxation_krylov_iterations > 0
+            && whole.relaxation_krylov_iterations < whole.krylov_iterations,
+        "{whole:?}"
+    );
+    let past = (restarts.iter())
+        .find(|r| r.relaxed_steps > 0)
+        .expect("a restart point after a relaxed step");
+    assert!(past.relaxation_krylov_iterations > 0, "{past:?}");
+    let (resumed, _) = solve(newton::Origin::Restart(past));
+    assert_eq!(
+        resumed,
+        NewtonStats {
+            factorizations: resumed.factorizations,
+            ..whole
+        }
     );
 }

@@ -20,6 +20,16 @@ fn run(args: &[&str], out: &Path) -> (Option<i32>, String) {
     )
 }
 
+/// `sulcus run CASE --backend cpu --set …` with small renders.
+fn run_cpu(case: &str, sets: &[impl AsRef<str>], out: &Path) -> (Option<i32>, String) {
+    let mut args = vec!["run", case, "--backend", "cpu"];
+    for s in sets {
+        args.extend(["--set", s.as_ref()]);
+    }
+    args.extend(["--set", "output.render_size=64"]);
+    run(&args, out)
+}
+
 const QUICKSTART: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/cases/quickstart.toml");
 const SLAB: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/cases/slab-film.toml");
 
@@ -318,13 +328,8 @@ fn a_multigrid_preconditioned_run_matches_the_block_jacobi_run() {
             "solver.newton_rtol=1e-12".into(),
             "solver.linear=\"krylov\"".into(),
             format!("solver.preconditioner=\"{preconditioner}\""),
-            "output.render_size=64".into(),
         ];
-        let mut args = vec!["run", QUICKSTART, "--backend", "cpu"];
-        for s in &set {
-            args.extend(["--set", s]);
-        }
-        let (code, stderr) = run(&args, &out);
+        let (code, stderr) = run_cpu(QUICKSTART, &set, &out);
         assert_eq!(code, Some(0), "{preconditioner}: {stderr}");
         results.push(summary(&out));
     }
@@ -364,18 +369,14 @@ fn a_multigrid_run_through_the_folds_keeps_galerkin_coarse_levels_definite() {
     );
     let krylov = |operator: &str| {
         let out = tmp.path().join(operator);
-        let mut args = vec!["run", case, "--backend", "cpu"];
         let operator = format!("solver.coarse_operator=\"{operator}\"");
-        for s in [
+        let set = [
             "mesh.n=12",
             "solver.linear=\"krylov\"",
             "solver.preconditioner=\"multigrid\"",
             &operator,
-            "output.render_size=64",
-        ] {
-            args.extend(["--set", s]);
-        }
-        let (code, stderr) = run(&args, &out);
+        ];
+        let (code, stderr) = run_cpu(case, &set, &out);
         assert_eq!(code, Some(0), "{operator}: {stderr}");
         let s = summary(&out);
         assert_eq!(s["status"], "completed", "{operator}");
@@ -408,12 +409,7 @@ fn auto_on_the_cpu_factors_small_meshes_and_runs_multigrid_cg_on_large_ones() {
     ];
     for (name, set, expected) in cases {
         let out = tmp.path().join(name);
-        let mut args = vec!["run", QUICKSTART, "--backend", "cpu"];
-        for s in set {
-            args.extend(["--set", s]);
-        }
-        args.extend(["--set", "output.render_size=64"]);
-        let (code, stderr) = run(&args, &out);
+        let (code, stderr) = run_cpu(QUICKSTART, set, &out);
         assert_eq!(code, Some(0), "{name}: {stderr}");
         let s = summary(&out);
         assert_eq!(s["status"], "completed", "{name}");
@@ -436,13 +432,8 @@ fn matrix_free_newton_shifts_an_indefinite_tangent_and_finds_the_direct_solution
             "mesh.n=8".to_string(),
             "solver.newton_rtol=1e-11".into(),
             format!("solver.linear=\"{linear}\""),
-            "output.render_size=64".into(),
         ];
-        let mut args = vec!["run", case, "--backend", "cpu"];
-        for s in &set {
-            args.extend(["--set", s]);
-        }
-        let (code, stderr) = run(&args, &out);
+        let (code, stderr) = run_cpu(case, &set, &out);
         assert_eq!(code, Some(0), "{linear}: {stderr}");
         results.push(summary(&out));
     }
@@ -471,16 +462,8 @@ fn contact_keeps_the_folds_from_passing_through_each_other() {
     let contact = |mirror: bool| {
         let out = tmp.path().join(format!("mirror-{mirror}"));
         let mirror = format!("mechanics.contact.mirror={mirror}");
-        let mut args = vec!["run", case, "--backend", "cpu"];
-        for s in [
-            "mesh.n=12",
-            "mechanics.contact.enabled=true",
-            &mirror,
-            "output.render_size=64",
-        ] {
-            args.extend(["--set", s]);
-        }
-        let (code, stderr) = run(&args, &out);
+        let set = ["mesh.n=12", "mechanics.contact.enabled=true", &mirror];
+        let (code, stderr) = run_cpu(case, &set, &out);
         assert_eq!(code, Some(0), "{stderr}");
         (out, stderr)
     };
@@ -509,7 +492,7 @@ fn contact_keeps_the_folds_from_passing_through_each_other() {
 }
 
 #[test]
-fn summary_and_energy_csv_count_the_newton_iterations_taken_with_the_cortex_relaxed() {
+fn summary_and_energy_csv_count_the_iterations_taken_with_the_cortex_relaxed() {
     // hemisphere-growth on a coarse hemi-ellipsoid with the cortex grown to f = 1.6 in one step
     // from rest: the first Newton steps are too long for the line search, so with
     // `solver.relax_cortex` some are taken with the cortex relaxed (1 of 25 when written).
@@ -518,8 +501,7 @@ fn summary_and_energy_csv_count_the_newton_iterations_taken_with_the_cortex_rela
     let relaxed = |relax: bool| {
         let out = tmp.path().join(relax.to_string());
         let relax = format!("solver.relax_cortex={relax}");
-        let mut args = vec!["run", case, "--backend", "cpu"];
-        for s in [
+        let set = [
             "geometry.kind=\"hemi_ellipsoid\"",
             "geometry.axes=[1.0, 0.75, 1.0]",
             "mesh.n=4",
@@ -529,22 +511,31 @@ fn summary_and_energy_csv_count_the_newton_iterations_taken_with_the_cortex_rela
             "growth.prescribed_f=1.6",
             "solver.linear=\"krylov\"",
             &relax,
-            "output.render_size=64",
-        ] {
-            args.extend(["--set", s]);
-        }
-        let (code, stderr) = run(&args, &out);
+        ];
+        let (code, stderr) = run_cpu(case, &set, &out);
         assert_eq!(code, Some(0), "{relax}: {stderr}");
         let s = summary(&out);
         assert_eq!(s["status"], "completed", "{relax}");
-        let in_csv: u64 = (energy_column(&out, "relaxed_newton_iterations").iter())
-            .map(|v| v.parse::<u64>().unwrap())
-            .sum();
-        let in_summary = s["relaxed_newton_iterations"].as_u64().unwrap();
-        assert_eq!(in_csv, in_summary, "{relax}");
-        assert!(in_summary < s["newton_iterations"].as_u64().unwrap());
-        in_summary
+        let count = |key: &str| {
+            let in_csv: u64 = (energy_column(&out, key).iter())
+                .map(|v| v.parse::<u64>().unwrap())
+                .sum();
+            let in_summary = s[key].as_u64().unwrap();
+            assert_eq!(in_csv, in_summary, "{relax}: {key}");
+            in_summary
+        };
+        let (newton, krylov) = (
+            count("relaxed_newton_iterations"),
+            count("relaxation_krylov_iterations"),
+        );
+        assert!(newton < s["newton_iterations"].as_u64().unwrap());
+        assert!(krylov < s["krylov_iterations"].as_u64().unwrap());
+        (newton, krylov)
     };
-    assert_eq!(relaxed(false), 0);
-    assert!(relaxed(true) > 0);
+    assert_eq!(relaxed(false), (0, 0));
+    let (newton, krylov) = relaxed(true);
+    assert!(
+        newton > 0 && krylov > 0,
+        "{newton} relaxed iterations, {krylov} of their Krylov"
+    );
 }

@@ -18,6 +18,9 @@ pub struct StepRecord {
     /// Of the Newton iterations, those taken with the cortex relaxed (`solver.relax_cortex`).
     #[serde(default)]
     pub relaxed_newton_iterations: usize,
+    /// Of the Krylov iterations, those of the cortex relaxation's masked solves.
+    #[serde(default)]
+    pub relaxation_krylov_iterations: usize,
     pub max_f: f64,
     /// ∫ c dv over the deformed shell; empty in the csv where transport does not run.
     pub cell_mass: Option<f64>,
@@ -30,7 +33,7 @@ pub struct StepRecord {
     pub contact_pairs: Option<usize>,
 }
 
-pub const HEADER: &str = "step,t,dt,energy,dE_dt,d2E_dt2,d2E_dt2_negative,newton_iterations,krylov_iterations,max_f,cell_mass,wall_seconds,gyrification_index,sulcal_depth_mean,sulcal_depth_max,wavelength,wavelength_cut,fold_onset,self_intersections,contact_pairs,relaxed_newton_iterations,beyond_basal_plane";
+pub const HEADER: &str = "step,t,dt,energy,dE_dt,d2E_dt2,d2E_dt2_negative,newton_iterations,krylov_iterations,max_f,cell_mass,wall_seconds,gyrification_index,sulcal_depth_mean,sulcal_depth_max,wavelength,wavelength_cut,fold_onset,self_intersections,contact_pairs,relaxed_newton_iterations,beyond_basal_plane,relaxation_krylov_iterations";
 
 /// (dE/dt, d²E/dt²) of each record.
 pub fn rates(records: &[StepRecord]) -> Vec<Option<(f64, f64)>> {
@@ -54,7 +57,7 @@ pub fn csv(records: &[StepRecord]) -> String {
         let m = r.morphometrics.as_ref();
         let _ = writeln!(
             s,
-            "{},{:.12e},{:.12e},{:.15e},{d1},{d2},{negative},{},{},{:.12e},{},{:.4},{},{},{},{},{},{},{},{},{},{}",
+            "{},{:.12e},{:.12e},{:.15e},{d1},{d2},{negative},{},{},{:.12e},{},{:.4},{},{},{},{},{},{},{},{},{},{},{}",
             r.step,
             r.t,
             r.dt,
@@ -75,6 +78,7 @@ pub fn csv(records: &[StepRecord]) -> String {
             r.relaxed_newton_iterations,
             m.and_then(|m| m.beyond_basal_plane)
                 .map_or(String::new(), |n| n.to_string()),
+            r.relaxation_krylov_iterations,
         );
     }
     s

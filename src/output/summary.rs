@@ -23,8 +23,12 @@ pub struct Summary {
     pub newton_iterations: usize,
     pub krylov_iterations: usize,
     /// Of `newton_iterations`, those taken with the cortex relaxed (`solver.relax_cortex`;
-    /// 0 with it off). A step resumed within counts those since its restart point.
+    /// 0 with it off). A step resumed within, from a checkpoint written before sulcus kept
+    /// them, counts those since its restart point (and so does the next field).
     pub relaxed_newton_iterations: usize,
+    /// Of `krylov_iterations`, those of the cortex relaxation's masked solves (CG over the
+    /// cortex's unknowns, without the V-cycle): what is left is the Newton steps' own.
+    pub relaxation_krylov_iterations: usize,
     /// The mechanics' linear solver: "direct", "krylov (cg, multigrid over 3 levels, galerkin,
     /// degree 10 over [λ_max/1022, λ_max])", …; "none" without mechanics.
     pub linear_solver: String,

@@ -143,9 +143,10 @@ pub struct StepStats {
     pub newton_iterations: usize,
     pub krylov_iterations: usize,
     pub residual_norm: f64,
-    /// Newton iterations taken with the cortex relaxed (`solver.relax_cortex`; since the
-    /// restart point, in a step resumed within).
+    /// Newton iterations taken with the cortex relaxed (`solver.relax_cortex`), and the
+    /// Krylov iterations of its masked solves (a part of `krylov_iterations`).
     pub relaxed_steps: usize,
+    pub relaxation_krylov_iterations: usize,
 }
 
 pub struct Coupled {
@@ -263,6 +264,7 @@ impl Coupled {
                     stats.krylov_iterations = n.krylov_iterations;
                     stats.residual_norm = n.residual_norm;
                     stats.relaxed_steps = n.relaxed_steps;
+                    stats.relaxation_krylov_iterations = n.relaxation_krylov_iterations;
                 }
                 Err(e) => {
                     m.linear.invalidate();

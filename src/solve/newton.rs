@@ -39,6 +39,8 @@ pub struct NewtonStats {
     pub residual_norm: f64,
     /// Steps taken with the cortex relaxed (`NewtonSettings::relax_cortex`).
     pub relaxed_steps: usize,
+    /// Of `krylov_iterations`, those of the cortex relaxation's masked solves.
+    pub relaxation_krylov_iterations: usize,
 }
 
 /// Where a Newton solve stands after an accepted iteration: for progress reports on long
@@ -80,6 +82,12 @@ pub struct Restart {
     /// The shift σ's level and scale (zero while it was never switched on).
     pub shift_level: f64,
     pub shift_scale: f64,
+    /// `NewtonStats::relaxed_steps` and `relaxation_krylov_iterations` so far (zero in a
+    /// checkpoint written before they were kept).
+    #[serde(default)]
+    pub relaxed_steps: usize,
+    #[serde(default)]
+    pub relaxation_krylov_iterations: usize,
 }
 
 /// Where a Newton solve begins.
@@ -252,6 +260,8 @@ pub fn solve_to(
         Origin::Restart(restart) => {
             stats.iterations = restart.iterations;
             stats.krylov_iterations = restart.krylov_iterations;
+            stats.relaxed_steps = restart.relaxed_steps;
+            stats.relaxation_krylov_iterations = restart.relaxation_krylov_iterations;
             let marquardt = Marquardt::resumed(backend, restart);
             (restart.target, restart.previous_norm, marquardt)
         }
@@ -386,7 +396,9 @@ pub fn solve_to(
             }
         }
         if let Some(relaxation) = relaxation.as_mut() {
-            stats.krylov_iterations += std::mem::take(&mut relaxation.krylov_iterations);
+            let masked = std::mem::take(&mut relaxation.krylov_iterations);
+            stats.krylov_iterations += masked;
+            stats.relaxation_krylov_iterations += masked;
         }
         stats.iterations += 1;
         let Some(step) = step else {
@@ -433,6 +445,8 @@ pub fn solve_to(
                 target,
                 shift_level: marquardt.level,
                 shift_scale: marquardt.scale,
+                relaxed_steps: stats.relaxed_steps,
+                relaxation_krylov_iterations: stats.relaxation_krylov_iterations,
             }
         });
         observe(&NewtonProgress {
