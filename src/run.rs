@@ -195,6 +195,11 @@ pub fn select_backend(
 /// 35.2 s at n = 18 (20,685) (BENCHMARKS.md, "Kept element tangents").
 pub const AUTO_KRYLOV_DOFS: usize = 18_000;
 
+/// `solver.linear = "auto"` factors only where the LBLᵀ factor holds at most this many entries
+/// (8.6 GB in f32): ellipsoid-radial-07 at n = 64 without the drag would take 2.9 × 10⁹
+/// (11.7 GB), where the matrix-free path needs 2.6 GB.
+pub const AUTO_DIRECT_ENTRIES: usize = 1 << 31;
+
 /// What `solver.linear = "auto"` means for a case on a backend: Krylov where the backend
 /// assembles nothing (GPU) or the case names a matrix-free method or preconditioner; on the CPU
 /// otherwise the reused factorisation, and multigrid CG from `AUTO_KRYLOV_DOFS` on for the
@@ -273,22 +278,51 @@ pub fn select_linear(case: &Case, backend: &dyn Backend) -> Result<LinearSolver,
             "key `solver.linear` = \"direct\" needs the CPU backend (the {} backend assembles no matrix): use solver.linear = \"krylov\" or --backend cpu",
             backend.name()
         ))),
-        LinearMode::Direct => match LinearSolver::analysed_direct(problem) {
-            Ok(direct) => Ok(direct),
-            // `auto` goes matrix-free where the factor would not fit, and says so: the
-            // choice changes the run's time by an order of magnitude.
-            Err(e) if s.linear == LinearMode::Auto => {
-                eprintln!("solver.linear = \"auto\": no direct solve ({e}); solving matrix-free");
+        LinearMode::Direct => {
+            let refused = |why: String| {
+                InputError(format!(
+                    "{}: key `solver.linear` = \"direct\" at {} free dofs: {why}; use solver.linear = \"krylov\"",
+                    case.file,
+                    problem.dofs.n_free()
+                ))
+            };
+            let auto = s.linear == LinearMode::Auto;
+            // `auto` goes matrix-free where the factor is too large, and says so: the choice
+            // changes the run's time by an order of magnitude.
+            let matrix_free_instead = |why: String| {
+                eprintln!("solver.linear = \"auto\": no direct solve ({why}); solving matrix-free");
                 matrix_free(case, problem, &hierarchy)
+            };
+            let direct = match LinearSolver::analysed_direct(problem) {
+                Ok(direct) => direct,
+                Err(e) if auto => return matrix_free_instead(e.to_string()),
+                Err(e) => return Err(refused(e.to_string())),
+            };
+            let entries = direct.factor_entries().unwrap_or(0);
+            let size = format!(
+                "its factor would hold {entries} entries ({:.1} GB in f32)",
+                4.0 * entries as f64 / 1e9
+            );
+            match available_memory() {
+                _ if auto && entries > AUTO_DIRECT_ENTRIES => matrix_free_instead(size),
+                Some(available) if 4 * entries as u64 > available => Err(refused(format!(
+                    "{size}, more than the {:.1} GB of memory available",
+                    available as f64 / 1e9
+                ))),
+                _ => Ok(direct),
             }
-            Err(e) => Err(InputError(format!(
-                "{}: key `solver.linear` = \"direct\" at {} free dofs: {e}; use solver.linear = \"krylov\"",
-                case.file,
-                problem.dofs.n_free()
-            ))),
-        },
+        }
         _ => matrix_free(case, problem, &hierarchy),
     }
+}
+
+/// The memory the kernel says is available to a new process (Linux: MemAvailable in
+/// /proc/meminfo), in bytes; none where it does not say.
+fn available_memory() -> Option<u64> {
+    let meminfo = std::fs::read_to_string("/proc/meminfo").ok()?;
+    let line = meminfo.lines().find(|l| l.starts_with("MemAvailable:"))?;
+    let kib: u64 = line.split_whitespace().nth(1)?.parse().ok()?;
+    Some(1024 * kib)
 }
 
 /// The matrix-free solver of `solver.krylov` and `solver.preconditioner`.

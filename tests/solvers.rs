@@ -106,12 +106,13 @@ fn matrix_free_solves_converge_with_every_preconditioner() {
     }
 }
 
-/// ellipsoid-radial-07 at n = 64 (739,900 free dofs): its LBLᵀ factor would hold more than 2³¹
-/// entries, past faer's 32-bit indices. Without the drag `auto` would pick the direct solve;
-/// it goes matrix-free instead, and an explicit "direct" is refused, naming the key, before a
-/// run starts (exit status 2, nothing written).
+/// ellipsoid-radial-07 at n = 64 (739,900 free mechanics dofs): its LBLᵀ factor would hold
+/// 2.9 × 10⁹ entries, past 32-bit indices and `sulcus::run::AUTO_DIRECT_ENTRIES`. Without the
+/// drag `auto` would pick the direct solve; it goes matrix-free instead. An explicit "direct"
+/// is analysed (usize indices) and kept where the factor fits in the memory available, and
+/// refused otherwise, naming the key and the factor's size, before a run starts.
 #[test]
-fn a_factor_past_32_bit_indices_goes_matrix_free_or_is_refused() {
+fn a_factor_past_32_bit_indices_goes_matrix_free_under_auto_and_is_analysed_when_named() {
     let file =
         std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("cases/ellipsoid-radial-07.toml");
     let load = |sets: &[&str]| {
@@ -127,16 +128,25 @@ fn a_factor_past_32_bit_indices_goes_matrix_free_or_is_refused() {
         linear.describe()
     );
     let direct = load(&["mesh.n=64", "mechanics.damping=0", "solver.linear=direct"]);
-    let refused = sulcus::run::select_linear(&direct, &backend)
-        .err()
-        .expect("refused");
-    assert!(
-        refused.0.contains("`solver.linear` = \"direct\""),
-        "{}",
-        refused.0
-    );
-    assert!(refused.0.contains("2³¹"), "{}", refused.0);
-    // Below the limit the analysis passes: at n = 8 `auto` keeps the direct solve.
+    match sulcus::run::select_linear(&direct, &backend) {
+        Ok(linear) => {
+            let entries = linear.factor_entries().expect("analysed");
+            assert!(
+                entries > sulcus::run::AUTO_DIRECT_ENTRIES,
+                "{entries} entries"
+            );
+        }
+        Err(refused) => {
+            for words in [
+                "`solver.linear` = \"direct\"",
+                "entries",
+                "memory available",
+            ] {
+                assert!(refused.0.contains(words), "{}", refused.0);
+            }
+        }
+    }
+    // At n = 8 `auto` keeps the direct solve.
     let small = load(&["mesh.n=8", "mechanics.damping=0"]);
     let backend = CpuBackend::new(sulcus::run::build_problem(&small).unwrap());
     let linear = sulcus::run::select_linear(&small, &backend).unwrap();

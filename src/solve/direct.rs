@@ -2,6 +2,9 @@
 //! refactorisations: intranode Bunch–Kaufman LBLᵀ for symmetric (possibly indefinite) tangents,
 //! LU with partial pivoting for nonsymmetric ones.
 //!
+//! The factorisations index with usize: the factor of a paper-resolution tangent (a million
+//! dofs) holds more than 2³¹ entries, past what 32-bit indices address.
+//!
 //! The LBLᵀ factor is computed and applied in f32: it serves as the preconditioner of an f64
 //! GMRES (`solve::linear`), which restores full accuracy in a few iterations, and it halves the
 //! factor's memory traffic and time.
@@ -36,27 +39,25 @@ enum Numeric {
     Lblt {
         l_values: Vec<f32>,
         subdiag: Vec<f32>,
-        perm_fwd: Vec<u32>,
-        perm_inv: Vec<u32>,
+        perm_fwd: Vec<usize>,
+        perm_inv: Vec<usize>,
     },
-    Lu(Box<Lu<u32, f64>>),
+    Lu(Box<Lu<usize, f64>>),
 }
 
 /// A factorisation of matrices that share one sparsity pattern.
 pub struct DirectSolver {
     symmetry: Symmetry,
     par: Par,
-    symbolic_cholesky: Option<SymbolicCholesky<u32>>,
-    symbolic_lu: Option<SymbolicLu<u32>>,
+    /// The shared pattern's column pointers and row indices, as the factorisations index.
+    pattern: Option<(Vec<usize>, Vec<usize>)>,
+    symbolic_cholesky: Option<SymbolicCholesky<usize>>,
+    symbolic_lu: Option<SymbolicLu<usize>>,
     /// Fill-reducing order for the symmetric factorisation: entry k is the k-th pivot.
-    ordering: Option<(Vec<u32>, Vec<u32>)>,
+    ordering: Option<(Vec<usize>, Vec<usize>)>,
     numeric: Numeric,
     /// Number of numeric factorisations so far.
     pub factorizations: usize,
-}
-
-fn symbolic_ref(p: &Pattern) -> SymbolicSparseColMatRef<'_, u32> {
-    SymbolicSparseColMatRef::new_checked(p.n, p.n, &p.col_ptr, None, &p.row_idx)
 }
 
 impl DirectSolver {
@@ -64,15 +65,17 @@ impl DirectSolver {
     /// factorisation; LU orders its columns itself (COLAMD).
     pub fn new(symmetry: Symmetry, ordering: Option<Vec<u32>>) -> Self {
         let ordering = ordering.map(|fwd| {
-            let mut inv = vec![0u32; fwd.len()];
+            let fwd: Vec<usize> = fwd.iter().map(|&i| i as usize).collect();
+            let mut inv = vec![0; fwd.len()];
             for (k, &i) in fwd.iter().enumerate() {
-                inv[i as usize] = k as u32;
+                inv[i] = k;
             }
             (fwd, inv)
         });
         DirectSolver {
             symmetry,
             par: Par::rayon(rayon::current_num_threads()),
+            pattern: None,
             symbolic_cholesky: None,
             symbolic_lu: None,
             ordering,
@@ -81,21 +84,26 @@ impl DirectSolver {
         }
     }
 
+    /// Entries of the LBLᵀ factor, once the symmetric analysis is done (4 bytes each, in f32).
+    pub fn factor_entries(&self) -> Option<usize> {
+        self.symbolic_cholesky.as_ref().map(|s| s.len_val())
+    }
+
     pub fn is_factored(&self) -> bool {
         !matches!(self.numeric, Numeric::None)
     }
 
     /// The symbolic analysis of the pattern that every later `factor` shares (done by the first
-    /// `factor` where not called before): where the factor would not fit faer's 32-bit
-    /// indices, it fails here, before any numeric work.
+    /// `factor` where not called before).
     pub fn analyse(&mut self, pattern: &Pattern) -> Result<(), FactorError> {
-        let sym = symbolic_ref(pattern);
         let n = pattern.n;
+        let (col_ptr, row_idx) = self.pattern.get_or_insert_with(|| {
+            let wide = |v: &[u32]| v.iter().map(|&i| i as usize).collect();
+            (wide(&pattern.col_ptr), wide(&pattern.row_idx))
+        });
+        let sym = SymbolicSparseColMatRef::new_checked(n, n, col_ptr, None, row_idx);
         let failed = |e: faer::sparse::FaerError| {
             FactorError(match e {
-                faer::sparse::FaerError::IndexOverflow => format!(
-                    "the factor of the {n} × {n} matrix would hold more than 2³¹ entries (the limit of faer's 32-bit indices): too many to factor here"
-                ),
                 faer::sparse::FaerError::OutOfMemory => {
                     format!("out of memory in the symbolic analysis of the {n} × {n} matrix")
                 }
@@ -131,9 +139,10 @@ impl DirectSolver {
     /// Factors `a` (numeric phase only, after the first call).
     pub fn factor(&mut self, a: &SparseMatrix) -> Result<(), FactorError> {
         self.analyse(&a.pattern)?;
-        let sym = symbolic_ref(&a.pattern);
-        let mat = SparseColMatRef::new(sym, &a.values);
+        let (col_ptr, row_idx) = self.pattern.as_ref().expect("analysed above");
         let n = a.pattern.n;
+        let sym = SymbolicSparseColMatRef::new_checked(n, n, col_ptr, None, row_idx);
+        let mat = SparseColMatRef::new(sym, &a.values);
         self.numeric = Numeric::None;
         match self.symmetry {
             Symmetry::Symmetric => {
@@ -142,8 +151,8 @@ impl DirectSolver {
                 let mat = SparseColMatRef::new(sym, &values32);
                 let mut l_values = vec![0.0; symbolic.len_val()];
                 let mut subdiag = vec![0.0; n];
-                let mut perm_fwd = vec![0u32; n];
-                let mut perm_inv = vec![0u32; n];
+                let mut perm_fwd = vec![0; n];
+                let mut perm_inv = vec![0; n];
                 let mut mem =
                     MemBuffer::try_new(symbolic.factorize_numeric_intranode_lblt_scratch::<f32>(
                         self.par,

@@ -41,12 +41,19 @@ impl LinearSolver {
         LinearSolver::Direct(Box::new(ReusedFactorization::new(problem)))
     }
 
-    /// The reused factorisation, its symbolic analysis done: fails where the factor would not
-    /// fit (`DirectSolver::analyse`).
+    /// The reused factorisation, its symbolic analysis done (`DirectSolver::analyse`).
     pub fn analysed_direct(problem: &MechanicsProblem) -> Result<Self, FactorError> {
         let mut f = ReusedFactorization::new(problem);
         f.direct.analyse(problem.pattern())?;
         Ok(LinearSolver::Direct(Box::new(f)))
+    }
+
+    /// Entries of the direct path's factor, once analysed (none on the matrix-free path).
+    pub fn factor_entries(&self) -> Option<usize> {
+        match self {
+            LinearSolver::Direct(f) => f.direct.factor_entries(),
+            LinearSolver::MatrixFree(_) => None,
+        }
     }
 
     /// Krylov on tangent products, the method and preconditioner chosen for the stress form.
