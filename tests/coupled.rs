@@ -308,26 +308,36 @@ fn a_checkpoint_from_before_a_key_was_added_resumes() {
     let out = tmp.path().join("r");
     let sets = ["mesh.n=6", "time.t_end=2.0", "output.checkpoint_every=1"];
     assert_eq!(run_scene("ellipsoid-radial-07", &out, &sets).0, Some(0));
-    let mut checkpoint = checkpoint(&out);
-    let case = checkpoint["case"].as_str().unwrap().to_string();
     let added = [
         "checkpoint_newton_every",
         "precision",
         "law = \"barrier\"",
         "mirror = true",
     ];
-    let older: String = case
-        .lines()
-        .filter(|l| !added.iter().any(|key| l.starts_with(key)))
-        .map(|l| format!("{l}\n"))
-        .collect();
-    assert_eq!(older.lines().count() + 4, case.lines().count(), "{case}");
-    checkpoint["case"] = older.into();
-    std::fs::write(out.join("checkpoint.json"), checkpoint.to_string()).unwrap();
+    drop_from_the_checkpoints_case(&out, &added);
     let (code, stderr) =
         run_scene_resumed("ellipsoid-radial-07", &out, &[sets[0], "time.t_end=3.0"]);
     assert_eq!(code, Some(0), "{stderr}");
     assert!(stderr.contains("resuming at step"), "{stderr}");
+}
+
+/// Rewrites the checkpoint in `out` as one written before the keys on `lines` existed: the case
+/// it records loses the one line that starts with each.
+fn drop_from_the_checkpoints_case(out: &Path, lines: &[&str]) {
+    let mut checkpoint = checkpoint(out);
+    let case = checkpoint["case"].as_str().unwrap().to_string();
+    let older: String = case
+        .lines()
+        .filter(|l| !lines.iter().any(|key| l.starts_with(key)))
+        .map(|l| format!("{l}\n"))
+        .collect();
+    assert_eq!(
+        older.lines().count() + lines.len(),
+        case.lines().count(),
+        "{case}"
+    );
+    checkpoint["case"] = older.into();
+    std::fs::write(out.join("checkpoint.json"), checkpoint.to_string()).unwrap();
 }
 
 /// Drops `line` from the case of a contact run's checkpoint, then resumes it: refused as it
@@ -342,16 +352,7 @@ fn a_checkpoint_without(line: &str, difference: &str, former: &str) {
         "mechanics.contact.enabled=true",
     ];
     assert_eq!(run_scene("ellipsoid-radial-07", &out, &sets).0, Some(0));
-    let mut checkpoint = checkpoint(&out);
-    let case = checkpoint["case"].as_str().unwrap().to_string();
-    let older: String = case
-        .lines()
-        .filter(|l| !l.starts_with(line))
-        .map(|l| format!("{l}\n"))
-        .collect();
-    assert_eq!(older.lines().count() + 1, case.lines().count(), "{case}");
-    checkpoint["case"] = older.into();
-    std::fs::write(out.join("checkpoint.json"), checkpoint.to_string()).unwrap();
+    drop_from_the_checkpoints_case(&out, &[line]);
     let resumed = |set: Option<&str>| {
         let mut sets = vec![sets[0], sets[3], "time.t_end=3.0"];
         sets.extend(set);
