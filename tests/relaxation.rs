@@ -1,7 +1,7 @@
-//! The cortex relaxation of Newton's line search (`solve::relaxation`): a focused CPU backend
-//! sums the cortex's elements exactly where the relaxation reads them, a relaxed trial moves
-//! the cortex's nodes only and lowers the energy, and Newton with it ends at an equilibrium,
-//! the same on the GPU backend (which sums over every element) as on the CPU.
+//! The cortex relaxation of Newton's line search (`solve::relaxation`): a focused backend (CPU
+//! and GPU) sums the cortex's elements exactly where the relaxation reads them, a relaxed trial
+//! moves the cortex's nodes only and lowers the energy, and Newton with it ends at an
+//! equilibrium, the same on the GPU backend as on the CPU.
 
 mod common;
 
@@ -67,7 +67,23 @@ fn masked(v: &[f64], mask: &[bool]) -> Vec<f64> {
 
 #[test]
 fn a_focused_backend_sums_the_cortex_exactly_at_its_nodes() {
-    let mut backend = grown_shell(1.3);
+    focused_sums_are_exact_at_the_cortex(&mut grown_shell(1.3));
+}
+
+#[test]
+fn a_focused_gpu_backend_sums_the_cortex_exactly_at_its_nodes() {
+    let Some(gpu) = gpu_or_skip("a focus on the GPU") else {
+        return;
+    };
+    let (problem, g) = grown_problem(1.3);
+    let mut device = GpuBackend::new_on(gpu, problem).unwrap();
+    device.set_growth_stretch(&g);
+    focused_sums_are_exact_at_the_cortex(&mut device);
+}
+
+/// Under a focus on the cortex's elements the residual, tangent product and diagonal at the
+/// cortex's dofs, and an energy difference over a move of those dofs, are the whole mesh's.
+fn focused_sums_are_exact_at_the_cortex(backend: &mut dyn Backend) {
     let (nodes, elements) = cortex(backend.problem());
     let mask = cortical_dofs(backend.problem(), &nodes);
     let n = mask.len();
@@ -77,7 +93,7 @@ fn a_focused_backend_sums_the_cortex_exactly_at_its_nodes() {
     let v = masked(&(0..n).map(|_| rng.next()).collect::<Vec<_>>(), &mask);
     let moved: Vec<f64> = u.iter().zip(&v).map(|(a, b)| a + 0.01 * b).collect();
 
-    let evaluate = |backend: &mut CpuBackend| {
+    let evaluate = |backend: &mut dyn Backend| {
         let mut r = vec![0.0; n];
         backend.residual(&u, &mut r).unwrap();
         let mut kv = vec![0.0; n];
@@ -92,9 +108,9 @@ fn a_focused_backend_sums_the_cortex_exactly_at_its_nodes() {
             rise,
         )
     };
-    let whole = evaluate(&mut backend);
+    let whole = evaluate(backend);
     backend.focus(Some(&elements));
-    let focused = evaluate(&mut backend);
+    let focused = evaluate(backend);
     // Away from the cortex's nodes the focused sums are partial: somewhere they differ.
     let mut r = vec![0.0; n];
     backend.residual(&u, &mut r).unwrap();
@@ -116,7 +132,7 @@ fn a_focused_backend_sums_the_cortex_exactly_at_its_nodes() {
         whole.3
     );
     // Unfocused again, the sums are the whole mesh's.
-    let again = evaluate(&mut backend);
+    let again = evaluate(backend);
     assert_eq!(again.0, whole.0);
     assert_eq!(again.3, whole.3);
 }

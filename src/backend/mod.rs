@@ -133,9 +133,10 @@ pub trait Backend {
     }
     /// Narrows the element sums of `residual`, `energy`, `apply_tangent`, `diagonal` and
     /// `block_diagonal` to `elements` until called with None, where the backend can (others
-    /// keep summing over all, which gives the same entries): the entries at nodes all of whose
-    /// elements are among them stay exact, and the energy is theirs (with a wrapper's terms).
-    /// For a relaxation that moves those nodes only (`solve::relaxation`).
+    /// keep summing over all, which gives the same entries; the CPU and GPU backends narrow):
+    /// the entries at nodes all of whose elements are among them stay exact, and the energy is
+    /// theirs (with a wrapper's terms). For a relaxation that moves those nodes only
+    /// (`solve::relaxation`).
     fn focus(&mut self, _elements: Option<&[u32]>) {}
     /// The diagonal of K(u).
     fn diagonal(&mut self, u: &[f64], d: &mut [f64]) -> Result<(), StateError>;

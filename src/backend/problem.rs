@@ -117,6 +117,16 @@ impl MechanicsProblem {
             .collect()
     }
 
+    /// The element colours restricted to `elements` (a focus, `Backend::focus`): each colour's
+    /// elements among them, in the colour's order.
+    pub fn colours_within(&self, elements: &[u32]) -> Vec<Vec<u32>> {
+        let mut inside = vec![false; self.mesh.n_elements()];
+        elements.iter().for_each(|&e| inside[e as usize] = true);
+        (self.colours.iter())
+            .map(|c| c.iter().copied().filter(|&e| inside[e as usize]).collect())
+            .collect()
+    }
+
     /// g at each quadrature point for a uniform f in the cortex and f = 1 elsewhere.
     pub fn uniform_cortex_stretch(&self, g_cortex: f64) -> Vec<f64> {
         let mut g = vec![1.0; self.n_qps()];

@@ -450,12 +450,8 @@ impl Backend for CpuBackend {
     fn focus(&mut self, elements: Option<&[u32]>) {
         self.spare = self.kept.take().or(self.spare.take());
         self.focus = elements.map(|elements| {
-            let mut inside = vec![false; self.problem.mesh.n_elements()];
-            elements.iter().for_each(|&e| inside[e as usize] = true);
-            let colours: Vec<Vec<u32>> = (self.problem.colours.iter())
-                .map(|c| c.iter().copied().filter(|&e| inside[e as usize]).collect())
-                .collect();
-            let mut slot = vec![u32::MAX; inside.len()];
+            let colours = self.problem.colours_within(elements);
+            let mut slot = vec![u32::MAX; self.problem.mesh.n_elements()];
             for (s, &e) in colours.iter().flatten().enumerate() {
                 slot[e as usize] = s as u32;
             }

@@ -16,6 +16,10 @@ pub struct Scatter {
     pub range_layout: wgpu::BindGroupLayout,
     /// One bind group per colour with its (start, count) in `colour_elements`.
     colours: Vec<(wgpu::BindGroup, u32)>,
+    /// The colours of a focus (`Backend::focus`), whose elements follow the mesh's in
+    /// `colour_elements`: while set, colour-by-colour dispatches run over them alone.
+    focus: Option<Vec<(wgpu::BindGroup, u32)>>,
+    n_elements: usize,
     /// (0, n_elements), for kernels that write one value per element.
     all: (wgpu::BindGroup, u32),
     pub colour_elements: wgpu::Buffer,
@@ -121,24 +125,17 @@ impl Scatter {
         out_len: usize,
     ) -> Result<Self, GpuUnavailable> {
         let range_layout = group_layout(gpu, "element range", &[uniform_entry(0)]);
-        let range_group = |start: u32, count: u32| {
-            let buffer = gpu.uniform("element range", &[start, count, 0, 0]);
-            bind_in_order(gpu, "element range", &range_layout, &[&buffer])
-        };
-        let mut start = 0;
-        let colour_groups = colours
-            .iter()
-            .map(|c| {
-                let count = c.len() as u32;
-                let group = range_group(start, count);
-                start += count;
-                (group, count)
-            })
-            .collect();
-        let all = (range_group(0, n_elements as u32), n_elements as u32);
-        let list: Vec<u32> = colours.iter().flatten().copied().collect();
+        let all = (
+            range_group(gpu, &range_layout, 0, n_elements as u32),
+            n_elements as u32,
+        );
+        // Room after the mesh's elements for a focus's.
+        let mut list: Vec<u32> = colours.iter().flatten().copied().collect();
+        list.resize(2 * n_elements, 0);
         Ok(Scatter {
-            colours: colour_groups,
+            colours: colour_groups(gpu, &range_layout, colours, 0),
+            focus: None,
+            n_elements,
             all,
             colour_elements: gpu.storage("colour_elements", &list, false)?,
             out: gpu.storage("out", &vec![0.0f64; out_len], true)?,
@@ -148,6 +145,20 @@ impl Scatter {
             out_host: vec![0.0; out_len],
             range_layout,
         })
+    }
+
+    /// Runs the colour-by-colour dispatches that follow over `colours` (each a subset of the
+    /// mesh's colour of that place), or over the mesh's again with none.
+    pub fn focus(&mut self, gpu: &Gpu, colours: Option<&[Vec<u32>]>) {
+        self.focus = colours.map(|colours| {
+            let list: Vec<u32> = colours.iter().flatten().copied().collect();
+            let offset = self.n_elements as u32;
+            if !list.is_empty() {
+                let bytes = bytemuck::cast_slice(&list);
+                (gpu.queue).write_buffer(&self.colour_elements, 4 * offset as u64, bytes);
+            }
+            colour_groups(gpu, &self.range_layout, colours, offset)
+        });
     }
 
     /// Records the dispatches of `pipeline`: colour by colour, or once over all elements.
@@ -162,11 +173,12 @@ impl Scatter {
         pass.set_pipeline(pipeline);
         pass.set_bind_group(0, state, &[]);
         let ranges: Vec<(&wgpu::BindGroup, u32)> = if by_colour {
-            self.colours.iter().map(|(g, c)| (g, *c)).collect()
+            let colours = self.focus.as_ref().unwrap_or(&self.colours);
+            colours.iter().map(|(g, c)| (g, *c)).collect()
         } else {
             vec![(&self.all.0, self.all.1)]
         };
-        for (group, count) in ranges {
+        for (group, count) in ranges.into_iter().filter(|(_, count)| *count > 0) {
             let (x, y) = gpu.workgroups(count, WORKGROUP);
             pass.set_bind_group(1, group, &[]);
             pass.dispatch_workgroups(x, y, 1);
@@ -253,6 +265,35 @@ impl Scatter {
             .expect("the GPU queue did not finish");
         start.elapsed().as_secs_f64() / repeats as f64
     }
+}
+
+/// The bind group of the element range (start, count) in `colour_elements`.
+fn range_group(
+    gpu: &Gpu,
+    layout: &wgpu::BindGroupLayout,
+    start: u32,
+    count: u32,
+) -> wgpu::BindGroup {
+    let buffer = gpu.uniform("element range", &[start, count, 0, 0]);
+    bind_in_order(gpu, "element range", layout, &[&buffer])
+}
+
+/// Range bind groups of `colours` laid out one after another from `start` in `colour_elements`.
+fn colour_groups(
+    gpu: &Gpu,
+    layout: &wgpu::BindGroupLayout,
+    colours: &[Vec<u32>],
+    mut start: u32,
+) -> Vec<(wgpu::BindGroup, u32)> {
+    colours
+        .iter()
+        .map(|c| {
+            let count = c.len() as u32;
+            let group = range_group(gpu, layout, start, count);
+            start += count;
+            (group, count)
+        })
+        .collect()
 }
 
 /// A compute pipeline for `entry` of `module` with its override constants.

@@ -86,6 +86,8 @@ pub struct GpuBackend {
     galerkin_on_device: bool,
     /// The kernel of the tangent's terms beyond the elements, made at their first solve.
     sparse_rows: Option<SparseRowsKernel>,
+    /// The elements of a focus (`Backend::focus`), in increasing order.
+    focus: Option<Vec<u32>>,
 }
 
 impl GpuBackend {
@@ -239,6 +241,7 @@ impl GpuBackend {
             galerkin: None,
             galerkin_batch: usize::MAX,
             sparse_rows: None,
+            focus: None,
             galerkin_on_device: !gpu.summary.is_software(),
             gpu,
         })
@@ -462,8 +465,23 @@ impl Backend for GpuBackend {
         self.set_state(u);
         let n = self.problem.mesh.n_elements();
         self.launch(Kernel::Energy, n)?;
-        // Summed in element order, as the CPU backend does.
-        Ok(self.scatter.out_host[..n].iter().sum())
+        // Summed in element order, as the CPU backend does; under a focus its elements' (the
+        // kernel runs over all, so that every element's admissibility is checked).
+        let per_element = &self.scatter.out_host[..n];
+        Ok(match &self.focus {
+            Some(elements) => elements.iter().map(|&e| per_element[e as usize]).sum(),
+            None => per_element.iter().sum(),
+        })
+    }
+
+    fn focus(&mut self, elements: Option<&[u32]>) {
+        self.focus = elements.map(|elements| {
+            let mut elements = elements.to_vec();
+            elements.sort_unstable();
+            elements
+        });
+        let colours = (self.focus.as_ref()).map(|elements| self.problem.colours_within(elements));
+        self.scatter.focus(&self.gpu, colours.as_deref());
     }
 
     fn apply_tangent(&mut self, u: &[f64], v: &[f64], y: &mut [f64]) -> Result<(), StateError> {
