@@ -1,8 +1,9 @@
 //! GPU throughput of the growth mechanics on hemisphere-growth at its default mesh (n = 32, about
 //! 93k free dofs), for both elements, on the adapter `Gpu::open` picks (`SULCUS_ADAPTER` to
 //! choose): residual and tangent product through the backend interface (upload, kernels,
-//! read-back) and the tangent-product kernels alone. `cargo bench --bench gpu_mechanics`; prints
-//! a line and measures nothing where no adapter opens.
+//! read-back) and the tangent-product kernels alone, over the whole mesh and under the cortex
+//! relaxation's focus (`Backend::focus`). `cargo bench --bench gpu_mechanics`; prints a line and
+//! measures nothing where no adapter opens.
 
 use std::sync::{LazyLock, Mutex};
 use sulcus::backend::Backend;
@@ -10,6 +11,7 @@ use sulcus::backend::gpu::{Gpu, GpuBackend, Kernel};
 use sulcus::case::Case;
 use sulcus::fem::ElementKind;
 use sulcus::physics::growth::growth_stretch;
+use sulcus::solve::relaxation::CortexRelaxation;
 
 struct Setup {
     backend: GpuBackend,
@@ -103,4 +105,38 @@ fn tangent_product_kernel(bencher: divan::Bencher, element: ElementKind) {
     bencher
         .counter(divan::counter::ItemsCount::new(10 * s.u.len()))
         .bench_local(|| s.backend.time_kernel(Kernel::TangentProduct, 10));
+}
+
+/// The tangent product through the backend interface, its sums focused on the cortex
+/// relaxation's elements (the cortex and the subcortex's outermost layer).
+#[divan::bench(args = ELEMENTS, sample_count = 10)]
+fn focused_tangent_product(bencher: divan::Bencher, element: ElementKind) {
+    let Some(mut s) = setup_for(element) else {
+        return;
+    };
+    let Setup { backend, u, v } = &mut *s;
+    let cortex = CortexRelaxation::new(backend.problem()).expect("a cortex");
+    backend.focus(Some(cortex.elements()));
+    let mut y = vec![0.0; u.len()];
+    bencher
+        .counter(divan::counter::ItemsCount::new(u.len()))
+        .bench_local(|| backend.apply_tangent(u, v, &mut y).unwrap());
+    backend.focus(None);
+}
+
+/// As `tangent_product_kernel`, under the focus.
+#[divan::bench(args = ELEMENTS, sample_count = 5)]
+fn focused_tangent_product_kernel(bencher: divan::Bencher, element: ElementKind) {
+    let Some(mut s) = setup_for(element) else {
+        return;
+    };
+    let Setup { backend, u, v } = &mut *s;
+    let cortex = CortexRelaxation::new(backend.problem()).expect("a cortex");
+    backend.focus(Some(cortex.elements()));
+    let mut y = vec![0.0; u.len()];
+    backend.apply_tangent(u, v, &mut y).unwrap();
+    bencher
+        .counter(divan::counter::ItemsCount::new(10 * u.len()))
+        .bench_local(|| backend.time_kernel(Kernel::TangentProduct, 10));
+    backend.focus(None);
 }

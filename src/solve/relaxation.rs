@@ -85,6 +85,11 @@ impl CortexRelaxation {
             .then_some(CortexRelaxation { mask, elements })
     }
 
+    /// The elements the relaxation's sums run over.
+    pub fn elements(&self) -> &[u32] {
+        &self.elements
+    }
+
     /// The trial u + αδ with the cortex relaxed (module doc), with its energy; none where no
     /// admissible start is found or a state on the way cannot be evaluated.
     pub fn relaxed(
