@@ -1196,15 +1196,14 @@ pub fn run(case: &Case, options: &RunOptions) -> Result<Summary, RunError> {
                 ));
                 if !options.progress {
                     let mass = mass.map_or(String::new(), |m| format!(", ∫c dv = {m:.6e}"));
-                    let (relaxed, masked) = match stats.relaxed_steps {
-                        0 => (String::new(), String::new()),
-                        k => (
-                            format!(" ({k} with the cortex relaxed)"),
-                            format!(
-                                " ({} in the relaxation)",
-                                stats.relaxation_krylov_iterations
-                            ),
-                        ),
+                    // A relaxation can be tried and refused: its Krylov iterations still count.
+                    let relaxed = match stats.relaxed_steps {
+                        0 => String::new(),
+                        k => format!(" ({k} with the cortex relaxed)"),
+                    };
+                    let masked = match stats.relaxation_krylov_iterations {
+                        0 => String::new(),
+                        k => format!(" ({k} in the relaxation)"),
                     };
                     log(format!(
                         "step {step}: t = {t:.6e}, Δt = {dt:.3e}, max f = {max_f:.6}, Newton {}{relaxed}, Krylov {}{masked}, E = {:.9e}{mass}",
