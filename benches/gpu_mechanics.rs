@@ -107,16 +107,22 @@ fn tangent_product_kernel(bencher: divan::Bencher, element: ElementKind) {
         .bench_local(|| s.backend.time_kernel(Kernel::TangentProduct, 10));
 }
 
-/// The tangent product through the backend interface, its sums focused on the cortex
-/// relaxation's elements (the cortex and the subcortex's outermost layer).
+/// The setup for `element`, its backend focused on the cortex relaxation's elements (the
+/// cortex and the subcortex's outermost layer) until the guard's holder calls `focus(None)`.
+fn focused_setup_for(element: ElementKind) -> Option<std::sync::MutexGuard<'static, Setup>> {
+    let mut s = setup_for(element)?;
+    let cortex = CortexRelaxation::new(s.backend.problem()).expect("a cortex");
+    s.backend.focus(Some(cortex.elements()));
+    Some(s)
+}
+
+/// The tangent product through the backend interface, its sums focused.
 #[divan::bench(args = ELEMENTS, sample_count = 10)]
 fn focused_tangent_product(bencher: divan::Bencher, element: ElementKind) {
-    let Some(mut s) = setup_for(element) else {
+    let Some(mut s) = focused_setup_for(element) else {
         return;
     };
     let Setup { backend, u, v } = &mut *s;
-    let cortex = CortexRelaxation::new(backend.problem()).expect("a cortex");
-    backend.focus(Some(cortex.elements()));
     let mut y = vec![0.0; u.len()];
     bencher
         .counter(divan::counter::ItemsCount::new(u.len()))
@@ -127,12 +133,10 @@ fn focused_tangent_product(bencher: divan::Bencher, element: ElementKind) {
 /// As `tangent_product_kernel`, under the focus.
 #[divan::bench(args = ELEMENTS, sample_count = 5)]
 fn focused_tangent_product_kernel(bencher: divan::Bencher, element: ElementKind) {
-    let Some(mut s) = setup_for(element) else {
+    let Some(mut s) = focused_setup_for(element) else {
         return;
     };
     let Setup { backend, u, v } = &mut *s;
-    let cortex = CortexRelaxation::new(backend.problem()).expect("a cortex");
-    backend.focus(Some(cortex.elements()));
     let mut y = vec![0.0; u.len()];
     backend.apply_tangent(u, v, &mut y).unwrap();
     bencher
