@@ -303,16 +303,41 @@ pub fn select_linear(case: &Case, backend: &dyn Backend) -> Result<LinearSolver,
                 "its factor would hold {entries} entries ({:.1} GB in f32)",
                 4.0 * entries as f64 / 1e9
             );
-            match available_memory() {
-                _ if auto && entries > AUTO_DIRECT_ENTRIES => matrix_free_instead(size),
-                Some(available) if 4 * entries as u64 > available => Err(refused(format!(
+            match factor_verdict(entries, auto, available_memory()) {
+                FactorVerdict::Factor => Ok(direct),
+                FactorVerdict::MatrixFree => matrix_free_instead(size),
+                FactorVerdict::Refused { available } => Err(refused(format!(
                     "{size}, more than the {:.1} GB of memory available",
                     available as f64 / 1e9
                 ))),
-                _ => Ok(direct),
             }
         }
         _ => matrix_free(case, problem, &hierarchy),
+    }
+}
+
+/// What the direct path does with a factor of a given size (`factor_verdict`).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum FactorVerdict {
+    Factor,
+    /// Under `auto`, past `AUTO_DIRECT_ENTRIES` or the memory available: matrix-free instead.
+    MatrixFree,
+    /// A named `direct` whose factor alone (4 bytes an entry) exceeds the `available` bytes:
+    /// an input error.
+    Refused {
+        available: u64,
+    },
+}
+
+/// The direct path's verdict on an LBLᵀ factor of `entries` entries, under `auto` or named,
+/// with `available` bytes of memory (none where unknown: the factor is taken to fit).
+pub fn factor_verdict(entries: usize, auto: bool, available: Option<u64>) -> FactorVerdict {
+    let short = available.filter(|&a| 4 * entries as u64 > a);
+    match short {
+        _ if auto && entries > AUTO_DIRECT_ENTRIES => FactorVerdict::MatrixFree,
+        Some(_) if auto => FactorVerdict::MatrixFree,
+        Some(available) => FactorVerdict::Refused { available },
+        None => FactorVerdict::Factor,
     }
 }
 

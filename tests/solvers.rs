@@ -106,6 +106,41 @@ fn matrix_free_solves_converge_with_every_preconditioner() {
     }
 }
 
+#[test]
+fn the_direct_path_factors_what_fits_and_auto_leaves_large_factors_to_krylov() {
+    use sulcus::run::{AUTO_DIRECT_ENTRIES, FactorVerdict, factor_verdict};
+    let gb = 1_000_000_000;
+    // n = 64's factor: 2.9e9 entries, 11.7 GB in f32.
+    let n64 = 2_936_709_565;
+    assert_eq!(
+        factor_verdict(n64, true, Some(20 * gb)),
+        FactorVerdict::MatrixFree
+    );
+    assert_eq!(
+        factor_verdict(n64, false, Some(20 * gb)),
+        FactorVerdict::Factor
+    );
+    assert_eq!(
+        factor_verdict(n64, false, Some(8 * gb)),
+        FactorVerdict::Refused { available: 8 * gb }
+    );
+    assert_eq!(factor_verdict(n64, false, None), FactorVerdict::Factor);
+    // Below auto's limit the memory decides, and auto never refuses.
+    let small = AUTO_DIRECT_ENTRIES / 4;
+    assert_eq!(
+        factor_verdict(small, true, Some(20 * gb)),
+        FactorVerdict::Factor
+    );
+    assert_eq!(
+        factor_verdict(small, true, Some(gb)),
+        FactorVerdict::MatrixFree
+    );
+    assert_eq!(
+        factor_verdict(small, false, Some(gb)),
+        FactorVerdict::Refused { available: gb }
+    );
+}
+
 /// ellipsoid-radial-07 at n = 64 (739,900 free mechanics dofs): its LBLᵀ factor would hold
 /// 2.9 × 10⁹ entries, past 32-bit indices and `sulcus::run::AUTO_DIRECT_ENTRIES`. Without the
 /// drag `auto` would pick the direct solve; it goes matrix-free instead. An explicit "direct"
