@@ -513,6 +513,7 @@ fn device_krylov_applies_the_pairs_positive_parts_and_near_convergence_their_hes
             chebyshev: None,
             multigrid: with_multigrid.then_some(&multigrid),
             extra: None,
+            mask: None,
         };
         let mut x = vec![0.0; n];
         let outcome = on_gpu

@@ -616,6 +616,7 @@ fn device_cg_matches_host_cg_on_the_same_tangent() {
         )),
         multigrid: None,
         extra: None,
+        mask: None,
     };
     assert!(gpu.device_krylov(&request, &mut vec![0.0; n]).is_some());
     // The material's polynomial (degree 10 here), then one of another degree on the same
@@ -809,6 +810,7 @@ fn device_multigrid_cg_matches_host_multigrid_cg() {
             chebyshev: None,
             multigrid: Some(&mg),
             extra: None,
+            mask: None,
         };
         assert!(gpu.device_krylov(&request, &mut vec![0.0; n]).is_some());
 
@@ -888,6 +890,7 @@ fn multigrid_levels_beyond_the_binding_limit_fall_back_to_the_host_cycle() {
         chebyshev: None,
         multigrid: Some(&mg),
         extra: None,
+        mask: None,
     };
     // Refused, and refused again without another try.
     assert!(gpu.device_krylov(&request, &mut vec![0.0; n]).is_none());

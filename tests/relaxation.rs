@@ -1,20 +1,22 @@
 //! The cortex relaxation of Newton's line search (`solve::relaxation`): a focused backend (CPU
 //! and GPU) sums the cortex's elements exactly where the relaxation reads them, a relaxed trial
-//! moves the cortex's nodes only and lowers the energy, and Newton with it ends at an
-//! equilibrium, the same on the GPU backend as on the CPU.
+//! moves the cortex's nodes only and lowers the energy, its masked CG solves the cortex's
+//! block on the device, and Newton with it ends at an equilibrium, the same on the GPU backend
+//! as on the CPU.
 
 mod common;
 
 use common::{Lcg, gpu_or_skip, relative_error, shell_problem, small_shell};
 use sulcus::backend::cpu::CpuBackend;
-use sulcus::backend::gpu::GpuBackend;
-use sulcus::backend::{Backend, MechanicsProblem};
+use sulcus::backend::gpu::{Gpu, GpuBackend};
+use sulcus::backend::{Backend, DeviceSolve, MechanicsProblem};
 use sulcus::fem::dofs::DIM;
 use sulcus::mesh::Region;
 use sulcus::physics::growth::{GrowthLaw, growth_stretch};
 use sulcus::physics::mechanics::StressForm;
 use sulcus::solve::krylov::norm;
 use sulcus::solve::linear::LinearSolver;
+use sulcus::solve::matrix_free::KrylovMethod;
 use sulcus::solve::newton::{self, NewtonSettings, NewtonStats};
 use sulcus::solve::relaxation::CortexRelaxation;
 
@@ -34,6 +36,13 @@ fn grown_shell(stretch: f64) -> CpuBackend {
     let mut backend = CpuBackend::new(problem);
     backend.set_growth_stretch(&g);
     backend
+}
+
+fn grown_device(gpu: Gpu, stretch: f64) -> GpuBackend {
+    let (problem, g) = grown_problem(stretch);
+    let mut device = GpuBackend::new_on(gpu, problem).unwrap();
+    device.set_growth_stretch(&g);
+    device
 }
 
 /// The nodes of cortex elements, and the elements with one of them.
@@ -75,10 +84,67 @@ fn a_focused_gpu_backend_sums_the_cortex_exactly_at_its_nodes() {
     let Some(gpu) = gpu_or_skip("a focus on the GPU") else {
         return;
     };
-    let (problem, g) = grown_problem(1.3);
-    let mut device = GpuBackend::new_on(gpu, problem).unwrap();
-    device.set_growth_stretch(&g);
-    focused_sums_are_exact_at_the_cortex(&mut device);
+    focused_sums_are_exact_at_the_cortex(&mut grown_device(gpu, 1.3));
+}
+
+/// The relaxation's masked CG on the device (`DeviceSolve::mask`) solves K_BB x_B = b_B with
+/// the other dofs held at zero, K by the CPU backend's product; and the next unmasked solve on
+/// the same device solves the whole system again.
+#[test]
+fn the_device_solves_the_cortex_block_with_the_rest_held() {
+    let Some(gpu) = gpu_or_skip("a masked solve on the GPU") else {
+        return;
+    };
+    let mut device = grown_device(gpu, 1.02);
+    device.set_masked_solves_on_device(true);
+    let mut cpu = grown_shell(1.02);
+    let (nodes, elements) = cortex(cpu.problem());
+    let mask = cortical_dofs(cpu.problem(), &nodes);
+    let n = mask.len();
+    let u = vec![0.0; n];
+    let mut rng = Lcg(7);
+    let b: Vec<f64> = (0..n).map(|_| rng.next()).collect();
+    let b_cortex = masked(&b, &mask);
+    let solve = |device: &mut GpuBackend, b: &[f64], mask: Option<&[bool]>| {
+        let request = DeviceSolve {
+            method: KrylovMethod::Cg,
+            u: &u,
+            shift: None,
+            b,
+            rtol: 1e-11,
+            max_iterations: 5000,
+            block_jacobi: true,
+            chebyshev: None,
+            multigrid: None,
+            extra: None,
+            mask,
+        };
+        let mut x = vec![0.0; n];
+        let outcome = (device.device_krylov(&request, &mut x))
+            .expect("the GPU backend solves on the device")
+            .unwrap();
+        assert!(
+            outcome.converged && !outcome.negative_curvature,
+            "{outcome:?}"
+        );
+        x
+    };
+    let product = |cpu: &mut CpuBackend, x: &[f64]| {
+        let mut y = vec![0.0; n];
+        cpu.apply_tangent(&u, x, &mut y).unwrap();
+        y
+    };
+
+    device.focus(Some(&elements));
+    let x = solve(&mut device, &b_cortex, Some(&mask));
+    device.focus(None);
+    assert!((x.iter().zip(&mask)).all(|(&x, &moves)| moves || x == 0.0));
+    let error = relative_error(&masked(&product(&mut cpu, &x), &mask), &b_cortex);
+    assert!(error <= 1e-9, "|K_BB x − b| / |b| = {error:.2e}");
+
+    let x = solve(&mut device, &b, None);
+    let error = relative_error(&product(&mut cpu, &x), &b);
+    assert!(error <= 1e-9, "|K x − b| / |b| = {error:.2e}");
 }
 
 /// Under a focus on the cortex's elements the residual, tangent product and diagonal at the
@@ -223,21 +289,23 @@ fn the_gpu_backend_relaxes_the_cortex_to_the_cpu_backends_equilibrium() {
     let Some(gpu) = gpu_or_skip("the cortex relaxation on the GPU") else {
         return;
     };
-    let (problem, g) = grown_problem(1.6);
-    let mut device = GpuBackend::new_on(gpu, problem).unwrap();
-    device.set_growth_stretch(&g);
-    let (on_gpu, gpu_energy) = solve_grown(&mut device, true);
     let (on_cpu, cpu_energy) = solve_grown(&mut grown_shell(1.6), true);
-    // The two sum in other orders, and a relaxation's path amplifies that: the counts of
-    // relaxed steps may differ (2 and 1 on lavapipe), not the equilibrium.
-    assert!(
-        on_gpu.relaxed_steps > 0 && on_cpu.relaxed_steps > 0,
-        "{on_gpu:?} {on_cpu:?}"
-    );
-    assert!(
-        (gpu_energy - cpu_energy).abs() < 1e-9 * cpu_energy.abs(),
-        "{gpu_energy} against {cpu_energy}"
-    );
+    // The relaxation's masked CG on the host over the device's products, and on the device.
+    for on_device in [false, true] {
+        let mut device = grown_device(gpu.clone(), 1.6);
+        device.set_masked_solves_on_device(on_device);
+        let (on_gpu, gpu_energy) = solve_grown(&mut device, true);
+        // The two sum in other orders, and a relaxation's path amplifies that: the counts of
+        // relaxed steps may differ (2 and 1 on lavapipe), not the equilibrium.
+        assert!(
+            on_gpu.relaxed_steps > 0 && on_cpu.relaxed_steps > 0,
+            "{on_gpu:?} {on_cpu:?}"
+        );
+        assert!(
+            (gpu_energy - cpu_energy).abs() < 1e-9 * cpu_energy.abs(),
+            "{gpu_energy} against {cpu_energy} (masked CG on the device: {on_device})"
+        );
+    }
 }
 
 #[test]

@@ -86,6 +86,10 @@ pub struct DeviceSolve<'a> {
     /// Terms of the tangent that no element holds (the contact pairs'; a backend without them
     /// returns None).
     pub extra: Option<&'a ExtraTangent>,
+    /// The free dofs the solve moves, the rest held at zero (b is zero there): it solves
+    /// mask (K + diag shift) mask x = b, the cortex relaxation's K_BB (`solve::relaxation`).
+    /// CG under (block) Jacobi only; a backend without it returns None. All dofs where None.
+    pub mask: Option<&'a [bool]>,
 }
 
 /// Tangent entries beyond the elements', as (row, column, value) over free dofs; an entry

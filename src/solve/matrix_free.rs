@@ -387,6 +387,20 @@ pub fn nodal_inverse_blocks(
     out
 }
 
+/// Zeroes the rows and columns of `nodal_inverse_blocks`' blocks at the free dofs that `moves`
+/// holds, so that the preconditioner of a masked solve (`DeviceSolve::mask`) leaves them at zero.
+pub fn held_out_of_blocks(dofs: &DofMap, moves: &[bool], inverse: &mut [f64]) {
+    for (f, &dof) in dofs.dof_of_free().iter().enumerate() {
+        if !moves[f] {
+            let (node, c) = (dof as usize / DIM, dof as usize % DIM);
+            for k in 0..DIM {
+                inverse[9 * node + 3 * c + k] = 0.0;
+                inverse[9 * node + 3 * k + c] = 0.0;
+            }
+        }
+    }
+}
+
 impl MatrixFree {
     /// CG for `consistent`, GMRES for `paper`; block Jacobi.
     pub fn for_form(form: StressForm) -> Self {
@@ -517,6 +531,7 @@ impl MatrixFree {
             chebyshev: chebyshev.as_ref().and_then(Preconditioning::chebyshev),
             multigrid: self.multigrid.as_deref(),
             extra: None,
+            mask: None,
         };
         if let Some(outcome) = backend.device_krylov(&request, x) {
             let out = outcome.map_err(|e| e.to_string())?;

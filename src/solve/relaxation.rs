@@ -18,9 +18,9 @@
 //! the state it ends in is an equilibrium of the step.
 
 use super::krylov::{dot, norm};
-use super::matrix_free::{MatrixFree, Preconditioner};
-use crate::backend::Backend;
+use super::matrix_free::{KrylovMethod, MatrixFree, Preconditioner};
 use crate::backend::problem::MechanicsProblem;
+use crate::backend::{Backend, DeviceSolve};
 use crate::fem::dofs::DIM;
 use crate::mesh::Region;
 
@@ -198,7 +198,9 @@ impl CortexRelaxation {
 
     /// d ≈ −K_BB⁻¹ r_B by CG under nodal block Jacobi (its blocks never couple the cortex's
     /// nodes with others), from d = 0; at negative curvature it stops with its iterate, or the
-    /// preconditioned direction at the first. Returns the iterations.
+    /// preconditioned direction at the first. On the device where the backend has one
+    /// (`DeviceSolve::mask`: the same iteration, without moving vectors to and from the host
+    /// at each product), else here. Returns the iterations.
     fn masked_cg(
         &self,
         backend: &mut dyn Backend,
@@ -207,8 +209,24 @@ impl CortexRelaxation {
         d: &mut [f64],
     ) -> Result<usize, crate::backend::StateError> {
         let n = x.len();
-        let inverse = MatrixFree::inverse(Preconditioner::BlockJacobi, backend, x)?;
         let mut res: Vec<f64> = r.iter().map(|v| -v).collect();
+        let request = DeviceSolve {
+            method: KrylovMethod::Cg,
+            u: x,
+            shift: None,
+            b: &res,
+            rtol: CG_TOLERANCE,
+            max_iterations: CG_MAX_ITERATIONS,
+            block_jacobi: true,
+            chebyshev: None,
+            multigrid: None,
+            extra: None,
+            mask: Some(&self.mask),
+        };
+        if let Some(outcome) = backend.device_krylov(&request, d) {
+            return outcome.map(|o| o.iterations);
+        }
+        let inverse = MatrixFree::inverse(Preconditioner::BlockJacobi, backend, x)?;
         let mut z = vec![0.0; n];
         inverse.apply(&res, &mut z);
         self.masked_out(&mut z);

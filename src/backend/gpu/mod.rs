@@ -23,7 +23,7 @@ pub mod vectors;
 use super::cpu::kernels::{self, ElementData};
 use super::cpu::nodal_vectors;
 use super::{Backend, DeviceSolve, ExtraTangent, MechanicsProblem, SparseMatrix, StateError};
-use crate::fem::dofs::DIM;
+use crate::fem::dofs::{DIM, DofMap};
 use crate::fem::hex::{self, NODES, QPS};
 use crate::mesh::Mesh;
 use crate::mesh::hierarchy::Transfer;
@@ -31,8 +31,9 @@ use crate::physics::growth::TangentialGrowth;
 use crate::physics::mechanics::elastic_state;
 use crate::solve::galerkin as host_galerkin;
 use crate::solve::krylov::{KrylovOutcome, norm};
-use crate::solve::matrix_free::nodal_inverse_blocks;
-use crate::solve::matrix_free::{GMRES_RESTART, KrylovMethod};
+use crate::solve::matrix_free::{
+    GMRES_RESTART, KrylovMethod, held_out_of_blocks, nodal_inverse_blocks,
+};
 pub use device::{Gpu, GpuUnavailable};
 use dispatch::{
     Scatter, bind_in_order, group_layout, pipeline_layout, shader_module, storage_entry,
@@ -84,6 +85,7 @@ pub struct GpuBackend {
     /// The most coarse elements the pass forms per dispatch.
     galerkin_batch: usize,
     galerkin_on_device: bool,
+    masked_solves_on_device: bool,
     /// The kernel of the tangent's terms beyond the elements, made at their first solve.
     sparse_rows: Option<SparseRowsKernel>,
     /// The elements of a focus (`Backend::focus`), in increasing order.
@@ -243,6 +245,7 @@ impl GpuBackend {
             sparse_rows: None,
             focus: None,
             galerkin_on_device: !gpu.summary.is_software(),
+            masked_solves_on_device: !gpu.summary.is_software(),
             gpu,
         })
     }
@@ -288,6 +291,16 @@ impl GpuBackend {
     /// column, is faster (lavapipe, n = 32 on 2 cores: BENCHMARKS.md).
     pub fn set_galerkin_on_device(&mut self, on: bool) {
         self.galerkin_on_device = on;
+    }
+
+    /// Whether `device_krylov` runs masked solves (`DeviceSolve::mask`, the cortex relaxation's
+    /// CG) or leaves them to the host. By default it runs them, but for a software adapter: a
+    /// masked CG iteration on the device takes two submissions where the host's takes one
+    /// product, and on lavapipe the moved vectors cost little (ellipsoid-radial-07 at n = 16:
+    /// 84 s against 74 s; BENCHMARKS.md). On a discrete device the host's CG moves three
+    /// vectors over the bus at every product.
+    pub fn set_masked_solves_on_device(&mut self, on: bool) {
+        self.masked_solves_on_device = on;
     }
 
     /// The device's pass at the state uploaded, where it exists for this element and level.
@@ -524,6 +537,8 @@ impl Backend for GpuBackend {
         let special = request.chebyshev.is_some() || request.multigrid.is_some();
         if special && request.method != KrylovMethod::Cg
             || request.multigrid.is_some() && self.multigrid_refused
+            || request.mask.is_some()
+                && (special || request.method != KrylovMethod::Cg || !self.masked_solves_on_device)
         {
             return None;
         }
@@ -539,13 +554,6 @@ impl Backend for GpuBackend {
                 negative_curvature: false,
             }));
         }
-        let mask = || {
-            let mut mask = vec![0.0; n];
-            for &d in self.problem.dofs.dof_of_free() {
-                mask[d as usize] = 1.0;
-            }
-            mask
-        };
         // The CG vectors hold the Chebyshev coefficients of one degree; the device's V-cycle
         // smooths the finest level with them.
         let degree = match (request.chebyshev, request.multigrid) {
@@ -557,11 +565,18 @@ impl Backend for GpuBackend {
         match request.method {
             KrylovMethod::Cg if self.cg.as_ref().is_none_or(stale) => {
                 let degree = degree.unwrap_or(1);
-                self.cg = Some(DeviceCg::new(&self.gpu, self, n, DIM, &mask(), degree));
+                self.cg = Some(DeviceCg::new(
+                    &self.gpu,
+                    self,
+                    n,
+                    DIM,
+                    &solve_mask(&self.problem.dofs, None),
+                    degree,
+                ));
                 self.multigrid = None;
             }
             KrylovMethod::Gmres if self.gmres.is_none() => {
-                let m = mask();
+                let m = solve_mask(&self.problem.dofs, None);
                 self.gmres = Some(DeviceGmres::new(&self.gpu, self, n, DIM, &m, GMRES_RESTART));
             }
             _ => {}
@@ -584,7 +599,10 @@ impl Backend for GpuBackend {
             None => (None, None),
         };
         let dofs = &self.problem.dofs;
-        let inverse = nodal_inverse_blocks(dofs, &blocks, request.shift, request.block_jacobi);
+        let mut inverse = nodal_inverse_blocks(dofs, &blocks, request.shift, request.block_jacobi);
+        if let Some(moves) = request.mask {
+            held_out_of_blocks(dofs, moves, &mut inverse);
+        }
         let expand = |v: &[f64]| {
             let mut out = vec![0.0; n];
             for (f, &d) in dofs.dof_of_free().iter().enumerate() {
@@ -607,6 +625,13 @@ impl Backend for GpuBackend {
         let shift = expand(request.shift.unwrap_or(&vec![0.0; x.len()]));
         q.write_buffer(&vectors.shift, 0, bytemuck::cast_slice(&shift));
         q.write_buffer(rhs, 0, bytemuck::cast_slice(&expand(request.b)));
+        if request.mask.is_some() {
+            q.write_buffer(
+                &vectors.mask,
+                0,
+                bytemuck::cast_slice(&solve_mask(dofs, request.mask)),
+            );
+        }
         if let Some(host) = request.multigrid {
             if self.multigrid.as_ref().is_none_or(|m| !m.mirrors(host)) {
                 let cg = self.cg.as_ref().expect("CG under multigrid");
@@ -670,6 +695,11 @@ impl Backend for GpuBackend {
                 gmres.solve(&self.gpu, &operator, b_norm, rtol, max, &mut full)
             }
         };
+        if request.mask.is_some() {
+            let vectors = &self.cg.as_ref().expect("masked solves are CG's").vectors;
+            let all = solve_mask(dofs, None);
+            (self.gpu.queue).write_buffer(&vectors.mask, 0, bytemuck::cast_slice(&all));
+        }
         dofs.restrict(&full, x);
         Some(Ok(outcome))
     }
@@ -694,4 +724,16 @@ impl Backend for GpuBackend {
         }
         Some(self.host_galerkin(coarse, transfer))
     }
+}
+
+/// The device vectors' mask over all dofs: 1 at those a solve moves, the free ones or those of
+/// `moves` (`DeviceSolve::mask`).
+fn solve_mask(dofs: &DofMap, moves: Option<&[bool]>) -> Vec<f64> {
+    let mut mask = vec![0.0; dofs.n_dofs()];
+    for (f, &d) in dofs.dof_of_free().iter().enumerate() {
+        if moves.is_none_or(|m| m[f]) {
+            mask[d as usize] = 1.0;
+        }
+    }
+    mask
 }
