@@ -11,6 +11,7 @@ use crate::case::{Case, InputError};
 use crate::physics::growth::growth_stretch;
 use crate::solve::linear::LinearSolver;
 use crate::solve::newton::{self, NewtonSettings};
+use crate::solve::relaxation::CortexRelaxation;
 use serde::Serialize;
 use std::time::Instant;
 
@@ -55,6 +56,12 @@ pub struct BenchRow {
     pub galerkin_seconds: Option<f64>,
     /// The GPU backend's host pass instead: each fine tangent formed by the Rust twins.
     pub galerkin_host_seconds: Option<f64>,
+    /// Seconds per masked CG iteration of one cortex relaxation (`solve::relaxation`, its
+    /// Newton steps' residuals and energies included) of a trial from the smooth state the
+    /// products are timed at, the masked CG on the device (`DeviceSolve::mask`); GPU only.
+    pub relaxation_device_seconds_per_cg: Option<f64>,
+    /// The same with the masked CG on the host over the device's products.
+    pub relaxation_host_seconds_per_cg: Option<f64>,
 }
 
 /// Seconds per call of `f`, repeated until about `budget` seconds have passed (at least 3 calls).
@@ -78,9 +85,7 @@ fn measure(backend: &mut dyn Backend, case: &Case) -> BenchRow {
     ));
     let (n_elements, mesh_n) = (problem.mesh.n_elements(), case.mesh.n);
     backend.set_growth_stretch(&g);
-    // A smooth strained state, small enough to keep every element admissible.
-    let u: Vec<f64> = (0..n).map(|i| 1e-3 * (i as f64 * 0.37).sin()).collect();
-    let v: Vec<f64> = (0..n).map(|i| (i as f64 * 0.11).cos()).collect();
+    let (u, v) = smooth_state(n);
     let mut y = vec![0.0; n];
     let residual = seconds_per_call(1.0, || backend.residual(&u, &mut y).unwrap());
     let jv = seconds_per_call(1.0, || backend.apply_tangent(&u, &v, &mut y).unwrap());
@@ -116,7 +121,29 @@ fn measure(backend: &mut dyn Backend, case: &Case) -> BenchRow {
         newton_seconds,
         galerkin_seconds: galerkin_seconds(backend, case, &vec![0.0; n]),
         galerkin_host_seconds: None,
+        relaxation_device_seconds_per_cg: None,
+        relaxation_host_seconds_per_cg: None,
     }
+}
+
+/// A smooth strained state u, small enough to keep every element admissible, and a smooth
+/// direction v, over n free dofs.
+fn smooth_state(n: usize) -> (Vec<f64>, Vec<f64>) {
+    let u = (0..n).map(|i| 1e-3 * (i as f64 * 0.37).sin()).collect();
+    let v = (0..n).map(|i| (i as f64 * 0.11).cos()).collect();
+    (u, v)
+}
+
+/// Seconds per masked CG iteration of the cortex relaxation of the trial u + 10⁻² v from
+/// `smooth_state`; none where the mesh has no cortex or the relaxation finds no start.
+fn relaxation_seconds_per_cg(backend: &mut dyn Backend) -> Option<f64> {
+    let relaxation = CortexRelaxation::new(backend.problem())?;
+    let (u, v) = smooth_state(backend.problem().dofs.n_free());
+    let delta: Vec<f64> = v.iter().map(|v| 1e-2 * v).collect();
+    let start = Instant::now();
+    let relaxed = relaxation.relaxed(backend, &u, &delta, 1.0)?;
+    let iterations = relaxed.krylov_iterations.max(1);
+    Some(start.elapsed().as_secs_f64() / iterations as f64)
 }
 
 /// Seconds per Galerkin pass onto the once-coarsened mesh at u.
@@ -175,6 +202,10 @@ pub fn run(
             backend.set_galerkin_on_device(false);
             let rest = vec![0.0; row.n_free_dofs];
             row.galerkin_host_seconds = galerkin_seconds(&mut backend, &case, &rest);
+            backend.set_masked_solves_on_device(true);
+            row.relaxation_device_seconds_per_cg = relaxation_seconds_per_cg(&mut backend);
+            backend.set_masked_solves_on_device(false);
+            row.relaxation_host_seconds_per_cg = relaxation_seconds_per_cg(&mut backend);
             progress(&row);
             rows.push(row);
         }
@@ -185,12 +216,13 @@ pub fn run(
 /// The rows as a Markdown table.
 pub fn table(rows: &[BenchRow]) -> String {
     let mut s = String::from(
-        "| backend | n | free dofs | residual MDoF/s | J·v MDoF/s | J·v kernel MDoF/s | Newton | Krylov | Krylov/Newton | solve s | Galerkin pass s | host Galerkin pass s |\n|---|---|---|---|---|---|---|---|---|---|---|---|\n",
+        "| backend | n | free dofs | residual MDoF/s | J·v MDoF/s | J·v kernel MDoF/s | Newton | Krylov | Krylov/Newton | solve s | Galerkin pass s | host Galerkin pass s | relaxation ms/CG, device | relaxation ms/CG, host |\n|---|---|---|---|---|---|---|---|---|---|---|---|---|---|\n",
     );
     let seconds = |t: Option<f64>| t.map_or("–".into(), |t| format!("{t:.3}"));
+    let milliseconds = |t: Option<f64>| t.map_or("–".into(), |t| format!("{:.2}", 1e3 * t));
     for r in rows {
         s += &format!(
-            "| {} | {} | {} | {:.2} | {:.2} | {} | {} | {} | {:.1} | {:.2} | {} | {} |\n",
+            "| {} | {} | {} | {:.2} | {:.2} | {} | {} | {} | {:.1} | {:.2} | {} | {} | {} | {} |\n",
             r.backend,
             r.mesh_n,
             r.n_free_dofs,
@@ -204,6 +236,8 @@ pub fn table(rows: &[BenchRow]) -> String {
             r.newton_seconds,
             seconds(r.galerkin_seconds),
             seconds(r.galerkin_host_seconds),
+            milliseconds(r.relaxation_device_seconds_per_cg),
+            milliseconds(r.relaxation_host_seconds_per_cg),
         );
     }
     s

@@ -253,6 +253,17 @@ fn info_lists_the_adapter_and_bench_measures_both_backends() {
             r["mesh_n"] == 8 && r["backend"] == "gpu",
             "{r}"
         );
+        // The cortex relaxation's masked CG, on the device and on the host (GPU rows).
+        for key in [
+            "relaxation_device_seconds_per_cg",
+            "relaxation_host_seconds_per_cg",
+        ] {
+            assert_eq!(
+                r[key].as_f64().is_some_and(|t| t > 0.0),
+                r["backend"] == "gpu",
+                "{key}: {r}"
+            );
+        }
     }
     // The mesh grows with n.
     assert!(rows[0]["n_free_dofs"].as_u64() < rows[rows.len() - 1]["n_free_dofs"].as_u64());

@@ -294,11 +294,11 @@ impl GpuBackend {
     }
 
     /// Whether `device_krylov` runs masked solves (`DeviceSolve::mask`, the cortex relaxation's
-    /// CG) or leaves them to the host. By default it runs them, but for a software adapter: a
-    /// masked CG iteration on the device takes two submissions where the host's takes one
-    /// product, and on lavapipe the moved vectors cost little (ellipsoid-radial-07 at n = 16:
-    /// 84 s against 74 s; BENCHMARKS.md). On a discrete device the host's CG moves three
-    /// vectors over the bus at every product.
+    /// CG) or leaves them to the host. By default it runs them, but for a software adapter:
+    /// there the device's vector kernels over every dof cost more than the focused product
+    /// they serve, and moving vectors costs little (lavapipe, `sulcus bench` at n = 24: 49.7 ms
+    /// per masked CG iteration on the device, 22.2 ms on the host; BENCHMARKS.md). On a
+    /// discrete device the host's CG moves three vectors over the bus at every product.
     pub fn set_masked_solves_on_device(&mut self, on: bool) {
         self.masked_solves_on_device = on;
     }
