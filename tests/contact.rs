@@ -7,8 +7,8 @@
 mod common;
 
 use common::{
-    Lcg, PAPER_MATERIAL, assert_close, galerkin_product, gpu_or_skip, relative_error,
-    shell_problem, small_shell,
+    Lcg, PAPER_MATERIAL, assert_close, cortex, cortical_dofs, galerkin_product, gpu_or_skip,
+    masked, relative_error, shell_problem, small_shell,
 };
 use sulcus::backend::cpu::CpuBackend;
 use sulcus::backend::gpu::GpuBackend;
@@ -546,6 +546,42 @@ fn device_krylov_applies_the_pairs_positive_parts_and_near_convergence_their_hes
     }
     // The Hessians' part changes the solution: a device that left it out would fail above.
     assert!(relative_error(&solutions[1], &solutions[0]) > 1e-4);
+
+    // The cortex relaxation's masked CG with the pairs: the cortex's dofs (the outer surface's
+    // among them) move, the others are held at zero, and K_BB x = b_B by the CPU's product.
+    gpu.set_masked_solves_on_device(true);
+    let (nodes, _) = cortex(cpu.problem());
+    let moves = cortical_dofs(cpu.problem(), &nodes);
+    let b_cortex = masked(&b, &moves);
+    let mut on_cpu = Contacting::new(&mut cpu, &contact, 0);
+    let mut on_gpu = Contacting::new(&mut gpu, &contact, 0);
+    assert!(!on_gpu.pairs(&u).unwrap().is_empty());
+    let request = DeviceSolve {
+        method: KrylovMethod::Cg,
+        u: &u,
+        shift: None,
+        b: &b_cortex,
+        rtol: 1e-10,
+        max_iterations: 1000,
+        block_jacobi: true,
+        chebyshev: None,
+        multigrid: None,
+        extra: None,
+        mask: Some(&moves),
+    };
+    let mut x = vec![0.0; n];
+    let outcome = (on_gpu.device_krylov(&request, &mut x))
+        .expect("the GPU runs the masked solve with the pairs on the device")
+        .unwrap();
+    assert!(
+        outcome.converged && !outcome.negative_curvature,
+        "{outcome:?}"
+    );
+    assert!((x.iter().zip(&moves)).all(|(&x, &m)| m || x == 0.0));
+    let mut kx = vec![0.0; n];
+    on_cpu.apply_tangent(&u, &x, &mut kx).unwrap();
+    let kx_cortex = masked(&kx, &moves);
+    assert_close(&kx_cortex, &b_cortex, 1e-9, "the masked CG with the pairs");
 }
 
 /// CG's first iterate under block Jacobi, α M⁻¹ b: M the nodal blocks of `backend`'s tangent at

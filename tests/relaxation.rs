@@ -6,12 +6,12 @@
 
 mod common;
 
-use common::{Lcg, gpu_or_skip, relative_error, shell_problem, small_shell};
+use common::{
+    Lcg, cortex, cortical_dofs, gpu_or_skip, masked, relative_error, shell_problem, small_shell,
+};
 use sulcus::backend::cpu::CpuBackend;
 use sulcus::backend::gpu::{Gpu, GpuBackend};
 use sulcus::backend::{Backend, DeviceSolve, MechanicsProblem};
-use sulcus::fem::dofs::DIM;
-use sulcus::mesh::Region;
 use sulcus::physics::growth::{GrowthLaw, growth_stretch};
 use sulcus::physics::mechanics::StressForm;
 use sulcus::solve::krylov::norm;
@@ -43,35 +43,6 @@ fn grown_device(gpu: Gpu, stretch: f64) -> GpuBackend {
     let mut device = GpuBackend::new_on(gpu, problem).unwrap();
     device.set_growth_stretch(&g);
     device
-}
-
-/// The nodes of cortex elements, and the elements with one of them.
-fn cortex(problem: &MechanicsProblem) -> (Vec<bool>, Vec<u32>) {
-    let mesh = &problem.mesh;
-    let mut nodes = vec![false; mesh.n_nodes()];
-    for (element, &region) in mesh.elements.iter().zip(&mesh.regions) {
-        if region == Region::Cortex {
-            element.iter().for_each(|&a| nodes[a as usize] = true);
-        }
-    }
-    let elements = (0..mesh.n_elements() as u32)
-        .filter(|&e| mesh.elements[e as usize].iter().any(|&a| nodes[a as usize]))
-        .collect();
-    (nodes, elements)
-}
-
-/// Whether each free dof is a cortex node's.
-fn cortical_dofs(problem: &MechanicsProblem, nodes: &[bool]) -> Vec<bool> {
-    (problem.dofs.dof_of_free().iter())
-        .map(|&dof| nodes[dof as usize / DIM])
-        .collect()
-}
-
-fn masked(v: &[f64], mask: &[bool]) -> Vec<f64> {
-    v.iter()
-        .zip(mask)
-        .map(|(&x, &m)| if m { x } else { 0.0 })
-        .collect()
 }
 
 #[test]

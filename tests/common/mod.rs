@@ -113,3 +113,33 @@ pub fn energy_column(out: &std::path::Path, name: &str) -> Vec<String> {
         .map(|l| l.split(',').nth(column).unwrap().to_string())
         .collect()
 }
+
+/// The nodes of cortex elements, and the elements with one of them.
+pub fn cortex(problem: &MechanicsProblem) -> (Vec<bool>, Vec<u32>) {
+    let mesh = &problem.mesh;
+    let mut nodes = vec![false; mesh.n_nodes()];
+    for (element, &region) in mesh.elements.iter().zip(&mesh.regions) {
+        if region == sulcus::mesh::Region::Cortex {
+            element.iter().for_each(|&a| nodes[a as usize] = true);
+        }
+    }
+    let elements = (0..mesh.n_elements() as u32)
+        .filter(|&e| mesh.elements[e as usize].iter().any(|&a| nodes[a as usize]))
+        .collect();
+    (nodes, elements)
+}
+
+/// Whether each free dof is a node's of `nodes`.
+pub fn cortical_dofs(problem: &MechanicsProblem, nodes: &[bool]) -> Vec<bool> {
+    (problem.dofs.dof_of_free().iter())
+        .map(|&dof| nodes[dof as usize / sulcus::fem::dofs::DIM])
+        .collect()
+}
+
+/// v with the entries outside `mask` zeroed.
+pub fn masked(v: &[f64], mask: &[bool]) -> Vec<f64> {
+    v.iter()
+        .zip(mask)
+        .map(|(&x, &m)| if m { x } else { 0.0 })
+        .collect()
+}
