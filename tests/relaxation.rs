@@ -58,6 +58,23 @@ fn a_focused_gpu_backend_sums_the_cortex_exactly_at_its_nodes() {
     focused_sums_are_exact_at_the_cortex(&mut grown_device(gpu, 1.3));
 }
 
+/// CG under block Jacobi to 1e-11 at u, on the dofs of `mask`.
+fn cg_request<'a>(u: &'a [f64], b: &'a [f64], mask: Option<&'a [bool]>) -> DeviceSolve<'a> {
+    DeviceSolve {
+        method: KrylovMethod::Cg,
+        u,
+        shift: None,
+        b,
+        rtol: 1e-11,
+        max_iterations: 5000,
+        block_jacobi: true,
+        chebyshev: None,
+        multigrid: None,
+        extra: None,
+        mask,
+    }
+}
+
 /// The relaxation's masked CG on the device (`DeviceSolve::mask`) solves K_BB x_B = b_B with
 /// the other dofs held at zero, K by the CPU backend's product; and the next unmasked solve on
 /// the same device solves the whole system again.
@@ -66,8 +83,8 @@ fn the_device_solves_the_cortex_block_with_the_rest_held() {
     let Some(gpu) = gpu_or_skip("a masked solve on the GPU") else {
         return;
     };
+    let software = gpu.summary.is_software();
     let mut device = grown_device(gpu, 1.02);
-    device.set_masked_solves_on_device(true);
     let mut cpu = grown_shell(1.02);
     let (nodes, elements) = cortex(cpu.problem());
     let mask = cortical_dofs(cpu.problem(), &nodes);
@@ -77,21 +94,8 @@ fn the_device_solves_the_cortex_block_with_the_rest_held() {
     let b: Vec<f64> = (0..n).map(|_| rng.next()).collect();
     let b_cortex = masked(&b, &mask);
     let solve = |device: &mut GpuBackend, b: &[f64], mask: Option<&[bool]>| {
-        let request = DeviceSolve {
-            method: KrylovMethod::Cg,
-            u: &u,
-            shift: None,
-            b,
-            rtol: 1e-11,
-            max_iterations: 5000,
-            block_jacobi: true,
-            chebyshev: None,
-            multigrid: None,
-            extra: None,
-            mask,
-        };
         let mut x = vec![0.0; n];
-        let outcome = (device.device_krylov(&request, &mut x))
+        let outcome = (device.device_krylov(&cg_request(&u, b, mask), &mut x))
             .expect("the GPU backend solves on the device")
             .unwrap();
         assert!(
@@ -105,6 +109,12 @@ fn the_device_solves_the_cortex_block_with_the_rest_held() {
         cpu.apply_tangent(&u, x, &mut y).unwrap();
         y
     };
+
+    // By default a software adapter leaves masked solves to the host.
+    let masked_request = cg_request(&u, &b_cortex, Some(&mask));
+    let answered = (device.device_krylov(&masked_request, &mut vec![0.0; n])).is_some();
+    assert_eq!(answered, !software, "software adapter: {software}");
+    device.set_masked_solves_on_device(true);
 
     device.focus(Some(&elements));
     let x = solve(&mut device, &b_cortex, Some(&mask));
