@@ -95,6 +95,86 @@ fn every_shader_variant_parses_validates_and_translates() {
         &[("prolong_add", vec![]), ("restrict_residual", vec![])],
     );
     check_module(shaders::ELEMENT_MATRIX, &[("frozen_product", vec![])]);
+    check_module(
+        shaders::NODAL_INVERSE,
+        &[("add_to_blocks", vec![]), ("invert_blocks", vec![])],
+    );
+}
+
+#[test]
+fn the_device_nodal_inverse_matches_the_rust_reference() {
+    use sulcus::backend::gpu::nodal_inverse::{NodalInverseKernel, block_additions};
+    use sulcus::backend::gpu::vectors::VectorKernels;
+    use sulcus::solve::matrix_free::nodal_block_inverse;
+    let Some(gpu) = gpu_or_skip("the_device_nodal_inverse_matches_the_rust_reference") else {
+        return;
+    };
+    let nodes = 700;
+    let n = 3 * nodes;
+    let mut rng = Lcg(5);
+    // Diagonally dominant blocks, nonsymmetric, of both signs.
+    let mut blocks: Vec<f64> = (0..9 * nodes).map(|_| rng.next()).collect();
+    for node in 0..nodes {
+        let sign = if node % 5 == 0 { -1.0 } else { 1.0 };
+        for c in 0..3 {
+            blocks[9 * node + 4 * c] += sign * 4.0;
+        }
+    }
+    // Prescribed or held: every seventh dof, and every eleventh node whole.
+    let mask: Vec<f64> = (0..n)
+        .map(|d| f64::from(d % 7 != 3 && (d / 3) % 11 != 2))
+        .collect();
+    let shift: Vec<f64> = (0..n).map(|d| mask[d] * (1.0 + rng.next())).collect();
+    // Entries within blocks (twice at some, summed) and between nodes (not in any block).
+    let entries: Vec<(u32, u32, f64)> = (0..400u32)
+        .map(|k| {
+            let node = (37 * k) % nodes as u32;
+            let (r, c) = (3 * node + k % 3, 3 * node + (k / 3) % 3);
+            let c = if k % 4 == 0 { (c + 3) % n as u32 } else { c };
+            (r, c, rng.next())
+        })
+        .collect();
+    let additions = block_additions(&entries);
+    assert!(additions.len() < entries.len(), "some slots repeat");
+    let mut with_entries = blocks.clone();
+    for &(r, c, v) in &entries {
+        if r / 3 == c / 3 {
+            with_entries[9 * (r as usize / 3) + 3 * (c as usize % 3) + r as usize % 3] += v;
+        }
+    }
+    let kernel = NodalInverseKernel::new(&gpu);
+    let vectors = VectorKernels::new(&gpu, n, 4, 9 * nodes, &mask);
+    gpu.queue
+        .write_buffer(&vectors.shift, 0, bytemuck::cast_slice(&shift));
+    for block in [true, false] {
+        let blocks_buffer = gpu.storage("test blocks", &blocks, true).expect("fits");
+        kernel
+            .invert(&gpu, &blocks_buffer, &additions, &vectors, block)
+            .expect("fits");
+        let readback = gpu.readback("test readback", (8 * 9 * nodes) as u64);
+        let mut encoder = gpu.device.create_command_encoder(&Default::default());
+        encoder.copy_buffer_to_buffer(&vectors.inverse, 0, &readback, 0, (8 * 9 * nodes) as u64);
+        gpu.queue.submit([encoder.finish()]);
+        let mut got = vec![0.0; 9 * nodes];
+        gpu.read(&readback, &mut got);
+        let expected: Vec<f64> = (0..nodes)
+            .flat_map(|node| {
+                let moves = std::array::from_fn(|c| mask[3 * node + c] == 1.0);
+                let shift = std::array::from_fn(|c| shift[3 * node + c]);
+                nodal_block_inverse(&with_entries[9 * node..9 * node + 9], moves, shift, block)
+            })
+            .collect();
+        let e = relative_difference(&got, &expected);
+        println!("block {block}: {e:.1e}");
+        assert!(e <= 1e-13, "block {block}: {e:.1e}");
+        // Exactly zero in the rows and columns that stay.
+        for (k, &g) in got.iter().enumerate() {
+            let (node, j, i) = (k / 9, (k % 9) / 3, k % 3);
+            if mask[3 * node + i] == 0.0 || mask[3 * node + j] == 0.0 || !block && i != j {
+                assert_eq!(g, 0.0, "node {node} ({i}, {j})");
+            }
+        }
+    }
 }
 
 #[test]

@@ -88,9 +88,9 @@ pub struct DeviceSolve<'a> {
     pub extra: Option<&'a ExtraTangent>,
     /// The free dofs the solve moves, the rest held at zero (b is zero there): it solves
     /// mask (K + diag shift) mask x = b, the cortex relaxation's K_BB (`solve::relaxation`).
-    /// Whole nodes: a node's free dofs move or are held together (the nodal blocks are inverted
-    /// before the held ones are taken out). CG under (block) Jacobi only; a backend without it
-    /// returns None. All dofs where None.
+    /// The (block) Jacobi preconditioner is formed over the dofs that move, so a node may move
+    /// in some components and be held in others. CG under (block) Jacobi only; a backend
+    /// without it returns None. All dofs where None.
     pub mask: Option<&'a [bool]>,
 }
 

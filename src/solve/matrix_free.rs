@@ -354,51 +354,57 @@ pub fn nodal_inverse_blocks(
     let mut out = vec![0.0; 9 * n_nodes];
     for node in 0..n_nodes {
         let free: [Option<usize>; DIM] = std::array::from_fn(|c| dofs.free(DIM * node + c));
-        let mut m = DMat3::from_cols_slice(&blocks[9 * node..9 * node + 9]);
-        for (c, fc) in free.iter().enumerate() {
-            match fc {
-                Some(f) => m.col_mut(c)[c] += shift.map_or(0.0, |s| s[*f]),
-                // Identity over the prescribed components, so the free block is inverted alone.
-                None => {
-                    for k in 0..DIM {
-                        m.col_mut(c)[k] = if k == c { 1.0 } else { 0.0 };
-                        m.col_mut(k)[c] = if k == c { 1.0 } else { 0.0 };
-                    }
-                }
-            }
-        }
-        let inv = if block {
-            m.inverse()
-        } else {
-            DMat3::from_diagonal(glam::DVec3::new(
-                1.0 / m.x_axis.x,
-                1.0 / m.y_axis.y,
-                1.0 / m.z_axis.z,
-            ))
-        };
-        for j in 0..DIM {
-            for i in 0..DIM {
-                if free[i].is_some() && free[j].is_some() {
-                    out[9 * node + 3 * j + i] = inv.col(j)[i];
-                }
-            }
-        }
+        let moves = free.map(|f| f.is_some());
+        let shift = free.map(|f| f.zip(shift).map_or(0.0, |(f, s)| s[f]));
+        out[9 * node..9 * node + 9].copy_from_slice(&nodal_block_inverse(
+            &blocks[9 * node..9 * node + 9],
+            moves,
+            shift,
+            block,
+        ));
     }
     out
 }
 
-/// Zeroes the rows and columns of `nodal_inverse_blocks`' blocks at the free dofs that `moves`
-/// holds, so that the preconditioner of a masked solve (`DeviceSolve::mask`) leaves them at zero.
-pub fn held_out_of_blocks(dofs: &DofMap, moves: &[bool], inverse: &mut [f64]) {
-    for (f, &dof) in dofs.dof_of_free().iter().enumerate() {
-        if !moves[f] {
-            let (node, c) = (dof as usize / DIM, dof as usize % DIM);
+/// One node's block of the (block) Jacobi inverse: (M + diag shift)⁻¹ over the components that
+/// `moves`, M its 3 × 3 block of K (column-major), with the rows and columns of the others zero;
+/// only its diagonal where `block` is false. The WGSL twin of the same name
+/// (`shaders/nodal_inverse.wgsl`) forms the GPU backend's preconditioner.
+pub fn nodal_block_inverse(
+    block_of_k: &[f64],
+    moves: [bool; DIM],
+    shift: [f64; DIM],
+    block: bool,
+) -> [f64; 9] {
+    let mut m = DMat3::from_cols_slice(block_of_k);
+    for c in 0..DIM {
+        if moves[c] {
+            m.col_mut(c)[c] += shift[c];
+        } else {
+            // Identity over the components that stay, so the others' block is inverted alone.
             for k in 0..DIM {
-                inverse[9 * node + 3 * c + k] = 0.0;
-                inverse[9 * node + 3 * k + c] = 0.0;
+                m.col_mut(c)[k] = if k == c { 1.0 } else { 0.0 };
+                m.col_mut(k)[c] = if k == c { 1.0 } else { 0.0 };
             }
         }
     }
+    let inv = if block {
+        m.inverse()
+    } else {
+        DMat3::from_diagonal(glam::DVec3::new(
+            1.0 / m.x_axis.x,
+            1.0 / m.y_axis.y,
+            1.0 / m.z_axis.z,
+        ))
+    };
+    std::array::from_fn(|k| {
+        let (j, i) = (k / DIM, k % DIM);
+        if moves[i] && moves[j] {
+            inv.col(j)[i]
+        } else {
+            0.0
+        }
+    })
 }
 
 impl MatrixFree {

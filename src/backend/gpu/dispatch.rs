@@ -202,8 +202,9 @@ impl Scatter {
         self.record(gpu, &mut pass, pipeline, state, true);
     }
 
-    /// Clears the output, runs the kernel and reads the first `len` values into `out_host`;
-    /// Err(element) where the kernel flagged an inverted element.
+    /// Clears the output, runs the kernel and reads the first `len` values into `out_host`
+    /// (none: the output stays on the device for the next kernel); Err(element) where the
+    /// kernel flagged an inverted element.
     pub fn launch(
         &mut self,
         gpu: &Gpu,
@@ -225,7 +226,9 @@ impl Scatter {
             });
             self.record(gpu, &mut pass, pipeline, state, by_colour);
         }
-        encoder.copy_buffer_to_buffer(&self.out, 0, &self.out_readback, 0, (8 * len) as u64);
+        if len > 0 {
+            encoder.copy_buffer_to_buffer(&self.out, 0, &self.out_readback, 0, (8 * len) as u64);
+        }
         encoder.copy_buffer_to_buffer(&self.status, 0, &self.status_readback, 0, 8);
         gpu.queue.submit([encoder.finish()]);
         let mut status = [0u32; 2];
@@ -233,7 +236,9 @@ impl Scatter {
         if status[0] != NO_ELEMENT {
             return Err(status[0] as usize);
         }
-        gpu.read(&self.out_readback, &mut self.out_host[..len]);
+        if len > 0 {
+            gpu.read(&self.out_readback, &mut self.out_host[..len]);
+        }
         Ok(())
     }
 

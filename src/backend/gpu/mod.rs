@@ -14,6 +14,7 @@ pub mod element_matrix;
 pub mod galerkin;
 pub mod krylov;
 pub mod multigrid;
+pub mod nodal_inverse;
 pub mod shaders;
 pub mod sparse_rows;
 pub mod transfer;
@@ -31,9 +32,7 @@ use crate::physics::growth::TangentialGrowth;
 use crate::physics::mechanics::elastic_state;
 use crate::solve::galerkin as host_galerkin;
 use crate::solve::krylov::{KrylovOutcome, norm};
-use crate::solve::matrix_free::{
-    GMRES_RESTART, KrylovMethod, held_out_of_blocks, nodal_inverse_blocks,
-};
+use crate::solve::matrix_free::{GMRES_RESTART, KrylovMethod};
 pub use device::{Gpu, GpuUnavailable};
 use dispatch::{
     Scatter, bind_in_order, group_layout, pipeline_layout, shader_module, storage_entry,
@@ -42,8 +41,18 @@ use dispatch::{
 use galerkin::DeviceGalerkin;
 use krylov::{CG_SLOTS, DeviceCg, DeviceGmres, DeviceOperator, DevicePreconditioning};
 use multigrid::DeviceMultigrid;
+use nodal_inverse::{NodalInverseKernel, block_additions};
 use shaders::{MECHANICS_ENTRY_POINTS, MechanicsVariant};
 use sparse_rows::{SparseRows, SparseRowsKernel, WithTerms};
+
+/// The device sparse terms of an `ExtraTangent`, and its entries within the nodal blocks.
+#[derive(Default)]
+struct ExtraTerms {
+    preconditioner: Option<SparseRows>,
+    krylov: Option<SparseRows>,
+    /// (entry of the nodal blocks, value) for `NodalInverseKernel::invert`.
+    blocks: Vec<(u32, f64)>,
+}
 
 /// The mechanics kernels, in the order of `MECHANICS_ENTRY_POINTS`.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -88,6 +97,8 @@ pub struct GpuBackend {
     masked_solves_on_device: bool,
     /// The kernel of the tangent's terms beyond the elements, made at their first solve.
     sparse_rows: Option<SparseRowsKernel>,
+    /// The kernels that form the device solves' (block) Jacobi inverse, made at the first.
+    nodal_inverse: Option<NodalInverseKernel>,
     /// The elements of a focus (`Backend::focus`), in increasing order.
     focus: Option<Vec<u32>>,
 }
@@ -243,6 +254,7 @@ impl GpuBackend {
             galerkin: None,
             galerkin_batch: usize::MAX,
             sparse_rows: None,
+            nodal_inverse: None,
             focus: None,
             galerkin_on_device: !gpu.summary.is_software(),
             masked_solves_on_device: !gpu.summary.is_software(),
@@ -257,8 +269,7 @@ impl GpuBackend {
         &self,
         kernel: &SparseRowsKernel,
         extra: &ExtraTangent,
-        blocks: &mut [f64],
-    ) -> Result<(Option<SparseRows>, Option<SparseRows>), GpuUnavailable> {
+    ) -> Result<ExtraTerms, GpuUnavailable> {
         let dof_of_free = self.problem.dofs.dof_of_free();
         let full = |entries: &[(u32, u32, f64)]| -> Vec<(u32, u32, f64)> {
             (entries.iter())
@@ -266,16 +277,14 @@ impl GpuBackend {
                 .collect()
         };
         let preconditioner = full(&extra.preconditioner);
-        for &(r, c, v) in &preconditioner {
-            let (r, c) = (r as usize, c as usize);
-            if r / DIM == c / DIM {
-                blocks[9 * (r / DIM) + 3 * (c % DIM) + r % DIM] += v;
-            }
-        }
         let term = |entries: &[(u32, u32, f64)]| {
             SparseRows::new(&self.gpu, kernel, entries, &self.v, &self.scatter.out)
         };
-        Ok((term(&preconditioner)?, term(&full(&extra.krylov))?))
+        Ok(ExtraTerms {
+            preconditioner: term(&preconditioner)?,
+            krylov: term(&full(&extra.krylov))?,
+            blocks: block_additions(&preconditioner),
+        })
     }
 
     /// Forms the Galerkin coarse level in dispatches of at most `elements` coarse elements
@@ -581,28 +590,23 @@ impl Backend for GpuBackend {
             }
             _ => {}
         }
-        let mut blocks = vec![0.0; 3 * n];
-        if let Err(e) = self.block_diagonal(request.u, &mut blocks) {
+        // K's nodal blocks stay on the device, in the element kernels' output.
+        self.set_state(request.u);
+        if let Err(e) = self.launch(Kernel::BlockDiagonal, 0) {
             return Some(Err(e));
         }
         self.sparse_rows
             .get_or_insert_with(|| SparseRowsKernel::new(&self.gpu));
         let kernel = self.sparse_rows.as_ref().expect("made above");
-        let (preconditioner_term, krylov_term) = match request.extra {
-            Some(extra) => match self.extra_terms(kernel, extra, &mut blocks) {
-                Ok(terms) => terms,
-                Err(e) => {
-                    eprintln!("gpu: {e}; the host runs this solve over the device's products");
-                    return None;
-                }
-            },
-            None => (None, None),
+        let terms = match request.extra.map(|extra| self.extra_terms(kernel, extra)) {
+            Some(Ok(terms)) => terms,
+            Some(Err(e)) => {
+                eprintln!("gpu: {e}; the host runs this solve over the device's products");
+                return None;
+            }
+            None => ExtraTerms::default(),
         };
         let dofs = &self.problem.dofs;
-        let mut inverse = nodal_inverse_blocks(dofs, &blocks, request.shift, request.block_jacobi);
-        if let Some(moves) = request.mask {
-            held_out_of_blocks(dofs, moves, &mut inverse);
-        }
         let expand = |v: &[f64]| {
             let mut out = vec![0.0; n];
             for (f, &d) in dofs.dof_of_free().iter().enumerate() {
@@ -621,7 +625,6 @@ impl Backend for GpuBackend {
             }
         };
         let q = &self.gpu.queue;
-        q.write_buffer(&vectors.inverse, 0, bytemuck::cast_slice(&inverse));
         let shift = expand(request.shift.unwrap_or(&vec![0.0; x.len()]));
         q.write_buffer(&vectors.shift, 0, bytemuck::cast_slice(&shift));
         q.write_buffer(rhs, 0, bytemuck::cast_slice(&expand(request.b)));
@@ -631,6 +634,27 @@ impl Backend for GpuBackend {
                 0,
                 bytemuck::cast_slice(&solve_mask(dofs, request.mask)),
             );
+        }
+        let inverting = self
+            .nodal_inverse
+            .get_or_insert_with(|| NodalInverseKernel::new(&self.gpu));
+        let inverted = inverting.invert(
+            &self.gpu,
+            &self.scatter.out,
+            &terms.blocks,
+            vectors,
+            request.block_jacobi,
+        );
+        if let Err(e) = inverted {
+            eprintln!("gpu: {e}; the host runs this solve over the device's products");
+            if request.mask.is_some() {
+                q.write_buffer(
+                    &vectors.mask,
+                    0,
+                    bytemuck::cast_slice(&solve_mask(dofs, None)),
+                );
+            }
+            return None;
         }
         if let Some(host) = request.multigrid {
             if self.multigrid.as_ref().is_none_or(|m| !m.mirrors(host)) {
@@ -658,12 +682,12 @@ impl Backend for GpuBackend {
         let smoothing = WithTerms {
             base: self,
             kernel,
-            terms: preconditioner_term.iter().collect(),
+            terms: terms.preconditioner.iter().collect(),
         };
         let operator = WithTerms {
             base: self,
             kernel,
-            terms: preconditioner_term.iter().chain(&krylov_term).collect(),
+            terms: terms.preconditioner.iter().chain(&terms.krylov).collect(),
         };
         let mut full = vec![0.0; n];
         let (rtol, max) = (request.rtol, request.max_iterations);

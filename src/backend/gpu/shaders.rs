@@ -16,6 +16,12 @@ pub const TRANSFER: &str = include_str!("../../../shaders/transfer.wgsl");
 /// y ← y + A x for a sparse A by rows, the tangent's terms beyond the elements (self-contained).
 pub const SPARSE_ROWS: &str = include_str!("../../../shaders/sparse_rows.wgsl");
 
+/// The (block) Jacobi preconditioner formed on the device, after the tensor helpers.
+pub const NODAL_INVERSE: &str = concat!(
+    include_str!("../../../shaders/tensor.wgsl"),
+    include_str!("../../../shaders/nodal_inverse.wgsl")
+);
+
 /// The product of fixed element matrices, multigrid's Galerkin levels (self-contained).
 pub const ELEMENT_MATRIX: &str = include_str!("../../../shaders/element_matrix.wgsl");
 
