@@ -806,6 +806,8 @@ pub fn run(case: &Case, options: &RunOptions) -> Result<Summary, RunError> {
             .map(|q| mesh.normals.at(q.x))
             .collect(),
     };
+    // The device's traffic counters, shared by its clones, for summary.json.
+    let device = gpu.clone();
     // The transport runs where the mechanics does.
     let transport = match (case.transport.enabled, gpu) {
         (false, _) => None,
@@ -1385,6 +1387,8 @@ pub fn run(case: &Case, options: &RunOptions) -> Result<Summary, RunError> {
         step_cuts: progress.cuts,
         morphometrics: measure(&mesh, &u_full, &settings),
         contact_pairs: contact_pairs(&coupled, &state.u),
+        device_bytes_uploaded: device.as_ref().map(|g| g.traffic().uploaded),
+        device_bytes_read_back: device.as_ref().map(|g| g.traffic().read_back),
         renders,
     };
     let csv_path = out.join("energy.csv");

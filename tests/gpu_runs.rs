@@ -54,6 +54,13 @@ fn assert_agree(gpu: &Value, cpu: &Value, pole_tol: f64, energy_tol: f64) {
     );
     assert!(pole <= pole_tol, "u_pole differs by {pole:e}");
     assert!(energy <= energy_tol, "energy differs by {energy:e}");
+    // Each Newton iteration at least uploads a state and reads back a residual.
+    let full_vector = 8 * gpu["n_dofs"].as_u64().unwrap();
+    for key in ["device_bytes_uploaded", "device_bytes_read_back"] {
+        assert!(cpu[key].is_null(), "{key} on the CPU: {}", cpu[key]);
+        let bytes = gpu[key].as_u64().unwrap_or(0);
+        assert!(bytes >= full_vector, "{key} = {bytes}");
+    }
 }
 
 #[test]
@@ -118,6 +125,8 @@ fn a_coupled_scene_on_the_gpu_matches_the_cpu_matrix_free_path_and_repeats_bit_f
         "max_displacement",
         "krylov_iterations",
         "steps",
+        "device_bytes_uploaded",
+        "device_bytes_read_back",
     ] {
         assert_eq!(gpu[key], again[key], "{key} differs between two GPU runs");
     }

@@ -57,6 +57,11 @@ pub struct Summary {
     /// Node–triangle pairs within d̂ at the final state (`mechanics.contact`); null with
     /// contact off.
     pub contact_pairs: Option<usize>,
+    /// Bytes the host wrote to the GPU and read back from it in this run (since its resume,
+    /// for a resumed one): mechanics and transport, buffers made included. On a discrete
+    /// device they cross the bus. Null on the CPU backend.
+    pub device_bytes_uploaded: Option<u64>,
+    pub device_bytes_read_back: Option<u64>,
     /// The PNGs of the final state, relative to the output folder.
     pub renders: Vec<String>,
 }

@@ -2,6 +2,8 @@
 //! `SULCUS_ADAPTER`), the features and limits requested, and buffer helpers.
 
 use std::fmt;
+use std::sync::Arc;
+use std::sync::atomic::{AtomicU64, Ordering};
 use wgpu::util::DeviceExt;
 
 /// What `sulcus info` prints of one adapter, and what selection looks at.
@@ -64,13 +66,30 @@ const SOFTWARE_HINT: &str = "for the software Vulkan adapter (lavapipe) on Debia
 /// which runs only where there are more, eleven).
 pub const STORAGE_BUFFERS_NEEDED: u32 = 10;
 
-/// An open device with its queue (clones share them).
+/// An open device with its queue (clones share them, and the count of what crossed the bus).
 #[derive(Clone)]
 pub struct Gpu {
     pub device: wgpu::Device,
     pub queue: wgpu::Queue,
     pub summary: AdapterSummary,
     pub limits: wgpu::Limits,
+    traffic: Arc<Counters>,
+}
+
+#[derive(Default)]
+struct Counters {
+    uploaded: AtomicU64,
+    read_back: AtomicU64,
+}
+
+/// Bytes moved between host and device since the device was opened: on a discrete GPU they
+/// cross the bus, and at paper resolution a full vector is 6.5 MB.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct Traffic {
+    /// Written by the host: buffer contents at creation and queue writes.
+    pub uploaded: u64,
+    /// Read back by the host.
+    pub read_back: u64,
 }
 
 pub(crate) fn instance() -> wgpu::Instance {
@@ -204,7 +223,23 @@ impl Gpu {
             queue,
             summary,
             limits,
+            traffic: Arc::default(),
         })
+    }
+
+    /// What crossed between host and device so far, on this device and its clones.
+    pub fn traffic(&self) -> Traffic {
+        Traffic {
+            uploaded: self.traffic.uploaded.load(Ordering::Relaxed),
+            read_back: self.traffic.read_back.load(Ordering::Relaxed),
+        }
+    }
+
+    /// `data` into `buffer` at `offset` bytes, through the queue (before the next submission).
+    pub fn write<T: bytemuck::Pod>(&self, buffer: &wgpu::Buffer, offset: u64, data: &[T]) {
+        let bytes: &[u8] = bytemuck::cast_slice(data);
+        (self.traffic.uploaded).fetch_add(bytes.len() as u64, Ordering::Relaxed);
+        self.queue.write_buffer(buffer, offset, bytes);
     }
 
     /// A storage buffer holding `data`, checked against the binding limit.
@@ -216,6 +251,7 @@ impl Gpu {
     ) -> Result<wgpu::Buffer, GpuUnavailable> {
         let bytes: &[u8] = bytemuck::cast_slice(data);
         self.check_binding(label, bytes.len() as u64)?;
+        (self.traffic.uploaded).fetch_add(bytes.len() as u64, Ordering::Relaxed);
         let mut usage = wgpu::BufferUsages::STORAGE | wgpu::BufferUsages::COPY_DST;
         if writable {
             usage |= wgpu::BufferUsages::COPY_SRC;
@@ -232,6 +268,8 @@ impl Gpu {
     }
 
     pub fn uniform<T: bytemuck::Pod>(&self, label: &str, value: &T) -> wgpu::Buffer {
+        let bytes = std::mem::size_of::<T>() as u64;
+        (self.traffic.uploaded).fetch_add(bytes, Ordering::Relaxed);
         self.device
             .create_buffer_init(&wgpu::util::BufferInitDescriptor {
                 label: Some(label),
@@ -268,6 +306,7 @@ impl Gpu {
     /// Waits for the queue and copies `buffer` (MAP_READ) into `out`.
     pub fn read<T: bytemuck::Pod>(&self, buffer: &wgpu::Buffer, out: &mut [T]) {
         let bytes = std::mem::size_of_val(out) as u64;
+        (self.traffic.read_back).fetch_add(bytes, Ordering::Relaxed);
         let slice = buffer.slice(..bytes);
         slice.map_async(wgpu::MapMode::Read, |r| {
             r.expect("mapping a readback buffer failed");

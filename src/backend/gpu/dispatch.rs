@@ -154,8 +154,7 @@ impl Scatter {
             let list: Vec<u32> = colours.iter().flatten().copied().collect();
             let offset = self.n_elements as u32;
             if !list.is_empty() {
-                let bytes = bytemuck::cast_slice(&list);
-                (gpu.queue).write_buffer(&self.colour_elements, 4 * offset as u64, bytes);
+                gpu.write(&self.colour_elements, 4 * offset as u64, &list);
             }
             colour_groups(gpu, &self.range_layout, colours, offset)
         });
@@ -213,8 +212,7 @@ impl Scatter {
         by_colour: bool,
         len: usize,
     ) -> Result<(), usize> {
-        gpu.queue
-            .write_buffer(&self.status, 0, bytemuck::cast_slice(&[NO_ELEMENT, 0]));
+        gpu.write(&self.status, 0, &[NO_ELEMENT, 0]);
         let mut encoder = gpu
             .device
             .create_command_encoder(&wgpu::CommandEncoderDescriptor { label: None });

@@ -90,16 +90,12 @@ impl DeviceElementMatrices {
             std::mem::size_of_val(&packed[..]),
             self.matrices.size() as usize
         );
-        self.gpu
-            .queue
-            .write_buffer(&self.matrices, 0, bytemuck::cast_slice(&packed));
+        self.gpu.write(&self.matrices, 0, &packed);
     }
 
     /// y = K v over all dofs, through host vectors (for tests: device CG keeps them there).
     pub fn apply(&mut self, v: &[f64], y: &mut [f64]) {
-        self.gpu
-            .queue
-            .write_buffer(&self.v, 0, bytemuck::cast_slice(v));
+        self.gpu.write(&self.v, 0, v);
         self.scatter
             .launch(&self.gpu, &self.pipeline, &self.state, true, self.n_dofs)
             .expect("the element-matrix product flags no element");

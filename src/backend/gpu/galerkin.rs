@@ -176,8 +176,7 @@ impl DeviceGalerkin {
         let mut matrices = vec![0.0; ELEMENT_MATRIX * self.n_coarse];
         let mut packed = vec![0.0; self.out.size() as usize / 8];
         for (range, start, count) in &self.batches {
-            gpu.queue
-                .write_buffer(status, 0, bytemuck::cast_slice(&[NO_ELEMENT, 0]));
+            gpu.write(status, 0, &[NO_ELEMENT, 0]);
             let mut encoder = gpu
                 .device
                 .create_command_encoder(&wgpu::CommandEncoderDescriptor { label: None });

@@ -133,8 +133,8 @@ impl DeviceCg {
 
     /// a · c by the device's fixed-tree reduction (for tests of the reduction; overwrites r and z).
     pub fn dot(&self, gpu: &Gpu, a: &[f64], c: &[f64]) -> f64 {
-        gpu.queue.write_buffer(&self.r, 0, bytemuck::cast_slice(a));
-        gpu.queue.write_buffer(&self.z, 0, bytemuck::cast_slice(c));
+        gpu.write(&self.r, 0, a);
+        gpu.write(&self.z, 0, c);
         let mut encoder = VectorKernels::encoder(gpu);
         self.vectors.record_dot(&mut encoder, &self.groups.dot_rz);
         self.vectors.submit_and_read(gpu, encoder)[2]

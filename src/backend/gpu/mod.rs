@@ -380,9 +380,7 @@ impl GpuBackend {
     }
 
     fn upload(&self, buffer: &wgpu::Buffer, values: &[f64]) {
-        self.gpu
-            .queue
-            .write_buffer(buffer, 0, bytemuck::cast_slice(values));
+        self.gpu.write(buffer, 0, values);
     }
 
     /// Seconds per application of `kernel` on the device alone, at the state of the last
@@ -624,16 +622,12 @@ impl Backend for GpuBackend {
                 (&gmres.vectors, &gmres.b)
             }
         };
-        let q = &self.gpu.queue;
+        let q = &self.gpu;
         let shift = expand(request.shift.unwrap_or(&vec![0.0; x.len()]));
-        q.write_buffer(&vectors.shift, 0, bytemuck::cast_slice(&shift));
-        q.write_buffer(rhs, 0, bytemuck::cast_slice(&expand(request.b)));
+        q.write(&vectors.shift, 0, &shift);
+        q.write(rhs, 0, &expand(request.b));
         if request.mask.is_some() {
-            q.write_buffer(
-                &vectors.mask,
-                0,
-                bytemuck::cast_slice(&solve_mask(dofs, request.mask)),
-            );
+            q.write(&vectors.mask, 0, &solve_mask(dofs, request.mask));
         }
         let inverting = self
             .nodal_inverse
@@ -648,11 +642,7 @@ impl Backend for GpuBackend {
         if let Err(e) = inverted {
             eprintln!("gpu: {e}; the host runs this solve over the device's products");
             if request.mask.is_some() {
-                q.write_buffer(
-                    &vectors.mask,
-                    0,
-                    bytemuck::cast_slice(&solve_mask(dofs, None)),
-                );
+                q.write(&vectors.mask, 0, &solve_mask(dofs, None));
             }
             return None;
         }
@@ -722,7 +712,7 @@ impl Backend for GpuBackend {
         if request.mask.is_some() {
             let vectors = &self.cg.as_ref().expect("masked solves are CG's").vectors;
             let all = solve_mask(dofs, None);
-            (self.gpu.queue).write_buffer(&vectors.mask, 0, bytemuck::cast_slice(&all));
+            self.gpu.write(&vectors.mask, 0, &all);
         }
         dofs.restrict(&full, x);
         Some(Ok(outcome))

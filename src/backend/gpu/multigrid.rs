@@ -238,9 +238,9 @@ impl DeviceMultigrid {
             if let Some(s) = state.shift {
                 dofs.expand(s, &mut shift);
             }
-            let q = &gpu.queue;
-            q.write_buffer(&level.vectors.inverse, 0, bytemuck::cast_slice(&inverse));
-            q.write_buffer(&level.vectors.shift, 0, bytemuck::cast_slice(&shift));
+            let q = gpu;
+            q.write(&level.vectors.inverse, 0, &inverse);
+            q.write(&level.vectors.shift, 0, &shift);
             let (polynomial, lambda) = state.chebyshev.expect("a smoother above the coarsest");
             smoothing
                 .pre
@@ -310,6 +310,6 @@ impl DeviceMultigrid {
         c.dofs.restrict(&full, &mut x);
         host.solve_coarsest(&mut x);
         c.dofs.expand(&x, &mut full);
-        gpu.queue.write_buffer(&c.x, 0, bytemuck::cast_slice(&full));
+        gpu.write(&c.x, 0, &full);
     }
 }

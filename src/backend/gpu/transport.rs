@@ -156,26 +156,20 @@ impl GpuTransport {
 
     /// Sets the configuration, cₙ and Δt the operator is taken at.
     fn set_step(&self, u: Option<&[f64]>, c_old: &[f64], dt: f64) {
-        let q = &self.gpu.queue;
+        let q = &self.gpu;
         let n_nodes = self.problem.mesh.n_nodes();
         match u {
-            Some(u) => q.write_buffer(&self.u, 0, bytemuck::cast_slice(u)),
-            None => q.write_buffer(
-                &self.u,
-                0,
-                bytemuck::cast_slice(&vec![0.0f64; DIM * n_nodes]),
-            ),
+            Some(u) => q.write(&self.u, 0, u),
+            None => q.write(&self.u, 0, &vec![0.0f64; DIM * n_nodes]),
         }
-        q.write_buffer(&self.c_old, 0, bytemuck::cast_slice(c_old));
+        q.write(&self.c_old, 0, c_old);
         let k = [self.problem.coefficients.diffusivity, dt];
-        q.write_buffer(&self.coefficients, 0, bytemuck::cast_slice(&k));
+        q.write(&self.coefficients, 0, &k);
     }
 
     /// `operation` applied to the nodal values `x` (every node), the result at every node.
     fn apply(&mut self, operation: TransportOperation, x: &[f64]) -> Result<&[f64], usize> {
-        self.gpu
-            .queue
-            .write_buffer(&self.x, 0, bytemuck::cast_slice(x));
+        self.gpu.write(&self.x, 0, x);
         let n = self.problem.mesh.n_nodes();
         self.scatter.launch(
             &self.gpu,
@@ -266,9 +260,9 @@ impl GpuTransport {
             ));
         }
         let gmres = self.gmres.as_ref().expect("made above");
-        let q = &self.gpu.queue;
-        q.write_buffer(&gmres.vectors.inverse, 0, bytemuck::cast_slice(&inverse));
-        q.write_buffer(&gmres.b, 0, bytemuck::cast_slice(&b));
+        let q = &self.gpu;
+        q.write(&gmres.vectors.inverse, 0, &inverse);
+        q.write(&gmres.b, 0, &b);
         let mut x_full = vec![0.0; n];
         let b_norm = crate::solve::krylov::norm(&rhs);
         let outcome = if b_norm == 0.0 {

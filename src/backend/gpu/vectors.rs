@@ -187,11 +187,7 @@ impl VectorKernels {
     }
 
     pub fn set_coefficients(&self, gpu: &Gpu, first: usize, values: &[f64]) {
-        gpu.queue.write_buffer(
-            &self.coefficients,
-            (8 * first) as u64,
-            bytemuck::cast_slice(values),
-        );
+        gpu.write(&self.coefficients, (8 * first) as u64, values);
     }
 
     /// A full-length device vector of zeros.
