@@ -76,6 +76,8 @@ pub struct GpuBackend {
     g: Vec<f64>,
     u_full: Vec<f64>,
     v_full: Vec<f64>,
+    /// Whether the device's u is `u_full`.
+    state_uploaded: bool,
     /// The device-side Krylov methods, made at their first use.
     cg: Option<DeviceCg>,
     gmres: Option<DeviceGmres>,
@@ -242,6 +244,7 @@ impl GpuBackend {
             stretch,
             g,
             u_full: vec![0.0; DIM * n_nodes],
+            state_uploaded: false,
             v_full: vec![0.0; DIM * n_nodes],
             cg: None,
             gmres: None,
@@ -427,9 +430,18 @@ impl GpuBackend {
             .fold(f64::INFINITY, f64::min)
     }
 
+    /// Uploads u, unless the device holds it already: the products, blocks and energies of a
+    /// Newton iteration mostly come at the state just uploaded.
     fn set_state(&mut self, u: &[f64]) {
-        self.problem.dofs.expand(u, &mut self.u_full);
-        self.upload(&self.u, &self.u_full);
+        let held = self.state_uploaded
+            && (self.problem.dofs.dof_of_free().iter())
+                .zip(u)
+                .all(|(&d, x)| self.u_full[d as usize].to_bits() == x.to_bits());
+        if !held {
+            self.problem.dofs.expand(u, &mut self.u_full);
+            self.upload(&self.u, &self.u_full);
+            self.state_uploaded = true;
+        }
     }
 }
 
