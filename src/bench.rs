@@ -45,6 +45,10 @@ pub struct BenchRow {
     pub jv_dofs_per_s: f64,
     /// J·v on the device alone (no transfers); GPU only.
     pub jv_kernel_dofs_per_s: Option<f64>,
+    /// The same by kept element matrices (24 × 24 per element, the multigrid Galerkin levels'
+    /// kernel) over this mesh instead of the constitutive law at every quadrature point; GPU
+    /// only, None where the matrices exceed one storage binding.
+    pub jv_element_matrix_kernel_dofs_per_s: Option<f64>,
     pub newton_iterations: usize,
     pub krylov_iterations: usize,
     pub krylov_per_newton: f64,
@@ -115,6 +119,7 @@ fn measure(backend: &mut dyn Backend, case: &Case) -> BenchRow {
         residual_dofs_per_s: n as f64 / residual,
         jv_dofs_per_s: n as f64 / jv,
         jv_kernel_dofs_per_s: None,
+        jv_element_matrix_kernel_dofs_per_s: None,
         newton_iterations,
         krylov_iterations,
         krylov_per_newton: krylov_iterations as f64 / newton_iterations.max(1) as f64,
@@ -199,6 +204,9 @@ pub fn run(
             // At the state the Newton solve ended on, kernels only.
             let t = backend.time_kernel(Kernel::TangentProduct, 20);
             row.jv_kernel_dofs_per_s = Some(row.n_free_dofs as f64 / t);
+            row.jv_element_matrix_kernel_dofs_per_s = backend
+                .time_element_matrix_product(20)
+                .map(|t| row.n_free_dofs as f64 / t);
             backend.set_galerkin_on_device(false);
             let rest = vec![0.0; row.n_free_dofs];
             row.galerkin_host_seconds = galerkin_seconds(&mut backend, &case, &rest);
@@ -216,20 +224,21 @@ pub fn run(
 /// The rows as a Markdown table.
 pub fn table(rows: &[BenchRow]) -> String {
     let mut s = String::from(
-        "| backend | n | free dofs | residual MDoF/s | J·v MDoF/s | J·v kernel MDoF/s | Newton | Krylov | Krylov/Newton | solve s | Galerkin pass s | host Galerkin pass s | relaxation ms/CG, device | relaxation ms/CG, host |\n|---|---|---|---|---|---|---|---|---|---|---|---|---|---|\n",
+        "| backend | n | free dofs | residual MDoF/s | J·v MDoF/s | J·v kernel MDoF/s | J·v element-matrix kernel MDoF/s | Newton | Krylov | Krylov/Newton | solve s | Galerkin pass s | host Galerkin pass s | relaxation ms/CG, device | relaxation ms/CG, host |\n|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|\n",
     );
     let seconds = |t: Option<f64>| t.map_or("–".into(), |t| format!("{t:.3}"));
+    let mega = |v: Option<f64>| v.map_or("–".into(), |v| format!("{:.2}", v / 1e6));
     let milliseconds = |t: Option<f64>| t.map_or("–".into(), |t| format!("{:.2}", 1e3 * t));
     for r in rows {
         s += &format!(
-            "| {} | {} | {} | {:.2} | {:.2} | {} | {} | {} | {:.1} | {:.2} | {} | {} | {} | {} |\n",
+            "| {} | {} | {} | {:.2} | {:.2} | {} | {} | {} | {} | {:.1} | {:.2} | {} | {} | {} | {} |\n",
             r.backend,
             r.mesh_n,
             r.n_free_dofs,
             r.residual_dofs_per_s / 1e6,
             r.jv_dofs_per_s / 1e6,
-            r.jv_kernel_dofs_per_s
-                .map_or("–".into(), |v| format!("{:.2}", v / 1e6)),
+            mega(r.jv_kernel_dofs_per_s),
+            mega(r.jv_element_matrix_kernel_dofs_per_s),
             r.newton_iterations,
             r.krylov_iterations,
             r.krylov_per_newton,

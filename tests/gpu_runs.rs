@@ -245,11 +245,18 @@ fn info_lists_the_adapter_and_bench_measures_both_backends() {
             "the Newton solve converged: {r}"
         );
         assert!(r["krylov_per_newton"].as_f64().unwrap() >= 1.0, "{r}");
-        assert_eq!(
-            r["jv_kernel_dofs_per_s"].is_number(),
-            r["backend"] == "gpu",
-            "{r}"
-        );
+        // The tangent product's kernel and the kept element matrices' (the bench's small
+        // meshes fit one binding).
+        for key in [
+            "jv_kernel_dofs_per_s",
+            "jv_element_matrix_kernel_dofs_per_s",
+        ] {
+            assert_eq!(
+                r[key].as_f64().is_some_and(|v| v > 0.0),
+                r["backend"] == "gpu",
+                "{key}: {r}"
+            );
+        }
         // n = 8 coarsens once (to n = 4, the coarsest), n = 4 not at all; the GPU forms the
         // level on the device and on the host.
         assert_eq!(

@@ -93,6 +93,11 @@ impl DeviceElementMatrices {
         self.gpu.write(&self.matrices, 0, &packed);
     }
 
+    /// Seconds per product on the device alone: `repeats` in one submission, no transfers.
+    pub fn time_product(&self, repeats: usize) -> f64 {
+        (self.scatter).time(&self.gpu, &self.pipeline, &self.state, true, repeats)
+    }
+
     /// y = K v over all dofs, through host vectors (for tests: device CG keeps them there).
     pub fn apply(&mut self, v: &[f64], y: &mut [f64]) {
         self.gpu.write(&self.v, 0, v);

@@ -386,6 +386,18 @@ impl GpuBackend {
         self.gpu.write(buffer, 0, values);
     }
 
+    /// Seconds per product by kept element matrices over this mesh (the Galerkin levels'
+    /// kernel, `DeviceElementMatrices`) on the device alone, `repeats` in one submission: what
+    /// the tangent product would cost if the element tangents were kept, as the CPU backend
+    /// keeps them, against `time_kernel(Kernel::TangentProduct, …)`. None where the matrices
+    /// exceed one storage binding.
+    pub fn time_element_matrix_product(&self, repeats: usize) -> Option<f64> {
+        let mesh = &self.problem.mesh;
+        let kept =
+            element_matrix::DeviceElementMatrices::new(&self.gpu, mesh, &self.problem.colours);
+        kept.ok().map(|kept| kept.time_product(repeats))
+    }
+
     /// Seconds per application of `kernel` on the device alone, at the state of the last
     /// call: `repeats` applications in one submission, no transfers (for `sulcus bench`).
     pub fn time_kernel(&self, kernel: Kernel, repeats: usize) -> f64 {
