@@ -646,13 +646,12 @@ impl Backend for GpuBackend {
                 (&gmres.vectors, &gmres.b)
             }
         };
-        let q = &self.gpu;
+        let gpu = &self.gpu;
         let shift = expand(request.shift.unwrap_or(&vec![0.0; x.len()]));
-        q.write(&vectors.shift, 0, &shift);
-        q.write(rhs, 0, &expand(request.b));
-        if request.mask.is_some() {
-            q.write(&vectors.mask, 0, &solve_mask(dofs, request.mask));
-        }
+        vectors.set_shift(gpu, &shift);
+        gpu.write(rhs, 0, &expand(request.b));
+        // Each solve sets its own mask: the Dirichlet one, or a masked solve's.
+        vectors.set_mask(gpu, &solve_mask(dofs, request.mask));
         let inverting = self
             .nodal_inverse
             .get_or_insert_with(|| NodalInverseKernel::new(&self.gpu));
@@ -665,9 +664,6 @@ impl Backend for GpuBackend {
         );
         if let Err(e) = inverted {
             eprintln!("gpu: {e}; the host runs this solve over the device's products");
-            if request.mask.is_some() {
-                q.write(&vectors.mask, 0, &solve_mask(dofs, None));
-            }
             return None;
         }
         if let Some(host) = request.multigrid {
@@ -733,11 +729,6 @@ impl Backend for GpuBackend {
                 gmres.solve(&self.gpu, &operator, b_norm, rtol, max, &mut full)
             }
         };
-        if request.mask.is_some() {
-            let vectors = &self.cg.as_ref().expect("masked solves are CG's").vectors;
-            let all = solve_mask(dofs, None);
-            self.gpu.write(&vectors.mask, 0, &all);
-        }
         dofs.restrict(&full, x);
         Some(Ok(outcome))
     }

@@ -238,9 +238,8 @@ impl DeviceMultigrid {
             if let Some(s) = state.shift {
                 dofs.expand(s, &mut shift);
             }
-            let q = gpu;
-            q.write(&level.vectors.inverse, 0, &inverse);
-            q.write(&level.vectors.shift, 0, &shift);
+            gpu.write(&level.vectors.inverse, 0, &inverse);
+            level.vectors.set_shift(gpu, &shift);
             let (polynomial, lambda) = state.chebyshev.expect("a smoother above the coarsest");
             smoothing
                 .pre

@@ -156,15 +156,15 @@ impl GpuTransport {
 
     /// Sets the configuration, cₙ and Δt the operator is taken at.
     fn set_step(&self, u: Option<&[f64]>, c_old: &[f64], dt: f64) {
-        let q = &self.gpu;
+        let gpu = &self.gpu;
         let n_nodes = self.problem.mesh.n_nodes();
         match u {
-            Some(u) => q.write(&self.u, 0, u),
-            None => q.write(&self.u, 0, &vec![0.0f64; DIM * n_nodes]),
+            Some(u) => gpu.write(&self.u, 0, u),
+            None => gpu.write(&self.u, 0, &vec![0.0f64; DIM * n_nodes]),
         }
-        q.write(&self.c_old, 0, c_old);
+        gpu.write(&self.c_old, 0, c_old);
         let k = [self.problem.coefficients.diffusivity, dt];
-        q.write(&self.coefficients, 0, &k);
+        gpu.write(&self.coefficients, 0, &k);
     }
 
     /// `operation` applied to the nodal values `x` (every node), the result at every node.
@@ -260,9 +260,9 @@ impl GpuTransport {
             ));
         }
         let gmres = self.gmres.as_ref().expect("made above");
-        let q = &self.gpu;
-        q.write(&gmres.vectors.inverse, 0, &inverse);
-        q.write(&gmres.b, 0, &b);
+        let gpu = &self.gpu;
+        gpu.write(&gmres.vectors.inverse, 0, &inverse);
+        gpu.write(&gmres.b, 0, &b);
         let mut x_full = vec![0.0; n];
         let b_norm = crate::solve::krylov::norm(&rhs);
         let outcome = if b_norm == 0.0 {

@@ -8,6 +8,7 @@ use super::dispatch::{
     bind_in_order, group_layout, pipeline, pipeline_layout, shader_module, storage_entry,
     uniform_entry,
 };
+use std::cell::RefCell;
 
 const BLOCK: u32 = 256;
 /// Partial sums of the first reduction pass, at most.
@@ -38,8 +39,14 @@ pub struct VectorKernels {
     pipelines: Vec<wgpu::ComputePipeline>,
     dot_partial: wgpu::ComputePipeline,
     dot_final: wgpu::ComputePipeline,
+    /// Written through `set_mask`.
     pub mask: wgpu::Buffer,
+    /// Written through `set_shift`.
     pub shift: wgpu::Buffer,
+    /// What `mask` and `shift` hold, so that an unchanged one (the Dirichlet mask, the drag's
+    /// shift over a time step) is not sent again.
+    mask_held: RefCell<Vec<f64>>,
+    shift_held: RefCell<Vec<f64>>,
     pub inverse: wgpu::Buffer,
     pub coefficients: wgpu::Buffer,
     partial: wgpu::Buffer,
@@ -87,6 +94,8 @@ impl VectorKernels {
             layout,
             mask: storage("mask", mask),
             shift: storage("shift", &vec![0.0; n]),
+            mask_held: RefCell::new(mask.to_vec()),
+            shift_held: RefCell::new(vec![0.0; n]),
             inverse: storage("preconditioner", &vec![0.0; inverse_len]),
             coefficients: storage("coefficients", &vec![0.0; slots]),
             partial: storage("partial sums", &vec![0.0; groups_count as usize]),
@@ -186,6 +195,16 @@ impl VectorKernels {
         out
     }
 
+    /// The entries that move: 1 at free dofs (those a masked solve moves), 0 at the others.
+    pub fn set_mask(&self, gpu: &Gpu, mask: &[f64]) {
+        send_if_changed(gpu, &self.mask, &mut self.mask_held.borrow_mut(), mask);
+    }
+
+    /// The operator's diagonal shift (full length, zero at prescribed dofs).
+    pub fn set_shift(&self, gpu: &Gpu, shift: &[f64]) {
+        send_if_changed(gpu, &self.shift, &mut self.shift_held.borrow_mut(), shift);
+    }
+
     pub fn set_coefficients(&self, gpu: &Gpu, first: usize, values: &[f64]) {
         gpu.write(&self.coefficients, (8 * first) as u64, values);
     }
@@ -194,5 +213,17 @@ impl VectorKernels {
     pub fn vector(&self, gpu: &Gpu, label: &str) -> wgpu::Buffer {
         gpu.storage(label, &vec![0.0f64; self.n], true)
             .expect("Krylov vectors are no larger than the element kernels' buffers")
+    }
+}
+
+/// Writes `values` into `buffer` where they differ from `held`, what it holds.
+fn send_if_changed(gpu: &Gpu, buffer: &wgpu::Buffer, held: &mut [f64], values: &[f64]) {
+    if !held
+        .iter()
+        .zip(values)
+        .all(|(a, b)| a.to_bits() == b.to_bits())
+    {
+        gpu.write(buffer, 0, values);
+        held.copy_from_slice(values);
     }
 }
