@@ -83,7 +83,7 @@ struct Counters {
 }
 
 /// Bytes moved between host and device since the device was opened: on a discrete GPU they
-/// cross the bus, and at paper resolution a full vector is 6.5 MB.
+/// cross the bus, and at paper resolution (n = 64) a full vector is 8.3 MB.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
 pub struct Traffic {
     /// Written by the host: buffer contents at creation and queue writes.
