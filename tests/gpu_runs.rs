@@ -245,18 +245,6 @@ fn info_lists_the_adapter_and_bench_measures_both_backends() {
             "the Newton solve converged: {r}"
         );
         assert!(r["krylov_per_newton"].as_f64().unwrap() >= 1.0, "{r}");
-        // The tangent product's kernel and the kept element matrices' (the bench's small
-        // meshes fit one binding).
-        for key in [
-            "jv_kernel_dofs_per_s",
-            "jv_element_matrix_kernel_dofs_per_s",
-        ] {
-            assert_eq!(
-                r[key].as_f64().is_some_and(|v| v > 0.0),
-                r["backend"] == "gpu",
-                "{key}: {r}"
-            );
-        }
         // n = 8 coarsens once (to n = 4, the coarsest), n = 4 not at all; the GPU forms the
         // level on the device and on the host.
         assert_eq!(
@@ -269,8 +257,12 @@ fn info_lists_the_adapter_and_bench_measures_both_backends() {
             r["mesh_n"] == 8 && r["backend"] == "gpu",
             "{r}"
         );
-        // The cortex relaxation's masked CG, on the device and on the host (GPU rows).
+        // GPU rows only: the tangent product's kernel and the kept element matrices' (the
+        // bench's small meshes fit one binding), and the cortex relaxation's masked CG on the
+        // device and on the host.
         for key in [
+            "jv_kernel_dofs_per_s",
+            "jv_element_matrix_kernel_dofs_per_s",
             "relaxation_device_seconds_per_cg",
             "relaxation_host_seconds_per_cg",
         ] {
