@@ -93,8 +93,10 @@ impl DeviceElementMatrices {
         self.gpu.write(&self.matrices, 0, &packed);
     }
 
-    /// Seconds per product on the device alone: `repeats` in one submission, no transfers.
+    /// Seconds per product on the device alone: `repeats` in one submission, no transfers,
+    /// after one product that leaves the pipeline's compilation out of the timing.
     pub fn time_product(&self, repeats: usize) -> f64 {
+        (self.scatter).time(&self.gpu, &self.pipeline, &self.state, true, 1);
         (self.scatter).time(&self.gpu, &self.pipeline, &self.state, true, repeats)
     }
 
