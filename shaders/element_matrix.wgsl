@@ -1,9 +1,8 @@
 // Fixed symmetric element matrices as an operator: y = Σₑ Kₑ vₑ, the Galerkin coarse levels of
-// multigrid (src/solve/galerkin.rs) under CG. Twin of `full_product` in
-// src/backend/cpu/element_matrix.rs: each row's sum over the element's 24 dofs in the same four
-// partial sums, so a symmetric Kₑ gives the CPU's bits. One thread per element, one colour at a
-// time (no two elements of a colour share a node), so the nodal sums need no atomics and are
-// taken in the CPU backend's order.
+// multigrid (src/solve/galerkin.rs) under CG. Twin of `upper_product` in
+// src/backend/cpu/element_matrix.rs, in the same order of sums. One thread per element, one
+// colour at a time (no two elements of a colour share a node), so the nodal sums need no
+// atomics and are taken in the CPU backend's order.
 
 @group(0) @binding(0) var<storage, read> elements: array<u32>;
 // The upper triangle of each 24 × 24 matrix in (3a + i, 3b + j), row by row: 300 per element,
@@ -23,17 +22,6 @@ struct Range {
 const WORKGROUP: u32 = 64u;
 const PACKED: u32 = 300u;
 
-// Where row r of the upper triangle starts: Σ_{s<r} (24 − s).
-fn row_start(r: u32) -> u32 {
-    return r * (49u - r) / 2u;
-}
-
-// Kₑ[r][c] = Kₑ[c][r], read from the upper triangle.
-fn entry(k: u32, r: u32, c: u32) -> f64 {
-    let lo = min(r, c);
-    return matrices[k + row_start(lo) + max(r, c) - lo];
-}
-
 @compute @workgroup_size(64)
 fn frozen_product(@builtin(global_invocation_id) gid: vec3<u32>,
                   @builtin(num_workgroups) nwg: vec3<u32>) {
@@ -49,16 +37,26 @@ fn frozen_product(@builtin(global_invocation_id) gid: vec3<u32>,
             ve[3u * a + i] = v[n + i];
         }
     }
-    let k = PACKED * e;
+    // Row r's entries right of the diagonal act twice, as K_rc v_c on y_r and as K_cr v_r on
+    // y_c: the triangle is read once, in storage order.
+    var ye: array<f64, 24>;
+    var at = PACKED * e;
+    for (var r = 0u; r < 24u; r++) {
+        let vr = ve[r];
+        var sum = matrices[at] * vr;
+        at++;
+        for (var c = r + 1u; c < 24u; c++) {
+            let krc = matrices[at];
+            at++;
+            sum += krc * ve[c];
+            ye[c] += krc * vr;
+        }
+        ye[r] += sum;
+    }
     for (var a = 0u; a < 8u; a++) {
         let n = 3u * elements[8u * e + a];
         for (var i = 0u; i < 3u; i++) {
-            let row = 3u * a + i;
-            var lanes = array<f64, 4>(0.0lf, 0.0lf, 0.0lf, 0.0lf);
-            for (var j = 0u; j < 24u; j++) {
-                lanes[j % 4u] += entry(k, row, j) * ve[j];
-            }
-            out[n + i] += (lanes[0] + lanes[1]) + (lanes[2] + lanes[3]);
+            out[n + i] += ye[3u * a + i];
         }
     }
 }

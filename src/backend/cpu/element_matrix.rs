@@ -108,7 +108,8 @@ fn symmetric_product<T: Copy + Into<f64>>(k: &[T], v: &[f64; 24]) -> [f64; 24] {
 
 /// y = K v for a symmetric K from its upper triangle (from the start of `k`): row r's entries
 /// right of the diagonal act twice, as K_rc v_c on y_r and as K_cr v_r on y_c.
-/// The sums are in f64 whatever the entries' type.
+/// The sums are in f64 whatever the entries' type. The device's `frozen_product`
+/// (`shaders/element_matrix.wgsl`) takes them in this order.
 fn upper_product<T: Copy + Into<f64>>(k: &[T], v: &[f64; 24]) -> [f64; 24] {
     let mut y = [0.0; 24];
     let mut start = 0;

@@ -4,6 +4,9 @@
 //! tangent. Only the upper triangles are held (300 of 576 values): CG runs only for the
 //! symmetric `consistent` tangent, and a level's matrices then fit where the full ones would
 //! not (ellipsoid-radial-07 at n = 64: 70 MiB against lavapipe's 128 MiB binding, not 135).
+//! Each thread reads its triangle once, in storage order, as the CPU's `upper_product` does:
+//! twice as fast on lavapipe as summing whole rows through the triangle's index arithmetic
+//! (BENCHMARKS.md, thirtieth cut).
 
 use super::device::{Gpu, GpuUnavailable};
 use super::dispatch::{
