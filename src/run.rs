@@ -23,7 +23,7 @@ use crate::morphometrics::{self, CutAt, Morphometrics};
 use crate::output::checkpoint::{self, Checkpoint, WithinStep};
 use crate::output::energy::{self, StepRecord};
 use crate::output::fields::Snapshot;
-use crate::output::summary::Summary;
+use crate::output::summary::{PhaseSeconds, Summary};
 use crate::output::{plot, vtu, write_atomic};
 use crate::physics::growth::growth_stretch;
 use crate::physics::material::NeoHookean;
@@ -38,7 +38,7 @@ use crate::solve::coupled::{
 use crate::solve::linear::LinearSolver;
 use crate::solve::matrix_free::{KrylovMethod, MatrixFree, Preconditioner};
 use crate::solve::multigrid::{CoarseOperator, Multigrid};
-use crate::solve::newton::{NewtonProgress, NewtonSettings};
+use crate::solve::newton::{NewtonProgress, NewtonSeconds, NewtonSettings};
 use crate::solve::stepping::StepControl;
 use glam::DVec3;
 use indicatif::{ProgressBar, ProgressStyle};
@@ -536,6 +536,25 @@ pub struct RunOptions {
 
 /// The case as a checkpoint records it: everything but `time.t_end` and `[output]`, which a
 /// resumed run may change.
+/// `wall_seconds` of `coupled`'s run by phase; what its solvers did not time is `other`.
+fn phase_seconds(coupled: &Coupled, wall_seconds: f64) -> PhaseSeconds {
+    let newton = coupled
+        .mechanics
+        .as_ref()
+        .map_or_else(NewtonSeconds::default, |m| m.seconds);
+    let timed = coupled.transport_seconds
+        + newton.preconditioner_setup
+        + newton.krylov
+        + newton.line_search;
+    PhaseSeconds {
+        transport: coupled.transport_seconds,
+        preconditioner_setup: newton.preconditioner_setup,
+        krylov: newton.krylov,
+        line_search: newton.line_search,
+        other: (wall_seconds - timed).max(0.0),
+    }
+}
+
 fn fingerprint(case: &Case) -> String {
     toml::to_string(&fingerprinted(case)).expect("a case serialises")
 }
@@ -781,6 +800,7 @@ pub fn run(case: &Case, options: &RunOptions) -> Result<Summary, RunError> {
                 backend,
                 linear,
                 settings,
+                seconds: Default::default(),
                 drag,
                 contact,
             }),
@@ -851,6 +871,7 @@ pub fn run(case: &Case, options: &RunOptions) -> Result<Summary, RunError> {
         mechanics,
         transport,
         growth,
+        transport_seconds: 0.0,
     };
 
     let n_nodes = mesh.n_nodes();
@@ -1347,6 +1368,7 @@ pub fn run(case: &Case, options: &RunOptions) -> Result<Summary, RunError> {
             format!("CPU, {} threads (rayon)", rayon::current_num_threads()),
         ),
     };
+    let wall_seconds = start.elapsed().as_secs_f64();
     let summary = Summary {
         case: case.name.clone(),
         status,
@@ -1359,7 +1381,8 @@ pub fn run(case: &Case, options: &RunOptions) -> Result<Summary, RunError> {
         n_free_dofs: n_free,
         steps: progress.step,
         t_final: state.t,
-        wall_seconds: start.elapsed().as_secs_f64(),
+        wall_seconds,
+        phase_seconds: phase_seconds(&coupled, wall_seconds),
         newton_iterations: progress.newton,
         krylov_iterations: progress.krylov,
         relaxed_newton_iterations: progress

@@ -113,6 +113,25 @@ fn quick_scenes_run_to_their_end_with_every_output() {
         assert!(s["u_pole"][0].as_f64().unwrap() > 0.0);
         let c_pole = s["c_pole"].as_f64().unwrap();
         assert!(c_pole > 0.5, "{name}: c_pole = {c_pole}");
+        // Every phase took some time, and together they make up the run's.
+        let phases = &s["phase_seconds"];
+        let mut sum = 0.0;
+        for phase in [
+            "transport",
+            "preconditioner_setup",
+            "krylov",
+            "line_search",
+            "other",
+        ] {
+            let seconds = phases[phase].as_f64().unwrap();
+            assert!(seconds > 0.0, "{name}: phase_seconds.{phase} = {seconds}");
+            sum += seconds;
+        }
+        let wall = s["wall_seconds"].as_f64().unwrap();
+        assert!(
+            (sum - wall).abs() <= 1e-9 * wall,
+            "{name}: {sum} s against {wall} s"
+        );
     }
 }
 

@@ -111,6 +111,7 @@ fn a_direction_no_halving_rescues_gives_way_to_block_jacobi_descent() {
         Origin::Start {
             reference_norm: None,
         },
+        &mut Default::default(),
         &mut |p| energies.push(p.energy.expect("the consistent form has an energy")),
     );
     // Without the fallback: "line search failed at Newton iteration 1".
@@ -182,13 +183,22 @@ fn a_solve_from_a_restart_point_goes_on_as_the_solve_that_handed_it_out() {
         };
         let mut u = vec![0.0; backend.problem().dofs.n_free()];
         let mut restarts = Vec::new();
-        let outcome = newton::solve_to(backend, &mut linear, &mut u, &settings, origin, &mut |p| {
-            restarts.push(
-                p.restart
-                    .clone()
-                    .expect("a restart point at every iteration"),
-            )
-        });
+        let seconds = &mut Default::default();
+        let outcome = newton::solve_to(
+            backend,
+            &mut linear,
+            &mut u,
+            &settings,
+            origin,
+            seconds,
+            &mut |p| {
+                restarts.push(
+                    p.restart
+                        .clone()
+                        .expect("a restart point at every iteration"),
+                )
+            },
+        );
         (u, outcome, restarts)
     };
     for matrix_free in [true, false] {

@@ -309,6 +309,7 @@ fn a_newton_solve_restarted_past_a_relaxed_step_counts_it() {
             &mut u,
             &settings,
             origin,
+            &mut Default::default(),
             &mut |p| restarts.extend(p.restart.clone()),
         )
         .expect("Newton converges");

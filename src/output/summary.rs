@@ -20,6 +20,8 @@ pub struct Summary {
     pub steps: usize,
     pub t_final: f64,
     pub wall_seconds: f64,
+    /// Where `wall_seconds` went, by phase.
+    pub phase_seconds: PhaseSeconds,
     pub newton_iterations: usize,
     pub krylov_iterations: usize,
     /// Of `newton_iterations`, those taken with the cortex relaxed (`solver.relax_cortex`;
@@ -64,4 +66,25 @@ pub struct Summary {
     pub device_bytes_read_back: Option<u64>,
     /// The PNGs of the final state, relative to the output folder.
     pub renders: Vec<String>,
+}
+
+/// Wall seconds of a run (since its resume, for a resumed one, as `wall_seconds`) by phase.
+/// On the GPU backend every phase waits for the device's results, so each holds its device
+/// time too.
+#[derive(Clone, Copy, Debug, Serialize, PartialEq)]
+pub struct PhaseSeconds {
+    /// The cell transport's steps.
+    pub transport: f64,
+    /// Forming the Newton systems' preconditioners: assembled tangents and their
+    /// factorisations, Chebyshev's λ_max, the multigrid levels (Galerkin products and coarse
+    /// factorisations included).
+    pub preconditioner_setup: f64,
+    /// The rest of the Newton systems' solves: their Krylov iterations.
+    pub krylov: f64,
+    /// Newton's line searches: trial residuals and energies, the cortex relaxation's masked
+    /// solves, fallback directions.
+    pub line_search: f64,
+    /// All the rest: start-up (mesh, backend, shader compilation), the residual and energy at
+    /// each Newton solve's start, morphometrics, checkpoints and outputs.
+    pub other: f64,
 }

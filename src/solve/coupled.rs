@@ -7,7 +7,7 @@
 use super::contact::{Contacting, SurfaceContact};
 use super::damping::Damped;
 use super::linear::LinearSolver;
-use super::newton::{self, NewtonProgress, NewtonSettings, Origin, Restart};
+use super::newton::{self, NewtonProgress, NewtonSeconds, NewtonSettings, Origin, Restart};
 use crate::backend::transport::Transport;
 use crate::backend::{Backend, SparseMatrix};
 use crate::fem::geometry::interpolate_to_points;
@@ -87,6 +87,8 @@ pub struct Mechanics {
     pub backend: Box<dyn Backend>,
     pub linear: LinearSolver,
     pub settings: NewtonSettings,
+    /// The time its Newton solves have spent so far, by phase.
+    pub seconds: NewtonSeconds,
     /// The drag of `mechanics.damping`, where it is on.
     pub drag: Option<Drag>,
     /// The self-contact of `mechanics.contact`, where it is on.
@@ -154,6 +156,8 @@ pub struct Coupled {
     pub mechanics: Option<Mechanics>,
     pub transport: Option<Transport>,
     pub growth: GrowthModel,
+    /// Wall seconds of the transport steps so far.
+    pub transport_seconds: f64,
 }
 
 impl Coupled {
@@ -175,9 +179,10 @@ impl Coupled {
             (Some(_), Some(_), Some(moved)) => Some(moved.to_vec()),
             (Some(tr), Some(c_old), None) => {
                 let before = tr.factorizations();
-                let moved = tr
-                    .step(u_full.as_deref(), c_old, dt)
-                    .map_err(|e| e.to_string())?;
+                let start = std::time::Instant::now();
+                let moved = tr.step(u_full.as_deref(), c_old, dt);
+                self.transport_seconds += start.elapsed().as_secs_f64();
+                let moved = moved.map_err(|e| e.to_string())?;
                 factorizations = tr.factorizations() - before;
                 Some(moved)
             }
@@ -228,6 +233,11 @@ impl Coupled {
                 dt,
                 restart,
             };
+            let solver = NewtonRun {
+                linear: &mut m.linear,
+                settings: &m.settings,
+                seconds: &mut m.seconds,
+            };
             let solved = match &mut m.drag {
                 Some(drag) => {
                     let coefficient: Vec<f64> = drag.xi_volume.iter().map(|v| v / dt).collect();
@@ -238,21 +248,12 @@ impl Coupled {
                         assembly: &mut drag.assembly,
                     };
                     let contact = m.contact.as_ref();
-                    equilibrium(
-                        &mut damped,
-                        contact,
-                        &mut m.linear,
-                        &m.settings,
-                        &start,
-                        &mut u,
-                        observe,
-                    )
+                    equilibrium(&mut damped, contact, solver, &start, &mut u, observe)
                 }
                 None => equilibrium(
                     m.backend.as_mut(),
                     m.contact.as_ref(),
-                    &mut m.linear,
-                    &m.settings,
+                    solver,
                     &start,
                     &mut u,
                     observe,
@@ -303,6 +304,13 @@ pub struct Partway<'a> {
     pub newton: &'a Restart,
 }
 
+/// A Newton solver and where its time goes.
+struct NewtonRun<'a> {
+    linear: &'a mut LinearSolver,
+    settings: &'a NewtonSettings,
+    seconds: &'a mut NewtonSeconds,
+}
+
 /// Where a step's Newton solve starts from: the last state, its rate and the step, or a
 /// restart point of the same step.
 struct Start<'a> {
@@ -316,36 +324,39 @@ struct Start<'a> {
 fn equilibrium(
     backend: &mut dyn Backend,
     contact: Option<&SurfaceContact>,
-    linear: &mut LinearSolver,
-    settings: &NewtonSettings,
+    solver: NewtonRun,
     start: &Start,
     u: &mut Vec<f64>,
     observe: &mut dyn FnMut(&NewtonProgress),
 ) -> Result<newton::NewtonStats, newton::NewtonFailure> {
     let Some(contact) = contact else {
-        return predicted_equilibrium(backend, linear, settings, start, u, observe);
+        return predicted_equilibrium(backend, solver, start, u, observe);
     };
     let problem = backend.problem();
     let mut full = vec![0.0; problem.dofs.n_dofs()];
     problem.dofs.expand(start.u, &mut full);
     let allowed = contact.crossings(&problem.mesh, &full);
     let mut contacting = Contacting::new(backend, contact, allowed);
-    predicted_equilibrium(&mut contacting, linear, settings, start, u, observe)
+    predicted_equilibrium(&mut contacting, solver, start, u, observe)
 }
 
 /// Newton from the linear extrapolation u + Δt du/dt where that state is admissible, else from
 /// u; the tolerance stays relative to the residual at u. From a restart point where given.
 fn predicted_equilibrium(
     backend: &mut dyn Backend,
-    linear: &mut LinearSolver,
-    settings: &NewtonSettings,
+    solver: NewtonRun,
     start: &Start,
     u: &mut Vec<f64>,
     observe: &mut dyn FnMut(&NewtonProgress),
 ) -> Result<newton::NewtonStats, newton::NewtonFailure> {
+    let NewtonRun {
+        linear,
+        settings,
+        seconds,
+    } = solver;
     if let Some(restart) = start.restart {
         let origin = Origin::Restart(restart);
-        return newton::solve_to(backend, linear, u, settings, origin, observe);
+        return newton::solve_to(backend, linear, u, settings, origin, seconds, observe);
     }
     let mut r = vec![0.0; u.len()];
     let reference = match backend.residual(u, &mut r) {
@@ -361,5 +372,5 @@ fn predicted_equilibrium(
     let origin = Origin::Start {
         reference_norm: reference,
     };
-    newton::solve_to(backend, linear, u, settings, origin, observe)
+    newton::solve_to(backend, linear, u, settings, origin, seconds, observe)
 }

@@ -26,6 +26,9 @@ pub struct LinearOutcome {
     pub refactored: bool,
     /// CG stopped at negative curvature (the tangent is indefinite).
     pub negative_curvature: bool,
+    /// Wall seconds of the solve spent forming its preconditioner: the assembly and a
+    /// factorisation, Chebyshev's λ_max, the multigrid levels.
+    pub setup_seconds: f64,
 }
 
 /// The linear solve of a Newton iteration: on the assembled tangent (`solver.linear =
@@ -96,6 +99,7 @@ impl LinearSolver {
     ) -> Result<LinearOutcome, String> {
         match self {
             LinearSolver::Direct(f) => {
+                let assembly = std::time::Instant::now();
                 let beyond = backend
                     .tangent_beyond_assembly(u)
                     .map_err(|e| e.to_string())?;
@@ -108,7 +112,12 @@ impl LinearSolver {
                         ));
                     }
                 };
-                f.solve(k, &beyond, b, x, rtol).map_err(|e| e.to_string())
+                let assembly_seconds = assembly.elapsed().as_secs_f64();
+                let outcome = f.solve(k, &beyond, b, x, rtol).map_err(|e| e.to_string())?;
+                Ok(LinearOutcome {
+                    setup_seconds: assembly_seconds + outcome.setup_seconds,
+                    ..outcome
+                })
             }
             LinearSolver::MatrixFree(m) => m.solve(backend, u, b, x, rtol),
         }
@@ -173,8 +182,9 @@ impl ReusedFactorization {
         rtol: f64,
     ) -> Result<LinearOutcome, FactorError> {
         let mut refactored = false;
+        let mut setup_seconds = 0.0;
         if self.refresh || !self.direct.is_factored() {
-            self.factor(a)?;
+            self.timed_factor(a, &mut setup_seconds)?;
             refactored = true;
         }
         loop {
@@ -201,6 +211,7 @@ impl ReusedFactorization {
                     iterations: outcome.iterations,
                     refactored,
                     negative_curvature: false,
+                    setup_seconds,
                 });
             }
             if refactored {
@@ -209,8 +220,16 @@ impl ReusedFactorization {
                     outcome.relative_residual, outcome.iterations
                 )));
             }
-            self.factor(a)?;
+            self.timed_factor(a, &mut setup_seconds)?;
             refactored = true;
         }
+    }
+
+    /// `factor`, its wall time added to `seconds`.
+    fn timed_factor(&mut self, a: &SparseMatrix, seconds: &mut f64) -> Result<(), FactorError> {
+        let start = std::time::Instant::now();
+        let factored = self.factor(a);
+        *seconds += start.elapsed().as_secs_f64();
+        factored
     }
 }

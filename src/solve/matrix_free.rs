@@ -514,6 +514,7 @@ impl MatrixFree {
         rtol: f64,
     ) -> Result<LinearOutcome, String> {
         // Chebyshev's λ_max and the multigrid levels come from the host, for the device too.
+        let setup = std::time::Instant::now();
         let chebyshev = match self.preconditioner {
             Preconditioner::Chebyshev => {
                 let polynomial = self.polynomial.unwrap_or_else(|| {
@@ -526,6 +527,7 @@ impl MatrixFree {
         if let Some(mg) = self.multigrid.as_deref_mut() {
             mg.prepare(backend, u).map_err(|e| e.to_string())?;
         }
+        let mut setup_seconds = setup.elapsed().as_secs_f64();
         let request = DeviceSolve {
             method: self.method,
             u,
@@ -541,8 +543,9 @@ impl MatrixFree {
         };
         if let Some(outcome) = backend.device_krylov(&request, x) {
             let out = outcome.map_err(|e| e.to_string())?;
-            return self.conclude(backend, u, b, x, rtol, out);
+            return self.conclude(backend, u, b, x, rtol, (out, setup_seconds));
         }
+        let setup = std::time::Instant::now();
         let mut m = match (self.multigrid.as_deref_mut(), chebyshev) {
             (Some(mg), _) => Active::Multigrid(mg),
             (None, Some(chebyshev)) => Active::Fixed(chebyshev),
@@ -552,6 +555,7 @@ impl MatrixFree {
                     .map_err(|e| e.to_string())?,
             ),
         };
+        setup_seconds += setup.elapsed().as_secs_f64();
         x.fill(0.0);
         let failure = RefCell::new(None);
         let method = self.method;
@@ -587,13 +591,14 @@ impl MatrixFree {
             return Err(e.to_string());
         }
         let out = outcome.map_err(|e| e.to_string())?;
-        self.conclude(backend, u, b, x, rtol, out)
+        self.conclude(backend, u, b, x, rtol, (out, setup_seconds))
     }
 
     /// Accepts the solve; where CG found its preconditioner indefinite, solves again under block
     /// Jacobi. That happens after a fold snaps through: a coarser level's re-discretised tangent
     /// turns indefinite before the fine one does, and so does the V-cycle (rᵀVr < 0 at once and
-    /// CG would run to its iteration limit).
+    /// CG would run to its iteration limit). `out` comes with the seconds its preconditioner's
+    /// set-up took.
     fn conclude(
         &mut self,
         backend: &mut dyn Backend,
@@ -601,7 +606,7 @@ impl MatrixFree {
         b: &[f64],
         x: &mut [f64],
         rtol: f64,
-        out: KrylovOutcome,
+        (out, setup_seconds): (KrylovOutcome, f64),
     ) -> Result<LinearOutcome, String> {
         if out.preconditioner_indefinite && self.preconditioner != Preconditioner::BlockJacobi {
             let mut fallback = MatrixFree {
@@ -613,14 +618,15 @@ impl MatrixFree {
             let again = fallback.solve(backend, u, b, x, rtol)?;
             return Ok(LinearOutcome {
                 iterations: out.iterations + again.iterations,
+                setup_seconds: setup_seconds + again.setup_seconds,
                 ..again
             });
         }
-        self.accept(out)
+        self.accept(out, setup_seconds)
     }
 
     /// An unconverged solve that still reduced the residual is an inexact Newton step.
-    fn accept(&self, out: KrylovOutcome) -> Result<LinearOutcome, String> {
+    fn accept(&self, out: KrylovOutcome, setup_seconds: f64) -> Result<LinearOutcome, String> {
         let (iterations, relative) = (out.iterations, out.relative_residual);
         if !out.converged && (relative.is_nan() || relative >= 0.5) {
             return Err(format!(
@@ -632,6 +638,7 @@ impl MatrixFree {
             iterations,
             refactored: false,
             negative_curvature: out.negative_curvature,
+            setup_seconds,
         })
     }
 }

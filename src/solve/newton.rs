@@ -10,13 +10,14 @@
 
 use super::direct::Symmetry;
 use super::krylov::{dot, norm};
-use super::linear::LinearSolver;
+use super::linear::{LinearOutcome, LinearSolver};
 use super::matrix_free::{MatrixFree, block_jacobi};
 use super::relaxation::CortexRelaxation;
 use super::shifted::Shifted;
 use crate::backend::{Backend, StateError};
 use crate::physics::mechanics::StressForm;
 use std::fmt;
+use std::time::Instant;
 
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct NewtonSettings {
@@ -41,6 +42,32 @@ pub struct NewtonStats {
     pub relaxed_steps: usize,
     /// Of `krylov_iterations`, those of the cortex relaxation's masked solves.
     pub relaxation_krylov_iterations: usize,
+}
+
+/// Wall seconds Newton solves spent, by phase, summed over every solve they were handed to
+/// (failed ones too). The residual and energy at the start, and the bookkeeping, are not in it.
+#[derive(Clone, Copy, Debug, Default, PartialEq, serde::Serialize)]
+pub struct NewtonSeconds {
+    /// Forming the preconditioners of the Newton systems: assembled tangents and their
+    /// factorisations, Chebyshev's λ_max, the multigrid levels (`LinearOutcome::setup_seconds`).
+    pub preconditioner_setup: f64,
+    /// The rest of the Newton systems' solves: their Krylov iterations.
+    pub krylov: f64,
+    /// Line searches: trial residuals and energies, the cortex relaxation's masked solves, and
+    /// the fallback directions where the Newton one is refused.
+    pub line_search: f64,
+}
+
+impl NewtonSeconds {
+    /// A Newton system solved since `start`, with what it reported.
+    fn solved<T>(&mut self, start: Instant, outcome: &Result<LinearOutcome, T>) {
+        let seconds = start.elapsed().as_secs_f64();
+        let setup = outcome
+            .as_ref()
+            .map_or(0.0, |o| o.setup_seconds.min(seconds));
+        self.preconditioner_setup += setup;
+        self.krylov += seconds - setup;
+    }
 }
 
 /// Where a Newton solve stands after an accepted iteration: for progress reports on long
@@ -217,16 +244,27 @@ pub fn solve(
     let origin = Origin::Start {
         reference_norm: None,
     };
-    solve_to(backend, linear, u, settings, origin, &mut |_| {})
+    let mut seconds = NewtonSeconds::default();
+    solve_to(
+        backend,
+        linear,
+        u,
+        settings,
+        origin,
+        &mut seconds,
+        &mut |_| {},
+    )
 }
 
-/// As `solve`, from `origin`, with `observe` told of each accepted iteration.
+/// As `solve`, from `origin`, with the time of its phases added to `seconds` and `observe`
+/// told of each accepted iteration.
 pub fn solve_to(
     backend: &mut dyn Backend,
     linear: &mut LinearSolver,
     u: &mut [f64],
     settings: &NewtonSettings,
     origin: Origin,
+    seconds: &mut NewtonSeconds,
     observe: &mut dyn FnMut(&NewtonProgress),
 ) -> Result<NewtonStats, NewtonFailure> {
     if let Origin::Restart(restart) = origin {
@@ -296,14 +334,20 @@ pub fn solve_to(
         }
         let rtol = eta.max(0.25 * target / r_norm).min(1e-2);
         let minus_r: Vec<f64> = r.iter().map(|v| -v).collect();
-        let mut outcome = match marquardt.solve(backend, linear, u, &minus_r, &mut delta, rtol) {
+        let mut system = |backend: &mut dyn Backend, marquardt: &Marquardt, delta: &mut [f64]| {
+            let start = Instant::now();
+            let solved = marquardt.solve(backend, linear, u, &minus_r, delta, rtol);
+            seconds.solved(start, &solved);
+            solved
+        };
+        let mut outcome = match system(backend, &marquardt, &mut delta) {
             Ok(o) => o,
             // The direct solve's GMRES can stall on the contact pairs' exact Hessians where the
             // factored positive parts precondition them poorly: the step is then solved on
             // the positive parts rather than cut.
-            Err(_) if backend.convexify_tangent() => marquardt
-                .solve(backend, linear, u, &minus_r, &mut delta, rtol)
-                .map_err(NewtonFailure::Linear)?,
+            Err(_) if backend.convexify_tangent() => {
+                system(backend, &marquardt, &mut delta).map_err(NewtonFailure::Linear)?
+            }
             Err(e) => return Err(NewtonFailure::Linear(e)),
         };
         stats.krylov_iterations += outcome.iterations;
@@ -319,13 +363,12 @@ pub fn solve_to(
             marquardt
                 .raise(backend, u)
                 .map_err(NewtonFailure::Inverted)?;
-            outcome = marquardt
-                .solve(backend, linear, u, &minus_r, &mut delta, rtol)
-                .map_err(NewtonFailure::Linear)?;
+            outcome = system(backend, &marquardt, &mut delta).map_err(NewtonFailure::Linear)?;
             stats.krylov_iterations += outcome.iterations;
             tries += 1;
         }
         let current = Point { r_norm, energy };
+        let searching = Instant::now();
         let mut refused = Vec::new();
         let mut step = line_search(
             backend,
@@ -395,6 +438,7 @@ pub fn solve_to(
                 delta = descent;
             }
         }
+        seconds.line_search += searching.elapsed().as_secs_f64();
         if let Some(relaxation) = relaxation.as_mut() {
             let masked = std::mem::take(&mut relaxation.krylov_iterations);
             stats.krylov_iterations += masked;
