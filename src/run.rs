@@ -534,8 +534,6 @@ pub struct RunOptions {
     pub resume: bool,
 }
 
-/// The case as a checkpoint records it: everything but `time.t_end` and `[output]`, which a
-/// resumed run may change.
 /// `wall_seconds` of `coupled`'s run by phase; what its solvers did not time is `other`.
 fn phase_seconds(coupled: &Coupled, wall_seconds: f64) -> PhaseSeconds {
     let newton = coupled
@@ -555,6 +553,8 @@ fn phase_seconds(coupled: &Coupled, wall_seconds: f64) -> PhaseSeconds {
     }
 }
 
+/// The case as a checkpoint records it: everything but `time.t_end` and `[output]`, which a
+/// resumed run may change.
 fn fingerprint(case: &Case) -> String {
     toml::to_string(&fingerprinted(case)).expect("a case serialises")
 }
