@@ -1398,6 +1398,7 @@ pub fn run(case: &Case, options: &RunOptions) -> Result<Summary, RunError> {
         linear_solver: linear_solver.clone(),
         factorizations: progress.factorizations + factorizations(&coupled)
             - factorizations_at_start,
+        transport_krylov_iterations: coupled.transport.as_ref().map(|t| t.krylov_iterations()),
         energy: progress.energy,
         u_pole: snap.nodal_displacement(mesh.pole).to_array(),
         c_pole: state.c.as_ref().map(|c| c[mesh.pole]),

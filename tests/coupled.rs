@@ -132,6 +132,8 @@ fn quick_scenes_run_to_their_end_with_every_output() {
             (sum - wall).abs() <= 1e-9 * wall,
             "{name}: {sum} s against {wall} s"
         );
+        // mesh.n = 8 on the CPU: the transport's steps are factored.
+        assert_eq!(s["transport_krylov_iterations"], 0, "{name}");
     }
 }
 

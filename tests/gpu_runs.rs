@@ -112,6 +112,10 @@ fn a_coupled_scene_on_the_gpu_matches_the_cpu_matrix_free_path_and_repeats_bit_f
     );
     assert_agree(&gpu, &cpu, 1e-8, 1e-10);
     assert!(gpu["c_pole"].as_f64().unwrap() > 0.5, "cells moved");
+    // The GPU's transport steps run GMRES with Jacobi; at mesh.n = 8 the CPU's are factored.
+    let transport = gpu["transport_krylov_iterations"].as_u64().unwrap();
+    assert!(transport > 0, "{transport}");
+    assert_eq!(cpu["transport_krylov_iterations"], 0);
 
     let again = run(
         QUICKSTART,
@@ -124,6 +128,7 @@ fn a_coupled_scene_on_the_gpu_matches_the_cpu_matrix_free_path_and_repeats_bit_f
         "c_pole",
         "max_displacement",
         "krylov_iterations",
+        "transport_krylov_iterations",
         "steps",
         "device_bytes_uploaded",
         "device_bytes_read_back",

@@ -36,6 +36,9 @@ pub struct Summary {
     pub linear_solver: String,
     /// Sparse factorisations: of the mechanics tangent and of the transport operator.
     pub factorizations: usize,
+    /// GMRES iterations of the transport's Jacobi-preconditioned steps in this run (the GPU's,
+    /// and the CPU's on large meshes; 0 where its steps are factored); null without transport.
+    pub transport_krylov_iterations: Option<usize>,
     pub energy: f64,
     /// Displacement of the outer pole node (α Ro, 0, 0).
     pub u_pole: [f64; 3],
