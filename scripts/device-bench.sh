@@ -13,8 +13,9 @@
 #          about 780k unknowns) on the GPU under multigrid with Galerkin levels (the defaults) and
 #          self-contact on (without it the first fold's walls pass through each other from n = 24
 #          on and the folding step does not converge), capped at PAPER_CAP seconds (default 420)
-#          so that both parts fit the device tool's ten minutes per call; its progress lines
-#          show how far it got. Device CG and its V-cycle hold the contact pairs, so the solves
+#          so that both parts fit the device tool's ten minutes per call (`--max-wall`, then
+#          summary.json's phase_seconds say where the time went); its progress lines show how
+#          far it got. Device CG and its V-cycle hold the contact pairs, so the solves
 #          stay on the device through the folds. With the cortex relaxed on rejected trials
 #          (`solver.relax_cortex`), as the CPU run that first got through the snap-through at
 #          this resolution (BENCHMARKS.md, twenty-fifth cut).
@@ -37,10 +38,16 @@ for part in "${parts[@]}"; do
         done
         ;;
     paper)
-        timeout "${PAPER_CAP:-420}" "$sulcus" run cases/ellipsoid-radial-07.toml --backend gpu \
-            --set mesh.n=64 --set mechanics.contact.enabled=true --set solver.relax_cortex=true --out "$OUT/ellipsoid-radial-07-n64" > "$OUT/ellipsoid-radial-07-n64.log" 2>&1 ||
-            echo "ellipsoid-radial-07 n = 64: stopped at the ${PAPER_CAP:-420} s cap"
+        # --max-wall stops it at a Newton checkpoint a minute before the cap, with summary.json
+        # written (phase_seconds: where the time went); timeout is the backstop.
+        cap=${PAPER_CAP:-420}
+        timeout "$cap" "$sulcus" run cases/ellipsoid-radial-07.toml --backend gpu \
+            --set mesh.n=64 --set mechanics.contact.enabled=true --set solver.relax_cortex=true \
+            --set output.checkpoint_newton_every=5 --max-wall $((cap - 60)) \
+            --out "$OUT/ellipsoid-radial-07-n64" > "$OUT/ellipsoid-radial-07-n64.log" 2>&1 ||
+            echo "ellipsoid-radial-07 n = 64: exit status $? (1: stopped at --max-wall, or failed; 124: at the $cap s backstop)"
         tail -3 "$OUT/ellipsoid-radial-07-n64.log"
+        grep -A7 '"phase_seconds"' "$OUT/ellipsoid-radial-07-n64/summary.json" || true
         ;;
     contact32)
         timeout "${CONTACT_CAP:-300}" "$sulcus" run cases/ellipsoid-radial-07.toml --backend gpu \

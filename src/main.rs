@@ -44,6 +44,12 @@ enum Command {
         /// `output.checkpoint_every` steps); the outputs go to DIR.
         #[arg(long, value_name = "DIR", conflicts_with = "out")]
         resume: Option<PathBuf>,
+        /// Stop once the run has taken SECONDS of wall time: at the end of its step, or within
+        /// a step at its next Newton checkpoint (`output.checkpoint_newton_every`), with a
+        /// checkpoint to --resume from, every output written and status "failed: stopped at
+        /// the wall-clock limit …" (exit 1). For batch jobs with a time limit.
+        #[arg(long, value_name = "SECONDS", value_parser = positive_seconds)]
+        max_wall: Option<f64>,
     },
     /// A parameter study: every combination of the swept keys' values runs as its own `sulcus
     /// run` (in DIR/runs/NNN, logs beside), then DIR/sweep.csv and one plot per output,
@@ -149,6 +155,7 @@ fn main() -> ExitCode {
             out,
             set,
             resume,
+            max_wall,
         } => {
             let case = match Case::load(&case, &set) {
                 Ok(c) => c,
@@ -163,6 +170,7 @@ fn main() -> ExitCode {
                 out: out.clone(),
                 progress: std::io::stderr().is_terminal(),
                 resume: resume.is_some(),
+                max_wall,
             };
             match run::run(&case, &options) {
                 Ok(summary) => {
@@ -471,4 +479,12 @@ fn write_rows(path: &std::path::Path, rows: &impl serde::Serialize) -> ExitCode 
 fn input_error(e: sulcus::case::InputError) -> ExitCode {
     eprintln!("error: {e}");
     ExitCode::from(2)
+}
+
+/// A `--max-wall` value: a positive, finite number of seconds.
+fn positive_seconds(text: &str) -> Result<f64, String> {
+    match text.parse::<f64>() {
+        Ok(s) if s > 0.0 && s.is_finite() => Ok(s),
+        _ => Err(format!("`{text}` is not a positive number of seconds")),
+    }
 }

@@ -33,12 +33,12 @@ use crate::physics::velocity::EllipsoidalShell;
 use crate::render::{self, Renderer};
 use crate::solve::chebyshev::ChebyshevPolynomial;
 use crate::solve::coupled::{
-    BeforeNewton, Coupled, GrowthModel, GrowthSource, Mechanics, Partway, State,
+    BeforeNewton, Coupled, GrowthModel, GrowthSource, Mechanics, Partway, State, StepFailure,
 };
 use crate::solve::linear::LinearSolver;
 use crate::solve::matrix_free::{KrylovMethod, MatrixFree, Preconditioner};
 use crate::solve::multigrid::{CoarseOperator, Multigrid};
-use crate::solve::newton::{NewtonProgress, NewtonSeconds, NewtonSettings};
+use crate::solve::newton::{NewtonClock, NewtonProgress, NewtonSeconds, NewtonSettings};
 use crate::solve::stepping::StepControl;
 use glam::DVec3;
 use indicatif::{ProgressBar, ProgressStyle};
@@ -46,7 +46,7 @@ use std::cell::OnceCell;
 use std::collections::{BTreeMap, BTreeSet};
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
-use std::time::Instant;
+use std::time::{Duration, Instant};
 
 /// Without a progress bar, a step that has run this long reports its Newton iterations this
 /// often, so that a long snap-through step is seen to move.
@@ -532,6 +532,10 @@ pub struct RunOptions {
     pub progress: bool,
     /// Continue from `out/checkpoint.json` instead of starting at t = 0.
     pub resume: bool,
+    /// Wall seconds after which the run stops at the end of its step, or within the step at
+    /// its next Newton checkpoint (`output.checkpoint_newton_every`), with a checkpoint to
+    /// resume from and every output written (`--max-wall`).
+    pub max_wall: Option<f64>,
 }
 
 /// `wall_seconds` of `coupled`'s run by phase; what its solvers did not time is `other`.
@@ -539,7 +543,7 @@ fn phase_seconds(coupled: &Coupled, wall_seconds: f64) -> PhaseSeconds {
     let newton = coupled
         .mechanics
         .as_ref()
-        .map_or_else(NewtonSeconds::default, |m| m.seconds);
+        .map_or_else(NewtonSeconds::default, |m| m.clock.seconds);
     let timed = coupled.transport_seconds
         + newton.preconditioner_setup
         + newton.krylov
@@ -800,7 +804,10 @@ pub fn run(case: &Case, options: &RunOptions) -> Result<Summary, RunError> {
                 backend,
                 linear,
                 settings,
-                seconds: Default::default(),
+                clock: NewtonClock {
+                    seconds: NewtonSeconds::default(),
+                    deadline: options.max_wall.map(|s| start + Duration::from_secs_f64(s)),
+                },
                 drag,
                 contact,
             }),
@@ -1300,7 +1307,10 @@ pub fn run(case: &Case, options: &RunOptions) -> Result<Summary, RunError> {
                     render(&coupled, &format!("step_{step:05}"), &state)?;
                 }
                 let every = case.output.checkpoint_every as usize;
-                if every > 0 && step % every == 0 {
+                let stop = options.max_wall.filter(|&limit| {
+                    start.elapsed().as_secs_f64() >= limit && state.t < t_end * (1.0 - 1e-12)
+                });
+                if every > 0 && step % every == 0 || stop.is_some() {
                     // A resumed run starts with a fresh factorisation; so does this one here,
                     // and the two continue identically.
                     if let Some(m) = &mut coupled.mechanics {
@@ -1317,8 +1327,32 @@ pub fn run(case: &Case, options: &RunOptions) -> Result<Summary, RunError> {
                     write_atomic(&checkpoint_path, text.as_bytes())
                         .map_err(io_err(&checkpoint_path))?;
                 }
+                if let Some(limit) = stop {
+                    let reason = format!(
+                        "stopped at the wall-clock limit (--max-wall {limit} s) after step {step}; --resume goes on from its checkpoint.json"
+                    );
+                    log(format!("step {step}: {reason}"));
+                    status = format!("failed: {reason}");
+                    if progress.series.last().map(|s| s.0) != Some(state.t) {
+                        write_snapshot(&coupled, step, &state, &mut progress.series)?;
+                    }
+                    break;
+                }
             }
-            Err(reason) => {
+            Err(StepFailure::Stopped { iteration }) => {
+                let limit = options.max_wall.expect("a deadline was set");
+                let next = progress.step + 1;
+                let reason = format!(
+                    "stopped at the wall-clock limit (--max-wall {limit} s) within step {next}, after its Newton iteration {iteration}; --resume goes on from its checkpoint.json"
+                );
+                log(format!("step {next}: {reason}"));
+                status = format!("failed: {reason}");
+                if progress.series.last().map(|s| s.0) != Some(state.t) {
+                    write_snapshot(&coupled, progress.step, &state, &mut progress.series)?;
+                }
+                break;
+            }
+            Err(StepFailure::Failed(reason)) => {
                 progress.cuts += 1;
                 let t_new = state.t + dt;
                 match control.cut() {

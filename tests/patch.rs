@@ -74,7 +74,7 @@ fn homogeneous_deformation_is_reproduced_on_a_distorted_mesh() {
             relax_cortex: false,
         };
         let mut seen = Vec::new();
-        let mut seconds = newton::NewtonSeconds::default();
+        let mut clock = newton::NewtonClock::default();
         let stats = newton::solve_to(
             &mut backend,
             &mut linear,
@@ -83,14 +83,17 @@ fn homogeneous_deformation_is_reproduced_on_a_distorted_mesh() {
             newton::Origin::Start {
                 reference_norm: None,
             },
-            &mut seconds,
+            &mut clock,
             &mut |p| seen.push(p.clone()),
         )
         .unwrap();
         // Every phase took some time: the factorisations, the solves on them, the line search.
         assert!(
-            seconds.preconditioner_setup > 0.0 && seconds.krylov > 0.0 && seconds.line_search > 0.0,
-            "{seconds:?}"
+            clock.seconds.preconditioner_setup > 0.0
+                && clock.seconds.krylov > 0.0
+                && clock.seconds.line_search > 0.0,
+            "{:?}",
+            clock.seconds
         );
         // The observer hears of every accepted iteration, the last at the converged residual.
         assert_eq!(seen.len(), stats.iterations);

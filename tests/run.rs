@@ -539,3 +539,70 @@ fn summary_and_energy_csv_count_the_iterations_taken_with_the_cortex_relaxed() {
         "{newton} relaxed iterations, {krylov} of their Krylov"
     );
 }
+
+/// `--max-wall`: a run past its limit stops at the end of its step, or within the step at its
+/// next Newton checkpoint, with every output and a checkpoint that resumes to the result of
+/// the run left alone.
+#[test]
+fn a_run_stopped_at_its_wall_clock_limit_resumes_to_the_uninterrupted_result() {
+    let tmp = tempfile::tempdir().unwrap();
+    let whole = tmp.path().join("whole");
+    let (code, stderr) = run_cpu(QUICKSTART, &[] as &[&str], &whole);
+    assert_eq!(code, Some(0), "{stderr}");
+    let reference = summary(&whole);
+    for (within, sets) in [
+        (false, "output.checkpoint_newton_every=0"),
+        (true, "output.checkpoint_newton_every=1"),
+    ] {
+        let out = tmp.path().join(format!("stopped-{within}"));
+        let args = [
+            "run",
+            QUICKSTART,
+            "--backend",
+            "cpu",
+            "--max-wall",
+            "0.001",
+            "--set",
+            sets,
+        ];
+        let (code, stderr) = run(&args, &out);
+        assert_eq!(code, Some(1), "{stderr}");
+        let s = summary(&out);
+        let status = s["status"].as_str().unwrap();
+        assert!(
+            status.starts_with("failed: stopped at the wall-clock limit (--max-wall 0.001 s)"),
+            "{status}"
+        );
+        assert_eq!(status.contains("within step 1,"), within, "{status}");
+        assert_eq!(s["steps"], if within { 0 } else { 1 });
+        let checkpoint: serde_json::Value =
+            serde_json::from_str(&std::fs::read_to_string(out.join("checkpoint.json")).unwrap())
+                .unwrap();
+        assert_eq!(checkpoint["within_step"].is_null(), !within);
+        for f in ["energy.csv", "energy.png", "fields.pvd"] {
+            assert!(out.join(f).is_file(), "{f}");
+        }
+
+        let resumed = Command::new(env!("CARGO_BIN_EXE_sulcus"))
+            .args(["run", QUICKSTART, "--backend", "cpu", "--set", sets])
+            .arg("--resume")
+            .arg(&out)
+            .output()
+            .unwrap();
+        let stderr = String::from_utf8_lossy(&resumed.stderr);
+        assert_eq!(resumed.status.code(), Some(0), "{stderr}");
+        let s = summary(&out);
+        assert_eq!(s["status"], "completed");
+        assert_eq!(s["steps"], reference["steps"]);
+        for i in 0..3 {
+            let (a, b) = (
+                s["u_pole"][i].as_f64().unwrap(),
+                reference["u_pole"][i].as_f64().unwrap(),
+            );
+            assert!(
+                (a - b).abs() <= 1e-6 * b.abs().max(1e-3),
+                "u_pole[{i}]: {a} against {b}"
+            );
+        }
+    }
+}

@@ -7,7 +7,7 @@
 use super::contact::{Contacting, SurfaceContact};
 use super::damping::Damped;
 use super::linear::LinearSolver;
-use super::newton::{self, NewtonProgress, NewtonSeconds, NewtonSettings, Origin, Restart};
+use super::newton::{self, NewtonClock, NewtonProgress, NewtonSettings, Origin, Restart};
 use crate::backend::transport::Transport;
 use crate::backend::{Backend, SparseMatrix};
 use crate::fem::geometry::interpolate_to_points;
@@ -87,8 +87,8 @@ pub struct Mechanics {
     pub backend: Box<dyn Backend>,
     pub linear: LinearSolver,
     pub settings: NewtonSettings,
-    /// The time its Newton solves have spent so far, by phase.
-    pub seconds: NewtonSeconds,
+    /// The time its Newton solves have spent so far, by phase, and when they are to stop.
+    pub clock: NewtonClock,
     /// The drag of `mechanics.damping`, where it is on.
     pub drag: Option<Drag>,
     /// The self-contact of `mechanics.contact`, where it is on.
@@ -171,7 +171,7 @@ impl Coupled {
         dt: f64,
         partway: Option<Partway>,
         observe: &mut dyn FnMut(&NewtonProgress, &BeforeNewton),
-    ) -> Result<(State, StepStats), String> {
+    ) -> Result<(State, StepStats), StepFailure> {
         let t = s.t + dt;
         let u_full = self.mechanics.as_ref().map(|m| m.full(&s.u));
         let mut factorizations = 0;
@@ -209,14 +209,16 @@ impl Coupled {
                 "{what} (f = {f_peak:.6} > growth.f_max = {} at element {}, t = {t:.6e})",
                 self.growth.f_max,
                 q_max / crate::fem::hex::QPS
-            ));
+            )
+            .into());
         }
         if let Some(cap) = self.growth.max_increment {
             let df = f.iter().zip(&s.f).map(|(a, b)| a - b).fold(0.0, f64::max);
             if df > cap {
                 return Err(format!(
                     "growth increment Δf = {df:.3e} > time.max_growth_increment = {cap}"
-                ));
+                )
+                .into());
             }
         }
         let g: Vec<f64> = f
@@ -236,7 +238,7 @@ impl Coupled {
             let solver = NewtonRun {
                 linear: &mut m.linear,
                 settings: &m.settings,
-                seconds: &mut m.seconds,
+                clock: &mut m.clock,
             };
             let solved = match &mut m.drag {
                 Some(drag) => {
@@ -270,7 +272,12 @@ impl Coupled {
                 Err(e) => {
                     m.linear.invalidate();
                     m.backend.set_growth_stretch(&s.g);
-                    return Err(e.to_string());
+                    return Err(match e {
+                        newton::NewtonFailure::Stopped { iteration } => {
+                            StepFailure::Stopped { iteration }
+                        }
+                        e => StepFailure::Failed(e.to_string()),
+                    });
                 }
             }
         }
@@ -286,6 +293,22 @@ impl Coupled {
             },
             stats,
         ))
+    }
+}
+
+/// Why a step attempt did not end in a new state.
+#[derive(Clone, Debug, PartialEq)]
+pub enum StepFailure {
+    /// The step failed, and is to be cut: why.
+    Failed(String),
+    /// Its Newton solve stopped at the clock's deadline, just after handing out the restart
+    /// point of `iteration`.
+    Stopped { iteration: usize },
+}
+
+impl From<String> for StepFailure {
+    fn from(reason: String) -> Self {
+        StepFailure::Failed(reason)
     }
 }
 
@@ -308,7 +331,7 @@ pub struct Partway<'a> {
 struct NewtonRun<'a> {
     linear: &'a mut LinearSolver,
     settings: &'a NewtonSettings,
-    seconds: &'a mut NewtonSeconds,
+    clock: &'a mut NewtonClock,
 }
 
 /// Where a step's Newton solve starts from: the last state, its rate and the step, or a
@@ -352,11 +375,11 @@ fn predicted_equilibrium(
     let NewtonRun {
         linear,
         settings,
-        seconds,
+        clock,
     } = solver;
     if let Some(restart) = start.restart {
         let origin = Origin::Restart(restart);
-        return newton::solve_to(backend, linear, u, settings, origin, seconds, observe);
+        return newton::solve_to(backend, linear, u, settings, origin, clock, observe);
     }
     let mut r = vec![0.0; u.len()];
     let reference = match backend.residual(u, &mut r) {
@@ -372,5 +395,5 @@ fn predicted_equilibrium(
     let origin = Origin::Start {
         reference_norm: reference,
     };
-    newton::solve_to(backend, linear, u, settings, origin, seconds, observe)
+    newton::solve_to(backend, linear, u, settings, origin, clock, observe)
 }

@@ -58,6 +58,14 @@ pub struct NewtonSeconds {
     pub line_search: f64,
 }
 
+/// What Newton solves are timed by: the seconds of their phases so far, and the time after
+/// which a solve stops at its next restart point (`NewtonFailure::Stopped`) rather than go on.
+#[derive(Clone, Copy, Debug, Default)]
+pub struct NewtonClock {
+    pub seconds: NewtonSeconds,
+    pub deadline: Option<Instant>,
+}
+
 impl NewtonSeconds {
     /// A Newton system solved since `start`, with what it reported.
     fn solved<T>(&mut self, start: Instant, outcome: &Result<LinearOutcome, T>) {
@@ -141,6 +149,10 @@ pub enum NewtonFailure {
     },
     Inverted(StateError),
     Linear(String),
+    /// Past `NewtonClock::deadline`, just after handing out the restart point of `iteration`.
+    Stopped {
+        iteration: usize,
+    },
 }
 
 impl fmt::Display for NewtonFailure {
@@ -164,6 +176,12 @@ impl fmt::Display for NewtonFailure {
             }
             NewtonFailure::Inverted(e) => write!(f, "{e}"),
             NewtonFailure::Linear(m) => write!(f, "{m}"),
+            NewtonFailure::Stopped { iteration } => {
+                write!(
+                    f,
+                    "stopped at the deadline after Newton iteration {iteration}"
+                )
+            }
         }
     }
 }
@@ -244,29 +262,30 @@ pub fn solve(
     let origin = Origin::Start {
         reference_norm: None,
     };
-    let mut seconds = NewtonSeconds::default();
+    let mut clock = NewtonClock::default();
     solve_to(
         backend,
         linear,
         u,
         settings,
         origin,
-        &mut seconds,
+        &mut clock,
         &mut |_| {},
     )
 }
 
-/// As `solve`, from `origin`, with the time of its phases added to `seconds` and `observe`
-/// told of each accepted iteration.
+/// As `solve`, from `origin`, timed by `clock`, with `observe` told of each accepted
+/// iteration.
 pub fn solve_to(
     backend: &mut dyn Backend,
     linear: &mut LinearSolver,
     u: &mut [f64],
     settings: &NewtonSettings,
     origin: Origin,
-    seconds: &mut NewtonSeconds,
+    clock: &mut NewtonClock,
     observe: &mut dyn FnMut(&NewtonProgress),
 ) -> Result<NewtonStats, NewtonFailure> {
+    let seconds = &mut clock.seconds;
     if let Origin::Restart(restart) = origin {
         u.copy_from_slice(&restart.u);
     }
@@ -493,6 +512,7 @@ pub fn solve_to(
                 relaxation_krylov_iterations: stats.relaxation_krylov_iterations,
             }
         });
+        let handed_out = restart.is_some();
         observe(&NewtonProgress {
             iteration: stats.iterations,
             residual_norm: r_norm,
@@ -505,6 +525,14 @@ pub fn solve_to(
             factorizations: linear.factorizations() - factorizations_before,
             restart,
         });
+        // Where the observer has the restart point, an unfinished solve can stop and be taken
+        // up again from it.
+        let late = clock.deadline.is_some_and(|d| Instant::now() >= d);
+        if handed_out && late && r_norm > target {
+            return Err(NewtonFailure::Stopped {
+                iteration: stats.iterations,
+            });
+        }
     }
     stats.residual_norm = r_norm;
     stats.factorizations = linear.factorizations() - factorizations_before;

@@ -148,6 +148,7 @@ pub fn whole_run(group: &str, name: &str, overrides: &[String], out: &Path) -> E
             out: out.to_path_buf(),
             progress: false,
             resume: false,
+            max_wall: None,
         };
         run::run(&case, &options).map_err(|e| match e {
             RunError::Input(e) => e.to_string(),
