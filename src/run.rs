@@ -777,6 +777,7 @@ impl Progress {
 /// Runs a validated case to its end (or to a numerical failure, which the summary records).
 pub fn run(case: &Case, options: &RunOptions) -> Result<Summary, RunError> {
     let start = Instant::now();
+    let deadline = options.max_wall.map(|s| start + Duration::from_secs_f64(s));
     let mesh = Arc::new(build_mesh(case));
     let out = &options.out;
     let fields_dir = out.join("fields");
@@ -806,7 +807,7 @@ pub fn run(case: &Case, options: &RunOptions) -> Result<Summary, RunError> {
                 settings,
                 clock: NewtonClock {
                     seconds: NewtonSeconds::default(),
-                    deadline: options.max_wall.map(|s| start + Duration::from_secs_f64(s)),
+                    deadline,
                 },
                 drag,
                 contact,
@@ -1307,9 +1308,10 @@ pub fn run(case: &Case, options: &RunOptions) -> Result<Summary, RunError> {
                     render(&coupled, &format!("step_{step:05}"), &state)?;
                 }
                 let every = case.output.checkpoint_every as usize;
-                let stop = options.max_wall.filter(|&limit| {
-                    start.elapsed().as_secs_f64() >= limit && state.t < t_end * (1.0 - 1e-12)
-                });
+                let late = deadline.is_some_and(|d| Instant::now() >= d);
+                let stop = options
+                    .max_wall
+                    .filter(|_| late && state.t < t_end * (1.0 - 1e-12));
                 if every > 0 && step % every == 0 || stop.is_some() {
                     // A resumed run starts with a fresh factorisation; so does this one here,
                     // and the two continue identically.

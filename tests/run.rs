@@ -550,9 +550,10 @@ fn a_run_stopped_at_its_wall_clock_limit_resumes_to_the_uninterrupted_result() {
     let (code, stderr) = run_cpu(QUICKSTART, &[] as &[&str], &whole);
     assert_eq!(code, Some(0), "{stderr}");
     let reference = summary(&whole);
-    for (within, sets) in [
-        (false, "output.checkpoint_newton_every=0"),
-        (true, "output.checkpoint_newton_every=1"),
+    // Past 1 s (of a run of seconds) at a step's end; past 1 ms within the first step.
+    for (within, limit, sets) in [
+        (false, "1", "output.checkpoint_newton_every=0"),
+        (true, "0.001", "output.checkpoint_newton_every=1"),
     ] {
         let out = tmp.path().join(format!("stopped-{within}"));
         let args = [
@@ -561,7 +562,7 @@ fn a_run_stopped_at_its_wall_clock_limit_resumes_to_the_uninterrupted_result() {
             "--backend",
             "cpu",
             "--max-wall",
-            "0.001",
+            limit,
             "--set",
             sets,
         ];
@@ -570,11 +571,26 @@ fn a_run_stopped_at_its_wall_clock_limit_resumes_to_the_uninterrupted_result() {
         let s = summary(&out);
         let status = s["status"].as_str().unwrap();
         assert!(
-            status.starts_with("failed: stopped at the wall-clock limit (--max-wall 0.001 s)"),
+            status.starts_with(&format!(
+                "failed: stopped at the wall-clock limit (--max-wall {limit} s)"
+            )),
             "{status}"
         );
         assert_eq!(status.contains("within step 1,"), within, "{status}");
-        assert_eq!(s["steps"], if within { 0 } else { 1 });
+        let steps = s["steps"].as_u64().unwrap();
+        if within {
+            assert_eq!(steps, 0);
+        } else {
+            // It stopped at the first step to end past the limit: the run had not reached it
+            // when the step before ended, and the steps before took at least their own times.
+            assert!(steps >= 1 && steps < reference["steps"].as_u64().unwrap());
+            let walls = energy_column(&out, "wall_seconds");
+            let before: f64 = walls[1..steps as usize]
+                .iter()
+                .map(|w| w.parse::<f64>().unwrap())
+                .sum();
+            assert!(before < 1.0, "steps 1 to {} took {before} s", steps - 1);
+        }
         let checkpoint: serde_json::Value =
             serde_json::from_str(&std::fs::read_to_string(out.join("checkpoint.json")).unwrap())
                 .unwrap();
