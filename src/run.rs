@@ -1335,9 +1335,6 @@ pub fn run(case: &Case, options: &RunOptions) -> Result<Summary, RunError> {
                     );
                     log(format!("step {step}: {reason}"));
                     status = format!("failed: {reason}");
-                    if progress.series.last().map(|s| s.0) != Some(state.t) {
-                        write_snapshot(&coupled, step, &state, &mut progress.series)?;
-                    }
                     break;
                 }
             }
@@ -1349,9 +1346,6 @@ pub fn run(case: &Case, options: &RunOptions) -> Result<Summary, RunError> {
                 );
                 log(format!("step {next}: {reason}"));
                 status = format!("failed: {reason}");
-                if progress.series.last().map(|s| s.0) != Some(state.t) {
-                    write_snapshot(&coupled, progress.step, &state, &mut progress.series)?;
-                }
                 break;
             }
             Err(StepFailure::Failed(reason)) => {
@@ -1366,9 +1360,6 @@ pub fn run(case: &Case, options: &RunOptions) -> Result<Summary, RunError> {
                             "step at t = {t_new:.6e} failed with Δt = {dt:.3e} at Δt_min: {reason}"
                         ));
                         status = format!("failed: {reason}");
-                        if progress.series.last().map(|s| s.0) != Some(state.t) {
-                            write_snapshot(&coupled, progress.step, &state, &mut progress.series)?;
-                        }
                         break;
                     }
                 }
@@ -1376,6 +1367,10 @@ pub fn run(case: &Case, options: &RunOptions) -> Result<Summary, RunError> {
         }
     }
     bar.finish_and_clear();
+    // A run that ended early (failed, or stopped at --max-wall) shows its last good state.
+    if status != "completed" && progress.series.last().map(|s| s.0) != Some(state.t) {
+        write_snapshot(&coupled, progress.step, &state, &mut progress.series)?;
+    }
 
     let u_full = full_u(&coupled, &state.u);
     let renders = render(&coupled, "final", &state)?
