@@ -229,7 +229,8 @@ fn element_block_diagonal(@builtin(global_invocation_id) gid: vec3<u32>,
     }
 }
 
-// out[e] = Σ_q ψ dV; the host (or a reduction kernel) sums in element order.
+// out[e] = Σ_q ψ dV over the elements listed in the range (every element, or a focus's); the
+// host sums in element order.
 @compute @workgroup_size(64)
 fn element_energy(@builtin(global_invocation_id) gid: vec3<u32>,
                   @builtin(num_workgroups) nwg: vec3<u32>) {
@@ -237,7 +238,7 @@ fn element_energy(@builtin(global_invocation_id) gid: vec3<u32>,
     if t >= range.count {
         return;
     }
-    let e = range.start + t;
+    let e = colour_elements[range.start + t];
     let x = element_coordinates(e);
     let ue = element_values(e, true);
     if ELEMENT == 1u {

@@ -11,7 +11,7 @@ use common::{
 };
 use sulcus::backend::cpu::CpuBackend;
 use sulcus::backend::gpu::{Gpu, GpuBackend};
-use sulcus::backend::{Backend, DeviceSolve, MechanicsProblem};
+use sulcus::backend::{Backend, DeviceSolve, MechanicsProblem, StateError};
 use sulcus::physics::growth::{GrowthLaw, growth_stretch};
 use sulcus::physics::mechanics::StressForm;
 use sulcus::solve::krylov::norm;
@@ -56,6 +56,66 @@ fn a_focused_gpu_backend_sums_the_cortex_exactly_at_its_nodes() {
         return;
     };
     focused_sums_are_exact_at_the_cortex(&mut grown_device(gpu, 1.3));
+}
+
+#[test]
+fn a_focused_energy_judges_its_elements_alone() {
+    let cpu = focused_energy_past_an_inverted_element(&mut grown_shell(1.3));
+    let Some(gpu) = gpu_or_skip("a focused energy on the GPU") else {
+        return;
+    };
+    let device = focused_energy_past_an_inverted_element(&mut grown_device(gpu, 1.3));
+    assert!(
+        (device - cpu).abs() <= 1e-12 * cpu.abs(),
+        "{device} on the GPU against {cpu} on the CPU"
+    );
+}
+
+/// With a node none of whose elements is in the cortex's focus pushed through its neighbours,
+/// the energy over the whole mesh refuses the state, and the focused energy is the cortex's
+/// at rest (the relaxation moves the cortex only, from a state admissible everywhere, so the
+/// other elements need no second look). Returns that focused energy.
+fn focused_energy_past_an_inverted_element(backend: &mut dyn Backend) -> f64 {
+    let (_, elements) = cortex(backend.problem());
+    let problem = backend.problem();
+    let mesh = &problem.mesh;
+    let mut in_focus = vec![false; mesh.n_nodes()];
+    for &e in &elements {
+        mesh.elements[e as usize]
+            .iter()
+            .for_each(|&a| in_focus[a as usize] = true);
+    }
+    let dim = sulcus::fem::dofs::DIM;
+    let free = problem.dofs.dof_of_free();
+    let (k, &dof) = (free.iter().enumerate())
+        .find(|&(_, &dof)| !in_focus[dof as usize / dim])
+        .expect("a free dof away from the cortex");
+    // Pushed through the shell along its own axis, the node inverts every element it is in.
+    let x = mesh.nodes[dof as usize / dim][dof as usize % dim];
+    let n = free.len();
+    let rest = vec![0.0; n];
+    let mut pushed = rest.clone();
+    pushed[k] = -3.0 * x.signum() * mesh_extent(backend);
+    assert!(
+        matches!(backend.energy(&pushed), Err(StateError::Inverted { .. })),
+        "the whole mesh's energy refuses the pushed node"
+    );
+    backend.focus(Some(&elements));
+    let focused = backend.energy(&pushed).expect("the focus is admissible");
+    let at_rest = backend.energy(&rest).unwrap();
+    backend.focus(None);
+    assert_eq!(
+        focused, at_rest,
+        "the focus's energy does not see the pushed node"
+    );
+    focused
+}
+
+/// The shell's outer radius, as the largest coordinate of any node.
+fn mesh_extent(backend: &dyn Backend) -> f64 {
+    (backend.problem().mesh.nodes.iter())
+        .map(|x| x.abs().max_element())
+        .fold(0.0, f64::max)
 }
 
 /// CG under block Jacobi to 1e-11 at u, on the dofs of `mask`.

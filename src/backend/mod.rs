@@ -141,7 +141,8 @@ pub trait Backend {
     /// `block_diagonal` to `elements` until called with None, where the backend can (others
     /// keep summing over all, which gives the same entries; the CPU and GPU backends narrow):
     /// the entries at nodes all of whose elements are among them stay exact, and the energy is
-    /// theirs (with a wrapper's terms). For a relaxation that moves those nodes only
+    /// theirs (with a wrapper's terms), an inverted element among the others going unseen. For
+    /// a relaxation that moves those nodes only, from a state admissible everywhere
     /// (`solve::relaxation`).
     fn focus(&mut self, _elements: Option<&[u32]>) {}
     /// The diagonal of K(u).

@@ -20,8 +20,11 @@ pub struct Scatter {
     /// `colour_elements`: while set, colour-by-colour dispatches run over them alone.
     focus: Option<Vec<(wgpu::BindGroup, u32)>>,
     n_elements: usize,
-    /// (0, n_elements), for kernels that write one value per element.
+    /// Every element of the mesh (the colours one after another), for kernels that write one
+    /// value per element.
     all: (wgpu::BindGroup, u32),
+    /// Every element of a focus, the same way: while set, per-element dispatches run over it.
+    focus_all: Option<(wgpu::BindGroup, u32)>,
     pub colour_elements: wgpu::Buffer,
     pub out: wgpu::Buffer,
     pub status: wgpu::Buffer,
@@ -137,6 +140,7 @@ impl Scatter {
             focus: None,
             n_elements,
             all,
+            focus_all: None,
             colour_elements: gpu.storage("colour_elements", &list, false)?,
             out: gpu.storage("out", &vec![0.0f64; out_len], true)?,
             status: gpu.storage("status", &[NO_ELEMENT, 0], true)?,
@@ -150,17 +154,22 @@ impl Scatter {
     /// Runs the colour-by-colour dispatches that follow over `colours` (each a subset of the
     /// mesh's colour of that place), or over the mesh's again with none.
     pub fn focus(&mut self, gpu: &Gpu, colours: Option<&[Vec<u32>]>) {
+        let offset = self.n_elements as u32;
         self.focus = colours.map(|colours| {
             let list: Vec<u32> = colours.iter().flatten().copied().collect();
-            let offset = self.n_elements as u32;
             if !list.is_empty() {
                 gpu.write(&self.colour_elements, 4 * offset as u64, &list);
             }
             colour_groups(gpu, &self.range_layout, colours, offset)
         });
+        self.focus_all = colours.map(|colours| {
+            let count = colours.iter().map(Vec::len).sum::<usize>() as u32;
+            (range_group(gpu, &self.range_layout, offset, count), count)
+        });
     }
 
-    /// Records the dispatches of `pipeline`: colour by colour, or once over all elements.
+    /// Records the dispatches of `pipeline`: colour by colour, or once over all elements (the
+    /// focus's, where one is set).
     pub fn record(
         &self,
         gpu: &Gpu,
@@ -175,7 +184,8 @@ impl Scatter {
             let colours = self.focus.as_ref().unwrap_or(&self.colours);
             colours.iter().map(|(g, c)| (g, *c)).collect()
         } else {
-            vec![(&self.all.0, self.all.1)]
+            let (group, count) = self.focus_all.as_ref().unwrap_or(&self.all);
+            vec![(group, *count)]
         };
         for (group, count) in ranges.into_iter().filter(|(_, count)| *count > 0) {
             let (x, y) = gpu.workgroups(count, WORKGROUP);

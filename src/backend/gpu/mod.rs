@@ -509,8 +509,8 @@ impl Backend for GpuBackend {
         self.set_state(u);
         let n = self.problem.mesh.n_elements();
         self.launch(Kernel::Energy, n)?;
-        // Summed in element order, as the CPU backend does; under a focus its elements' (the
-        // kernel runs over all, so that every element's admissibility is checked).
+        // Summed in element order, as the CPU backend does; under a focus the kernel runs over
+        // its elements alone, and judges their admissibility alone, as the CPU backend does.
         let per_element = &self.scatter.out_host[..n];
         Ok(match &self.focus {
             Some(elements) => elements.iter().map(|&e| per_element[e as usize]).sum(),
