@@ -49,6 +49,9 @@ pub struct BenchRow {
     /// kernel) over this mesh instead of the constitutive law at every quadrature point; GPU
     /// only, None where the matrices exceed one storage binding.
     pub jv_element_matrix_kernel_dofs_per_s: Option<f64>,
+    /// The preconditioner's J·v in f32 on the device alone, its copies in and out included
+    /// (`backend::gpu::rounded`); GPU only.
+    pub jv_f32_kernel_dofs_per_s: Option<f64>,
     pub newton_iterations: usize,
     pub krylov_iterations: usize,
     pub krylov_per_newton: f64,
@@ -120,6 +123,7 @@ fn measure(backend: &mut dyn Backend, case: &Case) -> BenchRow {
         jv_dofs_per_s: n as f64 / jv,
         jv_kernel_dofs_per_s: None,
         jv_element_matrix_kernel_dofs_per_s: None,
+        jv_f32_kernel_dofs_per_s: None,
         newton_iterations,
         krylov_iterations,
         krylov_per_newton: krylov_iterations as f64 / newton_iterations.max(1) as f64,
@@ -207,6 +211,8 @@ pub fn run(
             row.jv_element_matrix_kernel_dofs_per_s = backend
                 .time_element_matrix_product(20)
                 .map(|t| row.n_free_dofs as f64 / t);
+            let t = backend.time_rounded_product(20);
+            row.jv_f32_kernel_dofs_per_s = Some(row.n_free_dofs as f64 / t);
             backend.set_galerkin_on_device(false);
             let rest = vec![0.0; row.n_free_dofs];
             row.galerkin_host_seconds = galerkin_seconds(&mut backend, &case, &rest);
@@ -224,14 +230,14 @@ pub fn run(
 /// The rows as a Markdown table.
 pub fn table(rows: &[BenchRow]) -> String {
     let mut s = String::from(
-        "| backend | n | free dofs | residual MDoF/s | J·v MDoF/s | J·v kernel MDoF/s | J·v element-matrix kernel MDoF/s | Newton | Krylov | Krylov/Newton | solve s | Galerkin pass s | host Galerkin pass s | relaxation ms/CG, device | relaxation ms/CG, host |\n|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|\n",
+        "| backend | n | free dofs | residual MDoF/s | J·v MDoF/s | J·v kernel MDoF/s | J·v element-matrix kernel MDoF/s | J·v f32 kernel MDoF/s | Newton | Krylov | Krylov/Newton | solve s | Galerkin pass s | host Galerkin pass s | relaxation ms/CG, device | relaxation ms/CG, host |\n|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|\n",
     );
     let seconds = |t: Option<f64>| t.map_or("–".into(), |t| format!("{t:.3}"));
     let mega = |v: Option<f64>| v.map_or("–".into(), |v| format!("{:.2}", v / 1e6));
     let milliseconds = |t: Option<f64>| t.map_or("–".into(), |t| format!("{:.2}", 1e3 * t));
     for r in rows {
         s += &format!(
-            "| {} | {} | {} | {:.2} | {:.2} | {} | {} | {} | {} | {:.1} | {:.2} | {} | {} | {} | {} |\n",
+            "| {} | {} | {} | {:.2} | {:.2} | {} | {} | {} | {} | {} | {:.1} | {:.2} | {} | {} | {} | {} |\n",
             r.backend,
             r.mesh_n,
             r.n_free_dofs,
@@ -239,6 +245,7 @@ pub fn table(rows: &[BenchRow]) -> String {
             r.jv_dofs_per_s / 1e6,
             mega(r.jv_kernel_dofs_per_s),
             mega(r.jv_element_matrix_kernel_dofs_per_s),
+            mega(r.jv_f32_kernel_dofs_per_s),
             r.newton_iterations,
             r.krylov_iterations,
             r.krylov_per_newton,

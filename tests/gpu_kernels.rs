@@ -76,6 +76,16 @@ fn every_shader_variant_parses_validates_and_translates() {
         })
         .collect();
     check_module(&shaders::mechanics_source(), &mechanics);
+    // The preconditioner's products in f32: the tangent product of every variant.
+    let rounded: Vec<(&str, Vec<(&str, f64)>)> = MechanicsVariant::all()
+        .iter()
+        .map(|v| (MECHANICS_ENTRY_POINTS[1], v.constants().to_vec()))
+        .collect();
+    check_module(&shaders::mechanics_source_f32(), &rounded);
+    check_module(
+        shaders::PRECISION,
+        &[("round_to_f32", vec![]), ("widen_to_f64", vec![])],
+    );
     use shaders::{TransportOperation, TransportVariant};
     let transport: Vec<(&str, Vec<(&str, f64)>)> = TransportVariant::all()
         .iter()
@@ -295,6 +305,52 @@ fn mechanics_kernels_match_the_rust_reference_for_every_variant() {
         ] {
             assert!(d <= 1e-12, "{variant:?} {what}: relative difference {d:e}");
         }
+    }
+}
+
+/// The preconditioner's product in f32 (`backend::gpu::rounded`) is K v to within f32's
+/// rounding, for every variant: neither the f64 product (closer than 1e-12) nor far from it;
+/// the same bits on every call; and K v again from the f64 product after it.
+#[test]
+fn the_f32_preconditioner_product_is_k_v_rounded() {
+    let Some(gpu) = gpu_or_skip("the f32 tangent product") else {
+        return;
+    };
+    let spec = small_shell(4, 2, 2, [1.0, 0.75, 1.0]);
+    for variant in MechanicsVariant::all() {
+        let mut problem = shell_problem(&spec, variant.form);
+        problem.element = variant.element;
+        let cpu = CpuBackend::new(shell_problem(&spec, variant.form));
+        let mut device = GpuBackend::with_variant(gpu.clone(), problem, variant).unwrap();
+        device.set_rounded_smoothing(true);
+        let (u, v, mut g) = random_state(&cpu, 13);
+        if !variant.growth {
+            g.fill(1.0);
+        }
+        device.set_growth_stretch(&g);
+        let n = u.len();
+        let (mut exact, mut rounded, mut again) = (vec![0.0; n], vec![0.0; n], vec![0.0; n]);
+        device.apply_tangent(&u, &v, &mut exact).unwrap();
+        device
+            .apply_preconditioner_tangent(&u, &v, &mut rounded)
+            .unwrap();
+        device
+            .apply_preconditioner_tangent(&u, &v, &mut again)
+            .unwrap();
+        let d = relative_difference(&rounded, &exact);
+        eprintln!("{variant:?}: f32 product against K v {d:.2e}");
+        assert!((1e-12..=1e-5).contains(&d), "{variant:?}: {d:e}");
+        assert_eq!(rounded, again, "{variant:?}: deterministic");
+        device.apply_tangent(&u, &v, &mut again).unwrap();
+        assert_eq!(
+            again, exact,
+            "{variant:?}: the f64 product after the f32 one"
+        );
+        device.set_rounded_smoothing(false);
+        device
+            .apply_preconditioner_tangent(&u, &v, &mut again)
+            .unwrap();
+        assert_eq!(again, exact, "{variant:?}: in f64 where told so");
     }
 }
 
@@ -871,7 +927,13 @@ fn device_multigrid_cg_matches_host_multigrid_cg() {
     cpu.set_growth_stretch(&g);
     gpu.set_growth_stretch(&g);
     let n = u.len();
-    for operator in [CoarseOperator::Rediscretised, CoarseOperator::Galerkin] {
+    // The smoothers' products in f64 and in f32 (`set_rounded_smoothing`), both coarse operators.
+    let cases = [false, true].into_iter().flat_map(|rounded| {
+        [CoarseOperator::Rediscretised, CoarseOperator::Galerkin].map(|o| (rounded, o))
+    });
+    let mut in_f64 = Vec::new();
+    for (rounded, operator) in cases {
+        gpu.set_rounded_smoothing(rounded);
         let solver = |b: &dyn Backend| {
             let mg = Multigrid::new(&hierarchy, b.problem(), operator).unwrap();
             LinearSolver::MatrixFree(MatrixFree::for_form(StressForm::Consistent).multigrid(mg))
@@ -900,7 +962,7 @@ fn device_multigrid_cg_matches_host_multigrid_cg() {
         let b = device.solve(&mut gpu, &u, &v, &mut x_gpu, 1e-10).unwrap();
         let d = relative_difference(&x_gpu, &x_cpu);
         eprintln!(
-            "multigrid CG ({operator:?}): host {} iterations, device {}, solutions {d:.2e} apart",
+            "multigrid CG ({operator:?}, f32 smoothing {rounded}): host {} iterations, device {}, solutions {d:.2e} apart",
             a.iterations, b.iterations
         );
         let mut kx = vec![0.0; n];
@@ -924,6 +986,11 @@ fn device_multigrid_cg_matches_host_multigrid_cg() {
                 .zip(&x_gpu)
                 .all(|(p, q)| p.to_bits() == q.to_bits())
         );
+        // The f32 smoothers change the iterates in round-off, no more.
+        match rounded {
+            false => in_f64.push(x_gpu),
+            true => assert_ne!(x_gpu, in_f64.remove(0), "{operator:?}: f32 smoothing"),
+        }
     }
 }
 

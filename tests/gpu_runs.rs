@@ -262,12 +262,13 @@ fn info_lists_the_adapter_and_bench_measures_both_backends() {
             r["mesh_n"] == 8 && r["backend"] == "gpu",
             "{r}"
         );
-        // GPU rows only: the tangent product's kernel and the kept element matrices' (the
-        // bench's small meshes fit one binding), and the cortex relaxation's masked CG on the
-        // device and on the host.
+        // GPU rows only: the tangent product's kernel, the kept element matrices' (the
+        // bench's small meshes fit one binding) and the f32 one, and the cortex relaxation's
+        // masked CG on the device and on the host.
         for key in [
             "jv_kernel_dofs_per_s",
             "jv_element_matrix_kernel_dofs_per_s",
+            "jv_f32_kernel_dofs_per_s",
             "relaxation_device_seconds_per_cg",
             "relaxation_host_seconds_per_cg",
         ] {

@@ -250,6 +250,14 @@ impl Scatter {
         Ok(())
     }
 
+    /// Submits `encoder` with a copy of the output's first `len` values after its work, and
+    /// reads them into `out_host`.
+    pub fn read_out(&mut self, gpu: &Gpu, mut encoder: wgpu::CommandEncoder, len: usize) {
+        encoder.copy_buffer_to_buffer(&self.out, 0, &self.out_readback, 0, (8 * len) as u64);
+        gpu.queue.submit([encoder.finish()]);
+        gpu.read(&self.out_readback, &mut self.out_host[..len]);
+    }
+
     /// Seconds per application of the kernel on the device alone: `repeats` applications in
     /// one submission, no transfers.
     pub fn time(

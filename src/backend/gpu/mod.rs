@@ -15,6 +15,7 @@ pub mod galerkin;
 pub mod krylov;
 pub mod multigrid;
 pub mod nodal_inverse;
+pub mod rounded;
 pub mod shaders;
 pub mod sparse_rows;
 pub mod transfer;
@@ -42,6 +43,7 @@ use galerkin::DeviceGalerkin;
 use krylov::{CG_SLOTS, DeviceCg, DeviceGmres, DeviceOperator, DevicePreconditioning};
 use multigrid::DeviceMultigrid;
 use nodal_inverse::{NodalInverseKernel, block_additions};
+use rounded::RoundedProduct;
 use shaders::{MECHANICS_ENTRY_POINTS, MechanicsVariant};
 use sparse_rows::{SparseRows, SparseRowsKernel, WithTerms};
 
@@ -103,6 +105,9 @@ pub struct GpuBackend {
     nodal_inverse: Option<NodalInverseKernel>,
     /// The elements of a focus (`Backend::focus`), in increasing order.
     focus: Option<Vec<u32>>,
+    /// The preconditioner's tangent product in f32, and whether the preconditioners use it.
+    rounded: RoundedProduct,
+    rounded_smoothing: bool,
 }
 
 impl GpuBackend {
@@ -219,6 +224,26 @@ impl GpuBackend {
             .iter()
             .map(|entry| dispatch::pipeline(&gpu, &layout, &module, entry, &constants))
             .collect();
+        let rounded = RoundedProduct::new(
+            &gpu,
+            &rounded::Sources {
+                material,
+                coords: &coords,
+                normals: &normals,
+                dn_dxi: &dn_dxi,
+                elements: &elements_buf,
+                colour_elements: &scatter.colour_elements,
+                status: &scatter.status,
+                u: &u,
+                v: &v,
+                stretch: &stretch,
+                out: &scatter.out,
+                dofs: DIM * n_nodes,
+                qps: problem.n_qps(),
+            },
+            (&state_layout, &scatter.range_layout),
+            &constants,
+        )?;
         let galerkin_bindings = galerkin::STATE_BINDINGS.map(|b| match b {
             0 => uniform_entry(0),
             9 => storage_entry(9, false),
@@ -259,6 +284,8 @@ impl GpuBackend {
             sparse_rows: None,
             nodal_inverse: None,
             focus: None,
+            rounded,
+            rounded_smoothing: !gpu.summary.is_software(),
             galerkin_on_device: !gpu.summary.is_software(),
             masked_solves_on_device: !gpu.summary.is_software(),
             gpu,
@@ -313,6 +340,15 @@ impl GpuBackend {
     /// discrete device the host's CG moves three vectors over the bus at every product.
     pub fn set_masked_solves_on_device(&mut self, on: bool) {
         self.masked_solves_on_device = on;
+    }
+
+    /// Whether the preconditioners' tangent products (`apply_preconditioner_tangent`, the
+    /// device V-cycle's smoothers and residuals) run in f32 (`rounded`) or in f64. By default
+    /// in f32, but for a software adapter: on lavapipe the f32 kernel is only 1.1× the f64
+    /// one, and a whole scene takes as long (ellipsoid-radial-07 at n = 16 with contact and the
+    /// relaxation: 180.5 s against 181.0 s, BENCHMARKS.md), while its path changes in round-off.
+    pub fn set_rounded_smoothing(&mut self, on: bool) {
+        self.rounded_smoothing = on;
     }
 
     /// The device's pass at the state uploaded, where it exists for this element and level.
@@ -407,6 +443,22 @@ impl GpuBackend {
             .time(&self.gpu, pipeline, &self.state, by_colour, repeats)
     }
 
+    /// Seconds per f32 tangent product (`rounded`, its copies in and out included) on the
+    /// device alone, `repeats` in one submission (for `sulcus bench`).
+    pub fn time_rounded_product(&self, repeats: usize) -> f64 {
+        let mut encoder = vectors::VectorKernels::encoder(&self.gpu);
+        for _ in 0..repeats {
+            self.rounded.record(&self.gpu, &mut encoder, &self.scatter);
+        }
+        let start = std::time::Instant::now();
+        self.gpu.queue.submit([encoder.finish()]);
+        self.gpu
+            .device
+            .poll(wgpu::PollType::wait_indefinitely())
+            .expect("the GPU queue did not finish");
+        start.elapsed().as_secs_f64() / repeats as f64
+    }
+
     /// Runs `kernel` and reads the first `len` values of its result into `scatter.out_host`.
     fn launch(&mut self, kernel: Kernel, len: usize) -> Result<(), StateError> {
         let pipeline = &self.pipelines[kernel as usize];
@@ -442,6 +494,15 @@ impl GpuBackend {
             .fold(f64::INFINITY, f64::min)
     }
 
+    /// Uploads the direction of a tangent product (zero at prescribed dofs).
+    fn set_direction(&mut self, v: &[f64]) {
+        self.v_full.fill(0.0);
+        for (f, &dof) in self.problem.dofs.dof_of_free().iter().enumerate() {
+            self.v_full[dof as usize] = v[f];
+        }
+        self.upload(&self.v, &self.v_full);
+    }
+
     /// Uploads u, unless the device holds it already: the products, blocks and energies of a
     /// Newton iteration mostly come at the state just uploaded.
     fn set_state(&mut self, u: &[f64]) {
@@ -454,6 +515,23 @@ impl GpuBackend {
             self.upload(&self.u, &self.u_full);
             self.state_uploaded = true;
         }
+    }
+}
+
+/// The backend's tangent product in f32, as the device V-cycle smooths with it.
+struct Rounded<'a>(&'a GpuBackend);
+
+impl DeviceOperator for Rounded<'_> {
+    fn input(&self) -> &wgpu::Buffer {
+        &self.0.v
+    }
+
+    fn output(&self) -> &wgpu::Buffer {
+        &self.0.scatter.out
+    }
+
+    fn record_product(&self, encoder: &mut wgpu::CommandEncoder) {
+        (self.0.rounded).record(&self.0.gpu, encoder, &self.0.scatter);
     }
 }
 
@@ -530,13 +608,31 @@ impl Backend for GpuBackend {
 
     fn apply_tangent(&mut self, u: &[f64], v: &[f64], y: &mut [f64]) -> Result<(), StateError> {
         self.set_state(u);
-        self.v_full.fill(0.0);
-        for (f, &dof) in self.problem.dofs.dof_of_free().iter().enumerate() {
-            self.v_full[dof as usize] = v[f];
-        }
-        self.upload(&self.v, &self.v_full);
+        self.set_direction(v);
         let len = self.u_full.len();
         self.launch(Kernel::TangentProduct, len)?;
+        self.problem.dofs.restrict(&self.scatter.out_host[..len], y);
+        Ok(())
+    }
+
+    /// K v in f32 arithmetic (`rounded`), as the CPU backend's rounded kept tangents: within
+    /// about 1e-6 of K v; in f64 where `set_rounded_smoothing` says so. An element inverted at
+    /// u is the f64 product's to report.
+    fn apply_preconditioner_tangent(
+        &mut self,
+        u: &[f64],
+        v: &[f64],
+        y: &mut [f64],
+    ) -> Result<(), StateError> {
+        if !self.rounded_smoothing {
+            return self.apply_tangent(u, v, y);
+        }
+        self.set_state(u);
+        self.set_direction(v);
+        let len = self.u_full.len();
+        let mut encoder = vectors::VectorKernels::encoder(&self.gpu);
+        self.rounded.record(&self.gpu, &mut encoder, &self.scatter);
+        self.scatter.read_out(&self.gpu, encoder, len);
         self.problem.dofs.restrict(&self.scatter.out_host[..len], y);
         Ok(())
     }
@@ -689,8 +785,12 @@ impl Backend for GpuBackend {
             device.update(&self.gpu, host, &cg.vectors);
         }
         let kernel = self.sparse_rows.as_ref().expect("made above");
+        let rounded = Rounded(self);
         let smoothing = WithTerms {
-            base: self,
+            base: match self.rounded_smoothing {
+                true => &rounded,
+                false => self,
+            },
             kernel,
             terms: terms.preconditioner.iter().collect(),
         };

@@ -22,6 +22,9 @@ pub const NODAL_INVERSE: &str = concat!(
     include_str!("../../../shaders/nodal_inverse.wgsl")
 );
 
+/// Copies between f64 and f32 vectors around the f32 products (self-contained).
+pub const PRECISION: &str = include_str!("../../../shaders/precision.wgsl");
+
 /// The product of fixed element matrices, multigrid's Galerkin levels (self-contained).
 pub const ELEMENT_MATRIX: &str = include_str!("../../../shaders/element_matrix.wgsl");
 
@@ -135,6 +138,37 @@ impl TransportVariant {
 /// The mechanics kernels' module.
 pub fn mechanics_source() -> String {
     concatenate(&MECHANICS_FILES)
+}
+
+/// The mechanics module in f32 over f32 inputs, for the preconditioner's tangent products
+/// (`backend::gpu::rounded`): the same text with every `f64` read as `f32` and the `lf` suffix
+/// of its literals as `f`, so that one source serves both and the two cannot drift apart.
+pub fn mechanics_source_f32() -> String {
+    narrowed(&mechanics_source())
+}
+
+/// `source` with `f64` as `f32` and each literal's `lf` suffix (after a digit, before no
+/// identifier character) as `f`.
+fn narrowed(source: &str) -> String {
+    let chars: Vec<char> = source.replace("f64", "f32").chars().collect();
+    let identifier = |c: Option<&char>| c.is_some_and(|c| c.is_ascii_alphanumeric() || *c == '_');
+    let mut out = String::with_capacity(chars.len());
+    let mut i = 0;
+    while i < chars.len() {
+        let suffix = chars[i] == 'l'
+            && i > 0
+            && chars[i - 1].is_ascii_digit()
+            && chars.get(i + 1) == Some(&'f')
+            && !identifier(chars.get(i + 2));
+        if suffix {
+            out.push('f');
+            i += 2;
+        } else {
+            out.push(chars[i]);
+            i += 1;
+        }
+    }
+    out
 }
 
 fn concatenate(files: &[(&str, &str)]) -> String {
