@@ -211,7 +211,9 @@ pub fn run(
             row.jv_element_matrix_kernel_dofs_per_s = backend
                 .time_element_matrix_product(20)
                 .map(|t| row.n_free_dofs as f64 / t);
-            let t = backend.time_rounded_product(20);
+            let t = backend
+                .time_rounded_product(20)
+                .map_err(|e| InputError(format!("bench at mesh.n = {n}: {e}")))?;
             row.jv_f32_kernel_dofs_per_s = Some(row.n_free_dofs as f64 / t);
             backend.set_galerkin_on_device(false);
             let rest = vec![0.0; row.n_free_dofs];

@@ -322,7 +322,7 @@ fn the_f32_preconditioner_product_is_k_v_rounded() {
         problem.element = variant.element;
         let cpu = CpuBackend::new(shell_problem(&spec, variant.form));
         let mut device = GpuBackend::with_variant(gpu.clone(), problem, variant).unwrap();
-        device.set_rounded_smoothing(true);
+        device.set_rounded_smoothing(true).unwrap();
         let (u, v, mut g) = random_state(&cpu, 13);
         if !variant.growth {
             g.fill(1.0);
@@ -346,7 +346,7 @@ fn the_f32_preconditioner_product_is_k_v_rounded() {
             again, exact,
             "{variant:?}: the f64 product after the f32 one"
         );
-        device.set_rounded_smoothing(false);
+        device.set_rounded_smoothing(false).unwrap();
         device
             .apply_preconditioner_tangent(&u, &v, &mut again)
             .unwrap();
@@ -933,7 +933,7 @@ fn device_multigrid_cg_matches_host_multigrid_cg() {
     });
     let mut in_f64 = Vec::new();
     for (rounded, operator) in cases {
-        gpu.set_rounded_smoothing(rounded);
+        gpu.set_rounded_smoothing(rounded).unwrap();
         let solver = |b: &dyn Backend| {
             let mg = Multigrid::new(&hierarchy, b.problem(), operator).unwrap();
             LinearSolver::MatrixFree(MatrixFree::for_form(StressForm::Consistent).multigrid(mg))

@@ -105,8 +105,11 @@ pub struct GpuBackend {
     nodal_inverse: Option<NodalInverseKernel>,
     /// The elements of a focus (`Backend::focus`), in increasing order.
     focus: Option<Vec<u32>>,
-    /// The preconditioner's tangent product in f32, and whether the preconditioners use it.
-    rounded: RoundedProduct,
+    /// The state's buffers in binding order and their layout, from which the f32 tangent
+    /// product is made; the product, made where the preconditioners use it.
+    state_buffers: Vec<wgpu::Buffer>,
+    state_layout: wgpu::BindGroupLayout,
+    rounded: Option<RoundedProduct>,
     rounded_smoothing: bool,
 }
 
@@ -217,6 +220,7 @@ impl GpuBackend {
             &dn_dxi_buf,
         ];
         let state = bind_in_order(&gpu, "mechanics state", &state_layout, &state_buffers);
+        let state_buffers: Vec<wgpu::Buffer> = state_buffers.into_iter().cloned().collect();
         let module = shader_module(&gpu, "mechanics kernels", &shaders::mechanics_source());
         let layout = pipeline_layout(&gpu, "mechanics", &[&state_layout, &scatter.range_layout]);
         let constants = variant.constants();
@@ -224,26 +228,6 @@ impl GpuBackend {
             .iter()
             .map(|entry| dispatch::pipeline(&gpu, &layout, &module, entry, &constants))
             .collect();
-        let rounded = RoundedProduct::new(
-            &gpu,
-            &rounded::Sources {
-                material,
-                coords: &coords,
-                normals: &normals,
-                dn_dxi: &dn_dxi,
-                elements: &elements_buf,
-                colour_elements: &scatter.colour_elements,
-                status: &scatter.status,
-                u: &u,
-                v: &v,
-                stretch: &stretch,
-                out: &scatter.out,
-                dofs: DIM * n_nodes,
-                qps: problem.n_qps(),
-            },
-            (&state_layout, &scatter.range_layout),
-            &constants,
-        )?;
         let galerkin_bindings = galerkin::STATE_BINDINGS.map(|b| match b {
             0 => uniform_entry(0),
             9 => storage_entry(9, false),
@@ -259,7 +243,7 @@ impl GpuBackend {
             layout: &galerkin_layout,
             entries: &galerkin_entries,
         });
-        Ok(GpuBackend {
+        let mut backend = GpuBackend {
             problem,
             pipelines,
             state,
@@ -284,12 +268,38 @@ impl GpuBackend {
             sparse_rows: None,
             nodal_inverse: None,
             focus: None,
-            rounded,
-            rounded_smoothing: !gpu.summary.is_software(),
+            state_buffers,
+            state_layout,
+            rounded: None,
+            rounded_smoothing: false,
             galerkin_on_device: !gpu.summary.is_software(),
             masked_solves_on_device: !gpu.summary.is_software(),
             gpu,
-        })
+        };
+        let hardware = !backend.gpu.summary.is_software();
+        backend.set_rounded_smoothing(hardware)?;
+        Ok(backend)
+    }
+
+    /// Makes the f32 tangent product (`rounded`), where it is not made yet.
+    fn make_rounded_product(&mut self) -> Result<(), GpuUnavailable> {
+        if self.rounded.is_none() {
+            let problem = &self.problem;
+            let lengths = rounded::Lengths {
+                dofs: DIM * problem.mesh.n_nodes(),
+                qps: problem.n_qps(),
+                shape_gradients: DIM * NODES * QPS,
+            };
+            let material = [problem.material.lambda, problem.material.mu];
+            self.rounded = Some(RoundedProduct::new(
+                &self.gpu,
+                (&self.state_buffers, material),
+                &lengths,
+                (&self.state_layout, &self.scatter.range_layout),
+                &self.constants,
+            )?);
+        }
+        Ok(())
     }
 
     /// `extra`'s preconditioner and Krylov parts on the device over full-length vectors, bound
@@ -347,8 +357,12 @@ impl GpuBackend {
     /// in f32, but for a software adapter: on lavapipe the f32 kernel is only 1.1× the f64
     /// one, and a whole scene takes as long (ellipsoid-radial-07 at n = 16 with contact and the
     /// relaxation: 180.5 s against 181.0 s, BENCHMARKS.md), while its path changes in round-off.
-    pub fn set_rounded_smoothing(&mut self, on: bool) {
+    pub fn set_rounded_smoothing(&mut self, on: bool) -> Result<(), GpuUnavailable> {
+        if on {
+            self.make_rounded_product()?;
+        }
         self.rounded_smoothing = on;
+        Ok(())
     }
 
     /// The device's pass at the state uploaded, where it exists for this element and level.
@@ -445,10 +459,12 @@ impl GpuBackend {
 
     /// Seconds per f32 tangent product (`rounded`, its copies in and out included) on the
     /// device alone, `repeats` in one submission (for `sulcus bench`).
-    pub fn time_rounded_product(&self, repeats: usize) -> f64 {
+    pub fn time_rounded_product(&mut self, repeats: usize) -> Result<f64, GpuUnavailable> {
+        self.make_rounded_product()?;
+        let rounded = self.rounded.as_ref().expect("made above");
         let mut encoder = vectors::VectorKernels::encoder(&self.gpu);
         for _ in 0..repeats {
-            self.rounded.record(&self.gpu, &mut encoder, &self.scatter);
+            rounded.record(&self.gpu, &mut encoder, &self.scatter);
         }
         let start = std::time::Instant::now();
         self.gpu.queue.submit([encoder.finish()]);
@@ -456,7 +472,7 @@ impl GpuBackend {
             .device
             .poll(wgpu::PollType::wait_indefinitely())
             .expect("the GPU queue did not finish");
-        start.elapsed().as_secs_f64() / repeats as f64
+        Ok(start.elapsed().as_secs_f64() / repeats as f64)
     }
 
     /// Runs `kernel` and reads the first `len` values of its result into `scatter.out_host`.
@@ -531,7 +547,12 @@ impl DeviceOperator for Rounded<'_> {
     }
 
     fn record_product(&self, encoder: &mut wgpu::CommandEncoder) {
-        (self.0.rounded).record(&self.0.gpu, encoder, &self.0.scatter);
+        let rounded = self
+            .0
+            .rounded
+            .as_ref()
+            .expect("made with rounded_smoothing");
+        rounded.record(&self.0.gpu, encoder, &self.0.scatter);
     }
 }
 
@@ -631,7 +652,8 @@ impl Backend for GpuBackend {
         self.set_direction(v);
         let len = self.u_full.len();
         let mut encoder = vectors::VectorKernels::encoder(&self.gpu);
-        self.rounded.record(&self.gpu, &mut encoder, &self.scatter);
+        let rounded = self.rounded.as_ref().expect("made with rounded_smoothing");
+        rounded.record(&self.gpu, &mut encoder, &self.scatter);
         self.scatter.read_out(&self.gpu, encoder, len);
         self.problem.dofs.restrict(&self.scatter.out_host[..len], y);
         Ok(())

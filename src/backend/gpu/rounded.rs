@@ -16,25 +16,24 @@ use super::shaders::{self, MECHANICS_ENTRY_POINTS};
 /// Threads per workgroup of the copies (`WORKGROUP` in `shaders/precision.wgsl`).
 const COPY_WORKGROUP: u32 = 256;
 
-/// What the f32 product reads besides its f32 copies: the f64 buffers it rounds from before
-/// each product (u, v, the growth stretch) and widens into after (the product's output), the
-/// integer buffers it shares with the f64 kernels, and the static inputs it rounds once.
-pub struct Sources<'a> {
-    pub material: [f64; 2],
-    pub coords: &'a [f64],
-    pub normals: &'a [f64],
-    pub dn_dxi: &'a [f64],
-    pub elements: &'a wgpu::Buffer,
-    pub colour_elements: &'a wgpu::Buffer,
-    pub status: &'a wgpu::Buffer,
-    pub u: &'a wgpu::Buffer,
-    pub v: &'a wgpu::Buffer,
-    pub stretch: &'a wgpu::Buffer,
-    pub out: &'a wgpu::Buffer,
-    /// Entries of u, v and the product (3 per node), and of the stretch (one per quadrature
-    /// point).
+/// The f64 kernels' state bindings (`GpuBackend::with_variant`), by number.
+const COORDS: usize = 1;
+const ELEMENTS: usize = 2;
+const NORMALS: usize = 3;
+const STRETCH: usize = 4;
+const U: usize = 5;
+const V: usize = 6;
+const OUT: usize = 7;
+const COLOUR_ELEMENTS: usize = 8;
+const STATUS: usize = 9;
+const DN_DXI: usize = 10;
+
+/// The lengths of the state's arrays: 3 per node (coordinates, u, v, the product) and per
+/// quadrature point (normals; the stretch has one), 3 per shape gradient at each point.
+pub struct Lengths {
     pub dofs: usize,
     pub qps: usize,
+    pub shape_gradients: usize,
 }
 
 pub struct RoundedProduct {
@@ -50,44 +49,43 @@ pub struct RoundedProduct {
 }
 
 impl RoundedProduct {
-    /// The f32 tangent product of the variant `constants`, bound with the f64 kernels' state
-    /// layout (`state_layout`) and element ranges (`range_layout`).
+    /// The f32 tangent product of the variant `constants` over the f64 kernels' `state`
+    /// buffers (in binding order) and `material` (λ, μ), bound with their state layout and
+    /// element ranges (`layouts`). The coordinates, normals and shape gradients are rounded
+    /// here, once.
     pub fn new(
         gpu: &Gpu,
-        s: &Sources,
+        (state, material): (&[wgpu::Buffer], [f64; 2]),
+        len: &Lengths,
         (state_layout, range_layout): (&wgpu::BindGroupLayout, &wgpu::BindGroupLayout),
         constants: &[(&str, f64)],
     ) -> Result<Self, GpuUnavailable> {
-        let narrow = |x: &[f64]| -> Vec<f32> { x.iter().map(|&v| v as f32).collect() };
-        let material = [s.material[0] as f32, s.material[1] as f32, 0.0, 0.0];
+        let material = [material[0] as f32, material[1] as f32, 0.0, 0.0];
         let material = gpu.uniform("material f32", &material);
-        let coords = gpu.storage("coords f32", &narrow(s.coords), false)?;
-        let normals = gpu.storage("normals f32", &narrow(s.normals), false)?;
-        let dn_dxi = gpu.storage("dn_dxi f32", &narrow(s.dn_dxi), false)?;
-        let zeros = |n: usize| vec![0.0f32; n];
-        let stretch = gpu.storage("stretch f32", &zeros(s.qps), false)?;
-        let u = gpu.storage("u f32", &zeros(s.dofs), false)?;
-        let v = gpu.storage("v f32", &zeros(s.dofs), false)?;
-        let out = gpu.storage("out f32", &zeros(s.dofs), true)?;
-        // In the f64 kernels' binding order (`GpuBackend::with_variant`).
-        let state = bind_in_order(
-            gpu,
-            "mechanics state f32",
-            state_layout,
-            &[
-                &material,
-                &coords,
-                s.elements,
-                &normals,
-                &stretch,
-                &u,
-                &v,
-                &out,
-                s.colour_elements,
-                s.status,
-                &dn_dxi,
-            ],
-        );
+        let zeros =
+            |label: &str, n: usize, writable: bool| gpu.storage(label, &vec![0.0f32; n], writable);
+        let coords = zeros("coords f32", len.dofs, false)?;
+        let normals = zeros("normals f32", 3 * len.qps, false)?;
+        let dn_dxi = zeros("dn_dxi f32", len.shape_gradients, false)?;
+        let stretch = zeros("stretch f32", len.qps, false)?;
+        let u = zeros("u f32", len.dofs, false)?;
+        let v = zeros("v f32", len.dofs, false)?;
+        let out = zeros("out f32", len.dofs, true)?;
+        // In the f64 kernels' binding order.
+        let bound = [
+            &material,
+            &coords,
+            &state[ELEMENTS],
+            &normals,
+            &stretch,
+            &u,
+            &v,
+            &out,
+            &state[COLOUR_ELEMENTS],
+            &state[STATUS],
+            &dn_dxi,
+        ];
+        let bound_state = bind_in_order(gpu, "mechanics state f32", state_layout, &bound);
         let module = shader_module(
             gpu,
             "mechanics kernels f32",
@@ -131,40 +129,57 @@ impl RoundedProduct {
             );
             (group, n as u32)
         };
-        Ok(RoundedProduct {
+        let once = [
+            copy(&state[COORDS], &coords, len.dofs),
+            copy(&state[NORMALS], &normals, 3 * len.qps),
+            copy(&state[DN_DXI], &dn_dxi, len.shape_gradients),
+        ];
+        let rounded = RoundedProduct {
             inputs: [
-                copy(s.u, &u, s.dofs),
-                copy(s.v, &v, s.dofs),
-                copy(s.stretch, &stretch, s.qps),
+                copy(&state[U], &u, len.dofs),
+                copy(&state[V], &v, len.dofs),
+                copy(&state[STRETCH], &stretch, len.qps),
             ],
-            output: copy(s.out, &out, s.dofs),
+            output: copy(&state[OUT], &out, len.dofs),
             product,
-            state,
+            state: bound_state,
             out,
             round,
             widen,
-        })
+        };
+        let mut encoder = gpu
+            .device
+            .create_command_encoder(&wgpu::CommandEncoderDescriptor { label: None });
+        {
+            let mut pass = encoder.begin_compute_pass(&wgpu::ComputePassDescriptor::default());
+            pass.set_pipeline(&rounded.round);
+            rounded.copies(gpu, &mut pass, &once.iter().collect::<Vec<_>>());
+        }
+        gpu.queue.submit([encoder.finish()]);
+        Ok(rounded)
+    }
+
+    /// Records the dispatches of copies whose pipeline is set.
+    fn copies(&self, gpu: &Gpu, pass: &mut wgpu::ComputePass, groups: &[&(wgpu::BindGroup, u32)]) {
+        for (group, n) in groups {
+            let (x, y) = gpu.workgroups(*n, COPY_WORKGROUP);
+            pass.set_bind_group(0, group, &[]);
+            pass.dispatch_workgroups(x, y, 1);
+        }
     }
 
     /// Records the product at the device's u and growth stretch, of its v, into the f64
     /// output's first `dofs` entries, colour by colour over `scatter`'s elements (or focus).
     pub fn record(&self, gpu: &Gpu, encoder: &mut wgpu::CommandEncoder, scatter: &Scatter) {
-        let copies = |pass: &mut wgpu::ComputePass, groups: &[&(wgpu::BindGroup, u32)]| {
-            for (group, n) in groups {
-                let (x, y) = gpu.workgroups(*n, COPY_WORKGROUP);
-                pass.set_bind_group(0, group, &[]);
-                pass.dispatch_workgroups(x, y, 1);
-            }
-        };
         {
             let mut pass = encoder.begin_compute_pass(&wgpu::ComputePassDescriptor::default());
             pass.set_pipeline(&self.round);
-            copies(&mut pass, &self.inputs.iter().collect::<Vec<_>>());
+            self.copies(gpu, &mut pass, &self.inputs.iter().collect::<Vec<_>>());
         }
         encoder.clear_buffer(&self.out, 0, None);
         let mut pass = encoder.begin_compute_pass(&wgpu::ComputePassDescriptor::default());
         scatter.record(gpu, &mut pass, &self.product, &self.state, true);
         pass.set_pipeline(&self.widen);
-        copies(&mut pass, &[&self.output]);
+        self.copies(gpu, &mut pass, &[&self.output]);
     }
 }
