@@ -111,6 +111,67 @@ fn focused_energy_past_an_inverted_element(backend: &mut dyn Backend) -> f64 {
     focused
 }
 
+/// An inverted state is reported by its lowest inverted element, whatever the thread count and
+/// on both backends: the relaxation's start (`CortexRelaxation::relaxed`) gives up at once where
+/// that element has no cortex node, which must not depend on the scheduling.
+#[test]
+fn an_inverted_state_names_its_lowest_inverted_element() {
+    let mut cpu = grown_shell(1.3);
+    let (_, focus) = cortex(cpu.problem());
+    let (problem, _) = grown_problem(1.3);
+    let free = problem.dofs.dof_of_free();
+    let n = free.len();
+    let dim = sulcus::fem::dofs::DIM;
+    // Two far-apart nodes away from the cortex pushed through their neighbours.
+    let away: Vec<usize> = (0..n)
+        .filter(|&k| {
+            let node = free[k] as usize / dim;
+            (problem.mesh.elements.iter().enumerate())
+                .filter(|(_, nodes)| nodes.contains(&(node as u32)))
+                .all(|(e, _)| focus.binary_search(&(e as u32)).is_err())
+        })
+        .collect();
+    let extent = mesh_extent(&cpu);
+    let mut pushed = vec![0.0; n];
+    for &k in [away[0], away[away.len() - 1]].iter() {
+        let x = problem.mesh.nodes[free[k] as usize / dim][free[k] as usize % dim];
+        pushed[k] = -3.0 * x.signum() * extent;
+    }
+    let inverted = |backend: &mut dyn Backend| match backend.energy(&pushed) {
+        Err(StateError::Inverted { element, .. }) => element,
+        other => panic!("{other:?}"),
+    };
+    let on = |threads: usize, cpu: &mut CpuBackend| {
+        rayon::ThreadPoolBuilder::new()
+            .num_threads(threads)
+            .build()
+            .unwrap()
+            .install(|| inverted(cpu))
+    };
+    let lowest = on(1, &mut cpu);
+    for threads in [2, 4] {
+        assert_eq!(on(threads, &mut cpu), lowest, "{threads} threads");
+    }
+    // The pushed nodes' elements alone invert, the lowest of them first.
+    let mesh = &problem.mesh;
+    let first_pushed = free[away[0]] / dim as u32;
+    let first = (0..mesh.n_elements())
+        .find(|&e| mesh.elements[e].contains(&first_pushed))
+        .unwrap();
+    assert!(lowest <= first, "{lowest} after {first}");
+    assert!(focus.binary_search(&(lowest as u32)).is_err());
+
+    // A relaxation of a trial whose held dofs invert an element finds no start.
+    let relaxation = CortexRelaxation::new(cpu.problem()).expect("the shell has a cortex");
+    let rest = vec![0.0; n];
+    assert!(relaxation.relaxed(&mut cpu, &rest, &pushed, 1.0).is_none());
+
+    let Some(gpu) = gpu_or_skip("the lowest inverted element on the GPU") else {
+        return;
+    };
+    assert_eq!(inverted(&mut grown_device(gpu, 1.3)), lowest, "GPU");
+}
+
 /// The shell's outer radius, as the largest coordinate of any node.
 fn mesh_extent(backend: &dyn Backend) -> f64 {
     (backend.problem().mesh.nodes.iter())

@@ -20,7 +20,7 @@
 use super::krylov::{dot, norm};
 use super::matrix_free::{KrylovMethod, MatrixFree, Preconditioner};
 use crate::backend::problem::MechanicsProblem;
-use crate::backend::{Backend, DeviceSolve};
+use crate::backend::{Backend, DeviceSolve, StateError};
 use crate::fem::dofs::DIM;
 use crate::mesh::Region;
 
@@ -85,7 +85,7 @@ impl CortexRelaxation {
             .then_some(CortexRelaxation { mask, elements })
     }
 
-    /// The elements the relaxation's sums run over.
+    /// The elements the relaxation's sums run over, in increasing order.
     pub fn elements(&self) -> &[u32] {
         &self.elements
     }
@@ -108,8 +108,17 @@ impl CortexRelaxation {
                 let s = if self.mask[i] { share } else { 1.0 };
                 *xi = u[i] + s * alpha * delta[i];
             }
-            if backend.energy(&x).is_ok() {
-                break;
+            match backend.energy(&x) {
+                Ok(_) => break,
+                // An element without a cortex node is inverted by the held dofs alone, at any
+                // share (through snaps, most failed starts: at n = 24, 14 of 16 relaxations
+                // that found no start).
+                Err(StateError::Inverted { element, .. })
+                    if self.elements.binary_search(&(element as u32)).is_err() =>
+                {
+                    return None;
+                }
+                Err(_) => {}
             }
             if share <= MIN_SHARE {
                 return None;
@@ -207,7 +216,7 @@ impl CortexRelaxation {
         x: &[f64],
         r: &[f64],
         d: &mut [f64],
-    ) -> Result<usize, crate::backend::StateError> {
+    ) -> Result<usize, StateError> {
         let n = x.len();
         let mut res: Vec<f64> = r.iter().map(|v| -v).collect();
         let request = DeviceSolve {

@@ -431,15 +431,16 @@ impl Backend for CpuBackend {
                 &Self::element(&self.problem, &self.growth, &self.u_full, e),
             )
         };
-        let per_element: Result<Vec<f64>, StateError> = match &self.focus {
+        let per_element: Vec<Result<f64, StateError>> = match &self.focus {
             Some(f) => f.elements.par_iter().map(|&e| energy(e as usize)).collect(),
             None => (0..self.problem.mesh.n_elements())
                 .into_par_iter()
                 .map(energy)
                 .collect(),
         };
-        // Summed in element order, so the result does not depend on the thread count.
-        Ok(per_element?.iter().sum())
+        // Summed in element order, and an inverted state reported by its lowest inverted
+        // element (as the GPU backend does), so that neither depends on the thread count.
+        per_element.into_iter().sum()
     }
 
     fn apply_tangent(&mut self, u: &[f64], v: &[f64], y: &mut [f64]) -> Result<(), StateError> {
