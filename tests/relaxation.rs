@@ -77,25 +77,10 @@ fn a_focused_energy_judges_its_elements_alone() {
 /// other elements need no second look). Returns that focused energy.
 fn focused_energy_past_an_inverted_element(backend: &mut dyn Backend) -> f64 {
     let (_, elements) = cortex(backend.problem());
-    let problem = backend.problem();
-    let mesh = &problem.mesh;
-    let mut in_focus = vec![false; mesh.n_nodes()];
-    for &e in &elements {
-        mesh.elements[e as usize]
-            .iter()
-            .for_each(|&a| in_focus[a as usize] = true);
-    }
-    let dim = sulcus::fem::dofs::DIM;
-    let free = problem.dofs.dof_of_free();
-    let (k, &dof) = (free.iter().enumerate())
-        .find(|&(_, &dof)| !in_focus[dof as usize / dim])
-        .expect("a free dof away from the cortex");
-    // Pushed through the shell along its own axis, the node inverts every element it is in.
-    let x = mesh.nodes[dof as usize / dim][dof as usize % dim];
-    let n = free.len();
-    let rest = vec![0.0; n];
+    let k = free_dofs_away_from(backend.problem(), &elements)[0];
+    let rest = vec![0.0; backend.problem().dofs.n_free()];
     let mut pushed = rest.clone();
-    pushed[k] = -3.0 * x.signum() * mesh_extent(backend);
+    push_through_the_shell(backend, &mut pushed, k);
     assert!(
         matches!(backend.energy(&pushed), Err(StateError::Inverted { .. })),
         "the whole mesh's energy refuses the pushed node"
@@ -123,19 +108,10 @@ fn an_inverted_state_names_its_lowest_inverted_element() {
     let n = free.len();
     let dim = sulcus::fem::dofs::DIM;
     // Two far-apart nodes away from the cortex pushed through their neighbours.
-    let away: Vec<usize> = (0..n)
-        .filter(|&k| {
-            let node = free[k] as usize / dim;
-            (problem.mesh.elements.iter().enumerate())
-                .filter(|(_, nodes)| nodes.contains(&(node as u32)))
-                .all(|(e, _)| focus.binary_search(&(e as u32)).is_err())
-        })
-        .collect();
-    let extent = mesh_extent(&cpu);
+    let away = free_dofs_away_from(&problem, &focus);
     let mut pushed = vec![0.0; n];
     for &k in [away[0], away[away.len() - 1]].iter() {
-        let x = problem.mesh.nodes[free[k] as usize / dim][free[k] as usize % dim];
-        pushed[k] = -3.0 * x.signum() * extent;
+        push_through_the_shell(&cpu, &mut pushed, k);
     }
     let inverted = |backend: &mut dyn Backend| match backend.energy(&pushed) {
         Err(StateError::Inverted { element, .. }) => element,
@@ -172,11 +148,35 @@ fn an_inverted_state_names_its_lowest_inverted_element() {
     assert_eq!(inverted(&mut grown_device(gpu, 1.3)), lowest, "GPU");
 }
 
-/// The shell's outer radius, as the largest coordinate of any node.
-fn mesh_extent(backend: &dyn Backend) -> f64 {
-    (backend.problem().mesh.nodes.iter())
+/// The free dofs (by index into the free vector) at nodes none of whose elements is in `focus`.
+fn free_dofs_away_from(problem: &MechanicsProblem, focus: &[u32]) -> Vec<usize> {
+    let mesh = &problem.mesh;
+    let mut in_focus = vec![false; mesh.n_nodes()];
+    for &e in focus {
+        mesh.elements[e as usize]
+            .iter()
+            .for_each(|&a| in_focus[a as usize] = true);
+    }
+    let dim = sulcus::fem::dofs::DIM;
+    let away: Vec<usize> = (problem.dofs.dof_of_free().iter().enumerate())
+        .filter(|&(_, &dof)| !in_focus[dof as usize / dim])
+        .map(|(k, _)| k)
+        .collect();
+    assert!(!away.is_empty(), "a free dof away from the focus");
+    away
+}
+
+/// Moves free dof `k` of `u` through the shell along its own axis, past the outer radius on
+/// the other side, so that its node inverts every element it is in.
+fn push_through_the_shell(backend: &dyn Backend, u: &mut [f64], k: usize) {
+    let problem = backend.problem();
+    let dim = sulcus::fem::dofs::DIM;
+    let dof = problem.dofs.dof_of_free()[k] as usize;
+    let x = problem.mesh.nodes[dof / dim][dof % dim];
+    let extent = (problem.mesh.nodes.iter())
         .map(|x| x.abs().max_element())
-        .fold(0.0, f64::max)
+        .fold(0.0, f64::max);
+    u[k] = -3.0 * x.signum() * extent;
 }
 
 /// CG under block Jacobi to 1e-11 at u, on the dofs of `mask`.
