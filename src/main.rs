@@ -147,6 +147,7 @@ enum BenchChoice {
 }
 
 fn main() -> ExitCode {
+    quiet_device_select();
     let cli = Cli::parse();
     match cli.command {
         Command::Run {
@@ -474,6 +475,19 @@ fn write_rows(path: &std::path::Path, rows: &impl serde::Serialize) -> ExitCode 
     }
     println!("wrote {}", path.display());
     ExitCode::SUCCESS
+}
+
+/// Mesa's implicit Vulkan layer `device_select` orders the GPUs by the display it connects to;
+/// on a headless machine (no `XDG_RUNTIME_DIR`) that connection fails and prints "error:
+/// XDG_RUNTIME_DIR is invalid or not set" twice on every run. sulcus ranks the adapters itself
+/// (`SULCUS_ADAPTER`), so the layer is switched off there, unless the user asks it for a device
+/// (`MESA_VK_DEVICE_SELECT`) or has set `NODEVICE_SELECT` themselves.
+fn quiet_device_select() {
+    let unset = |key: &str| std::env::var_os(key).is_none();
+    if unset("XDG_RUNTIME_DIR") && unset("MESA_VK_DEVICE_SELECT") && unset("NODEVICE_SELECT") {
+        // SAFETY: called first in main, before any other thread exists to read the environment.
+        unsafe { std::env::set_var("NODEVICE_SELECT", "1") };
+    }
 }
 
 fn input_error(e: sulcus::case::InputError) -> ExitCode {

@@ -205,13 +205,20 @@ fn multigrid_over_the_gpu_fine_level_matches_the_cpu_run() {
 #[test]
 fn info_lists_the_adapter_and_bench_measures_both_backends() {
     let gpu = common::gpu_or_skip("info and bench").is_some();
+    // Headless, as in CI: Mesa's device-select layer would print its failed display
+    // connection, and sulcus switches it off there.
     let info = Command::new(env!("CARGO_BIN_EXE_sulcus"))
         .arg("info")
+        .env_remove("XDG_RUNTIME_DIR")
+        .env_remove("NODEVICE_SELECT")
+        .env_remove("MESA_VK_DEVICE_SELECT")
         .output()
         .unwrap();
     assert_eq!(info.status.code(), Some(0));
     let text = String::from_utf8_lossy(&info.stdout);
     assert!(text.starts_with("cpu: "), "{text}");
+    let errors = String::from_utf8_lossy(&info.stderr);
+    assert!(errors.is_empty(), "info wrote to stderr: {errors}");
     if gpu {
         assert!(text.contains("f64 yes"), "{text}");
         assert!(text.contains("--backend gpu would use: "), "{text}");
