@@ -538,23 +538,13 @@ pub struct RunOptions {
     pub max_wall: Option<f64>,
 }
 
-/// `wall_seconds` of `coupled`'s run by phase; what its solvers did not time is `other`.
-fn phase_seconds(coupled: &Coupled, wall_seconds: f64) -> PhaseSeconds {
+/// The seconds `coupled`'s solvers have timed so far, by phase (`other` zero).
+fn timed_phases(coupled: &Coupled) -> PhaseSeconds {
     let newton = coupled
         .mechanics
         .as_ref()
         .map_or_else(NewtonSeconds::default, |m| m.clock.seconds);
-    let timed = coupled.transport_seconds
-        + newton.preconditioner_setup
-        + newton.krylov
-        + newton.line_search;
-    PhaseSeconds {
-        transport: coupled.transport_seconds,
-        preconditioner_setup: newton.preconditioner_setup,
-        krylov: newton.krylov,
-        line_search: newton.line_search,
-        other: (wall_seconds - timed).max(0.0),
-    }
+    PhaseSeconds::timed(coupled.transport_seconds, newton)
 }
 
 /// The case as a checkpoint records it: everything but `time.t_end` and `[output]`, which a
@@ -651,6 +641,7 @@ struct StepWatch<'a> {
     start: Instant,
     /// The step's time in earlier runs (a run resumed within it).
     earlier_seconds: f64,
+    phases: StepPhases,
     heartbeat: Instant,
     bar: &'a ProgressBar,
     bar_shown: bool,
@@ -658,6 +649,21 @@ struct StepWatch<'a> {
     /// Whether a checkpoint was written within the step, and the first write that failed.
     saved: bool,
     error: Option<RunError>,
+}
+
+/// What a step's time by phase is reckoned from: its phases in earlier runs (a run resumed
+/// within it) and the solvers' timed phases at this attempt's start (`timed_phases`).
+#[derive(Clone, Copy)]
+struct StepPhases {
+    earlier: PhaseSeconds,
+    at_start: PhaseSeconds,
+}
+
+impl StepPhases {
+    /// The step's `wall_seconds` by phase, the solvers' timed phases being `now`.
+    fn at(self, now: PhaseSeconds, wall_seconds: f64) -> PhaseSeconds {
+        (self.earlier + (now - self.at_start)).of_wall(wall_seconds)
+    }
 }
 
 /// What a checkpoint within a step holds beside Newton's restart point.
@@ -686,9 +692,12 @@ impl StepWatch<'_> {
         if let Some(restart) = &p.restart {
             self.saved = true;
             let s = &self.save;
+            let now = PhaseSeconds::timed(before.transport_seconds, p.seconds);
+            let wall_seconds = self.seconds();
             let within = WithinStep {
                 dt,
-                wall_seconds: self.seconds(),
+                wall_seconds,
+                phase_seconds: Some(self.phases.at(now, wall_seconds)),
                 c: before.c.map(<[f64]>::to_vec),
                 newton: restart.clone(),
             };
@@ -1111,6 +1120,7 @@ pub fn run(case: &Case, options: &RunOptions) -> Result<Summary, RunError> {
             wall_seconds: 0.0,
             morphometrics: measure(&mesh, &full_u(&coupled, &state.u), &settings),
             contact_pairs: contact_pairs(&coupled, &state.u),
+            phase_seconds: None,
         };
         (
             state,
@@ -1188,6 +1198,15 @@ pub fn run(case: &Case, options: &RunOptions) -> Result<Summary, RunError> {
             dt,
             start,
             earlier_seconds: within.as_ref().map_or(0.0, |w| w.wall_seconds),
+            phases: StepPhases {
+                earlier: within.as_ref().map_or_else(PhaseSeconds::default, |w| {
+                    w.phase_seconds.unwrap_or(PhaseSeconds {
+                        other: w.wall_seconds,
+                        ..PhaseSeconds::default()
+                    })
+                }),
+                at_start: timed_phases(&coupled),
+            },
             heartbeat: start,
             bar: &bar,
             bar_shown: options.progress,
@@ -1211,6 +1230,7 @@ pub fn run(case: &Case, options: &RunOptions) -> Result<Summary, RunError> {
         let attempt = coupled.attempt(&state, dt, partway, &mut observe);
         let (saved_within, earlier_seconds, step_start) =
             (watch.saved, watch.earlier_seconds, watch.start);
+        let step_phases = watch.phases;
         if let Some(e) = watch.error {
             return Err(e);
         }
@@ -1229,6 +1249,8 @@ pub fn run(case: &Case, options: &RunOptions) -> Result<Summary, RunError> {
                 progress.krylov += stats.krylov_iterations;
                 let max_f = state.f.iter().copied().fold(1.0, f64::max);
                 let mass = cell_mass(&coupled, &state)?;
+                let wall_seconds = earlier_seconds + step_start.elapsed().as_secs_f64();
+                let phases = step_phases.at(timed_phases(&coupled), wall_seconds);
                 progress.records.push(StepRecord {
                     step,
                     t: state.t,
@@ -1240,9 +1262,10 @@ pub fn run(case: &Case, options: &RunOptions) -> Result<Summary, RunError> {
                     relaxation_krylov_iterations: stats.relaxation_krylov_iterations,
                     max_f,
                     cell_mass: mass,
-                    wall_seconds: earlier_seconds + step_start.elapsed().as_secs_f64(),
+                    wall_seconds,
                     morphometrics: measure(&mesh, &full_u(&coupled, &state.u), &settings),
                     contact_pairs: contact_pairs(&coupled, &state.u),
+                    phase_seconds: Some(phases),
                 });
                 let t = state.t;
                 bar.set_position((1000.0 * t / t_end) as u64);
@@ -1413,7 +1436,7 @@ pub fn run(case: &Case, options: &RunOptions) -> Result<Summary, RunError> {
         steps: progress.step,
         t_final: state.t,
         wall_seconds,
-        phase_seconds: phase_seconds(&coupled, wall_seconds),
+        phase_seconds: timed_phases(&coupled).of_wall(wall_seconds),
         newton_iterations: progress.newton,
         krylov_iterations: progress.krylov,
         relaxed_newton_iterations: progress

@@ -85,7 +85,35 @@ fn assert_complete_outputs(out: &Path) {
             "energy.csv lacks {col}"
         );
     }
+    // Each step's wall time by phase: the five parts make up its wall_seconds (to the csv's
+    // four decimals); the initial state's row has none.
+    let columns: Vec<&str> = header.split(',').collect();
+    let at = |name: &str| columns.iter().position(|&c| c == name).unwrap();
+    let phases = PHASES.map(|p| at(&format!("{p}_seconds")));
+    for (k, line) in csv.lines().skip(1).enumerate() {
+        let cells: Vec<&str> = line.split(',').collect();
+        if k == 0 {
+            assert!(phases.iter().all(|&i| cells[i].is_empty()), "{line}");
+            continue;
+        }
+        let wall: f64 = cells[at("wall_seconds")].parse().unwrap();
+        let parts: Vec<f64> = phases.iter().map(|&i| cells[i].parse().unwrap()).collect();
+        assert!(parts.iter().all(|&s| s >= 0.0), "{line}");
+        let sum: f64 = parts.iter().sum();
+        assert!(
+            (sum - wall).abs() <= 1e-3,
+            "step {k}: {sum} s against {wall} s"
+        );
+    }
 }
+
+const PHASES: [&str; 5] = [
+    "transport",
+    "preconditioner_setup",
+    "krylov",
+    "line_search",
+    "other",
+];
 
 #[test]
 fn quick_scenes_run_to_their_end_with_every_output() {
@@ -116,13 +144,7 @@ fn quick_scenes_run_to_their_end_with_every_output() {
         // Every phase took some time, and together they make up the run's.
         let phases = &s["phase_seconds"];
         let mut sum = 0.0;
-        for phase in [
-            "transport",
-            "preconditioner_setup",
-            "krylov",
-            "line_search",
-            "other",
-        ] {
+        for phase in PHASES {
             let seconds = phases[phase].as_f64().unwrap();
             assert!(seconds > 0.0, "{name}: phase_seconds.{phase} = {seconds}");
             sum += seconds;
@@ -192,8 +214,11 @@ fn results(s: &serde_json::Value) -> Vec<String> {
 /// Runs ellipsoid-radial-07 (n = 6, to t = 8 s) on `backend` with `sets`, then resumes it from
 /// the checkpoint it wrote last, in a folder as the first run's stood when that was written,
 /// and checks that the resumed run's results and energy.csv are the uninterrupted run's.
-/// Returns the checkpoint and the resumed run's log.
-fn resume_from_the_last_checkpoint(backend: &str, sets: &[&str]) -> (serde_json::Value, String) {
+/// Returns the checkpoint, the resumed run's log and its energy.csv.
+fn resume_from_the_last_checkpoint(
+    backend: &str,
+    sets: &[&str],
+) -> (serde_json::Value, String, String) {
     let tmp = tempfile::tempdir().unwrap();
     let whole = tmp.path().join("whole");
     let args = |out: &Path| -> Vec<String> {
@@ -237,30 +262,30 @@ fn resume_from_the_last_checkpoint(backend: &str, sets: &[&str]) -> (serde_json:
         "{stderr}"
     );
     assert_eq!(results(&summary(&resumed)), results(&reference));
-    // energy.csv agrees row by row except for the wall time.
-    let wall = sulcus::output::energy::HEADER
-        .split(',')
-        .position(|c| c == "wall_seconds")
-        .unwrap();
+    // energy.csv agrees row by row except for the times.
+    let timed: Vec<bool> = (sulcus::output::energy::HEADER.split(','))
+        .map(|c| c.ends_with("_seconds"))
+        .collect();
     let rows = |dir: &Path| -> Vec<String> {
         std::fs::read_to_string(dir.join("energy.csv"))
             .unwrap()
             .lines()
             .map(|l| {
-                let mut cells: Vec<&str> = l.split(',').collect();
-                cells.remove(wall);
-                cells.join(",")
+                let cells = l.split(',').zip(&timed).filter(|&(_, &t)| !t);
+                cells.map(|(c, _)| c).collect::<Vec<_>>().join(",")
             })
             .collect()
     };
     assert_eq!(rows(&resumed), rows(&whole));
     assert_complete_outputs(&resumed);
-    (checkpoint, stderr)
+    let csv = std::fs::read_to_string(resumed.join("energy.csv")).unwrap();
+    (checkpoint, stderr, csv)
 }
 
 #[test]
 fn a_resumed_run_reproduces_the_uninterrupted_one() {
-    let (checkpoint, _) = resume_from_the_last_checkpoint("auto", &["output.checkpoint_every=4"]);
+    let (checkpoint, _, _) =
+        resume_from_the_last_checkpoint("auto", &["output.checkpoint_every=4"]);
     assert!(checkpoint["within_step"].is_null());
 }
 
@@ -269,12 +294,33 @@ fn a_resumed_run_reproduces_the_uninterrupted_one() {
 fn resume_within_a_step(backend: &str, linear: &[&str]) {
     let mut sets = vec!["output.checkpoint_newton_every=2"];
     sets.extend(linear);
-    let (checkpoint, log) = resume_from_the_last_checkpoint(backend, &sets);
+    let (checkpoint, log, csv) = resume_from_the_last_checkpoint(backend, &sets);
     let within = &checkpoint["within_step"];
     let iteration = within["newton"]["iterations"].as_u64();
     assert!(
         iteration.is_some_and(|i| i > 0 && i % 2 == 0),
         "{backend} {linear:?}: {within}"
+    );
+    // The step's time so far by phase, which its record in the resumed run goes on from.
+    let earlier = |phase: &str| within["phase_seconds"][phase].as_f64().unwrap();
+    let sum: f64 = PHASES.iter().map(|p| earlier(p)).sum();
+    let wall = within["wall_seconds"].as_f64().unwrap();
+    assert!(
+        (sum - wall).abs() <= 1e-9 * wall,
+        "{sum} s against {wall} s"
+    );
+    let solved = earlier("preconditioner_setup") + earlier("krylov");
+    assert!(solved > 0.0, "{backend} {linear:?}: {within}");
+    let step = checkpoint["step"].as_u64().unwrap() as usize + 1;
+    let header: Vec<&str> = csv.lines().next().unwrap().split(',').collect();
+    let row: Vec<&str> = csv.lines().nth(1 + step).unwrap().split(',').collect();
+    let later = |phase: &str| {
+        let i = header.iter().position(|&c| c == format!("{phase}_seconds"));
+        row[i.unwrap()].parse::<f64>().unwrap()
+    };
+    assert!(
+        later("preconditioner_setup") + later("krylov") >= solved - 1e-3,
+        "{backend} {linear:?}: step {step} resumed at {solved} s solving: {row:?}"
     );
     assert!(
         log.contains(&format!(

@@ -4,6 +4,7 @@
 //! Floats are written in shortest round-trip form, so a resumed run starts from the same bits.
 
 use super::energy::StepRecord;
+use super::summary::PhaseSeconds;
 use crate::solve::coupled::State;
 use crate::solve::newton::Restart;
 use serde::{Deserialize, Serialize};
@@ -46,8 +47,11 @@ impl Checkpoint {
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct WithinStep {
     pub dt: f64,
-    /// Wall time the step had taken.
+    /// Wall time the step had taken, and the same by phase (none in checkpoints written
+    /// before sulcus kept them: the resumed step's record then counts that time as `other`).
     pub wall_seconds: f64,
+    #[serde(default)]
+    pub phase_seconds: Option<PhaseSeconds>,
     /// The cells the step had moved to, where transport runs (before its Newton solve).
     pub c: Option<Vec<f64>>,
     pub newton: Restart,

@@ -3,6 +3,7 @@
 //! where d²E/dt² < 0.
 
 use crate::morphometrics::Morphometrics;
+use crate::output::summary::PhaseSeconds;
 use crate::physics::energy::energy_rates;
 use serde::{Deserialize, Serialize};
 use std::fmt::Write as _;
@@ -31,9 +32,12 @@ pub struct StepRecord {
     /// Node–triangle pairs within d̂ (`mechanics.contact`); none with contact off.
     #[serde(default)]
     pub contact_pairs: Option<usize>,
+    /// `wall_seconds` by phase; none in records of checkpoints written before sulcus kept them.
+    #[serde(default)]
+    pub phase_seconds: Option<PhaseSeconds>,
 }
 
-pub const HEADER: &str = "step,t,dt,energy,dE_dt,d2E_dt2,d2E_dt2_negative,newton_iterations,krylov_iterations,max_f,cell_mass,wall_seconds,gyrification_index,sulcal_depth_mean,sulcal_depth_max,wavelength,wavelength_cut,fold_onset,self_intersections,contact_pairs,relaxed_newton_iterations,beyond_basal_plane,relaxation_krylov_iterations";
+pub const HEADER: &str = "step,t,dt,energy,dE_dt,d2E_dt2,d2E_dt2_negative,newton_iterations,krylov_iterations,max_f,cell_mass,wall_seconds,gyrification_index,sulcal_depth_mean,sulcal_depth_max,wavelength,wavelength_cut,fold_onset,self_intersections,contact_pairs,relaxed_newton_iterations,beyond_basal_plane,relaxation_krylov_iterations,transport_seconds,preconditioner_setup_seconds,krylov_seconds,line_search_seconds,other_seconds";
 
 /// (dE/dt, d²E/dt²) of each record.
 pub fn rates(records: &[StepRecord]) -> Vec<Option<(f64, f64)>> {
@@ -55,9 +59,19 @@ pub fn csv(records: &[StepRecord]) -> String {
         };
         let opt = |v: Option<f64>| v.map_or(String::new(), |v| format!("{v:.9e}"));
         let m = r.morphometrics.as_ref();
+        let phases = r.phase_seconds.map_or(",,,,".into(), |p| {
+            let [a, b, c, d, e] = [
+                p.transport,
+                p.preconditioner_setup,
+                p.krylov,
+                p.line_search,
+                p.other,
+            ];
+            format!("{a:.4},{b:.4},{c:.4},{d:.4},{e:.4}")
+        });
         let _ = writeln!(
             s,
-            "{},{:.12e},{:.12e},{:.15e},{d1},{d2},{negative},{},{},{:.12e},{},{:.4},{},{},{},{},{},{},{},{},{},{},{}",
+            "{},{:.12e},{:.12e},{:.15e},{d1},{d2},{negative},{},{},{:.12e},{},{:.4},{},{},{},{},{},{},{},{},{},{},{},{phases}",
             r.step,
             r.t,
             r.dt,

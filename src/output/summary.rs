@@ -1,7 +1,8 @@
 //! summary.json (design.md section 3): the keys users' scripts read.
 
 use crate::morphometrics::Morphometrics;
-use serde::Serialize;
+use crate::solve::newton::NewtonSeconds;
+use serde::{Deserialize, Serialize};
 
 #[derive(Clone, Debug, Serialize, PartialEq)]
 pub struct Summary {
@@ -71,10 +72,10 @@ pub struct Summary {
     pub renders: Vec<String>,
 }
 
-/// Wall seconds of a run (since its resume, for a resumed one, as `wall_seconds`) by phase.
-/// On the GPU backend every phase waits for the device's results, so each holds its device
-/// time too.
-#[derive(Clone, Copy, Debug, Serialize, PartialEq)]
+/// Wall seconds of a run (since its resume, for a resumed one, as `wall_seconds`), or of one
+/// step (energy.csv), by phase. On the GPU backend every phase waits for the device's results,
+/// so each holds its device time too.
+#[derive(Clone, Copy, Debug, Default, Serialize, Deserialize, PartialEq)]
 pub struct PhaseSeconds {
     /// The cell transport's steps.
     pub transport: f64,
@@ -90,4 +91,51 @@ pub struct PhaseSeconds {
     /// All the rest: start-up (mesh, backend, shader compilation), the residual and energy at
     /// each Newton solve's start, morphometrics, checkpoints and outputs.
     pub other: f64,
+}
+
+impl PhaseSeconds {
+    /// The solvers' phases alone, as their clocks sum them: the transport's and Newton's.
+    pub fn timed(transport: f64, newton: NewtonSeconds) -> Self {
+        PhaseSeconds {
+            transport,
+            preconditioner_setup: newton.preconditioner_setup,
+            krylov: newton.krylov,
+            line_search: newton.line_search,
+            other: 0.0,
+        }
+    }
+
+    /// These phases as parts of `wall_seconds`: what the solvers did not time is `other`.
+    pub fn of_wall(self, wall_seconds: f64) -> Self {
+        let timed = self.transport + self.preconditioner_setup + self.krylov + self.line_search;
+        PhaseSeconds {
+            other: (wall_seconds - timed).max(0.0),
+            ..self
+        }
+    }
+
+    /// Phase by phase, `self` + `sign` · `other`.
+    fn combined(self, sign: f64, b: Self) -> Self {
+        PhaseSeconds {
+            transport: self.transport + sign * b.transport,
+            preconditioner_setup: self.preconditioner_setup + sign * b.preconditioner_setup,
+            krylov: self.krylov + sign * b.krylov,
+            line_search: self.line_search + sign * b.line_search,
+            other: self.other + sign * b.other,
+        }
+    }
+}
+
+impl std::ops::Add for PhaseSeconds {
+    type Output = Self;
+    fn add(self, b: Self) -> Self {
+        self.combined(1.0, b)
+    }
+}
+
+impl std::ops::Sub for PhaseSeconds {
+    type Output = Self;
+    fn sub(self, b: Self) -> Self {
+        self.combined(-1.0, b)
+    }
 }

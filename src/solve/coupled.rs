@@ -189,9 +189,17 @@ impl Coupled {
             _ => None,
         };
         let restart = partway.map(|p| p.newton);
+        let transport_seconds = self.transport_seconds;
         let mut observe = |p: &NewtonProgress| {
             let c = c.as_deref();
-            observe(p, &BeforeNewton { c, factorizations })
+            observe(
+                p,
+                &BeforeNewton {
+                    c,
+                    factorizations,
+                    transport_seconds,
+                },
+            )
         };
         let observe = &mut observe;
         let f = self.growth.f(t, c.as_deref(), &self.mesh);
@@ -317,6 +325,8 @@ impl From<String> for StepFailure {
 pub struct BeforeNewton<'a> {
     pub c: Option<&'a [f64]>,
     pub factorizations: usize,
+    /// `Coupled::transport_seconds` after the step's transport.
+    pub transport_seconds: f64,
 }
 
 /// Where a step caught part-way goes on from: the cells it had moved to (where transport

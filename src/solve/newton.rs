@@ -98,6 +98,8 @@ pub struct NewtonProgress {
     pub factorizations: usize,
     /// At every `restart_every`-th iteration: the solve's state, to go on from.
     pub restart: Option<Restart>,
+    /// The clock's phases so far (over every solve it timed, this one's to now).
+    pub seconds: NewtonSeconds,
 }
 
 /// All that a Newton solve carries from one accepted iteration to the next, so that a solve
@@ -524,6 +526,7 @@ pub fn solve_to(
             krylov_iterations: stats.krylov_iterations,
             factorizations: linear.factorizations() - factorizations_before,
             restart,
+            seconds: *seconds,
         });
         // Where the observer has the restart point, an unfinished solve can stop and be taken
         // up again from it.
