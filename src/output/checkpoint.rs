@@ -47,9 +47,10 @@ impl Checkpoint {
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct WithinStep {
     pub dt: f64,
-    /// Wall time the step had taken, and the same by phase (none in checkpoints written
-    /// before sulcus kept them: the resumed step's record then counts that time as `other`).
+    /// Wall time the step had taken.
     pub wall_seconds: f64,
+    /// The same by phase; none in checkpoints written before sulcus kept them (the resumed
+    /// step's record then counts that time as `other`).
     #[serde(default)]
     pub phase_seconds: Option<PhaseSeconds>,
     /// The cells the step had moved to, where transport runs (before its Newton solve).

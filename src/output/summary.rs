@@ -114,7 +114,7 @@ impl PhaseSeconds {
         }
     }
 
-    /// Phase by phase, `self` + `sign` · `other`.
+    /// Phase by phase, `self` + `sign` · `b`.
     fn combined(self, sign: f64, b: Self) -> Self {
         PhaseSeconds {
             transport: self.transport + sign * b.transport,
