@@ -388,6 +388,48 @@ fn a_checkpoint_from_before_a_key_was_added_resumes() {
     assert!(stderr.contains("resuming at step"), "{stderr}");
 }
 
+#[test]
+fn a_checkpoint_from_before_the_step_phases_resumes_with_them_empty() {
+    // Written part-way through a step, before the records and the step kept their phases: the
+    // rows it carries have none, and the resumed step counts its earlier part as `other`.
+    let tmp = tempfile::tempdir().unwrap();
+    let out = tmp.path().join("r");
+    let sets = [
+        "mesh.n=6",
+        "time.t_end=8.0",
+        "output.checkpoint_newton_every=2",
+        "solver.linear=\"direct\"",
+    ];
+    assert_eq!(run_scene("ellipsoid-radial-07", &out, &sets).0, Some(0));
+    let mut older = checkpoint(&out);
+    let earlier = older["within_step"]["wall_seconds"].as_f64().unwrap();
+    older["within_step"]
+        .as_object_mut()
+        .unwrap()
+        .remove("phase_seconds")
+        .expect("the step's phases so far");
+    for record in older["records"].as_array_mut().unwrap() {
+        record.as_object_mut().unwrap().remove("phase_seconds");
+    }
+    std::fs::write(out.join("checkpoint.json"), older.to_string()).unwrap();
+    let (code, stderr) = run_scene_resumed("ellipsoid-radial-07", &out, &sets);
+    assert_eq!(code, Some(0), "{stderr}");
+    let csv = std::fs::read_to_string(out.join("energy.csv")).unwrap();
+    let header: Vec<&str> = csv.lines().next().unwrap().split(',').collect();
+    let at = |name: &str| header.iter().position(|&c| c == name).unwrap();
+    let step = older["step"].as_u64().unwrap() as usize;
+    for line in csv.lines().skip(1).take(step + 1) {
+        let cells: Vec<&str> = line.split(',').collect();
+        assert!(cells[at("krylov_seconds")].is_empty(), "{line}");
+    }
+    let resumed: Vec<&str> = csv.lines().nth(step + 2).unwrap().split(',').collect();
+    let other: f64 = resumed[at("other_seconds")].parse().unwrap();
+    assert!(
+        other >= earlier - 1e-3,
+        "{other} s, {earlier} s before the resume"
+    );
+}
+
 /// Rewrites the checkpoint in `out` as one written before the keys on `lines` existed: the case
 /// it records loses the one line that starts with each.
 fn drop_from_the_checkpoints_case(out: &Path, lines: &[&str]) {
