@@ -14,8 +14,8 @@
 #          self-contact on (without it the first fold's walls pass through each other from n = 24
 #          on and the folding step does not converge), capped at PAPER_CAP seconds (default 420)
 #          so that both parts fit the device tool's ten minutes per call (`--max-wall`, then
-#          summary.json's phase_seconds say where the time went); its progress lines show how
-#          far it got. Device CG and its V-cycle hold the contact pairs, so the solves
+#          summary.json's phase_seconds say where the time went, energy.csv's phase columns
+#          step by step); its progress lines show how far it got. Device CG and its V-cycle hold the contact pairs, so the solves
 #          stay on the device through the folds. With the cortex relaxed on rejected trials
 #          (`solver.relax_cortex`), as the CPU run that first got through the snap-through at
 #          this resolution (BENCHMARKS.md, twenty-fifth cut).
@@ -48,6 +48,15 @@ for part in "${parts[@]}"; do
             echo "ellipsoid-radial-07 n = 64: exit status $? (1: stopped at --max-wall, or failed; 124: at the $cap s backstop)"
         tail -3 "$OUT/ellipsoid-radial-07-n64.log"
         grep -A7 '"phase_seconds"' "$OUT/ellipsoid-radial-07-n64/summary.json" || true
+        # Each step's iterations and its wall time by phase (energy.csv).
+        csv="$OUT/ellipsoid-radial-07-n64/energy.csv"
+        if [ -f "$csv" ]; then
+            awk -F, 'NR == 1 { for (i = 1; i <= NF; i++) col[$i] = i }
+                { printf "%s %s %s %s %s %s %s %s %s %s\n", $col["step"], $col["t"],
+                  $col["newton_iterations"], $col["krylov_iterations"], $col["wall_seconds"],
+                  $col["transport_seconds"], $col["preconditioner_setup_seconds"],
+                  $col["krylov_seconds"], $col["line_search_seconds"], $col["other_seconds"] }' "$csv"
+        fi
         ;;
     contact32)
         timeout "${CONTACT_CAP:-300}" "$sulcus" run cases/ellipsoid-radial-07.toml --backend gpu \
