@@ -96,6 +96,32 @@ fn transport_action(k: TransportCoefficients, p: TransportPoint, c: array<f64, 8
     }
 }
 
+// Aᵢⱼ += dv [Nᵢ Nⱼ/Δt + D ∇Nᵢ·∇Nⱼ − (v·∇Nᵢ) Nⱼ − σ_w Nᵢ Nⱼ + τ (v·∇Nᵢ)(Nⱼ/Δt + v·∇Nⱼ + σ_s Nⱼ)] at
+// 8 i + j (row i = test function i): the matrix `transport_action` applies.
+fn transport_matrix(k: TransportCoefficients, p: TransportPoint, a: ptr<function, array<f64, 64>>) {
+    let s = point_parameters(k, p);
+    var v_grad: array<f64, 8>;
+    if ADVECTION {
+        for (var j = 0u; j < 8u; j++) {
+            v_grad[j] = dot3(p.v, p.grad_n[j]);
+        }
+    }
+    for (var i = 0u; i < 8u; i++) {
+        for (var j = 0u; j < 8u; j++) {
+            var galerkin = p.n[i] * p.n[j] / k.dt;
+            if DIFFUSION {
+                galerkin += k.diffusivity * dot3(p.grad_n[i], p.grad_n[j]);
+            }
+            var supg = 0.0lf;
+            if ADVECTION {
+                galerkin += -p.n[j] * v_grad[i] - s.sigma_w * p.n[i] * p.n[j];
+                supg = s.tau * v_grad[i] * (p.n[j] / k.dt + v_grad[j] + s.sigma_s * p.n[j]);
+            }
+            (*a)[8u * i + j] += p.dv * (galerkin + supg);
+        }
+    }
+}
+
 // rhsᵢ += dv (cₙ/Δt + R)(Nᵢ + τ v·∇Nᵢ).
 fn transport_load(k: TransportCoefficients, p: TransportPoint, c_old: f64, reaction: f64, rhs: ptr<function, array<f64, 8>>) {
     let s = point_parameters(k, p);

@@ -1,6 +1,9 @@
 // Element kernels of the cell transport on the deformed mesh; twins of `CpuTransport`'s element
 // systems (`backend::cpu::transport`), matrix-free:
 //   residual   A x − b  (b from cₙ and R),   product   A x,   diagonal   Aᵢᵢ,
+// or keeping each element's A for the step (with Aᵢᵢ as its output) for `kept_product`, A x by
+// those matrices: within a step only x changes, and the geometry (∇x N, J, v, ∇·v, τ) at every
+// quadrature point would otherwise be formed anew for each of GMRES's products.
 // with ∇x Nₐ = F⁻ᵀ Grad Nₐ, dv = J dV at the configuration of the displacement u (twin of
 // `TransportProblem::points`). Scattered one colour at a time, as the mechanics kernels are.
 
@@ -22,6 +25,8 @@
 @group(0) @binding(11) var<storage, read> dn_dxi: array<f64>;
 // Nₐ at each Gauss point, 8 per point.
 @group(0) @binding(12) var<storage, read> shape_n: array<f64>;
+// Each element's A, row by row (64 per element); bound to a stand-in where they are not kept.
+@group(0) @binding(13) var<storage, read_write> element_matrices: array<f64>;
 
 struct Range {
     start: u32,
@@ -31,7 +36,7 @@ struct Range {
 
 const WORKGROUP: u32 = 64u;
 
-// 0: A x − b, 1: A x, 2: diag A.
+// 0: A x − b, 1: A x, 2: diag A, 3: keep A (and diag A).
 override OPERATION: u32 = 0u;
 
 fn nodal3(node: u32, which: u32) -> Vec3 {
@@ -74,6 +79,7 @@ fn transport_element(@builtin(global_invocation_id) gid: vec3<u32>,
     }
     var y: array<f64, 8>;
     var load: array<f64, 8>;
+    var a_e: array<f64, 64>;
     for (var q = 0u; q < 8u; q++) {
         let reference = quadrature_point(xe, q);
         let f = IDENTITY + displacement_gradient(ue, reference.grad_n);
@@ -101,7 +107,9 @@ fn transport_element(@builtin(global_invocation_id) gid: vec3<u32>,
                 p.div_v += dot3(ve[a], p.grad_n[a]);
             }
         }
-        if OPERATION == 2u {
+        if OPERATION == 3u {
+            transport_matrix(coefficients, p, &a_e);
+        } else if OPERATION == 2u {
             transport_diagonal(coefficients, p, &y);
         } else {
             transport_action(coefficients, p, values, &y);
@@ -110,7 +118,38 @@ fn transport_element(@builtin(global_invocation_id) gid: vec3<u32>,
             }
         }
     }
+    if OPERATION == 3u {
+        for (var k = 0u; k < 64u; k++) {
+            element_matrices[64u * e + k] = a_e[k];
+        }
+        for (var a = 0u; a < 8u; a++) {
+            y[a] = a_e[9u * a];
+        }
+    }
     for (var a = 0u; a < 8u; a++) {
         out[elements[8u * e + a]] += y[a] - load[a];
+    }
+}
+
+// A x by the matrices OPERATION 3 kept, one colour at a time.
+@compute @workgroup_size(64)
+fn kept_product(@builtin(global_invocation_id) gid: vec3<u32>,
+                @builtin(num_workgroups) nwg: vec3<u32>) {
+    let t = gid.x + gid.y * nwg.x * WORKGROUP;
+    if t >= range.count {
+        return;
+    }
+    let e = colour_elements[range.start + t];
+    var values: array<f64, 8>;
+    for (var a = 0u; a < 8u; a++) {
+        values[a] = x[elements[8u * e + a]];
+    }
+    for (var i = 0u; i < 8u; i++) {
+        let row = 64u * e + 8u * i;
+        var sum = 0.0lf;
+        for (var j = 0u; j < 8u; j++) {
+            sum += element_matrices[row + j] * values[j];
+        }
+        out[elements[8u * e + i]] += sum;
     }
 }

@@ -87,18 +87,14 @@ fn every_shader_variant_parses_validates_and_translates() {
         &[("round_to_f32", vec![]), ("widen_to_f64", vec![])],
     );
     use shaders::{TransportOperation, TransportVariant};
-    let transport: Vec<(&str, Vec<(&str, f64)>)> = TransportVariant::all()
+    let mut transport: Vec<(&str, Vec<(&str, f64)>)> = TransportVariant::all()
         .iter()
         .flat_map(|v| {
-            [
-                TransportOperation::Residual,
-                TransportOperation::Product,
-                TransportOperation::Diagonal,
-            ]
-            .map(|op| ("transport_element", v.constants(op).to_vec()))
+            TransportOperation::ALL.map(|op| ("transport_element", v.constants(op).to_vec()))
         })
         .collect();
-    assert_eq!(transport.len(), 60);
+    assert_eq!(transport.len(), 80);
+    transport.push(("kept_product", vec![]));
     check_module(&shaders::transport_source(), &transport);
     check_module(
         shaders::TRANSFER,
@@ -573,6 +569,18 @@ fn transport_reference(
     [residual, product, diagonal]
 }
 
+/// Both forms of the products: the element matrices kept for the step, and matrix-free.
+fn both_transports(
+    gpu: &sulcus::backend::gpu::Gpu,
+    variant: &sulcus::backend::gpu::shaders::TransportVariant,
+) -> [sulcus::backend::gpu::transport::GpuTransport; 2] {
+    use sulcus::backend::gpu::transport::GpuTransport;
+    let kept = GpuTransport::new(gpu.clone(), transport_problem(variant)).unwrap();
+    let free = GpuTransport::matrix_free(gpu.clone(), transport_problem(variant)).unwrap();
+    assert!(kept.keeps_matrices() && !free.keeps_matrices());
+    [kept, free]
+}
+
 #[test]
 fn transport_kernels_match_the_rust_reference_for_every_variant() {
     use sulcus::backend::gpu::shaders::{TransportOperation, TransportVariant};
@@ -586,28 +594,39 @@ fn transport_kernels_match_the_rust_reference_for_every_variant() {
         assert_eq!(GpuTransport::variant(&problem), variant);
         let n = problem.mesh.n_nodes();
         let mut rng = Lcg(17);
-        let u: Vec<f64> = (0..3 * n).map(|_| 0.1 * rng.next()).collect();
-        let c_old: Vec<f64> = (0..n).map(|_| 0.75 + 0.25 * rng.next()).collect();
-        let x: Vec<f64> = (0..n).map(|_| 0.75 + 0.25 * rng.next()).collect();
-        let dt = 0.5;
-        let reference = transport_reference(&problem, &u, &c_old, &x, dt);
-        let mut gpu = GpuTransport::new(gpu.clone(), problem).unwrap();
-        for (k, op) in [
-            TransportOperation::Residual,
-            TransportOperation::Product,
-            TransportOperation::Diagonal,
-        ]
-        .into_iter()
-        .enumerate()
-        {
-            let got = gpu.evaluate(op, Some(&u), &c_old, &x, dt).unwrap();
-            let d = relative_difference(&got, &reference[k]);
-            worst = worst.max(d);
-            assert!(d <= 1e-12, "{variant:?} {op:?}: relative difference {d:e}");
+        let mut state = || {
+            let u: Vec<f64> = (0..3 * n).map(|_| 0.1 * rng.next()).collect();
+            let c_old: Vec<f64> = (0..n).map(|_| 0.75 + 0.25 * rng.next()).collect();
+            let x: Vec<f64> = (0..n).map(|_| 0.75 + 0.25 * rng.next()).collect();
+            (u, c_old, x)
+        };
+        // Two states and steps one after the other: the kept matrices follow the second.
+        let steps = [(state(), 0.5), (state(), 2.0)];
+        for mut transport in both_transports(&gpu, &variant) {
+            for ((u, c_old, x), dt) in &steps {
+                let reference = transport_reference(&problem, u, c_old, x, *dt);
+                for (k, op) in [
+                    TransportOperation::Residual,
+                    TransportOperation::Product,
+                    TransportOperation::Diagonal,
+                ]
+                .into_iter()
+                .enumerate()
+                {
+                    let got = transport.evaluate(op, Some(u), c_old, x, *dt).unwrap();
+                    let d = relative_difference(&got, &reference[k]);
+                    worst = worst.max(d);
+                    let kept = transport.keeps_matrices();
+                    assert!(
+                        d <= 1e-12,
+                        "{variant:?} {op:?} (kept: {kept}), Δt = {dt}: relative difference {d:e}"
+                    );
+                }
+            }
         }
     }
     eprintln!(
-        "transport kernels, 20 variants × 3 operations: worst relative difference {worst:.2e}"
+        "transport kernels, 20 variants × 3 operations × kept or not: worst relative difference {worst:.2e}"
     );
 }
 
@@ -615,7 +634,6 @@ fn transport_kernels_match_the_rust_reference_for_every_variant() {
 fn a_gpu_transport_step_matches_the_cpu_lu_step() {
     use sulcus::backend::cpu::transport::CpuTransport;
     use sulcus::backend::gpu::shaders::TransportVariant;
-    use sulcus::backend::gpu::transport::GpuTransport;
     let Some(gpu) = gpu_or_skip("transport step") else {
         return;
     };
@@ -631,15 +649,23 @@ fn a_gpu_transport_step_matches_the_cpu_lu_step() {
     let u: Vec<f64> = (0..3 * n).map(|_| 0.05 * rng.next()).collect();
     let c_old: Vec<f64> = (0..n).map(|_| 0.5 + 0.1 * rng.next()).collect();
     let mut cpu = CpuTransport::new(transport_problem(&variant));
-    let mut gpu = GpuTransport::new(gpu, transport_problem(&variant)).unwrap();
+    let [mut kept, mut free] = both_transports(&gpu, &variant);
     for dt in [0.5, 2.0] {
         let a = cpu.step(Some(&u), &c_old, dt).unwrap();
-        let b = gpu.step(Some(&u), &c_old, dt).unwrap();
-        let d = relative_difference(&b, &a);
-        eprintln!("Δt = {dt}: GPU GMRES against CPU LU {d:.2e}");
-        assert!(d <= 1e-10, "Δt = {dt}: {d:e}");
+        let b = kept.step(Some(&u), &c_old, dt).unwrap();
+        let c = free.step(Some(&u), &c_old, dt).unwrap();
+        let (d, d_free) = (relative_difference(&b, &a), relative_difference(&c, &a));
+        eprintln!(
+            "Δt = {dt}: GPU GMRES against CPU LU {d:.2e} (matrices kept), {d_free:.2e} (matrix-free)"
+        );
+        assert!(d <= 1e-10 && d_free <= 1e-10, "Δt = {dt}: {d:e}, {d_free:e}");
     }
-    assert!(gpu.krylov_iterations() > 0);
+    assert!(kept.krylov_iterations() > 0 && free.krylov_iterations() > 0);
+    eprintln!(
+        "GMRES iterations: {} (matrices kept), {} (matrix-free)",
+        kept.krylov_iterations(),
+        free.krylov_iterations()
+    );
 }
 
 #[test]

@@ -128,6 +128,29 @@ pub fn transport_load(
     }
 }
 
+/// One point's contribution to the element matrix A, added to `a` (row i = test function i,
+/// column j), the matrix [`transport_action`] applies:
+///   Aᵢⱼ += dv [Nᵢ Nⱼ/Δt + D ∇Nᵢ·∇Nⱼ − (v·∇Nᵢ) Nⱼ − σ_w Nᵢ Nⱼ + τ (v·∇Nᵢ)(Nⱼ/Δt + v·∇Nⱼ + σ_s Nⱼ)].
+pub fn transport_matrix(
+    k: &TransportCoefficients,
+    p: &TransportPoint,
+    dt: f64,
+    a: &mut [[f64; NODES]; NODES],
+) {
+    let (sigma_w, sigma_s, tau) = point_parameters(k, p, dt);
+    let v_grad: [f64; NODES] = p.grad_n.map(|g| p.v.dot(g));
+    for i in 0..NODES {
+        for j in 0..NODES {
+            let galerkin = p.n[i] * p.n[j] / dt + k.diffusivity * p.grad_n[i].dot(p.grad_n[j])
+                - p.n[j] * v_grad[i]
+                - sigma_w * p.n[i] * p.n[j];
+            // The Petrov–Galerkin test function's part τ v·∇Nᵢ.
+            let supg = tau * v_grad[i] * (p.n[j] / dt + v_grad[j] + sigma_s * p.n[j]);
+            a[i][j] += p.dv * (galerkin + supg);
+        }
+    }
+}
+
 /// The contributions of one quadrature point to the element matrix A and to the element vector
 /// b of A c = b (backward Euler from cₙ, proliferation R at the point), added to `a` (row a =
 /// test function a, column b) and `rhs`.
@@ -140,21 +163,8 @@ pub fn transport_point(
     a: &mut [[f64; NODES]; NODES],
     rhs: &mut [f64; NODES],
 ) {
-    let (sigma_w, sigma_s, tau) = point_parameters(k, p, dt);
-    let v_grad: [f64; NODES] = p.grad_n.map(|g| p.v.dot(g));
-    let source = c_old / dt + reaction;
-    for i in 0..NODES {
-        // The Petrov–Galerkin test function w + τ v·∇w.
-        let w_pg = p.n[i] + tau * v_grad[i];
-        rhs[i] += p.dv * source * w_pg;
-        for j in 0..NODES {
-            let galerkin = p.n[i] * p.n[j] / dt + k.diffusivity * p.grad_n[i].dot(p.grad_n[j])
-                - p.n[j] * v_grad[i]
-                - sigma_w * p.n[i] * p.n[j];
-            let supg = tau * v_grad[i] * (p.n[j] / dt + v_grad[j] + sigma_s * p.n[j]);
-            a[i][j] += p.dv * (galerkin + supg);
-        }
-    }
+    transport_matrix(k, p, dt, a);
+    transport_load(k, p, dt, c_old, reaction, rhs);
 }
 
 #[cfg(test)]

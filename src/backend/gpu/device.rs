@@ -267,6 +267,19 @@ impl Gpu {
             }))
     }
 
+    /// A storage buffer of `len` f64 zeros for the kernels to fill (nothing crosses the bus),
+    /// checked against the binding limit.
+    pub fn zeroed(&self, label: &str, len: usize) -> Result<wgpu::Buffer, GpuUnavailable> {
+        let bytes = (8 * len.max(1)) as u64;
+        self.check_binding(label, bytes)?;
+        Ok(self.device.create_buffer(&wgpu::BufferDescriptor {
+            label: Some(label),
+            size: bytes,
+            usage: wgpu::BufferUsages::STORAGE,
+            mapped_at_creation: false,
+        }))
+    }
+
     pub fn uniform<T: bytemuck::Pod>(&self, label: &str, value: &T) -> wgpu::Buffer {
         let bytes = std::mem::size_of::<T>() as u64;
         (self.traffic.uploaded).fetch_add(bytes, Ordering::Relaxed);

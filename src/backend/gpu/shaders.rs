@@ -66,7 +66,7 @@ const TRANSPORT_FILES: [(&str, &str); 4] = [
     ),
 ];
 
-/// The transport kernels' module (one entry point, `transport_element`).
+/// The transport kernels' module (entry points `transport_element` and `kept_product`).
 pub fn transport_source() -> String {
     concatenate(&TRANSPORT_FILES)
 }
@@ -80,6 +80,17 @@ pub enum TransportOperation {
     Product = 1,
     /// diag A.
     Diagonal = 2,
+    /// Keeps each element's A for `kept_product`; its output is diag A.
+    Keep = 3,
+}
+
+impl TransportOperation {
+    pub const ALL: [TransportOperation; 4] = [
+        TransportOperation::Residual,
+        TransportOperation::Product,
+        TransportOperation::Diagonal,
+        TransportOperation::Keep,
+    ];
 }
 
 /// One specialisation of the transport kernel: the terms a scene has.

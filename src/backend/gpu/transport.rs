@@ -1,9 +1,14 @@
-//! One backward-Euler step of the cell transport on the GPU, matrix-free: the kernels of
+//! One backward-Euler step of the cell transport on the GPU: the kernels of
 //! `shaders/transport_kernels.wgsl` give A x − b, A x and diag A on the deformed mesh, and
 //! GMRES with Jacobi, its vectors on the device (`krylov::DeviceGmres`), solves A c = b over the
 //! free nodes (the inner-surface values enter through the residual at c = c_inner there, 0
-//! elsewhere). The kernel is specialised to the terms the
-//! scene has (diffusion, advection, reaction, SUPG, the advection form).
+//! elsewhere). The kernel is specialised to the terms the scene has (diffusion, advection,
+//! reaction, SUPG, the advection form).
+//!
+//! A step keeps each element's 8 × 8 matrix on the device (64 f64 per element, 126 MB at
+//! n = 64) where they fit one storage binding, so that GMRES's products read them instead of
+//! forming the geometry at every quadrature point anew; beyond that the products are
+//! matrix-free.
 
 use super::device::{Gpu, GpuUnavailable};
 use super::dispatch::{
@@ -21,11 +26,19 @@ use crate::fem::hex;
 use crate::physics::transport::AdvectionForm;
 use glam::DVec3;
 
+/// f64 per kept element matrix.
+const MATRIX: usize = hex::NODES * hex::NODES;
+
 pub struct GpuTransport {
     pub problem: TransportProblem,
     gpu: Gpu,
-    /// Indexed by `TransportOperation`.
+    /// Indexed by `TransportOperation` (but `Keep`): where the matrices are kept, A x is
+    /// `kept_product` and diag A the pass that keeps them.
     pipelines: Vec<wgpu::ComputePipeline>,
+    /// Whether steps keep their element matrices.
+    keeps_matrices: bool,
+    /// The kept matrices are those of the last `set_step`.
+    matrices_current: bool,
     state: wgpu::BindGroup,
     scatter: Scatter,
     coefficients: wgpu::Buffer,
@@ -47,6 +60,10 @@ impl DeviceOperator for GpuTransport {
     }
 
     fn record_product(&self, encoder: &mut wgpu::CommandEncoder) {
+        debug_assert!(
+            self.matrices_current || !self.keeps_matrices,
+            "a product before the step's matrices"
+        );
         let pipeline = &self.pipelines[TransportOperation::Product as usize];
         self.scatter
             .record_cleared(&self.gpu, encoder, pipeline, &self.state);
@@ -67,7 +84,21 @@ impl GpuTransport {
         }
     }
 
+    /// Keeping the element matrices where they fit one storage binding.
     pub fn new(gpu: Gpu, problem: TransportProblem) -> Result<Self, GpuUnavailable> {
+        Self::with_matrices(gpu, problem, true)
+    }
+
+    /// Forming every product's element terms anew (for tests and `sulcus bench`).
+    pub fn matrix_free(gpu: Gpu, problem: TransportProblem) -> Result<Self, GpuUnavailable> {
+        Self::with_matrices(gpu, problem, false)
+    }
+
+    fn with_matrices(
+        gpu: Gpu,
+        problem: TransportProblem,
+        keep: bool,
+    ) -> Result<Self, GpuUnavailable> {
         let mesh = &problem.mesh;
         let (n_nodes, n_elements) = (mesh.n_nodes(), mesh.n_elements());
         let coords: Vec<f64> = mesh.nodes.iter().flat_map(|x| x.to_array()).collect();
@@ -92,8 +123,16 @@ impl GpuTransport {
         let c_old = gpu.storage("c_old", &vec![0.0f64; n_nodes], false)?;
         let dn_dxi_buf = gpu.storage("dn_dxi", &dn_dxi, false)?;
         let shape_buf = gpu.storage("shape_n", &shape_n, false)?;
+        let kept = keep
+            .then(|| gpu.zeroed("transport element matrices", MATRIX * n_elements).ok())
+            .flatten();
+        let keeps_matrices = kept.is_some();
+        let matrices = match kept {
+            Some(buffer) => buffer,
+            None => gpu.zeroed("transport element matrices (not kept)", 1)?,
+        };
         let mut entries = vec![uniform_entry(0)];
-        entries.extend((1..=12).map(|b| storage_entry(b, b != 8 && b != 10)));
+        entries.extend((1..=13).map(|b| storage_entry(b, ![8, 10, 13].contains(&b))));
         let state_layout = group_layout(&gpu, "transport state", &entries);
         let state = bind_in_order(
             &gpu,
@@ -113,31 +152,33 @@ impl GpuTransport {
                 &scatter.status,
                 &dn_dxi_buf,
                 &shape_buf,
+                &matrices,
             ],
         );
         let module = shader_module(&gpu, "transport kernels", &shaders::transport_source());
         let layout = pipeline_layout(&gpu, "transport", &[&state_layout, &scatter.range_layout]);
         let variant = Self::variant(&problem);
-        let pipelines = [
-            TransportOperation::Residual,
-            TransportOperation::Product,
-            TransportOperation::Diagonal,
-        ]
-        .iter()
-        .map(|&op| {
-            dispatch::pipeline(
-                &gpu,
-                &layout,
-                &module,
-                "transport_element",
-                &variant.constants(op),
-            )
-        })
-        .collect();
+        let kernel = |op: TransportOperation| {
+            let constants = variant.constants(op);
+            dispatch::pipeline(&gpu, &layout, &module, "transport_element", &constants)
+        };
+        let pipelines = if keeps_matrices {
+            let kept_product = dispatch::pipeline(&gpu, &layout, &module, "kept_product", &[]);
+            let keep = kernel(TransportOperation::Keep);
+            vec![kernel(TransportOperation::Residual), kept_product, keep]
+        } else {
+            vec![
+                kernel(TransportOperation::Residual),
+                kernel(TransportOperation::Product),
+                kernel(TransportOperation::Diagonal),
+            ]
+        };
         Ok(GpuTransport {
             problem,
             gpu,
             pipelines,
+            keeps_matrices,
+            matrices_current: false,
             state,
             scatter,
             coefficients,
@@ -149,13 +190,19 @@ impl GpuTransport {
         })
     }
 
+    /// Whether steps keep their element matrices (false where they exceed one binding).
+    pub fn keeps_matrices(&self) -> bool {
+        self.keeps_matrices
+    }
+
     /// GMRES iterations of all steps so far.
     pub fn krylov_iterations(&self) -> usize {
         self.krylov_iterations
     }
 
     /// Sets the configuration, cₙ and Δt the operator is taken at.
-    fn set_step(&self, u: Option<&[f64]>, c_old: &[f64], dt: f64) {
+    fn set_step(&mut self, u: Option<&[f64]>, c_old: &[f64], dt: f64) {
+        self.matrices_current = false;
         let gpu = &self.gpu;
         let n_nodes = self.problem.mesh.n_nodes();
         match u {
@@ -167,17 +214,21 @@ impl GpuTransport {
         gpu.write(&self.coefficients, 0, &k);
     }
 
-    /// `operation` applied to the nodal values `x` (every node), the result at every node.
+    /// `operation` applied to the nodal values `x` (every node), the result at every node. Where
+    /// the matrices are kept, diag A keeps them, and A x reads them (kept first if not yet).
     fn apply(&mut self, operation: TransportOperation, x: &[f64]) -> Result<&[f64], usize> {
+        use TransportOperation::{Diagonal, Product};
         self.gpu.write(&self.x, 0, x);
+        if self.keeps_matrices && operation == Product && !self.matrices_current {
+            self.apply(Diagonal, x)?;
+        }
         let n = self.problem.mesh.n_nodes();
-        self.scatter.launch(
-            &self.gpu,
-            &self.pipelines[operation as usize],
-            &self.state,
-            true,
-            n,
-        )?;
+        let pipeline = &self.pipelines[operation as usize];
+        self.scatter
+            .launch(&self.gpu, pipeline, &self.state, true, n)?;
+        if self.keeps_matrices && operation == Diagonal {
+            self.matrices_current = true;
+        }
         Ok(&self.scatter.out_host[..n])
     }
 
