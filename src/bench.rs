@@ -6,7 +6,9 @@
 
 use crate::backend::Backend;
 use crate::backend::cpu::CpuBackend;
-use crate::backend::gpu::{Gpu, GpuBackend, Kernel};
+use crate::backend::gpu::transport::GpuTransport;
+use crate::backend::gpu::{Gpu, GpuBackend, GpuUnavailable, Kernel};
+use crate::backend::transport::TransportFailure;
 use crate::case::{Case, InputError};
 use crate::physics::growth::growth_stretch;
 use crate::solve::linear::LinearSolver;
@@ -69,7 +71,40 @@ pub struct BenchRow {
     pub relaxation_device_seconds_per_cg: Option<f64>,
     /// The same with the masked CG on the host over the device's products.
     pub relaxation_host_seconds_per_cg: Option<f64>,
+    /// Seconds of one step of the folding scenes' cell transport on this mesh
+    /// (`TRANSPORT_SCENE`): Δt = 2 s from the initial concentration on the reference
+    /// configuration, GMRES with Jacobi on the device, the step's element matrices kept (the
+    /// run's form where they fit one binding), read-backs included; the second such step, the
+    /// first having made GMRES's kernels. GPU only.
+    pub transport_step_seconds: Option<f64>,
+    /// The same with every product matrix-free.
+    pub transport_step_matrix_free_seconds: Option<f64>,
+    /// GMRES iterations of one such step.
+    pub transport_gmres_iterations: Option<usize>,
+    /// Nodes per second of one transport product A x on the device alone, by the kept element
+    /// matrices; GPU only.
+    pub transport_kept_product_kernel_nodes_per_s: Option<f64>,
+    /// The same matrix-free.
+    pub transport_product_kernel_nodes_per_s: Option<f64>,
 }
+
+/// The transport columns' scene: the bench's shell with the transport of the folding scenes
+/// (ellipsoid-radial-07's: D = 0.1 mm²/s, radial migration at v_c = 0.1 mm/s, SUPG, R = 0).
+const TRANSPORT_SCENE: &str = r#"
+name = "bench-transport"
+[geometry]
+kind = "hemi_ellipsoid"
+cortex_fraction = 0.1
+[transport]
+enabled = true
+D = 0.1
+velocity = "radial"
+v_c = 0.1
+R = 0.0
+"#;
+
+/// The step the transport columns time: the folding scenes' longest.
+const TRANSPORT_DT: f64 = 2.0;
 
 /// Seconds per call of `f`, repeated until about `budget` seconds have passed (at least 3 calls).
 fn seconds_per_call(budget: f64, mut f: impl FnMut()) -> f64 {
@@ -132,7 +167,47 @@ fn measure(backend: &mut dyn Backend, case: &Case) -> BenchRow {
         galerkin_host_seconds: None,
         relaxation_device_seconds_per_cg: None,
         relaxation_host_seconds_per_cg: None,
+        transport_step_seconds: None,
+        transport_step_matrix_free_seconds: None,
+        transport_gmres_iterations: None,
+        transport_kept_product_kernel_nodes_per_s: None,
+        transport_product_kernel_nodes_per_s: None,
     }
+}
+
+/// The transport columns of a GPU row: a step and a product, matrices kept and matrix-free.
+fn measure_transport(gpu: &Gpu, n: usize, row: &mut BenchRow) -> Result<(), InputError> {
+    let set = [format!("mesh.n={n}")];
+    let case = Case::from_toml(TRANSPORT_SCENE, "the transport bench scene", "bench", &set)?;
+    let problem = crate::run::build_problem(&case)?;
+    let build =
+        || crate::run::build_transport(&case, problem.mesh.clone(), problem.geometry.clone());
+    let c_old = crate::run::initial_concentration(&case, &problem.mesh);
+    let unavailable = |e: GpuUnavailable| InputError(format!("bench at mesh.n = {n}: {e}"));
+    let failed = |e: TransportFailure| InputError(format!("bench at mesh.n = {n}: {e}"));
+    let nodes = problem.mesh.n_nodes() as f64;
+    for keep in [true, false] {
+        let mut transport = match keep {
+            true => GpuTransport::new(gpu.clone(), build()),
+            false => GpuTransport::matrix_free(gpu.clone(), build()),
+        }
+        .map_err(unavailable)?;
+        // The first step also makes GMRES's kernels; a run's later steps reuse them.
+        transport.step(None, &c_old, TRANSPORT_DT).map_err(failed)?;
+        let start = Instant::now();
+        transport.step(None, &c_old, TRANSPORT_DT).map_err(failed)?;
+        let step = start.elapsed().as_secs_f64();
+        let product = nodes / transport.time_product(20);
+        if transport.keeps_matrices() {
+            row.transport_step_seconds = Some(step);
+            row.transport_kept_product_kernel_nodes_per_s = Some(product);
+            row.transport_gmres_iterations = Some(transport.krylov_iterations() / 2);
+        } else if !keep {
+            row.transport_step_matrix_free_seconds = Some(step);
+            row.transport_product_kernel_nodes_per_s = Some(product);
+        }
+    }
+    Ok(())
 }
 
 /// A smooth strained state u, small enough to keep every element admissible, and a smooth
@@ -222,6 +297,7 @@ pub fn run(
             row.relaxation_device_seconds_per_cg = relaxation_seconds_per_cg(&mut backend);
             backend.set_masked_solves_on_device(false);
             row.relaxation_host_seconds_per_cg = relaxation_seconds_per_cg(&mut backend);
+            measure_transport(gpu, n, &mut row)?;
             progress(&row);
             rows.push(row);
         }
@@ -232,14 +308,14 @@ pub fn run(
 /// The rows as a Markdown table.
 pub fn table(rows: &[BenchRow]) -> String {
     let mut s = String::from(
-        "| backend | n | free dofs | residual MDoF/s | J·v MDoF/s | J·v kernel MDoF/s | J·v element-matrix kernel MDoF/s | J·v f32 kernel MDoF/s | Newton | Krylov | Krylov/Newton | solve s | Galerkin pass s | host Galerkin pass s | relaxation ms/CG, device | relaxation ms/CG, host |\n|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|\n",
+        "| backend | n | free dofs | residual MDoF/s | J·v MDoF/s | J·v kernel MDoF/s | J·v element-matrix kernel MDoF/s | J·v f32 kernel MDoF/s | Newton | Krylov | Krylov/Newton | solve s | Galerkin pass s | host Galerkin pass s | relaxation ms/CG, device | relaxation ms/CG, host | transport step s, kept / matrix-free | transport GMRES | transport product kernel MNode/s, kept / matrix-free |\n|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|\n",
     );
     let seconds = |t: Option<f64>| t.map_or("–".into(), |t| format!("{t:.3}"));
     let mega = |v: Option<f64>| v.map_or("–".into(), |v| format!("{:.2}", v / 1e6));
     let milliseconds = |t: Option<f64>| t.map_or("–".into(), |t| format!("{:.2}", 1e3 * t));
     for r in rows {
         s += &format!(
-            "| {} | {} | {} | {:.2} | {:.2} | {} | {} | {} | {} | {} | {:.1} | {:.2} | {} | {} | {} | {} |\n",
+            "| {} | {} | {} | {:.2} | {:.2} | {} | {} | {} | {} | {} | {:.1} | {:.2} | {} | {} | {} | {} | {} / {} | {} | {} / {} |\n",
             r.backend,
             r.mesh_n,
             r.n_free_dofs,
@@ -256,6 +332,12 @@ pub fn table(rows: &[BenchRow]) -> String {
             seconds(r.galerkin_host_seconds),
             milliseconds(r.relaxation_device_seconds_per_cg),
             milliseconds(r.relaxation_host_seconds_per_cg),
+            seconds(r.transport_step_seconds),
+            seconds(r.transport_step_matrix_free_seconds),
+            r.transport_gmres_iterations
+                .map_or("–".into(), |i| i.to_string()),
+            mega(r.transport_kept_product_kernel_nodes_per_s),
+            mega(r.transport_product_kernel_nodes_per_s),
         );
     }
     s

@@ -658,7 +658,10 @@ fn a_gpu_transport_step_matches_the_cpu_lu_step() {
         eprintln!(
             "Δt = {dt}: GPU GMRES against CPU LU {d:.2e} (matrices kept), {d_free:.2e} (matrix-free)"
         );
-        assert!(d <= 1e-10 && d_free <= 1e-10, "Δt = {dt}: {d:e}, {d_free:e}");
+        assert!(
+            d <= 1e-10 && d_free <= 1e-10,
+            "Δt = {dt}: {d:e}, {d_free:e}"
+        );
     }
     assert!(kept.krylov_iterations() > 0 && free.krylov_iterations() > 0);
     eprintln!(

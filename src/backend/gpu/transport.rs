@@ -124,7 +124,10 @@ impl GpuTransport {
         let dn_dxi_buf = gpu.storage("dn_dxi", &dn_dxi, false)?;
         let shape_buf = gpu.storage("shape_n", &shape_n, false)?;
         let kept = keep
-            .then(|| gpu.zeroed("transport element matrices", MATRIX * n_elements).ok())
+            .then(|| {
+                gpu.zeroed("transport element matrices", MATRIX * n_elements)
+                    .ok()
+            })
             .flatten();
         let keeps_matrices = kept.is_some();
         let matrices = match kept {
@@ -193,6 +196,14 @@ impl GpuTransport {
     /// Whether steps keep their element matrices (false where they exceed one binding).
     pub fn keeps_matrices(&self) -> bool {
         self.keeps_matrices
+    }
+
+    /// Seconds per product A x on the device alone, at the last step's operator: `repeats` in
+    /// one submission, no transfers (for `sulcus bench`).
+    pub fn time_product(&self, repeats: usize) -> f64 {
+        let pipeline = &self.pipelines[TransportOperation::Product as usize];
+        self.scatter
+            .time(&self.gpu, pipeline, &self.state, true, repeats)
     }
 
     /// GMRES iterations of all steps so far.
