@@ -905,8 +905,12 @@ pub fn run(case: &Case, options: &RunOptions) -> Result<Summary, RunError> {
         .mechanics
         .as_ref()
         .map_or("none".into(), |m| m.linear.describe());
+    let transport = coupled
+        .transport
+        .as_ref()
+        .map_or(String::new(), |t| format!("; transport: {}", t.describe()));
     eprintln!(
-        "{picked}; {n_nodes} nodes, {} elements, {n_free} free dofs; linear solver: {linear_solver}",
+        "{picked}; {n_nodes} nodes, {} elements, {n_free} free dofs; linear solver: {linear_solver}{transport}",
         mesh.n_elements()
     );
 
@@ -1452,6 +1456,7 @@ pub fn run(case: &Case, options: &RunOptions) -> Result<Summary, RunError> {
         linear_solver: linear_solver.clone(),
         factorizations: progress.factorizations + factorizations(&coupled)
             - factorizations_at_start,
+        transport_solver: coupled.transport.as_ref().map(|t| t.describe().into()),
         transport_krylov_iterations: coupled.transport.as_ref().map(|t| t.krylov_iterations()),
         energy: progress.energy,
         u_pole: snap.nodal_displacement(mesh.pole).to_array(),

@@ -118,9 +118,14 @@ const PHASES: [&str; 5] = [
 #[test]
 fn quick_scenes_run_to_their_end_with_every_output() {
     let tmp = tempfile::tempdir().unwrap();
-    for (name, t_end) in [
-        ("ellipsoid-radial-07", "4.0"),
-        ("ellipsoid-proliferation-07", "3.0"),
+    // The proliferation scene's cells neither diffuse nor move: its steps are pointwise.
+    for (name, t_end, transport) in [
+        (
+            "ellipsoid-radial-07",
+            "4.0",
+            "sparse LU, reused across steps",
+        ),
+        ("ellipsoid-proliferation-07", "3.0", "pointwise"),
     ] {
         let out = tmp.path().join(name);
         let (code, stderr) = run_scene(name, &out, &["mesh.n=8", &format!("time.t_end={t_end}")]);
@@ -156,6 +161,7 @@ fn quick_scenes_run_to_their_end_with_every_output() {
         );
         // mesh.n = 8 on the CPU: the transport's steps are factored.
         assert_eq!(s["transport_krylov_iterations"], 0, "{name}");
+        assert_eq!(s["transport_solver"], transport, "{name}");
     }
 }
 

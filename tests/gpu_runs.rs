@@ -13,6 +13,11 @@ const HEMISPHERE: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/cases/hemisphere-
 const QUICKSTART: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/cases/quickstart.toml");
 
 fn run(case: &str, args: &[&str], out: &Path) -> Value {
+    run_logged(case, args, out).0
+}
+
+/// The run's summary and what it wrote to stderr.
+fn run_logged(case: &str, args: &[&str], out: &Path) -> (Value, String) {
     let output = Command::new(env!("CARGO_BIN_EXE_sulcus"))
         .arg("run")
         .arg(case)
@@ -27,7 +32,12 @@ fn run(case: &str, args: &[&str], out: &Path) -> Value {
         "{case} {args:?}: {}",
         String::from_utf8_lossy(&output.stderr)
     );
-    serde_json::from_str(&std::fs::read_to_string(out.join("summary.json")).unwrap()).unwrap()
+    let summary =
+        serde_json::from_str(&std::fs::read_to_string(out.join("summary.json")).unwrap()).unwrap();
+    (
+        summary,
+        String::from_utf8_lossy(&output.stderr).into_owned(),
+    )
 }
 
 /// energy.csv's `krylov_iterations`, step by step.
@@ -100,22 +110,38 @@ fn a_coupled_scene_on_the_gpu_matches_the_cpu_matrix_free_path_and_repeats_bit_f
         "--set",
         "solver.linear=krylov",
     ];
-    let gpu = run(
+    let (gpu, gpu_log) = run_logged(
         QUICKSTART,
         &[&["--backend", "gpu"][..], &set].concat(),
         &dir.path().join("gpu"),
     );
-    let cpu = run(
+    let (cpu, cpu_log) = run_logged(
         QUICKSTART,
         &[&["--backend", "cpu"][..], &set].concat(),
         &dir.path().join("cpu"),
     );
     assert_agree(&gpu, &cpu, 1e-8, 1e-10);
+    // The first line says how the transport is solved: the GPU keeps the small mesh's element
+    // matrices.
+    let first = |log: &str| log.lines().next().unwrap_or_default().to_string();
+    assert!(
+        first(&gpu_log)
+            .ends_with("; transport: GMRES with Jacobi, the step's element matrices kept"),
+        "{gpu_log}"
+    );
+    assert!(
+        first(&cpu_log).ends_with("; transport: sparse LU, reused across steps"),
+        "{cpu_log}"
+    );
     assert!(gpu["c_pole"].as_f64().unwrap() > 0.5, "cells moved");
     // The GPU's transport steps run GMRES with Jacobi; at mesh.n = 8 the CPU's are factored.
     let transport = gpu["transport_krylov_iterations"].as_u64().unwrap();
     assert!(transport > 0, "{transport}");
     assert_eq!(cpu["transport_krylov_iterations"], 0);
+    assert_eq!(
+        gpu["transport_solver"],
+        "GMRES with Jacobi, the step's element matrices kept"
+    );
 
     let again = run(
         QUICKSTART,
@@ -270,14 +296,20 @@ fn info_lists_the_adapter_and_bench_measures_both_backends() {
             "{r}"
         );
         // GPU rows only: the tangent product's kernel, the kept element matrices' (the
-        // bench's small meshes fit one binding) and the f32 one, and the cortex relaxation's
-        // masked CG on the device and on the host.
+        // bench's small meshes fit one binding) and the f32 one, the cortex relaxation's
+        // masked CG on the device and on the host, and the transport's step and product with
+        // its element matrices kept and matrix-free.
         for key in [
             "jv_kernel_dofs_per_s",
             "jv_element_matrix_kernel_dofs_per_s",
             "jv_f32_kernel_dofs_per_s",
             "relaxation_device_seconds_per_cg",
             "relaxation_host_seconds_per_cg",
+            "transport_step_seconds",
+            "transport_step_matrix_free_seconds",
+            "transport_gmres_iterations",
+            "transport_kept_product_kernel_nodes_per_s",
+            "transport_product_kernel_nodes_per_s",
         ] {
             assert_eq!(
                 r[key].as_f64().is_some_and(|t| t > 0.0),

@@ -58,7 +58,8 @@ impl fmt::Display for TransportFailure {
     }
 }
 
-/// The transport solver of a run: assembled and factored on the CPU, or matrix-free on the GPU.
+/// The transport solver of a run: assembled on the CPU (factored, or GMRES on large meshes), or
+/// GMRES on the GPU.
 pub enum Transport {
     Cpu(Box<CpuTransport>),
     Gpu(Box<GpuTransport>),
@@ -104,6 +105,18 @@ impl Transport {
         match self {
             Transport::Cpu(t) => t.krylov_iterations(),
             Transport::Gpu(t) => t.krylov_iterations(),
+        }
+    }
+
+    /// How a step is solved, for the run's first line.
+    pub fn describe(&self) -> &'static str {
+        match self {
+            Transport::Cpu(t) => t.describe(),
+            Transport::Gpu(t) if t.problem.is_pointwise() => "pointwise",
+            Transport::Gpu(t) if t.keeps_matrices() => {
+                "GMRES with Jacobi, the step's element matrices kept"
+            }
+            Transport::Gpu(_) => "GMRES with Jacobi, matrix-free",
         }
     }
 }

@@ -37,6 +37,10 @@ pub struct Summary {
     pub linear_solver: String,
     /// Sparse factorisations: of the mechanics tangent and of the transport operator.
     pub factorizations: usize,
+    /// How the transport's steps are solved: "sparse LU, reused across steps", "GMRES with
+    /// Jacobi", "GMRES with Jacobi, the step's element matrices kept" or "…, matrix-free" (the
+    /// GPU's), "pointwise"; null without transport.
+    pub transport_solver: Option<String>,
     /// GMRES iterations of the transport's Jacobi-preconditioned steps in this run (the GPU's,
     /// and the CPU's on large meshes; 0 where its steps are factored); null without transport.
     pub transport_krylov_iterations: Option<usize>,

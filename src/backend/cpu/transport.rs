@@ -90,6 +90,15 @@ impl CpuTransport {
         }
     }
 
+    /// How a step is solved, for the run's first line.
+    pub fn describe(&self) -> &'static str {
+        match &self.system {
+            None => "pointwise",
+            Some((_, StepSolver::Lu(_))) => "sparse LU, reused across steps",
+            Some((_, StepSolver::Jacobi)) => "GMRES with Jacobi",
+        }
+    }
+
     /// GMRES iterations of the Jacobi-preconditioned steps so far.
     pub fn krylov_iterations(&self) -> usize {
         self.krylov_iterations
