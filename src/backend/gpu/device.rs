@@ -62,9 +62,9 @@ impl fmt::Display for GpuUnavailable {
 
 const SOFTWARE_HINT: &str = "for the software Vulkan adapter (lavapipe) on Debian or Ubuntu: apt-get install mesa-vulkan-drivers libvulkan1";
 
-/// Storage buffers a kernel binds at once (the mechanics kernels bind ten; the Galerkin pass,
-/// which runs only where there are more, eleven).
-pub const STORAGE_BUFFERS_NEEDED: u32 = 10;
+/// Storage buffers a kernel binds at once: the transport kernels bind thirteen (the mechanics
+/// kernels ten, the Galerkin pass eleven). Every f64 adapter seen has 32 or more (lavapipe 32).
+pub const STORAGE_BUFFERS_NEEDED: u32 = 13;
 
 /// An open device with its queue (clones share them, and the count of what crossed the bus).
 #[derive(Clone)]
@@ -197,10 +197,9 @@ impl Gpu {
                     "only the software adapter {} has f64 shaders; auto uses it where SULCUS_ADAPTER names it, --backend gpu always",
                     summarise(a).name
                 ),
-                (None, None) => {
-                    "no adapter has f64 shaders (SHADER_F64) and ≥ 10 storage buffers per stage"
-                        .into()
-                }
+                (None, None) => format!(
+                    "no adapter has f64 shaders (SHADER_F64) and ≥ {STORAGE_BUFFERS_NEEDED} storage buffers per stage"
+                ),
             };
             return Err(GpuUnavailable(format!(
                 "{why}\nadapters found:\n{}\n{SOFTWARE_HINT}",
