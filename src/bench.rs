@@ -1,7 +1,8 @@
 //! `sulcus bench`: throughput of the mechanics kernels and the cost of a matrix-free Newton
 //! solve, per backend, at several mesh sizes — residual and tangent products in DoF/s (free
-//! dofs per second of one application), and Krylov iterations per Newton step. Written as a
-//! table on stdout and as bench.json. `--solvers`: the preconditioners of the matrix-free
+//! dofs per second of one application), and Krylov iterations per Newton step; for the GPU
+//! also one step of the cell transport and its product. Written as a table on stdout and as
+//! bench.json. `--solvers`: the preconditioners of the matrix-free
 //! solve against each other on the CPU, at ν = 0.3 and 0.49 (solvers.json).
 
 use crate::backend::Backend;
