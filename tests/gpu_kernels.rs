@@ -582,6 +582,33 @@ fn both_transports(
 }
 
 #[test]
+fn transport_matrices_beyond_one_binding_leave_the_products_matrix_free() {
+    use sulcus::backend::gpu::shaders::TransportVariant;
+    use sulcus::backend::gpu::transport::GpuTransport;
+    let Some(gpu) = gpu_or_skip("transport matrices beyond the binding limit") else {
+        return;
+    };
+    let variant = TransportVariant::all().pop().unwrap();
+    let problem = transport_problem(&variant);
+    // 64 f64 per element: a device whose binding holds every other array but not those, as
+    // lavapipe's 128 MiB cannot beyond 262,144 elements.
+    let matrices = 8 * 64 * problem.mesh.n_elements() as u64;
+    let mut small = gpu.clone();
+    small.limits.max_storage_buffer_binding_size = matrices - 8;
+    let n = problem.mesh.n_nodes();
+    let mut fallback = GpuTransport::new(small, problem).unwrap();
+    assert!(!fallback.keeps_matrices());
+    let [mut kept, _] = both_transports(&gpu, &variant);
+    let mut rng = Lcg(29);
+    let u: Vec<f64> = (0..3 * n).map(|_| 0.05 * rng.next()).collect();
+    let c_old: Vec<f64> = (0..n).map(|_| 0.5 + 0.1 * rng.next()).collect();
+    let a = kept.step(Some(&u), &c_old, 1.0).unwrap();
+    let b = fallback.step(Some(&u), &c_old, 1.0).unwrap();
+    let d = relative_difference(&b, &a);
+    assert!(d <= 1e-10, "matrix-free against kept: {d:e}");
+}
+
+#[test]
 fn transport_kernels_match_the_rust_reference_for_every_variant() {
     use sulcus::backend::gpu::shaders::{TransportOperation, TransportVariant};
     use sulcus::backend::gpu::transport::GpuTransport;
