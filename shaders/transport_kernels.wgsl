@@ -1,11 +1,11 @@
 // Element kernels of the cell transport on the deformed mesh; twins of `CpuTransport`'s element
 // systems (`backend::cpu::transport`), matrix-free:
 //   residual   A x − b  (b from cₙ and R),   product   A x,   diagonal   Aᵢᵢ,
-// or keeping each element's A for the step (with Aᵢᵢ as its output) for `kept_product`, A x by
-// those matrices: within a step only x changes, and the geometry (∇x N, J, v, ∇·v, τ) at every
-// quadrature point would otherwise be formed anew for each of GMRES's products.
 // with ∇x Nₐ = F⁻ᵀ Grad Nₐ, dv = J dV at the configuration of the displacement u (twin of
-// `TransportProblem::points`). Scattered one colour at a time, as the mechanics kernels are.
+// `TransportProblem::points`). Or the step's A kept, element by element (with Aᵢᵢ as the
+// output), and `kept_product`, A x by those matrices: within a step only x changes, and the
+// geometry at every quadrature point would otherwise be formed anew for each of GMRES's
+// products. Scattered one colour at a time, as the mechanics kernels are.
 
 @group(0) @binding(0) var<uniform> coefficients: TransportCoefficients;
 @group(0) @binding(1) var<storage, read> coords: array<f64>;
