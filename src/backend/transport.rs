@@ -112,11 +112,7 @@ impl Transport {
     pub fn describe(&self) -> &'static str {
         match self {
             Transport::Cpu(t) => t.describe(),
-            Transport::Gpu(t) if t.problem.is_pointwise() => "pointwise",
-            Transport::Gpu(t) if t.keeps_matrices() => {
-                "GMRES with Jacobi, the step's element matrices kept"
-            }
-            Transport::Gpu(_) => "GMRES with Jacobi, matrix-free",
+            Transport::Gpu(t) => t.describe(),
         }
     }
 }

@@ -198,6 +198,17 @@ impl GpuTransport {
         self.keeps_matrices
     }
 
+    /// How a step is solved, for the run's first line.
+    pub fn describe(&self) -> &'static str {
+        if self.problem.is_pointwise() {
+            "pointwise"
+        } else if self.keeps_matrices {
+            "GMRES with Jacobi, the step's element matrices kept"
+        } else {
+            "GMRES with Jacobi, matrix-free"
+        }
+    }
+
     /// Seconds per product A x on the device alone, at the last step's operator: `repeats` in
     /// one submission, no transfers (for `sulcus bench`).
     pub fn time_product(&self, repeats: usize) -> f64 {
