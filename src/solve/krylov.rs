@@ -95,7 +95,7 @@ pub fn gmres(
             };
         }
         let m = restart.min(max_iter - iterations);
-        let mut v: Vec<Vec<f64>> = vec![r.iter().map(|ri| ri / beta).collect()];
+        let mut v: Vec<Vec<f64>> = vec![r.iter().map(|ri| ri * (1.0 / beta)).collect()];
         let mut zs: Vec<Vec<f64>> = Vec::with_capacity(m);
         let mut h = vec![vec![0.0; m]; m + 1];
         let (mut cs, mut sn) = (vec![0.0; m], vec![0.0; m]);
@@ -118,7 +118,7 @@ pub fn gmres(
             givens_step(&mut h, &mut cs, &mut sn, &mut g, k);
             let next = hk1;
             if next > 0.0 {
-                v.push(w.iter().map(|wi| wi / next).collect());
+                v.push(w.iter().map(|wi| wi * (1.0 / next)).collect());
             }
             k += 1;
             iterations += 1;

@@ -182,7 +182,7 @@ impl Preconditioning {
         let n = r.len();
         let mut d = vec![0.0; n];
         inner.apply(r, &mut d);
-        d.iter_mut().for_each(|v| *v /= theta);
+        d.iter_mut().for_each(|v| *v *= 1.0 / theta);
         z.copy_from_slice(&d);
         let (mut kz, mut res, mut scaled) = (vec![0.0; n], vec![0.0; n], vec![0.0; n]);
         for (keep, add) in steps {
@@ -281,8 +281,8 @@ fn lanczos_largest(
         }
         std::mem::swap(&mut dq, &mut dq_previous);
         for i in 0..n {
-            q[i] = z[i] / beta;
-            dq[i] = r[i] / beta;
+            q[i] = z[i] * (1.0 / beta);
+            dq[i] = r[i] * (1.0 / beta);
         }
         tangent_product(backend, rounded, u, &q, &mut kq)?;
         let alpha = dot(&q, &kq);
