@@ -3,6 +3,7 @@
 //! and the key; the command line turns it into exit status 2 before any output is written.
 
 use crate::fem::ElementKind;
+use crate::linalg::chebyshev::MAX_DEGREE;
 use crate::physics::contact::ContactLaw;
 use crate::physics::growth::GrowthLaw;
 use crate::physics::material::NeoHookean;
@@ -10,7 +11,6 @@ use crate::physics::mechanics::StressForm;
 pub use crate::physics::transport::AdvectionForm;
 use crate::physics::velocity::VelocityKind;
 use crate::render::{RenderField, View};
-use crate::solve::chebyshev::MAX_DEGREE;
 use serde::{Deserialize, Serialize};
 use std::fmt;
 use std::path::Path;

@@ -5,6 +5,7 @@ pub mod backend;
 pub mod bench;
 pub mod case;
 pub mod fem;
+pub mod linalg;
 pub mod mesh;
 pub mod morphometrics;
 pub mod output;

@@ -13,6 +13,7 @@ use crate::case::{Case, GeometryKind, InputError, LinearMode};
 use crate::fem::dofs::DofMap;
 use crate::fem::geometry::{ReferenceGeometry, interpolate_to_points};
 use crate::fem::hex::QPS;
+use crate::linalg::chebyshev::ChebyshevPolynomial;
 use crate::mesh::hierarchy::Hierarchy;
 use crate::mesh::shell::{ShellSpec, hemi_ellipsoid_shell};
 use crate::mesh::slab::{SlabSpec, slab};
@@ -31,7 +32,6 @@ use crate::physics::mechanics::StressForm;
 use crate::physics::transport::TransportCoefficients;
 use crate::physics::velocity::EllipsoidalShell;
 use crate::render::{self, Renderer};
-use crate::solve::chebyshev::ChebyshevPolynomial;
 use crate::solve::coupled::{
     BeforeNewton, Coupled, GrowthModel, GrowthSource, Mechanics, Partway, State, StepFailure,
 };

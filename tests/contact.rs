@@ -13,11 +13,11 @@ use common::{
 use sulcus::backend::cpu::CpuBackend;
 use sulcus::backend::gpu::GpuBackend;
 use sulcus::backend::{Backend, MechanicsProblem, StateError};
+use sulcus::linalg::space::dot;
 use sulcus::mesh::hierarchy::Hierarchy;
 use sulcus::physics::contact::ContactLaw;
 use sulcus::physics::mechanics::StressForm;
 use sulcus::solve::contact::{ActivePair, ContactSettings, Contacting, SurfaceContact, pair_dofs};
-use sulcus::solve::krylov::dot;
 use sulcus::solve::linear::LinearSolver;
 use sulcus::solve::matrix_free::{MatrixFree, nodal_inverse_blocks};
 use sulcus::solve::multigrid::{CoarseOperator, Multigrid};
@@ -521,7 +521,7 @@ fn device_krylov_applies_the_pairs_positive_parts_and_near_convergence_their_hes
             .expect("the GPU solves with the pairs on the device")
             .unwrap();
         assert!(
-            outcome.converged && !outcome.negative_curvature,
+            outcome.converged() && !outcome.negative_curvature(),
             "{outcome:?}"
         );
         let mut kx = vec![0.0; n];
@@ -574,7 +574,7 @@ fn device_krylov_applies_the_pairs_positive_parts_and_near_convergence_their_hes
         .expect("the GPU runs the masked solve with the pairs on the device")
         .unwrap();
     assert!(
-        outcome.converged && !outcome.negative_curvature,
+        outcome.converged() && !outcome.negative_curvature(),
         "{outcome:?}"
     );
     assert!((x.iter().zip(&moves)).all(|(&x, &m)| m || x == 0.0));

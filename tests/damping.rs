@@ -8,11 +8,11 @@ use common::{Lcg, shell_problem, small_shell};
 use std::process::Command;
 use sulcus::backend::Backend;
 use sulcus::backend::cpu::CpuBackend;
+use sulcus::linalg::space::{dot, norm};
 use sulcus::physics::growth::{GrowthLaw, growth_stretch};
 use sulcus::physics::mechanics::StressForm;
 use sulcus::solve::coupled::Drag;
 use sulcus::solve::damping::Damped;
-use sulcus::solve::krylov::{dot, norm};
 
 #[test]
 fn damped_residual_and_tangent_are_derivatives_of_the_damped_energy() {

@@ -11,9 +11,9 @@ use sulcus::backend::cpu::CpuBackend;
 use sulcus::backend::gpu::GpuBackend;
 use sulcus::backend::gpu::shaders::{self, MECHANICS_ENTRY_POINTS, MechanicsVariant};
 use sulcus::fem::hex::QPS;
+use sulcus::linalg::chebyshev::ChebyshevPolynomial;
 use sulcus::mesh::Region;
 use sulcus::physics::mechanics::StressForm;
-use sulcus::solve::chebyshev::ChebyshevPolynomial;
 
 fn relative_difference(a: &[f64], b: &[f64]) -> f64 {
     let diff = a

@@ -8,12 +8,12 @@ use common::{Lcg, PAPER_MATERIAL, galerkin_product, small_shell};
 use sulcus::backend::cpu::CpuBackend;
 use sulcus::backend::{Backend, MechanicsProblem};
 use sulcus::fem::ElementKind;
+use sulcus::linalg::chebyshev::ChebyshevPolynomial;
+use sulcus::linalg::space::norm;
 use sulcus::mesh::hierarchy::Hierarchy;
 use sulcus::mesh::shell::ShellSpec;
 use sulcus::physics::growth::{GrowthLaw, growth_stretch};
 use sulcus::physics::mechanics::StressForm;
-use sulcus::solve::chebyshev::ChebyshevPolynomial;
-use sulcus::solve::krylov::norm;
 use sulcus::solve::matrix_free::{MatrixFree, Preconditioner};
 use sulcus::solve::multigrid::{CoarseOperator, Multigrid};
 

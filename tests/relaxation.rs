@@ -12,9 +12,9 @@ use common::{
 use sulcus::backend::cpu::CpuBackend;
 use sulcus::backend::gpu::{Gpu, GpuBackend};
 use sulcus::backend::{Backend, DeviceSolve, MechanicsProblem, StateError};
+use sulcus::linalg::space::norm;
 use sulcus::physics::growth::{GrowthLaw, growth_stretch};
 use sulcus::physics::mechanics::StressForm;
-use sulcus::solve::krylov::norm;
 use sulcus::solve::linear::LinearSolver;
 use sulcus::solve::matrix_free::KrylovMethod;
 use sulcus::solve::newton::{self, NewtonSettings, NewtonStats};
@@ -220,7 +220,7 @@ fn the_device_solves_the_cortex_block_with_the_rest_held() {
             .expect("the GPU backend solves on the device")
             .unwrap();
         assert!(
-            outcome.converged && !outcome.negative_curvature,
+            outcome.converged() && !outcome.negative_curvature(),
             "{outcome:?}"
         );
         x

@@ -79,7 +79,7 @@ pub struct DeviceSolve<'a> {
     pub block_jacobi: bool,
     /// Chebyshev in the block-Jacobi-scaled tangent: this polynomial, for this λ_max of D⁻¹K
     /// (CG only; a backend without it returns None).
-    pub chebyshev: Option<(crate::solve::chebyshev::ChebyshevPolynomial, f64)>,
+    pub chebyshev: Option<(crate::linalg::chebyshev::ChebyshevPolynomial, f64)>,
     /// The V-cycle of this multigrid (set up at u) instead (CG only; a backend without it
     /// returns None).
     pub multigrid: Option<&'a crate::solve::multigrid::Multigrid>,
@@ -156,7 +156,7 @@ pub trait Backend {
         &mut self,
         _request: &DeviceSolve,
         _x: &mut [f64],
-    ) -> Option<Result<crate::solve::krylov::KrylovOutcome, StateError>> {
+    ) -> Option<Result<crate::linalg::KrylovOutcome, StateError>> {
         None
     }
     /// The assembled tangent K(u), where the backend can assemble one.
@@ -235,7 +235,7 @@ impl<B: Backend + ?Sized> Backend for &mut B {
         &mut self,
         request: &DeviceSolve,
         x: &mut [f64],
-    ) -> Option<Result<crate::solve::krylov::KrylovOutcome, StateError>> {
+    ) -> Option<Result<crate::linalg::KrylovOutcome, StateError>> {
         (**self).device_krylov(request, x)
     }
     fn assemble_tangent(&mut self, u: &[f64]) -> Option<Result<&SparseMatrix, StateError>> {

@@ -47,6 +47,7 @@ use crate::backend::{
 };
 use crate::fem::dofs::{DIM, DofMap};
 use crate::fem::hex::NODES;
+use crate::linalg::KrylovOutcome;
 use crate::mesh::Mesh;
 use crate::mesh::hierarchy::Transfer;
 use crate::morphometrics::cell_grid::CellGrid;
@@ -56,7 +57,6 @@ use crate::physics::contact::{
     ContactLaw, EdgePenalty, GapPenalty, PAIR_DOFS, PairTerms, edge_gap_penalty, gap_penalty,
 };
 use crate::solve::galerkin;
-use crate::solve::krylov::KrylovOutcome;
 use glam::DVec3;
 use rayon::prelude::*;
 use std::collections::HashMap;
@@ -594,7 +594,7 @@ impl Backend for Contacting<'_> {
                 }
             }
         }
-        let norm = crate::solve::krylov::norm(r);
+        let norm = crate::linalg::space::norm(r);
         self.reference_norm.get_or_insert(norm);
         if let Some(at) = self.cache.as_mut() {
             at.residual_norm = Some(norm);

@@ -393,7 +393,7 @@ fn predicted_equilibrium(
     }
     let mut r = vec![0.0; u.len()];
     let reference = match backend.residual(u, &mut r) {
-        Ok(()) => Some(crate::solve::krylov::norm(&r)),
+        Ok(()) => Some(crate::linalg::space::norm(&r)),
         Err(_) => None,
     };
     let predicted: Vec<f64> = (u.iter().zip(start.u_rate))

@@ -6,10 +6,10 @@
 //! motion to the folded state instead of failing.
 
 use crate::backend::{Backend, DeviceSolve, MechanicsProblem, SparseMatrix, StateError};
+use crate::linalg::KrylovOutcome;
 use crate::mesh::Mesh;
 use crate::mesh::hierarchy::Transfer;
 use crate::solve::coupled::DragAssembly;
-use crate::solve::krylov::KrylovOutcome;
 use crate::solve::shifted::{add_to_blocks, add_to_diagonal, add_to_product, added_shift};
 
 /// A backend with the drag term added.

@@ -9,11 +9,13 @@
 //! cost of a sparse LU.
 
 use super::direct::{DirectSolver, FactorError, Symmetry};
-use super::krylov::gmres;
 use super::matrix_free::MatrixFree;
 use super::newton::symmetry_of;
 use crate::backend::{Backend, MechanicsProblem, SparseMatrix};
 use crate::fem::ordering::nested_dissection;
+use crate::linalg::HostSpace;
+use crate::linalg::gmres::{Gmres, Orthogonalisation};
+use crate::linalg::operator::HostFn;
 
 /// GMRES iterations beyond which the next solve refactors first.
 const REFRESH_ABOVE: usize = 20;
@@ -187,25 +189,30 @@ impl ReusedFactorization {
             self.timed_factor(a, &mut setup_seconds)?;
             refactored = true;
         }
+        let rhs = b.to_vec();
         loop {
-            x.fill(0.0);
+            let mut solution = vec![0.0; x.len()];
             let direct = &self.direct;
             let max_iter = if refactored { 4 * MAX_STALE } else { MAX_STALE };
-            let outcome = gmres(
-                |v, y| {
+            let Ok(outcome) = Gmres::new(MAX_STALE, Orthogonalisation::ModifiedGramSchmidt).solve(
+                &mut HostSpace::new(rhs.len()),
+                &mut HostFn(|v: &[f64], y: &mut [f64]| {
                     a.mul_vec(v, y);
                     for &(row, col, value) in beyond {
                         y[row as usize] += value * v[col as usize];
                     }
-                },
-                |z| direct.solve_in_place(z),
-                b,
-                x,
+                }),
+                &mut HostFn(|r: &[f64], z: &mut [f64]| {
+                    z.copy_from_slice(r);
+                    direct.solve_in_place(z)
+                }),
+                &rhs,
+                &mut solution,
                 rtol,
                 max_iter,
-                MAX_STALE,
             );
-            if outcome.converged && x.iter().all(|v| v.is_finite()) {
+            x.copy_from_slice(&solution);
+            if outcome.converged() && x.iter().all(|v| v.is_finite()) {
                 self.refresh = outcome.iterations > REFRESH_ABOVE;
                 return Ok(LinearOutcome {
                     iterations: outcome.iterations,

@@ -6,12 +6,15 @@
 //! the iterate so far, or the preconditioned gradient on the first iteration, is still a descent
 //! direction for the energy line search); restarted GMRES for the nonsymmetric `paper` form.
 
-use super::chebyshev::ChebyshevPolynomial;
-use super::krylov::{KrylovOutcome, dot, gmres, norm};
 use super::linear::LinearOutcome;
 use super::multigrid::{CoarseOperator, Multigrid};
 use crate::backend::{Backend, DeviceSolve, StateError};
 use crate::fem::dofs::{DIM, DofMap};
+use crate::linalg::cg::cg;
+use crate::linalg::chebyshev::{Chebyshev, ChebyshevPolynomial};
+use crate::linalg::gmres::{Gmres, Orthogonalisation};
+use crate::linalg::lanczos;
+use crate::linalg::{HostSpace, KrylovOutcome, LinearOperator, Preconditioner as Precondition};
 use crate::physics::mechanics::StressForm;
 use glam::DMat3;
 use std::cell::RefCell;
@@ -60,8 +63,8 @@ impl Active<'_> {
         &mut self,
         backend: &mut dyn Backend,
         u: &[f64],
-        r: &[f64],
-        z: &mut [f64],
+        r: &Vec<f64>,
+        z: &mut Vec<f64>,
     ) -> Result<(), StateError> {
         match self {
             Active::Fixed(m) => m.apply(backend, u, r, z),
@@ -70,13 +73,72 @@ impl Active<'_> {
     }
 }
 
+/// K(u) over host vectors of free dofs: the backend's tangent product, or the product
+/// preconditioners apply where `rounded` (`Backend::apply_preconditioner_tangent`).
+pub(crate) struct Tangent<'a> {
+    pub backend: &'a mut dyn Backend,
+    pub u: &'a [f64],
+    pub rounded: bool,
+}
+
+impl LinearOperator<HostSpace> for Tangent<'_> {
+    type Error = StateError;
+    fn apply(
+        &mut self,
+        _: &mut HostSpace,
+        x: &Vec<f64>,
+        y: &mut Vec<f64>,
+    ) -> Result<(), StateError> {
+        match self.rounded {
+            true => self.backend.apply_preconditioner_tangent(self.u, x, y),
+            false => self.backend.apply_tangent(self.u, x, y),
+        }
+    }
+}
+
+/// The tangent and the preconditioner of one Krylov solve, which share the backend (Chebyshev
+/// and the V-cycle apply tangent products too).
+struct Shared<'b, 'a> {
+    backend: std::cell::RefCell<&'b mut dyn Backend>,
+    u: &'a [f64],
+    preconditioner: std::cell::RefCell<Active<'a>>,
+}
+
+struct SharedTangent<'s, 'b, 'a>(&'s Shared<'b, 'a>);
+
+impl LinearOperator<HostSpace> for SharedTangent<'_, '_, '_> {
+    type Error = StateError;
+    fn apply(
+        &mut self,
+        _: &mut HostSpace,
+        x: &Vec<f64>,
+        y: &mut Vec<f64>,
+    ) -> Result<(), StateError> {
+        self.0.backend.borrow_mut().apply_tangent(self.0.u, x, y)
+    }
+}
+
+struct SharedPreconditioner<'s, 'b, 'a>(&'s Shared<'b, 'a>);
+
+impl Precondition<HostSpace> for SharedPreconditioner<'_, '_, '_> {
+    type Error = StateError;
+    fn apply(
+        &mut self,
+        _: &mut HostSpace,
+        r: &Vec<f64>,
+        z: &mut Vec<f64>,
+    ) -> Result<(), StateError> {
+        let mut backend = self.0.backend.borrow_mut();
+        (self.0.preconditioner.borrow_mut()).apply(*backend, self.0.u, r, z)
+    }
+}
+
 /// M⁻¹ for the current u.
 pub(crate) enum Preconditioning {
     Plain(Inverse),
     Chebyshev {
         inner: Inverse,
-        lambda_max: f64,
-        polynomial: ChebyshevPolynomial,
+        polynomial: Chebyshev<HostSpace>,
         /// Its products (and λ_max's) by `Backend::apply_preconditioner_tangent`: the
         /// multigrid smoothers. The Chebyshev preconditioner alone applies K itself, as its
         /// device twin does.
@@ -127,6 +189,19 @@ impl Inverse {
     }
 }
 
+impl Precondition<HostSpace> for &Inverse {
+    type Error = StateError;
+    fn apply(
+        &mut self,
+        _: &mut HostSpace,
+        r: &Vec<f64>,
+        z: &mut Vec<f64>,
+    ) -> Result<(), StateError> {
+        Inverse::apply(self, r, z);
+        Ok(())
+    }
+}
+
 impl Preconditioning {
     /// The same Chebyshev polynomial and λ_max over the nodal-block-Jacobi inverse at u (a
     /// V-cycle reused at another state: its finest smoother scales by the blocks there, as
@@ -146,73 +221,40 @@ impl Preconditioning {
     pub(crate) fn chebyshev(&self) -> Option<(ChebyshevPolynomial, f64)> {
         match self {
             Preconditioning::Plain(_) => None,
-            Preconditioning::Chebyshev {
-                lambda_max,
-                polynomial,
-                ..
-            } => Some((*polynomial, *lambda_max)),
+            Preconditioning::Chebyshev { polynomial, .. } => {
+                Some((polynomial.polynomial(), polynomial.lambda_max()))
+            }
         }
     }
 
-    /// z = M⁻¹ r. Chebyshev (Saad alg. 12.1 on D⁻¹K z = D⁻¹r from z = 0, over [λ_min, λ_max]):
-    /// d = D⁻¹r/θ, then d ← ρ'ρ d + (2ρ'/δ) D⁻¹(r − K z), z ← z + d, with θ, δ the interval's
-    /// centre and half-width, σ = θ/δ, ρ' = 1/(2σ − ρ). A fixed polynomial, so M⁻¹ is symmetric.
+    /// z = M⁻¹ r: (block) Jacobi, or the Chebyshev polynomial in the (block-)Jacobi-scaled
+    /// tangent (`linalg::chebyshev`).
     pub(crate) fn apply(
-        &self,
+        &mut self,
         backend: &mut dyn Backend,
         u: &[f64],
-        r: &[f64],
-        z: &mut [f64],
+        r: &Vec<f64>,
+        z: &mut Vec<f64>,
     ) -> Result<(), StateError> {
-        let (inner, theta, steps, rounded) = match self {
+        match self {
             Preconditioning::Plain(m) => {
                 m.apply(r, z);
-                return Ok(());
+                Ok(())
             }
             Preconditioning::Chebyshev {
                 inner,
-                lambda_max,
                 polynomial,
                 rounded,
             } => {
-                let (theta, steps) = polynomial.steps(*lambda_max);
-                (inner, theta, steps, *rounded)
-            }
-        };
-        let n = r.len();
-        let mut d = vec![0.0; n];
-        inner.apply(r, &mut d);
-        d.iter_mut().for_each(|v| *v *= 1.0 / theta);
-        z.copy_from_slice(&d);
-        let (mut kz, mut res, mut scaled) = (vec![0.0; n], vec![0.0; n], vec![0.0; n]);
-        for (keep, add) in steps {
-            tangent_product(backend, rounded, u, z, &mut kz)?;
-            for i in 0..n {
-                res[i] = r[i] - kz[i];
-            }
-            inner.apply(&res, &mut scaled);
-            for i in 0..n {
-                d[i] = keep * d[i] + add * scaled[i];
-                z[i] += d[i];
+                let mut k = Tangent {
+                    backend,
+                    u,
+                    rounded: *rounded,
+                };
+                let mut space = HostSpace::new(r.len());
+                polynomial.apply(&mut space, &mut k, &mut &*inner, r, z)
             }
         }
-        Ok(())
-    }
-}
-
-/// y = K v as preconditioners apply it where `rounded` (`Backend::apply_preconditioner_tangent`),
-/// else K v itself.
-fn tangent_product(
-    backend: &mut dyn Backend,
-    rounded: bool,
-    u: &[f64],
-    v: &[f64],
-    y: &mut [f64],
-) -> Result<(), StateError> {
-    if rounded {
-        backend.apply_preconditioner_tangent(u, v, y)
-    } else {
-        backend.apply_tangent(u, v, y)
     }
 }
 
@@ -227,88 +269,29 @@ pub(crate) fn block_jacobi(
     Ok(())
 }
 
-/// λ_max of D⁻¹K, with a margin, by Lanczos on K x = λ D x (the D inner product: D⁻¹K is
-/// self-adjoint in it) from a fixed pseudo-random start; K as preconditioners apply it where
-/// `rounded`. With q₀ = D⁻¹r₀/β₀, β₀² = r₀ᵀD⁻¹r₀, each step is one product:
-/// αⱼ = qⱼᵀKqⱼ, rⱼ₊₁ = Kqⱼ − αⱼDqⱼ − βⱼDqⱼ₋₁, βⱼ₊₁² = rⱼ₊₁ᵀD⁻¹rⱼ₊₁, qⱼ₊₁ = D⁻¹rⱼ₊₁/βⱼ₊₁
-/// (Dqⱼ = rⱼ/βⱼ, so D itself is never applied). The largest eigenvalue of the tridiagonal
-/// (αⱼ; βⱼ) approaches λ_max from below, faster than power iteration over as many products, and
-/// it is the largest eigenvalue, not the largest in modulus, where K is indefinite.
+/// λ_max of D⁻¹K, with a margin, by `LANCZOS_STEPS` steps of Lanczos (`linalg::lanczos`);
+/// K as preconditioners apply it where `rounded`.
 fn largest_eigenvalue(
     backend: &mut dyn Backend,
     u: &[f64],
     inner: &Inverse,
-    n: usize,
     rounded: bool,
 ) -> Result<f64, StateError> {
-    lanczos_largest(backend, u, inner, n, rounded, LANCZOS_STEPS).map(|l| LAMBDA_MARGIN * l)
-}
-
-/// The largest Ritz value of `steps` Lanczos steps of `largest_eigenvalue`.
-fn lanczos_largest(
-    backend: &mut dyn Backend,
-    u: &[f64],
-    inner: &Inverse,
-    n: usize,
-    rounded: bool,
-    steps: usize,
-) -> Result<f64, StateError> {
-    // Every eigenvector in the start, the highest ones included: a smooth start leaves them
-    // so faint that a few steps stop well short of λ_max (power iteration at n = 32: 3.04 of
-    // 4.02 after twelve, and the polynomial then amplifies the modes above its interval).
-    let mut r: Vec<f64> = (0..n as u64)
-        .map(|i| {
-            let mut z = i.wrapping_mul(0x9E37_79B9_7F4A_7C15);
-            z = (z ^ (z >> 31)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
-            z ^= z >> 29;
-            (z >> 11) as f64 / (1u64 << 53) as f64 - 0.5
-        })
-        .collect();
-    let mut z = vec![0.0; n];
-    inner.apply(&r, &mut z);
-    // The modulus: a first step even where D is not positive definite along r₀.
-    let mut beta = dot(&r, &z).abs().sqrt();
-    let (mut q, mut kq) = (vec![0.0; n], vec![0.0; n]);
-    // Dqⱼ and Dqⱼ₋₁.
-    let (mut dq, mut dq_previous) = (vec![0.0; n], vec![0.0; n]);
-    let (mut alphas, mut betas) = (Vec::new(), Vec::new());
-    for _ in 0..steps {
-        if beta.is_nan() || beta <= 0.0 {
-            break;
-        }
-        if !alphas.is_empty() {
-            betas.push(beta);
-        }
-        std::mem::swap(&mut dq, &mut dq_previous);
-        for i in 0..n {
-            q[i] = z[i] * (1.0 / beta);
-            dq[i] = r[i] * (1.0 / beta);
-        }
-        tangent_product(backend, rounded, u, &q, &mut kq)?;
-        let alpha = dot(&q, &kq);
-        let beta_previous = betas.last().copied().unwrap_or(0.0);
-        for i in 0..n {
-            r[i] = kq[i] - alpha * dq[i] - beta_previous * dq_previous[i];
-        }
-        alphas.push(alpha);
-        inner.apply(&r, &mut z);
-        beta = dot(&r, &z).max(0.0).sqrt();
-    }
-    Ok(largest_of_tridiagonal(&alphas, &betas))
-}
-
-/// The largest eigenvalue of the symmetric tridiagonal matrix with diagonal `alphas` and
-/// off-diagonal `betas`.
-fn largest_of_tridiagonal(alphas: &[f64], betas: &[f64]) -> f64 {
-    let k = alphas.len();
-    let t = faer::Mat::<f64>::from_fn(k, k, |i, j| match i.abs_diff(j) {
-        0 => alphas[i],
-        1 => betas[i.min(j)],
-        _ => 0.0,
-    });
-    t.self_adjoint_eigenvalues(faer::Side::Lower)
-        .map(|e| e.into_iter().fold(f64::NEG_INFINITY, f64::max))
-        .unwrap_or(f64::NAN)
+    let n = u.len();
+    let mut k = Tangent {
+        backend,
+        u,
+        rounded,
+    };
+    let start = lanczos::start(n);
+    let largest = lanczos::largest_eigenvalue(
+        &mut HostSpace::new(n),
+        &mut k,
+        &mut &*inner,
+        start,
+        LANCZOS_STEPS,
+    )?;
+    Ok(LAMBDA_MARGIN * largest)
 }
 
 /// The Chebyshev polynomial in the nodal-block-Jacobi-scaled tangent at u (the multigrid
@@ -331,11 +314,10 @@ pub(crate) fn chebyshev_over(
     inner: Inverse,
     rounded: bool,
 ) -> Result<Preconditioning, StateError> {
-    let lambda_max = largest_eigenvalue(backend, u, &inner, u.len(), rounded)?;
+    let lambda_max = largest_eigenvalue(backend, u, &inner, rounded)?;
     Ok(Preconditioning::Chebyshev {
+        polynomial: Chebyshev::new(&mut HostSpace::new(u.len()), polynomial, lambda_max),
         inner,
-        lambda_max,
-        polynomial,
         rounded,
     })
 }
@@ -546,7 +528,7 @@ impl MatrixFree {
             return self.conclude(backend, u, b, x, rtol, (out, setup_seconds));
         }
         let setup = std::time::Instant::now();
-        let mut m = match (self.multigrid.as_deref_mut(), chebyshev) {
+        let m = match (self.multigrid.as_deref_mut(), chebyshev) {
             (Some(mg), _) => Active::Multigrid(mg),
             (None, Some(chebyshev)) => Active::Fixed(chebyshev),
             (None, None) => Active::Fixed(
@@ -556,40 +538,38 @@ impl MatrixFree {
             ),
         };
         setup_seconds += setup.elapsed().as_secs_f64();
-        x.fill(0.0);
-        let failure = RefCell::new(None);
-        let method = self.method;
-        let outcome = match method {
-            KrylovMethod::Cg => cg(backend, u, &mut m, b, x, rtol),
+        let n = b.len();
+        let (rhs, mut solution) = (b.to_vec(), vec![0.0; n]);
+        let shared = Shared {
+            backend: RefCell::new(&mut *backend),
+            u,
+            preconditioner: RefCell::new(m),
+        };
+        let (mut a, mut m) = (SharedTangent(&shared), SharedPreconditioner(&shared));
+        let space = &mut HostSpace::new(n);
+        let outcome = match self.method {
+            KrylovMethod::Cg => cg(
+                space,
+                &mut a,
+                &mut m,
+                &rhs,
+                &mut solution,
+                rtol,
+                MAX_ITERATIONS,
+            ),
             KrylovMethod::Gmres => {
-                let mut z = vec![0.0; b.len()];
-                // Both closures evaluate tangent products (Chebyshev applies K too).
-                let backend = RefCell::new(&mut *backend);
-                let out = gmres(
-                    |v, y| {
-                        if let Err(e) = backend.borrow_mut().apply_tangent(u, v, y) {
-                            *failure.borrow_mut() = Some(e);
-                            y.fill(0.0);
-                        }
-                    },
-                    |r| {
-                        if let Err(e) = m.apply(*backend.borrow_mut(), u, r, &mut z) {
-                            *failure.borrow_mut() = Some(e);
-                        }
-                        r.copy_from_slice(&z);
-                    },
-                    b,
-                    x,
+                Gmres::new(GMRES_RESTART, Orthogonalisation::ModifiedGramSchmidt).solve(
+                    space,
+                    &mut a,
+                    &mut m,
+                    &rhs,
+                    &mut solution,
                     rtol,
                     MAX_ITERATIONS,
-                    GMRES_RESTART,
-                );
-                Ok(out)
+                )
             }
         };
-        if let Some(e) = failure.into_inner() {
-            return Err(e.to_string());
-        }
+        x.copy_from_slice(&solution);
         let out = outcome.map_err(|e| e.to_string())?;
         self.conclude(backend, u, b, x, rtol, (out, setup_seconds))
     }
@@ -608,7 +588,7 @@ impl MatrixFree {
         rtol: f64,
         (out, setup_seconds): (KrylovOutcome, f64),
     ) -> Result<LinearOutcome, String> {
-        if out.preconditioner_indefinite && self.preconditioner != Preconditioner::BlockJacobi {
+        if out.preconditioner_indefinite() && self.preconditioner != Preconditioner::BlockJacobi {
             let mut fallback = MatrixFree {
                 method: self.method,
                 preconditioner: Preconditioner::BlockJacobi,
@@ -625,10 +605,17 @@ impl MatrixFree {
         self.accept(out, setup_seconds)
     }
 
-    /// An unconverged solve that still reduced the residual is an inexact Newton step.
+    /// An unconverged solve that still reduced the residual is an inexact Newton step; one that
+    /// met a non-finite value is a failure.
     fn accept(&self, out: KrylovOutcome, setup_seconds: f64) -> Result<LinearOutcome, String> {
         let (iterations, relative) = (out.iterations, out.relative_residual);
-        if !out.converged && (relative.is_nan() || relative >= 0.5) {
+        if out.non_finite() {
+            return Err(format!(
+                "{:?} met a non-finite value (NaN or ∞ in a product or the preconditioner) after {iterations} iterations",
+                self.method
+            ));
+        }
+        if !out.converged() && (relative.is_nan() || relative >= 0.5) {
             return Err(format!(
                 "{:?} stopped at relative residual {relative:.2e} after {iterations} iterations",
                 self.method
@@ -637,77 +624,10 @@ impl MatrixFree {
         Ok(LinearOutcome {
             iterations,
             refactored: false,
-            negative_curvature: out.negative_curvature,
+            negative_curvature: out.negative_curvature(),
             setup_seconds,
         })
     }
-}
-
-/// Preconditioned CG (Saad alg. 9.1) with a negative-curvature exit, and a stop where
-/// rᵀM⁻¹r ≤ 0 (an indefinite preconditioner, which CG cannot use).
-fn cg(
-    backend: &mut dyn Backend,
-    u: &[f64],
-    m: &mut Active,
-    b: &[f64],
-    x: &mut [f64],
-    rtol: f64,
-) -> Result<KrylovOutcome, StateError> {
-    let n = b.len();
-    let b_norm = norm(b);
-    let end = |iterations, converged, relative_residual, indefinite| KrylovOutcome {
-        iterations,
-        converged,
-        relative_residual,
-        preconditioner_indefinite: indefinite,
-        negative_curvature: false,
-    };
-    if b_norm == 0.0 {
-        return Ok(end(0, true, 0.0, false));
-    }
-    let mut r = b.to_vec();
-    let mut z = vec![0.0; n];
-    m.apply(backend, u, &r, &mut z)?;
-    let mut p = z.clone();
-    let mut q = vec![0.0; n];
-    let mut rz = dot(&r, &z);
-    if rz.is_nan() || rz <= 0.0 {
-        return Ok(end(0, false, 1.0, true));
-    }
-    for k in 0..MAX_ITERATIONS {
-        backend.apply_tangent(u, &p, &mut q)?;
-        let pq = dot(&p, &q);
-        if pq <= 0.0 {
-            if k == 0 {
-                // The preconditioned gradient: a descent direction, scaled to the first step.
-                x.copy_from_slice(&z);
-            }
-            return Ok(KrylovOutcome {
-                negative_curvature: true,
-                ..end(k + 1, true, norm(&r) / b_norm, false)
-            });
-        }
-        let alpha = rz / pq;
-        for i in 0..n {
-            x[i] += alpha * p[i];
-            r[i] -= alpha * q[i];
-        }
-        let rel = norm(&r) / b_norm;
-        if rel <= rtol {
-            return Ok(end(k + 1, true, rel, false));
-        }
-        m.apply(backend, u, &r, &mut z)?;
-        let rz_next = dot(&r, &z);
-        if rz_next.is_nan() || rz_next <= 0.0 {
-            return Ok(end(k + 1, false, rel, true));
-        }
-        let beta = rz_next / rz;
-        rz = rz_next;
-        for i in 0..n {
-            p[i] = z[i] + beta * p[i];
-        }
-    }
-    Ok(end(MAX_ITERATIONS, false, norm(&r) / b_norm, false))
 }
 
 #[cfg(test)]
@@ -767,12 +687,22 @@ mod tests {
             .map(|l| l.re)
             .fold(f64::NEG_INFINITY, f64::max);
 
-        let sixty = lanczos_largest(&mut backend, &u, &inner, n, false, 60).unwrap();
+        let mut largest = |steps| {
+            let mut k = Tangent {
+                backend: &mut backend,
+                u: &u,
+                rounded: false,
+            };
+            let start = lanczos::start(n);
+            lanczos::largest_eigenvalue(&mut HostSpace::new(n), &mut k, &mut &inner, start, steps)
+                .unwrap()
+        };
+        let sixty = largest(60);
         assert!(
             (sixty - exact).abs() < 1e-9 * exact,
             "{sixty} against {exact}"
         );
-        let eight = lanczos_largest(&mut backend, &u, &inner, n, false, LANCZOS_STEPS).unwrap();
+        let eight = largest(LANCZOS_STEPS);
         assert!(
             eight <= exact * (1.0 + 1e-12) && eight > 0.9 * exact,
             "{eight} against {exact}"

@@ -1,13 +1,11 @@
 //! Solvers over the backend trait: sparse direct factorisations, Krylov methods, Newton with a
 //! line search, and adaptive time stepping.
 
-pub mod chebyshev;
 pub mod contact;
 pub mod coupled;
 pub mod damping;
 pub mod direct;
 pub mod galerkin;
-pub mod krylov;
 pub mod linear;
 pub mod matrix_free;
 pub mod multigrid;

@@ -22,7 +22,6 @@
 //! a symmetric K and CG can use it. Under device CG, `backend::gpu::multigrid` runs the same
 //! cycle on the device from this set-up (`coarse_levels`, `solve_coarsest`).
 
-use super::chebyshev::ChebyshevPolynomial;
 use super::damping::Damped;
 use super::direct::{DirectSolver, FactorError, Symmetry};
 use super::matrix_free::{Inverse, Preconditioning, chebyshev_jacobi, chebyshev_over};
@@ -31,6 +30,7 @@ use crate::backend::{Backend, MechanicsProblem, StateError};
 use crate::fem::dofs::{DIM, DofMap};
 use crate::fem::hex::{NODES, QPS};
 use crate::fem::ordering::nested_dissection;
+use crate::linalg::chebyshev::ChebyshevPolynomial;
 use crate::mesh::hierarchy::{Hierarchy, Transfer};
 use crate::physics::mechanics::StressForm;
 use crate::solve::coupled::DragAssembly;
@@ -457,10 +457,10 @@ impl Multigrid {
         &mut self,
         fine: &mut dyn Backend,
         u: &[f64],
-        r: &[f64],
-        z: &mut [f64],
+        r: &Vec<f64>,
+        z: &mut Vec<f64>,
     ) -> Result<(), StateError> {
-        let smoother = self.fine_smoother.as_ref().expect("setup before apply");
+        let smoother = self.fine_smoother.as_mut().expect("setup before apply");
         cycle(fine, u, smoother, &mut self.coarse, &self.direct, r, z)
     }
 }
@@ -469,11 +469,11 @@ impl Multigrid {
 fn cycle(
     backend: &mut dyn Backend,
     u: &[f64],
-    smoother: &Preconditioning,
+    smoother: &mut Preconditioning,
     coarser: &mut [CoarseLevel],
     direct: &DirectSolver,
-    b: &[f64],
-    x: &mut [f64],
+    b: &Vec<f64>,
+    x: &mut Vec<f64>,
 ) -> Result<(), StateError> {
     let n = b.len();
     let (next, rest) = coarser.split_first_mut().expect("a coarser level");
@@ -493,7 +493,7 @@ fn cycle(
             CoarseLevel::operator(&mut next.backend, &next.shift, &zeros, &mut unassembled);
         let s = next
             .smoother
-            .as_ref()
+            .as_mut()
             .expect("smoothers above the coarsest");
         cycle(op.as_mut(), &next.u, s, rest, direct, &bc, &mut xc)?;
     }

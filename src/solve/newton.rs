@@ -9,12 +9,12 @@
 //! a checkpoint) takes the same iterates.
 
 use super::direct::Symmetry;
-use super::krylov::{dot, norm};
 use super::linear::{LinearOutcome, LinearSolver};
 use super::matrix_free::{MatrixFree, block_jacobi};
 use super::relaxation::CortexRelaxation;
 use super::shifted::Shifted;
 use crate::backend::{Backend, StateError};
+use crate::linalg::space::{dot, norm};
 use crate::physics::mechanics::StressForm;
 use std::fmt;
 use std::time::Instant;

@@ -17,11 +17,14 @@
 //! still lowers the incremental potential, and Newton stops on ‖r‖ over all dofs as before, so
 //! the state it ends in is an equilibrium of the step.
 
-use super::krylov::{dot, norm};
-use super::matrix_free::{KrylovMethod, MatrixFree, Preconditioner};
+use super::matrix_free::{KrylovMethod, MatrixFree, Preconditioner, Tangent};
 use crate::backend::problem::MechanicsProblem;
 use crate::backend::{Backend, DeviceSolve, StateError};
 use crate::fem::dofs::DIM;
+use crate::linalg::HostSpace;
+use crate::linalg::cg::cg;
+use crate::linalg::operator::Masked;
+use crate::linalg::space::{dot, norm};
 use crate::mesh::Region;
 
 /// Newton iterations of one relaxation (the snap's first relaxations take 15–40 at n = 24;
@@ -218,7 +221,7 @@ impl CortexRelaxation {
         d: &mut [f64],
     ) -> Result<usize, StateError> {
         let n = x.len();
-        let mut res: Vec<f64> = r.iter().map(|v| -v).collect();
+        let res: Vec<f64> = r.iter().map(|v| -v).collect();
         let request = DeviceSolve {
             method: KrylovMethod::Cg,
             u: x,
@@ -236,41 +239,31 @@ impl CortexRelaxation {
             return outcome.map(|o| o.iterations);
         }
         let inverse = MatrixFree::inverse(Preconditioner::BlockJacobi, backend, x)?;
-        let mut z = vec![0.0; n];
-        inverse.apply(&res, &mut z);
-        self.masked_out(&mut z);
-        let mut p = z.clone();
-        let mut q = vec![0.0; n];
-        let mut rz = dot(&res, &z);
-        let tolerance = CG_TOLERANCE * norm(&res);
-        d.fill(0.0);
-        for k in 1..=CG_MAX_ITERATIONS {
-            backend.apply_tangent(x, &p, &mut q)?;
-            self.masked_out(&mut q);
-            let curvature = dot(&p, &q);
-            if curvature <= 0.0 {
-                if k == 1 {
-                    d.copy_from_slice(&p);
-                }
-                return Ok(k);
-            }
-            let a = rz / curvature;
-            for i in 0..n {
-                d[i] += a * p[i];
-                res[i] -= a * q[i];
-            }
-            if norm(&res) <= tolerance {
-                return Ok(k);
-            }
-            inverse.apply(&res, &mut z);
-            self.masked_out(&mut z);
-            let rz_next = dot(&res, &z);
-            let b = rz_next / rz;
-            rz = rz_next;
-            for (pi, zi) in p.iter_mut().zip(&z) {
-                *pi = zi + b * *pi;
-            }
-        }
-        Ok(CG_MAX_ITERATIONS)
+        let mask: Vec<f64> = self.mask.iter().map(|&m| f64::from(u8::from(m))).collect();
+        let mut k = Masked {
+            inner: Tangent {
+                backend,
+                u: x,
+                rounded: false,
+            },
+            mask: &mask,
+        };
+        let mut m = Masked {
+            inner: &inverse,
+            mask: &mask,
+        };
+        let mut solution = vec![0.0; n];
+        let space = &mut HostSpace::new(n);
+        let outcome = cg(
+            space,
+            &mut k,
+            &mut m,
+            &res,
+            &mut solution,
+            CG_TOLERANCE,
+            CG_MAX_ITERATIONS,
+        )?;
+        d.copy_from_slice(&solution);
+        Ok(outcome.iterations)
     }
 }

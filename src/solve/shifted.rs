@@ -6,9 +6,9 @@
 
 use crate::backend::{Backend, DeviceSolve, MechanicsProblem, SparseMatrix, StateError};
 use crate::fem::dofs::{DIM, DofMap};
+use crate::linalg::KrylovOutcome;
 use crate::mesh::Mesh;
 use crate::mesh::hierarchy::Transfer;
-use crate::solve::krylov::KrylovOutcome;
 
 /// A backend whose tangent carries σM besides its own.
 pub struct Shifted<'a> {

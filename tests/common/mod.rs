@@ -67,7 +67,7 @@ pub fn gpu_or_skip(test: &str) -> Option<sulcus::backend::gpu::Gpu> {
 /// |a − b| / |b|.
 pub fn relative_error(a: &[f64], b: &[f64]) -> f64 {
     let gap: Vec<f64> = a.iter().zip(b).map(|(x, y)| x - y).collect();
-    sulcus::solve::krylov::norm(&gap) / sulcus::solve::krylov::norm(b)
+    sulcus::linalg::space::norm(&gap) / sulcus::linalg::space::norm(b)
 }
 
 /// Asserts |a − b| ≤ tol |b|, naming `what` and the ratio where it fails.

@@ -13,9 +13,11 @@ use crate::backend::transport::{
     GMRES_MAX_ITERATIONS, GMRES_RESTART, GMRES_RTOL, InvertedElement, TransportProblem,
 };
 use crate::fem::hex::NODES;
+use crate::linalg::HostSpace;
+use crate::linalg::gmres::{Gmres, Orthogonalisation};
+use crate::linalg::operator::HostFn;
 use crate::physics::transport::transport_point;
 use crate::solve::direct::{DirectSolver, Symmetry};
-use crate::solve::krylov::gmres;
 use rayon::prelude::*;
 
 type ElementSystem = ([[f64; NODES]; NODES], [f64; NODES]);
@@ -191,16 +193,21 @@ impl CpuTransport {
         match solver {
             StepSolver::Lu(lu) => {
                 let reused = !self.refresh && lu.is_factored() && {
-                    let outcome = gmres(
-                        |v, y| matrix.mul_vec(v, y),
-                        |z| lu.solve_in_place(z),
-                        &rhs,
-                        &mut x,
-                        RTOL,
-                        MAX_REUSE_ITERATIONS,
-                        MAX_REUSE_ITERATIONS,
-                    );
-                    outcome.converged && x.iter().all(|v| v.is_finite())
+                    let outcome =
+                        Gmres::new(MAX_REUSE_ITERATIONS, Orthogonalisation::ModifiedGramSchmidt)
+                            .solve(
+                                &mut HostSpace::new(rhs.len()),
+                                &mut HostFn(|v: &[f64], y: &mut [f64]| matrix.mul_vec(v, y)),
+                                &mut HostFn(|r: &[f64], z: &mut [f64]| {
+                                    z.copy_from_slice(r);
+                                    lu.solve_in_place(z)
+                                }),
+                                &rhs,
+                                &mut x,
+                                RTOL,
+                                MAX_REUSE_ITERATIONS,
+                            );
+                    outcome.is_ok_and(|o| o.converged()) && x.iter().all(|v| v.is_finite())
                 };
                 if !reused {
                     lu.factor(matrix).map_err(TransportFailure::Factor)?;
@@ -213,17 +220,22 @@ impl CpuTransport {
                 let inverse: Vec<f64> = (0..rhs.len())
                     .map(|i| 1.0 / matrix.values[p.pattern.position(i, i)])
                     .collect();
-                let outcome = gmres(
-                    |v, y| matrix.mul_vec(v, y),
-                    |z| z.iter_mut().zip(&inverse).for_each(|(zi, di)| *zi *= di),
-                    &rhs,
-                    &mut x,
-                    GMRES_RTOL,
-                    GMRES_MAX_ITERATIONS,
-                    GMRES_RESTART,
-                );
+                let Ok(outcome) = Gmres::new(GMRES_RESTART, Orthogonalisation::ModifiedGramSchmidt)
+                    .solve(
+                        &mut HostSpace::new(rhs.len()),
+                        &mut HostFn(|v: &[f64], y: &mut [f64]| matrix.mul_vec(v, y)),
+                        &mut HostFn(|r: &[f64], z: &mut [f64]| {
+                            for ((zi, ri), di) in z.iter_mut().zip(r).zip(&inverse) {
+                                *zi = ri * di;
+                            }
+                        }),
+                        &rhs,
+                        &mut x,
+                        GMRES_RTOL,
+                        GMRES_MAX_ITERATIONS,
+                    );
                 self.krylov_iterations += outcome.iterations;
-                if !outcome.converged {
+                if !outcome.converged() {
                     return Err(TransportFailure::NotConverged {
                         iterations: outcome.iterations,
                         relative_residual: outcome.relative_residual,

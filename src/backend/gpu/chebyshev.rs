@@ -6,7 +6,7 @@
 use super::device::Gpu;
 use super::krylov::DeviceOperator;
 use super::vectors::{VectorKernel, VectorKernels};
-use crate::solve::chebyshev::ChebyshevPolynomial;
+use crate::linalg::chebyshev::ChebyshevPolynomial;
 
 /// Coefficient slots: 1/θ, −1, 1, then two per step.
 pub fn slots(steps: usize) -> usize {

@@ -15,8 +15,9 @@ use super::chebyshev::{self, DeviceChebyshev};
 use super::device::Gpu;
 use super::multigrid::DeviceMultigrid;
 use super::vectors::{VectorKernel, VectorKernels};
-use crate::solve::chebyshev::ChebyshevPolynomial;
-use crate::solve::krylov::{KrylovOutcome, back_substitute, givens_step};
+use crate::linalg::chebyshev::ChebyshevPolynomial;
+use crate::linalg::gmres::Hessenberg;
+use crate::linalg::{KrylovOutcome, KrylovStop};
 use crate::solve::multigrid::Multigrid;
 
 /// CG's coefficient and result slots: α, −α, β; p·q, r·r, r·z (and a spare).
@@ -207,15 +208,9 @@ impl DeviceCg {
         copy(&mut encoder, &self.z, &self.p, n);
         v.record_dot(&mut encoder, &g.dot_rz);
         let mut rz = v.submit_and_read(gpu, encoder)[2];
-        let mut outcome = KrylovOutcome {
-            iterations: 0,
-            converged: false,
-            relative_residual: 1.0,
-            preconditioner_indefinite: false,
-            negative_curvature: false,
-        };
-        if rz.is_nan() || rz <= 0.0 {
-            outcome.preconditioner_indefinite = true;
+        let mut outcome = KrylovOutcome::new(KrylovStop::IterationLimit, 0, 1.0);
+        if let Some(stop) = KrylovStop::preconditioner_breakdown(rz) {
+            outcome.stop = stop;
             read_vector(gpu, &self.x, &self.x_readback, x_full);
             return outcome;
         }
@@ -230,7 +225,11 @@ impl DeviceCg {
             v.record_dot(&mut encoder, &g.dot_pq);
             let pq = v.submit_and_read(gpu, encoder)[0];
             outcome.iterations = k + 1;
-            if pq.is_nan() || pq <= 0.0 {
+            if !pq.is_finite() {
+                outcome.stop = KrylovStop::NonFinite;
+                break;
+            }
+            if pq <= 0.0 {
                 // Negative curvature: the iterate so far, or on the first iteration the
                 // preconditioned gradient, is still a descent direction.
                 if k == 0 {
@@ -238,8 +237,7 @@ impl DeviceCg {
                     copy(&mut encoder, &self.z, &self.x, n);
                     gpu.queue.submit([encoder.finish()]);
                 }
-                outcome.converged = pq <= 0.0;
-                outcome.negative_curvature = pq <= 0.0;
+                outcome.stop = KrylovStop::NegativeCurvature;
                 break;
             }
             let alpha = rz / pq;
@@ -252,12 +250,16 @@ impl DeviceCg {
             v.record_dot(&mut encoder, &g.dot_rz);
             let results = v.submit_and_read(gpu, encoder);
             outcome.relative_residual = results[1].max(0.0).sqrt() / b_norm;
-            if outcome.relative_residual <= rtol {
-                outcome.converged = true;
+            if !outcome.relative_residual.is_finite() {
+                outcome.stop = KrylovStop::NonFinite;
                 break;
             }
-            if results[2].is_nan() || results[2] <= 0.0 {
-                outcome.preconditioner_indefinite = true;
+            if outcome.relative_residual <= rtol {
+                outcome.stop = KrylovStop::Converged;
+                break;
+            }
+            if let Some(stop) = KrylovStop::preconditioner_breakdown(results[2]) {
+                outcome.stop = stop;
                 break;
             }
             let beta = results[2] / rz;
@@ -387,26 +389,23 @@ impl DeviceGmres {
         let mut encoder = VectorKernels::encoder(gpu);
         encoder.clear_buffer(&self.x, 0, None);
         gpu.queue.submit([encoder.finish()]);
-        let mut outcome = KrylovOutcome {
-            iterations: 0,
-            converged: false,
-            relative_residual: 1.0,
-            preconditioner_indefinite: false,
-            negative_curvature: false,
-        };
-        loop {
+        let mut outcome = KrylovOutcome::new(KrylovStop::IterationLimit, 0, 1.0);
+        'restarts: loop {
             let beta = self.residual(gpu, operator);
             outcome.relative_residual = beta / b_norm;
+            if !outcome.relative_residual.is_finite() {
+                outcome.stop = KrylovStop::NonFinite;
+                break;
+            }
             if outcome.relative_residual <= rtol || outcome.iterations >= max_iterations {
-                outcome.converged = outcome.relative_residual <= rtol;
+                if outcome.relative_residual <= rtol {
+                    outcome.stop = KrylovStop::Converged;
+                }
                 break;
             }
             v.set_coefficients(gpu, m + 1, &[1.0 / beta]);
             let steps = m.min(max_iterations - outcome.iterations);
-            let mut h = vec![vec![0.0; steps]; steps + 1];
-            let (mut cs, mut sn) = (vec![0.0; steps], vec![0.0; steps]);
-            let mut rhs = vec![0.0; steps + 1];
-            rhs[0] = beta;
+            let mut hessenberg = Hessenberg::new(steps, beta);
             let mut k = 0;
             while k < steps {
                 // V_k ← w/‖w‖, w ← A M⁻¹ V_k, first Gram–Schmidt pass.
@@ -439,23 +438,25 @@ impl DeviceGmres {
                 let mut encoder = project_out(&second);
                 v.record_dot(&mut encoder, &g.dot_ww);
                 let norm2 = v.submit_and_read(gpu, encoder)[m + 1];
-                for i in 0..=k {
-                    h[i][k] = first[i] + second[i];
+                let mut column: Vec<f64> = (0..=k).map(|i| first[i] + second[i]).collect();
+                column.push(norm2.max(0.0).sqrt());
+                if !column.iter().all(|h| h.is_finite()) {
+                    outcome.stop = KrylovStop::NonFinite;
+                    break 'restarts;
                 }
-                h[k + 1][k] = norm2.max(0.0).sqrt();
-                let next = h[k + 1][k];
-                givens_step(&mut h, &mut cs, &mut sn, &mut rhs, k);
+                let next = column[k + 1];
+                hessenberg.push(k, &column);
                 k += 1;
                 outcome.iterations += 1;
                 if next > 0.0 {
                     v.set_coefficients(gpu, m + 1, &[1.0 / next]);
                 }
-                if rhs[k].abs() / b_norm <= rtol || next == 0.0 {
+                if hessenberg.residual(k) / b_norm <= rtol || next == 0.0 {
                     break;
                 }
             }
             // x ← x + M⁻¹ Σ yⱼ Vⱼ with H y = g (upper triangular, k × k).
-            let y = back_substitute(&h, &rhs, k);
+            let y = hessenberg.solution(k);
             v.set_coefficients(gpu, 0, &y);
             let mut encoder = VectorKernels::encoder(gpu);
             encoder.clear_buffer(&self.t, 0, None);

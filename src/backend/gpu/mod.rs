@@ -27,12 +27,13 @@ use super::cpu::nodal_vectors;
 use super::{Backend, DeviceSolve, ExtraTangent, MechanicsProblem, SparseMatrix, StateError};
 use crate::fem::dofs::{DIM, DofMap};
 use crate::fem::hex::{self, NODES, QPS};
+use crate::linalg::KrylovOutcome;
+use crate::linalg::space::norm;
 use crate::mesh::Mesh;
 use crate::mesh::hierarchy::Transfer;
 use crate::physics::growth::TangentialGrowth;
 use crate::physics::mechanics::elastic_state;
 use crate::solve::galerkin as host_galerkin;
-use crate::solve::krylov::{KrylovOutcome, norm};
 use crate::solve::matrix_free::{GMRES_RESTART, KrylovMethod};
 pub use device::{Gpu, GpuUnavailable};
 use dispatch::{
@@ -695,13 +696,7 @@ impl Backend for GpuBackend {
         let b_norm = norm(request.b);
         if b_norm == 0.0 {
             x.fill(0.0);
-            return Some(Ok(KrylovOutcome {
-                iterations: 0,
-                converged: true,
-                relative_residual: 0.0,
-                preconditioner_indefinite: false,
-                negative_curvature: false,
-            }));
+            return Some(Ok(KrylovOutcome::zero_rhs()));
         }
         // The CG vectors hold the Chebyshev coefficients of one degree; the device's V-cycle
         // smooths the finest level with them.

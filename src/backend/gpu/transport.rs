@@ -337,15 +337,9 @@ impl GpuTransport {
         gpu.write(&gmres.vectors.inverse, 0, &inverse);
         gpu.write(&gmres.b, 0, &b);
         let mut x_full = vec![0.0; n];
-        let b_norm = crate::solve::krylov::norm(&rhs);
+        let b_norm = crate::linalg::space::norm(&rhs);
         let outcome = if b_norm == 0.0 {
-            crate::solve::krylov::KrylovOutcome {
-                iterations: 0,
-                converged: true,
-                relative_residual: 0.0,
-                preconditioner_indefinite: false,
-                negative_curvature: false,
-            }
+            crate::linalg::KrylovOutcome::zero_rhs()
         } else {
             gmres.solve(
                 &self.gpu,
@@ -357,7 +351,7 @@ impl GpuTransport {
             )
         };
         self.krylov_iterations += outcome.iterations;
-        if !outcome.converged {
+        if !outcome.converged() {
             return Err(TransportFailure::NotConverged {
                 iterations: outcome.iterations,
                 relative_residual: outcome.relative_residual,

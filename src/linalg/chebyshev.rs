@@ -1,5 +1,6 @@
-//! The Chebyshev polynomial of the smoother: which part of the spectrum of D⁻¹K it damps, and
-//! the recurrence that applies it (Saad, alg. 12.1).
+//! The Chebyshev polynomial preconditioner and smoother: which part of the spectrum of D⁻¹K it
+//! damps (`ChebyshevPolynomial`), and the recurrence that applies it over a vector space
+//! (`Chebyshev`, Saad alg. 12.1).
 //!
 //! The high-frequency modes the smoother must damp before a coarse level can correct the rest
 //! span, in D⁻¹K (D the nodal blocks), from the dilatational ones near λ_max down to the shear
@@ -8,6 +9,8 @@
 //! shear modes of a nearly incompressible solid undamped, and the V-cycle's iteration counts
 //! then grow with the mesh (BENCHMARKS.md, "The smoother's interval").
 
+use super::operator::{LinearOperator, Preconditioner};
+use super::space::VectorSpace;
 use crate::physics::material::NeoHookean;
 
 /// The polynomial's degree (it applies D⁻¹ `degree` times and K `degree` − 1 times) and the
@@ -57,8 +60,7 @@ impl ChebyshevPolynomial {
 
     /// The recurrence for λ_max of D⁻¹K: the interval's centre θ, and per step the factors
     /// (ρ'ρ, 2ρ'/δ) of d ← ρ'ρ d + (2ρ'/δ) D⁻¹(r − K z), from d = D⁻¹r/θ; δ is the interval's
-    /// half-width, σ = θ/δ, ρ = 1/σ at first and ρ' = 1/(2σ − ρ). The device's smoother
-    /// (`backend::gpu::chebyshev`) runs the same steps.
+    /// half-width, σ = θ/δ, ρ = 1/σ at first and ρ' = 1/(2σ − ρ).
     pub fn steps(&self, lambda_max: f64) -> (f64, Vec<(f64, f64)>) {
         let lambda_min = lambda_max / self.range;
         let theta = 0.5 * (lambda_max + lambda_min);
@@ -74,6 +76,70 @@ impl ChebyshevPolynomial {
             })
             .collect();
         (theta, steps)
+    }
+}
+
+/// z = p(D⁻¹K) D⁻¹ r: the polynomial for one λ_max of D⁻¹K, with its work vectors. Saad alg.
+/// 12.1 on D⁻¹K z = D⁻¹r from z = 0 over [λ_min, λ_max]: d = D⁻¹r/θ, z = d, then per step
+/// d ← ρ'ρ d + (2ρ'/δ) D⁻¹(r − K z), z ← z + d. A fixed polynomial, so M⁻¹ is symmetric where
+/// K and D are, and CG can use it.
+pub struct Chebyshev<S: VectorSpace> {
+    polynomial: ChebyshevPolynomial,
+    lambda_max: f64,
+    theta: f64,
+    steps: Vec<(f64, f64)>,
+    d: S::Vector,
+    residual: S::Vector,
+    scaled: S::Vector,
+}
+
+impl<S: VectorSpace> Chebyshev<S> {
+    pub fn new(space: &mut S, polynomial: ChebyshevPolynomial, lambda_max: f64) -> Self {
+        let (theta, steps) = polynomial.steps(lambda_max);
+        Chebyshev {
+            polynomial,
+            lambda_max,
+            theta,
+            steps,
+            d: space.zeros(),
+            residual: space.zeros(),
+            scaled: space.zeros(),
+        }
+    }
+
+    pub fn polynomial(&self) -> ChebyshevPolynomial {
+        self.polynomial
+    }
+
+    pub fn lambda_max(&self) -> f64 {
+        self.lambda_max
+    }
+
+    /// z = p(D⁻¹K) D⁻¹ r.
+    pub fn apply<K, D>(
+        &mut self,
+        space: &mut S,
+        k: &mut K,
+        d_inv: &mut D,
+        r: &S::Vector,
+        z: &mut S::Vector,
+    ) -> Result<(), K::Error>
+    where
+        K: LinearOperator<S>,
+        D: Preconditioner<S, Error = K::Error>,
+    {
+        let (d, residual, scaled) = (&mut self.d, &mut self.residual, &mut self.scaled);
+        d_inv.apply(space, r, d)?;
+        space.scale(1.0 / self.theta, d);
+        space.copy(d, z);
+        for &(keep, add) in &self.steps {
+            k.apply(space, z, residual)?;
+            space.xpay(r, -1.0, residual);
+            d_inv.apply(space, residual, scaled)?;
+            space.axpby(add, scaled, keep, d);
+            space.axpy(1.0, d, z);
+        }
+        Ok(())
     }
 }
 

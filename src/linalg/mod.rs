@@ -1,0 +1,17 @@
+//! Linear algebra that knows no backend: a vector space (`space`), the operators and
+//! preconditioners that act on its vectors (`operator`), and each Krylov method written once over
+//! them — CG (`cg`), restarted GMRES (`gmres`), the Lanczos λ_max estimate (`lanczos`) and the
+//! Chebyshev polynomial preconditioner (`chebyshev`) — as MFEM's solvers are written over its
+//! `Operator` and `Vector`. A method synchronises only where it asks the space for dot products.
+
+pub mod cg;
+pub mod chebyshev;
+pub mod gmres;
+pub mod lanczos;
+pub mod operator;
+pub mod outcome;
+pub mod space;
+
+pub use operator::{LinearOperator, Preconditioner};
+pub use outcome::{KrylovOutcome, KrylovStop};
+pub use space::{HostSpace, VectorSpace};
