@@ -39,11 +39,14 @@ pub struct StepRecord {
 
 pub const HEADER: &str = "step,t,dt,energy,dE_dt,d2E_dt2,d2E_dt2_negative,newton_iterations,krylov_iterations,max_f,cell_mass,wall_seconds,gyrification_index,sulcal_depth_mean,sulcal_depth_max,wavelength,wavelength_cut,fold_onset,self_intersections,contact_pairs,relaxed_newton_iterations,beyond_basal_plane,relaxation_krylov_iterations,transport_seconds,preconditioner_setup_seconds,krylov_seconds,line_search_seconds,other_seconds";
 
-/// (dE/dt, d²E/dt²) of each record.
+/// (dE/dt, d²E/dt²) of each record; none where a difference quotient is not finite (steps so
+/// short that the divided differences overflow or lose every digit).
 pub fn rates(records: &[StepRecord]) -> Vec<Option<(f64, f64)>> {
     let t: Vec<f64> = records.iter().map(|r| r.t).collect();
     let e: Vec<f64> = records.iter().map(|r| r.energy).collect();
-    energy_rates(&t, &e)
+    (energy_rates(&t, &e).into_iter())
+        .map(|rate| rate.filter(|(d1, d2)| d1.is_finite() && d2.is_finite()))
+        .collect()
 }
 
 pub fn csv(records: &[StepRecord]) -> String {
