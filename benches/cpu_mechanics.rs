@@ -10,8 +10,8 @@ use sulcus::backend::cpu::CpuBackend;
 use sulcus::case::Case;
 use sulcus::fem::ElementKind;
 use sulcus::fem::ordering::nested_dissection;
+use sulcus::linalg::direct::DirectSolver;
 use sulcus::physics::growth::growth_stretch;
-use sulcus::solve::direct::DirectSolver;
 use sulcus::solve::newton::symmetry_of;
 
 struct Setup {

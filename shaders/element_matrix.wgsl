@@ -1,6 +1,6 @@
 // Fixed symmetric element matrices as an operator: y = Σₑ Kₑ vₑ, the Galerkin coarse levels of
 // multigrid (src/solve/galerkin.rs) under CG. Twin of `upper_product` in
-// src/backend/cpu/element_matrix.rs, in the same order of sums. One thread per element, one
+// src/fem/element_matrix.rs, in the same order of sums. One thread per element, one
 // colour at a time (no two elements of a colour share a node), so the nodal sums need no
 // atomics and are taken in the CPU backend's order.
 

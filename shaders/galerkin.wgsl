@@ -1,5 +1,5 @@
 // The Galerkin coarse operator of multigrid's first coarse level on the device; twin of
-// `solve::galerkin::coarsen` for the Q1 element (the host forms F-bar's). One thread per coarse
+// `fem::galerkin::coarsen` for the Q1 element (the host forms F-bar's). One thread per coarse
 // element E and coarse column c = 3B + j:
 //   K_c(E) e_c = Σ_{e ⊂ E} (pₑ ⊗ I₃)ᵀ Kₑ (pₑ ⊗ I₃) e_c,
 // where (pₑ ⊗ I₃) e_c is the fine element displacement pₑ[a][B] eⱼ at corner a, pₑ[a][B] = N_B(ξₐ)

@@ -28,7 +28,7 @@ fn add_to_blocks(@builtin(global_invocation_id) id: vec3<u32>) {
     }
 }
 
-// Twin of `solve::matrix_free::nodal_block_inverse`: (M + diag shift)⁻¹ over the components
+// Twin of `linalg::jacobi::nodal_block_inverse`: (M + diag shift)⁻¹ over the components
 // that move, with the rows and columns of the others zero; its diagonal's inverse alone where
 // `block` is false.
 fn nodal_block_inverse(block_of_k: Mat3, moves: vec3<bool>, shift: Vec3, block: bool) -> Mat3 {

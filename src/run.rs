@@ -13,6 +13,7 @@ use crate::case::{Case, GeometryKind, InputError, LinearMode};
 use crate::fem::dofs::DofMap;
 use crate::fem::geometry::{ReferenceGeometry, interpolate_to_points};
 use crate::fem::hex::QPS;
+use crate::linalg::KrylovMethod;
 use crate::linalg::chebyshev::ChebyshevPolynomial;
 use crate::mesh::hierarchy::Hierarchy;
 use crate::mesh::shell::{ShellSpec, hemi_ellipsoid_shell};
@@ -36,7 +37,7 @@ use crate::solve::coupled::{
     BeforeNewton, Coupled, GrowthModel, GrowthSource, Mechanics, Partway, State, StepFailure,
 };
 use crate::solve::linear::LinearSolver;
-use crate::solve::matrix_free::{KrylovMethod, MatrixFree, Preconditioner};
+use crate::solve::matrix_free::{MatrixFree, Preconditioner};
 use crate::solve::multigrid::{CoarseOperator, Multigrid};
 use crate::solve::newton::{NewtonClock, NewtonProgress, NewtonSeconds, NewtonSettings};
 use crate::solve::stepping::StepControl;

@@ -13,13 +13,14 @@ use common::{
 use sulcus::backend::cpu::CpuBackend;
 use sulcus::backend::gpu::GpuBackend;
 use sulcus::backend::{Backend, MechanicsProblem, StateError};
+use sulcus::linalg::jacobi::nodal_inverse_blocks;
 use sulcus::linalg::space::dot;
 use sulcus::mesh::hierarchy::Hierarchy;
 use sulcus::physics::contact::ContactLaw;
 use sulcus::physics::mechanics::StressForm;
 use sulcus::solve::contact::{ActivePair, ContactSettings, Contacting, SurfaceContact, pair_dofs};
 use sulcus::solve::linear::LinearSolver;
-use sulcus::solve::matrix_free::{MatrixFree, nodal_inverse_blocks};
+use sulcus::solve::matrix_free::MatrixFree;
 use sulcus::solve::multigrid::{CoarseOperator, Multigrid};
 use sulcus::solve::newton::{self, NewtonFailure, NewtonSettings};
 
@@ -466,7 +467,7 @@ fn multigrid_cg_with_contact_solves_the_whole_tangent_on_both_backends() {
 #[test]
 fn device_krylov_applies_the_pairs_positive_parts_and_near_convergence_their_hessians() {
     use sulcus::backend::DeviceSolve;
-    use sulcus::solve::matrix_free::KrylovMethod;
+    use sulcus::linalg::KrylovMethod;
     let Some(gpu) = gpu_or_skip("device CG with contact") else {
         return;
     };

@@ -111,7 +111,7 @@ fn every_shader_variant_parses_validates_and_translates() {
 fn the_device_nodal_inverse_matches_the_rust_reference() {
     use sulcus::backend::gpu::nodal_inverse::{NodalInverseKernel, block_additions};
     use sulcus::backend::gpu::vectors::VectorKernels;
-    use sulcus::solve::matrix_free::nodal_block_inverse;
+    use sulcus::linalg::jacobi::nodal_block_inverse;
     let Some(gpu) = gpu_or_skip("the_device_nodal_inverse_matches_the_rust_reference") else {
         return;
     };
@@ -185,8 +185,8 @@ fn the_device_nodal_inverse_matches_the_rust_reference() {
 
 #[test]
 fn device_element_matrices_match_the_cpu_frozen_tangent() {
-    use sulcus::backend::cpu::ELEMENT_MATRIX;
     use sulcus::backend::gpu::element_matrix::DeviceElementMatrices;
+    use sulcus::fem::element_matrix::ELEMENT_MATRIX;
     let Some(gpu) = gpu_or_skip("element matrices") else {
         return;
     };
@@ -778,8 +778,9 @@ fn device_gmres_matches_host_gmres_on_the_paper_tangent() {
 #[test]
 fn device_cg_matches_host_cg_on_the_same_tangent() {
     use sulcus::backend::DeviceSolve;
+    use sulcus::linalg::KrylovMethod;
     use sulcus::solve::linear::LinearSolver;
-    use sulcus::solve::matrix_free::{KrylovMethod, Preconditioner};
+    use sulcus::solve::matrix_free::Preconditioner;
     let Some(gpu) = gpu_or_skip("device CG") else {
         return;
     };
@@ -959,9 +960,10 @@ fn device_grid_transfers_match_the_rust_prolongation_and_restriction() {
 #[test]
 fn device_multigrid_cg_matches_host_multigrid_cg() {
     use sulcus::backend::DeviceSolve;
+    use sulcus::linalg::KrylovMethod;
     use sulcus::mesh::hierarchy::Hierarchy;
     use sulcus::solve::linear::LinearSolver;
-    use sulcus::solve::matrix_free::{KrylovMethod, MatrixFree};
+    use sulcus::solve::matrix_free::MatrixFree;
     use sulcus::solve::multigrid::{CoarseOperator, Multigrid};
     let Some(gpu) = gpu_or_skip("device multigrid") else {
         return;
@@ -1054,9 +1056,10 @@ fn device_multigrid_cg_matches_host_multigrid_cg() {
 fn multigrid_levels_beyond_the_binding_limit_fall_back_to_the_host_cycle() {
     use sulcus::backend::DeviceSolve;
     use sulcus::backend::gpu::element_matrix::PACKED_ELEMENT_MATRIX;
+    use sulcus::linalg::KrylovMethod;
     use sulcus::mesh::hierarchy::Hierarchy;
     use sulcus::solve::linear::LinearSolver;
-    use sulcus::solve::matrix_free::{KrylovMethod, MatrixFree};
+    use sulcus::solve::matrix_free::MatrixFree;
     use sulcus::solve::multigrid::{CoarseOperator, Multigrid};
     let Some(gpu) = gpu_or_skip("multigrid fallback") else {
         return;
@@ -1116,14 +1119,14 @@ fn multigrid_levels_beyond_the_binding_limit_fall_back_to_the_host_cycle() {
     assert!(d <= 1e-8, "{d:e}");
 }
 
-/// The device's Galerkin pass (`shaders/galerkin.wgsl`) against the host's (`solve::galerkin`)
+/// The device's Galerkin pass (`shaders/galerkin.wgsl`) against the host's (`fem::galerkin`)
 /// on a grown, strained hemi-ellipsoid and its once-coarsened level, ν = 0.49: the same coarse
 /// element matrices to 1e-12 of the largest entry; and an inverted fine element is reported.
 #[test]
 fn the_device_galerkin_pass_matches_the_host_pass() {
     use sulcus::backend::StateError;
+    use sulcus::fem::galerkin::corners_in_parents;
     use sulcus::mesh::hierarchy::Hierarchy;
-    use sulcus::solve::galerkin::corners_in_parents;
     let Some(gpu) = gpu_or_skip("the_device_galerkin_pass_matches_the_host_pass") else {
         return;
     };

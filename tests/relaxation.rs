@@ -12,11 +12,11 @@ use common::{
 use sulcus::backend::cpu::CpuBackend;
 use sulcus::backend::gpu::{Gpu, GpuBackend};
 use sulcus::backend::{Backend, DeviceSolve, MechanicsProblem, StateError};
+use sulcus::linalg::KrylovMethod;
 use sulcus::linalg::space::norm;
 use sulcus::physics::growth::{GrowthLaw, growth_stretch};
 use sulcus::physics::mechanics::StressForm;
 use sulcus::solve::linear::LinearSolver;
-use sulcus::solve::matrix_free::KrylovMethod;
 use sulcus::solve::newton::{self, NewtonSettings, NewtonStats};
 use sulcus::solve::relaxation::CortexRelaxation;
 

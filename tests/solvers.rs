@@ -7,10 +7,10 @@ use common::{Lcg, shell_problem, small_shell};
 use sulcus::backend::Backend;
 use sulcus::backend::cpu::CpuBackend;
 use sulcus::fem::ordering::nested_dissection;
+use sulcus::linalg::direct::{DirectSolver, Symmetry};
 use sulcus::linalg::space::norm;
 use sulcus::physics::growth::{GrowthLaw, growth_stretch};
 use sulcus::physics::mechanics::StressForm;
-use sulcus::solve::direct::{DirectSolver, Symmetry};
 use sulcus::solve::linear::ReusedFactorization;
 
 fn relative_residual(k: &sulcus::backend::SparseMatrix, x: &[f64], b: &[f64]) -> f64 {

@@ -6,13 +6,12 @@ pub mod gpu;
 pub mod problem;
 pub mod transport;
 
+pub use crate::linalg::sparse::SparseMatrix;
 pub use problem::MechanicsProblem;
 
-use crate::fem::sparsity::Pattern;
 use crate::mesh::Mesh;
 use crate::mesh::hierarchy::Transfer;
 use std::fmt;
-use std::sync::Arc;
 
 /// A state at which an element kernel cannot be evaluated.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -22,6 +21,13 @@ pub enum StateError {
     /// The outer surface passes through itself at more triangle pairs, plus points beyond the
     /// mirror plane, than at the step's start (`mechanics.contact`).
     SurfaceCrossing { pairs: usize },
+}
+
+/// A preconditioner that cannot fail meets an operator that can.
+impl From<std::convert::Infallible> for StateError {
+    fn from(never: std::convert::Infallible) -> Self {
+        match never {}
+    }
 }
 
 impl fmt::Display for StateError {
@@ -40,35 +46,9 @@ impl fmt::Display for StateError {
     }
 }
 
-/// An assembled sparse matrix over free dofs (compressed sparse columns, full pattern).
-#[derive(Clone, Debug)]
-pub struct SparseMatrix {
-    pub pattern: Arc<Pattern>,
-    pub values: Vec<f64>,
-}
-
-impl SparseMatrix {
-    pub fn zeros(pattern: Arc<Pattern>) -> Self {
-        let values = vec![0.0; pattern.nnz()];
-        SparseMatrix { pattern, values }
-    }
-
-    /// y = A x.
-    pub fn mul_vec(&self, x: &[f64], y: &mut [f64]) {
-        y.fill(0.0);
-        let p = &self.pattern;
-        for (col, &xc) in x.iter().enumerate() {
-            let range = p.col_ptr[col] as usize..p.col_ptr[col + 1] as usize;
-            for (&row, &v) in p.row_idx[range.clone()].iter().zip(&self.values[range]) {
-                y[row as usize] += v * xc;
-            }
-        }
-    }
-}
-
 /// A Krylov solve of (K(u) + diag shift) x = b with its vectors on the device (free-dof vectors).
 pub struct DeviceSolve<'a> {
-    pub method: crate::solve::matrix_free::KrylovMethod,
+    pub method: crate::linalg::KrylovMethod,
     pub u: &'a [f64],
     /// A diagonal added to the tangent (the drag's ξV/Δt).
     pub shift: Option<&'a [f64]>,
@@ -173,7 +153,7 @@ pub trait Backend {
     fn convexify_tangent(&mut self) -> bool {
         false
     }
-    /// The Galerkin coarse operator Pᵀ K(u) P on `coarse` (`solve::galerkin`), as element
+    /// The Galerkin coarse operator Pᵀ K(u) P on `coarse` (`fem::galerkin`), as element
     /// matrices, where the backend forms its element tangents; a wrapper's drag is not in it.
     fn galerkin_operator(
         &mut self,

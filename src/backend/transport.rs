@@ -3,26 +3,25 @@
 //! and proliferation fields, and the deformed quadrature points the weak form of
 //! `physics::transport` is evaluated at.
 
-use crate::backend::cpu::kernels::displacement_gradient;
 use crate::backend::cpu::transport::CpuTransport;
 use crate::backend::gpu::transport::GpuTransport;
 use crate::fem::dofs::{DIM, DofMap};
 use crate::fem::geometry::ReferenceGeometry;
+use crate::fem::hex::displacement_gradient;
 use crate::fem::hex::{self, NODES, QPS};
 use crate::fem::sparsity::Pattern;
+use crate::linalg::direct::FactorError;
 use crate::mesh::Mesh;
 use crate::physics::transport::{TransportCoefficients, TransportPoint};
-use crate::solve::direct::FactorError;
 use glam::{DMat3, DVec3};
 use std::fmt;
 use std::sync::Arc;
 
 /// GMRES with Jacobi on a step (the GPU's solver, and the CPU's on large meshes) stops at this
 /// relative residual (as tight as the CPU's LU-preconditioned reuse test), within this many
-/// iterations, restarted every `GMRES_RESTART`.
+/// iterations, restarted every `linalg::gmres::RESTART`.
 pub const GMRES_RTOL: f64 = 1e-12;
 pub const GMRES_MAX_ITERATIONS: usize = 2000;
-pub const GMRES_RESTART: usize = 60;
 
 #[derive(Debug, Clone, PartialEq)]
 pub enum TransportFailure {

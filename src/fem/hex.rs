@@ -3,7 +3,8 @@
 //! Node order is VTK's (VTK_HEXAHEDRON = 12): the bottom face ξ₃ = −1 counter-clockwise seen
 //! from above, then the top face.
 
-use glam::DVec3;
+use crate::physics::tensor::outer;
+use glam::{DMat3, DVec3};
 
 pub const NODES: usize = 8;
 pub const QPS: usize = 8;
@@ -37,4 +38,10 @@ pub fn shape_gradients(xi: DVec3) -> [DVec3; NODES] {
         let (p, q, r) = (1.0 + xi.x * a, 1.0 + xi.y * b, 1.0 + xi.z * c);
         DVec3::new(0.125 * a * q * r, 0.125 * b * p * r, 0.125 * c * p * q)
     })
+}
+
+/// Grad u = Σₐ uₐ ⊗ Grad Nₐ, uₐ the element's nodal displacements and Grad Nₐ its shape-function
+/// gradients at a point.
+pub fn displacement_gradient(u: &[DVec3; NODES], grad_n: &[DVec3; NODES]) -> DMat3 {
+    (0..NODES).fold(DMat3::ZERO, |h, a| h + outer(u[a], grad_n[a]))
 }

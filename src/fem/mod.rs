@@ -3,6 +3,8 @@
 
 pub mod colouring;
 pub mod dofs;
+pub mod element_matrix;
+pub mod galerkin;
 pub mod geometry;
 pub mod hex;
 pub mod ordering;

@@ -26,7 +26,8 @@ pub fn cg<S, A, M>(
 where
     S: VectorSpace,
     A: LinearOperator<S>,
-    M: Preconditioner<S, Error = A::Error>,
+    M: Preconditioner<S>,
+    A::Error: From<M::Error>,
 {
     space.clear(x);
     let b_norm = space.norm(b);

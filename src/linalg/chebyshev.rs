@@ -126,7 +126,8 @@ impl<S: VectorSpace> Chebyshev<S> {
     ) -> Result<(), K::Error>
     where
         K: LinearOperator<S>,
-        D: Preconditioner<S, Error = K::Error>,
+        D: Preconditioner<S>,
+        K::Error: From<D::Error>,
     {
         let (d, residual, scaled) = (&mut self.d, &mut self.residual, &mut self.scaled);
         d_inv.apply(space, r, d)?;

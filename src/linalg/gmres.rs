@@ -12,6 +12,9 @@ use super::operator::{LinearOperator, Preconditioner};
 use super::outcome::{KrylovOutcome, KrylovStop};
 use super::space::VectorSpace;
 
+/// The restart length sulcus's GMRES solves use: 60 basis vectors.
+pub const RESTART: usize = 60;
+
 /// How the Arnoldi step orthogonalises w = A M⁻¹ Vₖ against V₀ … Vₖ.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum Orthogonalisation {
@@ -51,7 +54,8 @@ impl Gmres {
     where
         S: VectorSpace,
         A: LinearOperator<S>,
-        M: Preconditioner<S, Error = A::Error>,
+        M: Preconditioner<S>,
+        A::Error: From<M::Error>,
     {
         let b_norm = space.norm(b);
         if b_norm == 0.0 {

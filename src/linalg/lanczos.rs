@@ -20,7 +20,8 @@ pub fn largest_eigenvalue<S, K, D>(
 where
     S: VectorSpace,
     K: LinearOperator<S>,
-    D: Preconditioner<S, Error = K::Error>,
+    D: Preconditioner<S>,
+    K::Error: From<D::Error>,
 {
     let mut r = start;
     let mut z = space.zeros();

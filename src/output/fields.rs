@@ -2,10 +2,10 @@
 //! Jg = det Fg and det Fe averaged over each element's quadrature points; the region id.
 
 use super::vtu::{self, DataArray};
-use crate::backend::cpu::kernels::displacement_gradient;
 use crate::fem::dofs::DIM;
 use crate::fem::geometry::ReferenceGeometry;
 use crate::fem::hex::QPS;
+use crate::fem::hex::displacement_gradient;
 use crate::mesh::Mesh;
 use crate::physics::growth::TangentialGrowth;
 use crate::physics::mechanics::elastic_state;

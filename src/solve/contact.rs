@@ -41,11 +41,12 @@
 //! the GPU backend adds them to its products and nodal blocks there, so that CG and the V-cycle
 //! stay on the device while pairs are in contact.
 
-use crate::backend::cpu::ELEMENT_MATRIX;
 use crate::backend::{
     Backend, DeviceSolve, ExtraTangent, MechanicsProblem, SparseMatrix, StateError,
 };
 use crate::fem::dofs::{DIM, DofMap};
+use crate::fem::element_matrix::ELEMENT_MATRIX;
+use crate::fem::galerkin;
 use crate::fem::hex::NODES;
 use crate::linalg::KrylovOutcome;
 use crate::mesh::Mesh;
@@ -56,7 +57,6 @@ use crate::morphometrics::surface::OuterSurface;
 use crate::physics::contact::{
     ContactLaw, EdgePenalty, GapPenalty, PAIR_DOFS, PairTerms, edge_gap_penalty, gap_penalty,
 };
-use crate::solve::galerkin;
 use glam::DVec3;
 use rayon::prelude::*;
 use std::collections::HashMap;

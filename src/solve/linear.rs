@@ -8,12 +8,12 @@
 //! alone, is small, and GMRES on K itself absorbs it in a few iterations, at a fraction of the
 //! cost of a sparse LU.
 
-use super::direct::{DirectSolver, FactorError, Symmetry};
 use super::matrix_free::MatrixFree;
 use super::newton::symmetry_of;
 use crate::backend::{Backend, MechanicsProblem, SparseMatrix};
 use crate::fem::ordering::nested_dissection;
 use crate::linalg::HostSpace;
+use crate::linalg::direct::{DirectSolver, FactorError, Symmetry};
 use crate::linalg::gmres::{Gmres, Orthogonalisation};
 use crate::linalg::operator::HostFn;
 

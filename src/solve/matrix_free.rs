@@ -9,21 +9,16 @@
 use super::linear::LinearOutcome;
 use super::multigrid::{CoarseOperator, Multigrid};
 use crate::backend::{Backend, DeviceSolve, StateError};
-use crate::fem::dofs::{DIM, DofMap};
 use crate::linalg::cg::cg;
 use crate::linalg::chebyshev::{Chebyshev, ChebyshevPolynomial};
-use crate::linalg::gmres::{Gmres, Orthogonalisation};
+use crate::linalg::gmres::{Gmres, Orthogonalisation, RESTART};
+use crate::linalg::jacobi::Inverse;
 use crate::linalg::lanczos;
-use crate::linalg::{HostSpace, KrylovOutcome, LinearOperator, Preconditioner as Precondition};
+use crate::linalg::{
+    HostSpace, KrylovMethod, KrylovOutcome, LinearOperator, Preconditioner as Precondition,
+};
 use crate::physics::mechanics::StressForm;
-use glam::DMat3;
 use std::cell::RefCell;
-
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
-pub enum KrylovMethod {
-    Cg,
-    Gmres,
-}
 
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum Preconditioner {
@@ -39,9 +34,8 @@ pub enum Preconditioner {
 const LANCZOS_STEPS: usize = 8;
 const LAMBDA_MARGIN: f64 = 1.15;
 
-/// Iterations a solve may take (CG; GMRES restarts every `GMRES_RESTART`).
+/// Iterations a solve may take (CG; GMRES restarts every `gmres::RESTART`).
 const MAX_ITERATIONS: usize = 4000;
-pub const GMRES_RESTART: usize = 60;
 
 pub struct MatrixFree {
     pub method: KrylovMethod,
@@ -144,62 +138,6 @@ pub(crate) enum Preconditioning {
         /// device twin does.
         rounded: bool,
     },
-}
-
-/// (Block) Jacobi.
-pub(crate) enum Inverse {
-    Diagonal(Vec<f64>),
-    /// Per free dof: its node's block row restricted to the free dofs, as (free index, value).
-    Blocks(Vec<Vec<(usize, f64)>>),
-}
-
-impl Inverse {
-    /// Nodal block Jacobi of K + diag shift from K's nodal blocks (`Backend::block_diagonal`).
-    pub(crate) fn blocks(dofs: &DofMap, blocks: &[f64], shift: Option<&[f64]>) -> Self {
-        let inverse = nodal_inverse_blocks(dofs, blocks, shift, true);
-        let rows = dofs
-            .dof_of_free()
-            .iter()
-            .map(|&dof| {
-                let (node, i) = (dof as usize / DIM, dof as usize % DIM);
-                (0..DIM)
-                    .filter_map(|j| {
-                        let f = dofs.free(DIM * node + j)?;
-                        Some((f, inverse[9 * node + 3 * j + i]))
-                    })
-                    .collect()
-            })
-            .collect();
-        Inverse::Blocks(rows)
-    }
-
-    pub(crate) fn apply(&self, r: &[f64], z: &mut [f64]) {
-        match self {
-            Inverse::Diagonal(d) => {
-                for ((zi, ri), di) in z.iter_mut().zip(r).zip(d) {
-                    *zi = ri * di;
-                }
-            }
-            Inverse::Blocks(rows) => {
-                for (zi, row) in z.iter_mut().zip(rows) {
-                    *zi = row.iter().map(|&(j, b)| b * r[j]).sum();
-                }
-            }
-        }
-    }
-}
-
-impl Precondition<HostSpace> for &Inverse {
-    type Error = StateError;
-    fn apply(
-        &mut self,
-        _: &mut HostSpace,
-        r: &Vec<f64>,
-        z: &mut Vec<f64>,
-    ) -> Result<(), StateError> {
-        Inverse::apply(self, r, z);
-        Ok(())
-    }
 }
 
 impl Preconditioning {
@@ -319,73 +257,6 @@ pub(crate) fn chebyshev_over(
         polynomial: Chebyshev::new(&mut HostSpace::new(u.len()), polynomial, lambda_max),
         inner,
         rounded,
-    })
-}
-
-/// The inverse of each node's 3 × 3 block of K + diag shift (column-major, 9 per node) over its
-/// free components, with the rows and columns of prescribed dofs zero; only its diagonal where
-/// `block` is false (Jacobi). `blocks` are the nodal blocks over all dofs, `shift` over the free
-/// ones.
-pub fn nodal_inverse_blocks(
-    dofs: &DofMap,
-    blocks: &[f64],
-    shift: Option<&[f64]>,
-    block: bool,
-) -> Vec<f64> {
-    let n_nodes = dofs.n_dofs() / DIM;
-    let mut out = vec![0.0; 9 * n_nodes];
-    for node in 0..n_nodes {
-        let free: [Option<usize>; DIM] = std::array::from_fn(|c| dofs.free(DIM * node + c));
-        let moves = free.map(|f| f.is_some());
-        let shift = free.map(|f| f.zip(shift).map_or(0.0, |(f, s)| s[f]));
-        out[9 * node..9 * node + 9].copy_from_slice(&nodal_block_inverse(
-            &blocks[9 * node..9 * node + 9],
-            moves,
-            shift,
-            block,
-        ));
-    }
-    out
-}
-
-/// One node's block of the (block) Jacobi inverse: (M + diag shift)⁻¹ over the components that
-/// `moves`, M its 3 × 3 block of K (column-major), with the rows and columns of the others zero;
-/// only its diagonal where `block` is false. The WGSL twin of the same name
-/// (`shaders/nodal_inverse.wgsl`) forms the GPU backend's preconditioner.
-pub fn nodal_block_inverse(
-    block_of_k: &[f64],
-    moves: [bool; DIM],
-    shift: [f64; DIM],
-    block: bool,
-) -> [f64; 9] {
-    let mut m = DMat3::from_cols_slice(block_of_k);
-    for c in 0..DIM {
-        if moves[c] {
-            m.col_mut(c)[c] += shift[c];
-        } else {
-            // Identity over the components that stay, so the others' block is inverted alone.
-            for k in 0..DIM {
-                m.col_mut(c)[k] = if k == c { 1.0 } else { 0.0 };
-                m.col_mut(k)[c] = if k == c { 1.0 } else { 0.0 };
-            }
-        }
-    }
-    let inv = if block {
-        m.inverse()
-    } else {
-        DMat3::from_diagonal(glam::DVec3::new(
-            1.0 / m.x_axis.x,
-            1.0 / m.y_axis.y,
-            1.0 / m.z_axis.z,
-        ))
-    };
-    std::array::from_fn(|k| {
-        let (j, i) = (k / DIM, k % DIM);
-        if moves[i] && moves[j] {
-            inv.col(j)[i]
-        } else {
-            0.0
-        }
     })
 }
 
@@ -557,8 +428,8 @@ impl MatrixFree {
                 rtol,
                 MAX_ITERATIONS,
             ),
-            KrylovMethod::Gmres => {
-                Gmres::new(GMRES_RESTART, Orthogonalisation::ModifiedGramSchmidt).solve(
+            KrylovMethod::Gmres => Gmres::new(RESTART, Orthogonalisation::ModifiedGramSchmidt)
+                .solve(
                     space,
                     &mut a,
                     &mut m,
@@ -566,8 +437,7 @@ impl MatrixFree {
                     &mut solution,
                     rtol,
                     MAX_ITERATIONS,
-                )
-            }
+                ),
         };
         x.copy_from_slice(&solution);
         let out = outcome.map_err(|e| e.to_string())?;

@@ -4,8 +4,6 @@
 pub mod contact;
 pub mod coupled;
 pub mod damping;
-pub mod direct;
-pub mod galerkin;
 pub mod linear;
 pub mod matrix_free;
 pub mod multigrid;

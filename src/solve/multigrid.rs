@@ -2,7 +2,7 @@
 //!
 //! Levels come from `mesh::hierarchy`: the case's mesh, then coarser ones by every other grid
 //! line. A coarser level's operator is one of (`CoarseOperator`)
-//! - the Galerkin product Pᵀ K P of the next finer level's (`solve::galerkin`), held as element
+//! - the Galerkin product Pᵀ K P of the next finer level's (`fem::galerkin`), held as element
 //!   matrices: positive definite wherever the finest K is; formed from the finest level's
 //!   element tangents once per set-up (on the host, for the GPU backend too);
 //! - re-discretised: its own element kernels at the finer state restricted to it — u injected
@@ -23,14 +23,15 @@
 //! cycle on the device from this set-up (`coarse_levels`, `solve_coarsest`).
 
 use super::damping::Damped;
-use super::direct::{DirectSolver, FactorError, Symmetry};
-use super::matrix_free::{Inverse, Preconditioning, chebyshev_jacobi, chebyshev_over};
+use super::matrix_free::{Preconditioning, chebyshev_jacobi, chebyshev_over};
 use crate::backend::cpu::CpuBackend;
 use crate::backend::{Backend, MechanicsProblem, StateError};
 use crate::fem::dofs::{DIM, DofMap};
 use crate::fem::hex::{NODES, QPS};
 use crate::fem::ordering::nested_dissection;
 use crate::linalg::chebyshev::ChebyshevPolynomial;
+use crate::linalg::direct::{DirectSolver, FactorError, Symmetry};
+use crate::linalg::jacobi::Inverse;
 use crate::mesh::hierarchy::{Hierarchy, Transfer};
 use crate::physics::mechanics::StressForm;
 use crate::solve::coupled::DragAssembly;
@@ -140,7 +141,7 @@ pub struct LevelState<'a> {
     pub g: &'a [f64],
     /// The drag's diagonal (free dofs), restricted.
     pub shift: Option<&'a [f64]>,
-    /// Pᵀ K P as element matrices (`solve::galerkin`), where the level is Galerkin.
+    /// Pᵀ K P as element matrices (`fem::galerkin`), where the level is Galerkin.
     pub element_matrices: Option<&'a [f64]>,
     /// The nodal blocks of its tangent, drag excluded (`Backend::block_diagonal`); empty on
     /// the coarsest level.
@@ -196,7 +197,7 @@ pub struct Multigrid {
 /// How a coarser level's tangent is made from the next finer level.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum CoarseOperator {
-    /// Pᵀ K P (`solve::galerkin`): positive definite wherever the finest tangent is.
+    /// Pᵀ K P (`fem::galerkin`): positive definite wherever the finest tangent is.
     Galerkin,
     /// The level's own element kernels at the restricted state (matrix-free, on the device
     /// too).

@@ -8,12 +8,12 @@
 //! the solve can hand out a restart point, from which a later solve (in another process, after
 //! a checkpoint) takes the same iterates.
 
-use super::direct::Symmetry;
 use super::linear::{LinearOutcome, LinearSolver};
 use super::matrix_free::{MatrixFree, block_jacobi};
 use super::relaxation::CortexRelaxation;
 use super::shifted::Shifted;
 use crate::backend::{Backend, StateError};
+use crate::linalg::direct::Symmetry;
 use crate::linalg::space::{dot, norm};
 use crate::physics::mechanics::StressForm;
 use std::fmt;

@@ -17,11 +17,12 @@
 //! still lowers the incremental potential, and Newton stops on ‖r‖ over all dofs as before, so
 //! the state it ends in is an equilibrium of the step.
 
-use super::matrix_free::{KrylovMethod, MatrixFree, Preconditioner, Tangent};
+use super::matrix_free::{MatrixFree, Preconditioner, Tangent};
 use crate::backend::problem::MechanicsProblem;
 use crate::backend::{Backend, DeviceSolve, StateError};
 use crate::fem::dofs::DIM;
 use crate::linalg::HostSpace;
+use crate::linalg::KrylovMethod;
 use crate::linalg::cg::cg;
 use crate::linalg::operator::Masked;
 use crate::linalg::space::{dot, norm};

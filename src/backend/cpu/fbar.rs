@@ -12,8 +12,9 @@
 //! element matrix (`tangent`) is the same derivative written out in closed form, and the tests
 //! hold the two, and finite differences, equal.
 
-use super::kernels::{Constitutive, ElementData, displacement_gradient};
+use super::kernels::{Constitutive, ElementData};
 use crate::backend::StateError;
+use crate::fem::hex::displacement_gradient;
 use crate::fem::hex::{NODES, QPS};
 use crate::physics::material::ElasticState;
 use crate::physics::mechanics::{

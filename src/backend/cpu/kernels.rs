@@ -7,7 +7,7 @@ use super::fbar;
 use crate::backend::StateError;
 use crate::fem::ElementKind;
 use crate::fem::geometry::QuadraturePoint;
-use crate::fem::hex::NODES;
+use crate::fem::hex::{NODES, displacement_gradient};
 use crate::physics::growth::TangentialGrowth;
 use crate::physics::material::{ElasticState, NeoHookean};
 use crate::physics::mechanics::{
@@ -30,11 +30,6 @@ pub struct ElementData<'a> {
     pub points: &'a [QuadraturePoint],
     pub growth: &'a [TangentialGrowth],
     pub u: [DVec3; NODES],
-}
-
-/// Grad u = Σₐ uₐ ⊗ Grad Nₐ.
-pub fn displacement_gradient(u: &[DVec3; NODES], grad_n: &[DVec3; NODES]) -> DMat3 {
-    (0..NODES).fold(DMat3::ZERO, |h, a| h + outer(u[a], grad_n[a]))
 }
 
 pub(super) fn state<'a>(

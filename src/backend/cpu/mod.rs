@@ -1,23 +1,22 @@
 //! The CPU backend: element kernels on all cores (rayon), scattered colour by colour so every
 //! sum is deterministic, and the tangent assembled into a compressed-sparse-column matrix for
-//! the faer factorisations in `solve::direct`.
+//! the faer factorisations in `linalg::direct`.
 
-pub mod element_matrix;
 pub mod fbar;
 pub mod kernels;
 pub mod transport;
 
-pub use element_matrix::ELEMENT_MATRIX;
-
 use super::{Backend, MechanicsProblem, SparseMatrix, StateError};
 use crate::fem::dofs::DIM;
+use crate::fem::element_matrix::{
+    ELEMENT_MATRIX, ElementMatrices, PACKED_ELEMENT_MATRIX, rounded_whole, upper_triangle,
+};
+use crate::fem::galerkin;
 use crate::fem::hex::{NODES, QPS};
 use crate::mesh::Mesh;
 use crate::mesh::hierarchy::Transfer;
 use crate::physics::growth::TangentialGrowth;
 use crate::physics::mechanics::StressForm;
-use crate::solve::galerkin;
-use element_matrix::{ElementMatrices, PACKED_ELEMENT_MATRIX, rounded_whole, upper_triangle};
 use glam::DVec3;
 use kernels::{Constitutive, ElementData};
 use rayon::prelude::*;
@@ -36,7 +35,7 @@ pub struct CpuBackend {
     /// with its pattern at n = 64).
     tangent: Option<SparseMatrix>,
     /// A tangent fixed element by element (24 × 24 row-major per element, all dofs), used in
-    /// place of the kernels' K(u): a Galerkin coarse operator of `solve::galerkin`.
+    /// place of the kernels' K(u): a Galerkin coarse operator of `fem::galerkin`.
     frozen: Option<Vec<f64>>,
     /// K at one state, element by element, kept from the pass that formed it.
     kept: Option<Linearisation>,
@@ -251,7 +250,7 @@ impl CpuBackend {
                 } else {
                     m.copy_from_slice(k.as_flattened());
                 }
-                Ok(())
+                Ok::<(), StateError>(())
             })?;
         if upper {
             rounded.resize(ELEMENT_MATRIX * n_elements, 0.0);
@@ -353,7 +352,7 @@ impl CpuBackend {
                         unsafe { target.add(W * node as usize + l, yl) };
                     }
                 }
-                Ok(())
+                Ok::<(), StateError>(())
             })?;
         }
         Ok(())

@@ -10,14 +10,14 @@
 use crate::backend::SparseMatrix;
 pub use crate::backend::transport::TransportFailure;
 use crate::backend::transport::{
-    GMRES_MAX_ITERATIONS, GMRES_RESTART, GMRES_RTOL, InvertedElement, TransportProblem,
+    GMRES_MAX_ITERATIONS, GMRES_RTOL, InvertedElement, TransportProblem,
 };
 use crate::fem::hex::NODES;
 use crate::linalg::HostSpace;
-use crate::linalg::gmres::{Gmres, Orthogonalisation};
+use crate::linalg::direct::{DirectSolver, Symmetry};
+use crate::linalg::gmres::{Gmres, Orthogonalisation, RESTART};
 use crate::linalg::operator::HostFn;
 use crate::physics::transport::transport_point;
-use crate::solve::direct::{DirectSolver, Symmetry};
 use rayon::prelude::*;
 
 type ElementSystem = ([[f64; NODES]; NODES], [f64; NODES]);
@@ -220,7 +220,7 @@ impl CpuTransport {
                 let inverse: Vec<f64> = (0..rhs.len())
                     .map(|i| 1.0 / matrix.values[p.pattern.position(i, i)])
                     .collect();
-                let Ok(outcome) = Gmres::new(GMRES_RESTART, Orthogonalisation::ModifiedGramSchmidt)
+                let Ok(outcome) = Gmres::new(RESTART, Orthogonalisation::ModifiedGramSchmidt)
                     .solve(
                         &mut HostSpace::new(rhs.len()),
                         &mut HostFn(|v: &[f64], y: &mut [f64]| matrix.mul_vec(v, y)),

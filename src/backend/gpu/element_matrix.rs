@@ -1,5 +1,5 @@
 //! Fixed symmetric element matrices as a device operator (`shaders/element_matrix.wgsl`): the
-//! Galerkin coarse levels of multigrid (`solve::galerkin`) under device CG. y = Σₑ Kₑ vₑ is
+//! Galerkin coarse levels of multigrid (`fem::galerkin`) under device CG. y = Σₑ Kₑ vₑ is
 //! scattered colour by colour like the element kernels, the twin of the CPU backend's frozen
 //! tangent. Only the upper triangles are held (300 of 576 values): CG runs only for the
 //! symmetric `consistent` tangent, and a level's matrices then fit where the full ones would
@@ -13,9 +13,9 @@ use super::dispatch::{
     Scatter, bind_in_order, group_layout, pipeline, pipeline_layout, shader_module, storage_entry,
 };
 use super::krylov::DeviceOperator;
-pub use crate::backend::cpu::element_matrix::PACKED_ELEMENT_MATRIX;
-use crate::backend::cpu::element_matrix::{ELEMENT_MATRIX, upper_triangle};
 use crate::fem::dofs::DIM;
+pub use crate::fem::element_matrix::PACKED_ELEMENT_MATRIX;
+use crate::fem::element_matrix::{ELEMENT_MATRIX, upper_triangle};
 use crate::mesh::Mesh;
 
 pub struct DeviceElementMatrices {

@@ -1,5 +1,5 @@
 //! Multigrid's first Galerkin coarse level formed on the device (`shaders/galerkin.wgsl`), the
-//! twin of `solve::galerkin::coarsen` for the Q1 element: Pᵀ K P element by element, from the
+//! twin of `fem::galerkin::coarsen` for the Q1 element: Pᵀ K P element by element, from the
 //! fine element tangents applied to the coarse shape functions, with no fine element matrix
 //! ever stored. The host pass forms each fine 24 × 24 tangent and multiplies it out; at paper
 //! resolution that pass was the projected cost of a multigrid set-up on a GPU (BENCHMARKS.md).
@@ -11,12 +11,11 @@ use super::dispatch::{
     NO_ELEMENT, WORKGROUP, bind_in_order, group_layout, pipeline, pipeline_layout, storage_entry,
 };
 use crate::backend::MechanicsProblem;
-use crate::backend::cpu::ELEMENT_MATRIX;
-use crate::backend::cpu::element_matrix::{ElementMatrices, PACKED_ELEMENT_MATRIX};
 use crate::fem::ElementKind;
+use crate::fem::element_matrix::{ELEMENT_MATRIX, ElementMatrices, PACKED_ELEMENT_MATRIX};
+use crate::fem::galerkin::{children, corners_in_parents};
 use crate::mesh::Mesh;
 use crate::mesh::hierarchy::Transfer;
-use crate::solve::galerkin::{children, corners_in_parents};
 
 /// The mechanics state the pass reads (group 0 of the mechanics module: only the bindings
 /// `galerkin_columns` uses, the material's uniform and seven storage buffers; its own group 2

@@ -26,15 +26,16 @@ use super::cpu::kernels::{self, ElementData};
 use super::cpu::nodal_vectors;
 use super::{Backend, DeviceSolve, ExtraTangent, MechanicsProblem, SparseMatrix, StateError};
 use crate::fem::dofs::{DIM, DofMap};
+use crate::fem::galerkin as host_galerkin;
 use crate::fem::hex::{self, NODES, QPS};
+use crate::linalg::KrylovMethod;
 use crate::linalg::KrylovOutcome;
+use crate::linalg::gmres::RESTART;
 use crate::linalg::space::norm;
 use crate::mesh::Mesh;
 use crate::mesh::hierarchy::Transfer;
 use crate::physics::growth::TangentialGrowth;
 use crate::physics::mechanics::elastic_state;
-use crate::solve::galerkin as host_galerkin;
-use crate::solve::matrix_free::{GMRES_RESTART, KrylovMethod};
 pub use device::{Gpu, GpuUnavailable};
 use dispatch::{
     Scatter, bind_in_order, group_layout, pipeline_layout, shader_module, storage_entry,
@@ -410,7 +411,7 @@ impl GpuBackend {
     }
 
     /// The host's pass at the state uploaded: each fine element tangent by the Rust twins of
-    /// the kernels (`backend::cpu::kernels`), multiplied out by `solve::galerkin`.
+    /// the kernels (`backend::cpu::kernels`), multiplied out by `fem::galerkin`.
     fn host_galerkin(&self, coarse: &Mesh, transfer: &Transfer) -> Result<Vec<f64>, StateError> {
         let (p, g, u_full) = (&self.problem, &self.g, &self.u_full);
         let c = p.constitutive();
@@ -721,7 +722,7 @@ impl Backend for GpuBackend {
             }
             KrylovMethod::Gmres if self.gmres.is_none() => {
                 let m = solve_mask(&self.problem.dofs, None);
-                self.gmres = Some(DeviceGmres::new(&self.gpu, self, n, DIM, &m, GMRES_RESTART));
+                self.gmres = Some(DeviceGmres::new(&self.gpu, self, n, DIM, &m, RESTART));
             }
             _ => {}
         }

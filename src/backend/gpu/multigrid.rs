@@ -20,7 +20,7 @@ use super::transfer::DeviceTransfer;
 use super::vectors::{VectorKernel, VectorKernels};
 use crate::backend::{Backend, MechanicsProblem};
 use crate::fem::dofs::{DIM, DofMap};
-use crate::solve::matrix_free::nodal_inverse_blocks;
+use crate::linalg::jacobi::nodal_inverse_blocks;
 use crate::solve::multigrid::Multigrid;
 
 /// The bindings of one level's half of the cycle, above the coarsest.

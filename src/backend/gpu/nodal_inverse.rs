@@ -40,7 +40,7 @@ impl NodalInverseKernel {
     /// `vectors.inverse` ← the inverse of each node's block of K + diag `vectors.shift` over
     /// the dofs `vectors.mask` moves (only its diagonal where `block` is false), K's blocks
     /// read from `blocks` (9 per node, column-major) with `additions` (entry of `blocks`,
-    /// value) added into them first: `solve::matrix_free::nodal_block_inverse` at every node.
+    /// value) added into them first: `linalg::jacobi::nodal_block_inverse` at every node.
     pub fn invert(
         &self,
         gpu: &Gpu,

@@ -18,11 +18,11 @@ use super::dispatch::{
 use super::krylov::{DeviceGmres, DeviceOperator};
 use super::shaders::{self, TransportOperation, TransportVariant};
 use crate::backend::transport::{
-    GMRES_MAX_ITERATIONS, GMRES_RESTART, GMRES_RTOL, InvertedElement, TransportFailure,
-    TransportProblem,
+    GMRES_MAX_ITERATIONS, GMRES_RTOL, InvertedElement, TransportFailure, TransportProblem,
 };
 use crate::fem::dofs::DIM;
 use crate::fem::hex;
+use crate::linalg::gmres::RESTART;
 use crate::physics::transport::AdvectionForm;
 use glam::DVec3;
 
@@ -323,14 +323,7 @@ impl GpuTransport {
                 .iter()
                 .map(|&v| if v != 0.0 { 1.0 } else { 0.0 })
                 .collect();
-            self.gmres = Some(DeviceGmres::new(
-                &self.gpu,
-                self,
-                n,
-                1,
-                &mask,
-                GMRES_RESTART,
-            ));
+            self.gmres = Some(DeviceGmres::new(&self.gpu, self, n, 1, &mask, RESTART));
         }
         let gmres = self.gmres.as_ref().expect("made above");
         let gpu = &self.gpu;

@@ -15,9 +15,8 @@
 //! the V-cycle with it (ellipsoid-radial-07: 6.5× fewer Krylov iterations with Galerkin levels,
 //! BENCHMARKS.md). On a smooth growth step the two give the same iteration counts.
 
-use crate::backend::StateError;
-use crate::backend::cpu::ELEMENT_MATRIX;
 use crate::fem::dofs::{DIM, DofMap};
+use crate::fem::element_matrix::ELEMENT_MATRIX;
 use crate::fem::hex::{self, NODES};
 use crate::mesh::Mesh;
 use crate::mesh::hierarchy::Transfer;
@@ -27,13 +26,13 @@ use rayon::prelude::*;
 /// The coarse element matrices of Pᵀ K P (ELEMENT_MATRIX values per coarse element, row-major
 /// in (3a + i, 3b + j)) from `tangent`, fine element e's 24 × 24 matrix. Each fine element is
 /// formed once, while its parent is summed, so the fine matrices are never all held at once.
-pub fn coarsen(
-    tangent: impl Fn(usize) -> Result<Box<[[f64; 24]; 24]>, StateError> + Sync,
+pub fn coarsen<E: Send>(
+    tangent: impl Fn(usize) -> Result<Box<[[f64; 24]; 24]>, E> + Sync,
     fine_mesh: &Mesh,
     fine_dofs: &DofMap,
     coarse_mesh: &Mesh,
     transfer: &Transfer,
-) -> Result<Vec<f64>, StateError> {
+) -> Result<Vec<f64>, E> {
     let children = children(transfer, coarse_mesh.n_elements());
     let mut out = vec![0.0; ELEMENT_MATRIX * coarse_mesh.n_elements()];
     out.par_chunks_mut(ELEMENT_MATRIX)
@@ -50,7 +49,7 @@ pub fn coarsen(
                     a_c,
                 );
             }
-            Ok(())
+            Ok::<(), E>(())
         })?;
     Ok(out)
 }

@@ -9,7 +9,7 @@
 //! GMRES (`solve::linear`), which restores full accuracy in a few iterations, and it halves the
 //! factor's memory traffic and time.
 
-use crate::backend::SparseMatrix;
+use super::sparse::SparseMatrix;
 use crate::fem::sparsity::Pattern;
 use faer::dyn_stack::{MemBuffer, MemStack};
 use faer::linalg::solvers::SolveCore;
