@@ -63,6 +63,23 @@ fn scale(@builtin(global_invocation_id) id: vec3<u32>) {
     }
 }
 
+// b ← c b.
+@compute @workgroup_size(256)
+fn scale_in_place(@builtin(global_invocation_id) id: vec3<u32>) {
+    if id.x < params.n {
+        b[id.x] = coefficient[params.coefficient_index] * b[id.x];
+    }
+}
+
+// b ← b where a ≠ 0, 0 where a = 0 (a a mask of zeros and ones; whatever b holds outside it,
+// NaN included, does not survive).
+@compute @workgroup_size(256)
+fn keep_masked(@builtin(global_invocation_id) id: vec3<u32>) {
+    if id.x < params.n {
+        b[id.x] = select(0.0lf, b[id.x], a[id.x] != 0.0lf);
+    }
+}
+
 // b ← inverse ∘ a: Jacobi for one dof per node.
 @compute @workgroup_size(256)
 fn diagonal_precondition(@builtin(global_invocation_id) id: vec3<u32>) {

@@ -5,7 +5,7 @@
 
 mod common;
 
-use common::{Lcg, gpu_or_skip, shell_problem, small_shell};
+use common::{Lcg, gpu_or_skip, relative_error, shell_problem, small_shell};
 use sulcus::backend::Backend;
 use sulcus::backend::cpu::CpuBackend;
 use sulcus::backend::gpu::GpuBackend;
@@ -1197,4 +1197,181 @@ fn the_device_galerkin_pass_matches_the_host_pass() {
         matches!(result, Some(Err(StateError::Inverted { je, .. })) if je <= 0.0),
         "an inverted fine element is reported"
     );
+}
+
+/// The device vector space op by op against the host space, over more entries than one pass of
+/// the reduction covers; then one CG and one GMRES, the same code on both spaces, on a diagonal
+/// operator (the space's Jacobi kernel with the inverse of D as its inverse… of D⁻¹), with the
+/// same iteration counts and solutions to rounding.
+#[test]
+fn the_device_space_matches_the_host_space_and_runs_the_same_krylov_methods() {
+    use sulcus::backend::gpu::space::DeviceSpace;
+    use sulcus::linalg::cg::cg;
+    use sulcus::linalg::gmres::{Gmres, Orthogonalisation};
+    use sulcus::linalg::operator::HostFn;
+    use sulcus::linalg::{HostSpace, KrylovStop, VectorSpace};
+    let Some(gpu) = gpu_or_skip("device space") else {
+        return;
+    };
+    let n = 300_007;
+    let mut rng = Lcg(43);
+    let mut random = || -> Vec<f64> { (0..n).map(|_| rng.next()).collect() };
+    let (x, y) = (random(), random());
+    let mut mask: Vec<f64> = random().iter().map(|&v| f64::from(v > 0.0)).collect();
+    mask[0] = 0.0;
+    let mut device = DeviceSpace::new(&gpu, n, n).unwrap();
+    let mut host = HostSpace::new(n);
+    let upload = |space: &mut DeviceSpace, v: &[f64]| {
+        let buffer = space.zeros();
+        space.upload(&buffer, v);
+        buffer
+    };
+    let (dx, mut dy, dmask) = (
+        upload(&mut device, &x),
+        upload(&mut device, &y),
+        upload(&mut device, &mask),
+    );
+    let mut hy = y.clone();
+    device.axpby(0.3, &dx, -1.7, &mut dy);
+    host.axpby(0.3, &x, -1.7, &mut hy);
+    device.xpay(&dx, 2.5, &mut dy);
+    host.xpay(&x, 2.5, &mut hy);
+    device.axpy(-0.25, &dx, &mut dy);
+    host.axpy(-0.25, &x, &mut hy);
+    device.scale(1.0 / 3.0, &mut dy);
+    host.scale(1.0 / 3.0, &mut hy);
+    // NaN outside the mask does not survive it.
+    hy[0] = f64::NAN;
+    device.upload(&dy, &hy);
+    device.mask(&dmask, &mut dy);
+    host.mask(&mask, &mut hy);
+    let mut back = vec![0.0; n];
+    device.download(&dy, &mut back);
+    assert!(back.iter().all(|v| v.is_finite()));
+    for i in 0..n {
+        assert_eq!(
+            back[i].to_bits(),
+            hy[i].to_bits(),
+            "entry {i}: {} {}",
+            back[i],
+            hy[i]
+        );
+    }
+    let dots = device.dots(&[(&dx, &dy), (&dy, &dy)]);
+    let expected = host.dots(&[(&x, &hy), (&hy, &hy)]);
+    for (d, h) in dots.iter().zip(&expected) {
+        assert!((d - h).abs() <= 1e-13 * h.abs().max(1.0), "{d} against {h}");
+    }
+
+    // A = diag(1 + i mod 97), b = 1: A through the space's Jacobi kernel with A in its inverse.
+    let m = 5_000;
+    let a: Vec<f64> = (0..m).map(|i| 1.0 + (i % 97) as f64).collect();
+    let b = vec![1.0; m];
+    let mut device = DeviceSpace::new(&gpu, m, m).unwrap();
+    let inverse = device.inverse.clone();
+    device.upload(&inverse, &a);
+    let db = upload(&mut device, &b);
+    let host_a = |v: &[f64], w: &mut [f64]| {
+        w.iter_mut()
+            .zip(v)
+            .zip(&a)
+            .for_each(|((w, v), a)| *w = a * v)
+    };
+    let copy = |r: &[f64], z: &mut [f64]| z.copy_from_slice(r);
+    let space = &mut HostSpace::new(m);
+    let mut hx = vec![0.0; m];
+    let Ok(h) = cg(
+        space,
+        &mut HostFn(host_a),
+        &mut HostFn(copy),
+        &b,
+        &mut hx,
+        1e-10,
+        500,
+    );
+    let mut dx = device.zeros();
+    let Ok(d) = cg(
+        &mut device,
+        &mut Diagonal,
+        &mut CopyOf,
+        &db,
+        &mut dx,
+        1e-10,
+        500,
+    );
+    assert_eq!(h.stop, KrylovStop::Converged);
+    assert_eq!(
+        (d.stop, d.iterations),
+        (h.stop, h.iterations),
+        "{d:?} {h:?}"
+    );
+    let mut solution = vec![0.0; m];
+    device.download(&dx, &mut solution);
+    let gap = relative_error(&solution, &hx);
+    assert!(gap < 1e-12, "CG solutions {gap:.2e} apart");
+
+    let mut hx = vec![0.0; m];
+    let mut gmres = Gmres::new(space, 20, Orthogonalisation::ClassicalTwice);
+    let Ok(h) = gmres.solve(
+        space,
+        &mut HostFn(host_a),
+        &mut HostFn(copy),
+        &b,
+        &mut hx,
+        1e-10,
+        500,
+    );
+    let mut dx = device.zeros();
+    let mut gmres = Gmres::new(&mut device, 20, Orthogonalisation::ClassicalTwice);
+    let Ok(d) = gmres.solve(
+        &mut device,
+        &mut Diagonal,
+        &mut CopyOf,
+        &db,
+        &mut dx,
+        1e-10,
+        500,
+    );
+    assert_eq!(h.stop, KrylovStop::Converged);
+    assert_eq!(
+        (d.stop, d.iterations),
+        (h.stop, h.iterations),
+        "{d:?} {h:?}"
+    );
+    device.download(&dx, &mut solution);
+    let gap = relative_error(&solution, &hx);
+    assert!(gap < 1e-12, "GMRES solutions {gap:.2e} apart");
+}
+
+/// y = D x, D the inverse the space holds (its diagonal Jacobi kernel).
+struct Diagonal;
+
+impl sulcus::linalg::LinearOperator<sulcus::backend::gpu::space::DeviceSpace> for Diagonal {
+    type Error = std::convert::Infallible;
+    fn apply(
+        &mut self,
+        space: &mut sulcus::backend::gpu::space::DeviceSpace,
+        x: &wgpu::Buffer,
+        y: &mut wgpu::Buffer,
+    ) -> Result<(), Self::Error> {
+        use sulcus::linalg::Preconditioner;
+        sulcus::backend::gpu::space::Jacobi { blocks: false }.apply(space, x, y)
+    }
+}
+
+/// M = I on the device space.
+struct CopyOf;
+
+impl sulcus::linalg::Preconditioner<sulcus::backend::gpu::space::DeviceSpace> for CopyOf {
+    type Error = std::convert::Infallible;
+    fn apply(
+        &mut self,
+        space: &mut sulcus::backend::gpu::space::DeviceSpace,
+        r: &wgpu::Buffer,
+        z: &mut wgpu::Buffer,
+    ) -> Result<(), Self::Error> {
+        use sulcus::linalg::VectorSpace;
+        space.copy(r, z);
+        Ok(())
+    }
 }

@@ -13,7 +13,8 @@ use super::operator::{LinearOperator, Preconditioner};
 use super::outcome::{KrylovOutcome, KrylovStop};
 use super::space::VectorSpace;
 
-/// Solves A x = b to ‖r‖ ≤ rtol ‖b‖ within `max_iterations`; x is overwritten.
+/// Solves A x = b to ‖r‖ ≤ rtol ‖b‖ within `max_iterations`; x is overwritten. Its vectors are
+/// made for this solve (`Cg` keeps them across solves).
 pub fn cg<S, A, M>(
     space: &mut S,
     a: &mut A,
@@ -29,66 +30,103 @@ where
     M: Preconditioner<S>,
     A::Error: From<M::Error>,
 {
-    space.clear(x);
-    let b_norm = space.norm(b);
-    if b_norm == 0.0 {
-        return Ok(KrylovOutcome::zero_rhs());
-    }
-    if !b_norm.is_finite() {
-        return Ok(KrylovOutcome::new(KrylovStop::NonFinite, 0, f64::NAN));
-    }
-    let mut r = space.zeros();
-    space.copy(b, &mut r);
-    let mut z = space.zeros();
-    m.apply(space, &r, &mut z)?;
-    let mut rz = space.dot(&r, &z);
-    if let Some(stop) = KrylovStop::preconditioner_breakdown(rz) {
-        return Ok(KrylovOutcome::new(stop, 0, 1.0));
-    }
-    let mut p = space.zeros();
-    space.copy(&z, &mut p);
-    let mut q = space.zeros();
-    let mut relative = 1.0;
-    for k in 0..max_iterations {
-        a.apply(space, &p, &mut q)?;
-        let pq = space.dot(&p, &q);
-        if !pq.is_finite() {
-            return Ok(KrylovOutcome::new(KrylovStop::NonFinite, k + 1, relative));
+    Cg::new(space).solve(space, a, m, b, x, rtol, max_iterations)
+}
+
+/// CG's vectors r, z, p and q, made once and kept across solves (on a device, buffers made and
+/// bound once).
+pub struct Cg<S: VectorSpace> {
+    r: S::Vector,
+    z: S::Vector,
+    p: S::Vector,
+    q: S::Vector,
+}
+
+impl<S: VectorSpace> Cg<S> {
+    pub fn new(space: &mut S) -> Self {
+        Cg {
+            r: space.zeros(),
+            z: space.zeros(),
+            p: space.zeros(),
+            q: space.zeros(),
         }
-        if pq <= 0.0 {
-            if k == 0 {
-                space.copy(&z, x);
+    }
+
+    /// Solves A x = b to ‖r‖ ≤ rtol ‖b‖ within `max_iterations`; x is overwritten.
+    #[allow(clippy::too_many_arguments)]
+    pub fn solve<A, M>(
+        &mut self,
+        space: &mut S,
+        a: &mut A,
+        m: &mut M,
+        b: &S::Vector,
+        x: &mut S::Vector,
+        rtol: f64,
+        max_iterations: usize,
+    ) -> Result<KrylovOutcome, A::Error>
+    where
+        A: LinearOperator<S>,
+        M: Preconditioner<S>,
+        A::Error: From<M::Error>,
+    {
+        let Cg { r, z, p, q } = self;
+        space.clear(x);
+        let b_norm = space.norm(b);
+        if b_norm == 0.0 {
+            return Ok(KrylovOutcome::zero_rhs());
+        }
+        if !b_norm.is_finite() {
+            return Ok(KrylovOutcome::new(KrylovStop::NonFinite, 0, f64::NAN));
+        }
+        space.copy(b, r);
+        m.apply(space, r, z)?;
+        let mut rz = space.dot(r, z);
+        if let Some(stop) = KrylovStop::preconditioner_breakdown(rz) {
+            return Ok(KrylovOutcome::new(stop, 0, 1.0));
+        }
+        space.copy(z, p);
+        let mut relative = 1.0;
+        for k in 0..max_iterations {
+            a.apply(space, p, q)?;
+            let pq = space.dot(p, q);
+            if !pq.is_finite() {
+                return Ok(KrylovOutcome::new(KrylovStop::NonFinite, k + 1, relative));
             }
-            return Ok(KrylovOutcome::new(
-                KrylovStop::NegativeCurvature,
-                k + 1,
-                relative,
-            ));
+            if pq <= 0.0 {
+                if k == 0 {
+                    space.copy(z, x);
+                }
+                return Ok(KrylovOutcome::new(
+                    KrylovStop::NegativeCurvature,
+                    k + 1,
+                    relative,
+                ));
+            }
+            let alpha = rz / pq;
+            space.axpy(alpha, p, x);
+            space.axpy(-alpha, q, r);
+            relative = space.norm(r) / b_norm;
+            if !relative.is_finite() {
+                return Ok(KrylovOutcome::new(KrylovStop::NonFinite, k + 1, relative));
+            }
+            if relative <= rtol {
+                return Ok(KrylovOutcome::new(KrylovStop::Converged, k + 1, relative));
+            }
+            m.apply(space, r, z)?;
+            let rz_next = space.dot(r, z);
+            if let Some(stop) = KrylovStop::preconditioner_breakdown(rz_next) {
+                return Ok(KrylovOutcome::new(stop, k + 1, relative));
+            }
+            let beta = rz_next / rz;
+            rz = rz_next;
+            space.xpay(z, beta, p);
         }
-        let alpha = rz / pq;
-        space.axpy(alpha, &p, x);
-        space.axpy(-alpha, &q, &mut r);
-        relative = space.norm(&r) / b_norm;
-        if !relative.is_finite() {
-            return Ok(KrylovOutcome::new(KrylovStop::NonFinite, k + 1, relative));
-        }
-        if relative <= rtol {
-            return Ok(KrylovOutcome::new(KrylovStop::Converged, k + 1, relative));
-        }
-        m.apply(space, &r, &mut z)?;
-        let rz_next = space.dot(&r, &z);
-        if let Some(stop) = KrylovStop::preconditioner_breakdown(rz_next) {
-            return Ok(KrylovOutcome::new(stop, k + 1, relative));
-        }
-        let beta = rz_next / rz;
-        rz = rz_next;
-        space.xpay(&z, beta, &mut p);
+        Ok(KrylovOutcome::new(
+            KrylovStop::IterationLimit,
+            max_iterations,
+            relative,
+        ))
     }
-    Ok(KrylovOutcome::new(
-        KrylovStop::IterationLimit,
-        max_iterations,
-        relative,
-    ))
 }
 
 #[cfg(test)]

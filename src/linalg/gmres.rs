@@ -24,25 +24,33 @@ pub enum Orthogonalisation {
     ClassicalTwice,
 }
 
-/// GMRES(`restart`) with `orthogonalisation`.
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
-pub struct Gmres {
+/// GMRES(`restart`) with `orthogonalisation`, and its vectors: the basis V₀ … V_m, the
+/// preconditioned Z₀ … Z_{m−1} and w, made once and kept across solves (on a device, buffers
+/// made and bound once).
+pub struct Gmres<S: VectorSpace> {
     pub restart: usize,
     pub orthogonalisation: Orthogonalisation,
+    basis: Vec<S::Vector>,
+    preconditioned: Vec<S::Vector>,
+    w: S::Vector,
 }
 
-impl Gmres {
-    pub fn new(restart: usize, orthogonalisation: Orthogonalisation) -> Self {
+impl<S: VectorSpace> Gmres<S> {
+    pub fn new(space: &mut S, restart: usize, orthogonalisation: Orthogonalisation) -> Self {
+        let restart = restart.max(1);
         Gmres {
             restart,
             orthogonalisation,
+            basis: (0..=restart).map(|_| space.zeros()).collect(),
+            preconditioned: (0..restart).map(|_| space.zeros()).collect(),
+            w: space.zeros(),
         }
     }
 
     /// Solves A x = b from the x given, until ‖b − A x‖ ≤ rtol ‖b‖ or `max_iterations`.
     #[allow(clippy::too_many_arguments)]
-    pub fn solve<S, A, M>(
-        &self,
+    pub fn solve<A, M>(
+        &mut self,
         space: &mut S,
         a: &mut A,
         m: &mut M,
@@ -52,7 +60,6 @@ impl Gmres {
         max_iterations: usize,
     ) -> Result<KrylovOutcome, A::Error>
     where
-        S: VectorSpace,
         A: LinearOperator<S>,
         M: Preconditioner<S>,
         A::Error: From<M::Error>,
@@ -65,16 +72,14 @@ impl Gmres {
         if !b_norm.is_finite() {
             return Ok(KrylovOutcome::new(KrylovStop::NonFinite, 0, f64::NAN));
         }
-        let restart = self.restart.min(max_iterations).max(1);
-        let mut basis: Vec<S::Vector> = (0..=restart).map(|_| space.zeros()).collect();
-        let mut preconditioned: Vec<S::Vector> = (0..restart).map(|_| space.zeros()).collect();
-        let mut w = space.zeros();
+        let orthogonalisation = self.orthogonalisation;
+        let (basis, preconditioned, w) = (&mut self.basis, &mut self.preconditioned, &mut self.w);
         let mut iterations = 0;
         loop {
             // V₀ = (b − A x)/β.
-            a.apply(space, x, &mut w)?;
-            space.xpay(b, -1.0, &mut w);
-            let beta = space.norm(&w);
+            a.apply(space, x, w)?;
+            space.xpay(b, -1.0, w);
+            let beta = space.norm(w);
             let relative = beta / b_norm;
             if !relative.is_finite() {
                 return Ok(KrylovOutcome::new(
@@ -90,15 +95,15 @@ impl Gmres {
                 };
                 return Ok(KrylovOutcome::new(stop, iterations, relative));
             }
-            space.copy(&w, &mut basis[0]);
+            space.copy(w, &mut basis[0]);
             space.scale(1.0 / beta, &mut basis[0]);
-            let steps = restart.min(max_iterations - iterations);
+            let steps = self.restart.min(max_iterations - iterations);
             let mut hessenberg = Hessenberg::new(steps, beta);
             let mut k = 0;
             while k < steps {
                 m.apply(space, &basis[k], &mut preconditioned[k])?;
-                a.apply(space, &preconditioned[k], &mut w)?;
-                let column = self.orthogonalise(space, &basis[..=k], &mut w);
+                a.apply(space, &preconditioned[k], w)?;
+                let column = orthogonalise(orthogonalisation, space, &basis[..=k], w);
                 if !column.iter().all(|h| h.is_finite()) {
                     let relative = hessenberg.residual(k) / b_norm;
                     return Ok(KrylovOutcome::new(
@@ -110,7 +115,7 @@ impl Gmres {
                 let next = column[k + 1];
                 hessenberg.push(k, &column);
                 if next > 0.0 {
-                    space.copy(&w, &mut basis[k + 1]);
+                    space.copy(w, &mut basis[k + 1]);
                     space.scale(1.0 / next, &mut basis[k + 1]);
                 }
                 k += 1;
@@ -120,46 +125,46 @@ impl Gmres {
                 }
             }
             // x += Z y with H y = g (upper triangular, k × k).
-            for (yi, zi) in hessenberg.solution(k).iter().zip(&preconditioned) {
+            for (yi, zi) in hessenberg.solution(k).iter().zip(preconditioned.iter()) {
                 space.axpy(*yi, zi, x);
             }
         }
     }
+}
 
-    /// Orthogonalises w against `basis` in place; returns the Hessenberg column
-    /// (h₀ₖ … hₖₖ, ‖w‖).
-    fn orthogonalise<S: VectorSpace>(
-        &self,
-        space: &mut S,
-        basis: &[S::Vector],
-        w: &mut S::Vector,
-    ) -> Vec<f64> {
-        let mut column = match self.orthogonalisation {
-            Orthogonalisation::ModifiedGramSchmidt => {
-                let mut h = Vec::with_capacity(basis.len() + 1);
-                for v in basis {
-                    let hi = space.dot(w, v);
-                    space.axpy(-hi, v, w);
-                    h.push(hi);
-                }
-                h
+/// Orthogonalises w against `basis` in place; returns the Hessenberg column
+/// (h₀ₖ … hₖₖ, ‖w‖).
+fn orthogonalise<S: VectorSpace>(
+    orthogonalisation: Orthogonalisation,
+    space: &mut S,
+    basis: &[S::Vector],
+    w: &mut S::Vector,
+) -> Vec<f64> {
+    let mut column = match orthogonalisation {
+        Orthogonalisation::ModifiedGramSchmidt => {
+            let mut h = Vec::with_capacity(basis.len() + 1);
+            for v in basis {
+                let hi = space.dot(w, v);
+                space.axpy(-hi, v, w);
+                h.push(hi);
             }
-            Orthogonalisation::ClassicalTwice => {
-                let mut h = vec![0.0; basis.len()];
-                for _ in 0..2 {
-                    let pairs: Vec<_> = basis.iter().map(|v| (v, &*w)).collect();
-                    let pass = space.dots(&pairs);
-                    for (v, p) in basis.iter().zip(&pass) {
-                        space.axpy(-p, v, w);
-                    }
-                    h.iter_mut().zip(&pass).for_each(|(hi, p)| *hi += p);
+            h
+        }
+        Orthogonalisation::ClassicalTwice => {
+            let mut h = vec![0.0; basis.len()];
+            for _ in 0..2 {
+                let pairs: Vec<_> = basis.iter().map(|v| (v, &*w)).collect();
+                let pass = space.dots(&pairs);
+                for (v, p) in basis.iter().zip(&pass) {
+                    space.axpy(-p, v, w);
                 }
-                h
+                h.iter_mut().zip(&pass).for_each(|(hi, p)| *hi += p);
             }
-        };
-        column.push(space.norm(w));
-        column
-    }
+            h
+        }
+    };
+    column.push(space.norm(w));
+    column
 }
 
 /// The Hessenberg matrix of one restart cycle, reduced to upper triangular form by Givens
@@ -259,8 +264,9 @@ mod tests {
             Orthogonalisation::ClassicalTwice,
         ] {
             let mut x = vec![0.0; n];
-            let Ok(out) = Gmres::new(10, orthogonalisation).solve(
-                &mut HostSpace::new(n),
+            let space = &mut HostSpace::new(n);
+            let Ok(out) = Gmres::new(space, 10, orthogonalisation).solve(
+                space,
                 &mut HostFn(nonsymmetric),
                 &mut HostFn(copy),
                 &b,
@@ -282,8 +288,9 @@ mod tests {
         let d: Vec<f64> = (1..=50).map(|i| i as f64).collect();
         let b: Vec<f64> = (0..50).map(|i| (i as f64).cos()).collect();
         let mut x = vec![0.0; 50];
-        let Ok(out) = Gmres::new(10, Orthogonalisation::ModifiedGramSchmidt).solve(
-            &mut HostSpace::new(50),
+        let space = &mut HostSpace::new(50);
+        let Ok(out) = Gmres::new(space, 10, Orthogonalisation::ModifiedGramSchmidt).solve(
+            space,
             &mut HostFn(|x: &[f64], y: &mut [f64]| {
                 y.iter_mut()
                     .zip(x)
@@ -317,8 +324,9 @@ mod tests {
         ] {
             let mut products = 0;
             let mut x = vec![0.0; n];
-            let Ok(out) = Gmres::new(5, orthogonalisation).solve(
-                &mut HostSpace::new(n),
+            let space = &mut HostSpace::new(n);
+            let Ok(out) = Gmres::new(space, 5, orthogonalisation).solve(
+                space,
                 &mut HostFn(|x: &[f64], y: &mut [f64]| {
                     products += 1;
                     nonsymmetric(x, y);

@@ -194,8 +194,10 @@ impl ReusedFactorization {
             let mut solution = vec![0.0; x.len()];
             let direct = &self.direct;
             let max_iter = if refactored { 4 * MAX_STALE } else { MAX_STALE };
-            let Ok(outcome) = Gmres::new(MAX_STALE, Orthogonalisation::ModifiedGramSchmidt).solve(
-                &mut HostSpace::new(rhs.len()),
+            let space = &mut HostSpace::new(rhs.len());
+            let mut gmres = Gmres::new(space, MAX_STALE, Orthogonalisation::ModifiedGramSchmidt);
+            let Ok(outcome) = gmres.solve(
+                space,
                 &mut HostFn(|v: &[f64], y: &mut [f64]| {
                     a.mul_vec(v, y);
                     for &(row, col, value) in beyond {

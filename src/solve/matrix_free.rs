@@ -428,8 +428,8 @@ impl MatrixFree {
                 rtol,
                 MAX_ITERATIONS,
             ),
-            KrylovMethod::Gmres => Gmres::new(RESTART, Orthogonalisation::ModifiedGramSchmidt)
-                .solve(
+            KrylovMethod::Gmres => {
+                Gmres::new(space, RESTART, Orthogonalisation::ModifiedGramSchmidt).solve(
                     space,
                     &mut a,
                     &mut m,
@@ -437,7 +437,8 @@ impl MatrixFree {
                     &mut solution,
                     rtol,
                     MAX_ITERATIONS,
-                ),
+                )
+            }
         };
         x.copy_from_slice(&solution);
         let out = outcome.map_err(|e| e.to_string())?;

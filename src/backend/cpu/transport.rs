@@ -192,21 +192,25 @@ impl CpuTransport {
         let mut x = vec![0.0; rhs.len()];
         match solver {
             StepSolver::Lu(lu) => {
+                let space = &mut HostSpace::new(rhs.len());
                 let reused = !self.refresh && lu.is_factored() && {
-                    let outcome =
-                        Gmres::new(MAX_REUSE_ITERATIONS, Orthogonalisation::ModifiedGramSchmidt)
-                            .solve(
-                                &mut HostSpace::new(rhs.len()),
-                                &mut HostFn(|v: &[f64], y: &mut [f64]| matrix.mul_vec(v, y)),
-                                &mut HostFn(|r: &[f64], z: &mut [f64]| {
-                                    z.copy_from_slice(r);
-                                    lu.solve_in_place(z)
-                                }),
-                                &rhs,
-                                &mut x,
-                                RTOL,
-                                MAX_REUSE_ITERATIONS,
-                            );
+                    let mut gmres = Gmres::new(
+                        space,
+                        MAX_REUSE_ITERATIONS,
+                        Orthogonalisation::ModifiedGramSchmidt,
+                    );
+                    let outcome = gmres.solve(
+                        space,
+                        &mut HostFn(|v: &[f64], y: &mut [f64]| matrix.mul_vec(v, y)),
+                        &mut HostFn(|r: &[f64], z: &mut [f64]| {
+                            z.copy_from_slice(r);
+                            lu.solve_in_place(z)
+                        }),
+                        &rhs,
+                        &mut x,
+                        RTOL,
+                        MAX_REUSE_ITERATIONS,
+                    );
                     outcome.is_ok_and(|o| o.converged()) && x.iter().all(|v| v.is_finite())
                 };
                 if !reused {
@@ -220,20 +224,21 @@ impl CpuTransport {
                 let inverse: Vec<f64> = (0..rhs.len())
                     .map(|i| 1.0 / matrix.values[p.pattern.position(i, i)])
                     .collect();
-                let Ok(outcome) = Gmres::new(RESTART, Orthogonalisation::ModifiedGramSchmidt)
-                    .solve(
-                        &mut HostSpace::new(rhs.len()),
-                        &mut HostFn(|v: &[f64], y: &mut [f64]| matrix.mul_vec(v, y)),
-                        &mut HostFn(|r: &[f64], z: &mut [f64]| {
-                            for ((zi, ri), di) in z.iter_mut().zip(r).zip(&inverse) {
-                                *zi = ri * di;
-                            }
-                        }),
-                        &rhs,
-                        &mut x,
-                        GMRES_RTOL,
-                        GMRES_MAX_ITERATIONS,
-                    );
+                let space = &mut HostSpace::new(rhs.len());
+                let mut gmres = Gmres::new(space, RESTART, Orthogonalisation::ModifiedGramSchmidt);
+                let Ok(outcome) = gmres.solve(
+                    space,
+                    &mut HostFn(|v: &[f64], y: &mut [f64]| matrix.mul_vec(v, y)),
+                    &mut HostFn(|r: &[f64], z: &mut [f64]| {
+                        for ((zi, ri), di) in z.iter_mut().zip(r).zip(&inverse) {
+                            *zi = ri * di;
+                        }
+                    }),
+                    &rhs,
+                    &mut x,
+                    GMRES_RTOL,
+                    GMRES_MAX_ITERATIONS,
+                );
                 self.krylov_iterations += outcome.iterations;
                 if !outcome.converged() {
                     return Err(TransportFailure::NotConverged {

@@ -17,6 +17,7 @@ pub mod multigrid;
 pub mod nodal_inverse;
 pub mod rounded;
 pub mod shaders;
+pub mod space;
 pub mod sparse_rows;
 pub mod transfer;
 pub mod transport;

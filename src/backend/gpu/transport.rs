@@ -1,6 +1,6 @@
 //! One backward-Euler step of the cell transport on the GPU: the kernels of
 //! `shaders/transport_kernels.wgsl` give A x − b, A x and diag A on the deformed mesh, and
-//! GMRES with Jacobi, its vectors on the device (`krylov::DeviceGmres`), solves A c = b over the
+//! GMRES with Jacobi, its vectors on the device (`linalg::gmres` over `space::DeviceSpace`), solves A c = b over the
 //! free nodes (the inner-surface values enter through the residual at c = c_inner there, 0
 //! elsewhere). The kernel is specialised to the terms the scene has (diffusion, advection,
 //! reaction, SUPG, the advection form).
@@ -15,14 +15,17 @@ use super::dispatch::{
     self, Scatter, bind_in_order, group_layout, pipeline_layout, shader_module, storage_entry,
     uniform_entry,
 };
-use super::krylov::{DeviceGmres, DeviceOperator};
+use super::krylov::DeviceOperator;
 use super::shaders::{self, TransportOperation, TransportVariant};
+use super::space::{DeviceSpace, ElementOperator, Jacobi};
 use crate::backend::transport::{
     GMRES_MAX_ITERATIONS, GMRES_RTOL, InvertedElement, TransportFailure, TransportProblem,
 };
 use crate::fem::dofs::DIM;
 use crate::fem::hex;
+use crate::linalg::VectorSpace;
 use crate::linalg::gmres::RESTART;
+use crate::linalg::gmres::{Gmres, Orthogonalisation};
 use crate::physics::transport::AdvectionForm;
 use glam::DVec3;
 
@@ -46,8 +49,17 @@ pub struct GpuTransport {
     x: wgpu::Buffer,
     c_old: wgpu::Buffer,
     krylov_iterations: usize,
-    /// Made at the first step that needs a solve.
-    gmres: Option<DeviceGmres>,
+    /// What a step's GMRES runs on (taken out while it runs).
+    solve: Option<StepSolve>,
+}
+
+/// A transport step's GMRES with Jacobi: its space (over every node, the inner surface's
+/// masked), its vectors (made at the first solve) and the right-hand side and solution.
+struct StepSolve {
+    space: DeviceSpace,
+    gmres: Option<Gmres<DeviceSpace>>,
+    b: wgpu::Buffer,
+    x: wgpu::Buffer,
 }
 
 impl DeviceOperator for GpuTransport {
@@ -176,6 +188,12 @@ impl GpuTransport {
                 kernel(TransportOperation::Diagonal),
             ]
         };
+        let mut space = DeviceSpace::new(&gpu, n_nodes, n_nodes)?;
+        let mut free = vec![0.0; n_nodes];
+        (problem.dofs.dof_of_free().iter()).for_each(|&node| free[node as usize] = 1.0);
+        let mask = space.mask.clone();
+        space.upload(&mask, &free);
+        let (b, x_solve) = (space.zeros(), space.zeros());
         Ok(GpuTransport {
             problem,
             gpu,
@@ -189,7 +207,12 @@ impl GpuTransport {
             x,
             c_old,
             krylov_iterations: 0,
-            gmres: None,
+            solve: Some(StepSolve {
+                space,
+                gmres: None,
+                b,
+                x: x_solve,
+            }),
         })
     }
 
@@ -318,31 +341,31 @@ impl GpuTransport {
             inverse[d as usize] = 1.0 / diagonal[d as usize];
             b[d as usize] = rhs[f];
         }
-        if self.gmres.is_none() {
-            let mask: Vec<f64> = inverse
-                .iter()
-                .map(|&v| if v != 0.0 { 1.0 } else { 0.0 })
-                .collect();
-            self.gmres = Some(DeviceGmres::new(&self.gpu, self, n, 1, &mask, RESTART));
-        }
-        let gmres = self.gmres.as_ref().expect("made above");
-        let gpu = &self.gpu;
-        gpu.write(&gmres.vectors.inverse, 0, &inverse);
-        gpu.write(&gmres.b, 0, &b);
+        // Taken out for the solve, in which `self` is the operator.
+        let mut solve = self.solve.take().expect("made with the transport");
+        let StepSolve {
+            space,
+            gmres,
+            b: b_device,
+            x: x_device,
+        } = &mut solve;
+        let inverse_buffer = space.inverse.clone();
+        space.upload(&inverse_buffer, &inverse);
+        space.upload(b_device, &b);
+        let gmres = gmres
+            .get_or_insert_with(|| Gmres::new(space, RESTART, Orthogonalisation::ClassicalTwice));
+        let Ok(outcome) = gmres.solve(
+            space,
+            &mut ElementOperator(&*self),
+            &mut Jacobi { blocks: false },
+            b_device,
+            x_device,
+            GMRES_RTOL,
+            GMRES_MAX_ITERATIONS,
+        );
         let mut x_full = vec![0.0; n];
-        let b_norm = crate::linalg::space::norm(&rhs);
-        let outcome = if b_norm == 0.0 {
-            crate::linalg::KrylovOutcome::zero_rhs()
-        } else {
-            gmres.solve(
-                &self.gpu,
-                self,
-                b_norm,
-                GMRES_RTOL,
-                GMRES_MAX_ITERATIONS,
-                &mut x_full,
-            )
-        };
+        space.download(x_device, &mut x_full);
+        self.solve = Some(solve);
         self.krylov_iterations += outcome.iterations;
         if !outcome.converged() {
             return Err(TransportFailure::NotConverged {
