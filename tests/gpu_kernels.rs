@@ -155,7 +155,13 @@ fn the_device_nodal_inverse_matches_the_rust_reference() {
     for block in [true, false] {
         let blocks_buffer = gpu.storage("test blocks", &blocks, true).expect("fits");
         kernel
-            .invert(&gpu, &blocks_buffer, &additions, &vectors, block)
+            .invert(
+                &gpu,
+                &blocks_buffer,
+                &additions,
+                (n, &vectors.mask, &vectors.shift, &vectors.inverse),
+                block,
+            )
             .expect("fits");
         let readback = gpu.readback("test readback", (8 * 9 * nodes) as u64);
         let mut encoder = gpu.device.create_command_encoder(&Default::default());

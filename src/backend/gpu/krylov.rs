@@ -1,22 +1,16 @@
-//! Krylov methods with their vectors on the device, over an operator whose products the element
-//! kernels compute there. Vectors are full length (every dof), zero where the mask is; each
-//! iteration the host reads back a few scalars (dot products) and writes back a few (the
-//! recurrence's coefficients); sums are the fixed trees of `shaders/vector.wgsl`, so a solve
-//! repeats bit for bit.
-//!
-//! - CG (Saad alg. 9.1) with the negative-curvature exit of `solve::matrix_free`: one product,
-//!   three updates, the preconditioner and three dot products per iteration, two round trips.
-//! - Restarted GMRES with right preconditioning (Saad alg. 9.5), Arnoldi by classical
-//!   Gram–Schmidt applied twice (CGS2: as stable as modified Gram–Schmidt, and each pass is one
-//!   batch of dot products), three round trips per iteration; the small Hessenberg problem is
-//!   solved on the host with Givens rotations.
+//! CG with its vectors on the device, for the solves whose preconditioner runs there too
+//! (Chebyshev, the device V-cycle), over an operator whose products the element kernels compute
+//! there: Saad alg. 9.1 with the exits of `linalg::cg`, one product, three updates, the
+//! preconditioner and three dot products per iteration in two round trips. Vectors are full
+//! length (every dof), zero where the mask is; each iteration the host reads back a few scalars
+//! and writes back a few; sums are the fixed trees of `shaders/vector.wgsl`, so a solve repeats
+//! bit for bit. (GMRES, and CG's successor here, is `linalg`'s over `space::DeviceSpace`.)
 
 use super::chebyshev::{self, DeviceChebyshev};
 use super::device::Gpu;
 use super::multigrid::DeviceMultigrid;
 use super::vectors::{VectorKernel, VectorKernels};
 use crate::linalg::chebyshev::ChebyshevPolynomial;
-use crate::linalg::gmres::Hessenberg;
 use crate::linalg::{KrylovOutcome, KrylovStop};
 use crate::solve::multigrid::Multigrid;
 
@@ -266,206 +260,6 @@ impl DeviceCg {
             rz = results[2];
             v.set_coefficients(gpu, 2, &[beta]);
             pending_beta = true;
-        }
-        read_vector(gpu, &self.x, &self.x_readback, x_full);
-        outcome
-    }
-}
-
-/// The bind groups of GMRES(m): per basis vector j, and the fixed ones.
-struct GmresGroups {
-    /// z ← M⁻¹ Vⱼ
-    precondition_basis: Vec<wgpu::BindGroup>,
-    /// Vⱼ · w into result j
-    dot_basis_w: Vec<wgpu::BindGroup>,
-    /// w ← w + cⱼ Vⱼ
-    w_plus_basis: Vec<wgpu::BindGroup>,
-    /// Vⱼ ← c w
-    basis_is_scaled_w: Vec<wgpu::BindGroup>,
-    /// t ← t + cⱼ Vⱼ
-    t_plus_basis: Vec<wgpu::BindGroup>,
-    finish_w: wgpu::BindGroup,
-    dot_ww: wgpu::BindGroup,
-    w_is_b_minus_w: wgpu::BindGroup,
-    z_is_m_inv_t: wgpu::BindGroup,
-    x_plus_z: wgpu::BindGroup,
-}
-
-pub struct DeviceGmres {
-    pub vectors: VectorKernels,
-    precondition: VectorKernel,
-    restart: usize,
-    input: wgpu::Buffer,
-    x: wgpu::Buffer,
-    /// The right-hand side is written here.
-    pub b: wgpu::Buffer,
-    z: wgpu::Buffer,
-    t: wgpu::Buffer,
-    x_readback: wgpu::Buffer,
-    groups: GmresGroups,
-}
-
-impl DeviceGmres {
-    /// Coefficient slots 0..=m: −hⱼ or yⱼ; m + 1: 1/‖w‖; m + 2: +1; m + 3: −1. Result slots
-    /// 0..=m: Vⱼ · w; m + 1: w · w.
-    pub fn new(
-        gpu: &Gpu,
-        operator: &dyn DeviceOperator,
-        n: usize,
-        components: usize,
-        mask: &[f64],
-        restart: usize,
-    ) -> Self {
-        let m = restart;
-        let vectors = VectorKernels::new(gpu, n, m + 4, 3 * n, mask);
-        let w = operator.output();
-        let basis: Vec<wgpu::Buffer> = (0..=m)
-            .map(|_| vectors.vector(gpu, "gmres basis"))
-            .collect();
-        let x = vectors.vector(gpu, "gmres x");
-        let b = vectors.vector(gpu, "gmres b");
-        let z = vectors.vector(gpu, "gmres z");
-        let t = vectors.vector(gpu, "gmres t");
-        let g = |a, bb, c, k, res| vectors.group(gpu, a, bb, c, k, res);
-        let groups = GmresGroups {
-            precondition_basis: basis.iter().map(|v| g(v, &z, v, 0, 0)).collect(),
-            dot_basis_w: (basis.iter().enumerate())
-                .map(|(j, v)| vectors.dot_group(gpu, v, w, j))
-                .collect(),
-            w_plus_basis: (basis.iter().enumerate())
-                .map(|(j, v)| g(v, w, v, j, 0))
-                .collect(),
-            basis_is_scaled_w: basis.iter().map(|v| g(w, v, w, m + 1, 0)).collect(),
-            t_plus_basis: (basis.iter().enumerate())
-                .map(|(j, v)| g(v, &t, v, j, 0))
-                .collect(),
-            finish_w: g(operator.input(), w, operator.input(), 0, 0),
-            dot_ww: vectors.dot_group(gpu, w, w, m + 1),
-            w_is_b_minus_w: g(&b, w, &b, m + 3, 0),
-            z_is_m_inv_t: g(&t, &z, &t, 0, 0),
-            x_plus_z: g(&z, &x, &z, m + 2, 0),
-        };
-        vectors.set_coefficients(gpu, m + 2, &[1.0, -1.0]);
-        DeviceGmres {
-            precondition: preconditioner_kernel(components),
-            restart,
-            input: operator.input().clone(),
-            x_readback: gpu.readback("gmres x readback", (8 * n) as u64),
-            vectors,
-            x,
-            b,
-            z,
-            t,
-            groups,
-        }
-    }
-
-    /// w ← b − A x and ‖w‖.
-    fn residual(&self, gpu: &Gpu, operator: &dyn DeviceOperator) -> f64 {
-        let (v, g) = (&self.vectors, &self.groups);
-        let mut encoder = VectorKernels::encoder(gpu);
-        copy(&mut encoder, &self.x, &self.input, v.n);
-        operator.record_product(&mut encoder);
-        v.record(&mut encoder, VectorKernel::FinishProduct, &g.finish_w);
-        v.record(&mut encoder, VectorKernel::Xpay, &g.w_is_b_minus_w);
-        v.record_dot(&mut encoder, &g.dot_ww);
-        v.submit_and_read(gpu, encoder)[self.restart + 1]
-            .max(0.0)
-            .sqrt()
-    }
-
-    /// Solves A x = b, A = mask (K + diag shift) mask, from x = 0, with b already in `b`
-    /// (masked) and M⁻¹ in `vectors.inverse`; the solution is read into `x_full`.
-    pub fn solve(
-        &self,
-        gpu: &Gpu,
-        operator: &dyn DeviceOperator,
-        b_norm: f64,
-        rtol: f64,
-        max_iterations: usize,
-        x_full: &mut [f64],
-    ) -> KrylovOutcome {
-        let (v, g, m, n) = (&self.vectors, &self.groups, self.restart, self.vectors.n);
-        let mut encoder = VectorKernels::encoder(gpu);
-        encoder.clear_buffer(&self.x, 0, None);
-        gpu.queue.submit([encoder.finish()]);
-        let mut outcome = KrylovOutcome::new(KrylovStop::IterationLimit, 0, 1.0);
-        'restarts: loop {
-            let beta = self.residual(gpu, operator);
-            outcome.relative_residual = beta / b_norm;
-            if !outcome.relative_residual.is_finite() {
-                outcome.stop = KrylovStop::NonFinite;
-                break;
-            }
-            if outcome.relative_residual <= rtol || outcome.iterations >= max_iterations {
-                if outcome.relative_residual <= rtol {
-                    outcome.stop = KrylovStop::Converged;
-                }
-                break;
-            }
-            v.set_coefficients(gpu, m + 1, &[1.0 / beta]);
-            let steps = m.min(max_iterations - outcome.iterations);
-            let mut hessenberg = Hessenberg::new(steps, beta);
-            let mut k = 0;
-            while k < steps {
-                // V_k ← w/‖w‖, w ← A M⁻¹ V_k, first Gram–Schmidt pass.
-                let mut encoder = VectorKernels::encoder(gpu);
-                v.record(&mut encoder, VectorKernel::Scale, &g.basis_is_scaled_w[k]);
-                v.record(&mut encoder, self.precondition, &g.precondition_basis[k]);
-                copy(&mut encoder, &self.z, &self.input, n);
-                operator.record_product(&mut encoder);
-                v.record(&mut encoder, VectorKernel::FinishProduct, &g.finish_w);
-                for dot in &g.dot_basis_w[..=k] {
-                    v.record_dot(&mut encoder, dot);
-                }
-                let first = v.submit_and_read(gpu, encoder);
-                // w ← w − Σ hⱼ Vⱼ, then the second pass's projections, then its update and ‖w‖.
-                // An encoder that starts with w ← w − Σ pⱼ Vⱼ.
-                let project_out = |p: &[f64]| {
-                    let minus: Vec<f64> = p[..=k].iter().map(|p| -p).collect();
-                    v.set_coefficients(gpu, 0, &minus);
-                    let mut encoder = VectorKernels::encoder(gpu);
-                    for axpy in &g.w_plus_basis[..=k] {
-                        v.record(&mut encoder, VectorKernel::Axpy, axpy);
-                    }
-                    encoder
-                };
-                let mut encoder = project_out(&first);
-                for dot in &g.dot_basis_w[..=k] {
-                    v.record_dot(&mut encoder, dot);
-                }
-                let second = v.submit_and_read(gpu, encoder);
-                let mut encoder = project_out(&second);
-                v.record_dot(&mut encoder, &g.dot_ww);
-                let norm2 = v.submit_and_read(gpu, encoder)[m + 1];
-                let mut column: Vec<f64> = (0..=k).map(|i| first[i] + second[i]).collect();
-                column.push(norm2.max(0.0).sqrt());
-                if !column.iter().all(|h| h.is_finite()) {
-                    outcome.stop = KrylovStop::NonFinite;
-                    break 'restarts;
-                }
-                let next = column[k + 1];
-                hessenberg.push(k, &column);
-                k += 1;
-                outcome.iterations += 1;
-                if next > 0.0 {
-                    v.set_coefficients(gpu, m + 1, &[1.0 / next]);
-                }
-                if hessenberg.residual(k) / b_norm <= rtol || next == 0.0 {
-                    break;
-                }
-            }
-            // x ← x + M⁻¹ Σ yⱼ Vⱼ with H y = g (upper triangular, k × k).
-            let y = hessenberg.solution(k);
-            v.set_coefficients(gpu, 0, &y);
-            let mut encoder = VectorKernels::encoder(gpu);
-            encoder.clear_buffer(&self.t, 0, None);
-            for axpy in &g.t_plus_basis[..k] {
-                v.record(&mut encoder, VectorKernel::Axpy, axpy);
-            }
-            v.record(&mut encoder, self.precondition, &g.z_is_m_inv_t);
-            v.record(&mut encoder, VectorKernel::Axpy, &g.x_plus_z);
-            gpu.queue.submit([encoder.finish()]);
         }
         read_vector(gpu, &self.x, &self.x_readback, x_full);
         outcome

@@ -31,7 +31,8 @@ use crate::fem::galerkin as host_galerkin;
 use crate::fem::hex::{self, NODES, QPS};
 use crate::linalg::KrylovMethod;
 use crate::linalg::KrylovOutcome;
-use crate::linalg::gmres::RESTART;
+use crate::linalg::VectorSpace;
+use crate::linalg::gmres::{Gmres, Orthogonalisation, RESTART};
 use crate::linalg::space::norm;
 use crate::mesh::Mesh;
 use crate::mesh::hierarchy::Transfer;
@@ -43,11 +44,12 @@ use dispatch::{
     uniform_entry,
 };
 use galerkin::DeviceGalerkin;
-use krylov::{CG_SLOTS, DeviceCg, DeviceGmres, DeviceOperator, DevicePreconditioning};
+use krylov::{CG_SLOTS, DeviceCg, DeviceOperator, DevicePreconditioning};
 use multigrid::DeviceMultigrid;
 use nodal_inverse::{NodalInverseKernel, block_additions};
 use rounded::RoundedProduct;
 use shaders::{MECHANICS_ENTRY_POINTS, MechanicsVariant};
+use space::{DeviceSpace, ElementOperator, Jacobi};
 use sparse_rows::{SparseRows, SparseRowsKernel, WithTerms};
 
 /// The device sparse terms of an `ExtraTangent`, and its entries within the nodal blocks.
@@ -85,7 +87,7 @@ pub struct GpuBackend {
     state_uploaded: bool,
     /// The device-side Krylov methods, made at their first use.
     cg: Option<DeviceCg>,
-    gmres: Option<DeviceGmres>,
+    gmres: Option<GmresSolve>,
     /// The device's V-cycle under CG, made at its first use.
     multigrid: Option<DeviceMultigrid>,
     /// Whether the device could not hold the multigrid levels: the host runs the V-cycle from
@@ -537,6 +539,221 @@ impl GpuBackend {
     }
 }
 
+impl GpuBackend {
+    /// A free-dof vector over every dof, zero at the prescribed ones.
+    fn expand(&self, v: &[f64]) -> Vec<f64> {
+        let mut out = vec![0.0; self.u_full.len()];
+        for (f, &d) in self.problem.dofs.dof_of_free().iter().enumerate() {
+            out[d as usize] = v[f];
+        }
+        out
+    }
+
+    /// The tangent with the solve's terms beyond the elements: the Krylov operator (all of
+    /// them) and, where `smoothing`, the one the V-cycle smooths with (the preconditioner's
+    /// part, over the f32 product where `set_rounded_smoothing` says so).
+    fn with_terms<'a>(
+        &'a self,
+        terms: &'a ExtraTerms,
+        rounded: &'a Rounded<'a>,
+        smoothing: bool,
+    ) -> WithTerms<'a> {
+        let kernel = self.sparse_rows.as_ref().expect("made by device_krylov");
+        match smoothing {
+            true => WithTerms {
+                base: match self.rounded_smoothing {
+                    true => rounded,
+                    false => self,
+                },
+                kernel,
+                terms: terms.preconditioner.iter().collect(),
+            },
+            false => WithTerms {
+                base: self,
+                kernel,
+                terms: terms.preconditioner.iter().chain(&terms.krylov).collect(),
+            },
+        }
+    }
+
+    /// `device_krylov`'s CG (`krylov::DeviceCg`), under (block) Jacobi, Chebyshev or the
+    /// device V-cycle.
+    fn device_cg(
+        &mut self,
+        request: &DeviceSolve,
+        terms: &ExtraTerms,
+        b_norm: f64,
+        x: &mut [f64],
+    ) -> Option<Result<KrylovOutcome, StateError>> {
+        let n = self.u_full.len();
+        // The CG vectors hold the Chebyshev coefficients of one degree; the device's V-cycle
+        // smooths the finest level with them.
+        let degree = match (request.chebyshev, request.multigrid) {
+            (Some((polynomial, _)), _) => Some(polynomial.degree),
+            (None, Some(host)) => Some(host.polynomial().degree),
+            (None, None) => None,
+        };
+        let stale = |cg: &DeviceCg| degree.is_some_and(|d| d != cg.chebyshev_degree());
+        if self.cg.as_ref().is_none_or(stale) {
+            let mask = solve_mask(&self.problem.dofs, None);
+            let degree = degree.unwrap_or(1);
+            self.cg = Some(DeviceCg::new(&self.gpu, self, n, DIM, &mask, degree));
+            self.multigrid = None;
+        }
+        let cg = self.cg.as_ref().expect("made above");
+        let gpu = &self.gpu;
+        let shift = self.expand(request.shift.unwrap_or(&vec![0.0; x.len()]));
+        cg.vectors.set_shift(gpu, &shift);
+        gpu.write(&cg.r, 0, &self.expand(request.b));
+        // Each solve sets its own mask: the Dirichlet one, or a masked solve's.
+        cg.vectors
+            .set_mask(gpu, &solve_mask(&self.problem.dofs, request.mask));
+        let inverting = self.nodal_inverse.as_ref().expect("made by device_krylov");
+        let vectors = &cg.vectors;
+        let target = (vectors.n, &vectors.mask, &vectors.shift, &vectors.inverse);
+        let inverted = inverting.invert(
+            gpu,
+            &self.scatter.out,
+            &terms.blocks,
+            target,
+            request.block_jacobi,
+        );
+        if let Err(e) = inverted {
+            eprintln!("gpu: {e}; the host runs this solve over the device's products");
+            return None;
+        }
+        if let Some(host) = request.multigrid {
+            if self.multigrid.as_ref().is_none_or(|m| !m.mirrors(host)) {
+                let cg = self.cg.as_ref().expect("CG under multigrid");
+                let buffers = cg.preconditioner_buffers();
+                let made =
+                    DeviceMultigrid::new(&self.gpu, host, &cg.vectors, self, buffers, CG_SLOTS);
+                match made {
+                    Ok(m) => self.multigrid = Some(m),
+                    // Levels the device cannot hold: the host runs the cycle.
+                    Err(e) => {
+                        eprintln!(
+                            "gpu: the multigrid levels do not fit the device ({e}); the host runs the V-cycle over the device's tangent products"
+                        );
+                        self.multigrid_refused = true;
+                        return None;
+                    }
+                }
+            }
+            let cg = self.cg.as_ref().expect("CG under multigrid");
+            let device = self.multigrid.as_mut().expect("made above");
+            device.update(&self.gpu, host, &cg.vectors);
+        }
+        let rounded = Rounded(self);
+        let smoothing = self.with_terms(terms, &rounded, true);
+        let operator = self.with_terms(terms, &rounded, false);
+        let cg = self.cg.as_ref().expect("made above");
+        let preconditioning = match (request.multigrid, request.chebyshev) {
+            (Some(host), _) => {
+                let device = self.multigrid.as_ref().expect("made above");
+                DevicePreconditioning::Multigrid(device, host)
+            }
+            (None, Some((polynomial, lambda_max))) => {
+                DevicePreconditioning::Chebyshev(polynomial, lambda_max)
+            }
+            (None, None) => DevicePreconditioning::Jacobi,
+        };
+        let mut full = vec![0.0; n];
+        let outcome = cg.solve(
+            &self.gpu,
+            (&operator, &smoothing),
+            b_norm,
+            request.rtol,
+            request.max_iterations,
+            &preconditioning,
+            &mut full,
+        );
+        self.problem.dofs.restrict(&full, x);
+        Some(Ok(outcome))
+    }
+
+    /// `device_krylov`'s GMRES: linalg's, classical Gram–Schmidt twice, on the device space
+    /// (`space`), under (block) Jacobi.
+    fn device_gmres(
+        &mut self,
+        request: &DeviceSolve,
+        terms: &ExtraTerms,
+        x: &mut [f64],
+    ) -> Option<Result<KrylovOutcome, StateError>> {
+        let n = self.u_full.len();
+        if self.gmres.is_none() {
+            let made = DeviceSpace::new(&self.gpu, n, 3 * n).map(|mut space| {
+                let mask = space.mask.clone();
+                space.upload(&mask, &solve_mask(&self.problem.dofs, None));
+                let gmres = Gmres::new(&mut space, RESTART, Orthogonalisation::ClassicalTwice);
+                let (b, x) = (space.zeros(), space.zeros());
+                GmresSolve { space, gmres, b, x }
+            });
+            match made {
+                Ok(solve) => self.gmres = Some(solve),
+                Err(e) => {
+                    eprintln!("gpu: {e}; the host runs this solve over the device's products");
+                    return None;
+                }
+            }
+        }
+        let mut solve = self.gmres.take().expect("made above");
+        let GmresSolve {
+            space,
+            gmres,
+            b,
+            x: solution,
+        } = &mut solve;
+        let shift = space.shift.clone();
+        space.upload(
+            &shift,
+            &self.expand(request.shift.unwrap_or(&vec![0.0; x.len()])),
+        );
+        space.upload(b, &self.expand(request.b));
+        let inverting = self.nodal_inverse.as_ref().expect("made by device_krylov");
+        let target = (n, &space.mask, &space.shift, &space.inverse);
+        let inverted = inverting.invert(
+            &self.gpu,
+            &self.scatter.out,
+            &terms.blocks,
+            target,
+            request.block_jacobi,
+        );
+        if let Err(e) = inverted {
+            eprintln!("gpu: {e}; the host runs this solve over the device's products");
+            self.gmres = Some(solve);
+            return None;
+        }
+        let rounded = Rounded(self);
+        let operator = self.with_terms(terms, &rounded, false);
+        let Ok(outcome) = gmres.solve(
+            space,
+            &mut ElementOperator(&operator),
+            &mut Jacobi {
+                blocks: request.block_jacobi,
+            },
+            b,
+            solution,
+            request.rtol,
+            request.max_iterations,
+        );
+        let mut full = vec![0.0; n];
+        space.download(solution, &mut full);
+        self.problem.dofs.restrict(&full, x);
+        self.gmres = Some(solve);
+        Some(Ok(outcome))
+    }
+}
+
+/// The device GMRES of the `paper` form's mechanics: its space, its vectors, the right-hand
+/// side and the solution.
+struct GmresSolve {
+    space: DeviceSpace,
+    gmres: Gmres<DeviceSpace>,
+    b: wgpu::Buffer,
+    x: wgpu::Buffer,
+}
+
 /// The backend's tangent product in f32, as the device V-cycle smooths with it.
 struct Rounded<'a>(&'a GpuBackend);
 
@@ -694,38 +911,10 @@ impl Backend for GpuBackend {
         {
             return None;
         }
-        let n = self.u_full.len();
         let b_norm = norm(request.b);
         if b_norm == 0.0 {
             x.fill(0.0);
             return Some(Ok(KrylovOutcome::zero_rhs()));
-        }
-        // The CG vectors hold the Chebyshev coefficients of one degree; the device's V-cycle
-        // smooths the finest level with them.
-        let degree = match (request.chebyshev, request.multigrid) {
-            (Some((polynomial, _)), _) => Some(polynomial.degree),
-            (None, Some(host)) => Some(host.polynomial().degree),
-            (None, None) => None,
-        };
-        let stale = |cg: &DeviceCg| degree.is_some_and(|d| d != cg.chebyshev_degree());
-        match request.method {
-            KrylovMethod::Cg if self.cg.as_ref().is_none_or(stale) => {
-                let degree = degree.unwrap_or(1);
-                self.cg = Some(DeviceCg::new(
-                    &self.gpu,
-                    self,
-                    n,
-                    DIM,
-                    &solve_mask(&self.problem.dofs, None),
-                    degree,
-                ));
-                self.multigrid = None;
-            }
-            KrylovMethod::Gmres if self.gmres.is_none() => {
-                let m = solve_mask(&self.problem.dofs, None);
-                self.gmres = Some(DeviceGmres::new(&self.gpu, self, n, DIM, &m, RESTART));
-            }
-            _ => {}
         }
         // K's nodal blocks stay on the device, in the element kernels' output.
         self.set_state(request.u);
@@ -743,113 +932,12 @@ impl Backend for GpuBackend {
             }
             None => ExtraTerms::default(),
         };
-        let dofs = &self.problem.dofs;
-        let expand = |v: &[f64]| {
-            let mut out = vec![0.0; n];
-            for (f, &d) in dofs.dof_of_free().iter().enumerate() {
-                out[d as usize] = v[f];
-            }
-            out
-        };
-        let (vectors, rhs) = match request.method {
-            KrylovMethod::Cg => {
-                let cg = self.cg.as_ref().expect("made above");
-                (&cg.vectors, &cg.r)
-            }
-            KrylovMethod::Gmres => {
-                let gmres = self.gmres.as_ref().expect("made above");
-                (&gmres.vectors, &gmres.b)
-            }
-        };
-        let gpu = &self.gpu;
-        let shift = expand(request.shift.unwrap_or(&vec![0.0; x.len()]));
-        vectors.set_shift(gpu, &shift);
-        gpu.write(rhs, 0, &expand(request.b));
-        // Each solve sets its own mask: the Dirichlet one, or a masked solve's.
-        vectors.set_mask(gpu, &solve_mask(dofs, request.mask));
-        let inverting = self
-            .nodal_inverse
+        self.nodal_inverse
             .get_or_insert_with(|| NodalInverseKernel::new(&self.gpu));
-        let inverted = inverting.invert(
-            &self.gpu,
-            &self.scatter.out,
-            &terms.blocks,
-            vectors,
-            request.block_jacobi,
-        );
-        if let Err(e) = inverted {
-            eprintln!("gpu: {e}; the host runs this solve over the device's products");
-            return None;
+        match request.method {
+            KrylovMethod::Cg => self.device_cg(request, &terms, b_norm, x),
+            KrylovMethod::Gmres => self.device_gmres(request, &terms, x),
         }
-        if let Some(host) = request.multigrid {
-            if self.multigrid.as_ref().is_none_or(|m| !m.mirrors(host)) {
-                let cg = self.cg.as_ref().expect("CG under multigrid");
-                let buffers = cg.preconditioner_buffers();
-                let made =
-                    DeviceMultigrid::new(&self.gpu, host, &cg.vectors, self, buffers, CG_SLOTS);
-                match made {
-                    Ok(m) => self.multigrid = Some(m),
-                    // Levels the device cannot hold: the host runs the cycle.
-                    Err(e) => {
-                        eprintln!(
-                            "gpu: the multigrid levels do not fit the device ({e}); the host runs the V-cycle over the device's tangent products"
-                        );
-                        self.multigrid_refused = true;
-                        return None;
-                    }
-                }
-            }
-            let cg = self.cg.as_ref().expect("CG under multigrid");
-            let device = self.multigrid.as_mut().expect("made above");
-            device.update(&self.gpu, host, &cg.vectors);
-        }
-        let kernel = self.sparse_rows.as_ref().expect("made above");
-        let rounded = Rounded(self);
-        let smoothing = WithTerms {
-            base: match self.rounded_smoothing {
-                true => &rounded,
-                false => self,
-            },
-            kernel,
-            terms: terms.preconditioner.iter().collect(),
-        };
-        let operator = WithTerms {
-            base: self,
-            kernel,
-            terms: terms.preconditioner.iter().chain(&terms.krylov).collect(),
-        };
-        let mut full = vec![0.0; n];
-        let (rtol, max) = (request.rtol, request.max_iterations);
-        let outcome = match request.method {
-            KrylovMethod::Cg => {
-                let cg = self.cg.as_ref().expect("made above");
-                let preconditioning = match (request.multigrid, request.chebyshev) {
-                    (Some(host), _) => {
-                        let device = self.multigrid.as_ref().expect("made above");
-                        DevicePreconditioning::Multigrid(device, host)
-                    }
-                    (None, Some((polynomial, lambda_max))) => {
-                        DevicePreconditioning::Chebyshev(polynomial, lambda_max)
-                    }
-                    (None, None) => DevicePreconditioning::Jacobi,
-                };
-                cg.solve(
-                    &self.gpu,
-                    (&operator, &smoothing),
-                    b_norm,
-                    rtol,
-                    max,
-                    &preconditioning,
-                    &mut full,
-                )
-            }
-            KrylovMethod::Gmres => {
-                let gmres = self.gmres.as_ref().expect("made above");
-                gmres.solve(&self.gpu, &operator, b_norm, rtol, max, &mut full)
-            }
-        };
-        dofs.restrict(&full, x);
-        Some(Ok(outcome))
     }
 
     fn assemble_tangent(&mut self, _u: &[f64]) -> Option<Result<&SparseMatrix, StateError>> {

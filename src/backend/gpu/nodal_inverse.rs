@@ -37,8 +37,8 @@ impl NodalInverseKernel {
         }
     }
 
-    /// `vectors.inverse` ← the inverse of each node's block of K + diag `vectors.shift` over
-    /// the dofs `vectors.mask` moves (only its diagonal where `block` is false), K's blocks
+    /// inverse ← the inverse of each node's block of K + diag shift over the dofs `mask`
+    /// moves (only its diagonal where `block` is false), for vectors of n dofs; K's blocks
     /// read from `blocks` (9 per node, column-major) with `additions` (entry of `blocks`,
     /// value) added into them first: `linalg::jacobi::nodal_block_inverse` at every node.
     pub fn invert(
@@ -46,10 +46,10 @@ impl NodalInverseKernel {
         gpu: &Gpu,
         blocks: &wgpu::Buffer,
         additions: &[(u32, f64)],
-        vectors: &VectorKernels,
+        (n, mask, shift, inverse): (usize, &wgpu::Buffer, &wgpu::Buffer, &wgpu::Buffer),
         block: bool,
     ) -> Result<(), GpuUnavailable> {
-        let nodes = (vectors.n / DIM) as u32;
+        let nodes = (n / DIM) as u32;
         let slots: Vec<u32> = additions.iter().map(|a| a.0).collect();
         let values: Vec<f64> = additions.iter().map(|a| a.1).collect();
         let (slots, values) = (
@@ -65,15 +65,7 @@ impl NodalInverseKernel {
             gpu,
             "nodal inverse",
             &self.layout,
-            &[
-                blocks,
-                &vectors.mask,
-                &vectors.shift,
-                &vectors.inverse,
-                &slots,
-                &values,
-                &params,
-            ],
+            &[blocks, mask, shift, inverse, &slots, &values, &params],
         );
         let mut encoder = VectorKernels::encoder(gpu);
         {
