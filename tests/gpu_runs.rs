@@ -228,6 +228,49 @@ fn multigrid_over_the_gpu_fine_level_matches_the_cpu_run() {
     }
 }
 
+/// A folding scene with self-contact on the GPU backend, on the defaults every adapter runs
+/// (a software one too): multigrid CG with the first Galerkin level formed on the device, the
+/// smoothers' products in f32, the contact pairs' terms on the device. It follows the CPU
+/// matrix-free run step for step.
+#[test]
+fn a_contact_scene_on_the_gpu_defaults_matches_the_cpu_run() {
+    if common::gpu_or_skip("contact scene on the GPU").is_none() {
+        return;
+    }
+    let dir = tempfile::tempdir().unwrap();
+    let case = concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/cases/ellipsoid-radial-07.toml"
+    );
+    let set = [
+        "--set",
+        "mesh.n=8",
+        "--set",
+        "time.t_end=6",
+        "--set",
+        "mechanics.contact.enabled=true",
+        "--set",
+        "solver.linear=\"krylov\"",
+        "--set",
+        "solver.newton_rtol=1e-11",
+        "--set",
+        "output.render_size=64",
+    ];
+    let with = |backend: &str| {
+        let args = [&["--backend", backend][..], &set].concat();
+        run(case, &args, &dir.path().join(backend))
+    };
+    let (gpu, cpu) = (with("gpu"), with("cpu"));
+    assert_agree(&gpu, &cpu, 1e-8, 1e-10);
+    let solver = gpu["linear_solver"].as_str().unwrap();
+    assert!(
+        solver.contains("multigrid") && solver.contains("galerkin"),
+        "{solver}"
+    );
+    assert!(gpu["contact_pairs"].is_u64(), "{}", gpu["contact_pairs"]);
+    assert_eq!(gpu["newton_iterations"], cpu["newton_iterations"]);
+}
+
 #[test]
 fn info_lists_the_adapter_and_bench_measures_both_backends() {
     let gpu = common::gpu_or_skip("info and bench").is_some();

@@ -231,11 +231,10 @@ fn the_device_solves_the_cortex_block_with_the_rest_held() {
         y
     };
 
-    // By default a software adapter leaves masked solves to the host.
+    // Every adapter, a software one too, runs masked solves on the device by default.
     let masked_request = cg_request(&u, &b_cortex, Some(&mask));
     let answered = (device.device_krylov(&masked_request, &mut vec![0.0; n])).is_some();
-    assert_eq!(answered, !software, "software adapter: {software}");
-    device.set_masked_solves_on_device(true);
+    assert!(answered, "software adapter: {software}");
 
     device.focus(Some(&elements));
     let x = solve(&mut device, &b_cortex, Some(&mask));

@@ -277,12 +277,11 @@ impl GpuBackend {
             state_layout,
             rounded: None,
             rounded_smoothing: false,
-            galerkin_on_device: !gpu.summary.is_software(),
-            masked_solves_on_device: !gpu.summary.is_software(),
+            galerkin_on_device: true,
+            masked_solves_on_device: true,
             gpu,
         };
-        let hardware = !backend.gpu.summary.is_software();
-        backend.set_rounded_smoothing(hardware)?;
+        backend.set_rounded_smoothing(true)?;
         Ok(backend)
     }
 
@@ -339,29 +338,27 @@ impl GpuBackend {
         self.galerkin = None;
     }
 
-    /// Whether the Galerkin coarse level is formed on the device (`galerkin`) or on the host.
-    /// By default on the device, but for a software adapter: there the host's own cores run the
-    /// shader, and the host pass, which forms each fine tangent once rather than once per coarse
-    /// column, is faster (lavapipe, n = 32 on 2 cores: BENCHMARKS.md).
+    /// Whether the Galerkin coarse level is formed on the device (`galerkin`, the default on
+    /// every adapter, so that a software adapter runs what a hardware one does) or on the host
+    /// (for benchmarks: on lavapipe the host pass, which forms each fine tangent once rather
+    /// than once per coarse column, is faster; BENCHMARKS.md).
     pub fn set_galerkin_on_device(&mut self, on: bool) {
         self.galerkin_on_device = on;
     }
 
     /// Whether `device_krylov` runs masked solves (`DeviceSolve::mask`, the cortex relaxation's
-    /// CG) or leaves them to the host. By default it runs them, but for a software adapter:
-    /// there the device's vector kernels over every dof cost more than the focused product
-    /// they serve, and moving vectors costs little (lavapipe, `sulcus bench` at n = 24: 49.7 ms
-    /// per masked CG iteration on the device, 22.2 ms on the host; BENCHMARKS.md). On a
-    /// discrete device the host's CG moves three vectors over the bus at every product.
+    /// CG; the default on every adapter) or leaves them to the host (for benchmarks: on
+    /// lavapipe the device's vector kernels over every dof cost more than the focused product
+    /// they serve, 49.7 against 22.2 ms per iteration at n = 24; on a discrete device the host's
+    /// CG moves three vectors over the bus at every product).
     pub fn set_masked_solves_on_device(&mut self, on: bool) {
         self.masked_solves_on_device = on;
     }
 
     /// Whether the preconditioners' tangent products (`apply_preconditioner_tangent`, the
-    /// device V-cycle's smoothers and residuals) run in f32 (`rounded`) or in f64. By default
-    /// in f32, but for a software adapter: on lavapipe the f32 kernel is only 1.1× the f64
-    /// one, and a whole scene takes as long (ellipsoid-radial-07 at n = 16 with contact and the
-    /// relaxation: 180.5 s against 181.0 s, BENCHMARKS.md), while its path changes in round-off.
+    /// device V-cycle's smoothers and residuals) run in f32 (`rounded`, the default on every
+    /// adapter) or in f64 (for comparisons: on lavapipe the f32 kernel is only 1.1× the f64
+    /// one; BENCHMARKS.md).
     pub fn set_rounded_smoothing(&mut self, on: bool) -> Result<(), GpuUnavailable> {
         if on {
             self.make_rounded_product()?;
@@ -710,6 +707,8 @@ impl GpuBackend {
             &self.expand(request.shift.unwrap_or(&vec![0.0; x.len()])),
         );
         space.upload(b, &self.expand(request.b));
+        // From x = 0, as every Newton correction's solve starts.
+        space.clear(solution);
         let inverting = self.nodal_inverse.as_ref().expect("made by device_krylov");
         let target = (n, &space.mask, &space.shift, &space.inverse);
         let inverted = inverting.invert(
@@ -945,7 +944,7 @@ impl Backend for GpuBackend {
     }
 
     /// Pᵀ K P at u (`galerkin`): on the device where `set_galerkin_on_device` says so (by
-    /// default on hardware adapters) and the pass exists for the element, else on the host.
+    /// default) and the pass exists for the element, else on the host.
     fn galerkin_operator(
         &mut self,
         u: &[f64],

@@ -12,15 +12,24 @@ use crate::linalg::VectorSpace;
 use std::collections::HashMap;
 
 /// Work items per workgroup of every vector kernel.
-const BLOCK: u32 = 256;
+pub const BLOCK: u32 = 256;
 /// Coefficient slots of one batch, and dot products of one synchronisation, at most.
 const SLOTS: usize = 256;
 /// Partial sums of the first reduction pass, at most: enough workgroups to fill a device; on a
 /// software adapter (lavapipe), where each workgroup's tree of barriers costs about 45 µs on one
 /// core, a few per core (a dot product of 260,757 entries: 46.6 ms under 1,019 groups, 8.7 ms
-/// under 16).
+/// under 16, against 10.8 ms for an axpy). A size, not a method: the sums' order differs.
 const MAX_GROUPS: u32 = 1024;
 const SOFTWARE_MAX_GROUPS: u32 = 16;
+
+/// The workgroups of a reduction's first pass over n entries on `gpu`.
+pub fn reduction_groups(gpu: &Gpu, n: usize) -> u32 {
+    let max_groups = match gpu.summary.is_software() {
+        true => SOFTWARE_MAX_GROUPS,
+        false => MAX_GROUPS,
+    };
+    (n as u32).div_ceil(BLOCK).clamp(1, max_groups)
+}
 /// Bind groups kept at most (a GMRES(60) solve uses about 250).
 const MAX_GROUPS_KEPT: usize = 4096;
 
@@ -92,11 +101,7 @@ impl DeviceSpace {
     /// Vectors of `n` entries, all of them free (mask 1), no shift, and room for an inverse of
     /// `inverse_len` values (n for Jacobi, 3n for nodal 3 × 3 blocks), zero.
     pub fn new(gpu: &Gpu, n: usize, inverse_len: usize) -> Result<Self, GpuUnavailable> {
-        let max_groups = match gpu.summary.is_software() {
-            true => SOFTWARE_MAX_GROUPS,
-            false => MAX_GROUPS,
-        };
-        let groups_count = (n as u32).div_ceil(BLOCK).clamp(1, max_groups);
+        let groups_count = reduction_groups(gpu, n);
         let mut entries: Vec<wgpu::BindGroupLayoutEntry> = (0..=9)
             .map(|b| storage_entry(b, !matches!(b, 1 | 3 | 4)))
             .collect();

@@ -352,6 +352,8 @@ impl GpuTransport {
         let inverse_buffer = space.inverse.clone();
         space.upload(&inverse_buffer, &inverse);
         space.upload(b_device, &b);
+        // From c = 0, as every step's solve starts.
+        space.clear(x_device);
         let gmres = gmres
             .get_or_insert_with(|| Gmres::new(space, RESTART, Orthogonalisation::ClassicalTwice));
         let Ok(outcome) = gmres.solve(

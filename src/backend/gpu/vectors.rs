@@ -10,13 +10,7 @@ use super::dispatch::{
 };
 use std::cell::RefCell;
 
-const BLOCK: u32 = 256;
-/// Partial sums of the first reduction pass, at most: enough workgroups to fill a device…
-const MAX_GROUPS: u32 = 1024;
-/// …and on a software adapter (lavapipe), where each workgroup's tree of barriers costs about
-/// 45 µs on one core, a few per core: a dot product of 260,757 entries (the transport at
-/// n = 64) took 46.6 ms under 1,019 groups and 8.7 ms under 16, against 10.8 ms for an axpy.
-const SOFTWARE_MAX_GROUPS: u32 = 16;
+use super::space::{BLOCK, reduction_groups};
 
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum VectorKernel {
@@ -69,11 +63,7 @@ impl VectorKernels {
             gpu.storage(label, data, true)
                 .expect("Krylov vectors are no larger than the element kernels' buffers")
         };
-        let max_groups = match gpu.summary.is_software() {
-            true => SOFTWARE_MAX_GROUPS,
-            false => MAX_GROUPS,
-        };
-        let groups_count = (n as u32).div_ceil(BLOCK).clamp(1, max_groups);
+        let groups_count = reduction_groups(gpu, n);
         let mut entries: Vec<wgpu::BindGroupLayoutEntry> = (0..=9)
             .map(|b| storage_entry(b, !matches!(b, 1 | 3 | 4)))
             .collect();
