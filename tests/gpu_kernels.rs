@@ -728,7 +728,7 @@ fn the_device_dot_product_matches_a_rust_sum_and_repeats_bit_for_bit() {
     }
     let buffer = || gpu.storage("unused", &vec![0.0f64; n], true).unwrap();
     let operator = Unused(buffer(), buffer());
-    let cg = DeviceCg::new(&gpu, &operator, n, 3, &vec![1.0; n], 1);
+    let cg = DeviceCg::new(&gpu, &operator, n, &vec![1.0; n], 1);
     let device = cg.dot(&gpu, &a, &c);
     let host: f64 = a.iter().zip(&c).map(|(x, y)| x * y).sum();
     let scale: f64 = a.iter().zip(&c).map(|(x, y)| (x * y).abs()).sum();

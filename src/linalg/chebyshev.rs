@@ -107,6 +107,12 @@ impl<S: VectorSpace> Chebyshev<S> {
         }
     }
 
+    /// The same vectors for another polynomial or λ_max.
+    pub fn set(&mut self, polynomial: ChebyshevPolynomial, lambda_max: f64) {
+        (self.theta, self.steps) = polynomial.steps(lambda_max);
+        (self.polynomial, self.lambda_max) = (polynomial, lambda_max);
+    }
+
     pub fn polynomial(&self) -> ChebyshevPolynomial {
         self.polynomial
     }
@@ -141,6 +147,27 @@ impl<S: VectorSpace> Chebyshev<S> {
             space.axpy(1.0, d, z);
         }
         Ok(())
+    }
+}
+
+/// The Chebyshev polynomial as a preconditioner: z = p(D⁻¹K) D⁻¹ r with its K and D⁻¹.
+pub struct ChebyshevPreconditioner<'a, S: VectorSpace, K, D> {
+    pub chebyshev: &'a mut Chebyshev<S>,
+    pub k: K,
+    pub d_inv: D,
+}
+
+impl<S, K, D> Preconditioner<S> for ChebyshevPreconditioner<'_, S, K, D>
+where
+    S: VectorSpace,
+    K: LinearOperator<S>,
+    D: Preconditioner<S>,
+    K::Error: From<D::Error>,
+{
+    type Error = K::Error;
+    fn apply(&mut self, space: &mut S, r: &S::Vector, z: &mut S::Vector) -> Result<(), K::Error> {
+        self.chebyshev
+            .apply(space, &mut self.k, &mut self.d_inv, r, z)
     }
 }
 

@@ -1,16 +1,14 @@
-//! CG with its vectors on the device, for the solves whose preconditioner runs there too
-//! (Chebyshev, the device V-cycle), over an operator whose products the element kernels compute
-//! there: Saad alg. 9.1 with the exits of `linalg::cg`, one product, three updates, the
+//! CG with its vectors on the device under the device V-cycle, over an operator whose products
+//! the element kernels compute there: Saad alg. 9.1 with the exits of `linalg::cg`, one product, three updates, the
 //! preconditioner and three dot products per iteration in two round trips. Vectors are full
 //! length (every dof), zero where the mask is; each iteration the host reads back a few scalars
 //! and writes back a few; sums are the fixed trees of `shaders/vector.wgsl`, so a solve repeats
 //! bit for bit. (GMRES, and CG's successor here, is `linalg`'s over `space::DeviceSpace`.)
 
-use super::chebyshev::{self, DeviceChebyshev};
+use super::chebyshev;
 use super::device::Gpu;
 use super::multigrid::DeviceMultigrid;
 use super::vectors::{VectorKernel, VectorKernels};
-use crate::linalg::chebyshev::ChebyshevPolynomial;
 use crate::linalg::{KrylovOutcome, KrylovStop};
 use crate::solve::multigrid::Multigrid;
 
@@ -23,24 +21,6 @@ pub trait DeviceOperator {
     fn input(&self) -> &wgpu::Buffer;
     fn output(&self) -> &wgpu::Buffer;
     fn record_product(&self, encoder: &mut wgpu::CommandEncoder);
-}
-
-/// M⁻¹ of a device CG solve.
-pub enum DevicePreconditioning<'a> {
-    /// (Block) Jacobi: the inverse in `vectors.inverse`.
-    Jacobi,
-    /// Chebyshev in it: this polynomial, for this λ_max of D⁻¹K.
-    Chebyshev(ChebyshevPolynomial, f64),
-    /// One V-cycle, the host's levels mirrored on the device.
-    Multigrid(&'a DeviceMultigrid, &'a Multigrid),
-}
-
-/// The preconditioner kernel for `components` dofs per node.
-fn preconditioner_kernel(components: usize) -> VectorKernel {
-    match components {
-        3 => VectorKernel::BlockPrecondition,
-        _ => VectorKernel::DiagonalPrecondition,
-    }
 }
 
 fn copy(encoder: &mut wgpu::CommandEncoder, from: &wgpu::Buffer, to: &wgpu::Buffer, n: usize) {
@@ -60,7 +40,6 @@ struct CgGroups {
     r_minus_alpha_q: wgpu::BindGroup,
     p_is_z_plus_beta_p: wgpu::BindGroup,
     finish_q: wgpu::BindGroup,
-    z_is_m_inv_r: wgpu::BindGroup,
     dot_pq: wgpu::BindGroup,
     dot_rr: wgpu::BindGroup,
     dot_rz: wgpu::BindGroup,
@@ -68,10 +47,9 @@ struct CgGroups {
 
 pub struct DeviceCg {
     pub vectors: VectorKernels,
-    precondition: VectorKernel,
-    /// z ← M⁻¹ r by Chebyshev, where a solve asks for it; it overwrites p (the operator's
-    /// input), which `p_saved` keeps.
-    chebyshev: DeviceChebyshev,
+    /// The degree of the finest smoother's polynomial its coefficient slots hold.
+    degree: usize,
+    /// The V-cycle overwrites p (the operator's input), which this keeps.
     p_saved: wgpu::Buffer,
     /// The operator's input and output: CG's p and q.
     p: wgpu::Buffer,
@@ -84,13 +62,12 @@ pub struct DeviceCg {
 }
 
 impl DeviceCg {
-    /// Slots: coefficients α, −α, β; results p·q, r·r, r·z; then the Chebyshev
-    /// preconditioner's, for polynomials of `chebyshev_degree`.
+    /// Slots: coefficients α, −α, β; results p·q, r·r, r·z; then the finest smoother's, for
+    /// polynomials of `chebyshev_degree`.
     pub fn new(
         gpu: &Gpu,
         operator: &dyn DeviceOperator,
         n: usize,
-        components: usize,
         mask: &[f64],
         chebyshev_degree: usize,
     ) -> Self {
@@ -106,15 +83,12 @@ impl DeviceCg {
             r_minus_alpha_q: g(q, &r, q, 1, 0),
             p_is_z_plus_beta_p: g(&z, p, &z, 2, 0),
             finish_q: g(p, q, p, 0, 0),
-            z_is_m_inv_r: g(&r, &z, &r, 0, 0),
             dot_pq: vectors.dot_group(gpu, p, q, 0),
             dot_rr: vectors.dot_group(gpu, &r, &r, 1),
             dot_rz: vectors.dot_group(gpu, &r, &z, 2),
         };
-        let chebyshev = DeviceChebyshev::new(gpu, &vectors, operator, &r, &z, CG_SLOTS, steps);
         DeviceCg {
-            precondition: preconditioner_kernel(components),
-            chebyshev,
+            degree: chebyshev_degree,
             p_saved: vectors.vector(gpu, "cg p saved"),
             p: p.clone(),
             x_readback: gpu.readback("cg x readback", (8 * n) as u64),
@@ -137,7 +111,7 @@ impl DeviceCg {
 
     /// The degree of the Chebyshev polynomials this was made for.
     pub fn chebyshev_degree(&self) -> usize {
-        self.chebyshev.degree()
+        self.degree
     }
 
     /// r and z, the buffers a preconditioner reads and writes.
@@ -145,40 +119,26 @@ impl DeviceCg {
         (&self.r, &self.z)
     }
 
-    /// z ← M⁻¹ r; Chebyshev and the V-cycle overwrite p (the operator's input), which is kept.
-    /// Chebyshev applies the Krylov operator, the V-cycle's smoothers `smoothing` (as their
-    /// host twins do: `Backend::apply_preconditioner_tangent`).
+    /// z ← V r, one V-cycle, its smoothers applying `smoothing` (as their host twins do:
+    /// `Backend::apply_preconditioner_tangent`); p is kept around it.
     fn record_precondition(
         &self,
         gpu: &Gpu,
         encoder: &mut wgpu::CommandEncoder,
-        (operator, smoothing): (&dyn DeviceOperator, &dyn DeviceOperator),
-        preconditioning: &DevicePreconditioning,
+        smoothing: &dyn DeviceOperator,
+        (device, host): (&DeviceMultigrid, &Multigrid),
     ) {
         let n = self.vectors.n;
-        match preconditioning {
-            DevicePreconditioning::Jacobi => {
-                let g = &self.groups;
-                self.vectors
-                    .record(encoder, self.precondition, &g.z_is_m_inv_r);
-                return;
-            }
-            DevicePreconditioning::Chebyshev(..) => {
-                copy(encoder, &self.p, &self.p_saved, n);
-                self.chebyshev.record(encoder, &self.vectors, operator);
-            }
-            DevicePreconditioning::Multigrid(device, host) => {
-                copy(encoder, &self.p, &self.p_saved, n);
-                device.record(gpu, encoder, host, &self.vectors, smoothing);
-            }
-        }
+        copy(encoder, &self.p, &self.p_saved, n);
+        device.record(gpu, encoder, host, &self.vectors, smoothing);
         copy(encoder, &self.p_saved, &self.p, n);
     }
 
-    /// Solves A x = b, A = mask (K + diag shift) mask, with b already in `r` (masked) and the
-    /// (block) Jacobi inverse in `vectors.inverse` (the smoother's, under multigrid); the
-    /// solution is read into `x_full`. `operators` are K and the K the V-cycle smooths with
-    /// (the same but where the contact pairs' exact Hessians are in K).
+    /// Solves A x = b, A = mask (K + diag shift) mask, under one V-cycle of `multigrid` (the
+    /// host's levels mirrored on the device), with b already in `r` (masked) and the finest
+    /// smoother's block Jacobi inverse in `vectors.inverse`; the solution is read into
+    /// `x_full`. `operators` are K and the K the V-cycle smooths with (the same but where the
+    /// contact pairs' exact Hessians are in K).
     #[allow(clippy::too_many_arguments)]
     pub fn solve(
         &self,
@@ -187,18 +147,14 @@ impl DeviceCg {
         b_norm: f64,
         rtol: f64,
         max_iterations: usize,
-        preconditioning: &DevicePreconditioning,
+        multigrid: (&DeviceMultigrid, &Multigrid),
         x_full: &mut [f64],
     ) -> KrylovOutcome {
         let (v, g, n) = (&self.vectors, &self.groups, self.vectors.n);
-        let operator = operators.0;
-        if let DevicePreconditioning::Chebyshev(polynomial, lambda_max) = preconditioning {
-            self.chebyshev
-                .set_lambda_max(gpu, v, *polynomial, *lambda_max);
-        }
+        let (operator, smoothing) = operators;
         let mut encoder = VectorKernels::encoder(gpu);
         encoder.clear_buffer(&self.x, 0, None);
-        self.record_precondition(gpu, &mut encoder, operators, preconditioning);
+        self.record_precondition(gpu, &mut encoder, smoothing, multigrid);
         copy(&mut encoder, &self.z, &self.p, n);
         v.record_dot(&mut encoder, &g.dot_rz);
         let mut rz = v.submit_and_read(gpu, encoder)[2];
@@ -239,7 +195,7 @@ impl DeviceCg {
             let mut encoder = VectorKernels::encoder(gpu);
             v.record(&mut encoder, VectorKernel::Axpy, &g.x_plus_alpha_p);
             v.record(&mut encoder, VectorKernel::Axpy, &g.r_minus_alpha_q);
-            self.record_precondition(gpu, &mut encoder, operators, preconditioning);
+            self.record_precondition(gpu, &mut encoder, smoothing, multigrid);
             v.record_dot(&mut encoder, &g.dot_rr);
             v.record_dot(&mut encoder, &g.dot_rz);
             let results = v.submit_and_read(gpu, encoder);

@@ -32,6 +32,8 @@ use crate::fem::hex::{self, NODES, QPS};
 use crate::linalg::KrylovMethod;
 use crate::linalg::KrylovOutcome;
 use crate::linalg::VectorSpace;
+use crate::linalg::cg::Cg;
+use crate::linalg::chebyshev::{Chebyshev, ChebyshevPreconditioner};
 use crate::linalg::gmres::{Gmres, Orthogonalisation, RESTART};
 use crate::linalg::space::norm;
 use crate::mesh::Mesh;
@@ -44,7 +46,7 @@ use dispatch::{
     uniform_entry,
 };
 use galerkin::DeviceGalerkin;
-use krylov::{CG_SLOTS, DeviceCg, DeviceOperator, DevicePreconditioning};
+use krylov::{CG_SLOTS, DeviceCg, DeviceOperator};
 use multigrid::DeviceMultigrid;
 use nodal_inverse::{NodalInverseKernel, block_additions};
 use rounded::RoundedProduct;
@@ -87,7 +89,8 @@ pub struct GpuBackend {
     state_uploaded: bool,
     /// The device-side Krylov methods, made at their first use.
     cg: Option<DeviceCg>,
-    gmres: Option<GmresSolve>,
+    /// The solves on the device space, made at their first use.
+    space_solve: Option<SpaceSolve>,
     /// The device's V-cycle under CG, made at its first use.
     multigrid: Option<DeviceMultigrid>,
     /// Whether the device could not hold the multigrid levels: the host runs the V-cycle from
@@ -261,7 +264,7 @@ impl GpuBackend {
             state_uploaded: false,
             v_full: vec![0.0; DIM * n_nodes],
             cg: None,
-            gmres: None,
+            space_solve: None,
             multigrid: None,
             multigrid_refused: false,
             module,
@@ -573,9 +576,8 @@ impl GpuBackend {
         }
     }
 
-    /// `device_krylov`'s CG (`krylov::DeviceCg`), under (block) Jacobi, Chebyshev or the
-    /// device V-cycle.
-    fn device_cg(
+    /// `device_krylov`'s CG under the device V-cycle (`krylov::DeviceCg`, `multigrid`).
+    fn device_multigrid_cg(
         &mut self,
         request: &DeviceSolve,
         terms: &ExtraTerms,
@@ -583,18 +585,16 @@ impl GpuBackend {
         x: &mut [f64],
     ) -> Option<Result<KrylovOutcome, StateError>> {
         let n = self.u_full.len();
-        // The CG vectors hold the Chebyshev coefficients of one degree; the device's V-cycle
-        // smooths the finest level with them.
-        let degree = match (request.chebyshev, request.multigrid) {
-            (Some((polynomial, _)), _) => Some(polynomial.degree),
-            (None, Some(host)) => Some(host.polynomial().degree),
-            (None, None) => None,
-        };
-        let stale = |cg: &DeviceCg| degree.is_some_and(|d| d != cg.chebyshev_degree());
-        if self.cg.as_ref().is_none_or(stale) {
+        let host = request.multigrid.expect("a multigrid solve");
+        // The CG vectors hold the coefficients of the finest smoother, of one degree.
+        let degree = host.polynomial().degree;
+        if self
+            .cg
+            .as_ref()
+            .is_none_or(|cg| cg.chebyshev_degree() != degree)
+        {
             let mask = solve_mask(&self.problem.dofs, None);
-            let degree = degree.unwrap_or(1);
-            self.cg = Some(DeviceCg::new(&self.gpu, self, n, DIM, &mask, degree));
+            self.cg = Some(DeviceCg::new(&self.gpu, self, n, &mask, degree));
             self.multigrid = None;
         }
         let cg = self.cg.as_ref().expect("made above");
@@ -619,42 +619,30 @@ impl GpuBackend {
             eprintln!("gpu: {e}; the host runs this solve over the device's products");
             return None;
         }
-        if let Some(host) = request.multigrid {
-            if self.multigrid.as_ref().is_none_or(|m| !m.mirrors(host)) {
-                let cg = self.cg.as_ref().expect("CG under multigrid");
-                let buffers = cg.preconditioner_buffers();
-                let made =
-                    DeviceMultigrid::new(&self.gpu, host, &cg.vectors, self, buffers, CG_SLOTS);
-                match made {
-                    Ok(m) => self.multigrid = Some(m),
-                    // Levels the device cannot hold: the host runs the cycle.
-                    Err(e) => {
-                        eprintln!(
-                            "gpu: the multigrid levels do not fit the device ({e}); the host runs the V-cycle over the device's tangent products"
-                        );
-                        self.multigrid_refused = true;
-                        return None;
-                    }
+        if self.multigrid.as_ref().is_none_or(|m| !m.mirrors(host)) {
+            let cg = self.cg.as_ref().expect("made above");
+            let buffers = cg.preconditioner_buffers();
+            let made = DeviceMultigrid::new(&self.gpu, host, &cg.vectors, self, buffers, CG_SLOTS);
+            match made {
+                Ok(m) => self.multigrid = Some(m),
+                // Levels the device cannot hold: the host runs the cycle.
+                Err(e) => {
+                    eprintln!(
+                        "gpu: the multigrid levels do not fit the device ({e}); the host runs the V-cycle over the device's tangent products"
+                    );
+                    self.multigrid_refused = true;
+                    return None;
                 }
             }
-            let cg = self.cg.as_ref().expect("CG under multigrid");
-            let device = self.multigrid.as_mut().expect("made above");
-            device.update(&self.gpu, host, &cg.vectors);
         }
+        let cg = self.cg.as_ref().expect("made above");
+        let device = self.multigrid.as_mut().expect("made above");
+        device.update(&self.gpu, host, &cg.vectors);
         let rounded = Rounded(self);
         let smoothing = self.with_terms(terms, &rounded, true);
         let operator = self.with_terms(terms, &rounded, false);
         let cg = self.cg.as_ref().expect("made above");
-        let preconditioning = match (request.multigrid, request.chebyshev) {
-            (Some(host), _) => {
-                let device = self.multigrid.as_ref().expect("made above");
-                DevicePreconditioning::Multigrid(device, host)
-            }
-            (None, Some((polynomial, lambda_max))) => {
-                DevicePreconditioning::Chebyshev(polynomial, lambda_max)
-            }
-            (None, None) => DevicePreconditioning::Jacobi,
-        };
+        let device = self.multigrid.as_ref().expect("made above");
         let mut full = vec![0.0; n];
         let outcome = cg.solve(
             &self.gpu,
@@ -662,95 +650,133 @@ impl GpuBackend {
             b_norm,
             request.rtol,
             request.max_iterations,
-            &preconditioning,
+            (device, host),
             &mut full,
         );
         self.problem.dofs.restrict(&full, x);
         Some(Ok(outcome))
     }
 
-    /// `device_krylov`'s GMRES: linalg's, classical Gram–Schmidt twice, on the device space
-    /// (`space`), under (block) Jacobi.
-    fn device_gmres(
+    /// `device_krylov`'s solves but multigrid's: linalg's CG (under (block) Jacobi or
+    /// Chebyshev in it) or GMRES (classical Gram–Schmidt twice, under (block) Jacobi) on the
+    /// device space (`space`), over the tangent with the solve's terms.
+    fn device_space_solve(
         &mut self,
         request: &DeviceSolve,
         terms: &ExtraTerms,
         x: &mut [f64],
     ) -> Option<Result<KrylovOutcome, StateError>> {
         let n = self.u_full.len();
-        if self.gmres.is_none() {
-            let made = DeviceSpace::new(&self.gpu, n, 3 * n).map(|mut space| {
-                let mask = space.mask.clone();
-                space.upload(&mask, &solve_mask(&self.problem.dofs, None));
-                let gmres = Gmres::new(&mut space, RESTART, Orthogonalisation::ClassicalTwice);
-                let (b, x) = (space.zeros(), space.zeros());
-                GmresSolve { space, gmres, b, x }
-            });
-            match made {
-                Ok(solve) => self.gmres = Some(solve),
+        if self.space_solve.is_none() {
+            match DeviceSpace::new(&self.gpu, n, 3 * n) {
+                Ok(mut space) => {
+                    let (b, x) = (space.zeros(), space.zeros());
+                    self.space_solve = Some(SpaceSolve {
+                        cg: Cg::new(&mut space),
+                        gmres: None,
+                        chebyshev: None,
+                        held: (vec![1.0; n], vec![0.0; n]),
+                        space,
+                        b,
+                        x,
+                    });
+                }
                 Err(e) => {
                     eprintln!("gpu: {e}; the host runs this solve over the device's products");
                     return None;
                 }
             }
         }
-        let mut solve = self.gmres.take().expect("made above");
-        let GmresSolve {
-            space,
-            gmres,
-            b,
-            x: solution,
-        } = &mut solve;
-        let shift = space.shift.clone();
-        space.upload(
-            &shift,
-            &self.expand(request.shift.unwrap_or(&vec![0.0; x.len()])),
-        );
-        space.upload(b, &self.expand(request.b));
-        // From x = 0, as every Newton correction's solve starts.
-        space.clear(solution);
+        let mut solve = self.space_solve.take().expect("made above");
+        let mask = solve_mask(&self.problem.dofs, request.mask);
+        let shift = self.expand(request.shift.unwrap_or(&vec![0.0; x.len()]));
+        solve.prepare(&mask, &shift, &self.expand(request.b));
+        let space = &mut solve.space;
         let inverting = self.nodal_inverse.as_ref().expect("made by device_krylov");
         let target = (n, &space.mask, &space.shift, &space.inverse);
-        let inverted = inverting.invert(
-            &self.gpu,
-            &self.scatter.out,
-            &terms.blocks,
-            target,
-            request.block_jacobi,
-        );
-        if let Err(e) = inverted {
+        let block = request.block_jacobi;
+        if let Err(e) = inverting.invert(&self.gpu, &self.scatter.out, &terms.blocks, target, block)
+        {
             eprintln!("gpu: {e}; the host runs this solve over the device's products");
-            self.gmres = Some(solve);
+            self.space_solve = Some(solve);
             return None;
         }
         let rounded = Rounded(self);
         let operator = self.with_terms(terms, &rounded, false);
-        let Ok(outcome) = gmres.solve(
+        let (a, jacobi) = (&mut ElementOperator(&operator), Jacobi { blocks: block });
+        let (rtol, max) = (request.rtol, request.max_iterations);
+        let SpaceSolve {
             space,
-            &mut ElementOperator(&operator),
-            &mut Jacobi {
-                blocks: request.block_jacobi,
-            },
+            cg,
+            gmres,
+            chebyshev,
             b,
-            solution,
-            request.rtol,
-            request.max_iterations,
-        );
+            x: solution,
+            ..
+        } = &mut solve;
+        let Ok(outcome) = match (request.method, request.chebyshev) {
+            (KrylovMethod::Gmres, _) => gmres
+                .get_or_insert_with(|| {
+                    Gmres::new(space, RESTART, Orthogonalisation::ClassicalTwice)
+                })
+                .solve(space, a, &mut { jacobi }, b, solution, rtol, max),
+            (KrylovMethod::Cg, None) => cg.solve(space, a, &mut { jacobi }, b, solution, rtol, max),
+            // Chebyshev applies the Krylov operator itself, as the host's does.
+            (KrylovMethod::Cg, Some((polynomial, lambda_max))) => {
+                let chebyshev = match chebyshev {
+                    Some(c) => {
+                        c.set(polynomial, lambda_max);
+                        c
+                    }
+                    None => chebyshev.insert(Chebyshev::new(space, polynomial, lambda_max)),
+                };
+                let mut m = ChebyshevPreconditioner {
+                    chebyshev,
+                    k: ElementOperator(&operator),
+                    d_inv: jacobi,
+                };
+                cg.solve(space, a, &mut m, b, solution, rtol, max)
+            }
+        };
         let mut full = vec![0.0; n];
         space.download(solution, &mut full);
         self.problem.dofs.restrict(&full, x);
-        self.gmres = Some(solve);
+        self.space_solve = Some(solve);
         Some(Ok(outcome))
     }
 }
 
-/// The device GMRES of the `paper` form's mechanics: its space, its vectors, the right-hand
-/// side and the solution.
-struct GmresSolve {
+/// The device solves on the space (`device_space_solve`): the space, the methods' vectors
+/// (GMRES's and Chebyshev's made at their first use), the right-hand side and the solution, and
+/// the mask and shift the space holds.
+struct SpaceSolve {
     space: DeviceSpace,
-    gmres: Gmres<DeviceSpace>,
+    cg: Cg<DeviceSpace>,
+    gmres: Option<Gmres<DeviceSpace>>,
+    chebyshev: Option<Chebyshev<DeviceSpace>>,
     b: wgpu::Buffer,
     x: wgpu::Buffer,
+    held: (Vec<f64>, Vec<f64>),
+}
+
+impl SpaceSolve {
+    /// Sets a solve's mask and shift (sent only where they changed: the Dirichlet mask and the
+    /// drag's shift hold over many solves) and its right-hand side; x ← 0.
+    fn prepare(&mut self, mask: &[f64], shift: &[f64], b: &[f64]) {
+        let same = |a: &[f64], b: &[f64]| a.iter().zip(b).all(|(x, y)| x.to_bits() == y.to_bits());
+        if !same(&self.held.0, mask) {
+            let buffer = self.space.mask.clone();
+            self.space.upload(&buffer, mask);
+            self.held.0.copy_from_slice(mask);
+        }
+        if !same(&self.held.1, shift) {
+            let buffer = self.space.shift.clone();
+            self.space.upload(&buffer, shift);
+            self.held.1.copy_from_slice(shift);
+        }
+        self.space.upload(&self.b, b);
+        self.space.clear(&mut self.x);
+    }
 }
 
 /// The backend's tangent product in f32, as the device V-cycle smooths with it.
@@ -934,8 +960,10 @@ impl Backend for GpuBackend {
         self.nodal_inverse
             .get_or_insert_with(|| NodalInverseKernel::new(&self.gpu));
         match request.method {
-            KrylovMethod::Cg => self.device_cg(request, &terms, b_norm, x),
-            KrylovMethod::Gmres => self.device_gmres(request, &terms, x),
+            KrylovMethod::Cg if request.multigrid.is_some() => {
+                self.device_multigrid_cg(request, &terms, b_norm, x)
+            }
+            _ => self.device_space_solve(request, &terms, x),
         }
     }
 
