@@ -57,3 +57,54 @@ fn non_finite_krylov_quantities_end_the_run_with_a_reason_and_whole_outputs() {
         assert_finite_outputs(&out, set);
     }
 }
+
+/// Cells migrating in a shell without mechanics: f passes the paper law's singular 2, but
+/// nothing grows, so no growth guard stops the run (it once failed with "growth law singular");
+/// f is still reported.
+#[test]
+fn a_transport_only_scene_runs_to_t_end_past_f_max() {
+    let tmp = tempfile::tempdir().unwrap();
+    let case = tmp.path().join("transport-only.toml");
+    std::fs::write(
+        &case,
+        r#"name = "transport-only"
+[geometry]
+kind = "hemisphere"
+cortex_fraction = 0.2
+[mesh]
+n = 6
+[mechanics]
+enabled = false
+[transport]
+enabled = true
+D = 0.1
+velocity = "radial"
+v_c = 0.1
+R = 0.0
+[time]
+t_end = 30.0
+dt = 0.05
+"#,
+    )
+    .unwrap();
+    let out = tmp.path().join("out");
+    let output = Command::new(env!("CARGO_BIN_EXE_sulcus"))
+        .arg("run")
+        .arg(&case)
+        .args(["--backend", "cpu", "--out"])
+        .arg(&out)
+        .output()
+        .unwrap();
+    let stderr = String::from_utf8_lossy(&output.stderr);
+    assert_eq!(output.status.code(), Some(0), "{stderr}");
+    let summary: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("summary.json")).unwrap()).unwrap();
+    assert_eq!(summary["status"], "completed");
+    assert_eq!(summary["t_final"], 30.0);
+    let max_f = summary["max_f"].as_f64().unwrap();
+    assert!(
+        max_f > 2.0,
+        "f = {max_f} stays below the paper law's singularity"
+    );
+    assert_finite_outputs(&out, "transport only");
+}

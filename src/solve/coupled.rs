@@ -203,30 +203,33 @@ impl Coupled {
         };
         let observe = &mut observe;
         let f = self.growth.f(t, c.as_deref(), &self.mesh);
-        let (q_max, f_peak) = f
-            .iter()
-            .enumerate()
-            .fold((0, 1.0), |m, (q, &v)| if v > m.1 { (q, v) } else { m });
-        if f_peak > self.growth.f_max {
-            let what = if self.growth.law == GrowthLaw::Paper {
-                "growth law singular"
-            } else {
-                "growth reached growth.f_max"
-            };
-            return Err(format!(
-                "{what} (f = {f_peak:.6} > growth.f_max = {} at element {}, t = {t:.6e})",
-                self.growth.f_max,
-                q_max / crate::fem::hex::QPS
-            )
-            .into());
-        }
-        if let Some(cap) = self.growth.max_increment {
-            let df = f.iter().zip(&s.f).map(|(a, b)| a - b).fold(0.0, f64::max);
-            if df > cap {
+        // Growth drives the mechanics alone: without it f is reported, never guarded.
+        if self.mechanics.is_some() {
+            let (q_max, f_peak) = f
+                .iter()
+                .enumerate()
+                .fold((0, 1.0), |m, (q, &v)| if v > m.1 { (q, v) } else { m });
+            if f_peak > self.growth.f_max {
+                let what = if self.growth.law == GrowthLaw::Paper {
+                    "growth law singular"
+                } else {
+                    "growth reached growth.f_max"
+                };
                 return Err(format!(
-                    "growth increment Δf = {df:.3e} > time.max_growth_increment = {cap}"
+                    "{what} (f = {f_peak:.6} > growth.f_max = {} at element {}, t = {t:.6e})",
+                    self.growth.f_max,
+                    q_max / crate::fem::hex::QPS
                 )
                 .into());
+            }
+            if let Some(cap) = self.growth.max_increment {
+                let df = f.iter().zip(&s.f).map(|(a, b)| a - b).fold(0.0, f64::max);
+                if df > cap {
+                    return Err(format!(
+                        "growth increment Δf = {df:.3e} > time.max_growth_increment = {cap}"
+                    )
+                    .into());
+                }
             }
         }
         let g: Vec<f64> = f
