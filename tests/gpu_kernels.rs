@@ -110,7 +110,7 @@ fn every_shader_variant_parses_validates_and_translates() {
 #[test]
 fn the_device_nodal_inverse_matches_the_rust_reference() {
     use sulcus::backend::gpu::nodal_inverse::{NodalInverseKernel, block_additions};
-    use sulcus::backend::gpu::vectors::VectorKernels;
+    use sulcus::backend::gpu::space::DeviceSpace;
     use sulcus::linalg::jacobi::nodal_block_inverse;
     let Some(gpu) = gpu_or_skip("the_device_nodal_inverse_matches_the_rust_reference") else {
         return;
@@ -149,9 +149,11 @@ fn the_device_nodal_inverse_matches_the_rust_reference() {
         }
     }
     let kernel = NodalInverseKernel::new(&gpu);
-    let vectors = VectorKernels::new(&gpu, n, 4, 9 * nodes, &mask);
+    let vectors = DeviceSpace::new(&gpu, n, 9 * nodes).expect("fits");
     gpu.queue
         .write_buffer(&vectors.shift, 0, bytemuck::cast_slice(&shift));
+    gpu.queue
+        .write_buffer(&vectors.mask, 0, bytemuck::cast_slice(&mask));
     for block in [true, false] {
         let blocks_buffer = gpu.storage("test blocks", &blocks, true).expect("fits");
         kernel
@@ -706,7 +708,8 @@ fn a_gpu_transport_step_matches_the_cpu_lu_step() {
 
 #[test]
 fn the_device_dot_product_matches_a_rust_sum_and_repeats_bit_for_bit() {
-    use sulcus::backend::gpu::krylov::DeviceCg;
+    use sulcus::backend::gpu::space::DeviceSpace;
+    use sulcus::linalg::VectorSpace;
     let Some(gpu) = gpu_or_skip("device dot product") else {
         return;
     };
@@ -715,21 +718,12 @@ fn the_device_dot_product_matches_a_rust_sum_and_repeats_bit_for_bit() {
     let mut rng = Lcg(41);
     let a: Vec<f64> = (0..n).map(|_| rng.next()).collect();
     let c: Vec<f64> = (0..n).map(|_| rng.next()).collect();
-    /// No operator is applied: the reduction alone is tested.
-    struct Unused(wgpu::Buffer, wgpu::Buffer);
-    impl sulcus::backend::gpu::krylov::DeviceOperator for Unused {
-        fn input(&self) -> &wgpu::Buffer {
-            &self.0
-        }
-        fn output(&self) -> &wgpu::Buffer {
-            &self.1
-        }
-        fn record_product(&self, _: &mut wgpu::CommandEncoder) {}
-    }
-    let buffer = || gpu.storage("unused", &vec![0.0f64; n], true).unwrap();
-    let operator = Unused(buffer(), buffer());
-    let cg = DeviceCg::new(&gpu, &operator, n, &vec![1.0; n], 1);
-    let device = cg.dot(&gpu, &a, &c);
+    let mut space = DeviceSpace::new(&gpu, n, n).expect("fits");
+    let (a_buf, c_buf) = (space.zeros(), space.zeros());
+    space.upload(&a_buf, &a);
+    space.upload(&c_buf, &c);
+    let mut dot = |x: &wgpu::Buffer, y: &wgpu::Buffer| space.dot(x, y);
+    let device = dot(&a_buf, &c_buf);
     let host: f64 = a.iter().zip(&c).map(|(x, y)| x * y).sum();
     let scale: f64 = a.iter().zip(&c).map(|(x, y)| (x * y).abs()).sum();
     eprintln!(
@@ -737,8 +731,8 @@ fn the_device_dot_product_matches_a_rust_sum_and_repeats_bit_for_bit() {
         (device - host).abs() / scale
     );
     assert!((device - host).abs() <= 1e-14 * scale);
-    assert_eq!(cg.dot(&gpu, &a, &c).to_bits(), device.to_bits());
-    let norm2 = cg.dot(&gpu, &a, &a);
+    assert_eq!(dot(&a_buf, &c_buf).to_bits(), device.to_bits());
+    let norm2 = dot(&a_buf, &a_buf);
     let host2: f64 = a.iter().map(|x| x * x).sum();
     assert!((norm2 - host2).abs() <= 1e-14 * host2);
 }
@@ -928,13 +922,11 @@ fn device_grid_transfers_match_the_rust_prolongation_and_restriction() {
             .map(|j| coarse_mask[j] * restricted[j])
             .collect();
 
-        let device = DeviceTransfer::new(&gpu, t, components).expect("fits");
+        let mut device = DeviceTransfer::new(&gpu, t, components).expect("fits");
         let buffer = |v: &[f64]| gpu.storage("test vector", v, true).expect("fits");
         let (fine_buf, coarse_buf) = (buffer(&fine), buffer(&coarse));
         let (fine_mask_buf, coarse_mask_buf) = (buffer(&fine_mask), buffer(&coarse_mask));
         let restricted_buf = buffer(&vec![7.0; n_coarse]);
-        let prolong = device.prolong_group(&gpu, &coarse_buf, &fine_buf, &fine_mask_buf);
-        let restrict = device.restrict_group(&gpu, &fine_buf, &restricted_buf, &coarse_mask_buf);
         let read = |b: &wgpu::Buffer, n: usize| {
             let readback = gpu.readback("test readback", (8 * n) as u64);
             let mut encoder = gpu.device.create_command_encoder(&Default::default());
@@ -946,8 +938,12 @@ fn device_grid_transfers_match_the_rust_prolongation_and_restriction() {
         };
         // Restrict the fine vector before the prolongation adds to it.
         let mut encoder = gpu.device.create_command_encoder(&Default::default());
-        device.record_restrict(&mut encoder, &restrict);
-        device.record_prolong_add(&mut encoder, &prolong);
+        device.record_restrict(
+            &gpu,
+            &mut encoder,
+            [&fine_buf, &restricted_buf, &coarse_mask_buf],
+        );
+        device.record_prolong_add(&gpu, &mut encoder, [&coarse_buf, &fine_buf, &fine_mask_buf]);
         gpu.queue.submit([encoder.finish()]);
         let (got_fine, got_coarse) = (read(&fine_buf, n_fine), read(&restricted_buf, n_coarse));
         let (e_fine, e_coarse) = (

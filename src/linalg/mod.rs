@@ -16,6 +16,7 @@ pub mod operator;
 pub mod outcome;
 pub mod space;
 pub mod sparse;
+pub mod vcycle;
 
 pub use operator::{LinearOperator, Preconditioner};
 pub use outcome::{KrylovOutcome, KrylovStop};

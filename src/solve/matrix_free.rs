@@ -31,8 +31,8 @@ pub enum Preconditioner {
 }
 
 /// Lanczos steps (tangent products) of the λ_max estimate, and the margin put on it.
-const LANCZOS_STEPS: usize = 8;
-const LAMBDA_MARGIN: f64 = 1.15;
+pub(crate) const LANCZOS_STEPS: usize = 8;
+pub(crate) const LAMBDA_MARGIN: f64 = 1.15;
 
 /// Iterations a solve may take (CG; GMRES restarts every `gmres::RESTART`).
 const MAX_ITERATIONS: usize = 4000;
@@ -130,31 +130,14 @@ impl Precondition<HostSpace> for SharedPreconditioner<'_, '_, '_> {
 /// M⁻¹ for the current u.
 pub(crate) enum Preconditioning {
     Plain(Inverse),
+    /// Its products by K itself (`Backend::apply_tangent`), as its device twin's.
     Chebyshev {
         inner: Inverse,
         polynomial: Chebyshev<HostSpace>,
-        /// Its products (and λ_max's) by `Backend::apply_preconditioner_tangent`: the
-        /// multigrid smoothers. The Chebyshev preconditioner alone applies K itself, as its
-        /// device twin does.
-        rounded: bool,
     },
 }
 
 impl Preconditioning {
-    /// The same Chebyshev polynomial and λ_max over the nodal-block-Jacobi inverse at u (a
-    /// V-cycle reused at another state: its finest smoother scales by the blocks there, as
-    /// the device's does).
-    pub(crate) fn rescaled_at(
-        &mut self,
-        backend: &mut dyn Backend,
-        u: &[f64],
-    ) -> Result<(), StateError> {
-        if let Preconditioning::Chebyshev { inner, .. } = self {
-            *inner = MatrixFree::inverse(Preconditioner::BlockJacobi, backend, u)?;
-        }
-        Ok(())
-    }
-
     /// The Chebyshev polynomial and its λ_max of D⁻¹K, where this is one.
     pub(crate) fn chebyshev(&self) -> Option<(ChebyshevPolynomial, f64)> {
         match self {
@@ -179,15 +162,11 @@ impl Preconditioning {
                 m.apply(r, z);
                 Ok(())
             }
-            Preconditioning::Chebyshev {
-                inner,
-                polynomial,
-                rounded,
-            } => {
+            Preconditioning::Chebyshev { inner, polynomial } => {
                 let mut k = Tangent {
                     backend,
                     u,
-                    rounded: *rounded,
+                    rounded: false,
                 };
                 let mut space = HostSpace::new(r.len());
                 polynomial.apply(&mut space, &mut k, &mut &*inner, r, z)
@@ -207,19 +186,17 @@ pub(crate) fn block_jacobi(
     Ok(())
 }
 
-/// λ_max of D⁻¹K, with a margin, by `LANCZOS_STEPS` steps of Lanczos (`linalg::lanczos`);
-/// K as preconditioners apply it where `rounded`.
+/// λ_max of D⁻¹K, with a margin, by `LANCZOS_STEPS` steps of Lanczos (`linalg::lanczos`).
 fn largest_eigenvalue(
     backend: &mut dyn Backend,
     u: &[f64],
     inner: &Inverse,
-    rounded: bool,
 ) -> Result<f64, StateError> {
     let n = u.len();
     let mut k = Tangent {
         backend,
         u,
-        rounded,
+        rounded: false,
     };
     let start = lanczos::start(n);
     let largest = lanczos::largest_eigenvalue(
@@ -232,31 +209,18 @@ fn largest_eigenvalue(
     Ok(LAMBDA_MARGIN * largest)
 }
 
-/// The Chebyshev polynomial in the nodal-block-Jacobi-scaled tangent at u (the multigrid
-/// smoother, `rounded`, and a preconditioner alone).
-pub(crate) fn chebyshev_jacobi(
+/// The Chebyshev polynomial in the nodal-block-Jacobi-scaled tangent at u, λ_max estimated
+/// here (the Chebyshev preconditioner; the V-cycle fits its smoothers itself).
+fn chebyshev_jacobi(
     backend: &mut dyn Backend,
     u: &[f64],
     polynomial: ChebyshevPolynomial,
-    rounded: bool,
 ) -> Result<Preconditioning, StateError> {
     let inner = MatrixFree::inverse(Preconditioner::BlockJacobi, backend, u)?;
-    chebyshev_over(backend, u, polynomial, inner, rounded)
-}
-
-/// The Chebyshev polynomial in `inner`-scaled tangent at u, λ_max estimated here.
-pub(crate) fn chebyshev_over(
-    backend: &mut dyn Backend,
-    u: &[f64],
-    polynomial: ChebyshevPolynomial,
-    inner: Inverse,
-    rounded: bool,
-) -> Result<Preconditioning, StateError> {
-    let lambda_max = largest_eigenvalue(backend, u, &inner, rounded)?;
+    let lambda_max = largest_eigenvalue(backend, u, &inner)?;
     Ok(Preconditioning::Chebyshev {
         polynomial: Chebyshev::new(&mut HostSpace::new(u.len()), polynomial, lambda_max),
         inner,
-        rounded,
     })
 }
 
@@ -373,7 +337,7 @@ impl MatrixFree {
                 let polynomial = self.polynomial.unwrap_or_else(|| {
                     ChebyshevPolynomial::for_material(&backend.problem().material)
                 });
-                Some(chebyshev_jacobi(backend, u, polynomial, false).map_err(|e| e.to_string())?)
+                Some(chebyshev_jacobi(backend, u, polynomial).map_err(|e| e.to_string())?)
             }
             _ => None,
         };

@@ -23,15 +23,19 @@
 //! cycle on the device from this set-up (`coarse_levels`, `solve_coarsest`).
 
 use super::damping::Damped;
-use super::matrix_free::{Preconditioning, chebyshev_jacobi, chebyshev_over};
+use super::matrix_free::{LAMBDA_MARGIN, LANCZOS_STEPS, MatrixFree, Preconditioner};
+use super::shifted::add_to_product;
 use crate::backend::cpu::CpuBackend;
 use crate::backend::{Backend, MechanicsProblem, StateError};
 use crate::fem::dofs::{DIM, DofMap};
 use crate::fem::hex::{NODES, QPS};
 use crate::fem::ordering::nested_dissection;
+use crate::linalg::HostSpace;
 use crate::linalg::chebyshev::ChebyshevPolynomial;
 use crate::linalg::direct::{DirectSolver, FactorError, Symmetry};
 use crate::linalg::jacobi::Inverse;
+use crate::linalg::lanczos;
+use crate::linalg::vcycle::{Levels, VCycle};
 use crate::mesh::hierarchy::{Hierarchy, Transfer};
 use crate::physics::mechanics::StressForm;
 use crate::solve::coupled::DragAssembly;
@@ -108,28 +112,75 @@ struct CoarseLevel {
     /// The drag's diagonal, restricted.
     shift: Option<Vec<f64>>,
     /// The nodal 3 × 3 blocks of this level's tangent (drag excluded) that its smoother
-    /// inverts; empty on the coarsest level.
+    /// inverts, and their inverse with the drag; none on the coarsest level.
     blocks: Vec<f64>,
-    smoother: Option<Preconditioning>,
+    inverse: Option<Inverse>,
 }
 
-impl CoarseLevel {
-    /// This level's tangent, with the drag where the finest has one.
-    fn operator<'a>(
-        backend: &'a mut CpuBackend,
-        shift: &'a Option<Vec<f64>>,
-        start: &'a [f64],
-        assembly: &'a mut Option<DragAssembly>,
-    ) -> Box<dyn Backend + 'a> {
-        match shift {
-            Some(coefficient) => Box::new(Damped {
-                inner: backend,
-                coefficient,
-                start,
-                assembly,
-            }),
-            None => Box::new(backend),
+/// What the V-cycle applies on the host (`linalg::vcycle`): the finest level's backend at u and
+/// the coarser levels' CPU backends at their restricted states, each K as preconditioners
+/// apply it (`Backend::apply_preconditioner_tangent`) with the drag's diagonal.
+struct HostLevels<'a> {
+    fine: &'a mut dyn Backend,
+    u: &'a [f64],
+    fine_inverse: &'a Inverse,
+    coarse: &'a mut [CoarseLevel],
+    direct: &'a DirectSolver,
+}
+
+impl Levels<HostSpace> for HostLevels<'_> {
+    type Error = StateError;
+
+    fn apply(
+        &mut self,
+        l: usize,
+        _: &mut HostSpace,
+        x: &Vec<f64>,
+        y: &mut Vec<f64>,
+    ) -> Result<(), StateError> {
+        if l == 0 {
+            return self.fine.apply_preconditioner_tangent(self.u, x, y);
         }
+        let level = &mut self.coarse[l - 1];
+        level.backend.apply_preconditioner_tangent(&level.u, x, y)?;
+        if let Some(shift) = &level.shift {
+            add_to_product(y, x, shift);
+        }
+        Ok(())
+    }
+
+    fn scale(&mut self, l: usize, _: &mut HostSpace, r: &Vec<f64>, z: &mut Vec<f64>) {
+        let inverse = match l {
+            0 => self.fine_inverse,
+            l => self.coarse[l - 1]
+                .inverse
+                .as_ref()
+                .expect("above the coarsest"),
+        };
+        inverse.apply(r, z);
+    }
+
+    fn restrict(
+        &mut self,
+        l: usize,
+        (_, fine): (&mut HostSpace, &Vec<f64>),
+        (_, coarse): (&mut HostSpace, &mut Vec<f64>),
+    ) {
+        self.coarse[l].transfer.restrict(fine, coarse);
+    }
+
+    fn prolong_add(
+        &mut self,
+        l: usize,
+        (_, coarse): (&mut HostSpace, &Vec<f64>),
+        (_, fine): (&mut HostSpace, &mut Vec<f64>),
+    ) {
+        self.coarse[l].transfer.prolong_add(coarse, fine);
+    }
+
+    fn solve_coarsest(&mut self, _: &mut HostSpace, b: &Vec<f64>, x: &mut Vec<f64>) {
+        x.copy_from_slice(b);
+        self.direct.solve_in_place(x);
     }
 }
 
@@ -180,7 +231,9 @@ impl From<FactorError> for SetupError {
 pub struct Multigrid {
     /// Coarser levels, the next coarser first.
     coarse: Vec<CoarseLevel>,
-    fine_smoother: Option<Preconditioning>,
+    /// The finest level's nodal-block-Jacobi inverse at the state of the last `prepare`.
+    fine_inverse: Option<Inverse>,
+    cycle: VCycle<HostSpace>,
     direct: DirectSolver,
     /// Room for the coarsest level's tangent with the drag.
     drag_assembly: Option<DragAssembly>,
@@ -258,7 +311,7 @@ impl Multigrid {
                 g: vec![1.0; n_qps],
                 shift: None,
                 blocks: Vec::new(),
-                smoother: None,
+                inverse: None,
                 backend: CpuBackend::new(problem),
             });
             finer_dofs = coarse
@@ -278,16 +331,22 @@ impl Multigrid {
             ),
             StressForm::Paper => DirectSolver::new(Symmetry::General, None),
         };
+        let polynomial = ChebyshevPolynomial::for_material(&fine.material);
+        let spaces = (coarse.iter())
+            .map(|level| HostSpace::new(level.u.len()))
+            .collect();
+        let cycle = VCycle::new(&mut HostSpace::new(fine.dofs.n_free()), spaces, polynomial);
         Ok(Multigrid {
             coarse,
-            fine_smoother: None,
+            fine_inverse: None,
+            cycle,
             setup_every: 1,
             uses: None,
             setups: 0,
             direct,
             drag_assembly: None,
             operator,
-            polynomial: ChebyshevPolynomial::for_material(&fine.material),
+            polynomial,
         })
     }
 
@@ -311,9 +370,11 @@ impl Multigrid {
     pub fn prepare(&mut self, fine: &mut dyn Backend, u: &[f64]) -> Result<(), SetupError> {
         match self.uses {
             Some(uses) if uses < self.setup_every => {
+                // The same polynomials over the fine blocks at u, as the device's do.
                 self.uses = Some(uses + 1);
-                let smoother = self.fine_smoother.as_mut().expect("set up");
-                Ok(smoother.rescaled_at(fine, u)?)
+                let inverse = MatrixFree::inverse(Preconditioner::BlockJacobi, fine, u)?;
+                self.fine_inverse = Some(inverse);
+                Ok(())
             }
             _ => {
                 self.setup(fine, u)?;
@@ -349,23 +410,26 @@ impl Multigrid {
     /// The finest level's smoother: its polynomial and λ_max of D⁻¹K at the state of the last
     /// `setup`.
     pub fn fine_chebyshev(&self) -> (ChebyshevPolynomial, f64) {
-        let smoother = self.fine_smoother.as_ref().expect("setup first");
-        smoother.chebyshev().expect("a Chebyshev smoother")
+        self.cycle.smoother(0)
     }
 
     /// The coarser levels at the state of the last `setup`, the next coarser first (for a
     /// device that runs the same cycle).
     pub fn coarse_levels(&self) -> impl Iterator<Item = LevelState<'_>> {
-        self.coarse.iter().map(|level| LevelState {
-            problem: level.backend.problem(),
-            u: &level.u,
-            g: &level.g,
-            shift: level.shift.as_deref(),
-            element_matrices: level.backend.frozen_tangent(),
-            blocks: &level.blocks,
-            chebyshev: level.smoother.as_ref().and_then(Preconditioning::chebyshev),
-            transfer: &level.nodal_transfer,
-        })
+        let last = self.coarse.len() - 1;
+        self.coarse
+            .iter()
+            .enumerate()
+            .map(move |(l, level)| LevelState {
+                problem: level.backend.problem(),
+                u: &level.u,
+                g: &level.g,
+                shift: level.shift.as_deref(),
+                element_matrices: level.backend.frozen_tangent(),
+                blocks: &level.blocks,
+                chebyshev: (l < last).then(|| self.cycle.smoother(l + 1)),
+                transfer: &level.nodal_transfer,
+            })
     }
 
     /// x ← K⁻¹ x on the coarsest level (free dofs), by its factorisation.
@@ -377,7 +441,7 @@ impl Multigrid {
     /// coarsest tangent factored.
     pub fn setup(&mut self, fine: &mut dyn Backend, u: &[f64]) -> Result<(), SetupError> {
         self.setups += 1;
-        self.fine_smoother = Some(chebyshev_jacobi(fine, u, self.polynomial, true)?);
+        self.fine_inverse = Some(MatrixFree::inverse(Preconditioner::BlockJacobi, fine, u)?);
         let mut finer_u = u.to_vec();
         let mut finer_g = fine.growth_stretch().to_vec();
         let mut finer_shift = fine.tangent_shift().map(<[f64]>::to_vec);
@@ -417,39 +481,52 @@ impl Multigrid {
                     .resize(level.backend.problem().dofs.n_dofs() * 3, 0.0);
                 level.backend.block_diagonal(&level.u, &mut level.blocks)?;
                 let dofs = &level.backend.problem().dofs;
-                let inner = Inverse::blocks(dofs, &level.blocks, level.shift.as_deref());
-                let zeros = vec![0.0; level.u.len()];
-                let mut unassembled = None;
-                let mut op = CoarseLevel::operator(
-                    &mut level.backend,
-                    &level.shift,
-                    &zeros,
-                    &mut unassembled,
-                );
-                level.smoother = Some(chebyshev_over(
-                    op.as_mut(),
-                    &level.u,
-                    self.polynomial,
-                    inner,
-                    true,
-                )?);
+                level.inverse = Some(Inverse::blocks(dofs, &level.blocks, level.shift.as_deref()));
             }
             finer_u.clone_from(&level.u);
             finer_g.clone_from(&level.g);
             finer_shift.clone_from(&level.shift);
         }
+        self.fit_smoothers(fine, u)?;
         let level = self.coarse.last_mut().expect("two levels");
         let zeros = vec![0.0; level.u.len()];
-        let mut op = CoarseLevel::operator(
-            &mut level.backend,
-            &level.shift,
-            &zeros,
-            &mut self.drag_assembly,
-        );
+        let mut op: Box<dyn Backend> = match &level.shift {
+            Some(coefficient) => Box::new(Damped {
+                inner: &mut level.backend,
+                coefficient,
+                start: &zeros,
+                assembly: &mut self.drag_assembly,
+            }),
+            None => Box::new(&mut level.backend),
+        };
         let k = op
             .assemble_tangent(&level.u)
             .expect("the CPU backend assembles")?;
         self.direct.factor(k)?;
+        Ok(())
+    }
+
+    /// Each smoother's λ_max of D⁻¹K, with a margin, by Lanczos on its level.
+    fn fit_smoothers(&mut self, fine: &mut dyn Backend, u: &[f64]) -> Result<(), StateError> {
+        let fine_space = &mut HostSpace::new(u.len());
+        for l in 0..self.coarse.len() {
+            let n = if l == 0 {
+                u.len()
+            } else {
+                self.coarse[l - 1].u.len()
+            };
+            let mut levels = HostLevels {
+                fine: &mut *fine,
+                u,
+                fine_inverse: self.fine_inverse.as_ref().expect("set above"),
+                coarse: &mut self.coarse,
+                direct: &self.direct,
+            };
+            let start = (l, lanczos::start(n));
+            let largest =
+                (self.cycle).largest_eigenvalue(fine_space, &mut levels, start, LANCZOS_STEPS)?;
+            (self.cycle).set_lambda_max(l, self.polynomial, LAMBDA_MARGIN * largest);
+        }
         Ok(())
     }
 
@@ -461,64 +538,13 @@ impl Multigrid {
         r: &Vec<f64>,
         z: &mut Vec<f64>,
     ) -> Result<(), StateError> {
-        let smoother = self.fine_smoother.as_mut().expect("setup before apply");
-        cycle(fine, u, smoother, &mut self.coarse, &self.direct, r, z)
+        let mut levels = HostLevels {
+            fine,
+            u,
+            fine_inverse: self.fine_inverse.as_ref().expect("setup before apply"),
+            coarse: &mut self.coarse,
+            direct: &self.direct,
+        };
+        (self.cycle).apply(&mut HostSpace::new(r.len()), &mut levels, r, z)
     }
-}
-
-/// One V-cycle from x = 0 on the level of `backend` at state `u`, `coarser` below it.
-fn cycle(
-    backend: &mut dyn Backend,
-    u: &[f64],
-    smoother: &mut Preconditioning,
-    coarser: &mut [CoarseLevel],
-    direct: &DirectSolver,
-    b: &Vec<f64>,
-    x: &mut Vec<f64>,
-) -> Result<(), StateError> {
-    let n = b.len();
-    let (next, rest) = coarser.split_first_mut().expect("a coarser level");
-    smoother.apply(backend, u, b, x)?;
-    let mut r = vec![0.0; n];
-    residual(backend, u, b, x, &mut r)?;
-    let mut bc = vec![0.0; next.u.len()];
-    next.transfer.restrict(&r, &mut bc);
-    let mut xc = vec![0.0; bc.len()];
-    if rest.is_empty() {
-        xc.copy_from_slice(&bc);
-        direct.solve_in_place(&mut xc);
-    } else {
-        let zeros = vec![0.0; next.u.len()];
-        let mut unassembled = None;
-        let mut op =
-            CoarseLevel::operator(&mut next.backend, &next.shift, &zeros, &mut unassembled);
-        let s = next
-            .smoother
-            .as_mut()
-            .expect("smoothers above the coarsest");
-        cycle(op.as_mut(), &next.u, s, rest, direct, &bc, &mut xc)?;
-    }
-    next.transfer.prolong_add(&xc, x);
-    residual(backend, u, b, x, &mut r)?;
-    let mut dx = vec![0.0; n];
-    smoother.apply(backend, u, &r, &mut dx)?;
-    for (xi, d) in x.iter_mut().zip(&dx) {
-        *xi += d;
-    }
-    Ok(())
-}
-
-/// r = b − K x, K as preconditioners apply it (`Backend::apply_preconditioner_tangent`).
-fn residual(
-    backend: &mut dyn Backend,
-    u: &[f64],
-    b: &[f64],
-    x: &[f64],
-    r: &mut [f64],
-) -> Result<(), StateError> {
-    backend.apply_preconditioner_tangent(u, x, r)?;
-    for (ri, bi) in r.iter_mut().zip(b) {
-        *ri = bi - *ri;
-    }
-    Ok(())
 }

@@ -234,6 +234,11 @@ impl Gpu {
         }
     }
 
+    /// A command encoder on this device.
+    pub fn encoder(&self) -> wgpu::CommandEncoder {
+        (self.device).create_command_encoder(&wgpu::CommandEncoderDescriptor { label: None })
+    }
+
     /// `data` into `buffer` at `offset` bytes, through the queue (before the next submission).
     pub fn write<T: bytemuck::Pod>(&self, buffer: &wgpu::Buffer, offset: u64, data: &[T]) {
         let bytes: &[u8] = bytemuck::cast_slice(data);

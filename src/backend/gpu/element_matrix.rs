@@ -12,7 +12,7 @@ use super::device::{Gpu, GpuUnavailable};
 use super::dispatch::{
     Scatter, bind_in_order, group_layout, pipeline, pipeline_layout, shader_module, storage_entry,
 };
-use super::krylov::DeviceOperator;
+use super::space::DeviceOperator;
 use crate::fem::dofs::DIM;
 pub use crate::fem::element_matrix::PACKED_ELEMENT_MATRIX;
 use crate::fem::element_matrix::{ELEMENT_MATRIX, upper_triangle};

@@ -7,12 +7,10 @@
 //! coarser ones from it; otherwise the host forms the first as well, from the Rust twins of
 //! the kernels.
 
-pub mod chebyshev;
 pub mod device;
 pub mod dispatch;
 pub mod element_matrix;
 pub mod galerkin;
-pub mod krylov;
 pub mod multigrid;
 pub mod nodal_inverse;
 pub mod rounded;
@@ -21,7 +19,6 @@ pub mod space;
 pub mod sparse_rows;
 pub mod transfer;
 pub mod transport;
-pub mod vectors;
 
 use super::cpu::kernels::{self, ElementData};
 use super::cpu::nodal_vectors;
@@ -36,6 +33,7 @@ use crate::linalg::cg::Cg;
 use crate::linalg::chebyshev::{Chebyshev, ChebyshevPreconditioner};
 use crate::linalg::gmres::{Gmres, Orthogonalisation, RESTART};
 use crate::linalg::space::norm;
+use crate::linalg::vcycle::VCyclePreconditioner;
 use crate::mesh::Mesh;
 use crate::mesh::hierarchy::Transfer;
 use crate::physics::growth::TangentialGrowth;
@@ -46,12 +44,11 @@ use dispatch::{
     uniform_entry,
 };
 use galerkin::DeviceGalerkin;
-use krylov::{CG_SLOTS, DeviceCg, DeviceOperator};
 use multigrid::DeviceMultigrid;
 use nodal_inverse::{NodalInverseKernel, block_additions};
 use rounded::RoundedProduct;
 use shaders::{MECHANICS_ENTRY_POINTS, MechanicsVariant};
-use space::{DeviceSpace, ElementOperator, Jacobi};
+use space::{DeviceOperator, DeviceSpace, ElementOperator, Jacobi};
 use sparse_rows::{SparseRows, SparseRowsKernel, WithTerms};
 
 /// The device sparse terms of an `ExtraTangent`, and its entries within the nodal blocks.
@@ -87,12 +84,8 @@ pub struct GpuBackend {
     v_full: Vec<f64>,
     /// Whether the device's u is `u_full`.
     state_uploaded: bool,
-    /// The device-side Krylov methods, made at their first use.
-    cg: Option<DeviceCg>,
     /// The solves on the device space, made at their first use.
     space_solve: Option<SpaceSolve>,
-    /// The device's V-cycle under CG, made at its first use.
-    multigrid: Option<DeviceMultigrid>,
     /// Whether the device could not hold the multigrid levels: the host runs the V-cycle from
     /// then on (said once).
     multigrid_refused: bool,
@@ -263,9 +256,7 @@ impl GpuBackend {
             u_full: vec![0.0; DIM * n_nodes],
             state_uploaded: false,
             v_full: vec![0.0; DIM * n_nodes],
-            cg: None,
             space_solve: None,
-            multigrid: None,
             multigrid_refused: false,
             module,
             constants,
@@ -467,7 +458,7 @@ impl GpuBackend {
     pub fn time_rounded_product(&mut self, repeats: usize) -> Result<f64, GpuUnavailable> {
         self.make_rounded_product()?;
         let rounded = self.rounded.as_ref().expect("made above");
-        let mut encoder = vectors::VectorKernels::encoder(&self.gpu);
+        let mut encoder = self.gpu.encoder();
         for _ in 0..repeats {
             rounded.record(&self.gpu, &mut encoder, &self.scatter);
         }
@@ -576,90 +567,9 @@ impl GpuBackend {
         }
     }
 
-    /// `device_krylov`'s CG under the device V-cycle (`krylov::DeviceCg`, `multigrid`).
-    fn device_multigrid_cg(
-        &mut self,
-        request: &DeviceSolve,
-        terms: &ExtraTerms,
-        b_norm: f64,
-        x: &mut [f64],
-    ) -> Option<Result<KrylovOutcome, StateError>> {
-        let n = self.u_full.len();
-        let host = request.multigrid.expect("a multigrid solve");
-        // The CG vectors hold the coefficients of the finest smoother, of one degree.
-        let degree = host.polynomial().degree;
-        if self
-            .cg
-            .as_ref()
-            .is_none_or(|cg| cg.chebyshev_degree() != degree)
-        {
-            let mask = solve_mask(&self.problem.dofs, None);
-            self.cg = Some(DeviceCg::new(&self.gpu, self, n, &mask, degree));
-            self.multigrid = None;
-        }
-        let cg = self.cg.as_ref().expect("made above");
-        let gpu = &self.gpu;
-        let shift = self.expand(request.shift.unwrap_or(&vec![0.0; x.len()]));
-        cg.vectors.set_shift(gpu, &shift);
-        gpu.write(&cg.r, 0, &self.expand(request.b));
-        // Each solve sets its own mask: the Dirichlet one, or a masked solve's.
-        cg.vectors
-            .set_mask(gpu, &solve_mask(&self.problem.dofs, request.mask));
-        let inverting = self.nodal_inverse.as_ref().expect("made by device_krylov");
-        let vectors = &cg.vectors;
-        let target = (vectors.n, &vectors.mask, &vectors.shift, &vectors.inverse);
-        let inverted = inverting.invert(
-            gpu,
-            &self.scatter.out,
-            &terms.blocks,
-            target,
-            request.block_jacobi,
-        );
-        if let Err(e) = inverted {
-            eprintln!("gpu: {e}; the host runs this solve over the device's products");
-            return None;
-        }
-        if self.multigrid.as_ref().is_none_or(|m| !m.mirrors(host)) {
-            let cg = self.cg.as_ref().expect("made above");
-            let buffers = cg.preconditioner_buffers();
-            let made = DeviceMultigrid::new(&self.gpu, host, &cg.vectors, self, buffers, CG_SLOTS);
-            match made {
-                Ok(m) => self.multigrid = Some(m),
-                // Levels the device cannot hold: the host runs the cycle.
-                Err(e) => {
-                    eprintln!(
-                        "gpu: the multigrid levels do not fit the device ({e}); the host runs the V-cycle over the device's tangent products"
-                    );
-                    self.multigrid_refused = true;
-                    return None;
-                }
-            }
-        }
-        let cg = self.cg.as_ref().expect("made above");
-        let device = self.multigrid.as_mut().expect("made above");
-        device.update(&self.gpu, host, &cg.vectors);
-        let rounded = Rounded(self);
-        let smoothing = self.with_terms(terms, &rounded, true);
-        let operator = self.with_terms(terms, &rounded, false);
-        let cg = self.cg.as_ref().expect("made above");
-        let device = self.multigrid.as_ref().expect("made above");
-        let mut full = vec![0.0; n];
-        let outcome = cg.solve(
-            &self.gpu,
-            (&operator, &smoothing),
-            b_norm,
-            request.rtol,
-            request.max_iterations,
-            (device, host),
-            &mut full,
-        );
-        self.problem.dofs.restrict(&full, x);
-        Some(Ok(outcome))
-    }
-
-    /// `device_krylov`'s solves but multigrid's: linalg's CG (under (block) Jacobi or
-    /// Chebyshev in it) or GMRES (classical Gram–Schmidt twice, under (block) Jacobi) on the
-    /// device space (`space`), over the tangent with the solve's terms.
+    /// `device_krylov`'s solves: linalg's CG (under (block) Jacobi, Chebyshev in it or the
+    /// V-cycle, `multigrid`) or GMRES (classical Gram–Schmidt twice, under (block) Jacobi) on
+    /// the device space (`space`), over the tangent with the solve's terms.
     fn device_space_solve(
         &mut self,
         request: &DeviceSolve,
@@ -675,6 +585,7 @@ impl GpuBackend {
                         cg: Cg::new(&mut space),
                         gmres: None,
                         chebyshev: None,
+                        multigrid: None,
                         held: (vec![1.0; n], vec![0.0; n]),
                         space,
                         b,
@@ -701,8 +612,25 @@ impl GpuBackend {
             self.space_solve = Some(solve);
             return None;
         }
+        if let Some(host) = request.multigrid
+            && solve.multigrid.as_ref().is_none_or(|m| !m.mirrors(host))
+        {
+            match DeviceMultigrid::new(&mut solve.space, host) {
+                Ok(m) => solve.multigrid = Some(m),
+                // Levels the device cannot hold: the host runs the cycle.
+                Err(e) => {
+                    eprintln!(
+                        "gpu: the multigrid levels do not fit the device ({e}); the host runs the V-cycle over the device's tangent products"
+                    );
+                    self.multigrid_refused = true;
+                    self.space_solve = Some(solve);
+                    return None;
+                }
+            }
+        }
         let rounded = Rounded(self);
         let operator = self.with_terms(terms, &rounded, false);
+        let smoothing = self.with_terms(terms, &rounded, true);
         let (a, jacobi) = (&mut ElementOperator(&operator), Jacobi { blocks: block });
         let (rtol, max) = (request.rtol, request.max_iterations);
         let SpaceSolve {
@@ -710,19 +638,29 @@ impl GpuBackend {
             cg,
             gmres,
             chebyshev,
+            multigrid,
             b,
             x: solution,
             ..
         } = &mut solve;
-        let Ok(outcome) = match (request.method, request.chebyshev) {
-            (KrylovMethod::Gmres, _) => gmres
+        let Ok(outcome) = match (request.method, request.chebyshev, request.multigrid) {
+            (KrylovMethod::Gmres, _, _) => gmres
                 .get_or_insert_with(|| {
                     Gmres::new(space, RESTART, Orthogonalisation::ClassicalTwice)
                 })
                 .solve(space, a, &mut { jacobi }, b, solution, rtol, max),
-            (KrylovMethod::Cg, None) => cg.solve(space, a, &mut { jacobi }, b, solution, rtol, max),
+            (KrylovMethod::Cg, _, Some(host)) => {
+                let device = multigrid.as_mut().expect("made above");
+                device.update(host);
+                let (cycle, levels) = device.levels(&smoothing, host);
+                let mut m = VCyclePreconditioner { cycle, levels };
+                cg.solve(space, a, &mut m, b, solution, rtol, max)
+            }
+            (KrylovMethod::Cg, None, None) => {
+                cg.solve(space, a, &mut { jacobi }, b, solution, rtol, max)
+            }
             // Chebyshev applies the Krylov operator itself, as the host's does.
-            (KrylovMethod::Cg, Some((polynomial, lambda_max))) => {
+            (KrylovMethod::Cg, Some((polynomial, lambda_max)), None) => {
                 let chebyshev = match chebyshev {
                     Some(c) => {
                         c.set(polynomial, lambda_max);
@@ -747,13 +685,14 @@ impl GpuBackend {
 }
 
 /// The device solves on the space (`device_space_solve`): the space, the methods' vectors
-/// (GMRES's and Chebyshev's made at their first use), the right-hand side and the solution, and
-/// the mask and shift the space holds.
+/// (GMRES's, Chebyshev's and the V-cycle's levels made at their first use), the right-hand side
+/// and the solution, and the mask and shift the space holds.
 struct SpaceSolve {
     space: DeviceSpace,
     cg: Cg<DeviceSpace>,
     gmres: Option<Gmres<DeviceSpace>>,
     chebyshev: Option<Chebyshev<DeviceSpace>>,
+    multigrid: Option<DeviceMultigrid>,
     b: wgpu::Buffer,
     x: wgpu::Buffer,
     held: (Vec<f64>, Vec<f64>),
@@ -896,7 +835,7 @@ impl Backend for GpuBackend {
         self.set_state(u);
         self.set_direction(v);
         let len = self.u_full.len();
-        let mut encoder = vectors::VectorKernels::encoder(&self.gpu);
+        let mut encoder = self.gpu.encoder();
         let rounded = self.rounded.as_ref().expect("made with rounded_smoothing");
         rounded.record(&self.gpu, &mut encoder, &self.scatter);
         self.scatter.read_out(&self.gpu, encoder, len);
@@ -959,12 +898,7 @@ impl Backend for GpuBackend {
         };
         self.nodal_inverse
             .get_or_insert_with(|| NodalInverseKernel::new(&self.gpu));
-        match request.method {
-            KrylovMethod::Cg if request.multigrid.is_some() => {
-                self.device_multigrid_cg(request, &terms, b_norm, x)
-            }
-            _ => self.device_space_solve(request, &terms, x),
-        }
+        self.device_space_solve(request, &terms, x)
     }
 
     fn assemble_tangent(&mut self, _u: &[f64]) -> Option<Result<&SparseMatrix, StateError>> {

@@ -1,7 +1,7 @@
 //! The (block) Jacobi preconditioner of the device-side Krylov solvers, formed on the device
 //! from the nodal blocks the BlockDiagonal kernel leaves there (`shaders/nodal_inverse.wgsl`):
 //! the terms beyond the elements that fall in a node's block are added in, then every block is
-//! inverted over the dofs the solve's mask moves, into `VectorKernels::inverse`. Nothing of the
+//! inverted over the dofs the solve's mask moves, into the device space's `inverse`. Nothing of the
 //! size of the mesh crosses the bus.
 
 use super::device::{Gpu, GpuUnavailable};
@@ -9,7 +9,7 @@ use super::dispatch::{
     bind_in_order, group_layout, pipeline, pipeline_layout, shader_module, storage_entry,
     uniform_entry,
 };
-use super::vectors::VectorKernels;
+
 use crate::fem::dofs::DIM;
 
 const BLOCK: u32 = 256;
@@ -67,7 +67,7 @@ impl NodalInverseKernel {
             &self.layout,
             &[blocks, mask, shift, inverse, &slots, &values, &params],
         );
-        let mut encoder = VectorKernels::encoder(gpu);
+        let mut encoder = gpu.encoder();
         {
             let mut pass = encoder.begin_compute_pass(&wgpu::ComputePassDescriptor {
                 label: None,

@@ -4,12 +4,23 @@
 //! batch holds as many updates as it has slots; a kernel finds its slot (or its result's)
 //! through a dynamic offset into a table of parameters, so one bind group serves each triple of
 //! buffers whatever the slot, and the groups are made once and kept. Sums are the fixed trees of
-//! vector.wgsl, so a solve repeats bit for bit.
+//! vector.wgsl, so a solve repeats bit for bit. Spaces of other lengths (a V-cycle's coarser
+//! levels, `coarser`) share the batch: its encoder and its coefficient slots.
 
 use super::device::{Gpu, GpuUnavailable};
 use super::dispatch::{group_layout, pipeline, pipeline_layout, shader_module, storage_entry};
 use crate::linalg::VectorSpace;
 use std::collections::HashMap;
+use std::ops::{Deref, DerefMut};
+use std::sync::{Arc, Mutex, MutexGuard};
+
+/// An operator y = K x on the device: the kernels read x from `input` and write K x (before
+/// the mask and the shift) into `output`.
+pub trait DeviceOperator {
+    fn input(&self) -> &wgpu::Buffer;
+    fn output(&self) -> &wgpu::Buffer;
+    fn record_product(&self, encoder: &mut wgpu::CommandEncoder);
+}
 
 /// Work items per workgroup of every vector kernel.
 pub const BLOCK: u32 = 256;
@@ -69,19 +80,31 @@ const ENTRY_POINTS: [&str; 9] = [
     "diagonal_precondition",
 ];
 
+/// What the spaces of one solve record into until it is submitted: the encoder, and the
+/// coefficients' slots taken so far.
+struct Batch {
+    encoder: Option<wgpu::CommandEncoder>,
+    coefficients: wgpu::Buffer,
+    next_slot: usize,
+}
+
+/// The kernels of vector.wgsl, compiled once for the spaces that share a batch.
+struct Pipelines {
+    layout: wgpu::BindGroupLayout,
+    kernels: Vec<wgpu::ComputePipeline>,
+    dot_partial: wgpu::ComputePipeline,
+    dot_final: wgpu::ComputePipeline,
+}
+
 pub struct DeviceSpace {
     gpu: Gpu,
     pub n: usize,
     groups_count: u32,
-    layout: wgpu::BindGroupLayout,
-    pipelines: Vec<wgpu::ComputePipeline>,
-    dot_partial: wgpu::ComputePipeline,
-    dot_final: wgpu::ComputePipeline,
+    pipelines: Arc<Pipelines>,
+    batch: Arc<Mutex<Batch>>,
     /// One [n, slot, slot, groups] entry per slot, `stride` bytes apart.
     params: wgpu::Buffer,
     stride: u64,
-    coefficients: wgpu::Buffer,
-    next_slot: usize,
     partial: wgpu::Buffer,
     results: wgpu::Buffer,
     results_readback: wgpu::Buffer,
@@ -93,7 +116,6 @@ pub struct DeviceSpace {
     pub mask: wgpu::Buffer,
     pub shift: wgpu::Buffer,
     pub inverse: wgpu::Buffer,
-    encoder: Option<wgpu::CommandEncoder>,
     groups: HashMap<[wgpu::Buffer; 3], wgpu::BindGroup>,
 }
 
@@ -101,7 +123,6 @@ impl DeviceSpace {
     /// Vectors of `n` entries, all of them free (mask 1), no shift, and room for an inverse of
     /// `inverse_len` values (n for Jacobi, 3n for nodal 3 × 3 blocks), zero.
     pub fn new(gpu: &Gpu, n: usize, inverse_len: usize) -> Result<Self, GpuUnavailable> {
-        let groups_count = reduction_groups(gpu, n);
         let mut entries: Vec<wgpu::BindGroupLayoutEntry> = (0..=9)
             .map(|b| storage_entry(b, !matches!(b, 1 | 3 | 4)))
             .collect();
@@ -119,6 +140,41 @@ impl DeviceSpace {
         let module = shader_module(gpu, "vector space", super::shaders::VECTOR);
         let compute_layout = pipeline_layout(gpu, "vector space", &[&layout]);
         let make = |entry: &str| pipeline(gpu, &compute_layout, &module, entry, &[]);
+        let pipelines = Pipelines {
+            kernels: ENTRY_POINTS.map(make).to_vec(),
+            dot_partial: make("dot_partial"),
+            dot_final: make("dot_final"),
+            layout,
+        };
+        let batch = Batch {
+            encoder: None,
+            coefficients: gpu.storage("coefficients", &[0.0f64; SLOTS], true)?,
+            next_slot: 0,
+        };
+        Self::sharing(
+            gpu,
+            Arc::new(pipelines),
+            Arc::new(Mutex::new(batch)),
+            n,
+            inverse_len,
+        )
+    }
+
+    /// A space of `n` entries (and an inverse of `inverse_len`) that records into this one's
+    /// batch: a coarser level of a V-cycle.
+    pub fn coarser(&self, n: usize, inverse_len: usize) -> Result<Self, GpuUnavailable> {
+        let (pipelines, batch) = (self.pipelines.clone(), self.batch.clone());
+        Self::sharing(&self.gpu, pipelines, batch, n, inverse_len)
+    }
+
+    fn sharing(
+        gpu: &Gpu,
+        pipelines: Arc<Pipelines>,
+        batch: Arc<Mutex<Batch>>,
+        n: usize,
+        inverse_len: usize,
+    ) -> Result<Self, GpuUnavailable> {
+        let groups_count = reduction_groups(gpu, n);
         let stride = u64::from(gpu.limits.min_uniform_buffer_offset_alignment).max(16);
         let mut table = vec![0u8; stride as usize * SLOTS];
         for slot in 0..SLOTS {
@@ -138,14 +194,10 @@ impl DeviceSpace {
         Ok(DeviceSpace {
             n,
             groups_count,
-            pipelines: ENTRY_POINTS.map(make).to_vec(),
-            dot_partial: make("dot_partial"),
-            dot_final: make("dot_final"),
-            layout,
+            pipelines,
+            batch,
             params,
             stride,
-            coefficients: zeros("coefficients", SLOTS)?,
-            next_slot: 0,
             partial: zeros("partial sums", groups_count as usize)?,
             results: zeros("dot products", SLOTS)?,
             results_readback: gpu.readback("dot products readback", (8 * SLOTS) as u64),
@@ -154,7 +206,6 @@ impl DeviceSpace {
             mask: gpu.storage("mask", &vec![1.0f64; n], true)?,
             shift: zeros("shift", n)?,
             inverse: zeros("inverse", inverse_len)?,
-            encoder: None,
             groups: HashMap::new(),
             gpu: gpu.clone(),
         })
@@ -164,20 +215,24 @@ impl DeviceSpace {
         &self.gpu
     }
 
-    /// The encoder of the batch being recorded, for an operator's own kernels.
-    pub fn encoder(&mut self) -> &mut wgpu::CommandEncoder {
-        let device = &self.gpu.device;
-        self.encoder.get_or_insert_with(|| {
-            device.create_command_encoder(&wgpu::CommandEncoderDescriptor { label: None })
-        })
+    fn batch(&self) -> MutexGuard<'_, Batch> {
+        self.batch.lock().expect("a vector space's batch")
     }
 
-    /// Runs what is recorded.
+    /// The encoder of the batch being recorded, for an operator's own kernels.
+    pub fn encoder(&mut self) -> Encoder<'_> {
+        let mut batch = self.batch();
+        batch.encoder.get_or_insert_with(|| self.gpu.encoder());
+        Encoder(batch)
+    }
+
+    /// Runs what is recorded (by every space of the batch).
     pub fn submit(&mut self) {
-        if let Some(encoder) = self.encoder.take() {
+        let mut batch = self.batch();
+        if let Some(encoder) = batch.encoder.take() {
             self.gpu.queue.submit([encoder.finish()]);
         }
-        self.next_slot = 0;
+        batch.next_slot = 0;
     }
 
     /// Records `kernel` on (a, b, c) with `coefficients` in slots of their own.
@@ -187,23 +242,25 @@ impl DeviceSpace {
         (a, b, c): (&wgpu::Buffer, &wgpu::Buffer, &wgpu::Buffer),
         coefficients: &[f64],
     ) {
-        if self.next_slot + coefficients.len() > SLOTS {
+        if self.batch().next_slot + coefficients.len() > SLOTS {
             self.submit();
         }
-        let slot = self.next_slot;
-        self.next_slot += coefficients.len();
-        if !coefficients.is_empty() {
-            self.gpu
-                .write(&self.coefficients, (8 * slot) as u64, coefficients);
-        }
+        let slot = {
+            let mut batch = self.batch();
+            let slot = batch.next_slot;
+            batch.next_slot += coefficients.len();
+            if !coefficients.is_empty() {
+                (self.gpu).write(&batch.coefficients, (8 * slot) as u64, coefficients);
+            }
+            slot
+        };
         let group = self.group(a, b, c);
         let offset = (slot as u64 * self.stride) as u32;
         let workgroups = (self.n as u32).div_ceil(BLOCK);
-        let pipeline = self.pipelines[kernel as usize].clone();
-        let mut pass = self
-            .encoder()
-            .begin_compute_pass(&wgpu::ComputePassDescriptor::default());
-        pass.set_pipeline(&pipeline);
+        let pipelines = self.pipelines.clone();
+        let mut encoder = self.encoder();
+        let mut pass = encoder.begin_compute_pass(&wgpu::ComputePassDescriptor::default());
+        pass.set_pipeline(&pipelines.kernels[kernel as usize]);
         pass.set_bind_group(0, &group, &[offset]);
         pass.dispatch_workgroups(workgroups, 1, 1);
     }
@@ -219,10 +276,11 @@ impl DeviceSpace {
             self.groups.clear();
         }
         let whole = wgpu::Buffer::as_entire_binding;
+        let coefficients = self.batch().coefficients.clone();
         let resources = [
             whole(a),
             whole(b),
-            whole(&self.coefficients),
+            whole(&coefficients),
             whole(&self.partial),
             whole(&self.results),
             wgpu::BindingResource::Buffer(wgpu::BufferBinding {
@@ -246,7 +304,7 @@ impl DeviceSpace {
             .device
             .create_bind_group(&wgpu::BindGroupDescriptor {
                 label: Some("vector space"),
-                layout: &self.layout,
+                layout: &self.pipelines.layout,
                 entries: &entries,
             });
         self.groups.insert(key, group.clone());
@@ -263,10 +321,25 @@ impl DeviceSpace {
     pub fn download(&mut self, x: &wgpu::Buffer, out: &mut [f64]) {
         let bytes = (8 * out.len()) as u64;
         let readback = self.vector_readback.clone();
-        self.encoder()
-            .copy_buffer_to_buffer(x, 0, &readback, 0, bytes);
+        (self.encoder()).copy_buffer_to_buffer(x, 0, &readback, 0, bytes);
         self.submit();
         self.gpu.read(&self.vector_readback, out);
+    }
+}
+
+/// The encoder of a batch, held while an operator records into it.
+pub struct Encoder<'a>(MutexGuard<'a, Batch>);
+
+impl Deref for Encoder<'_> {
+    type Target = wgpu::CommandEncoder;
+    fn deref(&self) -> &wgpu::CommandEncoder {
+        self.0.encoder.as_ref().expect("made by `encoder`")
+    }
+}
+
+impl DerefMut for Encoder<'_> {
+    fn deref_mut(&mut self) -> &mut wgpu::CommandEncoder {
+        self.0.encoder.as_mut().expect("made by `encoder`")
     }
 }
 
@@ -328,24 +401,18 @@ impl VectorSpace for DeviceSpace {
         for (r, (a, c)) in pairs.iter().enumerate() {
             let group = self.group(a, &scratch, c);
             let offset = (r as u64 * self.stride) as u32;
-            let (partial, last, groups) = (
-                self.dot_partial.clone(),
-                self.dot_final.clone(),
-                self.groups_count,
-            );
-            let mut pass = self
-                .encoder()
-                .begin_compute_pass(&wgpu::ComputePassDescriptor::default());
+            let (pipelines, groups) = (self.pipelines.clone(), self.groups_count);
+            let mut encoder = self.encoder();
+            let mut pass = encoder.begin_compute_pass(&wgpu::ComputePassDescriptor::default());
             pass.set_bind_group(0, &group, &[offset]);
-            pass.set_pipeline(&partial);
+            pass.set_pipeline(&pipelines.dot_partial);
             pass.dispatch_workgroups(groups, 1, 1);
-            pass.set_pipeline(&last);
+            pass.set_pipeline(&pipelines.dot_final);
             pass.dispatch_workgroups(1, 1, 1);
         }
         let bytes = (8 * pairs.len()) as u64;
         let (results, readback) = (self.results.clone(), self.results_readback.clone());
-        self.encoder()
-            .copy_buffer_to_buffer(&results, 0, &readback, 0, bytes);
+        (self.encoder()).copy_buffer_to_buffer(&results, 0, &readback, 0, bytes);
         self.submit();
         let mut out = vec![0.0; pairs.len()];
         self.gpu.read(&self.results_readback, &mut out);
@@ -356,7 +423,7 @@ impl VectorSpace for DeviceSpace {
 /// An operator whose product the device's element kernels record (`DeviceOperator`), as a
 /// linear operator of the space: x copied into its input, y = mask ∘ (K x + shift ∘ x) out of
 /// its output.
-pub struct ElementOperator<'a>(pub &'a dyn super::krylov::DeviceOperator);
+pub struct ElementOperator<'a>(pub &'a dyn DeviceOperator);
 
 impl crate::linalg::LinearOperator<DeviceSpace> for ElementOperator<'_> {
     type Error = std::convert::Infallible;
@@ -368,14 +435,13 @@ impl crate::linalg::LinearOperator<DeviceSpace> for ElementOperator<'_> {
     ) -> Result<(), Self::Error> {
         let (input, output) = (self.0.input(), self.0.output());
         let bytes = (8 * space.n) as u64;
-        let encoder = space.encoder();
+        let mut encoder = space.encoder();
         encoder.copy_buffer_to_buffer(x, 0, input, 0, bytes);
-        self.0.record_product(encoder);
+        self.0.record_product(&mut encoder);
+        drop(encoder);
         let scratch = space.scratch.clone();
         space.record(Kernel::FinishProduct, (input, output, &scratch), &[]);
-        space
-            .encoder()
-            .copy_buffer_to_buffer(output, 0, y, 0, bytes);
+        (space.encoder()).copy_buffer_to_buffer(output, 0, y, 0, bytes);
         Ok(())
     }
 }

@@ -8,7 +8,7 @@ use super::dispatch::{
     bind_in_order, group_layout, pipeline, pipeline_layout, shader_module, storage_entry,
     uniform_entry,
 };
-use super::krylov::DeviceOperator;
+use super::space::DeviceOperator;
 
 const BLOCK: u32 = 256;
 

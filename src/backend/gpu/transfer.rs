@@ -9,6 +9,7 @@ use super::dispatch::{
     uniform_entry,
 };
 use crate::mesh::hierarchy::Transfer;
+use std::collections::HashMap;
 
 const BLOCK: u32 = 256;
 
@@ -45,6 +46,8 @@ pub struct DeviceTransfer {
     layout: wgpu::BindGroupLayout,
     prolong_add_pipeline: wgpu::ComputePipeline,
     restrict_pipeline: wgpu::ComputePipeline,
+    /// The bindings made so far, by direction (prolongation: true) and (x, y, mask).
+    groups: HashMap<(bool, [wgpu::Buffer; 3]), wgpu::BindGroup>,
 }
 
 impl DeviceTransfer {
@@ -63,17 +66,26 @@ impl DeviceTransfer {
             prolong_add_pipeline: pipeline(gpu, &compute_layout, &module, "prolong_add", &[]),
             restrict_pipeline: pipeline(gpu, &compute_layout, &module, "restrict_residual", &[]),
             layout,
+            groups: HashMap::new(),
         })
     }
 
+    /// The binding of (x, y, mask) for P (`prolong`) or Pᵀ, made at its first use.
     fn group(
-        &self,
+        &mut self,
         gpu: &Gpu,
-        rows: &Rows,
-        x: &wgpu::Buffer,
-        y: &wgpu::Buffer,
-        mask: &wgpu::Buffer,
+        prolong: bool,
+        [x, y, mask]: [&wgpu::Buffer; 3],
     ) -> wgpu::BindGroup {
+        let key = (prolong, [x.clone(), y.clone(), mask.clone()]);
+        if let Some(group) = self.groups.get(&key) {
+            return group.clone();
+        }
+        let rows = if prolong {
+            &self.prolong
+        } else {
+            &self.restrict
+        };
         let buffers = [
             &rows.offsets,
             &rows.columns,
@@ -83,37 +95,36 @@ impl DeviceTransfer {
             mask,
             &rows.params,
         ];
-        bind_in_order(gpu, "grid transfer", &self.layout, &buffers)
+        let group = bind_in_order(gpu, "grid transfer", &self.layout, &buffers);
+        self.groups.insert(key, group.clone());
+        group
     }
 
-    /// The binding of fine ← fine + mask ∘ (P coarse), `mask` the fine level's.
-    pub fn prolong_group(
-        &self,
+    /// Records fine ← fine + mask ∘ (P coarse), `mask` the fine level's.
+    pub fn record_prolong_add(
+        &mut self,
         gpu: &Gpu,
-        coarse: &wgpu::Buffer,
-        fine: &wgpu::Buffer,
-        mask: &wgpu::Buffer,
-    ) -> wgpu::BindGroup {
-        self.group(gpu, &self.prolong, coarse, fine, mask)
+        encoder: &mut wgpu::CommandEncoder,
+        [coarse, fine, mask]: [&wgpu::Buffer; 3],
+    ) {
+        let group = self.group(gpu, true, [coarse, fine, mask]);
+        record(
+            encoder,
+            &self.prolong_add_pipeline,
+            &group,
+            self.prolong.len,
+        );
     }
 
-    /// The binding of coarse ← mask ∘ (Pᵀ fine), `mask` the coarse level's.
-    pub fn restrict_group(
-        &self,
+    /// Records coarse ← mask ∘ (Pᵀ fine), `mask` the coarse level's.
+    pub fn record_restrict(
+        &mut self,
         gpu: &Gpu,
-        fine: &wgpu::Buffer,
-        coarse: &wgpu::Buffer,
-        mask: &wgpu::Buffer,
-    ) -> wgpu::BindGroup {
-        self.group(gpu, &self.restrict, fine, coarse, mask)
-    }
-
-    pub fn record_prolong_add(&self, encoder: &mut wgpu::CommandEncoder, group: &wgpu::BindGroup) {
-        record(encoder, &self.prolong_add_pipeline, group, self.prolong.len);
-    }
-
-    pub fn record_restrict(&self, encoder: &mut wgpu::CommandEncoder, group: &wgpu::BindGroup) {
-        record(encoder, &self.restrict_pipeline, group, self.restrict.len);
+        encoder: &mut wgpu::CommandEncoder,
+        [fine, coarse, mask]: [&wgpu::Buffer; 3],
+    ) {
+        let group = self.group(gpu, false, [fine, coarse, mask]);
+        record(encoder, &self.restrict_pipeline, &group, self.restrict.len);
     }
 }
 

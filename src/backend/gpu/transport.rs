@@ -15,8 +15,8 @@ use super::dispatch::{
     self, Scatter, bind_in_order, group_layout, pipeline_layout, shader_module, storage_entry,
     uniform_entry,
 };
-use super::krylov::DeviceOperator;
 use super::shaders::{self, TransportOperation, TransportVariant};
+use super::space::DeviceOperator;
 use super::space::{DeviceSpace, ElementOperator, Jacobi};
 use crate::backend::transport::{
     GMRES_MAX_ITERATIONS, GMRES_RTOL, InvertedElement, TransportFailure, TransportProblem,
