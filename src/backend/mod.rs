@@ -3,6 +3,7 @@
 
 pub mod cpu;
 pub mod gpu;
+pub mod levels;
 pub mod problem;
 pub mod transport;
 
@@ -62,7 +63,7 @@ pub struct DeviceSolve<'a> {
     pub chebyshev: Option<(crate::linalg::chebyshev::ChebyshevPolynomial, f64)>,
     /// The V-cycle of this multigrid (set up at u) instead (CG only; a backend without it
     /// returns None).
-    pub multigrid: Option<&'a crate::solve::multigrid::Multigrid>,
+    pub multigrid: Option<&'a dyn levels::MultigridLevels>,
     /// Terms of the tangent that no element holds (the contact pairs'; a backend without them
     /// returns None).
     pub extra: Option<&'a ExtraTangent>,

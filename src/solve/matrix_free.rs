@@ -8,6 +8,7 @@
 
 use super::linear::LinearOutcome;
 use super::multigrid::{CoarseOperator, Multigrid};
+use crate::backend::levels::MultigridLevels;
 use crate::backend::{Backend, DeviceSolve, StateError};
 use crate::linalg::cg::cg;
 use crate::linalg::chebyshev::{Chebyshev, ChebyshevPolynomial};
@@ -354,7 +355,7 @@ impl MatrixFree {
             max_iterations: MAX_ITERATIONS,
             block_jacobi: self.preconditioner != Preconditioner::Jacobi,
             chebyshev: chebyshev.as_ref().and_then(Preconditioning::chebyshev),
-            multigrid: self.multigrid.as_deref(),
+            multigrid: self.multigrid.as_deref().map(|m| m as &dyn MultigridLevels),
             extra: None,
             mask: None,
         };

@@ -20,12 +20,13 @@
 //!   x ← S b;  x ← x + P V(Pᵀ (b − K x));  x ← x + S (b − K x)
 //! with S the same fixed polynomial before and after, so the cycle is a symmetric operator for
 //! a symmetric K and CG can use it. Under device CG, `backend::gpu::multigrid` runs the same
-//! cycle on the device from this set-up (`coarse_levels`, `solve_coarsest`).
+//! cycle on the device from this set-up (`backend::levels::MultigridLevels`).
 
 use super::damping::Damped;
 use super::matrix_free::{LAMBDA_MARGIN, LANCZOS_STEPS, MatrixFree, Preconditioner};
 use super::shifted::add_to_product;
 use crate::backend::cpu::CpuBackend;
+use crate::backend::levels::{LevelState, MultigridLevels};
 use crate::backend::{Backend, MechanicsProblem, StateError};
 use crate::fem::dofs::{DIM, DofMap};
 use crate::fem::hex::{NODES, QPS};
@@ -182,25 +183,6 @@ impl Levels<HostSpace> for HostLevels<'_> {
         x.copy_from_slice(b);
         self.direct.solve_in_place(x);
     }
-}
-
-/// A coarser level as the last `Multigrid::setup` left it.
-pub struct LevelState<'a> {
-    pub problem: &'a MechanicsProblem,
-    /// The state (free dofs) and the growth stretch per quadrature point.
-    pub u: &'a [f64],
-    pub g: &'a [f64],
-    /// The drag's diagonal (free dofs), restricted.
-    pub shift: Option<&'a [f64]>,
-    /// Pᵀ K P as element matrices (`fem::galerkin`), where the level is Galerkin.
-    pub element_matrices: Option<&'a [f64]>,
-    /// The nodal blocks of its tangent, drag excluded (`Backend::block_diagonal`); empty on
-    /// the coarsest level.
-    pub blocks: &'a [f64],
-    /// Its smoother's polynomial and λ_max of D⁻¹K; none on the coarsest (factored) level.
-    pub chebyshev: Option<(ChebyshevPolynomial, f64)>,
-    /// From this level to the next finer one.
-    pub transfer: &'a Transfer,
 }
 
 /// Why the V-cycle could not be set up at a state.
@@ -403,40 +385,6 @@ impl Multigrid {
         self.operator
     }
 
-    pub fn levels(&self) -> usize {
-        self.coarse.len() + 1
-    }
-
-    /// The finest level's smoother: its polynomial and λ_max of D⁻¹K at the state of the last
-    /// `setup`.
-    pub fn fine_chebyshev(&self) -> (ChebyshevPolynomial, f64) {
-        self.cycle.smoother(0)
-    }
-
-    /// The coarser levels at the state of the last `setup`, the next coarser first (for a
-    /// device that runs the same cycle).
-    pub fn coarse_levels(&self) -> impl Iterator<Item = LevelState<'_>> {
-        let last = self.coarse.len() - 1;
-        self.coarse
-            .iter()
-            .enumerate()
-            .map(move |(l, level)| LevelState {
-                problem: level.backend.problem(),
-                u: &level.u,
-                g: &level.g,
-                shift: level.shift.as_deref(),
-                element_matrices: level.backend.frozen_tangent(),
-                blocks: &level.blocks,
-                chebyshev: (l < last).then(|| self.cycle.smoother(l + 1)),
-                transfer: &level.nodal_transfer,
-            })
-    }
-
-    /// x ← K⁻¹ x on the coarsest level (free dofs), by its factorisation.
-    pub fn solve_coarsest(&self, x: &mut [f64]) {
-        self.direct.solve_in_place(x);
-    }
-
     /// The level operators at the finest state u: states restricted, smoothers fitted, the
     /// coarsest tangent factored.
     pub fn setup(&mut self, fine: &mut dyn Backend, u: &[f64]) -> Result<(), SetupError> {
@@ -546,5 +494,35 @@ impl Multigrid {
             direct: &self.direct,
         };
         (self.cycle).apply(&mut HostSpace::new(r.len()), &mut levels, r, z)
+    }
+}
+
+impl MultigridLevels for Multigrid {
+    fn levels(&self) -> usize {
+        self.coarse.len() + 1
+    }
+
+    fn fine_chebyshev(&self) -> (ChebyshevPolynomial, f64) {
+        self.cycle.smoother(0)
+    }
+
+    fn coarse_levels(&self) -> Vec<LevelState<'_>> {
+        let last = self.coarse.len() - 1;
+        (self.coarse.iter().enumerate())
+            .map(|(l, level)| LevelState {
+                problem: level.backend.problem(),
+                u: &level.u,
+                g: &level.g,
+                shift: level.shift.as_deref(),
+                element_matrices: level.backend.frozen_tangent(),
+                blocks: &level.blocks,
+                chebyshev: (l < last).then(|| self.cycle.smoother(l + 1)),
+                transfer: &level.nodal_transfer,
+            })
+            .collect()
+    }
+
+    fn solve_coarsest(&self, x: &mut [f64]) {
+        self.direct.solve_in_place(x);
     }
 }

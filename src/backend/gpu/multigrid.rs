@@ -1,5 +1,5 @@
 //! The levels of `linalg::vcycle`'s V-cycle on the device, under device CG. The host's
-//! `Multigrid` stays the source of every level's state: its `setup` restricts u, g and the drag
+//! `Multigrid` (`backend::levels::MultigridLevels`) stays the source of every level's state: its `setup` restricts u, g and the drag
 //! to the coarser levels, fits each smoother's λ_max and factors the coarsest level. Here the
 //! levels above the coarsest are mirrored on the device — by GPU backends (re-discretised
 //! levels) or by the host's Galerkin element matrices (`DeviceElementMatrices`) — each in a
@@ -12,12 +12,12 @@ use super::device::GpuUnavailable;
 use super::element_matrix::DeviceElementMatrices;
 use super::space::{DeviceOperator, DeviceSpace, ElementOperator, Jacobi};
 use super::transfer::DeviceTransfer;
+use crate::backend::levels::MultigridLevels;
 use crate::backend::{Backend, MechanicsProblem};
 use crate::fem::dofs::{DIM, DofMap};
 use crate::linalg::jacobi::nodal_inverse_blocks;
 use crate::linalg::vcycle::{Levels, VCycle};
 use crate::linalg::{LinearOperator, Preconditioner};
-use crate::solve::multigrid::Multigrid;
 use std::convert::Infallible;
 
 /// A level's tangent on the device.
@@ -58,8 +58,8 @@ pub fn free_mask(dofs: &DofMap) -> Vec<f64> {
 impl DeviceMultigrid {
     /// The device levels of `host` below the finest level, whose space is `fine` (the Krylov
     /// method's).
-    pub fn new(fine: &mut DeviceSpace, host: &Multigrid) -> Result<Self, GpuUnavailable> {
-        let states: Vec<_> = host.coarse_levels().collect();
+    pub fn new(fine: &mut DeviceSpace, host: &dyn MultigridLevels) -> Result<Self, GpuUnavailable> {
+        let states = host.coarse_levels();
         let (_, above) = states.split_last().expect("a coarser level");
         let mut operators = Vec::new();
         for state in above {
@@ -94,7 +94,7 @@ impl DeviceMultigrid {
             .map(|s| DeviceTransfer::new(fine.gpu(), s.transfer, DIM))
             .collect::<Result<Vec<_>, _>>()?;
         Ok(DeviceMultigrid {
-            cycle: VCycle::new(fine, spaces, host.polynomial()),
+            cycle: VCycle::new(fine, spaces, host.fine_chebyshev().0),
             coarsest: states.last().expect("a coarser level").problem.dofs.clone(),
             operators,
             transfers,
@@ -102,12 +102,12 @@ impl DeviceMultigrid {
     }
 
     /// Whether these device levels mirror `host` (the same level sizes and coarse operators).
-    pub fn mirrors(&self, host: &Multigrid) -> bool {
+    pub fn mirrors(&self, host: &dyn MultigridLevels) -> bool {
         let sizes = (self.cycle.spaces()).map(|s| s.n);
-        let host_sizes = host.coarse_levels().map(|s| s.problem.dofs.n_dofs());
+        let host_sizes = host.coarse_levels().into_iter().map(|s| s.problem.dofs.n_dofs());
         let galerkin =
             (self.operators.iter()).map(|operator| matches!(operator, LevelOperator::Galerkin(_)));
-        let host_galerkin = host.coarse_levels().map(|s| s.element_matrices.is_some());
+        let host_galerkin = host.coarse_levels().into_iter().map(|s| s.element_matrices.is_some());
         self.cycle.levels() == host.levels()
             && sizes.eq(host_sizes)
             && galerkin.eq(host_galerkin.take(self.operators.len()))
@@ -116,7 +116,7 @@ impl DeviceMultigrid {
     /// Takes the levels' states (or Galerkin matrices), nodal blocks and smoothers from the
     /// host's last `setup`; the finest level's inverse blocks and shift are the Krylov
     /// method's (already in its space).
-    pub fn update(&mut self, host: &Multigrid) {
+    pub fn update(&mut self, host: &dyn MultigridLevels) {
         let (polynomial, lambda) = host.fine_chebyshev();
         self.cycle.set_lambda_max(0, polynomial, lambda);
         for (l, (operator, state)) in (self.operators.iter_mut())
@@ -152,7 +152,7 @@ impl DeviceMultigrid {
     pub fn levels<'a>(
         &'a mut self,
         fine: &'a dyn DeviceOperator,
-        host: &'a Multigrid,
+        host: &'a dyn MultigridLevels,
     ) -> (&'a mut VCycle<DeviceSpace>, DeviceLevels<'a>) {
         let levels = DeviceLevels {
             fine,
@@ -171,7 +171,7 @@ pub struct DeviceLevels<'a> {
     operators: &'a [LevelOperator],
     transfers: &'a mut [DeviceTransfer],
     coarsest: &'a DofMap,
-    host: &'a Multigrid,
+    host: &'a dyn MultigridLevels,
 }
 
 impl Levels<DeviceSpace> for DeviceLevels<'_> {
