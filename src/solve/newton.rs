@@ -308,23 +308,8 @@ pub fn solve_to(
         residual_norm: r_norm,
         ..Default::default()
     };
-    let (target, mut previous_norm, mut marquardt) = match origin {
-        Origin::Start { reference_norm } => (
-            settings
-                .atol
-                .max(settings.rtol * reference_norm.unwrap_or(r_norm)),
-            r_norm,
-            Marquardt::default(),
-        ),
-        Origin::Restart(restart) => {
-            stats.iterations = restart.iterations;
-            stats.krylov_iterations = restart.krylov_iterations;
-            stats.relaxed_steps = restart.relaxed_steps;
-            stats.relaxation_krylov_iterations = restart.relaxation_krylov_iterations;
-            let marquardt = Marquardt::resumed(backend, restart);
-            (restart.target, restart.previous_norm, marquardt)
-        }
-    };
+    let (target, mut previous_norm, mut marquardt) =
+        starting_point(backend, settings, origin, &mut stats);
     let mut delta = vec![0.0; n];
     let mut eta: f64 = 1e-2;
     // Where the drag already shifts the tangent by ξM/Δt, a snap-through's CG iterations at
@@ -355,110 +340,24 @@ pub fn solve_to(
         }
         let rtol = eta.max(0.25 * target / r_norm).min(1e-2);
         let minus_r: Vec<f64> = r.iter().map(|v| -v).collect();
-        let mut system = |backend: &mut dyn Backend, marquardt: &Marquardt, delta: &mut [f64]| {
-            let start = Instant::now();
-            let solved = marquardt.solve(backend, linear, u, &minus_r, delta, rtol);
-            seconds.solved(start, &solved);
-            solved
-        };
-        let mut outcome = match system(backend, &marquardt, &mut delta) {
-            Ok(o) => o,
-            // The direct solve's GMRES can stall on the contact pairs' exact Hessians where the
-            // factored positive parts precondition them poorly: the step is then solved on
-            // the positive parts rather than cut.
-            Err(_) if backend.convexify_tangent() => {
-                system(backend, &marquardt, &mut delta).map_err(NewtonFailure::Linear)?
-            }
-            Err(e) => return Err(NewtonFailure::Linear(e)),
-        };
-        stats.krylov_iterations += outcome.iterations;
-        // Negative curvature on CG's first direction: it returns the preconditioned gradient,
-        // of no particular length, and (K + σM) δ = −r with σ raised until CG gets further is a
-        // step of the right length. After one CG step or more its iterate minimises the model
-        // over a subspace where the model is convex, and is kept (shifting those as well cost
-        // the bench's growth step at n = 32 a third more Krylov iterations, BENCHMARKS.md).
-        let first_direction =
-            |o: &super::linear::LinearOutcome| o.negative_curvature && o.iterations == 1;
-        let mut tries = 0;
-        while shifts && first_direction(&outcome) && tries < MAX_SHIFTS {
-            marquardt
-                .raise(backend, u)
-                .map_err(NewtonFailure::Inverted)?;
-            outcome = system(backend, &marquardt, &mut delta).map_err(NewtonFailure::Linear)?;
-            stats.krylov_iterations += outcome.iterations;
-            tries += 1;
-        }
+        newton_direction(
+            (backend, linear),
+            (u, &minus_r, rtol),
+            (&mut marquardt, shifts),
+            &mut delta,
+            (seconds, &mut stats.krylov_iterations),
+        )?;
         let current = Point { r_norm, energy };
         let searching = Instant::now();
-        let mut refused = Vec::new();
-        let mut step = line_search(
+        let (step, refused) = search(
             backend,
-            u,
-            &r,
-            current,
-            variational,
-            ("the Newton direction", &mut delta),
+            linear,
+            (u, &r, &minus_r),
+            (current, variational),
+            (&mut delta, rtol),
             relaxation.as_mut(),
-        )
-        .map_err(|r| refused.push(r))
-        .ok();
-        // A factored Newton step that needs two or more halvings has left the region where the
-        // quadratic model holds: near a singular tangent (the grown cortex at rest, say) it can
-        // be many times too long. CG stopped at the forcing tolerance or at negative
-        // curvature does not resolve the near-null modes; where its step ends lower, it is taken.
-        // (One halving is common on hard time steps and not worth a CG solve.)
-        if variational
-            && matches!(linear, LinearSolver::Direct(_))
-            && step.as_ref().is_none_or(|s| s.alpha < 0.5)
-        {
-            let mut truncated = MatrixFree::for_form(StressForm::Consistent);
-            let mut cg_delta = vec![0.0; n];
-            if let Ok(o) = truncated.solve(backend, u, &minus_r, &mut cg_delta, rtol) {
-                stats.krylov_iterations += o.iterations;
-                let cg_step = line_search(
-                    backend,
-                    u,
-                    &r,
-                    current,
-                    variational,
-                    ("the CG direction", &mut cg_delta),
-                    relaxation.as_mut(),
-                )
-                .map_err(|r| refused.push(r))
-                .ok();
-                if let Some(c) = cg_step
-                    && step
-                        .as_ref()
-                        .is_none_or(|s| c.point.energy < s.point.energy)
-                {
-                    step = Some(c);
-                    delta = cg_delta;
-                }
-            }
-        }
-        // On the matrix-free path a snap-through can hand the line search a direction that no
-        // halving makes acceptable (ellipsoid-radial-07 at n = 64: the first folding step was
-        // thrown away at Newton iteration 41 of one run and 170 of another, and cut). Before
-        // giving up, the step tries D⁻¹(−r), D the tangent's nodal blocks: a descent direction
-        // of local length wherever the blocks are positive definite.
-        if step.is_none() && variational && matches!(linear, LinearSolver::MatrixFree(_)) {
-            let mut descent = vec![0.0; n];
-            block_jacobi(backend, u, &minus_r, &mut descent).map_err(NewtonFailure::Inverted)?;
-            step = line_search(
-                backend,
-                u,
-                &r,
-                current,
-                variational,
-                ("D⁻¹(−r)", &mut descent),
-                relaxation.as_mut(),
-            )
-            .map_err(|r| refused.push(r))
-            .ok();
-            if step.is_some() {
-                delta = descent;
-            }
-        }
+            &mut stats.krylov_iterations,
+        )?;
         seconds.line_search += searching.elapsed().as_secs_f64();
         if let Some(relaxation) = relaxation.as_mut() {
             let masked = std::mem::take(&mut relaxation.krylov_iterations);
@@ -475,18 +374,8 @@ pub fn solve_to(
         };
         // After a large update (the first step from rest, say) the tangent has changed too
         // much for the old factorisation to precondition it well.
-        let update_norm = match step.relaxed {
-            false => step.alpha * norm(&delta),
-            true => {
-                stats.relaxed_steps += 1;
-                step.u
-                    .iter()
-                    .zip(u.iter())
-                    .map(|(a, b)| (a - b) * (a - b))
-                    .sum::<f64>()
-                    .sqrt()
-            }
-        };
+        let update_norm = step.update_norm(u, &delta);
+        stats.relaxed_steps += usize::from(step.relaxed);
         if update_norm > LARGE_UPDATE * norm(&step.u) {
             linear.invalidate();
         }
@@ -502,17 +391,7 @@ pub fn solve_to(
             && stats.iterations.is_multiple_of(settings.restart_every))
         .then(|| {
             linear.invalidate();
-            Restart {
-                u: u.to_vec(),
-                iterations: stats.iterations,
-                krylov_iterations: stats.krylov_iterations,
-                previous_norm,
-                target,
-                shift_level: marquardt.level,
-                shift_scale: marquardt.scale,
-                relaxed_steps: stats.relaxed_steps,
-                relaxation_krylov_iterations: stats.relaxation_krylov_iterations,
-            }
+            Restart::at(u, &stats, (previous_norm, target), &marquardt)
         });
         let handed_out = restart.is_some();
         observe(&NewtonProgress {
@@ -540,6 +419,199 @@ pub fn solve_to(
     stats.residual_norm = r_norm;
     stats.factorizations = linear.factorizations() - factorizations_before;
     Ok(stats)
+}
+
+/// The solve's target residual norm, the residual norm before this iteration and the shift:
+/// fresh from the first residual (in `stats`), or the restart's.
+fn starting_point(
+    backend: &mut dyn Backend,
+    settings: &NewtonSettings,
+    origin: Origin,
+    stats: &mut NewtonStats,
+) -> (f64, f64, Marquardt) {
+    match origin {
+        Origin::Start { reference_norm } => (
+            settings
+                .atol
+                .max(settings.rtol * reference_norm.unwrap_or(stats.residual_norm)),
+            stats.residual_norm,
+            Marquardt::default(),
+        ),
+        Origin::Restart(restart) => {
+            stats.iterations = restart.iterations;
+            stats.krylov_iterations = restart.krylov_iterations;
+            stats.relaxed_steps = restart.relaxed_steps;
+            stats.relaxation_krylov_iterations = restart.relaxation_krylov_iterations;
+            let marquardt = Marquardt::resumed(backend, restart);
+            (restart.target, restart.previous_norm, marquardt)
+        }
+    }
+}
+
+/// The Newton direction δ of K δ = −r to relative residual `rtol`, Marquardt's σ raised while
+/// CG stops at negative curvature on its first direction (where `shifts`).
+fn newton_direction(
+    (backend, linear): (&mut dyn Backend, &mut LinearSolver),
+    (u, minus_r, rtol): (&[f64], &[f64], f64),
+    (marquardt, shifts): (&mut Marquardt, bool),
+    delta: &mut [f64],
+    (seconds, krylov_iterations): (&mut NewtonSeconds, &mut usize),
+) -> Result<(), NewtonFailure> {
+    let mut system = |backend: &mut dyn Backend, marquardt: &Marquardt, delta: &mut [f64]| {
+        let start = Instant::now();
+        let solved = marquardt.solve(backend, linear, u, minus_r, delta, rtol);
+        seconds.solved(start, &solved);
+        solved
+    };
+    let mut outcome = match system(backend, marquardt, delta) {
+        Ok(o) => o,
+        // The direct solve's GMRES can stall on the contact pairs' exact Hessians where the
+        // factored positive parts precondition them poorly: the step is then solved on
+        // the positive parts rather than cut.
+        Err(_) if backend.convexify_tangent() => {
+            system(backend, marquardt, delta).map_err(NewtonFailure::Linear)?
+        }
+        Err(e) => return Err(NewtonFailure::Linear(e)),
+    };
+    *krylov_iterations += outcome.iterations;
+    // Negative curvature on CG's first direction: it returns the preconditioned gradient,
+    // of no particular length, and (K + σM) δ = −r with σ raised until CG gets further is a
+    // step of the right length. After one CG step or more its iterate minimises the model
+    // over a subspace where the model is convex, and is kept (shifting those as well cost
+    // the bench's growth step at n = 32 a third more Krylov iterations, BENCHMARKS.md).
+    let first_direction =
+        |o: &super::linear::LinearOutcome| o.negative_curvature && o.iterations == 1;
+    let mut tries = 0;
+    while shifts && first_direction(&outcome) && tries < MAX_SHIFTS {
+        marquardt
+            .raise(backend, u)
+            .map_err(NewtonFailure::Inverted)?;
+        outcome = system(backend, marquardt, delta).map_err(NewtonFailure::Linear)?;
+        *krylov_iterations += outcome.iterations;
+        tries += 1;
+    }
+    Ok(())
+}
+
+/// The line search along δ and, where a factored step needs two halvings or more, or no
+/// halving makes the step acceptable, along the truncated CG direction and D⁻¹(−r): the step
+/// taken (δ becomes the direction it went along) and why each direction was refused.
+fn search(
+    backend: &mut dyn Backend,
+    linear: &LinearSolver,
+    (u, r, minus_r): (&[f64], &[f64], &[f64]),
+    (current, variational): (Point, bool),
+    (delta, rtol): (&mut Vec<f64>, f64),
+    mut relaxation: Option<&mut Relaxation>,
+    krylov_iterations: &mut usize,
+) -> Result<(Option<Step>, Vec<Refusals>), NewtonFailure> {
+    let n = u.len();
+    let mut refused = Vec::new();
+    let mut step = line_search(
+        backend,
+        u,
+        r,
+        current,
+        variational,
+        ("the Newton direction", delta),
+        relaxation.as_deref_mut(),
+    )
+    .map_err(|r| refused.push(r))
+    .ok();
+    // A factored Newton step that needs two or more halvings has left the region where the
+    // quadratic model holds: near a singular tangent (the grown cortex at rest, say) it can
+    // be many times too long. CG stopped at the forcing tolerance or at negative
+    // curvature does not resolve the near-null modes; where its step ends lower, it is taken.
+    // (One halving is common on hard time steps and not worth a CG solve.)
+    if variational
+        && matches!(linear, LinearSolver::Direct(_))
+        && step.as_ref().is_none_or(|s| s.alpha < 0.5)
+    {
+        let mut truncated = MatrixFree::for_form(StressForm::Consistent);
+        let mut cg_delta = vec![0.0; n];
+        if let Ok(o) = truncated.solve(backend, u, minus_r, &mut cg_delta, rtol) {
+            *krylov_iterations += o.iterations;
+            let cg_step = line_search(
+                backend,
+                u,
+                r,
+                current,
+                variational,
+                ("the CG direction", &mut cg_delta),
+                relaxation.as_deref_mut(),
+            )
+            .map_err(|r| refused.push(r))
+            .ok();
+            if let Some(c) = cg_step
+                && step
+                    .as_ref()
+                    .is_none_or(|s| c.point.energy < s.point.energy)
+            {
+                step = Some(c);
+                *delta = cg_delta;
+            }
+        }
+    }
+    // On the matrix-free path a snap-through can hand the line search a direction that no
+    // halving makes acceptable (ellipsoid-radial-07 at n = 64: the first folding step was
+    // thrown away at Newton iteration 41 of one run and 170 of another, and cut). Before
+    // giving up, the step tries D⁻¹(−r), D the tangent's nodal blocks: a descent direction
+    // of local length wherever the blocks are positive definite.
+    if step.is_none() && variational && matches!(linear, LinearSolver::MatrixFree(_)) {
+        let mut descent = vec![0.0; n];
+        block_jacobi(backend, u, minus_r, &mut descent).map_err(NewtonFailure::Inverted)?;
+        step = line_search(
+            backend,
+            u,
+            r,
+            current,
+            variational,
+            ("D⁻¹(−r)", &mut descent),
+            relaxation.as_deref_mut(),
+        )
+        .map_err(|r| refused.push(r))
+        .ok();
+        if step.is_some() {
+            *delta = descent;
+        }
+    }
+    Ok((step, refused))
+}
+
+impl Step {
+    /// ‖u_new − u‖: α‖δ‖, or the distance moved where the relaxation moved the cortex too.
+    fn update_norm(&self, u: &[f64], delta: &[f64]) -> f64 {
+        match self.relaxed {
+            false => self.alpha * norm(delta),
+            true => (self.u.iter().zip(u))
+                .map(|(a, b)| (a - b) * (a - b))
+                .sum::<f64>()
+                .sqrt(),
+        }
+    }
+}
+
+impl Restart {
+    /// The point to take the solve up again from: u, the counts so far, the last residual norm
+    /// and the target, and the shift.
+    fn at(
+        u: &[f64],
+        stats: &NewtonStats,
+        (previous_norm, target): (f64, f64),
+        marquardt: &Marquardt,
+    ) -> Self {
+        Restart {
+            u: u.to_vec(),
+            iterations: stats.iterations,
+            krylov_iterations: stats.krylov_iterations,
+            previous_norm,
+            target,
+            shift_level: marquardt.level,
+            shift_scale: marquardt.scale,
+            relaxed_steps: stats.relaxed_steps,
+            relaxation_krylov_iterations: stats.relaxation_krylov_iterations,
+        }
+    }
 }
 
 /// The shift σ of Levenberg–Marquardt over one Newton solve: none until CG first meets negative

@@ -122,6 +122,15 @@ pub fn markdown(r: &Report) -> String {
         );
     }
 
+    work_precision_section(&mut s, r);
+    orders_and_transport_section(&mut s, r);
+    stiffness_section(&mut s, r);
+    extreme_section(&mut s, r);
+    s
+}
+
+/// The work–precision study, its times to the target and the plot.
+fn work_precision_section(s: &mut String, r: &Report) {
     let _ = writeln!(
         s,
         "\n## Work–precision: symmetric growth of the hemispherical shell\n\n\
@@ -131,7 +140,7 @@ pub fn markdown(r: &Report) -> String {
          per region). Wall time covers meshing, set-up and the Newton solve.\n"
     );
     header(
-        &mut s,
+        s,
         &[
             "form",
             "mode",
@@ -184,7 +193,7 @@ pub fn markdown(r: &Report) -> String {
          (log–log interpolation between the meshes that bracket it; looser tolerances can land \
          nearer the reference by chance, so they are not used here):\n"
     );
-    header(&mut s, &["form", "mode", "Newton rtol", "wall s"]);
+    header(s, &["form", "mode", "Newton rtol", "wall s"]);
     for t in &r.time_to_target {
         let _ = writeln!(
             s,
@@ -224,8 +233,12 @@ pub fn markdown(r: &Report) -> String {
     }
     let _ = writeln!(s, "\n![work–precision](work_precision.png)\n");
 
+}
+
+/// The observed orders and the manufactured transport solution.
+fn orders_and_transport_section(s: &mut String, r: &Report) {
     let _ = writeln!(s, "## Observed orders of convergence\n");
-    orders_table(&mut s, &r.orders.iter().collect::<Vec<_>>());
+    orders_table(s, &r.orders.iter().collect::<Vec<_>>());
 
     let _ = writeln!(
         s,
@@ -235,7 +248,7 @@ pub fn markdown(r: &Report) -> String {
          error.\n"
     );
     header(
-        &mut s,
+        s,
         &[
             "advection",
             "SUPG",
@@ -277,6 +290,10 @@ pub fn markdown(r: &Report) -> String {
         }
     }
 
+}
+
+/// The Poisson's ratio study.
+fn stiffness_section(s: &mut String, r: &Report) {
     let _ = writeln!(
         s,
         "\n## Stiffness: Poisson's ratio on the symmetric benchmark (n = {}, consistent form, \
@@ -284,7 +301,7 @@ pub fn markdown(r: &Report) -> String {
         r.plan.stiff_n
     );
     header(
-        &mut s,
+        s,
         &[
             "ν",
             "λ",
@@ -333,13 +350,17 @@ pub fn markdown(r: &Report) -> String {
         }
     }
 
+}
+
+/// The extreme cases.
+fn extreme_section(s: &mut String, r: &Report) {
     let _ = writeln!(
         s,
         "\n## Extreme cases\n\nWhole runs are the quick-start scene (cells, growth, drag) at \
          mesh.n = {}, t_end = {} s unless the row says otherwise, on the CPU.\n",
         r.plan.extreme_n, r.plan.extreme_t_end
     );
-    header(&mut s, &["group", "case", "outcome", "detail", "finite"]);
+    header(s, &["group", "case", "outcome", "detail", "finite"]);
     for c in &r.extreme {
         let _ = writeln!(
             s,
@@ -351,7 +372,6 @@ pub fn markdown(r: &Report) -> String {
             if c.finite { "yes" } else { "**no**" }
         );
     }
-    s
 }
 
 const COLOURS: [RGBColor; 3] = [
