@@ -488,18 +488,23 @@ impl Case {
 
     /// Checks every bound and fills the derived defaults (layers, dt, dt_min, dt_max).
     fn validate(&mut self) -> Result<(), String> {
+        self.validate_geometry()?;
+        self.validate_mesh()?;
+        self.validate_material()?;
+        self.validate_growth_and_transport()?;
+        self.validate_time()?;
+        self.validate_solver()?;
+        self.validate_output()?;
+        Ok(())
+    }
+
+    /// The geometry keys.
+    fn validate_geometry(&self) -> Result<(), String> {
         let g = &self.geometry;
-        let pos = |key: &str, v: f64| -> Result<(), String> {
-            if v > 0.0 && v.is_finite() {
-                Ok(())
-            } else {
-                Err(format!("key `{key}` = {v} must be a positive number"))
-            }
-        };
         match g.kind {
             GeometryKind::Hemisphere | GeometryKind::HemiEllipsoid => {
-                pos("geometry.outer_radius", g.outer_radius)?;
-                pos("geometry.inner_radius", g.inner_radius)?;
+                positive("geometry.outer_radius", g.outer_radius)?;
+                positive("geometry.inner_radius", g.inner_radius)?;
                 if g.inner_radius >= g.outer_radius {
                     return Err(format!(
                         "key `geometry.inner_radius` = {} must be less than `geometry.outer_radius` = {}",
@@ -509,7 +514,7 @@ impl Case {
             }
             GeometryKind::Slab => {
                 for (i, &s) in g.size.iter().enumerate() {
-                    pos(&format!("geometry.size[{i}]"), s)?;
+                    positive(&format!("geometry.size[{i}]"), s)?;
                 }
             }
         }
@@ -521,7 +526,7 @@ impl Case {
         }
         if let Some(axes) = g.axes {
             for (i, &a) in axes.iter().enumerate() {
-                pos(&format!("geometry.axes[{i}]"), a)?;
+                positive(&format!("geometry.axes[{i}]"), a)?;
             }
             if g.kind == GeometryKind::Hemisphere && axes != [1.0, 1.0, 1.0] {
                 return Err("key `geometry.axes` must be [1, 1, 1] for kind = \"hemisphere\"; use kind = \"hemi_ellipsoid\"".into());
@@ -535,7 +540,12 @@ impl Case {
                 g.cortex_fraction, g.inner_radius, g.outer_radius
             ));
         }
+        Ok(())
+    }
 
+    /// The mesh keys, and the default layers: elements about as thick as the outer surface's element width.
+    fn validate_mesh(&mut self) -> Result<(), String> {
+        let g = &self.geometry;
         let m = &mut self.mesh;
         if m.n == 0 {
             return Err("key `mesh.n` = 0 must be at least 2".into());
@@ -554,7 +564,7 @@ impl Case {
                 return Err(format!("key `{key}` = 0 must be at least 1"));
             }
         }
-        pos("mesh.grading", m.grading)?;
+        positive("mesh.grading", m.grading)?;
         // Default layers: elements about as thick as the outer surface's element width h.
         let (h, film, below) = match g.kind {
             GeometryKind::Slab => {
@@ -574,7 +584,11 @@ impl Case {
         let layers = |len: f64| ((len / h).round() as u32).max(1);
         m.cortex_layers.get_or_insert(layers(film));
         m.subcortex_layers.get_or_insert(layers(below));
+        Ok(())
+    }
 
+    /// The material keys.
+    fn validate_material(&self) -> Result<(), String> {
         let mat = &self.material;
         if mat.young.is_some() != mat.nu.is_some() {
             return Err(
@@ -588,7 +602,7 @@ impl Case {
             if !(nu > -1.0 && nu < 0.5) {
                 return Err(format!("key `material.nu` = {nu} must lie in (−1, 0.5)"));
             }
-            pos("material.E", mat.young.unwrap())?;
+            positive("material.E", mat.young.unwrap())?;
         }
         let nh = self.neo_hookean();
         if !(nh.mu > 0.0 && nh.mu.is_finite()) {
@@ -600,7 +614,12 @@ impl Case {
                 nh.lambda
             ));
         }
+        Ok(())
+    }
 
+    /// The growth, transport and mechanics keys.
+    fn validate_growth_and_transport(&self) -> Result<(), String> {
+        let g = &self.geometry;
         let gr = &self.growth;
         if gr.law == GrowthLaw::Paper && !(gr.f_max > 1.0 && gr.f_max < 2.0) {
             return Err(format!(
@@ -657,8 +676,8 @@ impl Case {
                     tr.reaction
                 ));
             }
-            pos("transport.c_initial", tr.c_initial)?;
-            pos("transport.c_inner", tr.c_inner)?;
+            positive("transport.c_initial", tr.c_initial)?;
+            positive("transport.c_inner", tr.c_inner)?;
             if g.kind == GeometryKind::Slab && tr.velocity != VelocityKind::None {
                 return Err("key `transport.velocity`: the radial and normal fields need a shell geometry; use \"none\" on a slab".into());
             }
@@ -675,32 +694,40 @@ impl Case {
             ("mechanics.contact.distance", contact.distance),
         ] {
             if let Some(v) = value {
-                pos(key, v)?;
+                positive(key, v)?;
             }
         }
         if !self.mechanics.enabled && !tr.enabled {
             return Err("key `mechanics.enabled` = false with transport off leaves nothing to solve: enable `transport.enabled`".into());
         }
+        Ok(())
+    }
 
+    /// The time keys, and the default steps: dt = t_end/10, dt_max = t_end, dt_min = dt/1024.
+    fn validate_time(&mut self) -> Result<(), String> {
         let t = &mut self.time;
-        pos("time.t_end", t.t_end)?;
+        positive("time.t_end", t.t_end)?;
         let dt = *t.dt.get_or_insert(t.t_end / 10.0);
-        pos("time.dt", dt)?;
+        positive("time.dt", dt)?;
         let dt_max = *t.dt_max.get_or_insert(t.t_end);
-        pos("time.dt_max", dt_max)?;
+        positive("time.dt_max", dt_max)?;
         let dt_min = *t.dt_min.get_or_insert(dt / 1024.0);
-        pos("time.dt_min", dt_min)?;
+        positive("time.dt_min", dt_min)?;
         if dt_min > dt || dt > dt_max {
             return Err(format!(
                 "keys `time.dt_min` = {dt_min}, `time.dt` = {dt}, `time.dt_max` = {dt_max} must satisfy dt_min ≤ dt ≤ dt_max"
             ));
         }
         if let Some(cap) = t.max_growth_increment {
-            pos("time.max_growth_increment", cap)?;
+            positive("time.max_growth_increment", cap)?;
         }
+        Ok(())
+    }
 
+    /// The solver keys.
+    fn validate_solver(&self) -> Result<(), String> {
         let s = &self.solver;
-        pos("solver.newton_rtol", s.newton_rtol)?;
+        positive("solver.newton_rtol", s.newton_rtol)?;
         if s.newton_atol.is_nan() || s.newton_atol < 0.0 {
             return Err(format!(
                 "key `solver.newton_atol` = {} must be non-negative",
@@ -778,7 +805,11 @@ impl Case {
         if s.relax_cortex && self.mechanics.formulation == StressForm::Paper {
             return Err("key `solver.relax_cortex` = true minimises the energy over the cortex, and `mechanics.formulation` = \"paper\" has none: use \"consistent\" or relax_cortex = false".into());
         }
+        Ok(())
+    }
 
+    /// The output keys and the name.
+    fn validate_output(&self) -> Result<(), String> {
         let o = &self.output;
         if o.every == 0 {
             return Err("key `output.every` = 0 must be at least 1".into());
@@ -812,6 +843,15 @@ impl Case {
             ));
         }
         Ok(())
+    }
+}
+
+/// Ok where `v` is a positive finite number, else the error naming `key`.
+fn positive(key: &str, v: f64) -> Result<(), String> {
+    if v > 0.0 && v.is_finite() {
+        Ok(())
+    } else {
+        Err(format!("key `{key}` = {v} must be a positive number"))
     }
 }
 
