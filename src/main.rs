@@ -157,175 +157,21 @@ fn main() -> ExitCode {
             set,
             resume,
             max_wall,
-        } => {
-            let case = match Case::load(&case, &set) {
-                Ok(c) => c,
-                Err(e) => return input_error(e),
-            };
-            let out = resume
-                .clone()
-                .or(out)
-                .unwrap_or_else(|| PathBuf::from("runs").join(&case.name));
-            let options = RunOptions {
-                backend,
-                out: out.clone(),
-                progress: std::io::stderr().is_terminal(),
-                resume: resume.is_some(),
-                max_wall,
-            };
-            match run::run(&case, &options) {
-                Ok(summary) => {
-                    println!(
-                        "{}: {} in {:.1} s, {} steps, {} Newton iterations; u_pole = [{:.6e}, {:.6e}, {:.6e}]; outputs in {}",
-                        summary.case,
-                        summary.status,
-                        summary.wall_seconds,
-                        summary.steps,
-                        summary.newton_iterations,
-                        summary.u_pole[0],
-                        summary.u_pole[1],
-                        summary.u_pole[2],
-                        out.display()
-                    );
-                    if summary.status == "completed" {
-                        ExitCode::SUCCESS
-                    } else {
-                        ExitCode::from(1)
-                    }
-                }
-                Err(RunError::Input(e)) => input_error(e),
-                Err(RunError::Io(m)) => {
-                    eprintln!("error: {m}");
-                    ExitCode::from(1)
-                }
-            }
-        }
+        } => run_case(case, backend, out, set, resume, max_wall),
         Command::Sweep {
             sweep,
             out,
             jobs,
             backend,
             resume,
-        } => {
-            let sweep = match Sweep::load(&sweep) {
-                Ok(s) => s,
-                Err(e) => return input_error(e),
-            };
-            if jobs == 0 {
-                eprintln!("error: --jobs 0: at least one run must go at a time");
-                return ExitCode::from(2);
-            }
-            let out = out.unwrap_or_else(|| PathBuf::from("runs").join(&sweep.name));
-            if let Err(e) = std::fs::create_dir_all(&out) {
-                eprintln!("error: --out {}: {e}", out.display());
-                return ExitCode::from(2);
-            }
-            eprintln!(
-                "{}: {} runs of {}, {jobs} at a time",
-                sweep.name,
-                sweep.points.len(),
-                sweep.base.display()
-            );
-            match sulcus::sweep::run(&sweep, &out, jobs, backend, resume) {
-                Ok(outcomes) => {
-                    let failed = outcomes.iter().filter(|o| o.status != "completed").count();
-                    println!(
-                        "{}: {} of {} runs completed; {} and the plots in {}",
-                        sweep.name,
-                        outcomes.len() - failed,
-                        outcomes.len(),
-                        out.join("sweep.csv").display(),
-                        out.display()
-                    );
-                    if failed == 0 {
-                        ExitCode::SUCCESS
-                    } else {
-                        ExitCode::from(1)
-                    }
-                }
-                Err(m) => {
-                    eprintln!("error: {m}");
-                    ExitCode::from(1)
-                }
-            }
-        }
+        } => run_sweep(sweep, out, jobs, backend, resume),
         Command::Render {
             dir,
             step,
             field,
             size,
-        } => {
-            let field = field.map(|f| match f {
-                FieldChoice::C => RenderField::C,
-                FieldChoice::NormalDisplacement => RenderField::NormalDisplacement,
-                FieldChoice::MeanCurvature => RenderField::MeanCurvature,
-            });
-            match render_saved(&dir, step, Overrides { field, size }) {
-                Ok(paths) => {
-                    for p in paths {
-                        println!("wrote {}", p.display());
-                    }
-                    ExitCode::SUCCESS
-                }
-                Err(SavedError::Input(e)) => input_error(e),
-                Err(SavedError::Io(m)) => {
-                    eprintln!("error: {m}");
-                    ExitCode::from(1)
-                }
-            }
-        }
-        Command::Mesh { case, out, set } => {
-            let case = match Case::load(&case, &set) {
-                Ok(c) => c,
-                Err(e) => return input_error(e),
-            };
-            let mesh = run::build_mesh(&case);
-            let (q_min, q_max) = scaled_jacobian_range(&mesh);
-            let region: Vec<u8> = mesh.regions.iter().map(|r| *r as u8).collect();
-            let node_tags = mesh.node_tags.clone();
-            let bytes = vtu::unstructured_grid(
-                &mesh.nodes,
-                &mesh.elements,
-                &[DataArray::U8 {
-                    name: "tags",
-                    values: &node_tags,
-                }],
-                &[DataArray::U8 {
-                    name: "region",
-                    values: &region,
-                }],
-            );
-            if let Err(e) = write_atomic(&out, &bytes) {
-                eprintln!("error: {}: {e}", out.display());
-                return ExitCode::from(2);
-            }
-            let cortex = mesh
-                .regions
-                .iter()
-                .filter(|r| **r == Region::Cortex)
-                .count();
-            println!("nodes: {}", mesh.n_nodes());
-            println!(
-                "elements: {} ({} cortex, {} subcortex)",
-                mesh.n_elements(),
-                cortex,
-                mesh.n_elements() - cortex
-            );
-            println!(
-                "layers: {} cortex, {} subcortex",
-                case.mesh.cortex_layers.unwrap_or_default(),
-                case.mesh.subcortex_layers.unwrap_or_default()
-            );
-            println!(
-                "boundary nodes: {} inner, {} outer, {} on the basal plane",
-                mesh.count_tagged(tags::INNER),
-                mesh.count_tagged(tags::OUTER),
-                mesh.count_tagged(tags::SYMMETRY_X1)
-            );
-            println!("scaled Jacobian: min {q_min:.4}, max {q_max:.4}");
-            println!("wrote {}", out.display());
-            ExitCode::SUCCESS
-        }
+        } => render(dir, step, field, size),
+        Command::Mesh { case, out, set } => mesh(case, out, set),
         Command::Bench {
             sizes,
             backend,
@@ -333,32 +179,7 @@ fn main() -> ExitCode {
             solvers: true,
             preconditioners,
             set,
-        } => {
-            if matches!(backend, BenchChoice::Gpu) {
-                eprintln!("error: --solvers runs on the CPU backend: leave out --backend gpu");
-                return ExitCode::from(2);
-            }
-            let preconditioners = match preconditioners.is_empty() {
-                true => bench::PRECONDITIONERS.map(String::from).to_vec(),
-                false => preconditioners,
-            };
-            let rows = match bench::solvers(&sizes, &preconditioners, &set, |r| {
-                eprintln!(
-                    "{} {} ν = {} n = {}: {:.1} Krylov per Newton, {}",
-                    r.geometry,
-                    r.preconditioner,
-                    r.nu,
-                    r.mesh_n,
-                    r.krylov_per_newton,
-                    r.seconds.map_or("failed".into(), |t| format!("{t:.2} s"))
-                )
-            }) {
-                Ok(rows) => rows,
-                Err(e) => return input_error(e),
-            };
-            print!("{}", bench::solver_table(&rows));
-            write_rows(&out.join("solvers.json"), &rows)
-        }
+        } => bench_solvers(sizes, backend, out, preconditioners, set),
         Command::Bench {
             sizes,
             backend,
@@ -366,102 +187,305 @@ fn main() -> ExitCode {
             solvers: false,
             preconditioners,
             set,
-        } => {
-            if !preconditioners.is_empty() || !set.is_empty() {
-                eprintln!("error: --preconditioners and --set go with --solvers");
-                return ExitCode::from(2);
-            }
-            let which = match backend {
-                BenchChoice::All => BenchBackends::All,
-                BenchChoice::Cpu => BenchBackends::Cpu,
-                BenchChoice::Gpu => BenchBackends::Gpu,
-            };
-            let rows = match bench::run(&sizes, which, |r| {
-                eprintln!(
-                    "{} n = {}: {} free dofs, J·v {:.2} MDoF/s, {:.1} Krylov per Newton",
-                    r.backend,
-                    r.mesh_n,
-                    r.n_free_dofs,
-                    r.jv_dofs_per_s / 1e6,
-                    r.krylov_per_newton
-                )
-            }) {
-                Ok(rows) => rows,
-                Err(e) => return input_error(e),
-            };
-            print!("{}", bench::table(&rows));
-            write_rows(&out.join("bench.json"), &rows)
-        }
+        } => bench_kernels(sizes, backend, out, preconditioners, set),
         Command::Verify {
             quick,
             out,
             backend,
-        } => {
-            if matches!(backend, BenchChoice::Gpu) {
-                eprintln!(
-                    "error: --backend gpu: verify compares the GPU with the CPU modes; use all"
-                );
-                return ExitCode::from(2);
-            }
-            // An unwritable folder is found before the studies run, not after.
-            if let Err(e) = std::fs::create_dir_all(&out) {
-                eprintln!("error: --out {}: {e}", out.display());
-                return ExitCode::from(2);
-            }
-            let options = verify::VerifyOptions {
-                plan: verify::Plan::new(quick),
-                out: out.clone(),
-                gpu: matches!(backend, BenchChoice::All),
-            };
-            let report = verify::verify(&options);
-            if let Err(e) = verify::report::write(&report, &out) {
-                eprintln!("error: {e}");
-                return ExitCode::from(2);
-            }
-            for c in report.checks.iter().filter(|c| !c.pass) {
-                eprintln!(
-                    "verify: FAILED {}: expected {}, observed {}",
-                    c.name, c.expected, c.observed
-                );
-            }
+        } => verify_all(quick, out, backend),
+        Command::Info => info(),
+    }
+}
+
+/// `sulcus run`: the case run, its summary line and exit status.
+fn run_case(case: PathBuf, backend: BackendChoice, out: Option<PathBuf>, set: Vec<String>, resume: Option<PathBuf>, max_wall: Option<f64>) -> ExitCode {
+    let case = match Case::load(&case, &set) {
+        Ok(c) => c,
+        Err(e) => return input_error(e),
+    };
+    let out = resume
+        .clone()
+        .or(out)
+        .unwrap_or_else(|| PathBuf::from("runs").join(&case.name));
+    let options = RunOptions {
+        backend,
+        out: out.clone(),
+        progress: std::io::stderr().is_terminal(),
+        resume: resume.is_some(),
+        max_wall,
+    };
+    match run::run(&case, &options) {
+        Ok(summary) => {
             println!(
-                "verify: {} of {} checks passed in {:.0} s; wrote {}/verify.md, verify.json, work_precision.png",
-                report.checks.iter().filter(|c| c.pass).count(),
-                report.checks.len(),
-                report.wall_seconds,
+                "{}: {} in {:.1} s, {} steps, {} Newton iterations; u_pole = [{:.6e}, {:.6e}, {:.6e}]; outputs in {}",
+                summary.case,
+                summary.status,
+                summary.wall_seconds,
+                summary.steps,
+                summary.newton_iterations,
+                summary.u_pole[0],
+                summary.u_pole[1],
+                summary.u_pole[2],
                 out.display()
             );
-            if report.passed() {
+            if summary.status == "completed" {
                 ExitCode::SUCCESS
             } else {
                 ExitCode::from(1)
             }
         }
-        Command::Info => {
+        Err(RunError::Input(e)) => input_error(e),
+        Err(RunError::Io(m)) => {
+            eprintln!("error: {m}");
+            ExitCode::from(1)
+        }
+    }
+}
+
+/// `sulcus sweep`.
+fn run_sweep(sweep: PathBuf, out: Option<PathBuf>, jobs: usize, backend: BackendChoice, resume: bool) -> ExitCode {
+    let sweep = match Sweep::load(&sweep) {
+        Ok(s) => s,
+        Err(e) => return input_error(e),
+    };
+    if jobs == 0 {
+        eprintln!("error: --jobs 0: at least one run must go at a time");
+        return ExitCode::from(2);
+    }
+    let out = out.unwrap_or_else(|| PathBuf::from("runs").join(&sweep.name));
+    if let Err(e) = std::fs::create_dir_all(&out) {
+        eprintln!("error: --out {}: {e}", out.display());
+        return ExitCode::from(2);
+    }
+    eprintln!(
+        "{}: {} runs of {}, {jobs} at a time",
+        sweep.name,
+        sweep.points.len(),
+        sweep.base.display()
+    );
+    match sulcus::sweep::run(&sweep, &out, jobs, backend, resume) {
+        Ok(outcomes) => {
+            let failed = outcomes.iter().filter(|o| o.status != "completed").count();
             println!(
-                "cpu: {} threads, f64; sparse direct solvers from faer",
-                rayon::current_num_threads()
+                "{}: {} of {} runs completed; {} and the plots in {}",
+                sweep.name,
+                outcomes.len() - failed,
+                outcomes.len(),
+                out.join("sweep.csv").display(),
+                out.display()
             );
-            let adapters = sulcus::backend::gpu::device::adapters();
-            if adapters.is_empty() {
-                println!("gpu: no adapter found (Vulkan, Metal or DX12)");
+            if failed == 0 {
+                ExitCode::SUCCESS
+            } else {
+                ExitCode::from(1)
             }
-            for a in &adapters {
-                println!("gpu: {a}");
-            }
-            match sulcus::backend::gpu::Gpu::open() {
-                Ok(gpu) => println!("--backend gpu would use: {}", gpu.summary.name),
-                Err(e) => println!("--backend gpu: unavailable: {e}"),
-            }
-            match sulcus::backend::gpu::Gpu::open_hardware() {
-                Ok(gpu) => println!("--backend auto would use: {}", gpu.summary.name),
-                Err(_) => println!(
-                    "--backend auto would use: the CPU (no hardware adapter with f64; software adapters only where SULCUS_ADAPTER names them)"
-                ),
+        }
+        Err(m) => {
+            eprintln!("error: {m}");
+            ExitCode::from(1)
+        }
+    }
+}
+
+/// `sulcus render`.
+fn render(dir: PathBuf, step: Option<usize>, field: Option<FieldChoice>, size: Option<u32>) -> ExitCode {
+    let field = field.map(|f| match f {
+        FieldChoice::C => RenderField::C,
+        FieldChoice::NormalDisplacement => RenderField::NormalDisplacement,
+        FieldChoice::MeanCurvature => RenderField::MeanCurvature,
+    });
+    match render_saved(&dir, step, Overrides { field, size }) {
+        Ok(paths) => {
+            for p in paths {
+                println!("wrote {}", p.display());
             }
             ExitCode::SUCCESS
         }
+        Err(SavedError::Input(e)) => input_error(e),
+        Err(SavedError::Io(m)) => {
+            eprintln!("error: {m}");
+            ExitCode::from(1)
+        }
     }
+}
+
+/// `sulcus mesh`: the mesh file and its statistics.
+fn mesh(case: PathBuf, out: PathBuf, set: Vec<String>) -> ExitCode {
+    let case = match Case::load(&case, &set) {
+        Ok(c) => c,
+        Err(e) => return input_error(e),
+    };
+    let mesh = run::build_mesh(&case);
+    let (q_min, q_max) = scaled_jacobian_range(&mesh);
+    let region: Vec<u8> = mesh.regions.iter().map(|r| *r as u8).collect();
+    let node_tags = mesh.node_tags.clone();
+    let bytes = vtu::unstructured_grid(
+        &mesh.nodes,
+        &mesh.elements,
+        &[DataArray::U8 {
+            name: "tags",
+            values: &node_tags,
+        }],
+        &[DataArray::U8 {
+            name: "region",
+            values: &region,
+        }],
+    );
+    if let Err(e) = write_atomic(&out, &bytes) {
+        eprintln!("error: {}: {e}", out.display());
+        return ExitCode::from(2);
+    }
+    let cortex = mesh
+        .regions
+        .iter()
+        .filter(|r| **r == Region::Cortex)
+        .count();
+    println!("nodes: {}", mesh.n_nodes());
+    println!(
+        "elements: {} ({} cortex, {} subcortex)",
+        mesh.n_elements(),
+        cortex,
+        mesh.n_elements() - cortex
+    );
+    println!(
+        "layers: {} cortex, {} subcortex",
+        case.mesh.cortex_layers.unwrap_or_default(),
+        case.mesh.subcortex_layers.unwrap_or_default()
+    );
+    println!(
+        "boundary nodes: {} inner, {} outer, {} on the basal plane",
+        mesh.count_tagged(tags::INNER),
+        mesh.count_tagged(tags::OUTER),
+        mesh.count_tagged(tags::SYMMETRY_X1)
+    );
+    println!("scaled Jacobian: min {q_min:.4}, max {q_max:.4}");
+    println!("wrote {}", out.display());
+    ExitCode::SUCCESS
+}
+
+/// `sulcus bench --solvers`: the preconditioners compared.
+fn bench_solvers(sizes: Vec<usize>, backend: BenchChoice, out: PathBuf, preconditioners: Vec<String>, set: Vec<String>) -> ExitCode {
+    if matches!(backend, BenchChoice::Gpu) {
+        eprintln!("error: --solvers runs on the CPU backend: leave out --backend gpu");
+        return ExitCode::from(2);
+    }
+    let preconditioners = match preconditioners.is_empty() {
+        true => bench::PRECONDITIONERS.map(String::from).to_vec(),
+        false => preconditioners,
+    };
+    let rows = match bench::solvers(&sizes, &preconditioners, &set, |r| {
+        eprintln!(
+            "{} {} ν = {} n = {}: {:.1} Krylov per Newton, {}",
+            r.geometry,
+            r.preconditioner,
+            r.nu,
+            r.mesh_n,
+            r.krylov_per_newton,
+            r.seconds.map_or("failed".into(), |t| format!("{t:.2} s"))
+        )
+    }) {
+        Ok(rows) => rows,
+        Err(e) => return input_error(e),
+    };
+    print!("{}", bench::solver_table(&rows));
+    write_rows(&out.join("solvers.json"), &rows)
+}
+
+/// `sulcus bench`: kernel throughput per backend.
+fn bench_kernels(sizes: Vec<usize>, backend: BenchChoice, out: PathBuf, preconditioners: Vec<String>, set: Vec<String>) -> ExitCode {
+    if !preconditioners.is_empty() || !set.is_empty() {
+        eprintln!("error: --preconditioners and --set go with --solvers");
+        return ExitCode::from(2);
+    }
+    let which = match backend {
+        BenchChoice::All => BenchBackends::All,
+        BenchChoice::Cpu => BenchBackends::Cpu,
+        BenchChoice::Gpu => BenchBackends::Gpu,
+    };
+    let rows = match bench::run(&sizes, which, |r| {
+        eprintln!(
+            "{} n = {}: {} free dofs, J·v {:.2} MDoF/s, {:.1} Krylov per Newton",
+            r.backend,
+            r.mesh_n,
+            r.n_free_dofs,
+            r.jv_dofs_per_s / 1e6,
+            r.krylov_per_newton
+        )
+    }) {
+        Ok(rows) => rows,
+        Err(e) => return input_error(e),
+    };
+    print!("{}", bench::table(&rows));
+    write_rows(&out.join("bench.json"), &rows)
+}
+
+/// `sulcus verify`.
+fn verify_all(quick: bool, out: PathBuf, backend: BenchChoice) -> ExitCode {
+    if matches!(backend, BenchChoice::Gpu) {
+        eprintln!(
+            "error: --backend gpu: verify compares the GPU with the CPU modes; use all"
+        );
+        return ExitCode::from(2);
+    }
+    // An unwritable folder is found before the studies run, not after.
+    if let Err(e) = std::fs::create_dir_all(&out) {
+        eprintln!("error: --out {}: {e}", out.display());
+        return ExitCode::from(2);
+    }
+    let options = verify::VerifyOptions {
+        plan: verify::Plan::new(quick),
+        out: out.clone(),
+        gpu: matches!(backend, BenchChoice::All),
+    };
+    let report = verify::verify(&options);
+    if let Err(e) = verify::report::write(&report, &out) {
+        eprintln!("error: {e}");
+        return ExitCode::from(2);
+    }
+    for c in report.checks.iter().filter(|c| !c.pass) {
+        eprintln!(
+            "verify: FAILED {}: expected {}, observed {}",
+            c.name, c.expected, c.observed
+        );
+    }
+    println!(
+        "verify: {} of {} checks passed in {:.0} s; wrote {}/verify.md, verify.json, work_precision.png",
+        report.checks.iter().filter(|c| c.pass).count(),
+        report.checks.len(),
+        report.wall_seconds,
+        out.display()
+    );
+    if report.passed() {
+        ExitCode::SUCCESS
+    } else {
+        ExitCode::from(1)
+    }
+}
+
+/// `sulcus info`.
+fn info() -> ExitCode {
+    println!(
+        "cpu: {} threads, f64; sparse direct solvers from faer",
+        rayon::current_num_threads()
+    );
+    let adapters = sulcus::backend::gpu::device::adapters();
+    if adapters.is_empty() {
+        println!("gpu: no adapter found (Vulkan, Metal or DX12)");
+    }
+    for a in &adapters {
+        println!("gpu: {a}");
+    }
+    match sulcus::backend::gpu::Gpu::open() {
+        Ok(gpu) => println!("--backend gpu would use: {}", gpu.summary.name),
+        Err(e) => println!("--backend gpu: unavailable: {e}"),
+    }
+    match sulcus::backend::gpu::Gpu::open_hardware() {
+        Ok(gpu) => println!("--backend auto would use: {}", gpu.summary.name),
+        Err(_) => println!(
+            "--backend auto would use: the CPU (no hardware adapter with f64; software adapters only where SULCUS_ADAPTER names them)"
+        ),
+    }
+    ExitCode::SUCCESS
 }
 
 /// A bench's rows as JSON at `path` (its folder made first).
