@@ -198,7 +198,14 @@ fn main() -> ExitCode {
 }
 
 /// `sulcus run`: the case run, its summary line and exit status.
-fn run_case(case: PathBuf, backend: BackendChoice, out: Option<PathBuf>, set: Vec<String>, resume: Option<PathBuf>, max_wall: Option<f64>) -> ExitCode {
+fn run_case(
+    case: PathBuf,
+    backend: BackendChoice,
+    out: Option<PathBuf>,
+    set: Vec<String>,
+    resume: Option<PathBuf>,
+    max_wall: Option<f64>,
+) -> ExitCode {
     let case = match Case::load(&case, &set) {
         Ok(c) => c,
         Err(e) => return input_error(e),
@@ -243,7 +250,13 @@ fn run_case(case: PathBuf, backend: BackendChoice, out: Option<PathBuf>, set: Ve
 }
 
 /// `sulcus sweep`.
-fn run_sweep(sweep: PathBuf, out: Option<PathBuf>, jobs: usize, backend: BackendChoice, resume: bool) -> ExitCode {
+fn run_sweep(
+    sweep: PathBuf,
+    out: Option<PathBuf>,
+    jobs: usize,
+    backend: BackendChoice,
+    resume: bool,
+) -> ExitCode {
     let sweep = match Sweep::load(&sweep) {
         Ok(s) => s,
         Err(e) => return input_error(e),
@@ -288,7 +301,12 @@ fn run_sweep(sweep: PathBuf, out: Option<PathBuf>, jobs: usize, backend: Backend
 }
 
 /// `sulcus render`.
-fn render(dir: PathBuf, step: Option<usize>, field: Option<FieldChoice>, size: Option<u32>) -> ExitCode {
+fn render(
+    dir: PathBuf,
+    step: Option<usize>,
+    field: Option<FieldChoice>,
+    size: Option<u32>,
+) -> ExitCode {
     let field = field.map(|f| match f {
         FieldChoice::C => RenderField::C,
         FieldChoice::NormalDisplacement => RenderField::NormalDisplacement,
@@ -364,7 +382,13 @@ fn mesh(case: PathBuf, out: PathBuf, set: Vec<String>) -> ExitCode {
 }
 
 /// `sulcus bench --solvers`: the preconditioners compared.
-fn bench_solvers(sizes: Vec<usize>, backend: BenchChoice, out: PathBuf, preconditioners: Vec<String>, set: Vec<String>) -> ExitCode {
+fn bench_solvers(
+    sizes: Vec<usize>,
+    backend: BenchChoice,
+    out: PathBuf,
+    preconditioners: Vec<String>,
+    set: Vec<String>,
+) -> ExitCode {
     if matches!(backend, BenchChoice::Gpu) {
         eprintln!("error: --solvers runs on the CPU backend: leave out --backend gpu");
         return ExitCode::from(2);
@@ -392,7 +416,13 @@ fn bench_solvers(sizes: Vec<usize>, backend: BenchChoice, out: PathBuf, precondi
 }
 
 /// `sulcus bench`: kernel throughput per backend.
-fn bench_kernels(sizes: Vec<usize>, backend: BenchChoice, out: PathBuf, preconditioners: Vec<String>, set: Vec<String>) -> ExitCode {
+fn bench_kernels(
+    sizes: Vec<usize>,
+    backend: BenchChoice,
+    out: PathBuf,
+    preconditioners: Vec<String>,
+    set: Vec<String>,
+) -> ExitCode {
     if !preconditioners.is_empty() || !set.is_empty() {
         eprintln!("error: --preconditioners and --set go with --solvers");
         return ExitCode::from(2);
@@ -422,9 +452,7 @@ fn bench_kernels(sizes: Vec<usize>, backend: BenchChoice, out: PathBuf, precondi
 /// `sulcus verify`.
 fn verify_all(quick: bool, out: PathBuf, backend: BenchChoice) -> ExitCode {
     if matches!(backend, BenchChoice::Gpu) {
-        eprintln!(
-            "error: --backend gpu: verify compares the GPU with the CPU modes; use all"
-        );
+        eprintln!("error: --backend gpu: verify compares the GPU with the CPU modes; use all");
         return ExitCode::from(2);
     }
     // An unwritable folder is found before the studies run, not after.

@@ -35,6 +35,7 @@ use crate::physics::velocity::EllipsoidalShell;
 use crate::render::{self, Renderer};
 use crate::solve::coupled::{
     BeforeNewton, Coupled, GrowthModel, GrowthSource, Mechanics, Partway, State, StepFailure,
+    StepStats,
 };
 use crate::solve::linear::LinearSolver;
 use crate::solve::matrix_free::{MatrixFree, Preconditioner};
@@ -790,11 +791,197 @@ pub fn run(case: &Case, options: &RunOptions) -> Result<Summary, RunError> {
     let deadline = options.max_wall.map(|s| start + Duration::from_secs_f64(s));
     let mesh = Arc::new(build_mesh(case));
     let out = &options.out;
-    let fields_dir = out.join("fields");
+    let Parts {
+        mut coupled,
+        picked,
+        device,
+        geometry,
+        normals,
+        c0,
+    } = build_coupled(case, options, &mesh, deadline)?;
+    let (n_dofs, n_free, linear_solver) = announce(&picked, &coupled);
+    let mut control = StepControl {
+        dt: case.time.dt.expect("validated"),
+        dt_min: case.time.dt_min.expect("validated"),
+        dt_max: case.time.dt_max.expect("validated"),
+        adaptive: case.time.adaptive,
+    };
 
+    let outputs = Outputs {
+        case,
+        out,
+        mesh,
+        geometry,
+        normals,
+        morphometry: morphometry(case),
+        renderer: OnceCell::new(),
+        style: render::Style {
+            case: case.name.clone(),
+            field: case.output.render_field,
+            views: case.output.render_views.clone(),
+            size: case.output.render_size,
+        },
+    };
+    let checkpoint_path = out.join(checkpoint::FILE);
+    let resumed = match options.resume {
+        true => Some(read_checkpoint(case, &checkpoint_path)?),
+        false => None,
+    };
+    prepare_out(case, out, options.resume)?;
+    let (state, mut progress, within_step) = match resumed {
+        Some(cp) => resume_from(cp, &mut coupled, &mut control),
+        None => {
+            let (state, progress) = outputs.first_state(&mut coupled, &c0)?;
+            (state, progress, None)
+        }
+    };
+    outputs.keep_only_ours(&coupled, (&state, &mut progress.series), options.resume)?;
+    let bar = if options.progress {
+        ProgressBar::new(1000)
+    } else {
+        ProgressBar::hidden()
+    };
+    bar.set_style(
+        ProgressStyle::with_template("{elapsed_precise} [{bar:30}] {msg}")
+            .expect("valid template")
+            .progress_chars("=> "),
+    );
+    let mut marching = Marching {
+        case,
+        options,
+        deadline,
+        outputs,
+        factorizations_at_start: factorizations(&coupled),
+        coupled,
+        control,
+        state,
+        progress,
+        checkpoint_path,
+        fingerprint: fingerprint(case),
+        bar,
+    };
+    let status = marching.march(within_step)?;
+    marching.finish(status, start, (n_dofs, n_free, linear_solver, device))
+}
+
+/// The output folder of a run: fields/ made, the resolved case written, an earlier run's
+/// pictures (unless this one resumes it) and summary.json removed.
+fn prepare_out(case: &Case, out: &Path, resume: bool) -> Result<(), RunError> {
+    let (fields_dir, renders_dir) = (out.join("fields"), out.join("renders"));
+    std::fs::create_dir_all(&fields_dir).map_err(io_err(&fields_dir))?;
+    // The resolved case, for `sulcus render` and for the record.
+    let case_file = out.join(render::saved::CASE_FILE);
+    let resolved = toml::to_string(case).expect("a case serialises");
+    write_atomic(&case_file, resolved.as_bytes()).map_err(io_err(&case_file))?;
+    // An earlier run's pictures would pass for this run's.
+    if !resume && renders_dir.exists() {
+        std::fs::remove_dir_all(&renders_dir).map_err(io_err(&renders_dir))?;
+    }
+    // summary.json marks a finished run: an earlier one's must not sit beside this run's
+    // partial output.
+    let stale = out.join("summary.json");
+    if stale.exists() {
+        std::fs::remove_file(&stale).map_err(io_err(&stale))?;
+    }
+
+    Ok(())
+}
+
+/// The state, the bookkeeping and the step caught part-way that a checkpoint holds, with the
+/// step size and the growth stretch set from it.
+fn resume_from(
+    cp: Checkpoint,
+    coupled: &mut Coupled,
+    control: &mut StepControl,
+) -> (State, Progress, Option<WithinStep>) {
+    control.dt = cp.dt;
+    if let Some(m) = &mut coupled.mechanics {
+        m.backend.set_growth_stretch(&cp.state.g);
+    }
+    eprintln!("resuming at step {}, t = {:.6e}", cp.step, cp.state.t);
+    if let Some(w) = &cp.within_step {
+        eprintln!(
+            "  step {} (Δt = {:.3e}) goes on from its Newton iteration {}",
+            cp.step + 1,
+            w.dt,
+            w.newton.iterations
+        );
+    }
+    let within_step = cp.within_step;
+    (
+        cp.state,
+        Progress {
+            step: cp.step,
+            records: cp.records,
+            series: cp.series,
+            newton: cp.newton_iterations,
+            krylov: cp.krylov_iterations,
+            factorizations: cp.factorizations,
+            cuts: cp.step_cuts,
+            energy: cp.energy,
+        },
+        within_step,
+    )
+}
+
+/// The checkpoint in `path`, checked to be one of this case (only `time.t_end` and `[output]`
+/// may differ).
+fn read_checkpoint(case: &Case, checkpoint_path: &Path) -> Result<Checkpoint, RunError> {
+    let text = std::fs::read_to_string(checkpoint_path).map_err(|e| {
+        RunError::Input(InputError(format!(
+            "--resume: {}: {e}",
+            checkpoint_path.display()
+        )))
+    })?;
+    let cp: Checkpoint = serde_json::from_str(&text).map_err(|e| {
+        RunError::Input(InputError(format!(
+            "--resume: {}: not a sulcus checkpoint: {e}",
+            checkpoint_path.display()
+        )))
+    })?;
+    // Read back as a case, so that keys a later version added (at their defaults) and the
+    // [output] it wrote do not count as a difference.
+    let recorded = recorded_case(&cp.case).map_err(|e| {
+            RunError::Input(InputError(format!(
+                "--resume: {}: the case it records no longer reads as a case ({}); it was written by another version of sulcus",
+                checkpoint_path.display(),
+                e.message()
+            )))
+        })?;
+    let differ = differences(&recorded, case);
+    if !differ.is_empty() {
+        return Err(RunError::Input(InputError(format!(
+            "--resume: {} was written for a different case: {} (only `time.t_end` and `[output]` may change)",
+            checkpoint_path.display(),
+            differ.join(", ")
+        ))));
+    }
+    Ok(cp)
+}
+/// What a run is made of: the coupled problem on its backend, the words that say which backend
+/// and why, the device (for its traffic counters), the reference geometry and normals the
+/// snapshots use, and the initial concentration.
+struct Parts {
+    coupled: Coupled,
+    picked: String,
+    device: Option<Gpu>,
+    geometry: Arc<ReferenceGeometry>,
+    normals: Vec<DVec3>,
+    c0: Vec<f64>,
+}
+
+/// The coupled problem of `case` on the backend `options` choose: the mechanics (where on,
+/// with its linear solver, Newton settings, drag and contact), the transport on the same
+/// device, and the growth model.
+fn build_coupled(
+    case: &Case,
+    options: &RunOptions,
+    mesh: &Arc<Mesh>,
+    deadline: Option<Instant>,
+) -> Result<Parts, RunError> {
     // Checked before a backend starts: a bad contact distance is an input error.
     let contact = match case.mechanics.enabled && case.mechanics.contact.enabled {
-        true => Some(surface_contact(case, &mesh)?),
+        true => Some(surface_contact(case, mesh)?),
         false => None,
     };
     let (mechanics, picked, gpu) = if case.mechanics.enabled {
@@ -834,7 +1021,7 @@ pub fn run(case: &Case, options: &RunOptions) -> Result<Summary, RunError> {
     };
     let geometry = match &mechanics {
         Some(m) => m.backend.problem().geometry.clone(),
-        None => Arc::new(ReferenceGeometry::new(&mesh).map_err(degenerate)?),
+        None => Arc::new(ReferenceGeometry::new(mesh).map_err(degenerate)?),
     };
     let normals: Vec<DVec3> = match &mechanics {
         Some(m) => m.backend.problem().normals.clone(),
@@ -864,17 +1051,17 @@ pub fn run(case: &Case, options: &RunOptions) -> Result<Summary, RunError> {
         .flat_map(|r| [*r == Region::Cortex; QPS])
         .collect();
     let xi = imperfection(case, mesh.n_nodes());
-    let c0 = initial_concentration(case, &mesh);
+    let c0 = initial_concentration(case, mesh);
     let source = if case.transport.enabled {
         let c_cr: Vec<f64> = c0.iter().zip(&xi).map(|(c, x)| c * (1.0 + x)).collect();
         GrowthSource::Cells {
-            c_cr: interpolate_to_points(&mesh, &c_cr),
+            c_cr: interpolate_to_points(mesh, &c_cr),
         }
     } else {
         let case_for_f = case.clone();
         GrowthSource::Prescribed {
             f_of_t: Box::new(move |t| prescribed_f(&case_for_f, t)),
-            perturbation: interpolate_to_points(&mesh, &xi),
+            perturbation: interpolate_to_points(mesh, &xi),
         }
     };
     let growth = GrowthModel {
@@ -884,7 +1071,7 @@ pub fn run(case: &Case, options: &RunOptions) -> Result<Summary, RunError> {
         cortex,
         source,
     };
-    let mut coupled = Coupled {
+    let coupled = Coupled {
         mesh: mesh.clone(),
         mechanics,
         transport,
@@ -892,6 +1079,20 @@ pub fn run(case: &Case, options: &RunOptions) -> Result<Summary, RunError> {
         transport_seconds: 0.0,
     };
 
+    Ok(Parts {
+        coupled,
+        picked,
+        device,
+        geometry,
+        normals,
+        c0,
+    })
+}
+
+/// Says which backend and solvers run the problem, and how large it is; the dofs over all
+/// fields and the linear solver's words, for the summary.
+fn announce(picked: &str, coupled: &Coupled) -> (usize, usize, String) {
+    let mesh = &coupled.mesh;
     let n_nodes = mesh.n_nodes();
     let (mut n_dofs, mut n_free) = (0, 0);
     if let Some(m) = &coupled.mechanics {
@@ -915,188 +1116,139 @@ pub fn run(case: &Case, options: &RunOptions) -> Result<Summary, RunError> {
         mesh.n_elements()
     );
 
-    let mut control = StepControl {
-        dt: case.time.dt.expect("validated"),
-        dt_min: case.time.dt_min.expect("validated"),
-        dt_max: case.time.dt_max.expect("validated"),
-        adaptive: case.time.adaptive,
-    };
+    (n_dofs, n_free, linear_solver)
+}
 
-    let zero_u = vec![0.0; 3 * n_nodes];
-    let full_u = |coupled: &Coupled, u: &[f64]| -> Vec<f64> {
-        match &coupled.mechanics {
-            Some(m) => m.full(u),
-            None => zero_u.clone(),
+/// u over every dof (zero without mechanics).
+fn full_u(coupled: &Coupled, u: &[f64]) -> Vec<f64> {
+    match &coupled.mechanics {
+        Some(m) => m.full(u),
+        None => vec![0.0; 3 * coupled.mesh.n_nodes()],
+    }
+}
+
+/// Node–triangle and edge–edge pairs within d̂ (`mechanics.contact`), where contact is on.
+fn contact_pairs(coupled: &Coupled, u: &[f64]) -> Option<usize> {
+    let m = coupled.mechanics.as_ref()?;
+    let contact = m.contact.as_ref()?;
+    Some(contact.pairs(&m.backend.problem().mesh, &m.full(u)).len())
+}
+
+/// ∫c dv at a state, where there are cells.
+fn cell_mass(coupled: &Coupled, s: &State) -> Result<Option<f64>, RunError> {
+    match (&coupled.transport, &s.c) {
+        (Some(tr), Some(c)) => {
+            let u = coupled.mechanics.as_ref().map(|m| m.full(&s.u));
+            tr.problem()
+                .cell_mass(c, u.as_deref())
+                .map(Some)
+                .map_err(|e| RunError::Io(format!("cell mass: det F ≤ 0 in element {}", e.element)))
         }
-    };
-    // Node–triangle and edge–edge pairs within d̂ (`mechanics.contact`), where contact is on.
-    let contact_pairs = |coupled: &Coupled, u: &[f64]| -> Option<usize> {
-        let m = coupled.mechanics.as_ref()?;
-        let contact = m.contact.as_ref()?;
-        Some(contact.pairs(&m.backend.problem().mesh, &m.full(u)).len())
-    };
-    let cell_mass = |coupled: &Coupled, s: &State| -> Result<Option<f64>, RunError> {
-        match (&coupled.transport, &s.c) {
-            (Some(tr), Some(c)) => {
-                let u = coupled.mechanics.as_ref().map(|m| m.full(&s.u));
-                tr.problem()
-                    .cell_mass(c, u.as_deref())
-                    .map(Some)
-                    .map_err(|e| {
-                        RunError::Io(format!("cell mass: det F ≤ 0 in element {}", e.element))
-                    })
-            }
-            _ => Ok(None),
+        _ => Ok(None),
+    }
+}
+
+/// The elastic energy at an accepted state (0 without mechanics).
+fn energy_of(coupled: &mut Coupled, s: &State) -> Result<f64, RunError> {
+    match &mut coupled.mechanics {
+        Some(m) => {
+            m.backend.set_growth_stretch(&s.g);
+            m.backend
+                .energy(&s.u)
+                .map_err(|e| RunError::Io(format!("energy at an accepted state: {e}")))
         }
-    };
-    let energy_of = |coupled: &mut Coupled, s: &State| -> Result<f64, RunError> {
-        match &mut coupled.mechanics {
-            Some(m) => {
-                m.backend.set_growth_stretch(&s.g);
-                m.backend
-                    .energy(&s.u)
-                    .map_err(|e| RunError::Io(format!("energy at an accepted state: {e}")))
-            }
-            None => Ok(0.0),
-        }
-    };
-    let write_snapshot = |coupled: &Coupled,
-                          step: usize,
-                          s: &State,
-                          series: &mut Vec<(f64, String)>|
-     -> Result<(), RunError> {
+        None => Ok(0.0),
+    }
+}
+
+/// The factorisations the mechanics and the transport have made.
+fn factorizations(coupled: &Coupled) -> usize {
+    coupled
+        .mechanics
+        .as_ref()
+        .map_or(0, |m| m.linear.factorizations())
+        + coupled.transport.as_ref().map_or(0, |t| t.factorizations())
+}
+
+/// What a run writes as it goes: the snapshots (fields/*.vtu, fields.pvd) and the pictures
+/// (renders/), with what the step records measure.
+struct Outputs<'a> {
+    case: &'a Case,
+    out: &'a Path,
+    mesh: Arc<Mesh>,
+    geometry: Arc<ReferenceGeometry>,
+    normals: Vec<DVec3>,
+    morphometry: morphometrics::Settings,
+    renderer: OnceCell<Renderer>,
+    style: render::Style,
+}
+
+impl Outputs<'_> {
+    fn renders_dir(&self) -> PathBuf {
+        self.out.join("renders")
+    }
+
+    /// fields/step_NNNNN.vtu of state `s`, and fields.pvd listing it with the earlier ones.
+    fn snapshot(
+        &self,
+        coupled: &Coupled,
+        step: usize,
+        s: &State,
+        series: &mut Vec<(f64, String)>,
+    ) -> Result<(), RunError> {
         let u_full = full_u(coupled, &s.u);
         let snap = Snapshot {
-            mesh: &mesh,
-            geometry: &geometry,
-            normals: &normals,
+            mesh: &self.mesh,
+            geometry: &self.geometry,
+            normals: &self.normals,
             u_full: &u_full,
             c: s.c.as_deref(),
             f: &s.f,
             g: &s.g,
         };
         let name = format!("fields/step_{step:05}.vtu");
-        let path = out.join(&name);
-        write_atomic(&path, &snap.vtu(&case.output.fields)).map_err(io_err(&path))?;
+        let path = self.out.join(&name);
+        write_atomic(&path, &snap.vtu(&self.case.output.fields)).map_err(io_err(&path))?;
         series.retain(|(_, n)| *n != name);
         series.push((s.t, name));
-        let pvd = out.join("fields.pvd");
+        let pvd = self.out.join("fields.pvd");
         write_atomic(&pvd, vtu::collection(series).as_bytes()).map_err(io_err(&pvd))
-    };
+    }
 
-    let settings = morphometry(case);
-    let renderer = std::cell::OnceCell::new();
-    let style = render::Style {
-        case: case.name.clone(),
-        field: case.output.render_field,
-        views: case.output.render_views.clone(),
-        size: case.output.render_size,
-    };
-    let renders_dir = out.join("renders");
-    let render = |coupled: &Coupled, stem: &str, s: &State| -> Result<Vec<PathBuf>, RunError> {
+    /// renders/<stem>_<view>.png of state `s`.
+    fn render(&self, coupled: &Coupled, stem: &str, s: &State) -> Result<Vec<PathBuf>, RunError> {
         let u_full = full_u(coupled, &s.u);
         let state = render::State {
-            mesh: &mesh,
+            mesh: &self.mesh,
             u_full: &u_full,
             c: s.c.as_deref(),
             t: s.t,
         };
         render::render_state(
-            renderer.get_or_init(Renderer::pick),
-            &renders_dir,
+            self.renderer.get_or_init(Renderer::pick),
+            &self.renders_dir(),
             stem,
             &state,
-            &style,
+            &self.style,
         )
         .map_err(|e| RunError::Io(format!("render {stem}: {e}")))
-    };
-
-    let checkpoint_path = out.join(checkpoint::FILE);
-    let resumed: Option<Checkpoint> = if options.resume {
-        let text = std::fs::read_to_string(&checkpoint_path).map_err(|e| {
-            RunError::Input(InputError(format!(
-                "--resume: {}: {e}",
-                checkpoint_path.display()
-            )))
-        })?;
-        let cp: Checkpoint = serde_json::from_str(&text).map_err(|e| {
-            RunError::Input(InputError(format!(
-                "--resume: {}: not a sulcus checkpoint: {e}",
-                checkpoint_path.display()
-            )))
-        })?;
-        // Read back as a case, so that keys a later version added (at their defaults) and the
-        // [output] it wrote do not count as a difference.
-        let recorded = recorded_case(&cp.case).map_err(|e| {
-            RunError::Input(InputError(format!(
-                "--resume: {}: the case it records no longer reads as a case ({}); it was written by another version of sulcus",
-                checkpoint_path.display(),
-                e.message()
-            )))
-        })?;
-        let differ = differences(&recorded, case);
-        if !differ.is_empty() {
-            return Err(RunError::Input(InputError(format!(
-                "--resume: {} was written for a different case: {} (only `time.t_end` and `[output]` may change)",
-                checkpoint_path.display(),
-                differ.join(", ")
-            ))));
-        }
-        Some(cp)
-    } else {
-        None
-    };
-    std::fs::create_dir_all(&fields_dir).map_err(io_err(&fields_dir))?;
-    // The resolved case, for `sulcus render` and for the record.
-    let case_file = out.join(render::saved::CASE_FILE);
-    let resolved = toml::to_string(case).expect("a case serialises");
-    write_atomic(&case_file, resolved.as_bytes()).map_err(io_err(&case_file))?;
-    // An earlier run's pictures would pass for this run's.
-    if !options.resume && renders_dir.exists() {
-        std::fs::remove_dir_all(&renders_dir).map_err(io_err(&renders_dir))?;
-    }
-    // summary.json marks a finished run: an earlier one's must not sit beside this run's
-    // partial output.
-    let stale = out.join("summary.json");
-    if stale.exists() {
-        std::fs::remove_file(&stale).map_err(io_err(&stale))?;
     }
 
-    // A step a checkpoint caught part-way through its Newton solve.
-    let mut within_step: Option<WithinStep> = None;
-    let (mut state, mut progress) = if let Some(cp) = resumed {
-        control.dt = cp.dt;
-        if let Some(m) = &mut coupled.mechanics {
-            m.backend.set_growth_stretch(&cp.state.g);
-        }
-        eprintln!("resuming at step {}, t = {:.6e}", cp.step, cp.state.t);
-        if let Some(w) = &cp.within_step {
-            eprintln!(
-                "  step {} (Δt = {:.3e}) goes on from its Newton iteration {}",
-                cp.step + 1,
-                w.dt,
-                w.newton.iterations
-            );
-        }
-        within_step = cp.within_step;
-        (
-            cp.state,
-            Progress {
-                step: cp.step,
-                records: cp.records,
-                series: cp.series,
-                newton: cp.newton_iterations,
-                krylov: cp.krylov_iterations,
-                factorizations: cp.factorizations,
-                cuts: cp.step_cuts,
-                energy: cp.energy,
-            },
-        )
-    } else {
-        let f = coupled.growth.f(0.0, Some(&c0), &mesh);
+    /// The morphometrics of state `s`.
+    fn measure(&self, coupled: &Coupled, s: &State) -> Option<Morphometrics> {
+        measure(&self.mesh, &full_u(coupled, &s.u), &self.morphometry)
+    }
+
+    /// The state at t = 0 and its step record.
+    fn first_state(
+        &self,
+        coupled: &mut Coupled,
+        c0: &[f64],
+    ) -> Result<(State, Progress), RunError> {
+        let f = coupled.growth.f(0.0, Some(c0), &self.mesh);
         let g = f
             .iter()
-            .map(|&f| growth_stretch(case.growth.law, f))
+            .map(|&f| growth_stretch(self.case.growth.law, f))
             .collect();
         let n_u = coupled
             .mechanics
@@ -1106,11 +1258,11 @@ pub fn run(case: &Case, options: &RunOptions) -> Result<Summary, RunError> {
             t: 0.0,
             u: vec![0.0; n_u],
             u_rate: vec![0.0; n_u],
-            c: case.transport.enabled.then(|| c0.clone()),
+            c: self.case.transport.enabled.then(|| c0.to_vec()),
             f,
             g,
         };
-        let energy = energy_of(&mut coupled, &state)?;
+        let energy = energy_of(coupled, &state)?;
         let record = StepRecord {
             step: 0,
             t: 0.0,
@@ -1121,13 +1273,13 @@ pub fn run(case: &Case, options: &RunOptions) -> Result<Summary, RunError> {
             relaxed_newton_iterations: 0,
             relaxation_krylov_iterations: 0,
             max_f: state.f.iter().copied().fold(1.0, f64::max),
-            cell_mass: cell_mass(&coupled, &state)?,
+            cell_mass: cell_mass(coupled, &state)?,
             wall_seconds: 0.0,
-            morphometrics: measure(&mesh, &full_u(&coupled, &state.u), &settings),
-            contact_pairs: contact_pairs(&coupled, &state.u),
+            morphometrics: self.measure(coupled, &state),
+            contact_pairs: contact_pairs(coupled, &state.u),
             phase_seconds: None,
         };
-        (
+        Ok((
             state,
             Progress {
                 step: 0,
@@ -1139,54 +1291,71 @@ pub fn run(case: &Case, options: &RunOptions) -> Result<Summary, RunError> {
                 cuts: 0,
                 energy,
             },
-        )
-    };
-    // Snapshots this run did not write (an earlier run's, or written after the checkpoint)
-    // would mix with this run's.
-    for entry in std::fs::read_dir(&fields_dir)
-        .map_err(io_err(&fields_dir))?
-        .flatten()
-    {
-        let name = format!("fields/{}", entry.file_name().to_string_lossy());
-        let ours = progress.series.iter().any(|(_, n)| *n == name);
-        if entry.path().extension().is_some_and(|e| e == "vtu") && !ours {
-            std::fs::remove_file(entry.path()).map_err(io_err(&entry.path()))?;
+        ))
+    }
+
+    /// Removes the snapshots this run did not write (an earlier run's, or written after the
+    /// checkpoint), which would mix with this run's, and writes the first one or fields.pvd.
+    fn keep_only_ours(
+        &self,
+        coupled: &Coupled,
+        (state, series): (&State, &mut Vec<(f64, String)>),
+        resume: bool,
+    ) -> Result<(), RunError> {
+        let fields_dir = self.out.join("fields");
+        for entry in std::fs::read_dir(&fields_dir)
+            .map_err(io_err(&fields_dir))?
+            .flatten()
+        {
+            let name = format!("fields/{}", entry.file_name().to_string_lossy());
+            let ours = series.iter().any(|(_, n)| *n == name);
+            if entry.path().extension().is_some_and(|e| e == "vtu") && !ours {
+                std::fs::remove_file(entry.path()).map_err(io_err(&entry.path()))?;
+            }
         }
+        if !resume {
+            return self.snapshot(coupled, 0, state, series);
+        }
+        let pvd = self.out.join("fields.pvd");
+        write_atomic(&pvd, vtu::collection(series).as_bytes()).map_err(io_err(&pvd))
     }
-    if !options.resume {
-        write_snapshot(&coupled, 0, &state, &mut progress.series)?;
-    } else {
-        let pvd = out.join("fields.pvd");
-        write_atomic(&pvd, vtu::collection(&progress.series).as_bytes()).map_err(io_err(&pvd))?;
+}
+
+/// The time loop of a run and what it carries from step to step.
+struct Marching<'a> {
+    case: &'a Case,
+    options: &'a RunOptions,
+    deadline: Option<Instant>,
+    outputs: Outputs<'a>,
+    coupled: Coupled,
+    control: StepControl,
+    state: State,
+    progress: Progress,
+    checkpoint_path: PathBuf,
+    fingerprint: String,
+    bar: ProgressBar,
+    /// The factorisations made before the first step of this process.
+    factorizations_at_start: usize,
+}
+
+impl Marching<'_> {
+    fn log(&self, line: String) {
+        self.bar.suspend(|| eprintln!("{line}"));
     }
 
-    let bar = if options.progress {
-        ProgressBar::new(1000)
-    } else {
-        ProgressBar::hidden()
-    };
-    bar.set_style(
-        ProgressStyle::with_template("{elapsed_precise} [{bar:30}] {msg}")
-            .expect("valid template")
-            .progress_chars("=> "),
-    );
-    let log = |line: String| bar.suspend(|| eprintln!("{line}"));
+    /// The run's factorisations so far, a resumed run's earlier ones included.
+    fn factorizations(&self) -> usize {
+        self.progress.factorizations + factorizations(&self.coupled) - self.factorizations_at_start
+    }
 
-    let t_end = case.time.t_end;
-    let factorizations = |coupled: &Coupled| -> usize {
-        coupled
-            .mechanics
-            .as_ref()
-            .map_or(0, |m| m.linear.factorizations())
-            + coupled.transport.as_ref().map_or(0, |t| t.factorizations())
-    };
-    let factorizations_at_start = factorizations(&coupled);
-    let mut status = String::from("completed");
-    let case_fingerprint = fingerprint(case);
-    while state.t < t_end * (1.0 - 1e-12) {
-        let dt = control.next_dt(state.t, t_end);
-        // A changed `time.t_end` can change the step the checkpoint caught; it then starts over.
-        let within = within_step.take().filter(|w| {
+    /// Steps to t_end, to a failure at Δt_min or to the wall-clock limit, going on in the
+    /// first step from where `within_step` caught it: the run's status.
+    fn march(&mut self, mut within_step: Option<WithinStep>) -> Result<String, RunError> {
+        let t_end = self.case.time.t_end;
+        while self.state.t < t_end * (1.0 - 1e-12) {
+            let dt = self.control.next_dt(self.state.t, t_end);
+            // A changed `time.t_end` can change the step the checkpoint caught; it then starts over.
+            let within = within_step.take().filter(|w| {
             let same = w.dt == dt;
             if !same {
                 eprintln!(
@@ -1196,293 +1365,345 @@ pub fn run(case: &Case, options: &RunOptions) -> Result<Summary, RunError> {
             }
             same
         });
-        let start = Instant::now();
-        let mut watch = StepWatch {
-            next: progress.step + 1,
-            t0: state.t,
-            dt,
-            start,
-            earlier_seconds: within.as_ref().map_or(0.0, |w| w.wall_seconds),
-            phases: StepPhases {
-                earlier: within.as_ref().map_or_else(PhaseSeconds::default, |w| {
-                    w.phase_seconds.unwrap_or(PhaseSeconds {
-                        other: w.wall_seconds,
-                        ..PhaseSeconds::default()
-                    })
-                }),
-                at_start: timed_phases(&coupled),
-            },
-            heartbeat: start,
-            bar: &bar,
-            bar_shown: options.progress,
-            save: WithinSave {
-                progress: &progress,
-                control: &control,
-                state: &state,
-                fingerprint: &case_fingerprint,
-                path: &checkpoint_path,
-                factorizations: progress.factorizations + factorizations(&coupled)
-                    - factorizations_at_start,
-            },
-            saved: false,
-            error: None,
-        };
-        let mut observe = |p: &NewtonProgress, before: &BeforeNewton| watch.seen(p, before);
-        let partway = within.as_ref().map(|w| Partway {
-            c: w.c.as_deref(),
-            newton: &w.newton,
-        });
-        let attempt = coupled.attempt(&state, dt, partway, &mut observe);
-        let (saved_within, earlier_seconds, step_start) =
-            (watch.saved, watch.earlier_seconds, watch.start);
-        let step_phases = watch.phases;
-        if let Some(e) = watch.error {
-            return Err(e);
-        }
-        // A run resumed from a save within this step has no transport factorisation to reuse
-        // at the next step; neither has this one.
-        if saved_within && let Some(tr) = &mut coupled.transport {
-            tr.invalidate();
-        }
-        match attempt {
-            Ok((new, stats)) => {
-                progress.step += 1;
-                let step = progress.step;
-                state = new;
-                progress.energy = energy_of(&mut coupled, &state)?;
-                progress.newton += stats.newton_iterations;
-                progress.krylov += stats.krylov_iterations;
-                let max_f = state.f.iter().copied().fold(1.0, f64::max);
-                let mass = cell_mass(&coupled, &state)?;
-                let wall_seconds = earlier_seconds + step_start.elapsed().as_secs_f64();
-                let phases = step_phases.at(timed_phases(&coupled), wall_seconds);
-                progress.records.push(StepRecord {
-                    step,
-                    t: state.t,
-                    dt,
-                    energy: progress.energy,
-                    newton_iterations: stats.newton_iterations,
-                    krylov_iterations: stats.krylov_iterations,
-                    relaxed_newton_iterations: stats.relaxed_steps,
-                    relaxation_krylov_iterations: stats.relaxation_krylov_iterations,
-                    max_f,
-                    cell_mass: mass,
-                    wall_seconds,
-                    morphometrics: measure(&mesh, &full_u(&coupled, &state.u), &settings),
-                    contact_pairs: contact_pairs(&coupled, &state.u),
-                    phase_seconds: Some(phases),
-                });
-                let t = state.t;
-                bar.set_position((1000.0 * t / t_end) as u64);
-                bar.set_message(format!(
-                    "t = {t:.4e}  Δt = {dt:.3e}  Newton {}  Krylov {}  max f {max_f:.4}",
-                    stats.newton_iterations, stats.krylov_iterations
-                ));
-                if !options.progress {
-                    let mass = mass.map_or(String::new(), |m| format!(", ∫c dv = {m:.6e}"));
-                    // A relaxation can be tried and refused: its Krylov iterations still count.
-                    let relaxed = match stats.relaxed_steps {
-                        0 => String::new(),
-                        k => format!(" ({k} with the cortex relaxed)"),
-                    };
-                    let masked = match stats.relaxation_krylov_iterations {
-                        0 => String::new(),
-                        k => format!(" ({k} in the relaxation)"),
-                    };
-                    log(format!(
-                        "step {step}: t = {t:.6e}, Δt = {dt:.3e}, max f = {max_f:.6}, Newton {}{relaxed}, Krylov {}{masked}, E = {:.9e}{mass}",
-                        stats.newton_iterations, stats.krylov_iterations, progress.energy
-                    ));
-                }
-                // Said once, at the first step whose outer surface passes through itself.
-                let crossings =
-                    |r: &StepRecord| r.morphometrics.map_or(0, |m| m.self_intersections);
-                let (now, earlier) = progress.records.split_last().expect("pushed above");
-                if crossings(now) > 0 && earlier.iter().all(|r| crossings(r) == 0) {
-                    log(format!(
-                        "warning: step {step}: the outer surface passes through itself ({} crossing triangle pairs): with mechanics.contact off the folds' walls go on into each other, and the state is not a physical one (--set mechanics.contact.enabled=true holds them apart)",
-                        crossings(now)
-                    ));
-                }
-                // Likewise at the first step with points folded past the mirror plane.
-                let beyond = |r: &StepRecord| {
-                    r.morphometrics
-                        .and_then(|m| m.beyond_basal_plane)
-                        .unwrap_or(0)
-                };
-                if beyond(now) > 0 && earlier.iter().all(|r| beyond(r) == 0) {
-                    let contact = &case.mechanics.contact;
-                    let remedy = match (contact.enabled, contact.mirror) {
-                        (false, _) => {
-                            "--set mechanics.contact.enabled=true holds the surface off it"
-                        }
-                        (true, false) => {
-                            "--set mechanics.contact.mirror=true holds the surface off it"
-                        }
-                        (true, true) => "the contact keeps any more from passing it",
-                    };
-                    log(format!(
-                        "warning: step {step}: {} outer nodes lie beyond the basal plane X₁ = 0, a mirror plane: there the shell overlaps its mirror image (summary.json's beyond_basal_plane; {remedy})",
-                        beyond(now)
-                    ));
-                }
-                control.accepted(stats.newton_iterations);
-                let last = t >= t_end * (1.0 - 1e-12);
-                if last || step % case.output.every as usize == 0 {
-                    write_snapshot(&coupled, step, &state, &mut progress.series)?;
-                }
-                let every = case.output.render_every as usize;
-                if every > 0 && step % every == 0 {
-                    render(&coupled, &format!("step_{step:05}"), &state)?;
-                }
-                let every = case.output.checkpoint_every as usize;
-                let late = deadline.is_some_and(|d| Instant::now() >= d);
-                let stop = options
-                    .max_wall
-                    .filter(|_| late && state.t < t_end * (1.0 - 1e-12));
-                if every > 0 && step % every == 0 || stop.is_some() {
-                    // A resumed run starts with a fresh factorisation; so does this one here,
-                    // and the two continue identically.
-                    if let Some(m) = &mut coupled.mechanics {
-                        m.linear.invalidate();
+            let start = Instant::now();
+            let mut watch = StepWatch {
+                next: self.progress.step + 1,
+                t0: self.state.t,
+                dt,
+                start,
+                earlier_seconds: within.as_ref().map_or(0.0, |w| w.wall_seconds),
+                phases: StepPhases {
+                    earlier: within.as_ref().map_or_else(PhaseSeconds::default, |w| {
+                        w.phase_seconds.unwrap_or(PhaseSeconds {
+                            other: w.wall_seconds,
+                            ..PhaseSeconds::default()
+                        })
+                    }),
+                    at_start: timed_phases(&self.coupled),
+                },
+                heartbeat: start,
+                bar: &self.bar,
+                bar_shown: self.options.progress,
+                save: WithinSave {
+                    progress: &self.progress,
+                    control: &self.control,
+                    state: &self.state,
+                    fingerprint: &self.fingerprint,
+                    path: &self.checkpoint_path,
+                    factorizations: self.factorizations(),
+                },
+                saved: false,
+                error: None,
+            };
+            let mut observe = |p: &NewtonProgress, before: &BeforeNewton| watch.seen(p, before);
+            let partway = within.as_ref().map(|w| Partway {
+                c: w.c.as_deref(),
+                newton: &w.newton,
+            });
+            let attempt = self.coupled.attempt(&self.state, dt, partway, &mut observe);
+            let (saved_within, earlier_seconds, step_start) =
+                (watch.saved, watch.earlier_seconds, watch.start);
+            let step_phases = watch.phases;
+            if let Some(e) = watch.error {
+                return Err(e);
+            }
+            // A run resumed from a save within this step has no transport factorisation to reuse
+            // at the next step; neither has this one.
+            if saved_within && let Some(tr) = &mut self.coupled.transport {
+                tr.invalidate();
+            }
+            match attempt {
+                Ok((new, stats)) => {
+                    let wall_seconds = earlier_seconds + step_start.elapsed().as_secs_f64();
+                    if let Some(status) =
+                        self.accepted(new, &stats, dt, (wall_seconds, step_phases))?
+                    {
+                        return Ok(status);
                     }
-                    if let Some(tr) = &mut coupled.transport {
-                        tr.invalidate();
-                    }
-                    let factorizations = progress.factorizations + factorizations(&coupled)
-                        - factorizations_at_start;
-                    let cp =
-                        progress.checkpoint(&case_fingerprint, &control, &state, factorizations);
-                    let text = serde_json::to_string(&cp).expect("a checkpoint serialises");
-                    write_atomic(&checkpoint_path, text.as_bytes())
-                        .map_err(io_err(&checkpoint_path))?;
                 }
-                if let Some(limit) = stop {
+                Err(StepFailure::Stopped { iteration }) => {
+                    let limit = self.options.max_wall.expect("a deadline was set");
+                    let next = self.progress.step + 1;
                     let reason = format!(
-                        "stopped at the wall-clock limit (--max-wall {limit} s) after step {step}; --resume goes on from its checkpoint.json"
+                        "stopped at the wall-clock limit (--max-wall {limit} s) within step {next}, after its Newton iteration {iteration}; --resume goes on from its checkpoint.json"
                     );
-                    log(format!("step {step}: {reason}"));
-                    status = format!("failed: {reason}");
-                    break;
+                    self.log(format!("step {next}: {reason}"));
+                    return Ok(format!("failed: {reason}"));
                 }
-            }
-            Err(StepFailure::Stopped { iteration }) => {
-                let limit = options.max_wall.expect("a deadline was set");
-                let next = progress.step + 1;
-                let reason = format!(
-                    "stopped at the wall-clock limit (--max-wall {limit} s) within step {next}, after its Newton iteration {iteration}; --resume goes on from its checkpoint.json"
-                );
-                log(format!("step {next}: {reason}"));
-                status = format!("failed: {reason}");
-                break;
-            }
-            Err(StepFailure::Failed(reason)) => {
-                progress.cuts += 1;
-                let t_new = state.t + dt;
-                match control.cut() {
-                    Some(new_dt) => log(format!(
-                        "step at t = {t_new:.6e} cut: {reason}; Δt → {new_dt:.3e}"
-                    )),
-                    None => {
-                        log(format!(
+                Err(StepFailure::Failed(reason)) => {
+                    self.progress.cuts += 1;
+                    let t_new = self.state.t + dt;
+                    match self.control.cut() {
+                        Some(new_dt) => self.log(format!(
+                            "step at t = {t_new:.6e} cut: {reason}; Δt → {new_dt:.3e}"
+                        )),
+                        None => {
+                            self.log(format!(
                             "step at t = {t_new:.6e} failed with Δt = {dt:.3e} at Δt_min: {reason}"
                         ));
-                        status = format!("failed: {reason}");
-                        break;
+                            return Ok(format!("failed: {reason}"));
+                        }
                     }
                 }
             }
         }
-    }
-    bar.finish_and_clear();
-    // A run that ended early (failed, or stopped at --max-wall) shows its last good state.
-    if status != "completed" && progress.series.last().map(|s| s.0) != Some(state.t) {
-        write_snapshot(&coupled, progress.step, &state, &mut progress.series)?;
+        Ok("completed".into())
     }
 
-    let u_full = full_u(&coupled, &state.u);
-    let renders = render(&coupled, "final", &state)?
-        .iter()
-        .map(|p| {
-            p.strip_prefix(out)
-                .unwrap_or(p)
-                .to_string_lossy()
-                .into_owned()
-        })
-        .collect();
-    let snap = Snapshot {
-        mesh: &mesh,
-        geometry: &geometry,
-        normals: &normals,
-        u_full: &u_full,
-        c: state.c.as_deref(),
-        f: &state.f,
-        g: &state.g,
-    };
-    let (rms, range) = surface::outer_normal_displacement_spread(&mesh, &u_full);
-    let (backend_name, adapter) = match &coupled.mechanics {
-        Some(m) => (m.backend.name().to_string(), m.backend.adapter()),
-        None => (
-            "cpu".to_string(),
-            format!("CPU, {} threads (rayon)", rayon::current_num_threads()),
-        ),
-    };
-    let wall_seconds = start.elapsed().as_secs_f64();
-    let summary = Summary {
-        case: case.name.clone(),
-        status,
-        backend: backend_name,
-        adapter,
-        precision: "f64".into(),
-        n_nodes,
-        n_elements: mesh.n_elements(),
-        n_dofs,
-        n_free_dofs: n_free,
-        steps: progress.step,
-        t_final: state.t,
-        wall_seconds,
-        phase_seconds: timed_phases(&coupled).of_wall(wall_seconds),
-        newton_iterations: progress.newton,
-        krylov_iterations: progress.krylov,
-        relaxed_newton_iterations: progress
-            .records
+    /// Takes an accepted step: its record, its line, its snapshot, picture and checkpoint as
+    /// the case says; the status where the run stops at the wall-clock limit after it.
+    fn accepted(
+        &mut self,
+        new: State,
+        stats: &StepStats,
+        dt: f64,
+        (wall_seconds, step_phases): (f64, StepPhases),
+    ) -> Result<Option<String>, RunError> {
+        let t_end = self.case.time.t_end;
+        self.progress.step += 1;
+        let step = self.progress.step;
+        self.state = new;
+        self.progress.energy = energy_of(&mut self.coupled, &self.state)?;
+        self.progress.newton += stats.newton_iterations;
+        self.progress.krylov += stats.krylov_iterations;
+        let max_f = self.state.f.iter().copied().fold(1.0, f64::max);
+        let mass = cell_mass(&self.coupled, &self.state)?;
+        let phases = step_phases.at(timed_phases(&self.coupled), wall_seconds);
+        self.progress.records.push(StepRecord {
+            step,
+            t: self.state.t,
+            dt,
+            energy: self.progress.energy,
+            newton_iterations: stats.newton_iterations,
+            krylov_iterations: stats.krylov_iterations,
+            relaxed_newton_iterations: stats.relaxed_steps,
+            relaxation_krylov_iterations: stats.relaxation_krylov_iterations,
+            max_f,
+            cell_mass: mass,
+            wall_seconds,
+            morphometrics: self.outputs.measure(&self.coupled, &self.state),
+            contact_pairs: contact_pairs(&self.coupled, &self.state.u),
+            phase_seconds: Some(phases),
+        });
+        let t = self.state.t;
+        self.bar.set_position((1000.0 * t / t_end) as u64);
+        self.bar.set_message(format!(
+            "t = {t:.4e}  Δt = {dt:.3e}  Newton {}  Krylov {}  max f {max_f:.4}",
+            stats.newton_iterations, stats.krylov_iterations
+        ));
+        if !self.options.progress {
+            let mass = mass.map_or(String::new(), |m| format!(", ∫c dv = {m:.6e}"));
+            // A relaxation can be tried and refused: its Krylov iterations still count.
+            let relaxed = match stats.relaxed_steps {
+                0 => String::new(),
+                k => format!(" ({k} with the cortex relaxed)"),
+            };
+            let masked = match stats.relaxation_krylov_iterations {
+                0 => String::new(),
+                k => format!(" ({k} in the relaxation)"),
+            };
+            self.log(format!(
+                "step {step}: t = {t:.6e}, Δt = {dt:.3e}, max f = {max_f:.6}, Newton {}{relaxed}, Krylov {}{masked}, E = {:.9e}{mass}",
+                stats.newton_iterations, stats.krylov_iterations, self.progress.energy
+            ));
+        }
+        self.warn_at_first(step);
+        self.control.accepted(stats.newton_iterations);
+        let last = t >= t_end * (1.0 - 1e-12);
+        if last || step.is_multiple_of(self.case.output.every as usize) {
+            self.outputs
+                .snapshot(&self.coupled, step, &self.state, &mut self.progress.series)?;
+        }
+        let every = self.case.output.render_every as usize;
+        if every > 0 && step.is_multiple_of(every) {
+            self.outputs
+                .render(&self.coupled, &format!("step_{step:05}"), &self.state)?;
+        }
+        let every = self.case.output.checkpoint_every as usize;
+        let late = self.deadline.is_some_and(|d| Instant::now() >= d);
+        let stop = self
+            .options
+            .max_wall
+            .filter(|_| late && self.state.t < t_end * (1.0 - 1e-12));
+        if every > 0 && step.is_multiple_of(every) || stop.is_some() {
+            self.write_checkpoint()?;
+        }
+        if let Some(limit) = stop {
+            let reason = format!(
+                "stopped at the wall-clock limit (--max-wall {limit} s) after step {step}; --resume goes on from its checkpoint.json"
+            );
+            self.log(format!("step {step}: {reason}"));
+            return Ok(Some(format!("failed: {reason}")));
+        }
+        Ok(None)
+    }
+
+    /// Warns once, at the first step whose outer surface passes through itself, and at the
+    /// first with points folded past the mirror plane.
+    fn warn_at_first(&self, step: usize) {
+        // Said once, at the first step whose outer surface passes through it
+        let crossings = |r: &StepRecord| r.morphometrics.map_or(0, |m| m.self_intersections);
+        let (now, earlier) = self.progress.records.split_last().expect("pushed above");
+        if crossings(now) > 0 && earlier.iter().all(|r| crossings(r) == 0) {
+            self.log(format!(
+                "warning: step {step}: the outer surface passes through itself ({} crossing triangle pairs): with mechanics.contact off the folds' walls go on into each other, and the state is not a physical one (--set mechanics.contact.enabled=true holds them apart)",
+                crossings(now)
+            ));
+        }
+        // Likewise at the first step with points folded past the mirror plane.
+        let beyond = |r: &StepRecord| {
+            r.morphometrics
+                .and_then(|m| m.beyond_basal_plane)
+                .unwrap_or(0)
+        };
+        if beyond(now) > 0 && earlier.iter().all(|r| beyond(r) == 0) {
+            let contact = &self.case.mechanics.contact;
+            let remedy = match (contact.enabled, contact.mirror) {
+                (false, _) => "--set mechanics.contact.enabled=true holds the surface off it",
+                (true, false) => "--set mechanics.contact.mirror=true holds the surface off it",
+                (true, true) => "the contact keeps any more from passing it",
+            };
+            self.log(format!(
+                "warning: step {step}: {} outer nodes lie beyond the basal plane X₁ = 0, a mirror plane: there the shell overlaps its mirror image (summary.json's beyond_basal_plane; {remedy})",
+                beyond(now)
+            ));
+        }
+    }
+
+    /// checkpoint.json at the end of the step just taken.
+    fn write_checkpoint(&mut self) -> Result<(), RunError> {
+        // A resumed run starts with a fresh factorisation; so does this one here,
+        // and the two continue identically.
+        if let Some(m) = &mut self.coupled.mechanics {
+            m.linear.invalidate();
+        }
+        if let Some(tr) = &mut self.coupled.transport {
+            tr.invalidate();
+        }
+        let factorizations = self.factorizations();
+        let cp = self.progress.checkpoint(
+            &self.fingerprint,
+            &self.control,
+            &self.state,
+            factorizations,
+        );
+        let text = serde_json::to_string(&cp).expect("a checkpoint serialises");
+        write_atomic(&self.checkpoint_path, text.as_bytes())
+            .map_err(io_err(&self.checkpoint_path))?;
+        Ok(())
+    }
+
+    /// Writes what a finished run leaves — its last state where it ended early, the final
+    /// pictures, energy.csv, energy.png and last summary.json — and returns the summary.
+    fn finish(
+        mut self,
+        status: String,
+        start: Instant,
+        (n_dofs, n_free, linear_solver, device): (usize, usize, String, Option<Gpu>),
+    ) -> Result<Summary, RunError> {
+        self.bar.finish_and_clear();
+        // A run that ended early (failed, or stopped at --max-wall) shows its last good state.
+        if status != "completed" && self.progress.series.last().map(|s| s.0) != Some(self.state.t) {
+            self.outputs.snapshot(
+                &self.coupled,
+                self.progress.step,
+                &self.state,
+                &mut self.progress.series,
+            )?;
+        }
+
+        let u_full = full_u(&self.coupled, &self.state.u);
+        let renders = self
+            .outputs
+            .render(&self.coupled, "final", &self.state)?
             .iter()
-            .map(|r| r.relaxed_newton_iterations)
-            .sum(),
-        relaxation_krylov_iterations: progress
-            .records
-            .iter()
-            .map(|r| r.relaxation_krylov_iterations)
-            .sum(),
-        linear_solver: linear_solver.clone(),
-        factorizations: progress.factorizations + factorizations(&coupled)
-            - factorizations_at_start,
-        transport_solver: coupled.transport.as_ref().map(|t| t.describe().into()),
-        transport_krylov_iterations: coupled.transport.as_ref().map(|t| t.krylov_iterations()),
-        energy: progress.energy,
-        u_pole: snap.nodal_displacement(mesh.pole).to_array(),
-        c_pole: state.c.as_ref().map(|c| c[mesh.pole]),
-        max_displacement: snap.max_displacement(),
-        max_f: state.f.iter().copied().fold(1.0, f64::max),
-        cell_mass: cell_mass(&coupled, &state)?,
-        outer_area_ratio: surface::outer_area_ratio(&mesh, &u_full),
-        outer_normal_displacement_rms: rms,
-        outer_normal_displacement_range: range,
-        step_cuts: progress.cuts,
-        morphometrics: measure(&mesh, &u_full, &settings),
-        contact_pairs: contact_pairs(&coupled, &state.u),
-        device_bytes_uploaded: device.as_ref().map(|g| g.traffic().uploaded),
-        device_bytes_read_back: device.as_ref().map(|g| g.traffic().read_back),
-        renders,
-    };
-    let csv_path = out.join("energy.csv");
-    write_atomic(&csv_path, energy::csv(&progress.records).as_bytes())
-        .map_err(io_err(&csv_path))?;
-    let png = out.join("energy.png");
-    plot::energy_png(&png, &case.name, &progress.records)
-        .map_err(|e| RunError::Io(format!("{}: {e}", png.display())))?;
-    let json = out.join("summary.json");
-    let text = serde_json::to_string_pretty(&summary).expect("summary serialises");
-    write_atomic(&json, format!("{text}\n").as_bytes()).map_err(io_err(&json))?;
-    Ok(summary)
+            .map(|p| {
+                p.strip_prefix(self.outputs.out)
+                    .unwrap_or(p)
+                    .to_string_lossy()
+                    .into_owned()
+            })
+            .collect();
+        let snap = Snapshot {
+            mesh: &self.outputs.mesh,
+            geometry: &self.outputs.geometry,
+            normals: &self.outputs.normals,
+            u_full: &u_full,
+            c: self.state.c.as_deref(),
+            f: &self.state.f,
+            g: &self.state.g,
+        };
+        let (rms, range) = surface::outer_normal_displacement_spread(&self.outputs.mesh, &u_full);
+        let (backend_name, adapter) = match &self.coupled.mechanics {
+            Some(m) => (m.backend.name().to_string(), m.backend.adapter()),
+            None => (
+                "cpu".to_string(),
+                format!("CPU, {} threads (rayon)", rayon::current_num_threads()),
+            ),
+        };
+        let wall_seconds = start.elapsed().as_secs_f64();
+        let summary = Summary {
+            case: self.case.name.clone(),
+            status,
+            backend: backend_name,
+            adapter,
+            precision: "f64".into(),
+            n_nodes: self.outputs.mesh.n_nodes(),
+            n_elements: self.outputs.mesh.n_elements(),
+            n_dofs,
+            n_free_dofs: n_free,
+            steps: self.progress.step,
+            t_final: self.state.t,
+            wall_seconds,
+            phase_seconds: timed_phases(&self.coupled).of_wall(wall_seconds),
+            newton_iterations: self.progress.newton,
+            krylov_iterations: self.progress.krylov,
+            relaxed_newton_iterations: self
+                .progress
+                .records
+                .iter()
+                .map(|r| r.relaxed_newton_iterations)
+                .sum(),
+            relaxation_krylov_iterations: self
+                .progress
+                .records
+                .iter()
+                .map(|r| r.relaxation_krylov_iterations)
+                .sum(),
+            linear_solver,
+            factorizations: self.factorizations(),
+            transport_solver: self.coupled.transport.as_ref().map(|t| t.describe().into()),
+            transport_krylov_iterations: self
+                .coupled
+                .transport
+                .as_ref()
+                .map(|t| t.krylov_iterations()),
+            energy: self.progress.energy,
+            u_pole: snap.nodal_displacement(self.outputs.mesh.pole).to_array(),
+            c_pole: self.state.c.as_ref().map(|c| c[self.outputs.mesh.pole]),
+            max_displacement: snap.max_displacement(),
+            max_f: self.state.f.iter().copied().fold(1.0, f64::max),
+            cell_mass: cell_mass(&self.coupled, &self.state)?,
+            outer_area_ratio: surface::outer_area_ratio(&self.outputs.mesh, &u_full),
+            outer_normal_displacement_rms: rms,
+            outer_normal_displacement_range: range,
+            step_cuts: self.progress.cuts,
+            morphometrics: measure(&self.outputs.mesh, &u_full, &self.outputs.morphometry),
+            contact_pairs: contact_pairs(&self.coupled, &self.state.u),
+            device_bytes_uploaded: device.as_ref().map(|g| g.traffic().uploaded),
+            device_bytes_read_back: device.as_ref().map(|g| g.traffic().read_back),
+            renders,
+        };
+        let out = self.outputs.out;
+        let csv_path = out.join("energy.csv");
+        write_atomic(&csv_path, energy::csv(&self.progress.records).as_bytes())
+            .map_err(io_err(&csv_path))?;
+        let png = out.join("energy.png");
+        plot::energy_png(&png, &self.case.name, &self.progress.records)
+            .map_err(|e| RunError::Io(format!("{}: {e}", png.display())))?;
+        let json = out.join("summary.json");
+        let text = serde_json::to_string_pretty(&summary).expect("summary serialises");
+        write_atomic(&json, format!("{text}\n").as_bytes()).map_err(io_err(&json))?;
+        Ok(summary)
+    }
 }

@@ -567,7 +567,7 @@ fn search(
             current,
             variational,
             ("D⁻¹(−r)", &mut descent),
-            relaxation.as_deref_mut(),
+            relaxation,
         )
         .map_err(|r| refused.push(r))
         .ok();

@@ -232,7 +232,6 @@ fn work_precision_section(s: &mut String, r: &Report) {
         }
     }
     let _ = writeln!(s, "\n![work–precision](work_precision.png)\n");
-
 }
 
 /// The observed orders and the manufactured transport solution.
@@ -289,7 +288,6 @@ fn orders_and_transport_section(s: &mut String, r: &Report) {
             }
         }
     }
-
 }
 
 /// The Poisson's ratio study.
@@ -349,7 +347,6 @@ fn stiffness_section(s: &mut String, r: &Report) {
             }
         }
     }
-
 }
 
 /// The extreme cases.

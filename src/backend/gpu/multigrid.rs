@@ -104,10 +104,16 @@ impl DeviceMultigrid {
     /// Whether these device levels mirror `host` (the same level sizes and coarse operators).
     pub fn mirrors(&self, host: &dyn MultigridLevels) -> bool {
         let sizes = (self.cycle.spaces()).map(|s| s.n);
-        let host_sizes = host.coarse_levels().into_iter().map(|s| s.problem.dofs.n_dofs());
+        let host_sizes = host
+            .coarse_levels()
+            .into_iter()
+            .map(|s| s.problem.dofs.n_dofs());
         let galerkin =
             (self.operators.iter()).map(|operator| matches!(operator, LevelOperator::Galerkin(_)));
-        let host_galerkin = host.coarse_levels().into_iter().map(|s| s.element_matrices.is_some());
+        let host_galerkin = host
+            .coarse_levels()
+            .into_iter()
+            .map(|s| s.element_matrices.is_some());
         self.cycle.levels() == host.levels()
             && sizes.eq(host_sizes)
             && galerkin.eq(host_galerkin.take(self.operators.len()))
