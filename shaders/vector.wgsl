@@ -1,4 +1,4 @@
-// Vector kernels of the device-side Krylov solvers, over full-length nodal vectors (prescribed
+// Vector kernels of the device vector space (src/backend/gpu/space.rs), over full-length nodal vectors (prescribed
 // entries held at zero by the mask). Every sum is a fixed tree: the same input gives the same
 // bits on every run, whatever the scheduling.
 
@@ -52,14 +52,6 @@ fn axpby(@builtin(global_invocation_id) id: vec3<u32>) {
     if id.x < params.n {
         let k = params.coefficient_index;
         b[id.x] = coefficient[k] * a[id.x] + coefficient[k + 1u] * b[id.x];
-    }
-}
-
-// b ← c a.
-@compute @workgroup_size(256)
-fn scale(@builtin(global_invocation_id) id: vec3<u32>) {
-    if id.x < params.n {
-        b[id.x] = coefficient[params.coefficient_index] * a[id.x];
     }
 }
 

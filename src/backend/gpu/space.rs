@@ -54,8 +54,6 @@ pub enum Kernel {
     Xpay,
     /// b ← c a + c' b
     Axpby,
-    /// b ← c a
-    Scale,
     /// b ← c b
     ScaleInPlace,
     /// b ← b where a ≠ 0, else 0
@@ -68,11 +66,10 @@ pub enum Kernel {
     DiagonalPrecondition,
 }
 
-const ENTRY_POINTS: [&str; 9] = [
+const ENTRY_POINTS: [&str; 8] = [
     "axpy",
     "xpay",
     "axpby",
-    "scale",
     "scale_in_place",
     "keep_masked",
     "finish_product",
