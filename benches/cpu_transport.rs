@@ -4,6 +4,7 @@
 
 use std::sync::{Arc, LazyLock, Mutex};
 use sulcus::backend::cpu::transport::CpuTransport;
+use sulcus::backend::transport::Transport;
 use sulcus::case::Case;
 use sulcus::fem::geometry::ReferenceGeometry;
 

@@ -9,6 +9,7 @@ use crate::backend::Backend;
 use crate::backend::cpu::CpuBackend;
 use crate::backend::gpu::transport::GpuTransport;
 use crate::backend::gpu::{Gpu, GpuBackend, GpuUnavailable, Kernel};
+use crate::backend::transport::Transport;
 use crate::backend::transport::TransportFailure;
 use crate::case::{Case, InputError};
 use crate::physics::growth::growth_stretch;

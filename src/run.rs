@@ -207,7 +207,7 @@ pub const AUTO_DIRECT_ENTRIES: usize = 1 << 31;
 /// otherwise the reused factorisation, and multigrid CG from `AUTO_KRYLOV_DOFS` on for the
 /// `consistent` form with the drag. Without the drag a prescribed grown cortex leaves the
 /// tangent indefinite from the first iteration, and the factored LBLᵀ takes it in its stride
-/// where CG needs the Levenberg–Marquardt shift of `solve::shifted` (hemisphere-growth at
+/// where CG needs the Levenberg–Marquardt shift of `solve::diagonal` (hemisphere-growth at
 /// n = 32: 4 Newton iterations and 13 s factored, 7 and 73 s matrix-free).
 /// `hierarchy` is built here only where the answer depends on it.
 fn auto_linear(case: &Case, backend: &dyn Backend, hierarchy: &OnceCell<Hierarchy>) -> LinearMode {
@@ -1034,15 +1034,17 @@ fn build_coupled(
     // The device's traffic counters, shared by its clones, for summary.json.
     let device = gpu.clone();
     // The transport runs where the mechanics does.
-    let transport = match (case.transport.enabled, gpu) {
+    let transport: Option<Box<dyn Transport>> = match (case.transport.enabled, gpu) {
         (false, _) => None,
-        (true, None) => Some(Transport::Cpu(Box::new(CpuTransport::new(
-            build_transport(case, mesh.clone(), geometry.clone()),
+        (true, None) => Some(Box::new(CpuTransport::new(build_transport(
+            case,
+            mesh.clone(),
+            geometry.clone(),
         )))),
-        (true, Some(gpu)) => Some(Transport::Gpu(Box::new(
+        (true, Some(gpu)) => Some(Box::new(
             GpuTransport::new(gpu, build_transport(case, mesh.clone(), geometry.clone()))
                 .map_err(|e| InputError(format!("--backend gpu: {e}")))?,
-        ))),
+        )),
     };
 
     let cortex: Vec<bool> = mesh

@@ -12,7 +12,7 @@ use sulcus::linalg::space::{dot, norm};
 use sulcus::physics::growth::{GrowthLaw, growth_stretch};
 use sulcus::physics::mechanics::StressForm;
 use sulcus::solve::coupled::Drag;
-use sulcus::solve::damping::Damped;
+use sulcus::solve::diagonal::Diagonal;
 
 #[test]
 fn damped_residual_and_tangent_are_derivatives_of_the_damped_energy() {
@@ -29,12 +29,7 @@ fn damped_residual_and_tangent_are_derivatives_of_the_damped_energy() {
     let v: Vec<f64> = (0..n).map(|_| rng.next()).collect();
     let dt = 0.1;
     let coefficient: Vec<f64> = drag.xi_volume.iter().map(|x| x / dt).collect();
-    let mut damped = Damped {
-        inner: &mut inner,
-        coefficient: &coefficient,
-        start: &start,
-        assembly: &mut drag.assembly,
-    };
+    let mut damped = Diagonal::drag(&mut inner, &coefficient, &start, &mut drag.assembly);
     let h = 1e-6;
     let shifted = |s: f64| -> Vec<f64> { u.iter().zip(&v).map(|(u, v)| u + s * v).collect() };
     let (up, um) = (shifted(h), shifted(-h));

@@ -10,6 +10,7 @@ use sulcus::backend::Backend;
 use sulcus::backend::cpu::CpuBackend;
 use sulcus::backend::gpu::GpuBackend;
 use sulcus::backend::gpu::shaders::{self, MECHANICS_ENTRY_POINTS, MechanicsVariant};
+use sulcus::backend::transport::Transport;
 use sulcus::fem::hex::QPS;
 use sulcus::linalg::chebyshev::ChebyshevPolynomial;
 use sulcus::mesh::Region;

@@ -9,6 +9,7 @@ mod common;
 use glam::DVec3;
 use std::sync::Arc;
 use sulcus::backend::cpu::transport::CpuTransport;
+use sulcus::backend::transport::Transport;
 use sulcus::backend::transport::TransportProblem;
 use sulcus::fem::dofs::DofMap;
 use sulcus::fem::geometry::ReferenceGeometry;

@@ -3,8 +3,6 @@
 //! and proliferation fields, and the deformed quadrature points the weak form of
 //! `physics::transport` is evaluated at.
 
-use crate::backend::cpu::transport::CpuTransport;
-use crate::backend::gpu::transport::GpuTransport;
 use crate::fem::dofs::{DIM, DofMap};
 use crate::fem::geometry::ReferenceGeometry;
 use crate::fem::hex::displacement_gradient;
@@ -57,63 +55,29 @@ impl fmt::Display for TransportFailure {
     }
 }
 
-/// The transport solver of a run: assembled on the CPU (factored, or GMRES on large meshes), or
-/// GMRES on the GPU.
-pub enum Transport {
-    Cpu(Box<CpuTransport>),
-    Gpu(Box<GpuTransport>),
-}
-
-impl Transport {
-    pub fn problem(&self) -> &TransportProblem {
-        match self {
-            Transport::Cpu(t) => &t.problem,
-            Transport::Gpu(t) => &t.problem,
-        }
-    }
-
+/// The transport solver of a run, on the backend the mechanics runs on: assembled on the CPU
+/// (factored, or GMRES on large meshes; `cpu::transport`), or GMRES on the GPU
+/// (`gpu::transport`), both GMRES linalg's.
+pub trait Transport {
+    fn problem(&self) -> &TransportProblem;
     /// c at every node after a step Δt from `c_old`, on the configuration of `u`.
-    pub fn step(
+    fn step(
         &mut self,
         u: Option<&[f64]>,
         c_old: &[f64],
         dt: f64,
-    ) -> Result<Vec<f64>, TransportFailure> {
-        match self {
-            Transport::Cpu(t) => t.step(u, c_old, dt),
-            Transport::Gpu(t) => t.step(u, c_old, dt),
-        }
+    ) -> Result<Vec<f64>, TransportFailure>;
+    /// Forces a fresh factorisation at the next step, where the solver keeps one (so a resumed
+    /// run repeats this one's arithmetic).
+    fn invalidate(&mut self) {}
+    /// Factorisations so far.
+    fn factorizations(&self) -> usize {
+        0
     }
-
-    /// Forces a fresh factorisation at the next step (CPU; the GPU path keeps none).
-    pub fn invalidate(&mut self) {
-        if let Transport::Cpu(t) = self {
-            t.invalidate();
-        }
-    }
-
-    pub fn factorizations(&self) -> usize {
-        match self {
-            Transport::Cpu(t) => t.factorizations(),
-            Transport::Gpu(_) => 0,
-        }
-    }
-
-    /// Krylov iterations of the transport's Jacobi-preconditioned GMRES.
-    pub fn krylov_iterations(&self) -> usize {
-        match self {
-            Transport::Cpu(t) => t.krylov_iterations(),
-            Transport::Gpu(t) => t.krylov_iterations(),
-        }
-    }
-
+    /// Krylov iterations of the Jacobi-preconditioned GMRES steps so far.
+    fn krylov_iterations(&self) -> usize;
     /// How a step is solved, for the run's first line.
-    pub fn describe(&self) -> &'static str {
-        match self {
-            Transport::Cpu(t) => t.describe(),
-            Transport::Gpu(t) => t.describe(),
-        }
-    }
+    fn describe(&self) -> &'static str;
 }
 
 pub struct TransportProblem {
@@ -167,6 +131,20 @@ impl TransportProblem {
     /// With D = 0 and v = 0 the equation is ∂c/∂t = R at every point: no system to solve.
     pub fn is_pointwise(&self) -> bool {
         self.coefficients.diffusivity == 0.0 && self.velocity.iter().all(|v| *v == DVec3::ZERO)
+    }
+
+    /// c after a step Δt from `c_old`: c_inner on the inner surface, and where the problem is
+    /// pointwise c_old + Δt R at the free nodes (zero there otherwise, for the solve to fill).
+    pub fn step_start(&self, c_old: &[f64], dt: f64) -> Vec<f64> {
+        let mut c = vec![0.0; self.mesh.n_nodes()];
+        self.dofs.expand(&vec![0.0; self.dofs.n_free()], &mut c);
+        if self.is_pointwise() {
+            for &node in self.dofs.dof_of_free() {
+                let n = node as usize;
+                c[n] = c_old[n] + dt * self.reaction[n];
+            }
+        }
+        c
     }
 
     /// The quadrature points of element e on the configuration deformed by the full nodal

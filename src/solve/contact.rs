@@ -1,5 +1,5 @@
 //! The self-contact of `mechanics.contact` (`physics::contact`) as a backend wrapping another,
-//! as `solve::damping` wraps the drag, so that it serves both backends and every linear solver.
+//! as `solve::diagonal` wraps the drag, so that it serves both backends and every linear solver.
 //!
 //! Each outer node is held off every outer triangle it is not a corner of: one penalty term per
 //! node and triangle within d̂ of each other; and each outer edge off every edge it shares no

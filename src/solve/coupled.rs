@@ -5,7 +5,7 @@
 //! `growth.f_max`, or when f would grow by more than the cap on its increment.
 
 use super::contact::{Contacting, SurfaceContact};
-use super::damping::Damped;
+use super::diagonal::Diagonal;
 use super::linear::LinearSolver;
 use super::newton::{self, NewtonClock, NewtonProgress, NewtonSettings, Origin, Restart};
 use crate::backend::transport::Transport;
@@ -154,7 +154,7 @@ pub struct StepStats {
 pub struct Coupled {
     pub mesh: std::sync::Arc<crate::mesh::Mesh>,
     pub mechanics: Option<Mechanics>,
-    pub transport: Option<Transport>,
+    pub transport: Option<Box<dyn Transport>>,
     pub growth: GrowthModel,
     /// Wall seconds of the transport steps so far.
     pub transport_seconds: f64,
@@ -254,12 +254,8 @@ impl Coupled {
             let solved = match &mut m.drag {
                 Some(drag) => {
                     let coefficient: Vec<f64> = drag.xi_volume.iter().map(|v| v / dt).collect();
-                    let mut damped = Damped {
-                        inner: m.backend.as_mut(),
-                        coefficient: &coefficient,
-                        start: &s.u,
-                        assembly: &mut drag.assembly,
-                    };
+                    let mut damped =
+                        Diagonal::drag(m.backend.as_mut(), &coefficient, &s.u, &mut drag.assembly);
                     let contact = m.contact.as_ref();
                     equilibrium(&mut damped, contact, solver, &start, &mut u, observe)
                 }

@@ -3,11 +3,10 @@
 
 pub mod contact;
 pub mod coupled;
-pub mod damping;
+pub mod diagonal;
 pub mod linear;
 pub mod matrix_free;
 pub mod multigrid;
 pub mod newton;
 pub mod relaxation;
-pub mod shifted;
 pub mod stepping;

@@ -22,9 +22,8 @@
 //! a symmetric K and CG can use it. Under device CG, `backend::gpu::multigrid` runs the same
 //! cycle on the device from this set-up (`backend::levels::MultigridLevels`).
 
-use super::damping::Damped;
+use super::diagonal::{Diagonal, add_to_product};
 use super::matrix_free::{LAMBDA_MARGIN, LANCZOS_STEPS, MatrixFree, Preconditioner};
-use super::shifted::add_to_product;
 use crate::backend::cpu::CpuBackend;
 use crate::backend::levels::{LevelState, MultigridLevels};
 use crate::backend::{Backend, MechanicsProblem, StateError};
@@ -439,12 +438,12 @@ impl Multigrid {
         let level = self.coarse.last_mut().expect("two levels");
         let zeros = vec![0.0; level.u.len()];
         let mut op: Box<dyn Backend> = match &level.shift {
-            Some(coefficient) => Box::new(Damped {
-                inner: &mut level.backend,
+            Some(coefficient) => Box::new(Diagonal::drag(
+                &mut level.backend,
                 coefficient,
-                start: &zeros,
-                assembly: &mut self.drag_assembly,
-            }),
+                &zeros,
+                &mut self.drag_assembly,
+            )),
             None => Box::new(&mut level.backend),
         };
         let k = op

@@ -8,10 +8,10 @@
 //! the solve can hand out a restart point, from which a later solve (in another process, after
 //! a checkpoint) takes the same iterates.
 
+use super::diagonal::Diagonal;
 use super::linear::{LinearOutcome, LinearSolver};
 use super::matrix_free::{MatrixFree, block_jacobi};
 use super::relaxation::CortexRelaxation;
-use super::shifted::Shifted;
 use crate::backend::{Backend, StateError};
 use crate::linalg::direct::Symmetry;
 use crate::linalg::space::{dot, norm};
@@ -641,7 +641,7 @@ impl Marquardt {
         if self.level == 0.0 {
             return linear.solve(backend, u, b, delta, rtol);
         }
-        let mut shifted = Shifted::new(backend, &self.shift);
+        let mut shifted = Diagonal::shift(backend, &self.shift);
         linear.solve(&mut shifted, u, b, delta, rtol)
     }
 

@@ -4,6 +4,7 @@
 
 use super::manufactured::boundary_layer;
 use crate::backend::cpu::transport::CpuTransport;
+use crate::backend::transport::Transport;
 use crate::case::Case;
 use crate::fem::geometry::ReferenceGeometry;
 use crate::output::summary::Summary;

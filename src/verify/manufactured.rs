@@ -6,6 +6,7 @@
 use super::Mode;
 use crate::backend::cpu::transport::CpuTransport;
 use crate::backend::gpu::{Gpu, transport::GpuTransport};
+use crate::backend::transport::Transport;
 use crate::backend::transport::TransportProblem;
 use crate::fem::dofs::DofMap;
 use crate::fem::geometry::ReferenceGeometry;

@@ -10,7 +10,7 @@
 use crate::backend::SparseMatrix;
 pub use crate::backend::transport::TransportFailure;
 use crate::backend::transport::{
-    GMRES_MAX_ITERATIONS, GMRES_RTOL, InvertedElement, TransportProblem,
+    GMRES_MAX_ITERATIONS, GMRES_RTOL, InvertedElement, Transport, TransportProblem,
 };
 use crate::fem::hex::NODES;
 use crate::linalg::HostSpace;
@@ -79,33 +79,6 @@ impl CpuTransport {
         }
     }
 
-    /// Forces a fresh LU at the next step (so a resumed run repeats this one's arithmetic).
-    pub fn invalidate(&mut self) {
-        self.refresh = true;
-    }
-
-    /// LU factorisations so far.
-    pub fn factorizations(&self) -> usize {
-        match &self.system {
-            Some((_, StepSolver::Lu(lu))) => lu.factorizations,
-            _ => 0,
-        }
-    }
-
-    /// How a step is solved, for the run's first line.
-    pub fn describe(&self) -> &'static str {
-        match &self.system {
-            None => "pointwise",
-            Some((_, StepSolver::Lu(_))) => "sparse LU, reused across steps",
-            Some((_, StepSolver::Jacobi)) => "GMRES with Jacobi",
-        }
-    }
-
-    /// GMRES iterations of the Jacobi-preconditioned steps so far.
-    pub fn krylov_iterations(&self) -> usize {
-        self.krylov_iterations
-    }
-
     /// A and b of A c = b on element e.
     fn element_system(
         &self,
@@ -148,9 +121,36 @@ impl CpuTransport {
             .collect()
     }
 
+    /// The residual A c − b of the step at every node, free or not. It vanishes at the free
+    /// nodes of a solved step; at the inner-surface nodes it is the consistent inflow of cells
+    /// per unit time.
+    pub fn residual(
+        &self,
+        u: Option<&[f64]>,
+        c_old: &[f64],
+        c: &[f64],
+        dt: f64,
+    ) -> Result<Vec<f64>, InvertedElement> {
+        let mut r = vec![0.0; self.problem.mesh.n_nodes()];
+        for (e, (a, b)) in self.element_systems(u, c_old, dt)?.iter().enumerate() {
+            let nodes = &self.problem.mesh.elements[e];
+            for i in 0..NODES {
+                let ac: f64 = (0..NODES).map(|j| a[i][j] * c[nodes[j] as usize]).sum();
+                r[nodes[i] as usize] += ac - b[i];
+            }
+        }
+        Ok(r)
+    }
+}
+
+impl Transport for CpuTransport {
+    fn problem(&self) -> &TransportProblem {
+        &self.problem
+    }
+
     /// c at every node after a step Δt from `c_old` (every node), on the configuration deformed
     /// by the full displacement `u` (the reference one for None).
-    pub fn step(
+    fn step(
         &mut self,
         u: Option<&[f64]>,
         c_old: &[f64],
@@ -257,24 +257,30 @@ impl CpuTransport {
         Ok(c)
     }
 
-    /// The residual A c − b of the step at every node, free or not. It vanishes at the free
-    /// nodes of a solved step; at the inner-surface nodes it is the consistent inflow of cells
-    /// per unit time.
-    pub fn residual(
-        &self,
-        u: Option<&[f64]>,
-        c_old: &[f64],
-        c: &[f64],
-        dt: f64,
-    ) -> Result<Vec<f64>, InvertedElement> {
-        let mut r = vec![0.0; self.problem.mesh.n_nodes()];
-        for (e, (a, b)) in self.element_systems(u, c_old, dt)?.iter().enumerate() {
-            let nodes = &self.problem.mesh.elements[e];
-            for i in 0..NODES {
-                let ac: f64 = (0..NODES).map(|j| a[i][j] * c[nodes[j] as usize]).sum();
-                r[nodes[i] as usize] += ac - b[i];
-            }
+    /// Forces a fresh LU at the next step (so a resumed run repeats this one's arithmetic).
+    fn invalidate(&mut self) {
+        self.refresh = true;
+    }
+
+    /// LU factorisations so far.
+    fn factorizations(&self) -> usize {
+        match &self.system {
+            Some((_, StepSolver::Lu(lu))) => lu.factorizations,
+            _ => 0,
         }
-        Ok(r)
+    }
+
+    /// How a step is solved, for the run's first line.
+    fn describe(&self) -> &'static str {
+        match &self.system {
+            None => "pointwise",
+            Some((_, StepSolver::Lu(_))) => "sparse LU, reused across steps",
+            Some((_, StepSolver::Jacobi)) => "GMRES with Jacobi",
+        }
+    }
+
+    /// GMRES iterations of the Jacobi-preconditioned steps so far.
+    fn krylov_iterations(&self) -> usize {
+        self.krylov_iterations
     }
 }

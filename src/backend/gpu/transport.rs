@@ -19,7 +19,8 @@ use super::shaders::{self, TransportOperation, TransportVariant};
 use super::space::DeviceOperator;
 use super::space::{DeviceSpace, ElementOperator, Jacobi};
 use crate::backend::transport::{
-    GMRES_MAX_ITERATIONS, GMRES_RTOL, InvertedElement, TransportFailure, TransportProblem,
+    GMRES_MAX_ITERATIONS, GMRES_RTOL, InvertedElement, Transport, TransportFailure,
+    TransportProblem,
 };
 use crate::fem::dofs::DIM;
 use crate::fem::hex;
@@ -221,28 +222,12 @@ impl GpuTransport {
         self.keeps_matrices
     }
 
-    /// How a step is solved, for the run's first line.
-    pub fn describe(&self) -> &'static str {
-        if self.problem.is_pointwise() {
-            "pointwise"
-        } else if self.keeps_matrices {
-            "GMRES with Jacobi, the step's element matrices kept"
-        } else {
-            "GMRES with Jacobi, matrix-free"
-        }
-    }
-
     /// Seconds per product A x on the device alone, at the last step's operator: `repeats` in
     /// one submission, no transfers (for `sulcus bench`).
     pub fn time_product(&self, repeats: usize) -> f64 {
         let pipeline = &self.pipelines[TransportOperation::Product as usize];
         self.scatter
             .time(&self.gpu, pipeline, &self.state, true, repeats)
-    }
-
-    /// GMRES iterations of all steps so far.
-    pub fn krylov_iterations(&self) -> usize {
-        self.krylov_iterations
     }
 
     /// Sets the configuration, cₙ and Δt the operator is taken at.
@@ -300,9 +285,15 @@ impl GpuTransport {
             Ok(_) => InvertedElement { element, j: 0.0 },
         }
     }
+}
+
+impl Transport for GpuTransport {
+    fn problem(&self) -> &TransportProblem {
+        &self.problem
+    }
 
     /// c at every node after a step Δt from `c_old`, on the configuration of `u`.
-    pub fn step(
+    fn step(
         &mut self,
         u: Option<&[f64]>,
         c_old: &[f64],
@@ -387,5 +378,21 @@ impl GpuTransport {
             c[node as usize] = x[f];
         }
         Ok(c)
+    }
+
+    /// How a step is solved, for the run's first line.
+    fn describe(&self) -> &'static str {
+        if self.problem.is_pointwise() {
+            "pointwise"
+        } else if self.keeps_matrices {
+            "GMRES with Jacobi, the step's element matrices kept"
+        } else {
+            "GMRES with Jacobi, matrix-free"
+        }
+    }
+
+    /// GMRES iterations of all steps so far.
+    fn krylov_iterations(&self) -> usize {
+        self.krylov_iterations
     }
 }
