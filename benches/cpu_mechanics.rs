@@ -12,6 +12,7 @@ use sulcus::fem::ElementKind;
 use sulcus::fem::ordering::nested_dissection;
 use sulcus::linalg::direct::DirectSolver;
 use sulcus::physics::growth::growth_stretch;
+use sulcus::solve::matrix_free::tangent_diagonal;
 use sulcus::solve::newton::symmetry_of;
 
 struct Setup {
@@ -95,7 +96,7 @@ fn kept_product(bencher: divan::Bencher, element: ElementKind, rounded: bool) {
     let v: Vec<f64> = (0..u.len()).map(|i| ((i as f64) * 0.11).cos()).collect();
     let mut y = vec![0.0; u.len()];
     let mut d = vec![0.0; u.len()];
-    backend.diagonal(u, &mut d).unwrap();
+    tangent_diagonal(backend, u, &mut d).unwrap();
     bencher
         .counter(divan::counter::ItemsCount::new(elements))
         .bench_local(|| {

@@ -21,6 +21,7 @@ use sulcus::physics::mechanics::StressForm;
 use sulcus::solve::contact::{ActivePair, ContactSettings, Contacting, SurfaceContact, pair_dofs};
 use sulcus::solve::linear::LinearSolver;
 use sulcus::solve::matrix_free::MatrixFree;
+use sulcus::solve::matrix_free::tangent_diagonal;
 use sulcus::solve::multigrid::{CoarseOperator, Multigrid};
 use sulcus::solve::newton::{self, NewtonFailure, NewtonSettings};
 
@@ -152,7 +153,7 @@ fn the_residual_is_the_gradient_and_the_tangent_the_hessian_under(
     assert!(penalty > 0.0);
     // The diagonal is the tangent's.
     let mut d = vec![0.0; n];
-    wrapped.diagonal(&u, &mut d).unwrap();
+    tangent_diagonal(&mut wrapped, &u, &mut d).unwrap();
     for i in (0..n).step_by(n / 17) {
         let mut e = vec![0.0; n];
         e[i] = 1.0;

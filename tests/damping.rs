@@ -13,6 +13,7 @@ use sulcus::physics::growth::{GrowthLaw, growth_stretch};
 use sulcus::physics::mechanics::StressForm;
 use sulcus::solve::coupled::Drag;
 use sulcus::solve::diagonal::Diagonal;
+use sulcus::solve::matrix_free::tangent_diagonal;
 
 #[test]
 fn damped_residual_and_tangent_are_derivatives_of_the_damped_energy() {
@@ -68,9 +69,9 @@ fn damped_residual_and_tangent_are_derivatives_of_the_damped_energy() {
     let diff: Vec<f64> = kv.iter().zip(&assembled).map(|(a, b)| a - b).collect();
     assert!(norm(&diff) < 1e-12 * norm(&kv));
     let mut d = vec![0.0; n];
-    damped.diagonal(&u, &mut d).unwrap();
+    tangent_diagonal(&mut damped, &u, &mut d).unwrap();
     let mut plain = vec![0.0; n];
-    inner.diagonal(&u, &mut plain).unwrap();
+    tangent_diagonal(&mut inner, &u, &mut plain).unwrap();
     for i in 0..n {
         assert!((d[i] - plain[i] - coefficient[i]).abs() <= 1e-12 * d[i].abs());
     }

@@ -15,6 +15,7 @@ use sulcus::fem::hex::QPS;
 use sulcus::linalg::chebyshev::ChebyshevPolynomial;
 use sulcus::mesh::Region;
 use sulcus::physics::mechanics::StressForm;
+use sulcus::solve::matrix_free::tangent_diagonal;
 
 fn relative_difference(a: &[f64], b: &[f64]) -> f64 {
     let diff = a
@@ -293,8 +294,8 @@ fn mechanics_kernels_match_the_rust_reference_for_every_variant() {
         gpu.apply_tangent(&u, &v, &mut b).unwrap();
         let product = relative_difference(&b, &a);
 
-        cpu.diagonal(&u, &mut a).unwrap();
-        gpu.diagonal(&u, &mut b).unwrap();
+        tangent_diagonal(&mut cpu, &u, &mut a).unwrap();
+        tangent_diagonal(&mut gpu, &u, &mut b).unwrap();
         let diagonal = relative_difference(&b, &a);
 
         let (ec, eg) = (cpu.energy(&u).unwrap(), gpu.energy(&u).unwrap());
@@ -878,7 +879,7 @@ fn an_inverted_element_is_reported_by_every_gpu_kernel() {
     assert!(cpu.residual(&u, &mut r).is_err());
     assert!(matches!(gpu.energy(&u), Err(StateError::Inverted { element: e, .. }) if e == element));
     assert!(gpu.apply_tangent(&u, &r, &mut vec![0.0; n]).is_err());
-    assert!(gpu.diagonal(&u, &mut vec![0.0; n]).is_err());
+    assert!(tangent_diagonal(&mut gpu, &u, &mut vec![0.0; n]).is_err());
     // The reported element is one of those around the moved node.
     let nodes = &cpu.problem().mesh.elements[element];
     let dof = cpu.problem().dofs.dof_of_free()[n / 2] as usize / 3;

@@ -11,6 +11,7 @@ use sulcus::backend::{Backend, MechanicsProblem, SparseMatrix, StateError};
 use sulcus::physics::growth::{GrowthLaw, growth_stretch};
 use sulcus::physics::mechanics::StressForm;
 use sulcus::solve::linear::LinearSolver;
+use sulcus::solve::matrix_free::tangent_diagonal;
 use sulcus::solve::newton::{
     self, NewtonFailure, NewtonSettings, NewtonStats, Origin, Refusal, Restart,
 };
@@ -53,9 +54,6 @@ impl Backend for AlteredTangent {
     }
     fn apply_tangent(&mut self, u: &[f64], v: &[f64], y: &mut [f64]) -> Result<(), StateError> {
         (self.alter)(&mut self.inner, u, v, y)
-    }
-    fn diagonal(&mut self, u: &[f64], d: &mut [f64]) -> Result<(), StateError> {
-        self.inner.diagonal(u, d)
     }
     fn block_diagonal(&mut self, u: &[f64], blocks: &mut [f64]) -> Result<(), StateError> {
         self.inner.block_diagonal(u, blocks)
@@ -138,7 +136,7 @@ fn destabilised(inner: CpuBackend) -> AlteredTangent {
         alter: |inner, u, v, y| {
             inner.apply_tangent(u, v, y)?;
             let mut d = vec![0.0; v.len()];
-            inner.diagonal(u, &mut d)?;
+            tangent_diagonal(inner, u, &mut d)?;
             (y.iter_mut().zip(d.iter().zip(v)))
                 .for_each(|(y, (d, v))| *y -= DESTABILISATION * d * v);
             Ok(())

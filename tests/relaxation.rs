@@ -17,6 +17,7 @@ use sulcus::linalg::space::norm;
 use sulcus::physics::growth::{GrowthLaw, growth_stretch};
 use sulcus::physics::mechanics::StressForm;
 use sulcus::solve::linear::LinearSolver;
+use sulcus::solve::matrix_free::tangent_diagonal;
 use sulcus::solve::newton::{self, NewtonSettings, NewtonStats};
 use sulcus::solve::relaxation::CortexRelaxation;
 
@@ -266,7 +267,7 @@ fn focused_sums_are_exact_at_the_cortex(backend: &mut dyn Backend) {
         let mut kv = vec![0.0; n];
         backend.apply_tangent(&u, &v, &mut kv).unwrap();
         let mut d = vec![0.0; n];
-        backend.diagonal(&u, &mut d).unwrap();
+        tangent_diagonal(backend, &u, &mut d).unwrap();
         let rise = backend.energy(&moved).unwrap() - backend.energy(&u).unwrap();
         (
             masked(&r, &mask),
@@ -315,7 +316,7 @@ fn a_relaxed_trial_moves_the_cortex_only_and_lowers_its_energy() {
     let mut r = vec![0.0; n];
     backend.residual(&u, &mut r).unwrap();
     let mut d = vec![0.0; n];
-    backend.diagonal(&u, &mut d).unwrap();
+    tangent_diagonal(&mut backend, &u, &mut d).unwrap();
     let delta: Vec<f64> = r.iter().zip(&d).map(|(r, d)| -2.0 * r / d).collect();
     let alpha = 1.0;
     let start: Vec<f64> = (0..n)

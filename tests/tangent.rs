@@ -17,6 +17,7 @@ use sulcus::mesh::Region;
 use sulcus::mesh::shell::ShellSpec;
 use sulcus::physics::growth::{GrowthLaw, TangentialGrowth, growth_stretch};
 use sulcus::physics::mechanics::StressForm;
+use sulcus::solve::matrix_free::tangent_diagonal;
 
 const FORMS: [StressForm; 2] = [StressForm::Consistent, StressForm::Paper];
 const ELEMENTS: [ElementKind; 2] = [ElementKind::Q1, ElementKind::Fbar];
@@ -180,7 +181,7 @@ fn assembled_tangent_matches_central_differences_of_the_global_residual() {
 
         // The diagonal is the assembled matrix's diagonal.
         let mut d = vec![0.0; n];
-        backend.diagonal(&u, &mut d).unwrap();
+        tangent_diagonal(&mut backend, &u, &mut d).unwrap();
         let k = backend.assemble_tangent(&u).unwrap().unwrap();
         for (i, di) in d.iter().enumerate() {
             let kii = k.values[k.pattern.position(i, i)];

@@ -126,8 +126,6 @@ pub trait Backend {
     /// a relaxation that moves those nodes only, from a state admissible everywhere
     /// (`solve::relaxation`).
     fn focus(&mut self, _elements: Option<&[u32]>) {}
-    /// The diagonal of K(u).
-    fn diagonal(&mut self, u: &[f64], d: &mut [f64]) -> Result<(), StateError>;
     /// The nodal 3 × 3 blocks of K(u) over all nodes (prescribed dofs included), 9 values per
     /// node, column-major: blocks[9 n + 3 j + i] = K(3n + i, 3n + j).
     fn block_diagonal(&mut self, u: &[f64], blocks: &mut [f64]) -> Result<(), StateError>;
@@ -205,9 +203,6 @@ impl<B: Backend + ?Sized> Backend for &mut B {
     }
     fn focus(&mut self, elements: Option<&[u32]>) {
         (**self).focus(elements)
-    }
-    fn diagonal(&mut self, u: &[f64], d: &mut [f64]) -> Result<(), StateError> {
-        (**self).diagonal(u, d)
     }
     fn block_diagonal(&mut self, u: &[f64], blocks: &mut [f64]) -> Result<(), StateError> {
         (**self).block_diagonal(u, blocks)

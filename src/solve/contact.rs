@@ -635,20 +635,6 @@ impl Backend for Contacting<'_> {
         self.inner.focus(elements)
     }
 
-    fn diagonal(&mut self, u: &[f64], d: &mut [f64]) -> Result<(), StateError> {
-        let pairs = self.pairs(u)?;
-        self.inner.diagonal(u, d)?;
-        let dofs = &self.inner.problem().dofs;
-        for pair in pairs.iter() {
-            for (k, f) in pair_dofs(dofs, &pair.nodes).iter().enumerate() {
-                if let Some(f) = *f {
-                    d[f] += pair.tangent[k][k];
-                }
-            }
-        }
-        Ok(())
-    }
-
     fn block_diagonal(&mut self, u: &[f64], blocks: &mut [f64]) -> Result<(), StateError> {
         let pairs = self.pairs(u)?;
         self.inner.block_diagonal(u, blocks)?;

@@ -127,14 +127,6 @@ impl Backend for Diagonal<'_> {
         self.inner.focus(elements)
     }
 
-    fn diagonal(&mut self, u: &[f64], d: &mut [f64]) -> Result<(), StateError> {
-        self.inner.diagonal(u, d)?;
-        for (di, si) in d.iter_mut().zip(self.coefficient) {
-            *di += si;
-        }
-        Ok(())
-    }
-
     fn block_diagonal(&mut self, u: &[f64], blocks: &mut [f64]) -> Result<(), StateError> {
         self.inner.block_diagonal(u, blocks)?;
         add_to_blocks(&self.inner.problem().dofs, blocks, self.coefficient);

@@ -176,6 +176,22 @@ impl Preconditioning {
     }
 }
 
+/// The diagonal of K(u): its nodal blocks' diagonals at the free dofs.
+pub fn tangent_diagonal(
+    backend: &mut dyn Backend,
+    u: &[f64],
+    d: &mut [f64],
+) -> Result<(), StateError> {
+    let dofs = &backend.problem().dofs;
+    let mut blocks = vec![0.0; 3 * dofs.n_dofs()];
+    backend.block_diagonal(u, &mut blocks)?;
+    for (f, &dof) in backend.problem().dofs.dof_of_free().iter().enumerate() {
+        let (node, i) = (dof as usize / 3, dof as usize % 3);
+        d[f] = blocks[9 * node + 4 * i];
+    }
+    Ok(())
+}
+
 /// z = D⁻¹ r, D the nodal 3 × 3 blocks of K at u (block Jacobi).
 pub(crate) fn block_jacobi(
     backend: &mut dyn Backend,
@@ -304,7 +320,7 @@ impl MatrixFree {
         match kind {
             Preconditioner::Jacobi => {
                 let mut d = vec![0.0; n];
-                backend.diagonal(u, &mut d)?;
+                tangent_diagonal(backend, u, &mut d)?;
                 Ok(Inverse::Diagonal(
                     d.iter()
                         .map(|&x| if x != 0.0 { 1.0 / x.abs() } else { 1.0 })

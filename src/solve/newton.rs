@@ -662,7 +662,7 @@ impl Marquardt {
         if self.volumes.is_empty() {
             self.volumes = backend.problem().lumped_volumes();
             let mut d = vec![0.0; u.len()];
-            backend.diagonal(u, &mut d)?;
+            super::matrix_free::tangent_diagonal(backend, u, &mut d)?;
             self.scale = d.iter().sum::<f64>() / self.volumes.iter().sum::<f64>();
         }
         self.level = if self.level == 0.0 {

@@ -477,25 +477,6 @@ impl Backend for CpuBackend {
         self.product(true, v, y)
     }
 
-    fn diagonal(&mut self, u: &[f64], d: &mut [f64]) -> Result<(), StateError> {
-        self.set_state(u);
-        self.keep_tangents()?;
-        let mut out = std::mem::take(&mut self.work);
-        let result = self.scatter_nodal(&mut out, |e| {
-            let k = self.tangent_of(e)?;
-            Ok(std::array::from_fn(|a| {
-                DVec3::new(
-                    k[3 * a][3 * a],
-                    k[3 * a + 1][3 * a + 1],
-                    k[3 * a + 2][3 * a + 2],
-                )
-            }))
-        });
-        self.problem.dofs.restrict(&out, d);
-        self.work = out;
-        result
-    }
-
     fn block_diagonal(&mut self, u: &[f64], blocks: &mut [f64]) -> Result<(), StateError> {
         self.set_state(u);
         self.keep_tangents()?;

@@ -843,17 +843,6 @@ impl Backend for GpuBackend {
         Ok(())
     }
 
-    fn diagonal(&mut self, u: &[f64], d: &mut [f64]) -> Result<(), StateError> {
-        self.set_state(u);
-        let n_nodes = self.problem.mesh.n_nodes();
-        self.launch(Kernel::BlockDiagonal, 9 * n_nodes)?;
-        for (f, &dof) in self.problem.dofs.dof_of_free().iter().enumerate() {
-            let (node, i) = (dof as usize / DIM, dof as usize % DIM);
-            d[f] = self.scatter.out_host[9 * node + 4 * i];
-        }
-        Ok(())
-    }
-
     fn block_diagonal(&mut self, u: &[f64], blocks: &mut [f64]) -> Result<(), StateError> {
         self.set_state(u);
         let len = 9 * self.problem.mesh.n_nodes();
