@@ -437,14 +437,18 @@ impl Multigrid {
         self.fit_smoothers(fine, u)?;
         let level = self.coarse.last_mut().expect("two levels");
         let zeros = vec![0.0; level.u.len()];
-        let mut op: Box<dyn Backend> = match &level.shift {
-            Some(coefficient) => Box::new(Diagonal::drag(
-                &mut level.backend,
-                coefficient,
-                &zeros,
-                &mut self.drag_assembly,
-            )),
-            None => Box::new(&mut level.backend),
+        let mut drag;
+        let op: &mut dyn Backend = match &level.shift {
+            Some(coefficient) => {
+                drag = Diagonal::drag(
+                    &mut level.backend,
+                    coefficient,
+                    &zeros,
+                    &mut self.drag_assembly,
+                );
+                &mut drag
+            }
+            None => &mut level.backend,
         };
         let k = op
             .assemble_tangent(&level.u)
