@@ -300,6 +300,49 @@ pub enum Precision {
     Mixed,
 }
 
+/// `solver.krylov`.
+#[derive(Clone, Copy, Debug, Serialize, Deserialize, PartialEq, Eq, Default)]
+#[serde(rename_all = "snake_case")]
+pub enum KrylovChoice {
+    /// CG for `consistent`, GMRES for `paper`.
+    #[default]
+    Auto,
+    Cg,
+    Gmres,
+}
+
+/// `solver.preconditioner`.
+#[derive(Clone, Copy, Debug, Serialize, Deserialize, PartialEq, Eq, Default)]
+#[serde(rename_all = "snake_case")]
+pub enum PreconditionerChoice {
+    #[default]
+    Auto,
+    Factorization,
+    Jacobi,
+    BlockJacobi,
+    Chebyshev,
+    Multigrid,
+}
+
+/// `solver.coarse_operator`.
+#[derive(Clone, Copy, Debug, Serialize, Deserialize, PartialEq, Eq, Default)]
+#[serde(rename_all = "snake_case")]
+pub enum CoarseChoice {
+    /// `galerkin`.
+    #[default]
+    Auto,
+    Galerkin,
+    Rediscretised,
+}
+
+/// The name a case file gives a choice (its serde name).
+fn choice_name<T: Serialize>(choice: &T) -> String {
+    match toml::Value::try_from(choice) {
+        Ok(toml::Value::String(name)) => name,
+        _ => unreachable!("a unit variant serialises as its name"),
+    }
+}
+
 #[derive(Clone, Debug, Serialize, Deserialize, PartialEq)]
 #[serde(deny_unknown_fields, default)]
 pub struct Solver {
@@ -310,7 +353,7 @@ pub struct Solver {
     pub max_newton: u32,
     pub linear: LinearMode,
     /// Matrix-free Krylov method: `auto` (CG for `consistent`, GMRES for `paper`), `cg`, `gmres`.
-    pub krylov: String,
+    pub krylov: KrylovChoice,
     /// `auto` (the factorisation for `direct`; for `krylov`, `multigrid` where the mesh coarsens
     /// to two levels or more, else `block_jacobi`), `factorization`,
     /// `jacobi` (the tangent's diagonal), `block_jacobi` (its nodal 3 × 3 blocks), `chebyshev`
@@ -318,7 +361,7 @@ pub struct Solver {
     /// CG, host vectors for GMRES),
     /// `multigrid` (a geometric V-cycle over the coarsened mesh; under `--backend gpu` with CG
     /// its levels above the coarsest run on the device, host vectors otherwise).
-    pub preconditioner: String,
+    pub preconditioner: PreconditionerChoice,
     /// Levels of `multigrid`, the case's mesh included; 0 = coarsen down to 4 cells along a
     /// cube-face edge (the slab's x).
     pub multigrid_levels: u32,
@@ -332,7 +375,7 @@ pub struct Solver {
     /// element by element: positive definite wherever the finest tangent is, so folds keep the
     /// V-cycle usable; on the GPU backend formed on the host, applied on the device),
     /// `rediscretised` (each level's own element kernels at the injected state; matrix-free).
-    pub coarse_operator: String,
+    pub coarse_operator: CoarseChoice,
     /// The Chebyshev polynomial of `chebyshev` and of the multigrid smoother: its degree (it
     /// applies the tangent degree − 1 times) and the interval [λ_max / range, λ_max] of the
     /// block-Jacobi-scaled tangent it damps. 0: from the material, range 20 (λ + 2μ)/μ (70 at
@@ -350,9 +393,12 @@ pub struct Solver {
 impl Solver {
     /// Whether `krylov` or `preconditioner` names a matrix-free choice.
     pub fn names_matrix_free(&self) -> bool {
-        self.krylov != "auto"
-            || ["jacobi", "block_jacobi", "chebyshev", "multigrid"]
-                .contains(&self.preconditioner.as_str())
+        use PreconditionerChoice::*;
+        self.krylov != KrylovChoice::Auto
+            || matches!(
+                self.preconditioner,
+                Jacobi | BlockJacobi | Chebyshev | Multigrid
+            )
     }
 }
 
@@ -363,11 +409,11 @@ impl Default for Solver {
             newton_atol: 1e-7,
             max_newton: 25,
             linear: LinearMode::Auto,
-            krylov: "auto".into(),
-            preconditioner: "auto".into(),
+            krylov: KrylovChoice::Auto,
+            preconditioner: PreconditionerChoice::Auto,
             multigrid_levels: 0,
             multigrid_setup_every: 1,
-            coarse_operator: "auto".into(),
+            coarse_operator: CoarseChoice::Auto,
             smoother_degree: 0,
             smoother_range: 0.0,
             precision: Precision::F64,
@@ -743,37 +789,11 @@ impl Case {
                     .into(),
             );
         }
-        for (key, v, allowed) in [
-            ("solver.krylov", &s.krylov, &["auto", "gmres", "cg"][..]),
-            (
-                "solver.coarse_operator",
-                &s.coarse_operator,
-                &["auto", "galerkin", "rediscretised"][..],
-            ),
-            (
-                "solver.preconditioner",
-                &s.preconditioner,
-                &[
-                    "auto",
-                    "factorization",
-                    "jacobi",
-                    "block_jacobi",
-                    "chebyshev",
-                    "multigrid",
-                ][..],
-            ),
-        ] {
-            if !allowed.contains(&v.as_str()) {
-                return Err(format!(
-                    "key `{key}` = \"{v}\" must be one of {}",
-                    allowed.join(", ")
-                ));
-            }
-        }
         if s.linear == LinearMode::Direct && s.names_matrix_free() {
             return Err(format!(
                 "keys `solver.krylov` = \"{}\" and `solver.preconditioner` = \"{}\" choose a matrix-free solve, but `solver.linear` = \"direct\": set solver.linear = \"krylov\"",
-                s.krylov, s.preconditioner
+                choice_name(&s.krylov),
+                choice_name(&s.preconditioner)
             ));
         }
         if !(s.smoother_range == 0.0 || s.smoother_range > 1.0 && s.smoother_range.is_finite()) {
@@ -796,10 +816,11 @@ impl Case {
         if s.multigrid_levels == 1 {
             return Err("key `solver.multigrid_levels` = 1: a V-cycle needs at least 2 levels (0 = as many as the mesh allows)".into());
         }
-        if s.linear == LinearMode::Krylov && s.preconditioner == "factorization" {
+        if s.linear == LinearMode::Krylov && s.preconditioner == PreconditionerChoice::Factorization
+        {
             return Err("key `solver.preconditioner` = \"factorization\" needs an assembled tangent: use solver.linear = \"direct\", or \"jacobi\" / \"block_jacobi\"".into());
         }
-        if s.krylov == "cg" && self.mechanics.formulation == StressForm::Paper {
+        if s.krylov == KrylovChoice::Cg && self.mechanics.formulation == StressForm::Paper {
             return Err("key `solver.krylov` = \"cg\" needs a symmetric tangent, and `mechanics.formulation` = \"paper\" is not: use \"gmres\"".into());
         }
         if s.relax_cortex && self.mechanics.formulation == StressForm::Paper {

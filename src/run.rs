@@ -9,7 +9,9 @@ use crate::backend::gpu::{Gpu, GpuBackend};
 use crate::backend::transport::Transport;
 use crate::backend::transport::TransportProblem;
 use crate::backend::{Backend, MechanicsProblem};
-use crate::case::{Case, GeometryKind, InputError, LinearMode};
+use crate::case::{
+    Case, CoarseChoice, GeometryKind, InputError, KrylovChoice, LinearMode, PreconditionerChoice,
+};
 use crate::fem::dofs::DofMap;
 use crate::fem::geometry::{ReferenceGeometry, interpolate_to_points};
 use crate::fem::hex::QPS;
@@ -216,7 +218,7 @@ fn auto_linear(case: &Case, backend: &dyn Backend, hierarchy: &OnceCell<Hierarch
     let large = problem.form == StressForm::Consistent
         && case.mechanics.damping > 0.0
         && problem.dofs.n_free() >= AUTO_KRYLOV_DOFS
-        && s.preconditioner == "auto"
+        && s.preconditioner == PreconditionerChoice::Auto
         && hierarchy.get_or_init(|| build_hierarchy(case)).levels.len() >= 2;
     if backend.name() != "cpu" || s.names_matrix_free() || large {
         LinearMode::Krylov
@@ -360,21 +362,22 @@ fn matrix_free(
 ) -> Result<LinearSolver, InputError> {
     let s = &case.solver;
     let mut m = MatrixFree::for_form(problem.form);
-    match s.krylov.as_str() {
-        "cg" => m.method = KrylovMethod::Cg,
-        "gmres" => m.method = KrylovMethod::Gmres,
-        _ => {}
+    match s.krylov {
+        KrylovChoice::Cg => m.method = KrylovMethod::Cg,
+        KrylovChoice::Gmres => m.method = KrylovMethod::Gmres,
+        KrylovChoice::Auto => {}
     }
     // `auto`: the V-cycle wherever the mesh coarsens (on a growth step it needs 3–11
     // CG iterations where block Jacobi needs 18–230, BENCHMARKS.md), else block Jacobi.
-    let hierarchy = matches!(s.preconditioner.as_str(), "auto" | "multigrid")
+    use PreconditionerChoice as Choice;
+    let hierarchy = matches!(s.preconditioner, Choice::Auto | Choice::Multigrid)
         .then(|| hierarchy.get_or_init(|| build_hierarchy(case)));
     let coarsens = hierarchy.is_some_and(|h| h.levels.len() >= 2);
     let polynomial = smoother_polynomial(case, &problem.material);
     m.polynomial = Some(polynomial);
-    let operator = match s.coarse_operator.as_str() {
-        "rediscretised" => CoarseOperator::Rediscretised,
-        _ => CoarseOperator::Galerkin,
+    let operator = match s.coarse_operator {
+        CoarseChoice::Rediscretised => CoarseOperator::Rediscretised,
+        CoarseChoice::Auto | CoarseChoice::Galerkin => CoarseOperator::Galerkin,
     };
     let multigrid = |hierarchy: &Hierarchy| -> Result<Multigrid, InputError> {
         Ok(Multigrid::new(hierarchy, problem, operator)
@@ -382,13 +385,13 @@ fn matrix_free(
             .with_polynomial(polynomial)
             .with_setup_every(s.multigrid_setup_every as usize))
     };
-    match s.preconditioner.as_str() {
-        "jacobi" => m.preconditioner = Preconditioner::Jacobi,
-        "chebyshev" => m.preconditioner = Preconditioner::Chebyshev,
-        "auto" if coarsens => {
+    match s.preconditioner {
+        Choice::Jacobi => m.preconditioner = Preconditioner::Jacobi,
+        Choice::Chebyshev => m.preconditioner = Preconditioner::Chebyshev,
+        Choice::Auto if coarsens => {
             m = m.multigrid(multigrid(hierarchy.expect("built for auto"))?);
         }
-        "multigrid" => {
+        Choice::Multigrid => {
             let hierarchy = hierarchy.expect("built for multigrid");
             if hierarchy.levels.len() < 2 {
                 return Err(InputError(format!(
