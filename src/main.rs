@@ -223,7 +223,7 @@ fn run_case(
     };
     match run::run(&case, &options) {
         Ok(summary) => {
-            println!(
+            sulcus::show!(
                 "{}: {} in {:.1} s, {} steps, {} Newton iterations; u_pole = [{:.6e}, {:.6e}, {:.6e}]; outputs in {}",
                 summary.case,
                 summary.status,
@@ -243,7 +243,7 @@ fn run_case(
         }
         Err(RunError::Input(e)) => input_error(e),
         Err(RunError::Io(m)) => {
-            eprintln!("error: {m}");
+            sulcus::say!("error: {m}");
             ExitCode::from(1)
         }
     }
@@ -262,15 +262,15 @@ fn run_sweep(
         Err(e) => return input_error(e),
     };
     if jobs == 0 {
-        eprintln!("error: --jobs 0: at least one run must go at a time");
+        sulcus::say!("error: --jobs 0: at least one run must go at a time");
         return ExitCode::from(2);
     }
     let out = out.unwrap_or_else(|| PathBuf::from("runs").join(&sweep.name));
     if let Err(e) = std::fs::create_dir_all(&out) {
-        eprintln!("error: --out {}: {e}", out.display());
+        sulcus::say!("error: --out {}: {e}", out.display());
         return ExitCode::from(2);
     }
-    eprintln!(
+    sulcus::say!(
         "{}: {} runs of {}, {jobs} at a time",
         sweep.name,
         sweep.points.len(),
@@ -279,7 +279,7 @@ fn run_sweep(
     match sulcus::sweep::run(&sweep, &out, jobs, backend, resume) {
         Ok(outcomes) => {
             let failed = outcomes.iter().filter(|o| o.status != "completed").count();
-            println!(
+            sulcus::show!(
                 "{}: {} of {} runs completed; {} and the plots in {}",
                 sweep.name,
                 outcomes.len() - failed,
@@ -294,7 +294,7 @@ fn run_sweep(
             }
         }
         Err(m) => {
-            eprintln!("error: {m}");
+            sulcus::say!("error: {m}");
             ExitCode::from(1)
         }
     }
@@ -315,13 +315,13 @@ fn render(
     match render_saved(&dir, step, Overrides { field, size }) {
         Ok(paths) => {
             for p in paths {
-                println!("wrote {}", p.display());
+                sulcus::show!("wrote {}", p.display());
             }
             ExitCode::SUCCESS
         }
         Err(SavedError::Input(e)) => input_error(e),
         Err(SavedError::Io(m)) => {
-            eprintln!("error: {m}");
+            sulcus::say!("error: {m}");
             ExitCode::from(1)
         }
     }
@@ -350,7 +350,7 @@ fn mesh(case: PathBuf, out: PathBuf, set: Vec<String>) -> ExitCode {
         }],
     );
     if let Err(e) = write_atomic(&out, &bytes) {
-        eprintln!("error: {}: {e}", out.display());
+        sulcus::say!("error: {}: {e}", out.display());
         return ExitCode::from(2);
     }
     let cortex = mesh
@@ -358,26 +358,26 @@ fn mesh(case: PathBuf, out: PathBuf, set: Vec<String>) -> ExitCode {
         .iter()
         .filter(|r| **r == Region::Cortex)
         .count();
-    println!("nodes: {}", mesh.n_nodes());
-    println!(
+    sulcus::show!("nodes: {}", mesh.n_nodes());
+    sulcus::show!(
         "elements: {} ({} cortex, {} subcortex)",
         mesh.n_elements(),
         cortex,
         mesh.n_elements() - cortex
     );
-    println!(
+    sulcus::show!(
         "layers: {} cortex, {} subcortex",
         case.mesh.cortex_layers.unwrap_or_default(),
         case.mesh.subcortex_layers.unwrap_or_default()
     );
-    println!(
+    sulcus::show!(
         "boundary nodes: {} inner, {} outer, {} on the basal plane",
         mesh.count_tagged(tags::INNER),
         mesh.count_tagged(tags::OUTER),
         mesh.count_tagged(tags::SYMMETRY_X1)
     );
-    println!("scaled Jacobian: min {q_min:.4}, max {q_max:.4}");
-    println!("wrote {}", out.display());
+    sulcus::show!("scaled Jacobian: min {q_min:.4}, max {q_max:.4}");
+    sulcus::show!("wrote {}", out.display());
     ExitCode::SUCCESS
 }
 
@@ -390,7 +390,7 @@ fn bench_solvers(
     set: Vec<String>,
 ) -> ExitCode {
     if matches!(backend, BenchChoice::Gpu) {
-        eprintln!("error: --solvers runs on the CPU backend: leave out --backend gpu");
+        sulcus::say!("error: --solvers runs on the CPU backend: leave out --backend gpu");
         return ExitCode::from(2);
     }
     let preconditioners = match preconditioners.is_empty() {
@@ -398,7 +398,7 @@ fn bench_solvers(
         false => preconditioners,
     };
     let rows = match bench::solvers(&sizes, &preconditioners, &set, |r| {
-        eprintln!(
+        sulcus::say!(
             "{} {} ν = {} n = {}: {:.1} Krylov per Newton, {}",
             r.geometry,
             r.preconditioner,
@@ -411,7 +411,7 @@ fn bench_solvers(
         Ok(rows) => rows,
         Err(e) => return input_error(e),
     };
-    print!("{}", bench::solver_table(&rows));
+    sulcus::show_raw!("{}", bench::solver_table(&rows));
     write_rows(&out.join("solvers.json"), &rows)
 }
 
@@ -424,7 +424,7 @@ fn bench_kernels(
     set: Vec<String>,
 ) -> ExitCode {
     if !preconditioners.is_empty() || !set.is_empty() {
-        eprintln!("error: --preconditioners and --set go with --solvers");
+        sulcus::say!("error: --preconditioners and --set go with --solvers");
         return ExitCode::from(2);
     }
     let which = match backend {
@@ -433,7 +433,7 @@ fn bench_kernels(
         BenchChoice::Gpu => BenchBackends::Gpu,
     };
     let rows = match bench::run(&sizes, which, |r| {
-        eprintln!(
+        sulcus::say!(
             "{} n = {}: {} free dofs, J·v {:.2} MDoF/s, {:.1} Krylov per Newton",
             r.backend,
             r.mesh_n,
@@ -445,19 +445,19 @@ fn bench_kernels(
         Ok(rows) => rows,
         Err(e) => return input_error(e),
     };
-    print!("{}", bench::table(&rows));
+    sulcus::show_raw!("{}", bench::table(&rows));
     write_rows(&out.join("bench.json"), &rows)
 }
 
 /// `sulcus verify`.
 fn verify_all(quick: bool, out: PathBuf, backend: BenchChoice) -> ExitCode {
     if matches!(backend, BenchChoice::Gpu) {
-        eprintln!("error: --backend gpu: verify compares the GPU with the CPU modes; use all");
+        sulcus::say!("error: --backend gpu: verify compares the GPU with the CPU modes; use all");
         return ExitCode::from(2);
     }
     // An unwritable folder is found before the studies run, not after.
     if let Err(e) = std::fs::create_dir_all(&out) {
-        eprintln!("error: --out {}: {e}", out.display());
+        sulcus::say!("error: --out {}: {e}", out.display());
         return ExitCode::from(2);
     }
     let options = verify::VerifyOptions {
@@ -467,16 +467,18 @@ fn verify_all(quick: bool, out: PathBuf, backend: BenchChoice) -> ExitCode {
     };
     let report = verify::verify(&options);
     if let Err(e) = verify::report::write(&report, &out) {
-        eprintln!("error: {e}");
+        sulcus::say!("error: {e}");
         return ExitCode::from(2);
     }
     for c in report.checks.iter().filter(|c| !c.pass) {
-        eprintln!(
+        sulcus::say!(
             "verify: FAILED {}: expected {}, observed {}",
-            c.name, c.expected, c.observed
+            c.name,
+            c.expected,
+            c.observed
         );
     }
-    println!(
+    sulcus::show!(
         "verify: {} of {} checks passed in {:.0} s; wrote {}/verify.md, verify.json, work_precision.png",
         report.checks.iter().filter(|c| c.pass).count(),
         report.checks.len(),
@@ -492,24 +494,24 @@ fn verify_all(quick: bool, out: PathBuf, backend: BenchChoice) -> ExitCode {
 
 /// `sulcus info`.
 fn info() -> ExitCode {
-    println!(
+    sulcus::show!(
         "cpu: {} threads, f64; sparse direct solvers from faer",
         rayon::current_num_threads()
     );
     let adapters = sulcus::backend::gpu::device::adapters();
     if adapters.is_empty() {
-        println!("gpu: no adapter found (Vulkan, Metal or DX12)");
+        sulcus::show!("gpu: no adapter found (Vulkan, Metal or DX12)");
     }
     for a in &adapters {
-        println!("gpu: {a}");
+        sulcus::show!("gpu: {a}");
     }
     match sulcus::backend::gpu::Gpu::open() {
-        Ok(gpu) => println!("--backend gpu would use: {}", gpu.summary.name),
-        Err(e) => println!("--backend gpu: unavailable: {e}"),
+        Ok(gpu) => sulcus::show!("--backend gpu would use: {}", gpu.summary.name),
+        Err(e) => sulcus::show!("--backend gpu: unavailable: {e}"),
     }
     match sulcus::backend::gpu::Gpu::open_hardware() {
-        Ok(gpu) => println!("--backend auto would use: {}", gpu.summary.name),
-        Err(_) => println!(
+        Ok(gpu) => sulcus::show!("--backend auto would use: {}", gpu.summary.name),
+        Err(_) => sulcus::show!(
             "--backend auto would use: the CPU (no hardware adapter with f64; software adapters only where SULCUS_ADAPTER names them)"
         ),
     }
@@ -522,10 +524,10 @@ fn write_rows(path: &std::path::Path, rows: &impl serde::Serialize) -> ExitCode 
     let written = std::fs::create_dir_all(path.parent().expect("a file in a folder"))
         .and_then(|()| write_atomic(path, json.as_bytes()));
     if let Err(e) = written {
-        eprintln!("error: {}: {e}", path.display());
+        sulcus::say!("error: {}: {e}", path.display());
         return ExitCode::from(2);
     }
-    println!("wrote {}", path.display());
+    sulcus::show!("wrote {}", path.display());
     ExitCode::SUCCESS
 }
 
@@ -543,7 +545,7 @@ fn quiet_device_select() {
 }
 
 fn input_error(e: sulcus::case::InputError) -> ExitCode {
-    eprintln!("error: {e}");
+    sulcus::say!("error: {e}");
     ExitCode::from(2)
 }
 

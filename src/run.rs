@@ -294,7 +294,9 @@ pub fn select_linear(case: &Case, backend: &dyn Backend) -> Result<LinearSolver,
             // `auto` goes matrix-free where the factor is too large, and says so: the choice
             // changes the run's time by an order of magnitude.
             let matrix_free_instead = |why: String| {
-                eprintln!("solver.linear = \"auto\": no direct solve ({why}); solving matrix-free");
+                crate::say!(
+                    "solver.linear = \"auto\": no direct solve ({why}); solving matrix-free"
+                );
                 matrix_free(case, problem, &hierarchy)
             };
             let direct = match LinearSolver::analysed_direct(problem) {
@@ -527,7 +529,7 @@ fn measure(
     settings: &morphometrics::Settings,
 ) -> Option<Morphometrics> {
     morphometrics::measure(&OuterSurface::deformed(mesh, u_full), settings)
-        .map_err(|e| eprintln!("morphometrics: {e}"))
+        .map_err(|e| crate::say!("morphometrics: {e}"))
         .ok()
 }
 
@@ -684,7 +686,7 @@ struct WithinSave<'a> {
 
 impl StepWatch<'_> {
     fn log(&self, line: String) {
-        self.bar.suspend(|| eprintln!("{line}"));
+        self.bar.suspend(|| crate::say!("{line}"));
     }
 
     fn seconds(&self) -> f64 {
@@ -901,9 +903,9 @@ fn resume_from(
     if let Some(m) = &mut coupled.mechanics {
         m.backend.set_growth_stretch(&cp.state.g);
     }
-    eprintln!("resuming at step {}, t = {:.6e}", cp.step, cp.state.t);
+    crate::say!("resuming at step {}, t = {:.6e}", cp.step, cp.state.t);
     if let Some(w) = &cp.within_step {
-        eprintln!(
+        crate::say!(
             "  step {} (Δt = {:.3e}) goes on from its Newton iteration {}",
             cp.step + 1,
             w.dt,
@@ -1116,7 +1118,7 @@ fn announce(picked: &str, coupled: &Coupled) -> (usize, usize, String) {
         .transport
         .as_ref()
         .map_or(String::new(), |t| format!("; transport: {}", t.describe()));
-    eprintln!(
+    crate::say!(
         "{picked}; {n_nodes} nodes, {} elements, {n_free} free dofs; linear solver: {linear_solver}{transport}",
         mesh.n_elements()
     );
@@ -1345,7 +1347,7 @@ struct Marching<'a> {
 
 impl Marching<'_> {
     fn log(&self, line: String) {
-        self.bar.suspend(|| eprintln!("{line}"));
+        self.bar.suspend(|| crate::say!("{line}"));
     }
 
     /// The run's factorisations so far, a resumed run's earlier ones included.
@@ -1363,7 +1365,7 @@ impl Marching<'_> {
             let within = within_step.take().filter(|w| {
             let same = w.dt == dt;
             if !same {
-                eprintln!(
+                crate::say!(
                     "  the checkpoint's step had Δt = {:.3e}, this one {dt:.3e}: it starts over",
                     w.dt
                 );

@@ -224,7 +224,7 @@ pub fn run(
         while next < n && running.len() < jobs.max(1) {
             let p = &sweep.points[next];
             if resume && completed_before(&dir(next), &p.case) {
-                eprintln!(
+                crate::say!(
                     "[{}/{n}] kept: {} holds a completed run of this case",
                     next + 1,
                     dir(next).display()
@@ -252,7 +252,7 @@ pub fn run(
                 .stderr(err)
                 .spawn()
                 .map_err(|e| format!("cannot start {}: {e}", exe.display()))?;
-            eprintln!("[{}/{n}] started: {}", next + 1, p.overrides.join(" "));
+            crate::say!("[{}/{n}] started: {}", next + 1, p.overrides.join(" "));
             running.push((next, child));
             next += 1;
         }
@@ -260,7 +260,7 @@ pub fn run(
         let mut still = Vec::new();
         for (i, mut child) in running {
             match child.try_wait().map_err(|e| e.to_string())? {
-                Some(status) => eprintln!(
+                Some(status) => crate::say!(
                     "[{}/{n}] finished ({}): log in {}",
                     i + 1,
                     status,

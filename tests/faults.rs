@@ -108,3 +108,43 @@ dt = 0.05
     );
     assert_finite_outputs(&out, "transport only");
 }
+
+/// Closed standard streams (`sulcus run … 2>&1 | head -c10`, `sulcus info | head -c1`): the log
+/// lines that cannot be written are dropped. Both once panicked with exit 101, the run without
+/// its summary.json.
+#[test]
+fn closed_standard_streams_neither_stop_a_run_nor_panic() {
+    use std::process::Stdio;
+    let tmp = tempfile::tempdir().unwrap();
+    let out = tmp.path().join("run");
+    let spawn = |args: &[&str]| {
+        let mut child = Command::new(env!("CARGO_BIN_EXE_sulcus"))
+            .current_dir(env!("CARGO_MANIFEST_DIR"))
+            .args(args)
+            .stdout(Stdio::piped())
+            .stderr(Stdio::piped())
+            .spawn()
+            .unwrap();
+        // The reader goes away before the first line is written.
+        drop(child.stdout.take());
+        drop(child.stderr.take());
+        child.wait().unwrap().code()
+    };
+    let out_arg = out.to_str().unwrap();
+    let run = [
+        "run",
+        "cases/quickstart.toml",
+        "--backend",
+        "cpu",
+        "--set",
+        "mesh.n=4",
+        "--set",
+        "time.t_end=2",
+        "--out",
+        out_arg,
+    ];
+    assert_eq!(spawn(&run), Some(0));
+    let summary = std::fs::read_to_string(out.join("summary.json")).unwrap();
+    assert!(summary.contains("\"completed\""), "{summary}");
+    assert_eq!(spawn(&["info"]), Some(0));
+}

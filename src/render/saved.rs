@@ -121,6 +121,6 @@ pub fn render_saved(
         t: *t,
     };
     let renderer = Renderer::pick();
-    eprintln!("rendering {} with the {}", file, renderer.name());
+    crate::say!("rendering {} with the {}", file, renderer.name());
     render_state(&renderer, &dir.join("renders"), &stem, &state, &style).map_err(SavedError::Io)
 }

@@ -236,7 +236,7 @@ pub fn verify(options: &VerifyOptions) -> Report {
         match Gpu::open() {
             Ok(gpu) => Some(gpu),
             Err(e) => {
-                eprintln!("verify: no GPU rows: {e}");
+                crate::say!("verify: no GPU rows: {e}");
                 None
             }
         }
@@ -282,7 +282,7 @@ fn mechanics_row(
     let result = symmetric::solve(setup, mode, gpu, reference);
     let nu = setup.lambda / (2.0 * (setup.lambda + symmetric::MU));
     match &result {
-        Ok(m) => eprintln!(
+        Ok(m) => crate::say!(
             "verify: {:?} {:?} ν = {nu:.4} n = {:2} rtol {:.0e} {}: pole error {:.3e}, L2 {:.3e}, {} Newton / {} Krylov, {:.2} s",
             setup.form,
             setup.element,
@@ -295,7 +295,7 @@ fn mechanics_row(
             m.krylov_iterations,
             m.wall_seconds
         ),
-        Err(e) => eprintln!(
+        Err(e) => crate::say!(
             "verify: {:?} {:?} ν = {nu:.4} n = {} {}: {e}",
             setup.form,
             setup.element,
@@ -488,7 +488,7 @@ fn transport(plan: &Plan, modes: &[Mode], gpu: Option<&Gpu>, report: &mut Report
                     let result = manufactured::solve(n, form, supg, mode, gpu);
                     match &result {
                         Ok(m) => {
-                            eprintln!(
+                            crate::say!(
                                 "verify: transport {form:?} supg {supg} n = {n:2} {}: L2 error {:.3e}, {} Krylov, {:.2} s",
                                 mode.label(),
                                 m.l2_error,
@@ -497,7 +497,7 @@ fn transport(plan: &Plan, modes: &[Mode], gpu: Option<&Gpu>, report: &mut Report
                             );
                             points.push((n, m.l2_error));
                         }
-                        Err(e) => eprintln!(
+                        Err(e) => crate::say!(
                             "verify: transport {form:?} supg {supg} n = {n} {}: {e}",
                             mode.label()
                         ),
@@ -655,9 +655,12 @@ fn extremes(plan: &Plan, out: &std::path::Path, report: &mut Report) {
         }));
     }
     for c in &cases {
-        eprintln!(
+        crate::say!(
             "verify: extreme {} / {}: {} {}",
-            c.group, c.case, c.outcome, c.detail
+            c.group,
+            c.case,
+            c.outcome,
+            c.detail
         );
     }
     let all_finite = cases.iter().all(|c| c.finite);

@@ -388,7 +388,7 @@ impl GpuBackend {
             self.galerkin = match made {
                 Some(Ok(pass)) => Some(pass),
                 Some(Err(e)) => {
-                    eprintln!("note: the Galerkin coarse level is formed on the host: {e}");
+                    crate::say!("note: the Galerkin coarse level is formed on the host: {e}");
                     None
                 }
                 None => None,
@@ -593,7 +593,7 @@ impl GpuBackend {
                     });
                 }
                 Err(e) => {
-                    eprintln!("gpu: {e}; the host runs this solve over the device's products");
+                    crate::say!("gpu: {e}; the host runs this solve over the device's products");
                     return None;
                 }
             }
@@ -608,7 +608,7 @@ impl GpuBackend {
         let block = request.block_jacobi;
         if let Err(e) = inverting.invert(&self.gpu, &self.scatter.out, &terms.blocks, target, block)
         {
-            eprintln!("gpu: {e}; the host runs this solve over the device's products");
+            crate::say!("gpu: {e}; the host runs this solve over the device's products");
             self.space_solve = Some(solve);
             return None;
         }
@@ -619,7 +619,7 @@ impl GpuBackend {
                 Ok(m) => solve.multigrid = Some(m),
                 // Levels the device cannot hold: the host runs the cycle.
                 Err(e) => {
-                    eprintln!(
+                    crate::say!(
                         "gpu: the multigrid levels do not fit the device ({e}); the host runs the V-cycle over the device's tangent products"
                     );
                     self.multigrid_refused = true;
@@ -880,7 +880,7 @@ impl Backend for GpuBackend {
         let terms = match request.extra.map(|extra| self.extra_terms(kernel, extra)) {
             Some(Ok(terms)) => terms,
             Some(Err(e)) => {
-                eprintln!("gpu: {e}; the host runs this solve over the device's products");
+                crate::say!("gpu: {e}; the host runs this solve over the device's products");
                 return None;
             }
             None => ExtraTerms::default(),
