@@ -265,6 +265,13 @@ fn run_sweep(
         sulcus::say!("error: --jobs 0: at least one run must go at a time");
         return ExitCode::from(2);
     }
+    // Each run would open the device and fail alone: the sweep is refused before any starts.
+    if matches!(backend, BackendChoice::Gpu)
+        && let Err(e) = sulcus::backend::gpu::Gpu::open()
+    {
+        sulcus::say!("error: --backend gpu: {e}");
+        return ExitCode::from(2);
+    }
     let out = out.unwrap_or_else(|| PathBuf::from("runs").join(&sweep.name));
     if let Err(e) = std::fs::create_dir_all(&out) {
         sulcus::say!("error: --out {}: {e}", out.display());

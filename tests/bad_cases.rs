@@ -169,6 +169,17 @@ fn bad_sweeps_and_renders_are_refused_before_anything_runs() {
         std::fs::write(&path, text).unwrap();
         check_rejected(&["sweep", path.to_str().unwrap()], &out, &[name, expect]);
     }
+    // A GPU sweep where no adapter opens: refused before any run starts (each run once failed
+    // on its own and the sweep exited 1).
+    let gpu_sweep = tmp.path().join("gpu-sweep.toml");
+    let text = format!("base = \"{quick}\"\n[parameters]\n\"mesh.n\" = [4, 6]\n");
+    std::fs::write(&gpu_sweep, text).unwrap();
+    check_rejected_with_env(
+        &["sweep", gpu_sweep.to_str().unwrap(), "--backend", "gpu"],
+        &[("SULCUS_ADAPTER", "no-such-adapter")],
+        &out,
+        &["--backend gpu", "no-such-adapter"],
+    );
     // `render` of a folder that holds no run, and of a step that was not saved.
     let output = sulcus().arg("render").arg(tmp.path()).output().unwrap();
     let stderr = String::from_utf8_lossy(&output.stderr);
