@@ -961,8 +961,19 @@ fn read_checkpoint(case: &Case, checkpoint_path: &Path) -> Result<Checkpoint, Ru
             differ.join(", ")
         ))));
     }
+    // A t_end before the checkpoint's time would leave the run where it is and call it done.
+    let t_end = case.time.t_end;
+    if cp.state.t > t_end * (1.0 + 1e-12) {
+        return Err(RunError::Input(InputError(format!(
+            "{}: key `time.t_end` = {t_end} lies before the time of --resume's {} (t = {:.6e}): set a later time.t_end",
+            case.file,
+            checkpoint_path.display(),
+            cp.state.t
+        ))));
+    }
     Ok(cp)
 }
+
 /// What a run is made of: the coupled problem on its backend, the words that say which backend
 /// and why, the device (for its traffic counters), the reference geometry and normals the
 /// snapshots use, and the initial concentration.

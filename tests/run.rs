@@ -622,3 +622,40 @@ fn a_run_stopped_at_its_wall_clock_limit_resumes_to_the_uninterrupted_result() {
         }
     }
 }
+
+/// Resuming with a `time.t_end` before the checkpoint's time is refused as an input error: it
+/// once did nothing and exited 0.
+#[test]
+fn resuming_with_an_end_before_the_checkpoint_is_refused() {
+    let tmp = tempfile::tempdir().unwrap();
+    let out = tmp.path().join("qs");
+    let sets = ["mesh.n=4", "time.t_end=2", "output.checkpoint_every=1"];
+    let (code, stderr) = run_cpu(QUICKSTART, &sets, &out);
+    assert_eq!(code, Some(0), "{stderr}");
+    let dir = out.to_str().unwrap();
+    let resume = [
+        "run",
+        QUICKSTART,
+        "--backend",
+        "cpu",
+        "--set",
+        "mesh.n=4",
+        "--set",
+        "time.t_end=1",
+        "--resume",
+        dir,
+    ];
+    let output = Command::new(env!("CARGO_BIN_EXE_sulcus"))
+        .args(resume)
+        .output()
+        .unwrap();
+    let (code, stderr) = (
+        output.status.code(),
+        String::from_utf8_lossy(&output.stderr),
+    );
+    assert_eq!(code, Some(2), "{stderr}");
+    assert!(
+        stderr.contains("time.t_end") && stderr.contains("quickstart.toml"),
+        "{stderr}"
+    );
+}
