@@ -6,7 +6,7 @@
 //! most of the products (a preconditioner needs no more digits). Those are full rather than
 //! triangles because the triangle's rows of 24, 23, …, 1 entries do not vectorise: 24 sums of
 //! whole rows take a third to a half of the triangle's time per element, and the smoothers'
-//! product two thirds of its time (BENCHMARKS.md, twenty-second cut). The device's twin is
+//! product two thirds of its time (docs/history.md, twenty-second cut). The device's twin is
 //! `shaders/element_matrix.wgsl`.
 
 /// Values of one full element matrix.

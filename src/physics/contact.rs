@@ -15,7 +15,7 @@
 //! other with κ (d̂ − d)/d̂) and A_p the node's share of the reference surface. That force is
 //! bounded (κ A_p at d = 0), so a fold that presses harder is stopped only by the line search's
 //! crossing test, and Newton, whose equilibrium then lies beyond it, stalls against the wall
-//! (BENCHMARKS.md, twenty-fourth cut). The barrier law of Incremental Potential Contact (Li et
+//! (docs/history.md, twenty-fourth cut). The barrier law of Incremental Potential Contact (Li et
 //! al. 2020) grows without bound instead:
 //!
 //!   b(d) = −C_b (d − d̂)² ln(d / d̂)  for d < d̂,   C_b = C / (ln 2 + ½),

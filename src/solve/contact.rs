@@ -604,7 +604,7 @@ impl Backend for Contacting<'_> {
 
     fn energy(&mut self, u: &[f64]) -> Result<f64, StateError> {
         // The bulk first: most trial states a snap-through's line search refuses invert an
-        // element (BENCHMARKS.md, "What limits a snap-through's Newton steps"), and those need
+        // element (docs/history.md, "What limits a snap-through's Newton steps"), and those need
         // no search of the surface.
         let bulk = self.inner.energy(u)?;
         let pairs = self.pairs(u)?;

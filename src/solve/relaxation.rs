@@ -3,7 +3,7 @@
 //! Wilkes, SISC 1996; Cai & Li, SISC 2011), rather than halved.
 //!
 //! Through a snap-through 90–95 % of the energy that a too-long Newton step raises lies in the
-//! compressed cortex, spread over it (BENCHMARKS.md, twenty-second cut), while the subcortex's
+//! compressed cortex, spread over it (docs/history.md, twenty-second cut), while the subcortex's
 //! part of the step is sound. So for a rejected trial u + αδ, the nodes outside the cortex are
 //! held at u + αδ, the cortex's nodes (every node of a cortex element, the interface's too)
 //! start from u + sαδ (s = ½, halved while that state is inadmissible), and their energy is
